@@ -1,0 +1,121 @@
+"""The ``domega`` command line. Argument parsing and printing only; the work lives elsewhere.
+
+Every user error (a bad file, a bad argument) ends in one line on stderr, ``domega: error: ...``,
+and exit status 2, with no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+
+import numpy as np
+
+from .errors import DomegaError, DomegaWarning
+
+
+def _add_env_args(p: argparse.ArgumentParser) -> None:
+    from .environment.layout import LAYOUTS
+    from .environment.policies import NEGATIVE_POLICIES, NONFINITE_POLICIES
+
+    p.add_argument("env", metavar="ENV", help="environment map (EXR, HDR, PFM); a path with {face} for six face files")
+    p.add_argument("--layout", choices=LAYOUTS, default="auto", help="image layout (default: detected from the aspect ratio)")
+    p.add_argument("--negative", choices=NEGATIVE_POLICIES, default="clamp", help="what to do with negative pixels (default: clamp)")
+    p.add_argument("--nonfinite", choices=NONFINITE_POLICIES, default="error", help="what to do with NaN/Inf pixels (default: error)")
+    p.add_argument("--yaw", type=float, default=0.0, help="turn the environment about +Y by this many degrees")
+
+
+def _load(args):
+    from .environment.io import load_environment
+    from .sphere import rotation_yaw
+
+    env = load_environment(args.env, layout=args.layout, negative=args.negative, nonfinite=args.nonfinite)
+    if args.yaw:
+        env = env.rotated(rotation_yaw(args.yaw))
+    return env
+
+
+def info_dict(env) -> dict:
+    """The ``domega info --json`` object for a loaded map."""
+    from .environment.envmap import LUMINANCE_WEIGHTS
+
+    p = env.partition
+    shape = p.image_shape
+    height, width = (shape[0], shape[1]) if len(shape) == 2 else (shape[-2], shape[-1])
+    k, direction, lum = env.brightest()
+    return {
+        "file": env.report.get("file", env.name),
+        "width": int(width),
+        "height": int(height),
+        "layout": env.report.get("layout", p.kind),
+        "partition": p.spec,
+        "cells": int(p.size),
+        "solid_angle_sum": float(p.solid_angles.sum()),
+        "model": "box",
+        "power": [float(v) for v in env.power],
+        "luminance_power": float(env.power @ LUMINANCE_WEIGHTS),
+        "negative_policy": env.report.get("negative_policy"),
+        "negative_pixels": int(env.report.get("negative_pixels", 0)),
+        "negative_power_fraction": float(env.report.get("negative_power_fraction", 0.0)),
+        "nonfinite_pixels": int(env.report.get("nonfinite_pixels", 0)),
+        "max_radiance": float(env.radiance.max()),
+        "max_luminance": lum,
+        "brightest_cell": k,
+        "brightest_direction": [float(v) for v in direction],
+    }
+
+
+def cmd_info(args) -> int:
+    env = _load(args)
+    d = info_dict(env)
+    if args.json:
+        print(json.dumps(d))
+        return 0
+    print(f"{d['file']}: {d['layout']} {d['width']}x{d['height']}, {d['partition']}, K = {d['cells']} cells")
+    print(f"  sum of solid angles  {d['solid_angle_sum']:.15f} sr (4 pi = {4 * np.pi:.15f})")
+    print(f"  power (box, sum R dw) R {d['power'][0]:.6g}  G {d['power'][1]:.6g}  B {d['power'][2]:.6g}  W m^-2")
+    print(f"  negative pixels      {d['negative_pixels']} (policy {d['negative_policy']}, {100 * d['negative_power_fraction']:.3g}% of power)")
+    print(f"  non-finite pixels    {d['nonfinite_pixels']}")
+    print(f"  max radiance         {d['max_radiance']:.6g}; brightest direction {np.round(d['brightest_direction'], 4).tolist()}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="domega", description="Image-based lighting that keeps its d(omega).")
+    parser.add_argument("--version", action="version", version=f"domega {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("info", help="describe an environment map: size, solid angles, power, bad pixels")
+    _add_env_args(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_info)
+
+    from . import cli_render
+
+    cli_render.add_commands(sub, _add_env_args)
+    return parser
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    prefix = "domega: warning: " if issubclass(category, DomegaWarning) else f"{category.__name__}: "
+    print(prefix + str(message), file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args._load = _load
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_line
+        try:
+            return int(args.func(args) or 0)
+        except DomegaError as e:
+            print(f"domega: error: {e}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("domega: interrupted", file=sys.stderr)
+            return 130

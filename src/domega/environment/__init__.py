@@ -1,0 +1,6 @@
+"""Environment maps bound to partitions: radiance R, irradiance R^Delta (seed Eq. 12), I/O."""
+
+from .envmap import LUMINANCE_WEIGHTS, EnvironmentMap
+from .readings import MODELS, Quadrature, quadrature
+
+__all__ = ["LUMINANCE_WEIGHTS", "MODELS", "EnvironmentMap", "Quadrature", "quadrature"]

@@ -1,0 +1,108 @@
+"""An environment map: radiance per cell of a partition, and its irradiance R^Delta.
+
+Radiance R (W m^-2 sr^-1) is what the file stores. The seed's R^Delta (Ben-Artzi 2005, Eq. 12)
+folds the solid angle into the lighting, R^Delta_k = R_k Delta omega_k (W m^-2), so that the
+reflection sum becomes the plain dot product R^Delta F_r^T. The two are different quantities and
+carry different names here: ``radiance`` and ``irradiance``.
+
+A map lives in its own frame (the frame of the file); ``to_world`` rotates it into the world, so
+turning an environment is exact and costs nothing until it is resampled.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from ..sphere import Partition, check_rotation
+
+#: Rec. 709 / sRGB luminance weights, for linear RGB radiance.
+LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
+
+
+@dataclass(frozen=True, eq=False)
+class EnvironmentMap:
+    """Per-cell RGB radiance on ``partition``, rotated into the world by ``to_world``.
+
+    ``radiance`` has shape (K, 3), float64, read-only; ``image`` gives it in the partition's
+    image layout. ``report`` records what the load policies changed (see ``policies``).
+    """
+
+    partition: Partition
+    radiance: np.ndarray
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(3))
+    name: str = ""
+    report: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        r = np.array(self.radiance, dtype=np.float64, order="C")
+        if r.ndim != 2 or r.shape != (self.partition.size, 3):
+            raise ValueError(f"radiance must have shape ({self.partition.size}, 3), got {r.shape}")
+        r.setflags(write=False)
+        object.__setattr__(self, "radiance", r)
+        m = check_rotation(self.to_world, "to_world").copy()
+        m.setflags(write=False)
+        object.__setattr__(self, "to_world", m)
+
+    @classmethod
+    def from_image(cls, partition: Partition, image: np.ndarray, **kw) -> "EnvironmentMap":
+        """Build from radiance in the partition's image layout, e.g. (H, W, 3) for lat-long."""
+        return cls(partition, partition.from_image(np.asarray(image, dtype=np.float64)), **kw)
+
+    # ---- the seed's quantities -----------------------------------------------------------
+
+    @cached_property
+    def irradiance(self) -> np.ndarray:
+        """R^Delta (K, 3) = R Delta omega, W m^-2 per cell; read-only."""
+        e = self.radiance * self.partition.solid_angles[:, None]  # seed Eq. 12: fold dOmega into the lighting
+        e.setflags(write=False)
+        return e
+
+    @property
+    def power(self) -> np.ndarray:
+        """Sum of R^Delta over the sphere, RGB (W m^-2), under the box reading."""
+        return self.irradiance.sum(axis=0)
+
+    @property
+    def luminance_power(self) -> float:
+        """Luminance of ``power`` (Rec. 709 weights)."""
+        return float(self.power @ LUMINANCE_WEIGHTS)
+
+    @property
+    def luminance(self) -> np.ndarray:
+        """Luminance radiance (K,) per cell."""
+        return self.radiance @ LUMINANCE_WEIGHTS
+
+    # ---- geometry -------------------------------------------------------------------------
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """World-frame centre directions (K, 3) of the cells; read-only."""
+        d = self.partition.directions @ self.to_world.T
+        d.setflags(write=False)
+        return d
+
+    def locate(self, world_directions: np.ndarray) -> np.ndarray:
+        """Cell index of each world-frame direction."""
+        return self.partition.locate(np.asarray(world_directions, dtype=np.float64) @ self.to_world)
+
+    def rotated(self, rotation: np.ndarray) -> "EnvironmentMap":
+        """The same map turned by ``rotation`` (world frame); exact, no resampling."""
+        m = check_rotation(rotation)
+        return EnvironmentMap(self.partition, self.radiance, m @ self.to_world, self.name, self.report)
+
+    def with_radiance(self, radiance: np.ndarray, **report) -> "EnvironmentMap":
+        """A copy with new per-cell radiance and extra report entries."""
+        return EnvironmentMap(self.partition, radiance, self.to_world, self.name, {**self.report, **report})
+
+    @property
+    def image(self) -> np.ndarray:
+        """Radiance in the partition's image layout."""
+        return self.partition.to_image(self.radiance)
+
+    def brightest(self) -> tuple[int, np.ndarray, float]:
+        """(cell, world direction, luminance radiance) of the brightest cell."""
+        k = int(np.argmax(self.luminance))
+        return k, self.directions[k].copy(), float(self.luminance[k])

@@ -1,0 +1,158 @@
+"""Reading and writing HDR images, and loading environment maps from files.
+
+All pixel I/O goes through OpenImageIO (the VFX-standard image library): it reads OpenEXR with
+every compression (DWAA/DWAB, PIZ, ZIP, half and float), Radiance RGBE ``.hdr`` and PFM, and
+writes EXR and PNG. This module does no numerics beyond the tone map for PNG previews; it turns
+library failures into one-line :class:`DomegaError` messages that name the file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import OpenImageIO as oiio
+
+from ..errors import DomegaError
+from ..sphere import Cubemap, LatLong
+from ..sphere.cubemap import FACE_FILE_TAGS
+from .envmap import EnvironmentMap
+from .layout import LAYOUTS, check_layout, detect_layout, faces_from_cross
+from .policies import apply_negative, apply_nonfinite
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Float32 RGB pixels (H, W, 3) of an image file; grey images are repeated to RGB."""
+    path = str(path)
+    if not os.path.exists(path):
+        raise DomegaError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise DomegaError(f"{path}: is a directory, not an image")
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        msg = oiio.geterror().strip().splitlines()
+        raise DomegaError(f"{path}: not a readable image ({msg[-1] if msg else 'unknown format'})")
+    try:
+        spec = inp.spec()
+        if spec.width <= 0 or spec.height <= 0 or spec.nchannels <= 0:
+            raise DomegaError(f"{path}: the image is empty ({spec.width}x{spec.height})")
+        nch = min(spec.nchannels, 3)
+        pixels = inp.read_image(0, 0, 0, nch, oiio.FLOAT)
+        if pixels is None:
+            err = inp.geterror().strip().splitlines()
+            raise DomegaError(f"{path}: the file is truncated or corrupt ({err[-1] if err else 'read failed'})")
+    finally:
+        inp.close()
+    pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, nch)
+    if nch == 1:
+        pixels = np.repeat(pixels, 3, axis=2)
+    elif nch == 2:
+        raise DomegaError(f"{path}: has 2 channels; domega needs RGB or grey")
+    return pixels
+
+
+def _atomic_write(path: Path, writer) -> None:
+    """Write through a temporary file in the same folder, then rename: no half-written files."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".domega-", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        writer(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _write(path: str, pixels: np.ndarray, fmt, attrs: dict) -> None:
+    h, w = pixels.shape[:2]
+    c = 1 if pixels.ndim == 2 else pixels.shape[2]
+    spec = oiio.ImageSpec(w, h, c, fmt)
+    for k, v in attrs.items():
+        spec.attribute(k, v)
+    out = oiio.ImageOutput.create(path)
+    if out is None or not out.open(path, spec):
+        raise DomegaError(f"{path}: cannot write ({oiio.geterror().strip()})")
+    ok = out.write_image(np.ascontiguousarray(pixels))
+    out.close()
+    if not ok:
+        raise DomegaError(f"{path}: cannot write ({out.geterror().strip()})")
+
+
+def write_exr(path: str | os.PathLike, pixels: np.ndarray, half: bool = False) -> Path:
+    """Write linear float pixels (H, W[, C]) to an OpenEXR file (ZIP compression)."""
+    path = Path(path)
+    arr = np.asarray(pixels, dtype=np.float32)
+    _atomic_write(path, lambda tmp: _write(tmp, arr, oiio.HALF if half else oiio.FLOAT, {"compression": "zip"}))
+    return path
+
+
+def tonemap(pixels: np.ndarray, exposure: float = 0.0) -> np.ndarray:
+    """8-bit sRGB of linear pixels: scale by 2^exposure, clip to [0, 1], sRGB transfer curve."""
+    x = np.clip(np.nan_to_num(np.asarray(pixels, dtype=np.float64)) * 2.0 ** exposure, 0.0, 1.0)
+    srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+    return np.round(srgb * 255.0).astype(np.uint8)
+
+
+def write_png(path: str | os.PathLike, pixels: np.ndarray, exposure: float = 0.0) -> Path:
+    """Write a tone-mapped 8-bit sRGB PNG preview of linear pixels."""
+    path = Path(path)
+    arr = tonemap(pixels, exposure)
+    _atomic_write(path, lambda tmp: _write(tmp, arr, oiio.UINT8, {}))
+    return path
+
+
+def load_environment(path: str | os.PathLike, layout: str = "auto", negative: str = "clamp",
+                     nonfinite: str = "error", warn: bool = True) -> EnvironmentMap:
+    """Load an environment map from a file (or six face files, a path with ``{face}``).
+
+    ``layout`` is one of ``auto``, ``latlong``, ``cross-h``, ``cross-v``, ``faces``; the
+    negative and non-finite policies are those of :mod:`domega.environment.policies`.
+    """
+    path = str(path)
+    if layout not in LAYOUTS:
+        raise DomegaError(f"unknown --layout {layout!r}; use one of {', '.join(LAYOUTS)}")
+    if layout == "faces" or (layout == "auto" and "{face}" in path):
+        if "{face}" not in path:
+            raise DomegaError(f"{path}: --layout faces needs a path with {{face}}, e.g. env_{{face}}.exr")
+        faces = []
+        for tag in FACE_FILE_TAGS:
+            name = path.replace("{face}", tag)
+            img = read_image(name)
+            if img.shape[0] != img.shape[1] or (faces and img.shape != faces[0].shape):
+                raise DomegaError(f"{name}: cube faces must be square and all the same size, got {img.shape[1]}x{img.shape[0]}")
+            img, rep = apply_nonfinite(img, nonfinite, name)
+            faces.append(img)
+        cells = np.stack(faces)
+        partition, layout, report = Cubemap(cells.shape[1]), "faces", rep
+        report["nonfinite_pixels"] = int(sum((~np.isfinite(f)).any(axis=-1).sum() for f in faces))
+    else:
+        img = read_image(path)
+        h, w = img.shape[:2]
+        if layout == "auto":
+            layout = detect_layout(w, h, path)
+        check_layout(layout, w, h, path)
+        img, report = apply_nonfinite(img, nonfinite, path)
+        if layout == "latlong":
+            partition, cells = LatLong(w, h), img
+        else:
+            cells = faces_from_cross(img, layout)
+            partition = Cubemap(cells.shape[1])
+    radiance = partition.from_image(cells.astype(np.float64))
+    radiance, neg_report = apply_negative(radiance, partition.solid_angles, negative, path, warn=warn)
+    report = {**report, **neg_report, "layout": layout, "file": path}
+    return EnvironmentMap(partition, radiance, name=Path(path).stem.replace("{face}", ""), report=report)
+
+
+def save_environment(path: str | os.PathLike, env: EnvironmentMap) -> Path:
+    """Write a map in its partition's natural layout: lat-long EXR, or a horizontal cross."""
+    from .layout import cross_from_faces
+
+    if isinstance(env.partition, LatLong):
+        return write_exr(path, env.image)
+    if isinstance(env.partition, Cubemap):
+        return write_exr(path, cross_from_faces(env.image, "cross-h"))
+    raise DomegaError(f"{env.partition.spec} has no image layout to save; resample it to latlong or cubemap first")

@@ -1,0 +1,77 @@
+"""Named policies for pixels that are not valid radiance: negative values and NaN/Inf.
+
+Real maps carry both: DWAB and other lossy codecs ring around bright sources and leave negative
+pixels (down to -3394 in ``sky.exr``). A policy is chosen by name and every result reports what it
+changed.
+
+* negative: ``clamp`` (default; negatives set to 0, one warning with the count and the power
+  added), ``keep`` (signed values are kept: faithful for sums, unusable as a density),
+  ``error``.
+* non-finite: ``error`` (default; the message gives the count and the first pixel) or ``zero``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from ..errors import DomegaError, DomegaWarning
+
+NEGATIVE_POLICIES = ("clamp", "keep", "error")
+NONFINITE_POLICIES = ("error", "zero")
+
+
+def apply_nonfinite(pixels: np.ndarray, policy: str, source: str) -> tuple[np.ndarray, dict]:
+    """Check an image (H, W, C) for NaN/Inf; return it (zeroed where asked) and a report."""
+    if policy not in NONFINITE_POLICIES:
+        raise DomegaError(f"unknown --nonfinite policy {policy!r}; use one of {', '.join(NONFINITE_POLICIES)}")
+    bad = ~np.isfinite(pixels).all(axis=-1)
+    count = int(bad.sum())
+    report = {"nonfinite_pixels": count, "nonfinite_policy": policy}
+    if count == 0:
+        return pixels, report
+    y, x = (int(v[0]) for v in np.nonzero(bad))
+    if policy == "error":
+        raise DomegaError(
+            f"{source}: {count} pixel(s) are NaN or Inf, the first at x={x}, y={y}; "
+            "fix the file or pass --nonfinite zero to set them to 0"
+        )
+    out = pixels.copy()
+    out[bad] = 0.0
+    return out, report
+
+
+def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, source: str,
+                   warn: bool = True) -> tuple[np.ndarray, dict]:
+    """Apply a negative-value policy to per-cell radiance (K, 3); return it and a report.
+
+    The report gives ``negative_pixels`` (cells with any channel < 0) and
+    ``negative_power_fraction``: the luminance-weighted sum |R^Delta| of the negative values
+    over the signed total, i.e. how much clamping raises the map's power.
+    """
+    if policy not in NEGATIVE_POLICIES:
+        raise DomegaError(f"unknown --negative policy {policy!r}; use one of {', '.join(NEGATIVE_POLICIES)}")
+    neg = radiance < 0.0
+    cells = int(neg.any(axis=-1).sum())
+    irr = radiance * solid_angles[:, None]  # seed Eq. 12
+    signed = irr.sum(axis=0)
+    removed = -np.where(neg, irr, 0.0).sum(axis=0)
+    from .envmap import LUMINANCE_WEIGHTS
+
+    total_lum = float(signed @ LUMINANCE_WEIGHTS)
+    frac = float(removed @ LUMINANCE_WEIGHTS) / total_lum if total_lum > 0 else float("inf")
+    report = {"negative_pixels": cells, "negative_policy": policy, "negative_power_fraction": frac if cells else 0.0}
+    if cells == 0 or policy == "keep":
+        return radiance, report
+    if policy == "error":
+        raise DomegaError(
+            f"{source}: {cells} pixel(s) have negative values (min {radiance.min():.4g}); "
+            "pass --negative clamp or --negative keep to accept them"
+        )
+    if warn:
+        warnings.warn(
+            f"{source}: clamped {cells} negative pixel(s) to 0 ({100 * frac:.3g}% of the map's power added)",
+            DomegaWarning, stacklevel=3,
+        )
+    return np.maximum(radiance, 0.0), report

@@ -1,0 +1,129 @@
+"""The cubemap partition: six faces of N x N texels, exact texel solid angles.
+
+Faces, in index order (CONV-CUBE in ``docs/conventions.md``):
+
+    0 +X, 1 -X, 2 +Y, 3 -Y, 4 +Z, 5 -Z
+
+Each face has a forward axis F, an image-up axis U and an image-right axis R = F x U, chosen so
+that a face seen from the centre of the cube is not mirrored and the faces join as a horizontal
+cross  ``. +Y . . / -X -Z +X +Z / . -Y . .``  (the same left-to-right order as the lat-long map,
+whose left edge is -Z). Side faces have U = +Y; +Y has U = +Z and -Y has U = -Z.
+
+A texel at face coordinates (x, y) in [-1, 1]^2, x to the right and y up, looks along
+F + x R + y U. Column c covers x in [-1 + 2c/N, -1 + 2(c+1)/N]; row r (row 0 at the top)
+covers y in [1 - 2(r+1)/N, 1 - 2r/N]. Cell index k = face N^2 + r N + c.
+
+Solid angle of a texel: the area element of the face plane at unit distance is
+dA / (1 + x^2 + y^2)^{3/2}, whose antiderivative is A(x, y) = atan2(x y, sqrt(x^2 + y^2 + 1)),
+so Delta omega = A(x1, y1) - A(x0, y1) - A(x1, y0) + A(x0, y0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .partition import Partition
+
+FACE_NAMES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
+FACE_FILE_TAGS = ("px", "nx", "py", "ny", "pz", "nz")
+
+# Rows: forward F, up U, right R = F x U (CONV-CUBE).
+_FORWARD = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=np.float64)
+_UP = np.array([[0, 1, 0], [0, 1, 0], [0, 0, 1], [0, 0, -1], [0, 1, 0], [0, 1, 0]], dtype=np.float64)
+_RIGHT = np.cross(_FORWARD, _UP)
+
+
+def face_basis() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Copies of the (6, 3) forward, up and right axes of the faces."""
+    return _FORWARD.copy(), _UP.copy(), _RIGHT.copy()
+
+
+def _area_antiderivative(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    # Solid-angle antiderivative of a cube face at unit distance (module docstring).
+    return np.arctan2(x * y, np.sqrt(x * x + y * y + 1.0))
+
+
+class Cubemap(Partition):
+    """Six N x N faces."""
+
+    kind = "cubemap"
+
+    def __init__(self, n: int):
+        if int(n) < 1:
+            raise ValueError(f"cubemap face size must be >= 1, got {n}")
+        self.n = int(n)
+
+    @property
+    def size(self) -> int:
+        return 6 * self.n * self.n
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        return (6, self.n, self.n)
+
+    @property
+    def spec(self) -> str:
+        return f"cubemap:{self.n}"
+
+    def _split(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cells = np.asarray(cells, dtype=np.int64)
+        face, rem = np.divmod(cells, self.n * self.n)
+        row, col = np.divmod(rem, self.n)
+        return face, row, col
+
+    def _texel_bounds(self, row, col):
+        h = 2.0 / self.n
+        x0 = -1.0 + col * h
+        y1 = 1.0 - row * h
+        return x0, x0 + h, y1 - h, y1
+
+    def face_point(self, face: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Unit directions looking through face coordinates (x, y) of the given faces."""
+        d = _FORWARD[face] + x[..., None] * _RIGHT[face] + y[..., None] * _UP[face]
+        return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+    def directions_of(self, cells: np.ndarray) -> np.ndarray:
+        face, row, col = self._split(cells)
+        x0, x1, y0, y1 = self._texel_bounds(row, col)
+        return self.face_point(face, 0.5 * (x0 + x1), 0.5 * (y0 + y1))
+
+    def solid_angles_of(self, cells: np.ndarray) -> np.ndarray:
+        _, row, col = self._split(cells)
+        x0, x1, y0, y1 = self._texel_bounds(row, col)
+        a = _area_antiderivative
+        return a(x1, y1) - a(x0, y1) - a(x1, y0) + a(x0, y0)
+
+    def face_coordinates(self, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(face, x, y) of directions (..., 3): the face hit and the coordinates on it."""
+        d = np.asarray(directions, dtype=np.float64)
+        axis = np.argmax(np.abs(d), axis=-1)
+        major = np.take_along_axis(d, axis[..., None], axis=-1)[..., 0]
+        face = 2 * axis + (major < 0)
+        depth = np.abs(major)
+        x = np.einsum("...k,...k->...", d, _RIGHT[face]) / depth
+        y = np.einsum("...k,...k->...", d, _UP[face]) / depth
+        return face, x, y
+
+    def locate(self, directions: np.ndarray) -> np.ndarray:
+        face, x, y = self.face_coordinates(directions)
+        col = np.clip(np.floor((x + 1.0) * 0.5 * self.n).astype(np.int64), 0, self.n - 1)
+        row = np.clip(np.floor((1.0 - y) * 0.5 * self.n).astype(np.int64), 0, self.n - 1)
+        return face * self.n * self.n + row * self.n + col
+
+    def boundary(self, cell: int, samples_per_edge: int = 8) -> np.ndarray:
+        face, row, col = self._split(np.array([cell]))
+        x0, x1, y0, y1 = (float(v[0]) for v in self._texel_bounds(row, col))
+        s = np.linspace(0.0, 1.0, samples_per_edge, endpoint=False)
+        x = np.concatenate([x0 + s * (x1 - x0), np.full_like(s, x1), x1 - s * (x1 - x0), np.full_like(s, x0), [x0]])
+        y = np.concatenate([np.full_like(s, y1), y1 - s * (y1 - y0), np.full_like(s, y0), y0 + s * (y1 - y0), [y1]])
+        return self.face_point(np.full(x.shape, face[0]), x, y)
+
+    def refined(self, factor: int) -> "Cubemap":
+        return Cubemap(self.n * factor)
+
+    def coarse_index(self, fine_cells: np.ndarray, factor: int) -> np.ndarray:
+        fn = self.n * factor
+        fine_cells = np.asarray(fine_cells, dtype=np.int64)
+        face, rem = np.divmod(fine_cells, fn * fn)
+        row, col = np.divmod(rem, fn)
+        return face * self.n * self.n + (row // factor) * self.n + col // factor

@@ -1,0 +1,96 @@
+"""The lat-long (equirectangular) partition: W x H cells of equal d(theta) and d(phi).
+
+Cell (i, j), column i and row j, spans u in [i/W, (i+1)/W] and theta in [j pi/H, (j+1) pi/H]
+(CONV-LATLONG in ``docs/conventions.md``). Its solid angle is the seed's Eqs. 5-6 integrated
+exactly over the cell:
+
+    Delta omega_ij = (2 pi / W) (cos theta_0 - cos theta_1)
+                   = (2 pi / W) 2 sin((theta_0 + theta_1)/2) sin((theta_1 - theta_0)/2),
+
+the second form being free of cancellation near the poles. Cell index k = j W + i.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from .frame import direction_from_angles, uv_from_direction
+from .partition import Partition
+
+
+class LatLong(Partition):
+    """Equirectangular partition of width W (azimuth) and height H (polar angle)."""
+
+    kind = "latlong"
+
+    def __init__(self, width: int, height: int):
+        if int(width) < 1 or int(height) < 1:
+            raise ValueError(f"lat-long partition needs width, height >= 1, got {width}x{height}")
+        self.width = int(width)
+        self.height = int(height)
+
+    @property
+    def size(self) -> int:
+        return self.width * self.height
+
+    @property
+    def image_shape(self) -> tuple[int, int]:
+        return (self.height, self.width)
+
+    @property
+    def spec(self) -> str:
+        return f"latlong:{self.width}x{self.height}"
+
+    @classmethod
+    def from_spec(cls, text: str) -> "LatLong":
+        m = re.fullmatch(r"(\d+)x(\d+)", text)
+        if not m:
+            raise ValueError(f"lat-long size must look like 512x256, got {text!r}")
+        return cls(int(m[1]), int(m[2]))
+
+    def _rows_cols(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cells = np.asarray(cells, dtype=np.int64)
+        return cells // self.width, cells % self.width
+
+    def directions_of(self, cells: np.ndarray) -> np.ndarray:
+        j, i = self._rows_cols(cells)
+        theta = (j + 0.5) * (np.pi / self.height)
+        phi = (i + 0.5) * (2.0 * np.pi / self.width)
+        return direction_from_angles(theta, phi)
+
+    def row_solid_angles(self) -> np.ndarray:
+        """Solid angle (H,) of one cell in each row."""
+        j = np.arange(self.height)
+        t0 = j * (np.pi / self.height)
+        t1 = (j + 1) * (np.pi / self.height)
+        # seed Eq. 6 integrated exactly: (2pi/W)(cos t0 - cos t1), in product form
+        return (2.0 * np.pi / self.width) * 2.0 * np.sin(0.5 * (t0 + t1)) * np.sin(0.5 * (t1 - t0))
+
+    def solid_angles_of(self, cells: np.ndarray) -> np.ndarray:
+        j, _ = self._rows_cols(cells)
+        return self.row_solid_angles()[j]
+
+    def locate(self, directions: np.ndarray) -> np.ndarray:
+        u, v = uv_from_direction(directions)
+        i = np.minimum((u * self.width).astype(np.int64), self.width - 1)
+        j = np.minimum((v * self.height).astype(np.int64), self.height - 1)
+        return j * self.width + i
+
+    def boundary(self, cell: int, samples_per_edge: int = 8) -> np.ndarray:
+        j, i = divmod(int(cell), self.width)
+        t0, t1 = j * np.pi / self.height, (j + 1) * np.pi / self.height
+        p0, p1 = i * 2 * np.pi / self.width, (i + 1) * 2 * np.pi / self.width
+        s = np.linspace(0.0, 1.0, samples_per_edge, endpoint=False)
+        theta = np.concatenate([np.full_like(s, t0), t0 + s * (t1 - t0), np.full_like(s, t1), t1 - s * (t1 - t0)])
+        phi = np.concatenate([p0 + s * (p1 - p0), np.full_like(s, p1), p1 - s * (p1 - p0), np.full_like(s, p0)])
+        return direction_from_angles(np.append(theta, t0), np.append(phi, p0))
+
+    def refined(self, factor: int) -> "LatLong":
+        return LatLong(self.width * factor, self.height * factor)
+
+    def coarse_index(self, fine_cells: np.ndarray, factor: int) -> np.ndarray:
+        fw = self.width * factor
+        fine_cells = np.asarray(fine_cells, dtype=np.int64)
+        return (fine_cells // fw // factor) * self.width + (fine_cells % fw) // factor

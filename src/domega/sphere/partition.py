@@ -1,0 +1,113 @@
+"""The abstract partition of the sphere: K cells omega_k with exact solid angles Delta omega_k.
+
+A partition is the seed's set {omega_k} (Ben-Artzi 2005, Eqs. 4-7): box functions that tile the
+sphere, each with the solid angle it subtends, so that sum_k Delta omega_k = 4 pi (seed Eq. 4).
+Concrete partitions live in one module each (``latlong``, ``cubemap``, ``healpix``); nothing
+outside them tests which kind a partition is.
+"""
+
+from __future__ import annotations
+
+import abc
+from functools import cached_property
+
+import numpy as np
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+class Partition(abc.ABC):
+    """K cells on the unit sphere, each with a centre direction and an exact solid angle.
+
+    Cell indices run 0..K-1 in the order of the partition's image layout (``image_shape``), so
+    a per-cell array reshaped to ``image_shape`` is the picture of the map.
+    """
+
+    #: short name used in specs and results, e.g. ``"latlong"``
+    kind: str = "partition"
+
+    @property
+    @abc.abstractmethod
+    def size(self) -> int:
+        """Number of cells K."""
+
+    @property
+    @abc.abstractmethod
+    def image_shape(self) -> tuple[int, ...]:
+        """Shape of the per-cell image, e.g. (H, W) or (6, N, N)."""
+
+    @abc.abstractmethod
+    def directions_of(self, cells: np.ndarray) -> np.ndarray:
+        """Centre directions (n, 3), unit, world frame, of the given cell indices."""
+
+    @abc.abstractmethod
+    def solid_angles_of(self, cells: np.ndarray) -> np.ndarray:
+        """Exact solid angles (n,) in steradians of the given cell indices."""
+
+    @abc.abstractmethod
+    def locate(self, directions: np.ndarray) -> np.ndarray:
+        """Index of the cell containing each direction (..., 3) -> (...,) int64."""
+
+    @abc.abstractmethod
+    def boundary(self, cell: int, samples_per_edge: int = 8) -> np.ndarray:
+        """Closed polygon of unit directions (m, 3) tracing the edge of one cell, for plotting."""
+
+    @abc.abstractmethod
+    def refined(self, factor: int) -> "Partition":
+        """The same kind of partition with every cell split into ``factor**2`` sub-cells."""
+
+    @abc.abstractmethod
+    def coarse_index(self, fine_cells: np.ndarray, factor: int) -> np.ndarray:
+        """Index in this partition of cells of ``self.refined(factor)``."""
+
+    @property
+    @abc.abstractmethod
+    def spec(self) -> str:
+        """A short, parseable description, e.g. ``latlong:512x256``."""
+
+    # ---- derived, cached and read-only --------------------------------------------------
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """Centre directions (K, 3) of all cells; read-only."""
+        return _frozen(self.directions_of(np.arange(self.size)))
+
+    @cached_property
+    def solid_angles(self) -> np.ndarray:
+        """Exact solid angles (K,) of all cells in steradians; read-only. Sums to 4 pi."""
+        return _frozen(self.solid_angles_of(np.arange(self.size)))
+
+    def to_image(self, values: np.ndarray) -> np.ndarray:
+        """Per-cell values (K, ...) reshaped to the partition's image layout."""
+        values = np.asarray(values)
+        return values.reshape(self.image_shape + values.shape[1:])
+
+    def from_image(self, image: np.ndarray) -> np.ndarray:
+        """Image (``image_shape`` + channels) flattened to per-cell values (K, ...)."""
+        image = np.asarray(image)
+        n = len(self.image_shape)
+        if image.shape[:n] != self.image_shape:
+            raise ValueError(f"image of shape {image.shape} does not match {self.spec}")
+        return image.reshape((self.size,) + image.shape[n:])
+
+    def default_refinement(self, target: "Partition", oversample: float = 2.0) -> int:
+        """A sub-cell factor small enough that sub-cells of self are finer than target's cells."""
+        ratio = float(self.solid_angles.max() / target.solid_angles.min())
+        return self.valid_factor(max(1, int(np.ceil(oversample * np.sqrt(ratio)))))
+
+    def valid_factor(self, factor: int) -> int:
+        """The smallest refinement factor >= ``factor`` that this partition supports."""
+        return int(factor)
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.spec} K={self.size}>"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Partition) and other.spec == self.spec
+
+    def __hash__(self) -> int:
+        return hash(self.spec)
