@@ -1,0 +1,118 @@
+"""Kernel templates, instantiated once per BRDF by :mod:`domega.estimator.build`.
+
+This file is valid Python but is not used as a module: ``build`` prepends the generated
+definition of ``brdf(p, ci, co, cio) -> (r, g, b)`` (a sum of lobes, cosine folded in) and writes
+the result to the kernel cache, where Numba caches the compiled code on disk. The kernels take
+arrays and scalars only.
+
+Determinism: every shading point is summed by one thread in a fixed order, so results do not
+depend on the number of threads. Accumulation is float64.
+"""
+
+import math  # noqa: F401
+
+import numpy as np
+from numba import njit, prange
+
+brdf = None  # replaced by the generated BRDF  # noqa: F811
+
+# reassoc lets LLVM vectorize the sums (the order is still fixed for a given build); nnan/ninf
+# let it use the vector sqrt instruction instead of libm's errno-setting call. Inputs are
+# validated finite; NaN can only arise in lanes that the lobes' horizon selects discard.
+_FASTMATH = {"reassoc", "contract", "nsz", "arcp", "nnan", "ninf"}
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _point_sum(p, nx, ny, nz, ox, oy, oz, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size):
+    """sum_k e[k] F_r(w_o, d[k], n) for one shading point, tile by tile (fixed order)."""
+    co = nx * ox + ny * oy + nz * oz
+    ar = 0.0
+    ag = 0.0
+    ab = 0.0
+    if co <= 0.0:  # lobes vanish when w_o is below the horizon
+        return ar, ag, ab
+    for t in range(tile_axis.shape[0]):
+        # Skip a tile wholly below the horizon of n: every lobe is exactly zero there.
+        if nx * tile_axis[t, 0] + ny * tile_axis[t, 1] + nz * tile_axis[t, 2] < -tile_sin[t]:
+            continue
+        # Fixed-length slices let LLVM vectorize the inner loop.
+        b = t * tile_size
+        x, y, z = dx[b:b + tile_size], dy[b:b + tile_size], dz[b:b + tile_size]
+        r_, g_, b_ = er[b:b + tile_size], eg[b:b + tile_size], eb[b:b + tile_size]
+        tr = 0.0
+        tg = 0.0
+        tb = 0.0
+        for j in range(tile_size):
+            ci = nx * x[j] + ny * y[j] + nz * z[j]
+            cio = ox * x[j] + oy * y[j] + oz * z[j]
+            fr, fg, fb = brdf(p, ci, co, cio)
+            tr += r_[j] * fr
+            tg += g_[j] * fg
+            tb += b_[j] * fb
+        ar += tr
+        ag += tg
+        ab += tb
+    return ar, ag, ab
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def reference_sum(p, n, wo, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, out):
+    """out[s] = sum_k e[k] F_r(wo[s], d[k], n[s])  (seed Eq. 12: R^Delta F_r^T).
+
+    (dx, dy, dz)[k] are unit directions and (er, eg, eb)[k] the R^Delta they carry, padded with
+    zero irradiance to a whole number of tiles of ``tile_size`` points; each tile has a bounding
+    cone (unit axis, sine of its half-angle, 2 for "never cull").
+    """
+    for s in prange(n.shape[0]):
+        r, g, b = _point_sum(p, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2],
+                             dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size)
+        out[s, 0] = r
+        out[s, 1] = g
+        out[s, 2] = b
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def grouped_sum(p, n, wo, qd, qw, qe, group_ptr, out):
+    """out[s] = sum_g qe[:, g] sum_{k in g} qw[k] F_r(wo[s], qd[:, k], n[s]).
+
+    The seed's Eq. 13 with a box selection: qe (3, L) is the reduced lighting R^Delta S, and
+    the inner sum is the filtered BRDF F_r S^{+T} with the pseudo-inverse's weights qw over the
+    members of each group (members of group g are group_ptr[g] .. group_ptr[g+1]-1).
+    """
+    ng = group_ptr.shape[0] - 1
+    for s in prange(n.shape[0]):
+        nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
+        ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
+        co = nx * ox + ny * oy + nz * oz
+        ar = 0.0
+        ag = 0.0
+        ab = 0.0
+        if co > 0.0:
+            for g in range(ng):
+                fr_ = 0.0
+                fg_ = 0.0
+                fb_ = 0.0
+                for k in range(group_ptr[g], group_ptr[g + 1]):
+                    dx, dy, dz = qd[0, k], qd[1, k], qd[2, k]
+                    ci = nx * dx + ny * dy + nz * dz
+                    cio = ox * dx + oy * dy + oz * dz
+                    fr, fg, fb = brdf(p, ci, co, cio)
+                    fr_ += qw[k] * fr
+                    fg_ += qw[k] * fg
+                    fb_ += qw[k] * fb
+                ar += qe[0, g] * fr_
+                ag += qe[1, g] * fg_
+                ab += qe[2, g] * fb_
+        out[s, 0] = ar
+        out[s, 1] = ag
+        out[s, 2] = ab
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def evaluate(p, ci, co, cio, out):
+    """out[i] = F_r for arrays of the three dot products (cosine folded in)."""
+    for i in prange(ci.shape[0]):
+        r, g, b = brdf(p, ci[i], co[i], cio[i])
+        out[i, 0] = r
+        out[i, 1] = g
+        out[i, 2] = b
