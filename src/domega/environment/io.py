@@ -30,7 +30,12 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         raise DomegaError(f"{path}: no such file")
     if os.path.isdir(path):
         raise DomegaError(f"{path}: is a directory, not an image")
-    inp = oiio.ImageInput.open(path)
+    if os.path.getsize(path) == 0:
+        raise DomegaError(f"{path}: the file is empty (0 bytes)")
+    # PFM stores rows bottom to top; OIIO 3.2 flips them to top-first only when opened with a config.
+    config = oiio.ImageSpec()
+    config.attribute("pnm:pfmflip", 1)
+    inp = oiio.ImageInput.open(path, config)
     if inp is None:
         msg = oiio.geterror().strip().splitlines()
         raise DomegaError(f"{path}: not a readable image ({msg[-1] if msg else 'unknown format'})")
@@ -118,7 +123,7 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
     if layout == "faces" or (layout == "auto" and "{face}" in path):
         if "{face}" not in path:
             raise DomegaError(f"{path}: --layout faces needs a path with {{face}}, e.g. env_{{face}}.exr")
-        faces = []
+        faces, nonfinite_pixels = [], 0
         for tag in FACE_FILE_TAGS:
             name = path.replace("{face}", tag)
             img = read_image(name)
@@ -126,9 +131,9 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
                 raise DomegaError(f"{name}: cube faces must be square and all the same size, got {img.shape[1]}x{img.shape[0]}")
             img, rep = apply_nonfinite(img, nonfinite, name)
             faces.append(img)
+            nonfinite_pixels += rep["nonfinite_pixels"]  # counted before --nonfinite zero clears them
         cells = np.stack(faces)
-        partition, layout, report = Cubemap(cells.shape[1]), "faces", rep
-        report["nonfinite_pixels"] = int(sum((~np.isfinite(f)).any(axis=-1).sum() for f in faces))
+        partition, layout, report = Cubemap(cells.shape[1]), "faces", {**rep, "nonfinite_pixels": nonfinite_pixels}
     else:
         img = read_image(path)
         h, w = img.shape[:2]
