@@ -1,0 +1,79 @@
+"""Shared fixtures: the real maps in ``../shared/data/hdri/`` and a CLI runner.
+
+The shared maps live next to the repository, never inside it (``shared/data/hdri/README.md``).
+Tests that need them take the ``hdri_map`` (one test per map) or ``hdri_dir`` fixture and are
+skipped, with the reason, when the folder is absent.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+HDRI_DIR = REPO_ROOT.parent / "shared" / "data" / "hdri"
+
+
+def shared_maps() -> list[Path]:
+    """The EXR files of the shared map folder, sorted; empty if the folder is absent."""
+    return sorted(HDRI_DIR.glob("*.exr")) if HDRI_DIR.is_dir() else []
+
+
+def pytest_generate_tests(metafunc):
+    # One test per shared map; a single skipped case when there are none.
+    if "hdri_map" in metafunc.fixturenames:
+        maps = shared_maps()
+        if maps:
+            metafunc.parametrize("hdri_map", maps, ids=[p.stem for p in maps])
+        else:
+            metafunc.parametrize("hdri_map", [pytest.param(None, marks=pytest.mark.skip(
+                reason=f"no shared maps in {HDRI_DIR}"))])
+
+
+@pytest.fixture
+def hdri_dir() -> Path:
+    """The shared map folder; skips the test when it is absent."""
+    if not shared_maps():
+        pytest.skip(f"no shared maps in {HDRI_DIR}")
+    return HDRI_DIR
+
+
+@dataclass(frozen=True)
+class CliResult:
+    """Exit status and the two output streams of one ``domega`` run."""
+
+    code: int
+    out: str
+    err: str
+
+
+@pytest.fixture
+def cli(capsys):
+    """Run ``domega.cli.main(argv)`` in this process and capture what it prints."""
+    from domega.cli import main
+
+    def run(*argv: str) -> CliResult:
+        capsys.readouterr()
+        code = main([str(a) for a in argv])
+        captured = capsys.readouterr()
+        return CliResult(code, captured.out, captured.err)
+
+    return run
+
+
+@pytest.fixture(scope="session")
+def cli_subprocess():
+    """Run ``python -m domega ...`` as a user would: a fresh process, real stderr."""
+
+    def run(*argv: str, timeout: float = 120.0) -> CliResult:
+        env = {**os.environ, "PYTHONWARNINGS": "default"}
+        p = subprocess.run([sys.executable, "-m", "domega", *[str(a) for a in argv]], capture_output=True,
+                           text=True, timeout=timeout, env=env, cwd=REPO_ROOT)
+        return CliResult(p.returncode, p.stdout, p.stderr)
+
+    return run
