@@ -87,6 +87,11 @@ class LatLong(Partition):
         phi = np.concatenate([p0 + s * (p1 - p0), np.full_like(s, p1), p1 - s * (p1 - p0), np.full_like(s, p0)])
         return direction_from_angles(np.append(theta, t0), np.append(phi, p0))
 
+    def uv_grid(self, to_world: np.ndarray):
+        if not np.array_equal(to_world, np.eye(3)):
+            return None
+        return self.width, self.height, np.arange(self.size)
+
     def refined(self, factor: int) -> "LatLong":
         return LatLong(self.width * factor, self.height * factor)
 

@@ -94,6 +94,13 @@ class Partition(abc.ABC):
             raise ValueError(f"image of shape {image.shape} does not match {self.spec}")
         return image.reshape((self.size,) + image.shape[n:])
 
+    def uv_grid(self, to_world: np.ndarray) -> tuple[int, int, np.ndarray] | None:
+        """(nu, nv, bin of each cell) if the cells, turned by ``to_world``, form a lat-long grid.
+
+        Partitions that are not a lat-long grid return None and callers bin cell centres.
+        """
+        return None
+
     def default_refinement(self, target: "Partition", oversample: float = 2.0) -> int:
         """A sub-cell factor small enough that sub-cells of self are finer than target's cells."""
         ratio = float(self.solid_angles.max() / target.solid_angles.min())

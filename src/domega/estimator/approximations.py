@@ -1,0 +1,118 @@
+"""The seed's estimators of the reflection sum, each named after its equation.
+
+All of them run the same generated BRDF kernels as the reference (``_template``), on reduced
+inputs:
+
+=====================  =======================================================================
+``eq3-unweighted``     sum_k R_k F_r(omega_k) * 4 pi / K: the common sum with the weights
+                       omitted and an arbitrary constant (seed Eq. 3); exact only when every
+                       Delta omega_k = 4 pi / K (seed Sec. 2, condition 1).
+``eq7-weighted``       sum_k R_k F_r(omega_k) Delta omega_k: the reference (Eq. 7 / 12).
+``eq16-dirac``         sum_l Rbar^Delta_l F_r(omega_l): point lights of a light set, each
+                       evaluated at its direction (Eq. 16; for a box set, its energy centroid).
+``eq18-box-point``     R^Delta S_box S_delta^T F_r: box-aggregated lighting with the BRDF
+                       sampled at one representative cell per region (Eq. 18, the common
+                       flawed form).
+``sec4-filter-P``      (R^Delta S_box)(F_r S^{+T})^T: the BRDF filtered over each region by the
+                       pseudo-inverse P = count | solid-angle | lighting (Sec. 4), exactly over
+                       every cell of the region, or ``-cheap`` with m cells per region drawn by
+                       stratified sampling of the filter weights (each with weight 1/m).
+=====================  =======================================================================
+
+With L = K (every cell its own region or sample), every estimator but Eq. 3 equals the
+reference.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..environment import LUMINANCE_WEIGHTS, Quadrature, quadrature
+from ..errors import DomegaError
+from .build import kernels
+from .reference import Estimate, _chunks, reference
+
+FILTERS = {"count": "count", "solid-angle": "solid_angle", "lighting": "lighting"}
+ESTIMATORS = ("eq3-unweighted", "eq7-weighted", "eq16-dirac", "eq18-box-point",
+              *(f"sec4-filter-{f}" for f in FILTERS), *(f"sec4-filter-{f}-cheap" for f in FILTERS))
+NEEDS_LIGHTS = tuple(e for e in ESTIMATORS if e not in ("eq3-unweighted", "eq7-weighted"))
+NEEDS_BOX = tuple(e for e in ESTIMATORS if e.startswith(("eq18", "sec4")))
+
+
+def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samples: int = 4,
+             seed: int | None = 0, progress: bool | None = None) -> Estimate:
+    """Evaluate estimator ``name`` (one of ESTIMATORS) for ``points``."""
+    if name not in ESTIMATORS:
+        raise DomegaError(f"unknown --estimator {name!r}; use one of {', '.join(ESTIMATORS)}")
+    if name in NEEDS_LIGHTS and lights is None:
+        raise DomegaError(f"--estimator {name} needs a light set (--lights lights.json)")
+    if name in NEEDS_BOX and lights.selection.kind != "box":
+        raise DomegaError(f"--estimator {name} needs a box light set (median_cut, variance, kmeans, equal_area); "
+                          f"{lights.method} is a Dirac set")
+    if name in NEEDS_BOX and lights.selection.size != env.partition.size:
+        raise DomegaError(f"--estimator {name}: the light set was built on {lights.partition}, the map is {env.partition.spec}")
+    k = env.partition.size
+    if name == "eq7-weighted":
+        return _renamed(reference(quadrature(env, model), brdf, points, progress), name)
+    if name == "eq3-unweighted":
+        q = Quadrature(env.directions, env.radiance * (4.0 * np.pi / k), "box", env.partition.spec)  # seed Eq. 3
+        return _renamed(reference(q, brdf, points, progress), name)
+    if name == "eq16-dirac":
+        q = Quadrature(lights.directions, lights.power, "lights", lights.method)  # seed Eq. 16
+        return _renamed(reference(q, brdf, points, progress), name)
+    sel = lights.selection
+    if name == "eq18-box-point":
+        q = Quadrature(env.directions[sel.representative], lights.power, "lights", lights.method)  # seed Eq. 18
+        return _renamed(reference(q, brdf, points, progress), name)
+    # Sec. 4: the pseudo-inverse as a filter on the BRDF.
+    cheap = name.endswith("-cheap")
+    filt = FILTERS[name.removeprefix("sec4-filter-").removesuffix("-cheap")]
+    w = sel.member_weights(filt, env.partition.solid_angles, env.irradiance @ LUMINANCE_WEIGHTS)
+    order = np.argsort(sel.labels, kind="stable")
+    members, weights = order, w[order]
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(sel.labels, minlength=sel.count))])
+    if cheap:
+        members, weights, ptr = _subsample(members, weights, ptr, samples, seed)
+    return _grouped(name, env.directions[members], weights, lights.power, ptr, brdf, points)
+
+
+def _renamed(est: Estimate, name: str) -> Estimate:
+    return Estimate(est.radiance, name, est.model, est.brdf, est.seconds, est.pairs)
+
+
+def _subsample(members, weights, ptr, m: int, seed):
+    """m members per region by stratified sampling of the filter weights, each weighted 1/m."""
+    if m < 1:
+        raise DomegaError(f"--samples must be >= 1, got {m}")
+    rng = np.random.default_rng(seed)
+    new_m, new_w, new_ptr = [], [], [0]
+    for g in range(len(ptr) - 1):
+        mem, wt = members[ptr[g]:ptr[g + 1]], weights[ptr[g]:ptr[g + 1]]
+        if len(mem) <= m:
+            new_m.append(mem)
+            new_w.append(wt)
+        else:
+            cdf = np.cumsum(wt)
+            cdf /= cdf[-1]
+            u = (np.arange(m) + rng.random(m)) / m
+            pick = np.minimum(np.searchsorted(cdf, u, side="right"), len(mem) - 1)
+            new_m.append(mem[pick])
+            new_w.append(np.full(m, 1.0 / m))
+        new_ptr.append(new_ptr[-1] + len(new_m[-1]))
+    return np.concatenate(new_m), np.concatenate(new_w), np.array(new_ptr)
+
+
+def _grouped(name, directions, weights, power, ptr, brdf, points) -> Estimate:
+    k = kernels(brdf)
+    p = brdf.params()
+    qd = np.ascontiguousarray(directions.T)
+    qw = np.ascontiguousarray(weights, dtype=np.float64)
+    qe = np.ascontiguousarray(power.T)
+    ptr = np.ascontiguousarray(ptr, dtype=np.int64)
+    out = np.zeros((points.size, 3))
+    t0 = time.perf_counter()
+    for sl in _chunks(points.size, 4096):
+        k.grouped_sum(p, points.normals[sl], points.view[sl], qd, qw, qe, ptr, out[sl])
+    return Estimate(out, name, "box", brdf.spec, time.perf_counter() - t0, points.size * len(qw))

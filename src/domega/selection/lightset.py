@@ -1,0 +1,239 @@
+"""Light sets: L directional lights with the power, extent and spread of the region they stand for.
+
+``power`` is irradiance at normal incidence, W m^-2 (radiance x sr): the region's
+sum of R^Delta (seed Eq. 12), so a directional light of that power reproduces the region's
+contribution to a surface that faces it. Exports:
+
+* ``lights.json`` (domega's own format, read back by ``domega render --lights``);
+* glTF ``KHR_lights_punctual`` directional lights: ``intensity`` is in lux (lm m^-2). domega's
+  power is radiometric (W m^-2) in linear RGB; the exporter writes ``color`` = power / max(power)
+  and ``intensity`` = max(power) x ``lux_per_unit`` (default 1: one radiance unit of the map is
+  taken as 1 nit, i.e. a scene-referred map, so W m^-2 map to lux numerically). A light points
+  along its local -Z: the node's rotation turns -Z to -direction (towards the surface).
+* a Mitsuba 3 scene dict of ``directional`` emitters, whose ``irradiance`` is exactly ``power``
+  (Mitsuba's directional emitter takes irradiance on a surface facing it) and whose ``direction``
+  is the direction of travel, -direction.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..environment import LUMINANCE_WEIGHTS
+from ..errors import DomegaError
+from .matrix import Selection
+
+
+@dataclass(frozen=True, eq=False)
+class LightSet:
+    """L lights and the selection they came from."""
+
+    directions: np.ndarray  # (L, 3) unit, world frame, towards the light
+    power: np.ndarray  # (L, 3) W m^-2
+    solid_angle: np.ndarray  # (L,) sr, of the region (of the sampled cell for Dirac lights)
+    spread: np.ndarray  # (L,) rad, energy-weighted RMS angle from the direction
+    selection: Selection
+    method: str
+    partition: str
+    model: str
+    env_power: np.ndarray  # (3,) sum R^Delta of the map
+    params: dict = field(default_factory=dict)
+
+    @property
+    def count(self) -> int:
+        return len(self.directions)
+
+    @property
+    def total_power(self) -> np.ndarray:
+        return self.power.sum(axis=0)
+
+    def to_dict(self) -> dict:
+        sel = self.selection
+        lights = []
+        for i in range(self.count):
+            d = {
+                "direction": [float(v) for v in self.directions[i]],
+                "power": [float(v) for v in self.power[i]],
+                "solid_angle": float(self.solid_angle[i]),
+                "spread": float(self.spread[i]),
+            }
+            if sel.kind == "dirac":
+                d["cell"] = int(sel.cells[i])
+            else:
+                d["representative_cell"] = int(sel.representative[i])
+                d["cells"] = int(np.count_nonzero(sel.labels == i)) if self.count <= 4096 else None
+            lights.append(d)
+        out = {
+            "lights": lights,
+            "method": self.method,
+            "count": self.count,
+            "env_power": [float(v) for v in self.env_power],
+            "partition": self.partition,
+            "model": self.model,
+            "kind": sel.kind,
+            "units": {"power": "W m^-2 (irradiance at normal incidence = radiance x sr)", "solid_angle": "sr", "spread": "rad"},
+            "params": self.params,
+        }
+        if sel.kind == "box":
+            out["labels_rle"] = _rle(sel.labels)
+        return out
+
+    def save(self, path: str | Path) -> Path:
+        from ..environment.io import _atomic_write
+
+        path = Path(path)
+        text = json.dumps(self.to_dict())
+        _atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+        return path
+
+    def to_gltf(self, lux_per_unit: float = 1.0) -> dict:
+        """A glTF 2.0 document with one KHR_lights_punctual directional light per light."""
+        lights, nodes = [], []
+        for i in range(self.count):
+            p = self.power[i]
+            peak = float(max(p.max(), 0.0))
+            color = (p / peak).tolist() if peak > 0 else [0.0, 0.0, 0.0]
+            lights.append({"type": "directional", "color": color, "intensity": peak * lux_per_unit, "name": f"light{i}"})
+            nodes.append({"name": f"light{i}", "rotation": _quat_from_to([0.0, 0.0, -1.0], -self.directions[i]),
+                          "extensions": {"KHR_lights_punctual": {"light": i}}})
+        return {
+            "asset": {"version": "2.0", "generator": "domega"},
+            "extensionsUsed": ["KHR_lights_punctual"],
+            "extensions": {"KHR_lights_punctual": {"lights": lights}},
+            "nodes": nodes,
+            "scenes": [{"nodes": list(range(len(nodes)))}],
+            "scene": 0,
+        }
+
+    def to_mitsuba(self) -> dict:
+        """Mitsuba 3 scene-dict entries: one ``directional`` emitter per light."""
+        out = {}
+        for i in range(self.count):
+            out[f"light{i}"] = {
+                "type": "directional",
+                "direction": (-self.directions[i]).tolist(),
+                "irradiance": {"type": "rgb", "value": self.power[i].tolist()},
+            }
+        return out
+
+
+def _quat_from_to(a, b) -> list[float]:
+    """Unit quaternion (x, y, z, w) rotating unit vector a onto unit vector b."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    c = float(a @ b)
+    if c < -1 + 1e-12:  # opposite: turn pi about any axis orthogonal to a
+        axis = np.cross(a, [1.0, 0.0, 0.0])
+        if np.linalg.norm(axis) < 1e-6:
+            axis = np.cross(a, [0.0, 1.0, 0.0])
+        axis /= np.linalg.norm(axis)
+        return [*axis.tolist(), 0.0]
+    v = np.cross(a, b)
+    q = np.array([*v, 1.0 + c])
+    return (q / np.linalg.norm(q)).tolist()
+
+
+def _rle(labels: np.ndarray) -> list[int]:
+    """Run-length encoding [value, length, value, length, ...] of per-cell region labels."""
+    labels = np.asarray(labels)
+    if labels.size == 0:
+        return []
+    change = np.flatnonzero(np.diff(labels)) + 1
+    starts = np.concatenate([[0], change])
+    lengths = np.diff(np.concatenate([starts, [labels.size]]))
+    return np.stack([labels[starts], lengths], axis=1).ravel().astype(int).tolist()
+
+
+def _unrle(rle: list[int], size: int) -> np.ndarray:
+    a = np.asarray(rle, dtype=np.int64).reshape(-1, 2)
+    out = np.repeat(a[:, 0], a[:, 1])
+    if out.size != size:
+        raise DomegaError(f"lights.json region labels cover {out.size} cells, the map has {size}")
+    return out
+
+
+def region_lights(labels: np.ndarray, count: int, env, method: str, model: str = "box",
+                  power_irradiance: np.ndarray | None = None, params: dict | None = None) -> LightSet:
+    """A box light set from per-cell region labels (every region must hold a cell).
+
+    direction = energy centroid (luminance of R^Delta) of the region, or its solid-angle
+    centroid if it has no energy; power = sum R^Delta (or ``power_irradiance`` when a method
+    deliberately uses other weights); spread = energy-weighted RMS angle to the direction.
+    """
+    labels = np.asarray(labels, dtype=np.int64)
+    k = env.partition.size
+    n = np.bincount(labels, minlength=count)
+    if len(n) != count or np.any(n == 0):
+        raise DomegaError(f"{method}: produced {int(np.count_nonzero(n))} non-empty regions, {count} were asked")
+    d = env.directions
+    sa = env.partition.solid_angles
+    e = env.irradiance if power_irradiance is None else power_irradiance
+    lum = np.maximum(e @ LUMINANCE_WEIGHTS, 0.0)
+    w = np.where(np.bincount(labels, weights=lum, minlength=count)[labels] > 0, lum, sa)
+    c = np.stack([np.bincount(labels, weights=w * d[:, i], minlength=count) for i in range(3)], axis=1)
+    norm = np.linalg.norm(c, axis=1)
+    # A region symmetric about the origin has no centroid direction: use its first cell's.
+    first = np.full(count, -1)
+    first[labels[::-1]] = np.arange(k)[::-1]
+    c = np.where(norm[:, None] > 1e-12, c / np.maximum(norm, 1e-300)[:, None], d[first])
+    cos = np.clip(np.einsum("kc,kc->k", d, c[labels]), -1.0, 1.0)
+    ang2 = np.arccos(cos) ** 2
+    spread = np.sqrt(np.bincount(labels, weights=w * ang2, minlength=count) / np.bincount(labels, weights=w, minlength=count))
+    power = np.stack([np.bincount(labels, weights=e[:, i], minlength=count) for i in range(3)], axis=1)
+    omega = np.bincount(labels, weights=sa, minlength=count)
+    # Representative cell for Eq. 18: the region's cell nearest the light direction.
+    rep = np.zeros(count, dtype=np.int64)
+    order = np.lexsort((-cos, labels))  # by region, then by decreasing cosine
+    starts = np.concatenate([[0], np.flatnonzero(np.diff(labels[order])) + 1])
+    rep[labels[order[starts]]] = order[starts]
+    sel = Selection("box", k, count, labels=labels, representative=rep)
+    return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {})
+
+
+def dirac_lights(cells: np.ndarray, env, method: str, weights: np.ndarray | None = None,
+                 params: dict | None = None) -> LightSet:
+    """A Dirac light set: light l samples cell ``cells[l]`` (seed Eq. 14), power R^Delta_k w_l."""
+    cells = np.asarray(cells, dtype=np.int64)
+    w = np.ones(len(cells)) if weights is None else np.asarray(weights, dtype=np.float64)
+    power = env.irradiance[cells] * w[:, None]  # seed Eq. 16: the reduced lighting R^Delta S
+    sel = Selection("dirac", env.partition.size, len(cells), cells=cells, weights=None if weights is None else w)
+    return LightSet(env.directions[cells].copy(), power, env.partition.solid_angles[cells].copy(),
+                    np.zeros(len(cells)), sel, method, env.partition.spec, "box", env.power.copy(), params or {})
+
+
+def load_lights(path: str | Path, env=None) -> LightSet:
+    """Read a lights.json; with ``env``, the selection is rebuilt against that map."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+        lights = data["lights"]
+        d = np.array([l_["direction"] for l_ in lights], dtype=np.float64).reshape(-1, 3)
+        p = np.array([l_["power"] for l_ in lights], dtype=np.float64).reshape(-1, 3)
+        omega = np.array([l_.get("solid_angle", 0.0) for l_ in lights], dtype=np.float64)
+        spread = np.array([l_.get("spread", 0.0) for l_ in lights], dtype=np.float64)
+    except FileNotFoundError:
+        raise DomegaError(f"{path}: no such file") from None
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise DomegaError(f"{path}: not a domega lights.json ({type(e).__name__}: {e})") from None
+    if data.get("count", len(lights)) != len(lights):
+        raise DomegaError(f"{path}: says count {data.get('count')} but holds {len(lights)} lights")
+    kind = data.get("kind", "dirac")
+    sel = None
+    if env is not None:
+        if data.get("partition") not in (None, env.partition.spec):
+            raise DomegaError(f"{path}: was built on {data.get('partition')}, the map is {env.partition.spec}")
+        k = env.partition.size
+        if kind == "box" and "labels_rle" in data:
+            labels = _unrle(data["labels_rle"], k)
+            rep = np.array([l_["representative_cell"] for l_ in lights], dtype=np.int64)
+            sel = Selection("box", k, len(lights), labels=labels, representative=rep)
+        elif kind == "dirac" and all("cell" in l_ for l_ in lights):
+            sel = Selection("dirac", k, len(lights), cells=np.array([l_["cell"] for l_ in lights], dtype=np.int64))
+    if sel is None:
+        sel = Selection("dirac", 0, len(lights), cells=np.zeros(len(lights), dtype=np.int64))
+    return LightSet(d, p, omega, spread, sel, data.get("method", "?"), data.get("partition", "?"),
+                    data.get("model", "box"), np.asarray(data.get("env_power", p.sum(axis=0)), dtype=np.float64),
+                    data.get("params", {}))

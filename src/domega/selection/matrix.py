@@ -1,0 +1,117 @@
+"""Selection matrices S (K x L) and their pseudo-inverses (seed Sec. 3, Eqs. 13-20).
+
+The reduced sum of seed Eq. 13 is  R^Delta S S^+ F_r^T = (R^Delta S)(F_r S^{+T})^T.
+
+* Dirac (seed Eq. 14): column l has a single 1 at the cell k(l) holding the point sample; its
+  pseudo-inverse is the transpose (Sec. 3.1) and S S^T is I_K with the unselected diagonal
+  entries zeroed: that energy is ignored. Importance-sampled Dirac sets scale column l by a
+  weight w_l (the Monte Carlo weight), S = S_delta diag(w).
+* Box (seed Eq. 17): row k has a single 1 in the column of the region that contains cell k.
+  Three pseudo-inverses, all with S^+ S = I_L, differ in how they filter the BRDF over a
+  region: ``count`` (the Moore-Penrose pseudo-inverse (S^T S)^-1 S^T, the seed's S_box^+: the
+  plain average over the region's cells), ``solid_angle`` (weights Delta omega_k / Omega_l) and
+  ``lighting`` (weights R^Delta_k / sum over the region, luminance).
+* The common flawed form (seed Eq. 18) uses S_delta^T, a representative cell per region, in
+  place of S_box^+; S_box S_delta^T is the identity with rows moved off the diagonal (Eq. 20).
+
+Diagnostics compare P = S S^+ with I_K, weighted by the lighting: the fraction of R^Delta power
+on zeroed diagonal entries, the diagonal deficit sum_k R^Delta_k (1 - P_kk), the off-diagonal
+mass sum_{k != k'} R^Delta_k P_kk', and the energy kept R^Delta P 1 / R^Delta 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+PSEUDO_INVERSES = ("count", "solid_angle", "lighting")
+
+
+@dataclass(frozen=True, eq=False)
+class Selection:
+    """A selection of L lights from K cells.
+
+    ``kind`` is 'dirac' (``cells[l]`` is the sampled cell of light l, ``weights[l]`` its column
+    weight) or 'box' (``labels[k]`` is the region of cell k, and ``representative[l]`` the
+    cell whose direction the flawed Eq. 18 evaluates).
+    """
+
+    kind: str
+    size: int  # K
+    count: int  # L
+    cells: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    labels: np.ndarray | None = None
+    representative: np.ndarray | None = None
+
+    # ---- the matrices ---------------------------------------------------------------------
+
+    @property
+    def matrix(self) -> sp.csr_matrix:
+        """S as a sparse K x L matrix."""
+        if self.kind == "dirac":
+            w = np.ones(self.count) if self.weights is None else self.weights
+            return sp.csr_matrix((w, (self.cells, np.arange(self.count))), shape=(self.size, self.count))  # seed Eq. 14
+        return sp.csr_matrix((np.ones(self.size), (np.arange(self.size), self.labels)), shape=(self.size, self.count))  # seed Eq. 17
+
+    def delta(self) -> sp.csr_matrix:
+        """S_delta (K x L): a 1 at each light's sampled or representative cell."""
+        cells = self.cells if self.kind == "dirac" else self.representative
+        return sp.csr_matrix((np.ones(self.count), (cells, np.arange(self.count))), shape=(self.size, self.count))
+
+    def member_weights(self, pinv: str, solid_angles: np.ndarray, irradiance_lum: np.ndarray) -> np.ndarray:
+        """Per-cell weight of S^+ (row l of S^+ holds the weights of region l's cells)."""
+        assert self.kind == "box"
+        if pinv == "count":
+            w = np.ones(self.size)
+        elif pinv == "solid_angle":
+            w = np.asarray(solid_angles, dtype=np.float64)
+        elif pinv == "lighting":
+            w = np.maximum(np.asarray(irradiance_lum, dtype=np.float64), 0.0)
+        else:
+            raise ValueError(f"unknown pseudo-inverse {pinv!r}; use one of {PSEUDO_INVERSES}")
+        tot = np.bincount(self.labels, weights=w, minlength=self.count)
+        n = np.bincount(self.labels, minlength=self.count)
+        # A region with no lighting falls back to the plain average (any choice gives 0 there).
+        out = np.where(tot[self.labels] > 0, w / np.where(tot > 0, tot, 1.0)[self.labels], 1.0 / n[self.labels])
+        return out
+
+    def pinv(self, kind: str = "count", solid_angles=None, irradiance_lum=None) -> sp.csr_matrix:
+        """S^+ as a sparse L x K matrix (the transpose for Dirac, seed Sec. 3.1)."""
+        if self.kind == "dirac":
+            return sp.csr_matrix((np.ones(self.count), (np.arange(self.count), self.cells)), shape=(self.count, self.size))
+        w = self.member_weights(kind, solid_angles, irradiance_lum)
+        return sp.csr_matrix((w, (self.labels, np.arange(self.size))), shape=(self.count, self.size))
+
+    def projector(self, pinv: str | None = "count", solid_angles=None, irradiance_lum=None) -> sp.csr_matrix:
+        """P = S S^+ (K x K); ``pinv=None`` for a box selection gives the flawed S_box S_delta^T (Eq. 18)."""
+        if self.kind == "box" and pinv is None:
+            return (self.matrix @ self.delta().T).tocsr()  # seed Eq. 18 / 20
+        return (self.matrix @ self.pinv(pinv or "count", solid_angles, irradiance_lum)).tocsr()
+
+    # ---- what is lost ---------------------------------------------------------------------
+
+    def diagnostics(self, irradiance_lum: np.ndarray, solid_angles: np.ndarray, pinv: str | None = "count") -> dict:
+        """Lighting-weighted deviation of S S^+ from I_K (see module docstring)."""
+        e = np.asarray(irradiance_lum, dtype=np.float64)
+        total = e.sum()
+        p = self.projector(pinv, solid_angles, e)
+        diag = p.diagonal()
+        row_sum = np.asarray(p.sum(axis=1)).ravel()
+        zero = diag == 0.0
+        return {
+            "kind": self.kind,
+            "pinv": pinv if self.kind == "box" else "transpose",
+            "diagonal_zeros": int(zero.sum()),
+            "diagonal_zero_fraction": float(zero.mean()),
+            "power_on_zero_diagonal": float(e[zero].sum() / total) if total else 0.0,
+            "diagonal_deficit": float((e * (1.0 - diag)).sum() / total) if total else 0.0,
+            "off_diagonal_mass": float((e * (row_sum - diag)).sum() / total) if total else 0.0,
+            "energy_kept": float((e * row_sum).sum() / total) if total else 1.0,
+        }
+
+    def diagonal(self, pinv: str | None = "count", solid_angles=None, irradiance_lum=None) -> np.ndarray:
+        """diag(S S^+) per cell, for a picture on the sphere."""
+        return self.projector(pinv, solid_angles, irradiance_lum).diagonal()
