@@ -56,11 +56,23 @@ def cmd_render(args) -> int:
 
     out = _check_output(args.output, (".exr",), "-o")
     png = _check_output(args.png, (".png",), "--png") if args.png else None
-    parse_brdf(args.brdf)  # fail on a bad spec before loading anything
-    if args.lights or args.estimator not in (None, "reference"):
-        raise DomegaError("--lights/--estimator need the selection estimators, which this build does not have yet")
+    from .estimator.approximations import ESTIMATORS, NEEDS_LIGHTS, estimate
+    from .selection import load_lights
+
+    brdf = parse_brdf(args.brdf)  # fail on a bad spec before loading anything
+    name = args.estimator or ("eq16-dirac" if args.lights else "eq7-weighted")
+    if name not in ESTIMATORS:
+        raise DomegaError(f"unknown --estimator {name!r}; use one of {', '.join(ESTIMATORS)}")
+    if name in NEEDS_LIGHTS and not args.lights:
+        raise DomegaError(f"--estimator {name} needs --lights lights.json (made by `domega lights`)")
+    points = shading_points(args.camera, args.res)
     env = args._load(args)
-    img, est = render_image(env, args.brdf, args.res, args.camera, args.model, args.subdivisions)
+    lights = load_lights(args.lights, env) if args.lights else None
+    if name == "eq7-weighted":
+        img, est = render_image(env, args.brdf, args.res, args.camera, args.model, args.subdivisions)
+    else:
+        est = estimate(name, env, brdf, points, lights, samples=args.samples, seed=args.seed)
+        img = est.image(points)
     write_exr(out, img)
     print(f"wrote {out}  ({est.estimator}, model {est.model}, {est.pairs / max(est.seconds, 1e-9) / 1e9:.2f}e9 pairs/s)")
     if png:
@@ -121,7 +133,49 @@ def _contact_sheet(path: Path, env, images) -> Path:
     return path
 
 
+def cmd_lights(args) -> int:
+    from .selection import build_lights
+
+    out = _check_output(args.output, (".json",), "-o")
+    gltf = _check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
+    mts = _check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None
+    env = args._load(args)
+    lights = build_lights(env, args.method, args.count, args.seed)
+    lights.save(out)
+    tot, ref = lights.total_power, env.power
+    print(f"wrote {out}: {lights.count} lights by {lights.method} ({lights.selection.kind}); "
+          f"power {tot.sum() / ref.sum():.9f} of the map's")
+    if gltf:
+        _write_json(gltf, lights.to_gltf())
+        print(f"wrote {gltf}")
+    if mts:
+        _write_json(mts, lights.to_mitsuba())
+        print(f"wrote {mts}")
+    return 0
+
+
+def _write_json(path: Path, obj) -> None:
+    import json
+
+    from .environment.io import _atomic_write
+
+    text = json.dumps(obj, indent=1)
+    _atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+
 def add_commands(sub, add_env_args) -> None:
+    from .selection import METHODS
+
+    p = sub.add_parser("lights", help="reduce a map to L lights (Dirac or box) and write lights.json")
+    add_env_args(p)
+    p.add_argument("--method", required=True, choices=METHODS, help="light-set builder")
+    p.add_argument("--count", required=True, type=int, help="number of lights L (exactly this many)")
+    p.add_argument("--seed", type=int, default=0, help="seed for the random builders (default 0)")
+    p.add_argument("-o", "--output", required=True, help="output lights.json")
+    p.add_argument("--gltf", default=None, help="also write glTF KHR_lights_punctual directional lights")
+    p.add_argument("--mitsuba", default=None, help="also write a Mitsuba 3 scene dict of directional emitters (JSON)")
+    p.set_defaults(func=cmd_lights)
+
     from .environment.readings import MODELS
 
     p = sub.add_parser("render", help="render a sphere under an environment with the exact reference sum")
@@ -132,7 +186,11 @@ def add_commands(sub, add_env_args) -> None:
     p.add_argument("--model", choices=MODELS, default="box", help="reading of the map's pixels (default box)")
     p.add_argument("--subdivisions", type=int, default=None, help="sub-cells per cell edge for the quadrature")
     p.add_argument("--lights", default=None, help="a lights.json from `domega lights`")
-    p.add_argument("--estimator", default=None, help="estimator to use with --lights")
+    p.add_argument("--estimator", default=None,
+                   help="eq7-weighted (the reference; default without --lights), eq3-unweighted, eq16-dirac "
+                        "(default with --lights), eq18-box-point, sec4-filter-{count,solid-angle,lighting}[-cheap]")
+    p.add_argument("--samples", type=int, default=4, help="cells per region for the -cheap filters (default 4)")
+    p.add_argument("--seed", type=int, default=0, help="seed for the -cheap filters")
     p.add_argument("-o", "--output", required=True, help="output EXR")
     p.add_argument("--png", default=None, help="also write a tone-mapped PNG")
     p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")

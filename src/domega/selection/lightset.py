@@ -179,8 +179,8 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     first = np.full(count, -1)
     first[labels[::-1]] = np.arange(k)[::-1]
     c = np.where(norm[:, None] > 1e-12, c / np.maximum(norm, 1e-300)[:, None], d[first])
-    cos = np.clip(np.einsum("kc,kc->k", d, c[labels]), -1.0, 1.0)
-    ang2 = np.arccos(cos) ** 2
+    cos = np.einsum("kc,kc->k", d, c[labels])
+    ang2 = np.arctan2(np.linalg.norm(np.cross(d, c[labels]), axis=1), cos) ** 2  # exact near 0
     spread = np.sqrt(np.bincount(labels, weights=w * ang2, minlength=count) / np.bincount(labels, weights=w, minlength=count))
     power = np.stack([np.bincount(labels, weights=e[:, i], minlength=count) for i in range(3)], axis=1)
     omega = np.bincount(labels, weights=sa, minlength=count)

@@ -1,0 +1,1 @@
+"""Analysis: measurements of what each shortcut of the seed costs."""
