@@ -16,6 +16,7 @@ import OpenEXR
 import OpenImageIO as oiio
 import pytest
 
+from domega.environment import EnvironmentMap
 from domega.environment.io import load_environment, save_environment, tonemap, write_exr, write_png
 from domega.environment.resample import resample
 from domega.errors import DomegaError
@@ -421,8 +422,6 @@ def test_direction_lands_on_the_right_cross_pixel(tmp_path, layout, face):
     src = LatLong(512, 256)
     radiance = np.zeros((src.size, 3))
     radiance[src.locate(d)] = 1000.0
-    from domega.environment import EnvironmentMap
-
     cube = resample(EnvironmentMap(src, radiance), Cubemap(n))
     image = cross_image(cube.image.astype(np.float32), layout)  # (block placement as drawn)
     path = write_exr(tmp_path / "dot.exr", image)
