@@ -152,13 +152,13 @@ INFO_KEYS = {"width", "height", "layout", "cells", "solid_angle_sum", "power", "
 def test_info_of_every_shared_map_matches_numpy(cli, hdri_map):
     raw = read_exr_openexr(hdri_map)
     h, w = raw.shape[:2]
-    info, err = info_json(cli, hdri_map)
+    info, err = info_json(cli, hdri_map, "--negative", "clamp")
     assert INFO_KEYS <= info.keys()
     assert (info["width"], info["height"], info["layout"], info["cells"]) == (w, h, "latlong", w * h)
     assert abs(info["solid_angle_sum"] - FOUR_PI) <= 1e-12 * FOUR_PI
     assert info["nonfinite_pixels"] == int((~np.isfinite(raw)).any(axis=-1).sum()) == 0
 
-    # Default policy: negatives clamped to 0, then sum R dw with exact row solid angles.
+    # Clamp policy: negatives set to 0, then sum R dw with exact row solid angles.
     negative = raw < 0.0
     assert info["negative_pixels"] == int(negative.any(axis=-1).sum())
     clamped = np.maximum(raw, 0.0)
@@ -180,6 +180,23 @@ def test_info_of_every_shared_map_matches_numpy(cli, hdri_map):
         assert f"{100 * added / signed:.3g}%" in warnings[0]
     else:
         assert warnings == []
+
+
+@pytest.mark.parametrize("name", ["sky", "studio", "park"])
+def test_info_default_absorb_keeps_the_signed_power(cli, hdri_dir, name):
+    path = hdri_dir / f"{name}.exr"
+    raw = read_exr_openexr(path)
+    info, err = info_json(cli, path)
+    signed = np.einsum("hwc,h->c", raw, latlong_row_solid_angles(512, 256))
+    # Absorbing moves energy but never creates or destroys it (issue 7: 1e-9 per channel).
+    np.testing.assert_allclose(info["power"], signed, rtol=1e-9)
+    assert info["negative_policy"] == "absorb"
+    assert f"absorbed {info['negative_pixels']} negative" in err
+    pol = info["policies"]
+    assert pol["absorb"]["negative_values_left"] == 0 and pol["keep"]["negative_values_left"] > 0
+    np.testing.assert_allclose(pol["clamp"]["power"], np.einsum("hwc,h->c", np.maximum(raw, 0), latlong_row_solid_angles(512, 256)), rtol=POWER_RTOL)
+    # Energy moves less than two pixels (0.703 deg per pixel at 512x256).
+    assert 0 < pol["absorb"]["absorb_max_angle_deg"] < 1.5
 
 
 def test_info_keep_policy_gives_the_signed_power(cli, hdri_dir):
@@ -267,7 +284,7 @@ def test_negative_error_policy_fails(cli_subprocess, tmp_path):
 
 def test_negative_clamp_warns_once_with_count_and_fraction(cli, tmp_path):
     path, img = _with_negatives(tmp_path)
-    info, err = info_json(cli, path)
+    info, err = info_json(cli, path, "--negative", "clamp")
     row_sa = latlong_row_solid_angles(32, 16)
     signed = np.einsum("hwc,h->c", img, row_sa) @ LUMINANCE
     added = -np.einsum("hwc,h->c", np.minimum(img, 0.0), row_sa) @ LUMINANCE

@@ -22,7 +22,8 @@ def _add_env_args(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("env", metavar="ENV", help="environment map (EXR, HDR, PFM); a path with {face} for six face files")
     p.add_argument("--layout", choices=LAYOUTS, default="auto", help="image layout (default: detected from the aspect ratio)")
-    p.add_argument("--negative", choices=NEGATIVE_POLICIES, default="clamp", help="what to do with negative pixels (default: clamp)")
+    p.add_argument("--negative", choices=NEGATIVE_POLICIES, default="absorb",
+                   help="negative pixels: absorb into positive neighbours (default, power-preserving), clamp, keep or error")
     p.add_argument("--nonfinite", choices=NONFINITE_POLICIES, default="error", help="what to do with NaN/Inf pixels (default: error)")
     p.add_argument("--yaw", type=float, default=0.0, help="turn the environment about +Y by this many degrees")
 
@@ -67,9 +68,31 @@ def info_dict(env) -> dict:
     }
 
 
+def policy_table(path: str, layout: str, nonfinite: str) -> dict:
+    """Power of a map under each negative-value policy, with the absorb statistics."""
+    from .environment.io import load_environment
+    from .environment.policies import apply_negative
+
+    raw = load_environment(path, layout=layout, negative="keep", nonfinite=nonfinite, warn=False)
+    out = {}
+    for policy in ("keep", "clamp", "absorb"):
+        rad, rep = apply_negative(raw.radiance, raw.partition.solid_angles, policy, path, warn=False,
+                                  directions=raw.partition.directions)
+        power = (rad * raw.partition.solid_angles[:, None]).sum(axis=0)
+        entry = {"power": [float(v) for v in power], "negative_values_left": int((rad < 0).sum())}
+        entry.update({k: v for k, v in rep.items() if k.startswith("absorb_")})
+        out[policy] = entry
+    return out
+
+
 def cmd_info(args) -> int:
     env = _load(args)
     d = info_dict(env)
+    if d["negative_pixels"] or args.negative == "keep":
+        try:
+            d["policies"] = policy_table(args.env, args.layout, args.nonfinite)
+        except DomegaError as e:  # e.g. a channel whose total is negative cannot be absorbed
+            d["policies"] = {"error": str(e)}
     if args.json:
         print(json.dumps(d))
         return 0
@@ -79,6 +102,19 @@ def cmd_info(args) -> int:
     print(f"  negative pixels      {d['negative_pixels']} (policy {d['negative_policy']}, {100 * d['negative_power_fraction']:.3g}% of power)")
     print(f"  non-finite pixels    {d['nonfinite_pixels']}")
     print(f"  max radiance         {d['max_radiance']:.6g}; brightest direction {np.round(d['brightest_direction'], 4).tolist()}")
+    pol = d.get("policies", {})
+    if "keep" in pol:
+        keep = np.array(pol["keep"]["power"])
+        print("  power by negative policy (RGB; change vs keep):")
+        for name, entry in pol.items():
+            p_ = np.array(entry["power"])
+            extra = ""
+            if name == "absorb":
+                extra = (f"  moved {100 * entry['absorb_relocated_fraction']:.3g}% of power, "
+                         f"at most {entry['absorb_max_angle_deg']:.3g} deg")
+            print(f"    {name:7s} {np.round(p_, 5).tolist()}  {100 * (p_.sum() / keep.sum() - 1):+.3g}%{extra}")
+    elif "error" in pol:
+        print(f"  policies: {pol['error']}")
     return 0
 
 

@@ -110,7 +110,7 @@ def write_png(path: str | os.PathLike, pixels: np.ndarray, exposure: float = 0.0
     return path
 
 
-def load_environment(path: str | os.PathLike, layout: str = "auto", negative: str = "clamp",
+def load_environment(path: str | os.PathLike, layout: str = "auto", negative: str = "absorb",
                      nonfinite: str = "error", warn: bool = True) -> EnvironmentMap:
     """Load an environment map from a file (or six face files, a path with ``{face}``).
 
@@ -147,7 +147,8 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
             cells = faces_from_cross(img, layout)
             partition = Cubemap(cells.shape[1])
     radiance = partition.from_image(cells.astype(np.float64))
-    radiance, neg_report = apply_negative(radiance, partition.solid_angles, negative, path, warn=warn)
+    radiance, neg_report = apply_negative(radiance, partition.solid_angles, negative, path, warn=warn,
+                                          directions=partition.directions)
     report = {**report, **neg_report, "layout": layout, "file": path}
     return EnvironmentMap(partition, radiance, name=Path(path).stem.replace("{face}", ""), report=report)
 

@@ -4,9 +4,10 @@ Real maps carry both: DWAB and other lossy codecs ring around bright sources and
 pixels (down to -3394 in ``sky.exr``). A policy is chosen by name and every result reports what it
 changed.
 
-* negative: ``clamp`` (default; negatives set to 0, one warning with the count and the power
-  added), ``keep`` (signed values are kept: faithful for sums, unusable as a density),
-  ``error``.
+* negative: ``absorb`` (default; each negative value's energy is taken out of its nearest
+  positive neighbours, see :mod:`.absorb`: nothing negative remains and sum R^Delta is unchanged
+  per channel), ``clamp`` (negatives set to 0, one warning with the count and the power added),
+  ``keep`` (signed values are kept: faithful for sums, unusable as a density), ``error``.
 * non-finite: ``error`` (default; the message gives the count and the first pixel) or ``zero``.
 """
 
@@ -18,7 +19,7 @@ import numpy as np
 
 from ..errors import DomegaError, DomegaWarning
 
-NEGATIVE_POLICIES = ("clamp", "keep", "error")
+NEGATIVE_POLICIES = ("absorb", "clamp", "keep", "error")
 NONFINITE_POLICIES = ("error", "zero")
 
 
@@ -43,7 +44,7 @@ def apply_nonfinite(pixels: np.ndarray, policy: str, source: str) -> tuple[np.nd
 
 
 def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, source: str,
-                   warn: bool = True) -> tuple[np.ndarray, dict]:
+                   warn: bool = True, directions: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """Apply a negative-value policy to per-cell radiance (K, 3); return it and a report.
 
     The report gives ``negative_pixels`` (cells with any channel < 0) and
@@ -67,8 +68,23 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
     if policy == "error":
         raise DomegaError(
             f"{source}: {cells} pixel(s) have negative values (min {radiance.min():.4g}); "
-            "pass --negative clamp or --negative keep to accept them"
+            "pass --negative absorb, clamp or keep to accept them"
         )
+    if policy == "absorb":
+        from .absorb import absorb_negative
+
+        if directions is None:
+            raise ValueError("the absorb policy needs the cell directions")
+        absorbed, stats = absorb_negative(irr, directions, source)
+        report.update(stats)
+        if warn:
+            warnings.warn(
+                f"{source}: absorbed {cells} negative pixel(s) into their neighbours ({100 * frac:.3g}% of the map's "
+                f"power moved, at most {stats['absorb_max_angle_deg']:.3g} deg; total power unchanged)",
+                DomegaWarning, stacklevel=3,
+            )
+        # Cells the absorption did not touch keep their radiance bit for bit.
+        return np.where(absorbed == irr, radiance, absorbed / solid_angles[:, None]), report
     if warn:
         warnings.warn(
             f"{source}: clamped {cells} negative pixel(s) to 0 ({100 * frac:.3g}% of the map's power added)",

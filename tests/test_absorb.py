@@ -1,0 +1,100 @@
+"""The ``absorb`` negative-value policy (issue 7): local, power-preserving, nothing negative left."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from domega.brdf import parse_brdf
+from domega.environment import EnvironmentMap, quadrature
+from domega.environment.absorb import absorb_negative
+from domega.environment.io import load_environment
+from domega.environment.policies import apply_negative
+from domega.environment.resample import resample
+from domega.errors import DomegaError
+from domega.estimator.reference import reference
+from domega.shading import orthographic_sphere
+from domega.sphere import Cubemap, HEALPix, LatLong
+
+# Absorbing only moves energy between cells; the per-channel sum is kept to rounding (issue: 1e-9).
+POWER_RTOL = 1e-9
+
+
+def test_every_shared_map_keeps_its_power_and_loses_its_negatives(hdri_map):
+    keep = load_environment(hdri_map, negative="keep")
+    absorbed = load_environment(hdri_map, negative="absorb", warn=False)
+    assert (absorbed.radiance >= 0).all()
+    np.testing.assert_allclose(absorbed.power, keep.power, rtol=POWER_RTOL)
+    # Only cells near negatives change: at most a couple of pixels away (0.703 deg per pixel).
+    assert absorbed.report["absorb_max_angle_deg"] < 1.5 or keep.report["negative_pixels"] == 0
+
+
+def _ringing(part, centre, disk_deg=3.0, ring_deg=(3.0, 4.5), disk=50.0, ring=-4.0):
+    d = part.directions
+    ang = np.degrees(np.arccos(np.clip(d @ centre, -1, 1)))
+    rad = np.full((part.size, 3), 0.2)
+    rad[ang < disk_deg] = disk
+    rad[(ang >= ring_deg[0]) & (ang < ring_deg[1])] = ring
+    return rad
+
+
+@pytest.mark.parametrize("part", [LatLong(256, 128), Cubemap(48), HEALPix(32)], ids=lambda p: p.spec)
+def test_synthetic_ringing_is_absorbed_locally_on_every_partition(part):
+    centre = np.array([0.3, 0.8, -0.52])
+    centre /= np.linalg.norm(centre)
+    rad = _ringing(part, centre)
+    sa = part.solid_angles
+    signed = (rad * sa[:, None]).sum(axis=0)  # the known signed sum
+    out, rep = apply_negative(rad, sa, "absorb", "synthetic", warn=False, directions=part.directions)
+    assert (out >= 0).all()
+    np.testing.assert_allclose((out * sa[:, None]).sum(axis=0), signed, rtol=POWER_RTOL)
+    # The ring is 1.5 deg wide next to a disk that can pay: energy moves a few cells at most.
+    cell_deg = np.degrees(np.sqrt(sa.max()))
+    assert rep["absorb_max_angle_deg"] <= 4 * cell_deg
+    changed = np.any(out != rad, axis=1)
+    ang = np.degrees(np.arccos(np.clip(part.directions @ centre, -1, 1)))
+    assert ang[changed].max() < 4.5 + 4 * cell_deg  # nothing far from the ring was touched
+    # The power moved equals the ring's negative energy.
+    neg = -(np.minimum(rad, 0) * sa[:, None]).sum(axis=0)
+    np.testing.assert_allclose(rep["absorb_relocated_fraction_rgb"], neg / signed, rtol=1e-12)
+
+
+def test_absorbed_sky_renders_like_the_signed_map_and_clamping_does_not(hdri_dir):
+    path = hdri_dir / "sky.exr"
+    brdf = parse_brdf("lambert:albedo=0.8")
+    pts = orthographic_sphere(24)
+    renders = {}
+    for policy in ("keep", "clamp", "absorb"):
+        env = load_environment(path, negative=policy, warn=False)
+        renders[policy] = reference(quadrature(env), brdf, pts).radiance
+    keep = renders["keep"]
+    rel = {p: float(np.sqrt(np.mean(((r - keep) / keep) ** 2))) for p, r in renders.items()}
+    # Measured: clamp is ~16% RMS off the signed render (issue 7), absorb well under 1%.
+    assert rel["clamp"] > 0.05
+    assert rel["absorb"] < 0.01
+    assert rel["absorb"] < rel["clamp"] / 20
+
+
+def test_negative_total_power_fails_clearly():
+    part = LatLong(16, 8)
+    rad = np.ones((part.size, 3))
+    rad[:, 2] = -1.0
+    with pytest.raises(DomegaError, match="channel B"):
+        absorb_negative(rad * part.solid_angles[:, None], part.directions, "bad.exr")
+
+
+def test_absorb_is_deterministic_and_conversion_keeps_it_non_negative(hdri_dir):
+    a = load_environment(hdri_dir / "park.exr", warn=False)
+    b = load_environment(hdri_dir / "park.exr", warn=False)
+    assert np.array_equal(a.radiance, b.radiance)
+    c = resample(a, Cubemap(64))
+    assert (c.radiance >= 0).all()
+    np.testing.assert_allclose(c.power, a.power, rtol=1e-6)
+
+
+def test_absorb_on_a_map_with_nothing_negative_changes_nothing():
+    part = LatLong(32, 16)
+    rad = np.random.default_rng(3).random((part.size, 3))
+    out, rep = apply_negative(rad, part.solid_angles, "absorb", "x", warn=False, directions=part.directions)
+    assert np.array_equal(out, rad) and rep["negative_pixels"] == 0
+    assert isinstance(EnvironmentMap(part, out), EnvironmentMap)
