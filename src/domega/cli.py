@@ -133,6 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     from . import cli_render
 
     cli_render.add_commands(sub, _add_env_args)
+    from . import cli_analysis
+
+    cli_analysis.add_commands(sub)
     return parser
 
 
@@ -145,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     args._load = _load
+    if not hasattr(args, "negative"):
+        args.negative = "absorb"
     with warnings.catch_warnings():
         warnings.showwarning = _warning_line
         try:

@@ -86,20 +86,41 @@ class Selection:
         return sp.csr_matrix((w, (self.labels, np.arange(self.size))), shape=(self.count, self.size))
 
     def projector(self, pinv: str | None = "count", solid_angles=None, irradiance_lum=None) -> sp.csr_matrix:
-        """P = S S^+ (K x K); ``pinv=None`` for a box selection gives the flawed S_box S_delta^T (Eq. 18)."""
+        """P = S S^+ (K x K, sparse); ``pinv=None`` for a box selection gives S_box S_delta^T (Eq. 18).
+
+        P has sum_l n_l^2 entries for a box selection: use it on small maps; the diagnostics
+        below never form it.
+        """
         if self.kind == "box" and pinv is None:
             return (self.matrix @ self.delta().T).tocsr()  # seed Eq. 18 / 20
         return (self.matrix @ self.pinv(pinv or "count", solid_angles, irradiance_lum)).tocsr()
 
     # ---- what is lost ---------------------------------------------------------------------
 
+    def projector_diagonal_and_rows(self, pinv: str | None = "count", solid_angles=None,
+                                    irradiance_lum=None) -> tuple[np.ndarray, np.ndarray]:
+        """(diag(P), row sums of P) for P = S S^+ without forming P (O(K) memory).
+
+        Closed forms: Dirac, P = S diag(w) S_delta^T: diag_k = row_k = sum of w over the lights at
+        cell k. Box with filter weights w: P_kk' = w_k' for k, k' in one region, so diag_k = w_k and
+        every row sums to 1. Box with S_delta^T (Eq. 18): P_kk' = 1 iff k' is the representative of
+        k's region, so diag_k = [k is a representative] and rows sum to 1.
+        """
+        if self.kind == "dirac":
+            w = np.ones(self.count) if self.weights is None else self.weights
+            d = np.bincount(self.cells, weights=w, minlength=self.size)
+            return d, d
+        if pinv is None:
+            d = np.zeros(self.size)
+            d[self.representative] = 1.0
+            return d, np.ones(self.size)
+        return self.member_weights(pinv, solid_angles, irradiance_lum), np.ones(self.size)
+
     def diagnostics(self, irradiance_lum: np.ndarray, solid_angles: np.ndarray, pinv: str | None = "count") -> dict:
         """Lighting-weighted deviation of S S^+ from I_K (see module docstring)."""
         e = np.asarray(irradiance_lum, dtype=np.float64)
         total = e.sum()
-        p = self.projector(pinv, solid_angles, e)
-        diag = p.diagonal()
-        row_sum = np.asarray(p.sum(axis=1)).ravel()
+        diag, row_sum = self.projector_diagonal_and_rows(pinv, solid_angles, e)
         zero = diag == 0.0
         return {
             "kind": self.kind,
@@ -114,4 +135,4 @@ class Selection:
 
     def diagonal(self, pinv: str | None = "count", solid_angles=None, irradiance_lum=None) -> np.ndarray:
         """diag(S S^+) per cell, for a picture on the sphere."""
-        return self.projector(pinv, solid_angles, irradiance_lum).diagonal()
+        return self.projector_diagonal_and_rows(pinv, solid_angles, irradiance_lum)[0]

@@ -1,0 +1,71 @@
+"""CLI commands that measure: ``domega compare`` and ``domega report``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .errors import DomegaError
+
+
+def _counts(text: str) -> tuple[int, ...]:
+    try:
+        counts = tuple(int(c) for c in text.split(",") if c.strip())
+    except ValueError:
+        raise DomegaError(f"--counts must be a comma-separated list of integers, got {text!r}") from None
+    if not counts:
+        raise DomegaError("--counts is empty")
+    return counts
+
+
+def cmd_compare(args) -> int:
+    from .analysis.compare import SweepSpec, run_sweep
+    from .estimator.approximations import ESTIMATORS
+    from .selection import METHODS
+
+    spec = SweepSpec(
+        maps=tuple(args.env), brdfs=tuple(args.brdf), methods=tuple(args.methods or METHODS),
+        estimators=tuple(args.estimators or ESTIMATORS), counts=_counts(args.counts), res=args.res,
+        model=args.model, seed=args.seed, samples=args.samples, negative=args.negative,
+        report_count=args.report_count,
+    )
+    rows = run_sweep(spec, args.output, scheduler=args.scheduler, progress=not args.quiet)
+    out = Path(args.output)
+    print(f"wrote {out / 'results.json'} and {out / 'results.csv'} ({len(rows)} rows)")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from .report.html import write_report
+
+    path = write_report(args.dir, count=args.count, output=args.output)
+    print(f"wrote {path}")
+    return 0
+
+
+def add_commands(sub) -> None:
+    from .environment.policies import NEGATIVE_POLICIES
+    from .environment.readings import MODELS
+
+    p = sub.add_parser("compare", help="measure every estimator and light set against the reference")
+    p.add_argument("env", metavar="ENV", nargs="+", help="environment maps")
+    p.add_argument("--brdf", nargs="+", required=True, help="BRDF specs")
+    p.add_argument("--methods", nargs="+", default=None, help="light-set methods (default: all)")
+    p.add_argument("--estimators", nargs="+", default=None, help="estimators (default: all)")
+    p.add_argument("--counts", default="4,16,64,256,1024", help="light counts, comma separated")
+    p.add_argument("--res", type=int, default=64, help="sphere image size (default 64)")
+    p.add_argument("--model", choices=MODELS, default="box", help="reading of the pixels for the reference")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--samples", type=int, default=4, help="cells per region for the -cheap filters")
+    p.add_argument("--negative", choices=NEGATIVE_POLICIES, default="absorb")
+    p.add_argument("--report-count", type=int, default=None, help="count whose images are kept for the report")
+    p.add_argument("--scheduler", default="local",
+                   help="'local' (Dask local processes, default), 'sync' (this process) or a Dask scheduler address")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.set_defaults(func=cmd_compare)
+
+    p = sub.add_parser("report", help="write a self-contained HTML report of a compare folder")
+    p.add_argument("dir", metavar="DIR", help="a folder written by domega compare")
+    p.add_argument("--count", type=int, default=None, help="light count to show images for (default: the sweep's)")
+    p.add_argument("-o", "--output", default=None, help="HTML file (default DIR/report.html)")
+    p.set_defaults(func=cmd_report)
