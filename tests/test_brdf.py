@@ -104,7 +104,7 @@ def twin_lobe(lobe, w_o, w_i, n):
         elif isinstance(lobe, BlinnPhong):
             h = unit(w_i + w_o)
             m = lobe.exponent
-            f = ((m + 8) / (8 * np.pi) * np.maximum(dot(n, h), 0.0) ** m * ci)[..., None] * np.array(lobe.ks)
+            f = ((m + 2) * (m + 4) / (8 * np.pi * (2.0 ** (-m / 2) + m)) * np.maximum(dot(n, h), 0.0) ** m * ci)[..., None] * np.array(lobe.ks)
         elif isinstance(lobe, Phong):
             r = 2.0 * co[..., None] * n - w_o  # mirror of w_o about n
             m = lobe.exponent
@@ -337,9 +337,7 @@ def test_directional_albedo_at_most_one(spec):
     assert np.all(a > 0.05)  # and the lobe does reflect something
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "src bug/limitation: Blinn-Phong's (n+8)/(8 pi) normalization (an approximation) reflects more than "
-    "it receives at normal incidence: albedo 1.024 (n=1), 1.075 (n=10), 1.018 (n=100)"))
+# With the approximate (n+8)/(8 pi) normalization this failed: albedo 1.024 (n=1), 1.075 (n=10), 1.018 (n=100).
 @pytest.mark.parametrize("exponent", [1, 10, 100])
 def test_blinn_phong_directional_albedo_at_most_one(exponent):
     brdf = parse_brdf(f"blinn:exponent={exponent}")

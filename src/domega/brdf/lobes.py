@@ -13,7 +13,7 @@ Derived quantities, written once here:
   n.h = (ci + co)/sqrt(2 + 2 cio) and h.w_i = sqrt((1 + cio)/2).
 
 References: Lambert; Phong and Blinn-Phong with the energy normalizations (n+2)/2pi and
-(n+8)/8pi (Akenine-Moller et al., Real-Time Rendering 4th ed., Sec. 9.8); GGX / Trowbridge-Reitz
+(n+2)(n+4)/(8pi(2^(-n/2)+n)) (Akenine-Moller et al., Real-Time Rendering 4th ed., Sec. 9.8); GGX / Trowbridge-Reitz
 (Walter et al. 2007, "Microfacet Models for Refraction through Rough Surfaces", EGSR) with Smith
 masking, separable G1(wi) G1(wo) as in Mitsuba 3's ``roughconductor``, or height-correlated
 (Heitz 2014, "Understanding the Masking-Shadowing Function", JCGT 3(2)); Schlick's Fresnel
@@ -54,10 +54,14 @@ def phong(p, o, ci, co, cio):
 
 @njit(inline="always", cache=True, error_model="numpy")
 def blinn_phong(p, o, ci, co, cio):
-    """Normalized Blinn-Phong ks (n+8)/(8 pi) (n.h)^n ci; parameters ks_rgb, n."""
+    """Normalized Blinn-Phong c(n) (n.h)^n ci; parameters ks_rgb, n.
+
+    c(n) = (n + 2)(n + 4) / (8 pi (2^(-n/2) + n)) makes the albedo at normal incidence exactly 1
+    (the popular (n + 8)/(8 pi) approximates it and reflects up to 7.5% more than it receives).
+    """
     n = p[o + 3]
     nh = (ci + co) / math.sqrt(positive(2.0 + 2.0 * cio) + 1e-300)
-    s = (n + 8.0) * (0.125 * INV_PI) * positive(nh) ** n * ci
+    s = (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (2.0 ** (-0.5 * n) + n)) * positive(nh) ** n * ci
     s = s if (ci > 0.0 and co > 0.0) else 0.0
     return p[o] * s, p[o + 1] * s, p[o + 2] * s
 

@@ -1,0 +1,56 @@
+"""Shared by the benchmarks: machine details and writing one section of docs/BENCHMARKS.md."""
+
+from __future__ import annotations
+
+import os
+import platform
+import re
+import subprocess
+import time
+from pathlib import Path
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "BENCHMARKS.md"
+
+
+def machine_details() -> dict:
+    info = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "cores": os.cpu_count(),
+            "python": platform.python_version()}
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        m = re.search(r"Model name:\s*(.+)", lscpu)
+        info["cpu"] = m.group(1).strip() if m else platform.processor()
+        mhz = re.search(r"BogoMIPS:\s*([\d.]+)", lscpu)
+        flags = lscpu
+        if mhz:
+            ghz = float(mhz.group(1)) / 2000.0
+            info["ghz"] = round(ghz, 2)
+            # Zen 4 runs AVX-512 on 256-bit units: 2 FMA pipes x 4 doubles x 2 flops per cycle.
+            lanes = 4 if "avx512f" in flags or "avx2" in flags else 2
+            info["peak_fp64_gflops"] = round(2 * 2 * lanes * ghz * (os.cpu_count() or 1), 1)
+            info["peak_note"] = f"{os.cpu_count()} cores x {ghz:.2f} GHz x 2 FMA pipes x {lanes} doubles x 2"
+    except OSError:
+        info["cpu"] = platform.processor()
+    try:
+        with open("/proc/meminfo") as f:
+            info["ram_gib"] = round(int(f.readline().split()[1]) / 2**20, 1)
+    except OSError:
+        pass
+    import numba
+    import numpy
+
+    info["numpy"], info["numba"] = numpy.__version__, numba.__version__
+    info["load"] = os.getloadavg()[0]
+    return info
+
+
+def write_section(key: str, title: str, lines: list[str], mach: dict) -> None:
+    """Replace (or append) the section between BEGIN/END markers for ``key``."""
+    head = (f"Machine: {mach.get('cpu')}, {mach.get('cores')} cores, {mach.get('ram_gib')} GiB; "
+            f"Python {mach.get('python')}, NumPy {mach.get('numpy')}, Numba {mach.get('numba')}; "
+            f"{mach.get('date')}; load average at start {mach.get('load'):.2f}.")
+    body = f"<!-- BEGIN {key} -->\n## {title}\n\n{head}\n\n" + "\n".join(lines) + f"\n<!-- END {key} -->"
+    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n\nEach section is written by a script in `bench/`.\n"
+    pat = re.compile(rf"<!-- BEGIN {re.escape(key)} -->.*?<!-- END {re.escape(key)} -->", re.S)
+    text = pat.sub(lambda _: body, text) if pat.search(text) else text.rstrip() + "\n\n" + body + "\n"
+    DOC.parent.mkdir(parents=True, exist_ok=True)
+    DOC.write_text(text)
