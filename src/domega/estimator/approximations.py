@@ -17,6 +17,10 @@ inputs:
                        pseudo-inverse P = count | solid-angle | lighting (Sec. 4), exactly over
                        every cell of the region, or ``-cheap`` with m cells per region drawn by
                        stratified sampling of the filter weights (each with weight 1/m).
+``sg-extent``          lights that know their extent: each light's power spread over the von
+                       Mises-Fisher lobe fitted to its region's energy (``LightSet.sharpness``);
+                       the BRDF is averaged over m fixed quantile directions of that lobe. Needs
+                       only (direction, power, sharpness) per light, no per-cell data.
 =====================  =======================================================================
 
 With L = K (every cell its own region or sample), every estimator but Eq. 3 equals the
@@ -36,7 +40,7 @@ from .reference import Estimate, _chunks, reference
 
 FILTERS = {"count": "count", "solid-angle": "solid_angle", "lighting": "lighting"}
 ESTIMATORS = ("eq3-unweighted", "eq7-weighted", "eq16-dirac", "eq18-box-point",
-              *(f"sec4-filter-{f}" for f in FILTERS), *(f"sec4-filter-{f}-cheap" for f in FILTERS))
+              *(f"sec4-filter-{f}" for f in FILTERS), *(f"sec4-filter-{f}-cheap" for f in FILTERS), "sg-extent")
 NEEDS_LIGHTS = tuple(e for e in ESTIMATORS if e not in ("eq3-unweighted", "eq7-weighted"))
 NEEDS_BOX = tuple(e for e in ESTIMATORS if e.startswith(("eq18", "sec4")))
 
@@ -62,6 +66,9 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
     if name == "eq16-dirac":
         q = Quadrature(lights.directions, lights.power, "lights", lights.method)  # seed Eq. 16
         return _renamed(reference(q, brdf, points, progress), name)
+    if name == "sg-extent":
+        dirs, w, ptr = vmf_quadrature(lights.directions, lights.sharpness, samples)
+        return _grouped(name, dirs, w, lights.power, ptr, brdf, points)
     sel = lights.selection
     if name == "eq18-box-point":
         q = Quadrature(env.directions[sel.representative], lights.power, "lights", lights.method)  # seed Eq. 18
@@ -76,6 +83,39 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
     if cheap:
         members, weights, ptr = _subsample(members, weights, ptr, samples, seed)
     return _grouped(name, env.directions[members], weights, lights.power, ptr, brdf, points)
+
+
+def vmf_quadrature(directions: np.ndarray, kappa: np.ndarray, m: int):
+    """m equal-weight directions per light spread like a vMF lobe of concentration kappa.
+
+    Point j of a light has cos(theta) at the lobe's (j + 1/2)/m quantile,
+    cos = 1 + log(1 - u (1 - exp(-2 kappa))) / kappa, and a golden-angle azimuth, so the set is
+    deterministic and the BRDF average converges to the lobe integral as m grows. A point light
+    (kappa = inf) keeps its single direction.
+    """
+    if m < 1:
+        raise DomegaError(f"--samples must be >= 1, got {m}")
+    n = len(directions)
+    kappa = np.asarray(kappa, dtype=np.float64)
+    point = ~np.isfinite(kappa)
+    per = np.where(point, 1, m)
+    ptr = np.concatenate([[0], np.cumsum(per)])
+    light = np.repeat(np.arange(n), per)
+    j = np.arange(ptr[-1]) - ptr[light]
+    u = (j + 0.5) / per[light]
+    kk = np.where(point, 1.0, kappa)[light]
+    cos = np.where(point[light], 1.0, 1.0 + np.log1p(-u * -np.expm1(-2.0 * kk)) / kk)
+    cos = np.clip(cos, -1.0, 1.0)
+    sin = np.sqrt(1.0 - cos * cos)
+    phi = j * (np.pi * (3.0 - np.sqrt(5.0)))
+    # Orthonormal frame around each light direction.
+    z = directions[light]
+    a = np.where(np.abs(z[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    x = np.cross(a, z)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    y = np.cross(z, x)
+    d = cos[:, None] * z + (sin * np.cos(phi))[:, None] * x + (sin * np.sin(phi))[:, None] * y
+    return d, 1.0 / per[light], ptr
 
 
 def _renamed(est: Estimate, name: str) -> Estimate:

@@ -42,6 +42,13 @@ class LightSet:
     model: str
     env_power: np.ndarray  # (3,) sum R^Delta of the map
     params: dict = field(default_factory=dict)
+    #: (L,) concentration kappa of a von Mises-Fisher (spherical Gaussian) lobe fitted to the
+    #: region's energy by moments; inf for a point (Dirac light or single cell)
+    sharpness: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.sharpness is None:
+            object.__setattr__(self, "sharpness", np.full(len(self.directions), np.inf))
 
     @property
     def count(self) -> int:
@@ -60,6 +67,7 @@ class LightSet:
                 "power": [float(v) for v in self.power[i]],
                 "solid_angle": float(self.solid_angle[i]),
                 "spread": float(self.spread[i]),
+                "sharpness": float(self.sharpness[i]) if np.isfinite(self.sharpness[i]) else None,
             }
             if sel.kind == "dirac":
                 d["cell"] = int(sel.cells[i])
@@ -175,6 +183,11 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     w = np.where(np.bincount(labels, weights=lum, minlength=count)[labels] > 0, lum, sa)
     c = np.stack([np.bincount(labels, weights=w * d[:, i], minlength=count) for i in range(3)], axis=1)
     norm = np.linalg.norm(c, axis=1)
+    # vMF fit by moments: mean resultant length rbar, kappa ~ rbar (3 - rbar^2) / (1 - rbar^2)
+    # (Banerjee et al. 2005, "Clustering on the Unit Hypersphere using von Mises-Fisher Distributions").
+    rbar = np.clip(norm / np.bincount(labels, weights=w, minlength=count), 0.0, 1.0)
+    with np.errstate(divide="ignore"):
+        kappa = np.where(rbar < 1.0 - 1e-13, rbar * (3.0 - rbar * rbar) / (1.0 - rbar * rbar), np.inf)
     # A region symmetric about the origin has no centroid direction: use its first cell's.
     first = np.full(count, -1)
     first[labels[::-1]] = np.arange(k)[::-1]
@@ -190,7 +203,8 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     starts = np.concatenate([[0], np.flatnonzero(np.diff(labels[order])) + 1])
     rep[labels[order[starts]]] = order[starts]
     sel = Selection("box", k, count, labels=labels, representative=rep)
-    return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {})
+    return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {},
+                    sharpness=kappa)
 
 
 def dirac_lights(cells: np.ndarray, env, method: str, weights: np.ndarray | None = None,
@@ -214,6 +228,7 @@ def load_lights(path: str | Path, env=None) -> LightSet:
         p = np.array([l_["power"] for l_ in lights], dtype=np.float64).reshape(-1, 3)
         omega = np.array([l_.get("solid_angle", 0.0) for l_ in lights], dtype=np.float64)
         spread = np.array([l_.get("spread", 0.0) for l_ in lights], dtype=np.float64)
+        kappa = np.array([np.inf if l_.get("sharpness") is None else l_["sharpness"] for l_ in lights], dtype=np.float64)
     except FileNotFoundError:
         raise DomegaError(f"{path}: no such file") from None
     except (OSError, ValueError, KeyError, TypeError) as e:
@@ -236,4 +251,4 @@ def load_lights(path: str | Path, env=None) -> LightSet:
         sel = Selection("dirac", 0, len(lights), cells=np.zeros(len(lights), dtype=np.int64))
     return LightSet(d, p, omega, spread, sel, data.get("method", "?"), data.get("partition", "?"),
                     data.get("model", "box"), np.asarray(data.get("env_power", p.sum(axis=0)), dtype=np.float64),
-                    data.get("params", {}))
+                    data.get("params", {}), sharpness=kappa)
