@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import inspect
 import os
 import platform
 import re
@@ -43,6 +44,8 @@ def machine() -> dict:
     import OpenImageIO
     import scipy
 
+    from domega.environment.io import load_environment
+
     try:
         lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
         cpu = re.search(r"^Model name:\s*(.+)$", lscpu, re.M).group(1).strip()
@@ -65,6 +68,7 @@ def machine() -> dict:
         "OpenImageIO": OpenImageIO.__version__,
         "healpy": healpy.__version__,
         "load": os.getloadavg()[0],
+        "negative": inspect.signature(load_environment).parameters["negative"].default,
     }
 
 
@@ -135,7 +139,8 @@ def render(info: dict, loads, conv: dict | None, repeats: int) -> str:
     ]
     if loads:
         lines += [
-            f"Load (`load_environment`: read the DWAB EXR, clamp negatives, bind to the partition), "
+            f"Load (`load_environment`: read the DWAB EXR, apply the default negative policy `{info['negative']}`, "
+            "bind to the partition), "
             f"median of {repeats} after a warm-up:",
             "",
             "| map | size | median wall (ms) | min wall (ms) | median CPU (ms) |",
