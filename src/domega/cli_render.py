@@ -168,7 +168,8 @@ def add_commands(sub, add_env_args) -> None:
 
     p = sub.add_parser("lights", help="reduce a map to L lights (Dirac or box) and write lights.json")
     add_env_args(p)
-    p.add_argument("--method", required=True, choices=METHODS, help="light-set builder")
+    # No argparse choices: an unknown method is a DomegaError, one line like every user error.
+    p.add_argument("--method", required=True, metavar="METHOD", help=f"light-set builder: {', '.join(METHODS)}")
     p.add_argument("--count", required=True, type=int, help="number of lights L (exactly this many)")
     p.add_argument("--seed", type=int, default=0, help="seed for the random builders (default 0)")
     p.add_argument("-o", "--output", required=True, help="output lights.json")
