@@ -226,7 +226,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", pr
         cluster = None
         if scheduler == "local":
             cluster = LocalCluster(n_workers=min(2, len(tasks)), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+                                   dashboard_address=":0")  # None still binds 8787
             client = Client(cluster)
         else:
             try:
