@@ -19,12 +19,12 @@ def _counts(text: str) -> tuple[int, ...]:
 
 def cmd_compare(args) -> int:
     from .analysis.compare import SweepSpec, run_sweep
-    from .estimator.approximations import ESTIMATORS
+    from .estimator.approximations import DEFAULT_ESTIMATORS
     from .selection import METHODS
 
     spec = SweepSpec(
         maps=tuple(args.env), brdfs=tuple(args.brdf), methods=tuple(args.methods or METHODS),
-        estimators=tuple(args.estimators or ESTIMATORS), counts=_counts(args.counts), res=args.res,
+        estimators=tuple(args.estimators or DEFAULT_ESTIMATORS), counts=_counts(args.counts), res=args.res,
         model=args.model, seed=args.seed, samples=args.samples, negative=args.negative,
         report_count=args.report_count,
     )
@@ -50,7 +50,7 @@ def add_commands(sub) -> None:
     p.add_argument("env", metavar="ENV", nargs="+", help="environment maps")
     p.add_argument("--brdf", nargs="+", required=True, help="BRDF specs")
     p.add_argument("--methods", nargs="+", default=None, help="light-set methods (default: all)")
-    p.add_argument("--estimators", nargs="+", default=None, help="estimators (default: all)")
+    p.add_argument("--estimators", nargs="+", default=None, help="estimators (default: all but brdf-aggregate-exact)")
     p.add_argument("--counts", default="4,16,64,256,1024", help="light counts, comma separated")
     p.add_argument("--res", type=int, default=64, help="sphere image size (default 64)")
     p.add_argument("--model", choices=MODELS, default="box", help="reading of the pixels for the reference")

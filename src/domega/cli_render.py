@@ -71,7 +71,7 @@ def cmd_render(args) -> int:
     if name == "eq7-weighted":
         img, est = render_image(env, args.brdf, args.res, args.camera, args.model, args.subdivisions)
     else:
-        est = estimate(name, env, brdf, points, lights, samples=args.samples, seed=args.seed)
+        est = estimate(name, env, brdf, points, lights, samples=args.samples, seed=args.seed, count=args.count)
         img = est.image(points)
     write_exr(out, img)
     print(f"wrote {out}  ({est.estimator}, model {est.model}, {est.pairs / max(est.seconds, 1e-9) / 1e9:.2f}e9 pairs/s)")
@@ -190,7 +190,9 @@ def add_commands(sub, add_env_args) -> None:
     p.add_argument("--estimator", default=None,
                    help="eq7-weighted (the reference; default without --lights), eq3-unweighted, eq16-dirac "
                         "(default with --lights), eq18-box-point, sec4-filter-{count,solid-angle,lighting}[-cheap]")
-    p.add_argument("--samples", type=int, default=4, help="cells per region for the -cheap filters (default 4)")
+    p.add_argument("--samples", type=int, default=4,
+                   help="cells per region for the -cheap filters, lobe points for sg-extent (default 4)")
+    p.add_argument("--count", type=int, default=None, help="BRDF regions for brdf-aggregate (default 64)")
     p.add_argument("--seed", type=int, default=0, help="seed for the -cheap filters")
     p.add_argument("-o", "--output", required=True, help="output EXR")
     p.add_argument("--png", default=None, help="also write a tone-mapped PNG")

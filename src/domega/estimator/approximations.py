@@ -17,6 +17,9 @@ inputs:
                        pseudo-inverse P = count | solid-angle | lighting (Sec. 4), exactly over
                        every cell of the region, or ``-cheap`` with m cells per region drawn by
                        stratified sampling of the filter weights (each with weight 1/m).
+``brdf-aggregate``     the selection built from the BRDF in a local frame (Sec. 4): L regions of
+                       equal BRDF mass, lighting aggregated into them by pyramid lookups
+                       (``-exact``: by summing every cell), see :mod:`.local_frame`.
 ``sg-extent``          lights that know their extent: each light's power spread over the von
                        Mises-Fisher lobe fitted to its region's energy (``LightSet.sharpness``);
                        the BRDF is averaged over m fixed quantile directions of that lobe. Needs
@@ -40,16 +43,30 @@ from .reference import Estimate, _chunks, reference
 
 FILTERS = {"count": "count", "solid-angle": "solid_angle", "lighting": "lighting"}
 ESTIMATORS = ("eq3-unweighted", "eq7-weighted", "eq16-dirac", "eq18-box-point",
-              *(f"sec4-filter-{f}" for f in FILTERS), *(f"sec4-filter-{f}-cheap" for f in FILTERS), "sg-extent")
-NEEDS_LIGHTS = tuple(e for e in ESTIMATORS if e not in ("eq3-unweighted", "eq7-weighted"))
+              *(f"sec4-filter-{f}" for f in FILTERS), *(f"sec4-filter-{f}-cheap" for f in FILTERS), "sg-extent",
+              "brdf-aggregate", "brdf-aggregate-exact")
+#: the estimators that build their selection from the BRDF (seed Sec. 4): they take --count, no lights
+FROM_BRDF = ("brdf-aggregate", "brdf-aggregate-exact")
+#: what ``compare`` runs by default: all but the O(K)-per-point exact BRDF aggregation
+DEFAULT_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "brdf-aggregate-exact")
+NEEDS_LIGHTS = tuple(e for e in ESTIMATORS if e not in ("eq3-unweighted", "eq7-weighted") + FROM_BRDF)
 NEEDS_BOX = tuple(e for e in ESTIMATORS if e.startswith(("eq18", "sec4")))
 
 
 def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samples: int = 4,
-             seed: int | None = 0, progress: bool | None = None) -> Estimate:
-    """Evaluate estimator ``name`` (one of ESTIMATORS) for ``points``."""
+             seed: int | None = 0, progress: bool | None = None, count: int | None = None) -> Estimate:
+    """Evaluate estimator ``name`` (one of ESTIMATORS) for ``points``.
+
+    ``count`` is the number of BRDF regions for the FROM_BRDF estimators (default: the light
+    set's count, else 64).
+    """
     if name not in ESTIMATORS:
         raise DomegaError(f"unknown --estimator {name!r}; use one of {', '.join(ESTIMATORS)}")
+    if name in FROM_BRDF:
+        from .local_frame import brdf_aggregate
+
+        n = count if count is not None else (lights.count if lights is not None else 64)
+        return brdf_aggregate(env, brdf, points, n, samples, seed=seed or 0, exact=name.endswith("-exact"))
     if name in NEEDS_LIGHTS and lights is None:
         raise DomegaError(f"--estimator {name} needs a light set (--lights lights.json)")
     if name in NEEDS_BOX and lights.selection.kind != "box":
