@@ -195,6 +195,7 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     cos = np.einsum("kc,kc->k", d, c[labels])
     ang2 = np.arctan2(np.linalg.norm(np.cross(d, c[labels]), axis=1), cos) ** 2  # exact near 0
     spread = np.sqrt(np.bincount(labels, weights=w * ang2, minlength=count) / np.bincount(labels, weights=w, minlength=count))
+    spread[n == 1] = 0.0  # a single cell is a point: no rounding noise
     power = np.stack([np.bincount(labels, weights=e[:, i], minlength=count) for i in range(3)], axis=1)
     omega = np.bincount(labels, weights=sa, minlength=count)
     # Representative cell for Eq. 18: the region's cell nearest the light direction.
