@@ -144,7 +144,7 @@ def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> li
     from ..brdf import parse_brdf
     from ..cli_render import shading_points
     from ..environment.io import load_environment
-    from ..estimator.approximations import FROM_BRDF, NEEDS_BOX, NEEDS_LIGHTS, estimate
+    from ..estimator.approximations import FROM_BRDF, MONTE_CARLO, NEEDS_BOX, NEEDS_LIGHTS, estimate
     from ..selection import build_lights
 
     out = Path(out_dir)
@@ -165,12 +165,13 @@ def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> li
 
     k = env.partition.size
     for name in spec.estimators:
-        if name in FROM_BRDF:  # the selection comes from the BRDF: one row per count
+        if name in FROM_BRDF + MONTE_CARLO:  # BRDF regions, or samples per point: one row per count
+            method = "brdf-regions" if name in FROM_BRDF else "monte-carlo"
             for count in spec.counts:
                 est = estimate(name, env, brdf, points, samples=spec.samples, seed=spec.seed, count=int(count))
-                rows.append(measure(est.radiance, name, "brdf-regions", count, est.seconds, est.pairs, None))
+                rows.append(measure(est.radiance, name, method, count, est.seconds, est.pairs, None))
                 if int(count) == spec.chosen_count:
-                    images[f"brdf-regions|{name}"] = est.radiance
+                    images[f"{method}|{name}"] = est.radiance
             continue
         if name not in NEEDS_LIGHTS:  # independent of the light set: once per pair
             t0 = time.perf_counter()
@@ -186,7 +187,7 @@ def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> li
                 (out / "lights").mkdir(parents=True, exist_ok=True)
                 lights.save(out / "lights" / f"{env.name}_{method}.json")
             for name in spec.estimators:
-                if name not in NEEDS_LIGHTS or name in FROM_BRDF or (name in NEEDS_BOX and lights.selection.kind != "box"):
+                if name not in NEEDS_LIGHTS or (name in NEEDS_BOX and lights.selection.kind != "box"):
                     continue
                 est = estimate(name, env, brdf, points, lights, samples=spec.samples, seed=spec.seed)
                 row = measure(est.radiance, name, method, count, est.seconds, est.pairs, lights)

@@ -20,6 +20,8 @@ inputs:
 ``brdf-aggregate``     the selection built from the BRDF in a local frame (Sec. 4): L regions of
                        equal BRDF mass, lighting aggregated into them by pyramid lookups
                        (``-exact``: by summing every cell), see :mod:`.local_frame`.
+``mis-H[-compensated]`` multiple importance sampling of the map and the BRDF, balance or power
+                       heuristic H, optionally with MIS compensation (:mod:`.mis`); seeded.
 ``sg-extent``          lights that know their extent: each light's power spread over the von
                        Mises-Fisher lobe fitted to its region's energy (``LightSet.sharpness``);
                        the BRDF is averaged over m fixed quantile directions of that lobe. Needs
@@ -44,12 +46,15 @@ from .reference import Estimate, _chunks, reference
 FILTERS = {"count": "count", "solid-angle": "solid_angle", "lighting": "lighting"}
 ESTIMATORS = ("eq3-unweighted", "eq7-weighted", "eq16-dirac", "eq18-box-point",
               *(f"sec4-filter-{f}" for f in FILTERS), *(f"sec4-filter-{f}-cheap" for f in FILTERS), "sg-extent",
-              "brdf-aggregate", "brdf-aggregate-exact")
+              "brdf-aggregate", "brdf-aggregate-exact",
+              "mis-balance", "mis-power", "mis-balance-compensated", "mis-power-compensated")
+#: Monte Carlo estimators (seed abstract: MIS over lighting and BRDF); their budget is samples per point
+MONTE_CARLO = ("mis-balance", "mis-power", "mis-balance-compensated", "mis-power-compensated")
 #: the estimators that build their selection from the BRDF (seed Sec. 4): they take --count, no lights
 FROM_BRDF = ("brdf-aggregate", "brdf-aggregate-exact")
 #: what ``compare`` runs by default: all but the O(K)-per-point exact BRDF aggregation
 DEFAULT_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "brdf-aggregate-exact")
-NEEDS_LIGHTS = tuple(e for e in ESTIMATORS if e not in ("eq3-unweighted", "eq7-weighted") + FROM_BRDF)
+NEEDS_LIGHTS = tuple(e for e in ESTIMATORS if e not in ("eq3-unweighted", "eq7-weighted") + FROM_BRDF + MONTE_CARLO)
 NEEDS_BOX = tuple(e for e in ESTIMATORS if e.startswith(("eq18", "sec4")))
 
 
@@ -58,10 +63,17 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
     """Evaluate estimator ``name`` (one of ESTIMATORS) for ``points``.
 
     ``count`` is the number of BRDF regions for the FROM_BRDF estimators (default: the light
-    set's count, else 64).
+    set's count, else 64) and the samples per point of each strategy for MONTE_CARLO ones
+    (default 64).
     """
     if name not in ESTIMATORS:
         raise DomegaError(f"unknown --estimator {name!r}; use one of {', '.join(ESTIMATORS)}")
+    if name in MONTE_CARLO:
+        from .mis import mis_estimate
+
+        n = count if count is not None else 64
+        heuristic = name.split("-")[1]
+        return mis_estimate(env, brdf, points, n, seed, heuristic=heuristic, compensation=name.endswith("-compensated"))
     if name in FROM_BRDF:
         from .local_frame import brdf_aggregate
 
