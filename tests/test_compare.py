@@ -69,6 +69,7 @@ def test_harness_numbers_are_the_estimators_own(sync_run, maps):
     from domega.cli_render import shading_points
     from domega.environment import quadrature
     from domega.environment.io import load_environment
+    from domega.estimator import approximations as approx
     from domega.estimator.approximations import NEEDS_BOX, NEEDS_LIGHTS, estimate
     from domega.estimator.reference import reference
     from domega.selection import DIRAC_METHODS, build_lights
@@ -79,15 +80,19 @@ def test_harness_numbers_are_the_estimators_own(sync_run, maps):
     points = shading_points(spec.camera, spec.res)
     ref = reference(quadrature(env, spec.model), brdf, points, progress=False).radiance
     mine = [r for r in rows if r["map"] == env.name and r["brdf"] == brdf.spec]
-    # Every combination is measured once: the all-cells sums once, each light-set estimator per
-    # count (those that need a box selection only for box sets).
-    per_count = sum(len(NEEDS_LIGHTS) - (len(NEEDS_BOX) if m in DIRAC_METHODS else 0) for m in METHODS)
-    n_flat = len(spec.estimators) - len(NEEDS_LIGHTS)
+    # Estimators that take a count but no light set (BRDF-built regions, Monte Carlo samples).
+    no_lights = tuple(getattr(approx, "FROM_BRDF", ())) + tuple(getattr(approx, "MONTE_CARLO", ()))
+    # Every combination is measured once: the all-cells sums once, the no-lights ones per count,
+    # each light-set estimator per method and count (those needing a box selection on box sets).
+    per_count = len(no_lights) + sum(len(NEEDS_LIGHTS) - (len(NEEDS_BOX) if m in DIRAC_METHODS else 0) for m in METHODS)
+    n_flat = len(spec.estimators) - len(NEEDS_LIGHTS) - len(no_lights)
     assert len(mine) == n_flat + len(spec.counts) * per_count
     lum = env.irradiance @ LUMINANCE_WEIGHTS
     for r in mine:
         if r["method"] == "all-cells":
             est = estimate(r["estimator"], env, brdf, points, model=spec.model)
+        elif r["estimator"] in no_lights:
+            est = estimate(r["estimator"], env, brdf, points, samples=spec.samples, seed=spec.seed, count=r["count"])
         else:
             lights = build_lights(env, r["method"], r["count"], spec.seed)
             est = estimate(r["estimator"], env, brdf, points, lights, samples=spec.samples, seed=spec.seed)
@@ -96,7 +101,7 @@ def test_harness_numbers_are_the_estimators_own(sync_run, maps):
                 assert r["ssplus_energy_lost"] == pytest.approx(1.0 - kept, **SAME_NUMBER)
             if r["estimator"] == "eq18-box-point":  # Eq. 20: rows of S_box S_delta^T sum to 1
                 assert r["ssplus_energy_lost"] == pytest.approx(0.0, abs=1e-12)
-        assert r["estimator"] in NEEDS_LIGHTS or r["method"] == "all-cells"
+        assert r["estimator"] in NEEDS_LIGHTS + no_lights or r["method"] == "all-cells"
         assert r["rel_l2"] == pytest.approx(relative_l2(est.radiance, ref), **SAME_NUMBER), r
         assert r["max_rel"] == pytest.approx(max_relative(est.radiance, ref), **SAME_NUMBER), r
         assert r["energy_ratio"] == pytest.approx(energy_ratio(est.radiance, ref), **SAME_NUMBER), r

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -37,8 +38,10 @@ from ..sphere.frame import direction_from_angles, uv_from_direction
 METHOD_COLOURS = {
     "grid": "#1f77b4", "stratified": "#aec7e8", "importance": "#ff7f0e", "fibonacci": "#ffbb78",
     "median_cut": "#2ca02c", "median_cut_unweighted": "#98df8a", "variance": "#d62728",
-    "kmeans": "#9467bd", "equal_area": "#8c564b",
+    "kmeans": "#9467bd", "equal_area": "#8c564b", "brdf-regions": "#e377c2", "monte-carlo": "#17becf",
 }
+#: Colours for methods not listed above, picked by a stable hash of the name.
+SPARE_COLOURS = ("#bcbd22", "#7f7f7f", "#f7b6d2", "#9edae5", "#c49c94", "#dbdb8d", "#c5b0d5")
 #: Error-map limit: |relative error| of 1 (100 %) saturates the colormap.
 ERROR_LIMIT = 1.0
 #: Below this |relative error| the error-map scale is linear (symlog threshold, 0.1 %).
@@ -64,7 +67,21 @@ def _finish(fig: Figure, path: str | Path | None, dpi: int = 100) -> bytes:
 
 
 def _colour(method: str) -> str:
-    return METHOD_COLOURS.get(method, "#7f7f7f")
+    if method in METHOD_COLOURS:
+        return METHOD_COLOURS[method]
+    return SPARE_COLOURS[sum(method.encode()) % len(SPARE_COLOURS)]
+
+
+def _wrap(name: str, width: int = 13) -> str:
+    """A long name broken into lines of about ``width`` characters after its hyphens and underscores."""
+    lines, cur = [], ""
+    for part in re.findall(r"[^-_]+[-_]?", name.replace("sec4-filter-", "sec4-")):
+        if cur and len(cur + part) > width:
+            lines.append(cur)
+            cur = part
+        else:
+            cur += part
+    return "\n".join(lines + [cur])
 
 
 # ---- error against light count --------------------------------------------------------------
@@ -80,8 +97,11 @@ def error_vs_count(rows: list[dict], map_name: str, brdf: str, target: float = 0
     n = max(1, len(estimators))
     cols = min(4, n)
     nrows = -(-n // cols)
-    fig = Figure(figsize=(3.2 * cols, 2.7 * nrows + 0.9), layout="constrained")
+    height = 2.5 * nrows + 1.5  # inches: panels, title, legend below
+    fig = Figure(figsize=(3.1 * cols + 0.6, height))
     axes = fig.subplots(nrows, cols, sharex=True, sharey=True, squeeze=False).ravel()
+    fig.subplots_adjust(left=0.6 / (3.1 * cols + 0.6), right=0.99, top=1 - 0.75 / height, bottom=1.0 / height,
+                        wspace=0.08, hspace=0.25)  # a fixed layout: constrained layout is slow on log axes
     counts = sorted({r["count"] for r in lit}) or [1]
     values = [r[metric] for r in rows if r[metric] > 0]
     lo = min(values + [target]) / 2 if values else target / 10
@@ -116,7 +136,7 @@ def error_vs_count(rows: list[dict], map_name: str, brdf: str, target: float = 0
     for ax in axes[(nrows - 1) * cols:]:
         ax.set_xlabel("lights L", fontsize=8)
     fig.suptitle(f"{map_name}, {brdf}: error against light count", fontsize=10)
-    fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center",
+    fig.legend(list(handles.values()), list(handles.keys()), loc="lower center",
                ncol=min(6, len(handles)), fontsize=7, frameon=False)
     return _finish(fig, path)
 
@@ -154,6 +174,7 @@ def _grid_layout(names: list[str]) -> tuple[list[str], list[str], dict]:
 
 def _sphere_grid(images: dict, pixels, shape, draw, title: str, labels: dict | None,
                  with_reference: bool, colourbar=None) -> Figure:
+    """A grid of sphere panels with a fixed layout (inches), axes off: cheap to draw for many panels."""
     keys = [k for k in images if k != "reference"]
     row_names, col_names, cells = _grid_layout(keys)
     if with_reference:
@@ -162,30 +183,36 @@ def _sphere_grid(images: dict, pixels, shape, draw, title: str, labels: dict | N
         if not row_names:
             row_names = ["all cells"]
     nr, nc = len(row_names), max(1, len(col_names))
-    fig = Figure(figsize=(1.05 * nc + 1.4 + (0.6 if colourbar else 0), 1.15 * nr + 0.8), layout="constrained")
-    axes = fig.subplots(nr, nc, squeeze=False)
+    cell, gap, left, top, bottom = 0.95, 0.25, 0.9, 0.95, 0.1  # inches
+    right = 1.0 if colourbar else 0.15
+    width = left + nc * cell + (nc - 1) * gap * 0.4 + right
+    height = top + nr * (cell + gap) + bottom
+    fig = Figure(figsize=(width, height))
+    step_x = cell + gap * 0.4
     mappable = None
     for i, rname in enumerate(row_names):
+        y0 = height - top - (i + 1) * (cell + gap) + gap
+        fig.text(0.1 / width, (y0 + cell / 2) / height, _wrap(rname, 16), rotation=90, ha="left", va="center",
+                 fontsize=7)
         for j, cname in enumerate(col_names):
-            ax = axes[i, j]
-            ax.set_xticks([])
-            ax.set_yticks([])
-            for s in ax.spines.values():
-                s.set_visible(False)
+            x0 = left + j * step_x
             if i == 0:
-                ax.set_title(cname.replace("sec4-filter-", "sec4 "), fontsize=7)
-            if j == 0:
-                ax.set_ylabel(rname, fontsize=7)
+                fig.text((x0 + cell / 2) / width, (height - top + 0.08) / height, _wrap(cname),
+                         ha="center", va="bottom", fontsize=6.5)
             key = cells.get((rname, cname))
             if key is None:
                 continue
+            ax = fig.add_axes((x0 / width, y0 / height, cell / width, cell / height))
+            ax.set_axis_off()
             m = draw(ax, images[key])
             mappable = mappable or m
             if labels and key in labels:
-                ax.set_xlabel(labels[key], fontsize=7)
+                ax.text(0.5, -0.02, labels[key], transform=ax.transAxes, ha="center", va="top", fontsize=6.5)
     if colourbar and mappable is not None:
-        colourbar(fig, axes, mappable)
-    fig.suptitle(title, fontsize=9)
+        cax = fig.add_axes(((width - right + 0.15) / width, bottom / height + 0.1, 0.12 / width,
+                            max(0.2, (height - top - bottom) / height - 0.2)))
+        colourbar(fig, cax, mappable)
+    fig.text(0.5, 1.0 - 0.12 / height, title, ha="center", va="top", fontsize=9)
     return fig
 
 
@@ -243,10 +270,10 @@ def error_grid(images: dict, pixels, shape, title: str = "", labels: dict | None
         return ax.imshow(sphere_image(error_image(values, ref), pixels, shape), cmap=DIVERGING,
                          norm=norm, interpolation="nearest")
 
-    def colourbar(fig, axes, mappable):
-        cb = fig.colorbar(mappable, ax=axes, extend="both", shrink=0.6, aspect=30)
+    def colourbar(fig, cax, mappable):
+        cb = fig.colorbar(mappable, cax=cax, extend="both")
         cb.set_label("(approx - ref) / ref, luminance", fontsize=7)
-        cb.ax.tick_params(labelsize=6)
+        cb.ax.tick_params(labelsize=6, which="both")
 
     fig = _sphere_grid(images, pixels, shape, draw, title, labels, False, colourbar)
     return _finish(fig, path)
@@ -263,11 +290,12 @@ def _latlong_view(env, width: int) -> tuple[np.ndarray, np.ndarray]:
     return env.locate(d.reshape(-1, 3)).reshape(height, width), d
 
 
-def _view_width(env, width: int | None) -> int:
+def _view_width(env, width: int | None, cap: int = 512) -> int:
+    """Pixels across the lat-long view: ``width``, or the map's own width within [64, cap]."""
     if width is not None:
         return int(width)
-    w = getattr(env.partition, "width", 512)
-    return int(min(512, max(64, w)))
+    w = getattr(env.partition, "width", cap)
+    return int(min(cap, max(64, w)))
 
 
 def _uv_pixels(directions: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
@@ -314,15 +342,17 @@ def lights_on_map(env, lights, width: int | None = None, exposure: float | None 
     return _finish(fig, path)
 
 
-def lights_figure(env, light_sets: list, width: int | None = 256, exposure: float | None = None,
+def lights_figure(env, light_sets: list, width: int | None = None, exposure: float | None = None,
                   title: str = "", cols: int = 3, path: str | Path | None = None) -> bytes:
     """:func:`lights_on_map` for several light sets of one map, one panel each."""
     n = max(1, len(light_sets))
     cols = min(cols, n)
     nrows = -(-n // cols)
-    w = _view_width(env, width)
-    fig = Figure(figsize=(3.6 * cols, 2.0 * nrows + 0.4), layout="constrained")
+    w = _view_width(env, width, cap=256)
+    height = 2.0 * nrows + 0.5
+    fig = Figure(figsize=(3.6 * cols, height))
     axes = fig.subplots(nrows, cols, squeeze=False).ravel()
+    fig.subplots_adjust(left=0.01, right=0.99, bottom=0.05 / height, top=1 - 0.45 / height, wspace=0.04, hspace=0.22)
     for ax, ls in zip(axes, light_sets):
         _draw_lights(ax, env, ls, w, exposure)
     for ax in axes[len(light_sets):]:
@@ -377,20 +407,22 @@ def ssplus_diagonal(env, selection, pinv: str | None = "count", width: int | Non
     return _finish(fig, path)
 
 
-def ssplus_figure(env, panels: list[tuple], width: int | None = 256, title: str = "", cols: int = 3,
+def ssplus_figure(env, panels: list[tuple], width: int | None = None, title: str = "", cols: int = 3,
                   path: str | Path | None = None) -> bytes:
     """Several diag(S S^+) pictures of one map; ``panels`` holds (label, selection, pinv)."""
     n = max(1, len(panels))
     cols = min(cols, n)
     nrows = -(-n // cols)
-    w = _view_width(env, width)
-    fig = Figure(figsize=(3.8 * cols, 2.1 * nrows + 0.4), layout="constrained")
+    w = _view_width(env, width, cap=256)
+    height = 2.1 * nrows + 0.5
+    fig = Figure(figsize=(3.8 * cols, height))
     axes = fig.subplots(nrows, cols, squeeze=False).ravel()
+    fig.subplots_adjust(left=0.01, right=0.97, bottom=0.05 / height, top=1 - 0.5 / height, wspace=0.12, hspace=0.4)
     for ax, (label, sel, pinv) in zip(axes, panels):
         im = _draw_diagonal(ax, env, sel, pinv, w)
         ax.set_title(f"{label}\n{ax.get_title()}", fontsize=7)
         cb = fig.colorbar(im, ax=ax, shrink=0.8)
-        cb.ax.tick_params(labelsize=6)
+        cb.ax.tick_params(labelsize=6, which="both")
     for ax in axes[len(panels):]:
         ax.set_visible(False)
     fig.suptitle(title, fontsize=9)
