@@ -18,7 +18,7 @@ from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
 from domega.environment.procedural import sky
 from domega.environment.resample import resample
 from domega.errors import DomegaError
-from domega.estimator.approximations import ESTIMATORS, NEEDS_BOX, _subsample, estimate, vmf_quadrature
+from domega.estimator.approximations import ESTIMATORS, NEEDS_BOX, NEEDS_LIGHTS, _subsample, estimate, vmf_quadrature
 from domega.estimator.reference import evaluate_brdf, reference
 from domega.selection import BOX_METHODS, DIRAC_METHODS, build_lights
 from domega.selection.lightset import dirac_lights
@@ -94,7 +94,7 @@ def ref(env, brdf) -> np.ndarray:
 def applicable(lights) -> list[str]:
     """The estimators a light set can feed."""
     box = lights.selection.kind == "box"
-    return [n for n in ESTIMATORS if n not in ("eq3-unweighted", "eq7-weighted") and (box or n not in NEEDS_BOX)]
+    return [n for n in NEEDS_LIGHTS if box or n not in NEEDS_BOX]
 
 
 # ---- the full sums --------------------------------------------------------------------------------
@@ -326,8 +326,8 @@ def test_estimator_errors_name_the_problem():
     box = build_lights(env, "median_cut", 8)
     with pytest.raises(DomegaError, match=r"unknown --estimator 'eq17'; use one of eq3-unweighted, "):
         run("eq17", env, brdf, box)
-    for name in ESTIMATORS:
-        if name not in ("eq3-unweighted", "eq7-weighted"):
+    for name in NEEDS_LIGHTS:
+        if True:
             with pytest.raises(DomegaError, match=rf"--estimator {name} needs a light set \(--lights lights.json\)"):
                 run(name, env, brdf, None)
     other = lamp_env(LatLong(32, 16), 13)
