@@ -327,9 +327,8 @@ def test_estimator_errors_name_the_problem():
     with pytest.raises(DomegaError, match=r"unknown --estimator 'eq17'; use one of eq3-unweighted, "):
         run("eq17", env, brdf, box)
     for name in NEEDS_LIGHTS:
-        if True:
-            with pytest.raises(DomegaError, match=rf"--estimator {name} needs a light set \(--lights lights.json\)"):
-                run(name, env, brdf, None)
+        with pytest.raises(DomegaError, match=rf"--estimator {name} needs a light set \(--lights lights.json\)"):
+            run(name, env, brdf, None)
     other = lamp_env(LatLong(32, 16), 13)
     with pytest.raises(DomegaError, match="the light set was built on latlong:16x8, the map is latlong:32x16"):
         run("sec4-filter-count", other, brdf, box)
