@@ -1,0 +1,645 @@
+"""Joint selection from lighting and BRDF: an adaptive cut through a light tree, per shading point.
+
+The seed's Sec. 4 closes with "choices on deviations from the true identity matrix can be made
+based on both the brdf and lighting simultaneously". Here the choice is made per shading point:
+the selection is a cut through a light tree over the map's quadrature points
+(:mod:`domega.selection.tree`), each node of the cut standing for its points as one light of
+the node's power at its energy centroid x (a box selection S with a Dirac pseudo-inverse at x,
+seed Eqs. 17-18). The deviation of S S^+ from the identity is then priced by both factors: for a
+node T with points k,
+
+    | sum_k R^Delta_k F_r(d_k) - P_T F_r(x) |  <=  |P|_T  max(F_hi - F_r(x), F_r(x) - F_lo),
+
+per RGB channel, where |P|_T = sum_k |R^Delta_k| and [F_lo, F_hi] encloses F_r over the node's
+bounding cone (both x and every d_k lie in the cone). The cut starts at the root and splits the
+node with the largest bound (luminance) until the total bound is at most ``tol`` times the
+current estimate (luminance) or ``budget`` nodes were evaluated. A leaf is one point, evaluated
+exactly with bound 0, so ``tol = 0`` reproduces the reference sum to rounding. Per point the
+result reports the estimate, the bound (RGB) and the number of nodes evaluated (one BRDF
+evaluation and one enclosure each).
+
+Enclosures of F_r over a cone (axis a, half-angle beta < pi/2; wider cones count as the whole
+sphere), with co = n.w_o fixed per point:
+
+* the ranges of ci = n.w_i, cio = w_o.w_i and rw = r.w_i (r the mirror of w_o) over a spherical
+  cap are exact: for a unit vector u at angle t from a, u.w_i spans [cos(min(pi, t + beta)),
+  cos(max(0, t - beta))];
+* nh = n.h, h the half vector: the map w_i -> h has differential norm at most 1 / (2 h.w_i), so
+  along the radial arc from a to w_i (inside the cap, where h.w_i >= hw_min =
+  sqrt((1 + cio_lo)/2)) h moves by at most gamma = beta / (2 hw_min), and nh lies in the cap
+  range of n.h(a) widened by gamma. It is intersected with the interval of
+  (ci + co) / sqrt(2 + 2 cio) over the (ci, cio) box. Both are enclosures, so is their meet;
+* each lobe is written as a product of non-negative factors, each monotone in one of those
+  variables on [0, 1] (proofs beside each function below), so its enclosure is the product of the
+  factors at the interval ends: Lambert ci; Phong (rw+)^n ci; Blinn-Phong (nh+)^n ci; GGX
+  D(nh) G1(ci) (D grows with nh on [0, 1] for alpha <= 1, G1 and the height-correlated
+  2 ci / (ci (1 + 2 Lambda_o) + sqrt(ci^2 + alpha^2 (1 - ci^2))) grow with ci); Schlick's
+  Fresnel is affine in (1 - h.w_i)^5; the conductor Fresnel is taken as unimodal in h.w_i (its
+  single minimum located on a grid of CONDUCTOR_GRID points, which is checked when the kernel
+  is set up, the minimum lowered by a margin from the grid's second differences);
+* a sum of lobes gets the sum of the enclosures.
+
+Assumptions: the lobes vanish below either horizon (the contract of :mod:`domega.brdf.lobes`);
+ks, albedo and F0 may have any sign (intervals are scaled with it). A lobe without an
+enclosure here raises a DomegaError naming it; add one to ``_INTERVALS``.
+
+Kernels: one generated module per BRDF, like :mod:`domega.estimator.build`: the BRDF's
+``brdf`` source, its ``brdf_interval`` built from the per-lobe enclosures below, and the
+traversal (``_KERNEL``), cached on disk by Numba. Shading points run in parallel: fixed slabs of
+SLAB points, each filled by one call of the GIL-free kernel on a thread pool of Numba's thread
+count; each point's cut is sequential and its sums are taken in a fixed order, so results do
+not depend on the number of threads.
+
+References: Walter et al. 2005, "Lightcuts: a scalable approach to illumination" (SIGGRAPH), the
+cut refined by the largest error bound; Ben-Artzi 2005 (the seed), Secs. 3-4.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import math
+import os
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numba
+import numpy as np
+from numba import njit
+
+from ..brdf import BRDF
+from ..brdf.lobes import _conductor, ggx_d, half_cos, positive, smith_g1_ggx, smith_lambda_ggx
+from ..brdf.model import GGX, BlinnPhong, Lambert, Phong
+from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, quadrature
+from ..errors import DomegaError
+from ..selection.tree import LightTree, quadrature_tree
+from .build import _dependency_digest, cache_dir
+from .reference import Estimate
+
+#: points of the grid on which the conductor Fresnel's unimodality is checked
+CONDUCTOR_GRID = 4097
+#: shading points per task of the thread pool (one scratch heap per task)
+SLAB = 64
+INV_PI = 1.0 / math.pi
+
+
+@dataclass(frozen=True, eq=False)
+class CutEstimate(Estimate):
+    """An :class:`Estimate` of the cut with, per shading point, its error bound and cost.
+
+    ``bound`` (P, 3) bounds |radiance - reference| per channel; ``evaluated`` (P,) counts the
+    nodes evaluated (BRDF at the centroid plus its enclosure), ``cut_size`` (P,) the nodes of the
+    final cut. ``cells`` is K, the number of quadrature points of the tree.
+    """
+
+    bound: np.ndarray = None
+    evaluated: np.ndarray = None
+    cut_size: np.ndarray = None
+    tol: float = 0.0
+    budget: int = 0
+    cells: int = 0
+
+    @property
+    def evaluated_fraction(self) -> np.ndarray:
+        """(P,) nodes evaluated per point as a fraction of K."""
+        return self.evaluated / self.cells
+
+
+def cut(source, brdf: BRDF, points, tol: float = 0.05, budget: int | None = None, model: str = "box",
+        split: str = "median") -> CutEstimate:
+    """The adaptive cut estimate of the reflection sum for every shading point.
+
+    ``source`` is an EnvironmentMap (read with ``model``, its tree built with ``split``), a
+    Quadrature, or a :class:`~domega.selection.tree.LightTree` built once and reused across BRDFs
+    and views. ``tol`` >= 0 is the relative error bound (luminance) at which a point's cut stops;
+    ``budget`` caps the nodes evaluated per point (default: no cap, at most 2K - 1). With
+    ``tol = 0`` and no budget the result is the reference sum to rounding.
+    """
+    if isinstance(source, LightTree):
+        tree = source
+    elif isinstance(source, Quadrature):
+        tree = quadrature_tree(source, split)
+    elif isinstance(source, EnvironmentMap):
+        tree = quadrature_tree(quadrature(source, model), split)
+    else:
+        raise DomegaError(f"cut: expected an environment map, a quadrature or a light tree, got {type(source).__name__}")
+    if not (isinstance(tol, (int, float, np.floating)) and tol >= 0.0 and math.isfinite(tol)):
+        raise DomegaError(f"cut: --tol must be a finite number >= 0, got {tol!r}")
+    cap = tree.size if budget is None else int(budget)
+    if cap < 1:
+        raise DomegaError(f"cut: --budget must be >= 1 node, got {budget!r}")
+    cap = min(cap, tree.size)
+    k = _cut_kernels(brdf)
+    p = brdf.params()
+    pb = bound_params(brdf)
+    m = points.size
+    out = np.zeros((m, 3))
+    bnd = np.zeros((m, 3))
+    evaluated = np.zeros(m, dtype=np.int64)
+    size = np.zeros(m, dtype=np.int64)
+    wl = LUMINANCE_WEIGHTS.copy()
+    nodes = tree.packed
+
+    def run(sl):
+        k.cut_sum(p, pb, points.normals[sl], points.view[sl], float(tol), cap, wl, nodes, out[sl], bnd[sl],
+                  evaluated[sl], size[sl])
+
+    t0 = time.perf_counter()
+    slabs = [slice(a, min(m, a + SLAB)) for a in range(0, m, SLAB)]
+    if len(slabs) <= 1 or numba.get_num_threads() == 1:
+        for sl in slabs:
+            run(sl)
+    else:  # each thread fills its own slab of points: the result does not depend on the thread count
+        with ThreadPoolExecutor(min(numba.get_num_threads(), len(slabs))) as pool:
+            list(pool.map(run, slabs))
+    seconds = time.perf_counter() - t0
+    return CutEstimate(out, "cut", tree.model, brdf.spec, seconds, int(evaluated.sum()), bound=bnd,
+                       evaluated=evaluated, cut_size=size, tol=float(tol), budget=cap, cells=tree.cells)
+
+
+# ---- enclosures: geometry ------------------------------------------------------------------
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def cap_range(c, cb, sb):
+    """Range of u.w over the cap {w : w.a >= cos beta}, for a unit u with u.a = c.
+
+    [cos(min(pi, t + beta)), cos(max(0, t - beta))] with t = angle(u, a), written with cosines.
+    """
+    s = math.sqrt(positive(1.0 - c * c))
+    hi = 1.0 if c >= cb else c * cb + s * sb  # t <= beta: u itself is in the cap
+    lo = -1.0 if c <= -cb else c * cb - s * sb  # t + beta >= pi: -u is in the cap
+    return max(-1.0, lo), min(1.0, hi)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def half_range(nx, ny, nz, ox, oy, oz, a0, a1, a2, beta, co, ci_lo, ci_hi, cio_lo, cio_hi):
+    """Enclosure of n.h over the cap (axis a, half-angle beta), clamped to [0, 1] (module docstring)."""
+    lo, hi = -1.0, 1.0
+    # Lipschitz: h moves by at most beta / (2 hw_min) from the half vector of the axis.
+    hx, hy, hz = a0 + ox, a1 + oy, a2 + oz
+    ln = math.sqrt(hx * hx + hy * hy + hz * hz)
+    hw_min = math.sqrt(positive(0.5 + 0.5 * cio_lo))
+    if ln > 1e-12 and hw_min > 0.0:
+        gamma = beta / (2.0 * hw_min)
+        if gamma < math.pi:
+            lo, hi = cap_range((nx * hx + ny * hy + nz * hz) / ln, math.cos(gamma), math.sin(gamma))
+    # Box: nh = (ci + co) / sqrt(2 + 2 cio) over ci in [ci_lo, ci_hi], cio in [cio_lo, cio_hi].
+    q_lo = math.sqrt(positive(2.0 + 2.0 * cio_lo))
+    q_hi = math.sqrt(positive(2.0 + 2.0 * cio_hi))
+    num_lo, num_hi = ci_lo + co, ci_hi + co
+    if q_lo > 0.0:
+        hi = min(hi, num_hi / q_lo if num_hi >= 0.0 else num_hi / q_hi)
+        lo = max(lo, num_lo / q_hi if num_lo >= 0.0 else num_lo / q_lo)
+    lo = min(max(lo, 0.0), 1.0)
+    hi = min(max(hi, 0.0), 1.0)
+    return min(lo, hi), hi
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def scaled(lo, hi, k):
+    """k [lo, hi] for a scalar k of either sign."""
+    return (k * lo, k * hi) if k >= 0.0 else (k * hi, k * lo)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def product(alo, ahi, blo, bhi):
+    """[alo, ahi] x [blo, bhi], interval product."""
+    p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
+    return min(min(p1, p2), min(p3, p4)), max(max(p1, p2), max(p3, p4))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _unit(x):
+    return min(positive(x), 1.0)
+
+
+# ---- enclosures: lobes -----------------------------------------------------------------------
+# Each returns (lo_r, lo_g, lo_b, hi_r, hi_g, hi_b) for one lobe with parameters at p[o:].
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def lambert_interval(p, o, ci_lo, ci_hi):
+    """rho / pi ci+: non-decreasing in ci."""
+    a, b = _unit(ci_lo) * INV_PI, _unit(ci_hi) * INV_PI
+    r0, r1 = scaled(a, b, p[o])
+    g0, g1 = scaled(a, b, p[o + 1])
+    b0, b1 = scaled(a, b, p[o + 2])
+    return r0, g0, b0, r1, g1, b1
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def phong_interval(p, o, ci_lo, ci_hi, rw_lo, rw_hi):
+    """(n+2)/(2 pi) (rw+)^n ci+: a product of non-negative non-decreasing factors (n >= 0)."""
+    n = p[o + 3]
+    c = (n + 2.0) * (0.5 * INV_PI)
+    a = c * _unit(rw_lo) ** n * _unit(ci_lo)
+    b = c * _unit(rw_hi) ** n * _unit(ci_hi)
+    r0, r1 = scaled(a, b, p[o])
+    g0, g1 = scaled(a, b, p[o + 1])
+    b0, b1 = scaled(a, b, p[o + 2])
+    return r0, g0, b0, r1, g1, b1
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def blinn_phong_interval(p, o, ci_lo, ci_hi, nh_lo, nh_hi):
+    """c(n) (nh+)^n ci+: a product of non-negative non-decreasing factors (n >= 0)."""
+    n = p[o + 3]
+    c = (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (2.0 ** (-0.5 * n) + n))
+    a = c * _unit(nh_lo) ** n * _unit(ci_lo)
+    b = c * _unit(nh_hi) ** n * _unit(ci_hi)
+    r0, r1 = scaled(a, b, p[o])
+    g0, g1 = scaled(a, b, p[o + 1])
+    b0, b1 = scaled(a, b, p[o + 2])
+    return r0, g0, b0, r1, g1, b1
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_separable_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
+    """D(nh) G1(ci) G1(co) / (4 co).
+
+    D = alpha^2 / (pi (1 - nh^2 (1 - alpha^2))^2) grows with nh on [0, 1] for alpha <= 1;
+    G1(c) = 2 / (1 + sqrt(alpha^2 / c^2 + 1 - alpha^2)) grows with c on (0, 1], G1(0) = 0.
+    """
+    k = smith_g1_ggx(alpha, co) / (4.0 * co)
+    lo = ggx_d(alpha, _unit(nh_lo)) * smith_g1_ggx(alpha, _unit(ci_lo)) * k
+    hi = ggx_d(alpha, _unit(nh_hi)) * smith_g1_ggx(alpha, _unit(ci_hi)) * k
+    return lo, hi
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _g2_over_g1o(alpha, c, lam_o):
+    # 2 c / (c (1 + 2 Lambda_o) + sqrt(c^2 + alpha^2 (1 - c^2))) = 2 / (1 + 2 Lambda_o +
+    # sqrt(1 + alpha^2 (1/c^2 - 1))): grows with c on (0, 1]; 0 at c = 0.
+    return 2.0 * c / (c * (1.0 + 2.0 * lam_o) + math.sqrt(c * c + alpha * alpha * (1.0 - c * c)))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_correlated_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
+    """D(nh) G2(ci, co) / (4 co), G2 height-correlated: factors as in ``_g2_over_g1o``."""
+    lam = smith_lambda_ggx(alpha, co)
+    k = 1.0 / (4.0 * co)
+    lo = ggx_d(alpha, _unit(nh_lo)) * _g2_over_g1o(alpha, _unit(ci_lo), lam) * k
+    hi = ggx_d(alpha, _unit(nh_hi)) * _g2_over_g1o(alpha, _unit(ci_hi), lam) * k
+    return lo, hi
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def fresnel_none_interval(p, o, pb, ob, hw_lo, hw_hi):
+    return 1.0, 1.0, 1.0, 1.0, 1.0, 1.0
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _schlick1(f0, hw_lo, hw_hi):
+    # F0 + (1 - F0) m^5 with m = 1 - h.w_i: monotone in h.w_i, so its ends bound it.
+    a = 1.0 - hw_lo
+    b = 1.0 - hw_hi
+    fa = f0 + (1.0 - f0) * a * a * a * a * a
+    fb = f0 + (1.0 - f0) * b * b * b * b * b
+    return min(fa, fb), max(fa, fb)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def fresnel_schlick_interval(p, o, pb, ob, hw_lo, hw_hi):
+    r0, r1 = _schlick1(p[o], hw_lo, hw_hi)
+    g0, g1 = _schlick1(p[o + 1], hw_lo, hw_hi)
+    b0, b1 = _schlick1(p[o + 2], hw_lo, hw_hi)
+    return r0, g0, b0, r1, g1, b1
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _conductor1(eta, k, hw_lo, hw_hi, c_lo, c_hi, f_min):
+    # Unimodal in h.w_i (checked on a grid at setup): the maximum is at an end; the minimum is
+    # at an end unless the interval meets [c_lo, c_hi], the grid cells around the minimum.
+    fa = _conductor(eta, k, hw_lo)
+    fb = _conductor(eta, k, hw_hi)
+    lo = min(fa, fb)
+    if hw_lo <= c_hi and hw_hi >= c_lo:
+        lo = min(lo, f_min)
+    return lo, max(fa, fb)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def fresnel_conductor_interval(p, o, pb, ob, hw_lo, hw_hi):
+    r0, r1 = _conductor1(p[o], p[o + 3], hw_lo, hw_hi, pb[ob], pb[ob + 1], pb[ob + 2])
+    g0, g1 = _conductor1(p[o + 1], p[o + 4], hw_lo, hw_hi, pb[ob + 3], pb[ob + 4], pb[ob + 5])
+    b0, b1 = _conductor1(p[o + 2], p[o + 5], hw_lo, hw_hi, pb[ob + 6], pb[ob + 7], pb[ob + 8])
+    return r0, g0, b0, r1, g1, b1
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_combine(s, ks_r, ks_g, ks_b, f):
+    """[s_lo, s_hi] ks_c [F_lo_c, F_hi_c] per channel; s = (s_lo, s_hi), f = (F_lo rgb, F_hi rgb)."""
+    r0, r1 = scaled(s[0], s[1], ks_r)
+    g0, g1 = scaled(s[0], s[1], ks_g)
+    b0, b1 = scaled(s[0], s[1], ks_b)
+    r0, r1 = product(r0, r1, f[0], f[3])
+    g0, g1 = product(g0, g1, f[1], f[4])
+    b0, b1 = product(b0, b1, f[2], f[5])
+    return r0, g0, b0, r1, g1, b1
+
+
+# ---- the max-heap of a point's cut -------------------------------------------------------------
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def heap_push(key, slot, n, k, s):
+    """Push (k, s) onto the max-heap key[:n], slot[:n]; returns the new size."""
+    i = n
+    while i > 0:
+        parent = (i - 1) >> 1
+        if key[parent] >= k:
+            break
+        key[i] = key[parent]
+        slot[i] = slot[parent]
+        i = parent
+    key[i] = k
+    slot[i] = s
+    return n + 1
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def heap_pop(key, slot, n):
+    """Remove the largest entry of key[:n]; returns (its slot, the new size)."""
+    top = slot[0]
+    n -= 1
+    k, s = key[n], slot[n]
+    i = 0
+    while True:
+        c = 2 * i + 1
+        if c >= n:
+            break
+        if c + 1 < n and key[c + 1] > key[c]:
+            c += 1
+        if key[c] <= k:
+            break
+        key[i] = key[c]
+        slot[i] = slot[c]
+        i = c
+    if n > 0:
+        key[i] = k
+        slot[i] = s
+    return top, n
+
+
+# ---- per-BRDF kernel generation --------------------------------------------------------------------
+
+
+def _lambert_src(lobe, o, ob):
+    return "lambert_interval(p, {o}, ci_lo, ci_hi)".format(o=o), []
+
+
+def _phong_src(lobe, o, ob):
+    return f"phong_interval(p, {o}, ci_lo, ci_hi, rw_lo, rw_hi)", []
+
+
+def _blinn_src(lobe, o, ob):
+    return f"blinn_phong_interval(p, {o}, ci_lo, ci_hi, nh_lo, nh_hi)", []
+
+
+def _ggx_src(lobe, o, ob):
+    g = {"separable": "ggx_separable_interval", "correlated": "ggx_correlated_interval"}[lobe.smith]
+    f = f"fresnel_{lobe.fresnel}_interval"
+    expr = (f"ggx_combine({g}(p[{o}], co, ci_lo, ci_hi, nh_lo, nh_hi), p[{o + 1}], p[{o + 2}], p[{o + 3}], "
+            f"{f}(p, {o + 4}, pb, {ob}, half_cos(cio_lo), half_cos(cio_hi)))")
+    extra = _conductor_minimum(lobe) if lobe.fresnel == "conductor" else []
+    return expr, extra
+
+
+#: Lobe type -> emitter of its enclosure (an expression) and the bound parameters it reads
+_INTERVALS = {Lambert: _lambert_src, Phong: _phong_src, BlinnPhong: _blinn_src, GGX: _ggx_src}
+
+
+def _conductor_minimum(lobe) -> list[float]:
+    """Per channel (c_lo, c_hi, F_min): grid cells around the minimum of the conductor Fresnel in
+    h.w_i and a lower bound of its minimum; raises if it is not unimodal on the grid."""
+    c = np.linspace(0.0, 1.0, CONDUCTOR_GRID)
+    out = []
+    for eta, k in zip(lobe.eta, lobe.k):
+        f = np.array([_conductor(eta, k, x) for x in c])
+        j = int(np.argmin(f))
+        df = np.diff(f)
+        slack = 1e-14 * np.max(np.abs(f))
+        if np.any(df[:j] > slack) or np.any(df[j:] < -slack):
+            raise DomegaError(f"cut: the conductor Fresnel eta={eta:g}, k={k:g} is not unimodal in cos; "
+                              "the cut has no enclosure for it (use fresnel=schlick or none)")
+        # Between grid points the function dips below the grid's minimum by at most about its
+        # second difference; four of them is the margin.
+        d2 = float(np.max(np.abs(np.diff(f, 2)))) if len(f) > 2 else 0.0
+        out += [c[max(j - 1, 0)], c[min(j + 1, len(c) - 1)], float(f[j]) - 4.0 * d2 - slack]
+    return out
+
+
+def bound_params(brdf: BRDF) -> np.ndarray:
+    """The extra parameters the enclosures read (``pb``), in lobe order (never empty)."""
+    pb = _interval_source(brdf)[1]
+    return np.array(pb if pb else [0.0], dtype=np.float64)
+
+
+def _interval_source(brdf: BRDF) -> tuple[str, list[float]]:
+    """Source of ``brdf_interval(p, pb, co, ci_lo, ...)``: the sum of the lobes' enclosures."""
+    args = "p, pb, co, ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi"
+    bodies, pb, offset = [], [], 0
+    for i, lobe in enumerate(brdf.lobes):
+        emit = _INTERVALS.get(type(lobe))
+        if emit is None:
+            raise DomegaError(f"cut: no enclosure of the lobe {lobe.spec!r} ({type(lobe).__name__}); "
+                              "add one to domega.estimator.cut._INTERVALS")
+        expr, extra = emit(lobe, offset, len(pb))
+        pb += extra
+        bodies.append(f"@njit(inline='always', cache=True, error_model='numpy')\n"
+                      f"def _ilobe{i}({args}):\n    return {expr}\n")
+        offset += len(lobe.params())
+    n = len(brdf.lobes)
+    # Which enclosures of the geometry the lobes read: compile-time constants of the kernel.
+    kinds = {type(lobe) for lobe in brdf.lobes}
+    flags = f"_NEEDS_RW = {Phong in kinds}\n_NEEDS_NH = {bool(kinds & {BlinnPhong, GGX})}\n\n"
+    lines = [f"    t{i} = _ilobe{i}({args})" for i in range(n)]
+    tot = ", ".join(" + ".join(f"t{i}[{c}]" for i in range(n)) for c in range(6))
+    src = flags + "\n\n".join(bodies) + (
+        "\n\n@njit(inline='always', cache=True, error_model='numpy')\n"
+        f"def brdf_interval({args}):\n" + "\n".join(lines) + f"\n    return {tot}\n")
+    return src, pb
+
+
+_loaded: dict[str, object] = {}
+
+
+def _cut_kernels(brdf: BRDF):
+    """The generated module (BRDF, its enclosure, the traversal) for ``brdf``, built on first use."""
+    interval, _ = _interval_source(brdf)
+    digest = hashlib.sha256(_dependency_digest(brdf).encode() + Path(__file__).read_bytes()).hexdigest()[:16]
+    source = (f"# generated by domega.estimator.cut for: {brdf.spec}\n# sources: {digest}\n"
+              + brdf.source() + "\n\n" + _IMPORTS + "\n\n" + interval + "\n\n" + _KERNEL)
+    key = hashlib.sha256(source.encode()).hexdigest()[:16]
+    if key in _loaded:
+        return _loaded[key]
+    path = cache_dir() / f"cut_{key}.py"
+    if not path.exists() or path.read_text() != source:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".py")
+        with os.fdopen(fd, "w") as f:
+            f.write(source)
+        os.replace(tmp, path)
+    name = f"domega_cut_{key}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _loaded[key] = module
+    return module
+
+
+_IMPORTS = """\
+import math
+
+import numpy as np
+
+from domega.brdf.lobes import half_cos
+from domega.estimator.cut import (blinn_phong_interval, cap_range, fresnel_conductor_interval,
+                                  fresnel_none_interval, fresnel_schlick_interval, ggx_combine,
+                                  ggx_correlated_interval, ggx_separable_interval, half_range, heap_pop,
+                                  heap_push, lambert_interval, phong_interval)
+"""
+
+_KERNEL = '''\
+@njit(cache=True, error_model="numpy")
+def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
+    """(estimate rgb, bound rgb) of one node (its record ``rec``, LightTree.packed) as a point
+    light at its energy centroid."""
+    x0, x1, x2 = rec[0], rec[1], rec[2]
+    fr, fg, fb = brdf(p, nx * x0 + ny * x1 + nz * x2, co, ox * x0 + oy * x1 + oz * x2)
+    er, eg, eb = rec[9] * fr, rec[10] * fg, rec[11] * fb
+    if rec[15] < 0.0:  # a leaf is one point: exact
+        return er, eg, eb, 0.0, 0.0, 0.0
+    cb = rec[6]
+    if cb > 0.0:
+        # Exact ranges of ci, cio and r.w_i over the cone; an enclosure of n.h.
+        sb = rec[7]
+        a0, a1, a2 = rec[3], rec[4], rec[5]
+        ci_lo, ci_hi = cap_range(nx * a0 + ny * a1 + nz * a2, cb, sb)
+        if ci_hi <= 0.0:  # below the horizon of n: every lobe is zero
+            return er, eg, eb, 0.0, 0.0, 0.0
+        cio_lo, cio_hi = cap_range(ox * a0 + oy * a1 + oz * a2, cb, sb)
+        rw_lo, rw_hi, nh_lo, nh_hi = -1.0, 1.0, 0.0, 1.0  # unread unless a lobe needs them
+        if _NEEDS_RW:
+            rw_lo, rw_hi = cap_range(rx * a0 + ry * a1 + rz * a2, cb, sb)
+        if _NEEDS_NH:
+            nh_lo, nh_hi = half_range(nx, ny, nz, ox, oy, oz, a0, a1, a2, rec[8], co, ci_lo, ci_hi, cio_lo, cio_hi)
+    else:  # beta >= pi/2: the cone is not convex; take the whole sphere
+        ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi = -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, 0.0, 1.0
+    t = brdf_interval(p, pb, co, ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi)
+    # |sum_k e_k F(d_k) - P F(x)| <= |P| max(F_hi - F(x), F(x) - F_lo); min/max absorb rounding.
+    br = rec[12] * max(max(t[3], fr) - fr, fr - min(t[0], fr))
+    bg = rec[13] * max(max(t[4], fg) - fg, fg - min(t[1], fg))
+    bb = rec[14] * max(max(t[5], fb) - fb, fb - min(t[2], fb))
+    return er, eg, eb, br, bg, bb
+
+
+@njit(cache=True, error_model="numpy")
+def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, wl, nodes, hkey, hslot, snode, sval):
+    """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size)."""
+    co = nx * ox + ny * oy + nz * oz
+    if co <= 0.0:  # w_o below the horizon: every lobe is zero
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
+    rx, ry, rz = 2.0 * co * nx - ox, 2.0 * co * ny - oy, 2.0 * co * nz - oz  # mirror of w_o
+    xr = 0.0  # exact part: leaves and nodes with a zero bound
+    xg = 0.0
+    xb = 0.0
+    n_exact = 0
+    tr = 0.0  # running estimate and bound of the nodes in the heap
+    tg = 0.0
+    tb = 0.0
+    ur = 0.0
+    ug = 0.0
+    ub = 0.0
+    nheap = 0
+    nslot = 0
+    visited = 0
+    node = 0
+    first = True
+    while True:
+        # Evaluate the pending nodes (the root, then the two children of the popped node).
+        for c in range(1 if first else 2):
+            child = node if first else int(nodes[node, 15]) + c  # siblings side by side
+            e0, e1, e2, b0, b1, b2 = _node(p, pb, nodes[child], nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
+            visited += 1
+            key = wl[0] * b0 + wl[1] * b1 + wl[2] * b2
+            if key > 0.0:
+                snode[nslot] = child
+                sval[nslot, 0] = e0
+                sval[nslot, 1] = e1
+                sval[nslot, 2] = e2
+                sval[nslot, 3] = b0
+                sval[nslot, 4] = b1
+                sval[nslot, 5] = b2
+                nheap = heap_push(hkey, hslot, nheap, key, nslot)
+                nslot += 1
+                tr += e0
+                tg += e1
+                tb += e2
+                ur += b0
+                ug += b1
+                ub += b2
+            else:
+                xr += e0
+                xg += e1
+                xb += e2
+                n_exact += 1
+        first = False
+        # Stop when the bound is within tol of the estimate, or the budget is spent.
+        if nheap == 0 or visited + 2 > budget:
+            break
+        est = wl[0] * (xr + tr) + wl[1] * (xg + tg) + wl[2] * (xb + tb)
+        if wl[0] * ur + wl[1] * ug + wl[2] * ub <= tol * abs(est):
+            break
+        s, nheap = heap_pop(hkey, hslot, nheap)
+        node = snode[s]
+        tr -= sval[s, 0]
+        tg -= sval[s, 1]
+        tb -= sval[s, 2]
+        ur -= sval[s, 3]
+        ug -= sval[s, 4]
+        ub -= sval[s, 5]
+    # Final sums over the cut in heap order (fixed), free of the running sums' cancellation.
+    for i in range(nheap):
+        s = hslot[i]
+        xr += sval[s, 0]
+        xg += sval[s, 1]
+        xb += sval[s, 2]
+    br = 0.0
+    bg = 0.0
+    bb = 0.0
+    for i in range(nheap):
+        s = hslot[i]
+        br += sval[s, 3]
+        bg += sval[s, 4]
+        bb += sval[s, 5]
+    return xr, xg, xb, br, bg, bb, visited, nheap + n_exact
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def cut_sum(p, pb, n, wo, tol, budget, wl, nodes, out, bound, evaluated, cut_size):
+    """Per shading point s: the cut estimate out[s], its bound, nodes evaluated and cut size.
+
+    Runs without the GIL; the caller gives each thread its own slab of points.
+    """
+    hkey = np.empty(budget + 2)
+    hslot = np.empty(budget + 2, dtype=np.int64)
+    snode = np.empty(budget + 2, dtype=np.int64)
+    sval = np.empty((budget + 2, 6))
+    for s in range(n.shape[0]):
+        r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, wl, nodes,
+                       hkey, hslot, snode, sval)
+        out[s, 0] = r[0]
+        out[s, 1] = r[1]
+        out[s, 2] = r[2]
+        bound[s, 0] = r[3]
+        bound[s, 1] = r[4]
+        bound[s, 2] = r[5]
+        evaluated[s] = r[6]
+        cut_size[s] = r[7]
+'''

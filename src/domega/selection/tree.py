@@ -1,0 +1,281 @@
+"""A light tree over the quadrature points of a map: a binary tree of cells with bounding cones.
+
+Built once per map, read by the joint lighting-and-BRDF cut (:mod:`domega.estimator.cut`). The
+tree is a binary space partition of the points' unit directions: a node is split along the
+longest side of the axis-aligned box of its directions, at the middle of that side (``split =
+'midpoint'``, so that siblings cover similar angular extents) or at the median point (``split =
+'median'``, a balanced tree); when a midpoint cut leaves one side empty the median is used. A
+node holding one point is a leaf, so a tree over K points has exactly 2K - 1 nodes.
+
+Points are stored in tree order (``order[j]`` is the quadrature point at position j) so that
+every node is a contiguous range ``start:end`` of positions. Each node carries:
+
+* ``power`` (RGB) and ``luminance``: its summed R^Delta (seed Eq. 12), W m^-2, summed from the
+  leaves up, so that a node's power is exactly the sum of its children's; ``power_abs`` the sum
+  of |R^Delta| per channel (equal to ``power`` on a non-negative map; the cut's error bound
+  needs it where a map keeps negative pixels);
+* ``centroid``: the energy centroid, the unit vector along sum_k w_k d_k with w_k the luminance
+  of |R^Delta_k| (the direction of the node's point light); a node with no energy takes its
+  cone axis;
+* a bounding cone of its directions: unit ``axis`` (the normalized mean direction) and the
+  half-angle beta, stored as ``cos_beta``, ``sin_beta`` and ``beta``: every direction d of the
+  node has d.axis >= cos_beta. cos_beta is shrunk by CONE_MARGIN to cover rounding in the dot
+  products of the kernels. When beta < pi/2 the cone is convex, so it also holds the centroid
+  (a non-negative combination of its directions); the cut treats wider cones as the whole sphere;
+* ``count``, the number of points.
+
+Construction is O(K log K) for the median split and O(K depth) in general (each level touches
+every point once), in a Numba kernel; statistics are bottom-up in float64 and deterministic.
+References: Walter et al. 2005, "Lightcuts: a scalable approach to illumination" (SIGGRAPH), for
+the tree of lights with bounded error; Conty Estevez & Kulla 2018, "Importance Sampling of Many
+Lights with Adaptive Tree Splitting" (HPG), for bounding cones of directions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numba import njit
+
+from ..environment import LUMINANCE_WEIGHTS
+from ..errors import DomegaError
+
+#: shrinks cos(beta) of every cone: covers the rounding of d.axis (a few ulp) with room to spare
+CONE_MARGIN = 1e-9
+SPLITS = ("median", "midpoint")
+#: float64 fields per node in ``LightTree.packed``
+PACKED_WIDTH = 16
+
+
+@dataclass(frozen=True, eq=False)
+class LightTree:
+    """A binary tree over K quadrature points (module docstring); node 0 is the root."""
+
+    order: np.ndarray  # (K,) int64, quadrature point at each tree position
+    start: np.ndarray  # (N,) int64, first position of each node
+    end: np.ndarray  # (N,) int64, one past its last position
+    left: np.ndarray  # (N,) int64, child nodes; -1 for a leaf
+    right: np.ndarray  # (N,) int64
+    power: np.ndarray  # (N, 3) W m^-2, sum of R^Delta
+    power_abs: np.ndarray  # (N, 3) W m^-2, sum of |R^Delta|
+    centroid: np.ndarray  # (N, 3) unit, energy centroid
+    axis: np.ndarray  # (N, 3) unit, cone axis
+    cos_beta: np.ndarray  # (N,) cosine of the cone half-angle, CONE_MARGIN included
+    sin_beta: np.ndarray  # (N,)
+    beta: np.ndarray  # (N,) rad
+    directions: np.ndarray  # (K, 3) the points' directions, in tree order
+    irradiance: np.ndarray  # (K, 3) their R^Delta, in tree order
+    split: str
+    model: str = "box"  # the reading of the map the points come from
+    source: str = ""  # the partition's spec
+
+    @property
+    def size(self) -> int:
+        """Number of nodes N (2K - 1)."""
+        return len(self.start)
+
+    @property
+    def cells(self) -> int:
+        """Number of points (cells) K."""
+        return len(self.order)
+
+    @property
+    def count(self) -> np.ndarray:
+        """(N,) points per node."""
+        return self.end - self.start
+
+    @property
+    def luminance(self) -> np.ndarray:
+        """(N,) luminance of ``power``."""
+        return self.power @ LUMINANCE_WEIGHTS
+
+    @property
+    def is_leaf(self) -> np.ndarray:
+        return self.left < 0
+
+    @cached_property
+    def packed(self) -> np.ndarray:
+        """(N, 16) float64, one record per node for the kernels (two cache lines): centroid 0:3,
+        axis 3:6, cos_beta 6, sin_beta 7, beta 8, power 9:12, power_abs 12:15, left child 15
+        (-1 for a leaf; the right child is always left + 1). Read-only."""
+        rec = np.empty((self.size, PACKED_WIDTH))
+        rec[:, 0:3] = self.centroid
+        rec[:, 3:6] = self.axis
+        rec[:, 6] = self.cos_beta
+        rec[:, 7] = self.sin_beta
+        rec[:, 8] = self.beta
+        rec[:, 9:12] = self.power
+        rec[:, 12:15] = self.power_abs
+        rec[:, 15] = self.left
+        rec.setflags(write=False)
+        return rec
+
+    def depth(self) -> np.ndarray:
+        """(N,) depth of every node (root 0)."""
+        d = np.zeros(self.size, dtype=np.int64)
+        for i in range(self.size):  # children come after their parent
+            if self.left[i] >= 0:
+                d[self.left[i]] = d[self.right[i]] = d[i] + 1
+        return d
+
+
+def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "median", model: str = "box",
+               source: str = "") -> LightTree:
+    """The light tree over points ``directions`` (K, 3, unit) carrying ``irradiance`` (K, 3)."""
+    if split not in SPLITS:
+        raise DomegaError(f"unknown tree split {split!r}; use one of {', '.join(SPLITS)}")
+    d = np.ascontiguousarray(directions, dtype=np.float64)
+    e = np.ascontiguousarray(irradiance, dtype=np.float64)
+    if d.ndim != 2 or d.shape[1] != 3 or e.shape != d.shape or len(d) == 0:
+        raise DomegaError(f"a light tree needs (K, 3) directions and irradiance with K >= 1, got {d.shape} and {e.shape}")
+    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(e))):
+        raise DomegaError("a light tree needs finite directions and irradiance")
+    order, start, end, left, right = _build(d, split == "median")
+    inner = left >= 0
+    assert np.array_equal(right[inner], left[inner] + 1), "siblings are stored side by side"
+    dt = np.ascontiguousarray(d[order])
+    et = np.ascontiguousarray(e[order])
+    w = np.abs(et) @ LUMINANCE_WEIGHTS
+    power, power_abs, centroid, axis, cos_beta = _statistics(dt, et, w, start, end, left, right)
+    sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
+    beta = np.arctan2(sin_beta, cos_beta)
+    arrays = dict(order=order, start=start, end=end, left=left, right=right, power=power, power_abs=power_abs,
+                  centroid=centroid, axis=axis, cos_beta=cos_beta, sin_beta=sin_beta, beta=beta,
+                  directions=dt, irradiance=et)
+    for a in arrays.values():
+        a.setflags(write=False)
+    return LightTree(**arrays, split=split, model=model, source=source)
+
+
+def quadrature_tree(quad, split: str = "median") -> LightTree:
+    """The light tree over a :class:`~domega.environment.Quadrature` (a reading of a map)."""
+    return light_tree(quad.directions, quad.irradiance, split, model=quad.model, source=quad.source)
+
+
+# ---- kernels ------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _build(d, median):
+    """Binary space partition of directions d (K, 3): (order, start, end, left, right)."""
+    k = d.shape[0]
+    maxn = 2 * k - 1
+    order = np.arange(k)
+    start = np.empty(maxn, dtype=np.int64)
+    end = np.empty(maxn, dtype=np.int64)
+    left = np.full(maxn, -1, dtype=np.int64)
+    right = np.full(maxn, -1, dtype=np.int64)
+    stack = np.empty(maxn, dtype=np.int64)
+    start[0], end[0] = 0, k
+    nodes = 1
+    top = 0
+    stack[0] = 0
+    top = 1
+    key = np.empty(k)
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        lo, hi = start[node], end[node]
+        if hi - lo < 2:
+            continue
+        # Split along the longest side of the bounding box of the node's directions.
+        mn = np.full(3, np.inf)
+        mx = np.full(3, -np.inf)
+        for j in range(lo, hi):
+            for c in range(3):
+                v = d[order[j], c]
+                mn[c] = min(mn[c], v)
+                mx[c] = max(mx[c], v)
+        ax = 0
+        for c in range(1, 3):
+            if mx[c] - mn[c] > mx[ax] - mn[ax]:
+                ax = c
+        mid = lo
+        if not median:
+            # Midpoint of that side: two-pointer partition (deterministic).
+            cut = 0.5 * (mn[ax] + mx[ax])
+            i, j = lo, hi - 1
+            while i <= j:
+                if d[order[i], ax] < cut:
+                    i += 1
+                else:
+                    t = order[i]
+                    order[i] = order[j]
+                    order[j] = t
+                    j -= 1
+            mid = i
+        if mid <= lo or mid >= hi:
+            # Median point (also the fallback when the midpoint leaves a side empty).
+            for j in range(lo, hi):
+                key[j - lo] = d[order[j], ax]
+            perm = np.argsort(key[:hi - lo], kind="mergesort")
+            seg = order[lo:hi].copy()
+            for j in range(hi - lo):
+                order[lo + j] = seg[perm[j]]
+            mid = lo + (hi - lo) // 2
+        a, b = nodes, nodes + 1
+        nodes += 2
+        start[a], end[a], start[b], end[b] = lo, mid, mid, hi
+        left[node], right[node] = a, b
+        stack[top] = b
+        stack[top + 1] = a
+        top += 2
+    return order, start, end, left, right
+
+
+@njit(cache=True)
+def _statistics(d, e, w, start, end, left, right):
+    """Per node: power, |power|, energy centroid, cone axis and cos(beta), leaves up."""
+    n = start.shape[0]
+    power = np.zeros((n, 3))
+    power_abs = np.zeros((n, 3))
+    moment = np.zeros((n, 3))  # sum_k w_k d_k
+    dsum = np.zeros((n, 3))  # sum_k d_k
+    wsum = np.zeros(n)
+    centroid = np.zeros((n, 3))
+    axis = np.zeros((n, 3))
+    cos_beta = np.ones(n)
+    for node in range(n - 1, -1, -1):  # children have larger indices than their parent
+        a, b = left[node], right[node]
+        if a < 0:
+            j = start[node]
+            for c in range(3):
+                power[node, c] = e[j, c]
+                power_abs[node, c] = abs(e[j, c])
+                moment[node, c] = w[j] * d[j, c]
+                dsum[node, c] = d[j, c]
+            wsum[node] = w[j]
+        else:
+            for c in range(3):
+                power[node, c] = power[a, c] + power[b, c]
+                power_abs[node, c] = power_abs[a, c] + power_abs[b, c]
+                moment[node, c] = moment[a, c] + moment[b, c]
+                dsum[node, c] = dsum[a, c] + dsum[b, c]
+            wsum[node] = wsum[a] + wsum[b]
+        # Cone axis: the normalized mean direction (any unit vector when they cancel).
+        ln = np.sqrt(dsum[node, 0] ** 2 + dsum[node, 1] ** 2 + dsum[node, 2] ** 2)
+        if ln > 1e-12 * (end[node] - start[node]):
+            for c in range(3):
+                axis[node, c] = dsum[node, c] / ln
+        else:
+            axis[node, 0] = 1.0
+        # Half-angle: the widest member, exactly (one pass over the node's range).
+        cmin = 1.0
+        for j in range(start[node], end[node]):
+            cd = d[j, 0] * axis[node, 0] + d[j, 1] * axis[node, 1] + d[j, 2] * axis[node, 2]
+            cmin = min(cmin, cd)
+        cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
+        # Energy centroid: the direction of sum_k w_k d_k.
+        lm = np.sqrt(moment[node, 0] ** 2 + moment[node, 1] ** 2 + moment[node, 2] ** 2)
+        if a < 0:
+            for c in range(3):
+                centroid[node, c] = d[start[node], c]
+        elif lm > 1e-12 * wsum[node] and lm > 0.0:
+            for c in range(3):
+                centroid[node, c] = moment[node, c] / lm
+        else:
+            for c in range(3):
+                centroid[node, c] = axis[node, c]
+    return power, power_abs, centroid, axis, cos_beta

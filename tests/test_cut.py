@@ -1,0 +1,342 @@
+"""The joint lighting-and-BRDF cut and its light tree (issue 6, item 2; seed Sec. 4).
+
+Oracles:
+
+* the error bound holds on every shading point of every case, per RGB channel:
+  |cut - reference| <= bound, on small maps of three partitions (one with negative cells), for
+  Lambert, GGX alpha 0.1 / 0.3, Lambert + GGX with Schlick, Phong, and Blinn-Phong + GGX
+  height-correlated with a conductor Fresnel; and where the cut stopped on its tolerance the
+  bound is within ``tol`` of the estimate, so the relative error (luminance) is at most tol;
+* the enclosure of F_r over a cone, checked directly against F_r at many directions of random
+  cones (narrow, wide, grazing, wider than a hemisphere);
+* tol = 0 gives the reference sum (every leaf exact), a one-hot map gives that cell's term at
+  any tolerance, the evaluated count never grows with tol and never passes the budget;
+* the tree: 2K - 1 nodes whose ranges nest, power summed exactly from the children and equal to
+  the sum over its cells, cones that hold their cells' directions and their centroid;
+* the result does not depend on the thread count.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from domega.brdf import BRDF, parse_brdf
+from domega.brdf.model import Lobe
+from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
+from domega.errors import DomegaError
+from domega.estimator.cut import CutEstimate, _cut_kernels, bound_params, cut
+from domega.estimator.reference import Estimate, evaluate_brdf, reference
+from domega.selection.tree import SPLITS, light_tree, quadrature_tree
+from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
+from domega.sphere import Cubemap, HEALPix, LatLong
+
+#: the reference kernel reassociates its float64 sum (fastmath) and the enclosures are float64:
+#: a relative slack of 1e-9 covers rounding of <= 1536 terms by five orders of magnitude
+SLACK = 1e-9
+
+#: every lobe and Fresnel variant with an enclosure; GGX alpha 0.1 and 0.3 share one kernel
+BRDFS = (
+    "lambert:albedo=0.2/0.5/0.9",
+    "ggx:alpha=0.1",
+    "ggx:alpha=0.3",
+    "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04",
+    "phong:exponent=20,ks=0.8/0.5/0.3",
+    "blinn:exponent=40,ks=0.6+ggx:alpha=0.3,eta=0.2/0.9/1.1,k=3.9/2.4/2.2,smith=correlated",
+)
+TOLS = (0.02, 0.2, 1.0)
+
+
+def lamp_env(part, seed: int, signed: bool = False) -> EnvironmentMap:
+    """A coloured log-normal map with three very bright cells; ``signed`` adds negative cells."""
+    rng = np.random.default_rng(seed)
+    radiance = np.exp(rng.normal(0.0, 1.0, (part.size, 3)))
+    radiance[rng.choice(part.size, 3, replace=False)] *= 500.0
+    if signed:  # the ringing a lossy codec leaves next to bright sources (negative='keep')
+        radiance[rng.choice(part.size, part.size // 10, replace=False)] *= -0.5
+    return EnvironmentMap(part, radiance)
+
+
+def shading_points(seed: int = 7) -> ShadingPoints:
+    """An orthographic and a perspective sphere (w_o = +Z, w_o varying) and random pairs (some
+    with w_o below the horizon)."""
+    a, b = orthographic_sphere(8), perspective_sphere(8)
+    rng = np.random.default_rng(seed)
+    n, v = rng.normal(size=(40, 3)), rng.normal(size=(40, 3))
+    return ShadingPoints(np.concatenate([a.normals, b.normals, n]), np.concatenate([a.view, b.view, v]))
+
+
+POINTS = shading_points()
+MAPS = {
+    "latlong": lambda: lamp_env(LatLong(32, 16), 1),
+    "cubemap-signed": lambda: lamp_env(Cubemap(6), 2, signed=True),
+    "healpix": lambda: lamp_env(HEALPix(4), 3),
+}
+
+
+@pytest.fixture(scope="module", params=list(MAPS))
+def case(request):
+    env = MAPS[request.param]()
+    return env, quadrature(env), quadrature_tree(quadrature(env))
+
+
+def luminance(x: np.ndarray) -> np.ndarray:
+    return x @ LUMINANCE_WEIGHTS
+
+
+# ---- the error bound -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("spec", BRDFS)
+def test_the_bound_holds_on_every_shading_point(case, spec):
+    env, quad, tree = case
+    brdf = parse_brdf(spec)
+    ref = reference(quad, brdf, POINTS).radiance
+    for tol, budget in [*((t, None) for t in TOLS), (0.0, 9), (0.05, 60)]:
+        est = cut(tree, brdf, POINTS, tol=tol, budget=budget)
+        err = np.abs(est.radiance - ref)
+        slack = SLACK * (np.abs(ref) + est.bound) + 1e-300
+        bad = err > est.bound + slack
+        assert not bad.any(), (f"tol {tol}, budget {budget}: bound broken at {np.argwhere(bad)[:5].tolist()}, "
+                               f"err {err[bad][:5]}, bound {est.bound[bad][:5]}")
+        assert np.all(est.evaluated <= est.budget)
+        # Where the cut stopped on its tolerance, the bound is within tol of the estimate, so the
+        # relative error is at most tol: the bound is small, not just true.
+        stopped = est.evaluated + 2 <= est.budget
+        lum_b = luminance(est.bound)[stopped]
+        assert np.all(lum_b <= tol * np.abs(luminance(est.radiance))[stopped] * (1 + SLACK) + 1e-300)
+        rel = np.abs(luminance(est.radiance - ref))[stopped]
+        assert np.all(rel <= tol * np.abs(luminance(est.radiance))[stopped] * (1 + SLACK) + 1e-300)
+
+
+ENCLOSURE_SPECS = (BRDFS[0], BRDFS[1], BRDFS[3], BRDFS[4], BRDFS[5])
+
+
+def cap_directions(axis: np.ndarray, cos_beta: float, m: int, rng) -> np.ndarray:
+    """m directions in the cap around ``axis``: uniform inside, a quarter on its rim."""
+    z = axis / np.linalg.norm(axis)
+    a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(a, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    c = rng.uniform(cos_beta, 1.0, m)
+    c[: m // 4] = cos_beta
+    s = np.sqrt(np.maximum(0.0, 1.0 - c * c))
+    phi = rng.uniform(0.0, 2.0 * np.pi, m)
+    return c[:, None] * z + (s * np.cos(phi))[:, None] * x + (s * np.sin(phi))[:, None] * y
+
+
+def random_cones(trials: int, seed: int):
+    """(n, w_o, directions in the cone, node record) for random cones: narrow to wider than a
+    hemisphere, a third near the horizon of n, a fifth holding the mirror direction of w_o."""
+    rng = np.random.default_rng(seed)
+    for trial in range(trials):
+        beta = [1e-3, 0.03, 0.2, 0.6, 1.2, 1.6, 2.5][trial % 7]
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        if trial % 3 == 0:  # near the horizon of n
+            n = n - (n @ axis) * axis + rng.uniform(-0.3, 0.3) * axis
+            n /= np.linalg.norm(n)
+        wo = rng.normal(size=3)
+        wo /= np.linalg.norm(wo)
+        if trial % 5 == 0:  # the mirror direction inside the cone: the glossy peak
+            wo = 2.0 * (n @ axis) * n - axis
+        co = float(n @ wo)
+        if co <= 0.0:
+            wo = wo - 2.0 * co * n
+        d = cap_directions(axis, np.cos(beta), 400, rng)
+        cb = max(-1.0, float((d @ axis).min()) - 1e-9)
+        x = d[rng.integers(len(d))] if cb > 0.0 else axis
+        rec = np.zeros(16)
+        rec[0:3], rec[3:6] = x, axis
+        rec[6], rec[7], rec[8] = cb, np.sqrt(1.0 - cb * cb), np.arccos(cb)
+        rec[9:15] = 1.0  # unit power
+        rec[15] = 1.0  # an inner node
+        yield n, wo, d, rec
+
+
+@pytest.mark.parametrize("spec", ENCLOSURE_SPECS)
+def test_the_enclosure_of_a_cone_holds_at_every_direction_in_it(spec):
+    # One node of unit power: its bound is the largest |F(d) - F(x)| the enclosure allows over
+    # the cone (x the centroid); F at 400 directions of the cone (a quarter on its rim) stays in it.
+    brdf = parse_brdf(spec)
+    k, p, pb = _cut_kernels(brdf), brdf.params(), bound_params(brdf)
+    cones = list(random_cones(300, seed=11))
+    n = np.array([c[0] for c in cones])
+    wo = np.array([c[1] for c in cones])
+    d = np.array([c[2] for c in cones])  # (T, 400, 3)
+    x = np.array([c[3][0:3] for c in cones])
+    f = evaluate_brdf(brdf, wo[:, None], d, n[:, None])  # (T, 400, 3)
+    fx = evaluate_brdf(brdf, wo, x, n)  # (T, 3)
+    dev = np.abs(f - fx[:, None]).max(axis=1)
+    bound = np.zeros_like(dev)
+    for t, (nt, wt, _, rec) in enumerate(cones):
+        co = float(nt @ wt)
+        r = 2.0 * co * nt - wt
+        bound[t] = k._node(p, pb, rec, *nt, *wt, *r, co)[3:]
+    bad = dev > bound * (1 + SLACK) + 1e-300
+    assert not bad.any(), (np.argwhere(bad)[:5].tolist(), dev[bad][:5], bound[bad][:5])
+    assert np.count_nonzero(dev.max(axis=1) > 0) > 100  # most cones are not trivially dark
+
+
+# ---- exactness, cost ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("spec", BRDFS[:2])
+def test_tol_zero_is_the_reference(case, spec):
+    env, quad, tree = case
+    brdf = parse_brdf(spec)
+    ref = reference(quad, brdf, POINTS).radiance
+    est = cut(tree, brdf, POINTS, tol=0.0)
+    np.testing.assert_allclose(est.radiance, ref, rtol=1e-12, atol=1e-14 * np.abs(ref).max())
+    assert np.all(est.bound == 0.0)
+    assert np.all(est.evaluated <= tree.size)
+
+
+@pytest.mark.parametrize("spec", BRDFS[:2])
+def test_a_one_hot_map_gives_that_cells_term_at_any_tolerance(spec):
+    part = HEALPix(4)
+    cell = 77
+    radiance = np.zeros((part.size, 3))
+    radiance[cell] = [3.0, 2.0, 1.0]
+    env = EnvironmentMap(part, radiance)
+    brdf = parse_brdf(spec)
+    expected = env.irradiance[cell] * evaluate_brdf(brdf, POINTS.view, env.directions[cell], POINTS.normals)
+    for tol in (0.0, 0.5, 10.0):
+        est = cut(env, brdf, POINTS, tol=tol)
+        np.testing.assert_allclose(est.radiance, expected, rtol=1e-12, atol=1e-15 * np.abs(expected).max())
+
+
+def test_evaluated_count_decreases_with_tol(case):
+    env, quad, tree = case
+    brdf = parse_brdf(BRDFS[3])
+    counts = [cut(tree, brdf, POINTS, tol=t).evaluated for t in (0.0, 0.01, 0.05, 0.2, 1.0)]
+    for a, b in zip(counts, counts[1:]):
+        assert np.all(b <= a)  # the refinement order does not depend on tol: stopping is earlier
+        assert b.mean() < a.mean()
+
+
+def test_budget_caps_the_evaluations(case):
+    env, quad, tree = case
+    brdf = parse_brdf(BRDFS[1])
+    for budget in (1, 2, 3, 25):
+        est = cut(tree, brdf, POINTS, tol=0.0, budget=budget)
+        assert est.evaluated.max() <= budget
+        assert np.all(est.cut_size <= est.evaluated)
+    root = cut(tree, brdf, POINTS, tol=0.0, budget=1)  # the root alone: the whole map as one light
+    co = np.einsum("ij,ij->i", POINTS.normals, POINTS.view)
+    assert np.all(root.evaluated[co > 0.0] == 1) and np.all(root.evaluated[co <= 0.0] == 0)
+    expected = tree.power[0] * evaluate_brdf(brdf, POINTS.view, tree.centroid[0], POINTS.normals)
+    np.testing.assert_allclose(root.radiance, expected, rtol=1e-12, atol=1e-300)
+
+
+def test_result_is_an_estimate_independent_of_the_thread_count(case):
+    env, quad, tree = case
+    brdf = parse_brdf(BRDFS[3])
+    many = ShadingPoints(np.tile(POINTS.normals, (3, 1)), np.tile(POINTS.view, (3, 1)))  # several slabs
+    est = cut(tree, brdf, many, tol=0.05)
+    assert isinstance(est, CutEstimate) and isinstance(est, Estimate)
+    assert est.estimator == "cut" and est.model == "box" and est.brdf == brdf.spec
+    assert est.pairs == est.evaluated.sum() and est.cells == quad.size
+    assert est.radiance.shape == est.bound.shape == (many.size, 3)
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        single = cut(tree, brdf, many, tol=0.05)
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(est.radiance, single.radiance)
+    np.testing.assert_array_equal(est.bound, single.bound)
+    np.testing.assert_array_equal(est.evaluated, single.evaluated)
+
+
+def test_environment_quadrature_and_tree_inputs_agree():
+    env = lamp_env(LatLong(32, 16), 4)
+    brdf = parse_brdf(BRDFS[0])
+    a = cut(env, brdf, POINTS, tol=0.1)
+    b = cut(quadrature(env), brdf, POINTS, tol=0.1)
+    c = cut(quadrature_tree(quadrature(env)), brdf, POINTS, tol=0.1)
+    np.testing.assert_array_equal(a.radiance, b.radiance)
+    np.testing.assert_array_equal(a.radiance, c.radiance)
+    bil = cut(env, brdf, POINTS, tol=0.0, model="bilinear")
+    assert bil.model == "bilinear"
+    np.testing.assert_allclose(bil.radiance, reference(quadrature(env, "bilinear"), brdf, POINTS).radiance,
+                               rtol=1e-12, atol=1e-14)
+
+
+class _Unbounded(Lobe):
+    function = "lambert"
+
+    def params(self):
+        return np.array([0.5, 0.5, 0.5])
+
+    @property
+    def spec(self):
+        return "unbounded"
+
+
+def test_user_errors():
+    env = lamp_env(LatLong(8, 4), 5)
+    brdf = parse_brdf("lambert")
+    for kw in ({"tol": -0.1}, {"tol": float("nan")}, {"budget": 0}):
+        with pytest.raises(DomegaError, match="cut: --"):
+            cut(env, brdf, POINTS, **kw)
+    with pytest.raises(DomegaError, match="no enclosure of the lobe 'unbounded'"):
+        cut(env, BRDF((_Unbounded(),)), POINTS)
+    with pytest.raises(DomegaError, match="expected an environment map"):
+        cut(np.zeros((4, 3)), brdf, POINTS)
+
+
+# ---- the tree -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("split", SPLITS)
+@pytest.mark.parametrize("name", list(MAPS))
+def test_tree_invariants(name, split):
+    env = MAPS[name]()
+    quad = quadrature(env)
+    tree = quadrature_tree(quad, split)
+    k = quad.size
+    assert tree.size == 2 * k - 1 and tree.cells == k
+    np.testing.assert_array_equal(np.sort(tree.order), np.arange(k))
+    np.testing.assert_array_equal(tree.directions, quad.directions[tree.order])
+    inner = np.flatnonzero(~tree.is_leaf)
+    lf, rt = tree.left[inner], tree.right[inner]
+    # Ranges nest: the children split the parent's range; leaves are single cells.
+    np.testing.assert_array_equal(tree.start[lf], tree.start[inner])
+    np.testing.assert_array_equal(tree.end[lf], tree.start[rt])
+    np.testing.assert_array_equal(tree.end[rt], tree.end[inner])
+    assert np.all(tree.count[tree.is_leaf] == 1)
+    # Node power is exactly the sum of its children's, and the sum over its cells.
+    np.testing.assert_array_equal(tree.power[inner], tree.power[lf] + tree.power[rt])
+    np.testing.assert_array_equal(tree.power_abs[inner], tree.power_abs[lf] + tree.power_abs[rt])
+    np.testing.assert_allclose(tree.power[0], quad.power, rtol=1e-12)
+    e = tree.irradiance
+    w = np.abs(e) @ LUMINANCE_WEIGHTS
+    for node in range(tree.size):
+        sl = slice(tree.start[node], tree.end[node])
+        np.testing.assert_allclose(tree.power[node], e[sl].sum(axis=0), rtol=1e-12, atol=1e-12 * np.abs(e).max())
+        assert np.all(tree.power_abs[node] >= np.abs(tree.power[node]))
+        # The cone holds every direction of the node, and the centroid when it is convex.
+        cos = tree.directions[sl] @ tree.axis[node]
+        assert cos.min() >= tree.cos_beta[node]
+        if tree.cos_beta[node] > 0.0:
+            assert tree.centroid[node] @ tree.axis[node] >= tree.cos_beta[node]
+        # Centroid: the direction of the luminance-weighted sum (a NumPy twin).
+        m = (w[sl, None] * tree.directions[sl]).sum(axis=0)
+        if np.linalg.norm(m) > 1e-9 * w[sl].sum():
+            np.testing.assert_allclose(tree.centroid[node], m / np.linalg.norm(m), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(tree.axis, axis=1), 1.0, atol=1e-12)
+    if split == "median":
+        assert tree.depth().max() == int(np.ceil(np.log2(k)))  # balanced
+
+
+def test_tree_of_one_cell_and_bad_input():
+    tree = light_tree(np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 2.0, 3.0]]))
+    assert tree.size == 1 and tree.is_leaf[0]
+    for d, e in ((np.zeros((0, 3)), np.zeros((0, 3))), (np.ones((3, 2)), np.ones((3, 2))),
+                 (np.array([[0.0, 0.0, 1.0]]), np.array([[np.nan, 0.0, 0.0]]))):
+        with pytest.raises(DomegaError):
+            light_tree(d, e)
+    with pytest.raises(DomegaError, match="unknown tree split"):
+        light_tree(np.array([[0.0, 0.0, 1.0]]), np.ones((1, 3)), split="sah")
