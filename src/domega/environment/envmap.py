@@ -60,10 +60,12 @@ class EnvironmentMap:
         e.setflags(write=False)
         return e
 
-    @property
+    @cached_property
     def power(self) -> np.ndarray:
-        """Sum of R^Delta over the sphere, RGB (W m^-2), under the box reading."""
-        return self.irradiance.sum(axis=0)
+        """Sum of R^Delta over the sphere, RGB (W m^-2), under the box reading; read-only."""
+        p = self.irradiance.sum(axis=0)
+        p.setflags(write=False)
+        return p
 
     @property
     def luminance_power(self) -> float:

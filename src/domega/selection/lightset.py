@@ -171,38 +171,31 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     centroid if it has no energy; power = sum R^Delta (or ``power_irradiance`` when a method
     deliberately uses other weights); spread = energy-weighted RMS angle to the direction.
     """
-    labels = np.asarray(labels, dtype=np.int64)
+    from ._stats import region_spread, region_stats
+
+    labels = np.ascontiguousarray(labels, dtype=np.int64)
     k = env.partition.size
-    n = np.bincount(labels, minlength=count)
-    if len(n) != count or np.any(n == 0):
-        raise DomegaError(f"{method}: produced {int(np.count_nonzero(n))} non-empty regions, {count} were asked")
-    d = env.directions
-    sa = env.partition.solid_angles
-    e = env.irradiance if power_irradiance is None else power_irradiance
+    if labels.shape != (k,) or (k and (labels.min() < 0 or labels.max() >= count)):
+        raise DomegaError(f"{method}: region labels must be {k} integers in [0, {count})")
+    d = np.ascontiguousarray(env.directions)
+    sa = np.ascontiguousarray(env.partition.solid_angles)
+    e = np.ascontiguousarray(env.irradiance if power_irradiance is None else power_irradiance)
     lum = np.maximum(e @ LUMINANCE_WEIGHTS, 0.0)
-    w = np.where(np.bincount(labels, weights=lum, minlength=count)[labels] > 0, lum, sa)
-    c = np.stack([np.bincount(labels, weights=w * d[:, i], minlength=count) for i in range(3)], axis=1)
+    n, power, omega, c, wsum, lum_sum, first = region_stats(labels, d, e, lum, sa, count)
+    if np.any(n == 0):
+        raise DomegaError(f"{method}: produced {int(np.count_nonzero(n))} non-empty regions, {count} were asked")
     norm = np.linalg.norm(c, axis=1)
     # vMF fit by moments: mean resultant length rbar, kappa ~ rbar (3 - rbar^2) / (1 - rbar^2)
     # (Banerjee et al. 2005, "Clustering on the Unit Hypersphere using von Mises-Fisher Distributions").
-    rbar = np.clip(norm / np.bincount(labels, weights=w, minlength=count), 0.0, 1.0)
+    rbar = np.clip(norm / wsum, 0.0, 1.0)
     with np.errstate(divide="ignore"):
         kappa = np.where(rbar < 1.0 - 1e-13, rbar * (3.0 - rbar * rbar) / (1.0 - rbar * rbar), np.inf)
     # A region symmetric about the origin has no centroid direction: use its first cell's.
-    first = np.full(count, -1)
-    first[labels[::-1]] = np.arange(k)[::-1]
     c = np.where(norm[:, None] > 1e-12, c / np.maximum(norm, 1e-300)[:, None], d[first])
-    cos = np.einsum("kc,kc->k", d, c[labels])
-    ang2 = np.arctan2(np.linalg.norm(np.cross(d, c[labels]), axis=1), cos) ** 2  # exact near 0
-    spread = np.sqrt(np.bincount(labels, weights=w * ang2, minlength=count) / np.bincount(labels, weights=w, minlength=count))
+    s2, rep = region_spread(labels, d, lum, sa, lum_sum, np.ascontiguousarray(c), count)
+    spread = np.sqrt(s2 / wsum)
     spread[n == 1] = 0.0  # a single cell is a point: no rounding noise
-    power = np.stack([np.bincount(labels, weights=e[:, i], minlength=count) for i in range(3)], axis=1)
-    omega = np.bincount(labels, weights=sa, minlength=count)
-    # Representative cell for Eq. 18: the region's cell nearest the light direction.
-    rep = np.zeros(count, dtype=np.int64)
-    order = np.lexsort((-cos, labels))  # by region, then by decreasing cosine
-    starts = np.concatenate([[0], np.flatnonzero(np.diff(labels[order])) + 1])
-    rep[labels[order[starts]]] = order[starts]
+    # rep: the region's cell nearest the light direction, for Eq. 18's S_delta.
     sel = Selection("box", k, count, labels=labels, representative=rep)
     return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {},
                     sharpness=kappa)

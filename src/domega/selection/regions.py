@@ -40,16 +40,15 @@ class _Grid:
         vc = (np.arange(nv) + 0.5) / nv * np.pi  # theta
         self.phi, self.theta = uc, vc
         nb = nu * nv
-        cnt = np.bincount(bins, minlength=nb).reshape(nv, nu).astype(np.float64)
-        e = np.bincount(bins, weights=energy, minlength=nb).reshape(nv, nu)
-        P, T = np.meshgrid(uc, vc)
-        self.tables = [self._sat(x) for x in (cnt, e, e * P, e * P * P, e * T, e * T * T)]
+        if len(bins) == nb and bins[0] == 0 and bins[-1] == nb - 1 and np.all(np.diff(bins) == 1):
+            cnt = np.ones((nv, nu))  # one cell per bin (a lat-long partition is its own grid)
+            e = np.asarray(energy, dtype=np.float64).reshape(nv, nu)
+        else:
+            cnt = np.bincount(bins, minlength=nb).reshape(nv, nu).astype(np.float64)
+            e = np.bincount(bins, weights=energy, minlength=nb).reshape(nv, nu)
+        from ._stats import summed_area_tables
 
-    @staticmethod
-    def _sat(a: np.ndarray) -> np.ndarray:
-        s = np.zeros((a.shape[0] + 1, a.shape[1] + 1))
-        np.cumsum(np.cumsum(a, axis=0), axis=1, out=s[1:, 1:])
-        return s
+        self.tables = list(summed_area_tables(np.ascontiguousarray(cnt), np.ascontiguousarray(e), uc, vc))
 
     def rect(self, i: int, r) -> float:
         s = self.tables[i]
