@@ -133,8 +133,10 @@ def error_vs_count(rows: list[dict], map_name: str, brdf: str, target: float = 0
         ax.set_visible(False)
     for ax in axes[::cols]:
         ax.set_ylabel(metric.replace("_", " "), fontsize=8)
-    for ax in axes[(nrows - 1) * cols:]:
-        ax.set_xlabel("lights L", fontsize=8)
+    for i, ax in enumerate(axes[:len(estimators)]):
+        if i + cols >= len(estimators):  # nothing drawn below this panel: label its axis
+            ax.tick_params(labelbottom=True)
+            ax.set_xlabel("count L (lights, regions or samples)", fontsize=7)
     fig.suptitle(f"{map_name}, {brdf}: error against light count", fontsize=10)
     fig.legend(list(handles.values()), list(handles.keys()), loc="lower center",
                ncol=min(6, len(handles)), fontsize=7, frameon=False)
@@ -358,7 +360,7 @@ def lights_figure(env, light_sets: list, width: int | None = None, exposure: flo
     for ax in axes[len(light_sets):]:
         ax.set_visible(False)
     fig.suptitle(title, fontsize=9)
-    return _finish(fig, path, dpi=110)
+    return _finish(fig, path, dpi=90)
 
 
 def _pinv_label(selection, pinv) -> str:
@@ -426,4 +428,4 @@ def ssplus_figure(env, panels: list[tuple], width: int | None = None, title: str
     for ax in axes[len(panels):]:
         ax.set_visible(False)
     fig.suptitle(title, fontsize=9)
-    return _finish(fig, path, dpi=110)
+    return _finish(fig, path, dpi=90)
