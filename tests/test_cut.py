@@ -26,14 +26,15 @@ from domega.brdf import BRDF, parse_brdf
 from domega.brdf.model import Lobe
 from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
 from domega.errors import DomegaError
-from domega.estimator.cut import CutEstimate, _cut_kernels, bound_params, cut
+from domega.estimator.cut import (CutEstimate, _conductor_minimum, _conductor_table, _cut_kernels, bound_params, cut,
+                                  fresnel_conductor_interval, fresnel_schlick_interval)
 from domega.estimator.reference import Estimate, evaluate_brdf, reference
 from domega.selection.tree import SPLITS, light_tree, quadrature_tree
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong
 
 #: the reference kernel reassociates its float64 sum (fastmath) and the enclosures are float64:
-#: a relative slack of 1e-9 covers rounding of <= 1536 terms by five orders of magnitude
+#: a relative slack of 1e-9 covers the rounding of sums of <= 512 terms by five orders of magnitude
 SLACK = 1e-9
 
 #: every lobe and Fresnel variant with an enclosure; GGX alpha 0.1 and 0.3 share one kernel
@@ -179,6 +180,28 @@ def test_the_enclosure_of_a_cone_holds_at_every_direction_in_it(spec):
     bad = dev > bound * (1 + SLACK) + 1e-300
     assert not bad.any(), (np.argwhere(bad)[:5].tolist(), dev[bad][:5], bound[bad][:5])
     assert np.count_nonzero(dev.max(axis=1) > 0) > 100  # most cones are not trivially dark
+
+
+def test_fresnel_enclosures_hold_on_every_interval():
+    # The conductor's reflectance dips below its normal-incidence value near grazing (eta 0.2,
+    # k 3.9: minimum near cos 0.3), so an interval around the dip is bounded by the grid minimum.
+    conductor = parse_brdf("ggx:alpha=0.3,eta=0.2/0.9/1.1,k=3.9/2.4/2.2").lobes[0]
+    schlick = parse_brdf("ggx:alpha=0.3,f0=0.04/0.5/1.3").lobes[0]
+    pb = np.array(_conductor_minimum(conductor))
+    rng = np.random.default_rng(5)
+    ends = np.sort(rng.uniform(0.0, 1.0, (3000, 2)), axis=1)
+    ends[:1000] = np.clip(0.3 + rng.normal(0.0, 0.02, (1000, 1)) + [[-0.004, 0.004]], 0.0, 1.0)  # about the dip
+    for lobe, interval in ((conductor, fresnel_conductor_interval), (schlick, fresnel_schlick_interval)):
+        p = lobe.params()
+        for a, b in ends:
+            lo, hi = np.array(interval(p, 4, pb, 0, a, b)).reshape(2, 3)
+            c = np.linspace(a, b, 101)
+            for ch in range(3):
+                if lobe is conductor:
+                    f = _conductor_table(lobe.eta[ch], lobe.k[ch], c)
+                else:
+                    f = lobe.f0[ch] + (1.0 - lobe.f0[ch]) * (1.0 - c) ** 5
+                assert lo[ch] <= f.min() * (1 + SLACK) and f.max() <= hi[ch] * (1 + SLACK), (lobe.spec, a, b, ch)
 
 
 # ---- exactness, cost ----------------------------------------------------------------------------

@@ -56,6 +56,7 @@ cut refined by the largest error bound; Ben-Artzi 2005 (the seed), Secs. 3-4.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import math
@@ -72,7 +73,7 @@ import numpy as np
 from numba import njit
 
 from ..brdf import BRDF
-from ..brdf.lobes import _conductor, ggx_d, half_cos, positive, smith_g1_ggx, smith_lambda_ggx
+from ..brdf.lobes import _conductor, ggx_d, positive, smith_g1_ggx, smith_lambda_ggx
 from ..brdf.model import GGX, BlinnPhong, Lambert, Phong
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, quadrature
 from ..errors import DomegaError
@@ -109,7 +110,7 @@ class CutEstimate(Estimate):
         return self.evaluated / self.cells
 
 
-def cut(source, brdf: BRDF, points, tol: float = 0.05, budget: int | None = None, model: str = "box",
+def cut(source, brdf: BRDF, points, tol: float = 0.1, budget: int | None = None, model: str = "box",
         split: str = "median") -> CutEstimate:
     """The adaptive cut estimate of the reflection sum for every shading point.
 
@@ -417,20 +418,34 @@ _INTERVALS = {Lambert: _lambert_src, Phong: _phong_src, BlinnPhong: _blinn_src, 
 def _conductor_minimum(lobe) -> list[float]:
     """Per channel (c_lo, c_hi, F_min): grid cells around the minimum of the conductor Fresnel in
     h.w_i and a lower bound of its minimum; raises if it is not unimodal on the grid."""
-    c = np.linspace(0.0, 1.0, CONDUCTOR_GRID)
     out = []
     for eta, k in zip(lobe.eta, lobe.k):
-        f = np.array([_conductor(eta, k, x) for x in c])
-        j = int(np.argmin(f))
-        df = np.diff(f)
-        slack = 1e-14 * np.max(np.abs(f))
-        if np.any(df[:j] > slack) or np.any(df[j:] < -slack):
-            raise DomegaError(f"cut: the conductor Fresnel eta={eta:g}, k={k:g} is not unimodal in cos; "
-                              "the cut has no enclosure for it (use fresnel=schlick or none)")
-        # Between grid points the function dips below the grid's minimum by at most about its
-        # second difference; four of them is the margin.
-        d2 = float(np.max(np.abs(np.diff(f, 2)))) if len(f) > 2 else 0.0
-        out += [c[max(j - 1, 0)], c[min(j + 1, len(c) - 1)], float(f[j]) - 4.0 * d2 - slack]
+        out += _conductor_channel(float(eta), float(k))
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _conductor_channel(eta: float, k: float) -> list[float]:
+    c = np.linspace(0.0, 1.0, CONDUCTOR_GRID)
+    f = _conductor_table(eta, k, c)
+    j = int(np.argmin(f))
+    df = np.diff(f)
+    slack = 1e-14 * np.max(np.abs(f))
+    if np.any(df[:j] > slack) or np.any(df[j:] < -slack):
+        raise DomegaError(f"cut: the conductor Fresnel eta={eta:g}, k={k:g} is not unimodal in cos; "
+                          "the cut has no enclosure for it (use fresnel=schlick or none)")
+    # Between grid points the function dips below the grid's minimum by at most about its
+    # second difference; four of them is the margin.
+    d2 = float(np.max(np.abs(np.diff(f, 2))))
+    return [float(c[max(j - 1, 0)]), float(c[min(j + 1, len(c) - 1)]), float(f[j]) - 4.0 * d2 - slack]
+
+
+@njit(cache=True, error_model="numpy")
+def _conductor_table(eta, k, c):
+    """The conductor Fresnel at every cosine of c."""
+    out = np.empty(c.shape[0])
+    for i in range(c.shape[0]):
+        out[i] = _conductor(eta, k, c[i])
     return out
 
 
