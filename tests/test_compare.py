@@ -81,7 +81,7 @@ def test_harness_numbers_are_the_estimators_own(sync_run, maps):
     ref = reference(quadrature(env, spec.model), brdf, points, progress=False).radiance
     mine = [r for r in rows if r["map"] == env.name and r["brdf"] == brdf.spec]
     # Estimators that take a count but no light set (BRDF-built regions, Monte Carlo samples).
-    no_lights = tuple(getattr(approx, "FROM_BRDF", ())) + tuple(getattr(approx, "MONTE_CARLO", ()))
+    no_lights = tuple(getattr(approx, "FROM_BRDF", ())) + tuple(getattr(approx, "MONTE_CARLO", ())) + tuple(getattr(approx, "ADAPTIVE", ()))
     # Every combination is measured once: the all-cells sums once, the no-lights ones per count,
     # each light-set estimator per method and count (those needing a box selection on box sets).
     per_count = len(no_lights) + sum(len(NEEDS_LIGHTS) - (len(NEEDS_BOX) if m in DIRAC_METHODS else 0) for m in METHODS)

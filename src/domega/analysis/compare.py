@@ -144,7 +144,7 @@ def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> li
     from ..brdf import parse_brdf
     from ..cli_render import shading_points
     from ..environment.io import load_environment
-    from ..estimator.approximations import FROM_BRDF, MONTE_CARLO, NEEDS_BOX, NEEDS_LIGHTS, estimate
+    from ..estimator.approximations import ADAPTIVE, FROM_BRDF, MONTE_CARLO, NEEDS_BOX, NEEDS_LIGHTS, estimate
     from ..selection import build_lights
 
     out = Path(out_dir)
@@ -165,8 +165,8 @@ def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> li
 
     k = env.partition.size
     for name in spec.estimators:
-        if name in FROM_BRDF + MONTE_CARLO:  # BRDF regions, or samples per point: one row per count
-            method = "brdf-regions" if name in FROM_BRDF else "monte-carlo"
+        if name in FROM_BRDF + MONTE_CARLO + ADAPTIVE:  # regions, samples or nodes per point: a row per count
+            method = "brdf-regions" if name in FROM_BRDF else "monte-carlo" if name in MONTE_CARLO else "light-tree"
             for count in spec.counts:
                 est = estimate(name, env, brdf, points, samples=spec.samples, seed=spec.seed, count=int(count))
                 rows.append(measure(est.radiance, name, method, count, est.seconds, est.pairs, None))

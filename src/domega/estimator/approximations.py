@@ -22,6 +22,9 @@ inputs:
                        (``-exact``: by summing every cell), see :mod:`.local_frame`.
 ``mis-H[-compensated]`` multiple importance sampling of the map and the BRDF, balance or power
                        heuristic H, optionally with MIS compensation (:mod:`.mis`); seeded.
+``cut``                the joint lighting-and-BRDF selection (Sec. 4): a per-point adaptive cut
+                       through a light tree with a rigorous error bound (:mod:`.cut`); tolerance
+                       10%, budget ``count`` nodes per point.
 ``sg-extent``          lights that know their extent: each light's power spread over the von
                        Mises-Fisher lobe fitted to its region's energy (``LightSet.sharpness``);
                        the BRDF is averaged over m fixed quantile directions of that lobe. Needs
@@ -47,14 +50,17 @@ FILTERS = {"count": "count", "solid-angle": "solid_angle", "lighting": "lighting
 ESTIMATORS = ("eq3-unweighted", "eq7-weighted", "eq16-dirac", "eq18-box-point",
               *(f"sec4-filter-{f}" for f in FILTERS), *(f"sec4-filter-{f}-cheap" for f in FILTERS), "sg-extent",
               "brdf-aggregate", "brdf-aggregate-exact",
-              "mis-balance", "mis-power", "mis-balance-compensated", "mis-power-compensated")
+              "mis-balance", "mis-power", "mis-balance-compensated", "mis-power-compensated", "cut")
 #: Monte Carlo estimators (seed abstract: MIS over lighting and BRDF); their budget is samples per point
 MONTE_CARLO = ("mis-balance", "mis-power", "mis-balance-compensated", "mis-power-compensated")
 #: the estimators that build their selection from the BRDF (seed Sec. 4): they take --count, no lights
 FROM_BRDF = ("brdf-aggregate", "brdf-aggregate-exact")
 #: what ``compare`` runs by default: all but the O(K)-per-point exact BRDF aggregation
 DEFAULT_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "brdf-aggregate-exact")
-NEEDS_LIGHTS = tuple(e for e in ESTIMATORS if e not in ("eq3-unweighted", "eq7-weighted") + FROM_BRDF + MONTE_CARLO)
+#: the joint lighting-and-BRDF cut through a light tree (seed Sec. 4); its budget is nodes per point
+ADAPTIVE = ("cut",)
+NEEDS_LIGHTS = tuple(e for e in ESTIMATORS
+                     if e not in ("eq3-unweighted", "eq7-weighted") + FROM_BRDF + MONTE_CARLO + ADAPTIVE)
 NEEDS_BOX = tuple(e for e in ESTIMATORS if e.startswith(("eq18", "sec4")))
 
 
@@ -68,6 +74,10 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
     """
     if name not in ESTIMATORS:
         raise DomegaError(f"unknown --estimator {name!r}; use one of {', '.join(ESTIMATORS)}")
+    if name == "cut":
+        from .cut import cut
+
+        return cut(env, brdf, points, tol=0.1, budget=count, model=model)
     if name in MONTE_CARLO:
         from .mis import mis_estimate
 
