@@ -42,7 +42,7 @@ import numpy as np
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap
 from ..environment.resample import resample
 from ..errors import DomegaError
-from ..sphere import LatLong, direction_from_angles
+from ..sphere import LatLong
 from .reference import Estimate, evaluate_brdf
 
 
