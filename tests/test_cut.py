@@ -155,6 +155,7 @@ def random_cones(trials: int, seed: int):
         rec[6], rec[7], rec[8] = cb, np.sqrt(1.0 - cb * cb), np.arccos(cb)
         rec[9:15] = 1.0  # unit power
         rec[15] = 1.0  # an inner node
+        rec.setflags(write=False)
         yield n, wo, d, rec
 
 
@@ -165,18 +166,19 @@ def test_the_enclosure_of_a_cone_holds_at_every_direction_in_it(spec):
     brdf = parse_brdf(spec)
     k, p, pb = _cut_kernels(brdf), brdf.params(), bound_params(brdf)
     cones = list(random_cones(300, seed=11))
-    n = np.array([c[0] for c in cones])
-    wo = np.array([c[1] for c in cones])
-    d = np.array([c[2] for c in cones])  # (T, 400, 3)
-    x = np.array([c[3][0:3] for c in cones])
-    f = evaluate_brdf(brdf, wo[:, None], d, n[:, None])  # (T, 400, 3)
-    fx = evaluate_brdf(brdf, wo, x, n)  # (T, 3)
-    dev = np.abs(f - fx[:, None]).max(axis=1)
+    dev = np.zeros((len(cones), 3))
     bound = np.zeros_like(dev)
-    for t, (nt, wt, _, rec) in enumerate(cones):
+    for t, (nt, wt, dt, rec) in enumerate(cones):
         co = float(nt @ wt)
         r = 2.0 * co * nt - wt
         bound[t] = k._node(p, pb, rec, *nt, *wt, *r, co)[3:]
+        # Leaves of unit power at x and at every direction: their estimates are F_r there.
+        leaves = np.zeros((len(dt) + 1, 16))
+        leaves[0, 0:3], leaves[1:, 0:3] = rec[0:3], dt
+        leaves[:, 9:12], leaves[:, 15] = 1.0, -1.0
+        leaves.setflags(write=False)  # the kernel's records are read-only: one compiled signature
+        f = np.array([k._node(p, pb, leaf, *nt, *wt, *r, co)[:3] for leaf in leaves])
+        dev[t] = np.abs(f[1:] - f[0]).max(axis=0)
     bad = dev > bound * (1 + SLACK) + 1e-300
     assert not bad.any(), (np.argwhere(bad)[:5].tolist(), dev[bad][:5], bound[bad][:5])
     assert np.count_nonzero(dev.max(axis=1) > 0) > 100  # most cones are not trivially dark
