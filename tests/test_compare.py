@@ -57,6 +57,24 @@ def _measures(rows: list[dict]) -> list[dict]:
     return [{k: v for k, v in r.items() if k not in TIMING_KEYS} for r in rows]
 
 
+# A kernel freshly JIT-compiled in one process and the same kernel loaded from Numba's disk cache in
+# another can differ in the last bit (measured: 1.8e-15 absolute on radiance ~1), so rows from other
+# processes agree to rounding, not bitwise, on a cold cache. Within one process results are bitwise.
+ACROSS_PROCESSES_RTOL = 1e-12
+
+
+def _assert_same_rows(a: list[dict], b: list[dict]) -> None:
+    a, b = _measures(a), _measures(b)
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b):
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            if isinstance(ra[k], float):
+                assert ra[k] == pytest.approx(rb[k], rel=ACROSS_PROCESSES_RTOL, abs=1e-15), (k, ra, rb)
+            else:
+                assert ra[k] == rb[k], (k, ra, rb)
+
+
 @pytest.fixture(scope="module")
 def sync_run(maps, tmp_path_factory):
     out = tmp_path_factory.mktemp("sync")
@@ -136,7 +154,7 @@ def test_reference_cache_changes_only_the_time(sync_run, maps):
 def test_dask_local_processes_equal_sync(sync_run, maps, tmp_path):
     spec, _, rows = sync_run
     dask_rows = run_sweep(spec, tmp_path, scheduler="local", progress=False)  # a LocalCluster of 2 workers
-    assert _measures(dask_rows) == _measures(rows)
+    _assert_same_rows(dask_rows, rows)
     assert json.loads((tmp_path / "results.json").read_text())["meta"]["scheduler"] == "local"
 
 
@@ -148,7 +166,7 @@ def test_dask_scheduler_address_equals_sync(sync_run, maps, tmp_path):
         address = cluster.scheduler_address
         assert address.startswith("tcp://")
         remote = run_sweep(spec, tmp_path, scheduler=address, progress=False)
-    assert _measures(remote) == _measures(rows)
+    _assert_same_rows(remote, rows)
 
 
 # ---- bad input: one line, exit 2, nothing computed --------------------------------------------
