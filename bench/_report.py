@@ -43,6 +43,35 @@ def machine_details() -> dict:
     return info
 
 
+def machine_basics() -> dict:
+    """Date, CPU model, usable cores, RAM, load and the core library versions, as strings."""
+    import numba
+    import numpy
+    import scipy
+
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+        cpu = re.search(r"^Model name:\s*(.+)$", lscpu, re.M).group(1).strip()
+    except (OSError, subprocess.CalledProcessError, AttributeError):
+        cpu = platform.processor() or "unknown"
+    try:
+        kb = int(re.search(r"^MemTotal:\s*(\d+) kB", Path("/proc/meminfo").read_text(), re.M).group(1))
+        ram = f"{kb / 2**20:.1f} GiB"
+    except (OSError, AttributeError):
+        ram = "unknown"
+    return {
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "cpu": cpu,
+        "cores": f"{len(os.sched_getaffinity(0))} usable of {os.cpu_count()}",
+        "ram": ram,
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "numba": numba.__version__,
+        "scipy": scipy.__version__,
+        "load": os.getloadavg()[0],
+    }
+
+
 def write_section(key: str, title: str, lines: list[str], mach: dict) -> None:
     """Replace (or append) the section between BEGIN/END markers for ``key``."""
     head = (f"Machine: {mach.get('cpu')}, {mach.get('cores')} cores, {mach.get('ram_gib')} GiB; "

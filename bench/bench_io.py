@@ -16,20 +16,18 @@ Not a test: it times, prints a markdown table and writes it into its own section
 from __future__ import annotations
 
 import argparse
-import datetime
 import inspect
-import os
-import platform
-import re
 import resource
 import statistics
-import subprocess
 import sys
 import time
 import tracemalloc
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import machine_basics  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 HDRI_DIR = REPO.parent / "shared" / "data" / "hdri"
@@ -38,38 +36,14 @@ BEGIN, END = "<!-- bench_io:begin -->", "<!-- bench_io:end -->"
 
 
 def machine() -> dict:
-    """CPU model, cores, RAM, date and library versions."""
+    """bench/_report.py's machine details, plus the I/O libraries and the default negative policy."""
     import healpy
-    import numba
     import OpenImageIO
-    import scipy
 
     from domega.environment.io import load_environment
 
-    try:
-        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        cpu = re.search(r"^Model name:\s*(.+)$", lscpu, re.M).group(1).strip()
-    except (OSError, subprocess.CalledProcessError, AttributeError):
-        cpu = platform.processor() or "unknown"
-    try:
-        kb = int(re.search(r"^MemTotal:\s*(\d+) kB", Path("/proc/meminfo").read_text(), re.M).group(1))
-        ram = f"{kb / 2**20:.1f} GiB"
-    except (OSError, AttributeError):
-        ram = "unknown"
-    return {
-        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "cpu": cpu,
-        "cores": f"{len(os.sched_getaffinity(0))} usable of {os.cpu_count()}",
-        "ram": ram,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "numba": numba.__version__,
-        "scipy": scipy.__version__,
-        "OpenImageIO": OpenImageIO.__version__,
-        "healpy": healpy.__version__,
-        "load": os.getloadavg()[0],
-        "negative": inspect.signature(load_environment).parameters["negative"].default,
-    }
+    return {**machine_basics(), "OpenImageIO": OpenImageIO.__version__, "healpy": healpy.__version__,
+            "negative": inspect.signature(load_environment).parameters["negative"].default}
 
 
 def bench_loads(repeats: int) -> list[tuple[str, str, float, float, float]]:

@@ -25,17 +25,16 @@ is shared, and a block run under load is slower by up to the load factor.
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
-import platform
-import re
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import machine_basics  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "BENCHMARKS.md"
@@ -48,31 +47,10 @@ KMEANS_SIZES = ((256, 128), (512, 256), (1024, 512))
 
 
 def machine() -> dict:
-    """CPU model, cores, RAM, date and library versions."""
+    """bench/_report.py's machine details, plus Numba's thread count."""
     import numba
-    import scipy
 
-    try:
-        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        cpu = re.search(r"^Model name:\s*(.+)$", lscpu, re.M).group(1).strip()
-    except (OSError, subprocess.CalledProcessError, AttributeError):
-        cpu = platform.processor() or "unknown"
-    try:
-        kb = int(re.search(r"^MemTotal:\s*(\d+) kB", Path("/proc/meminfo").read_text(), re.M).group(1))
-        ram = f"{kb / 2**20:.1f} GiB"
-    except (OSError, AttributeError):
-        ram = "unknown"
-    return {
-        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "cpu": cpu,
-        "cores": f"{len(os.sched_getaffinity(0))} usable of {os.cpu_count()}",
-        "ram": ram,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "numba": numba.__version__,
-        "scipy": scipy.__version__,
-        "threads": numba.config.NUMBA_NUM_THREADS,
-    }
+    return {**machine_basics(), "threads": numba.config.NUMBA_NUM_THREADS}
 
 
 def load() -> float:
