@@ -3,7 +3,8 @@
 Measured in one run, on the same inputs:
 
 * domega's reference kernel (``domega.estimator.reference``: generated per-BRDF kernel,
-  vectorized, tiles of 64 cells with horizon culling);
+  vectorized, k-d tiles of 64 cells with horizon culling), F_r in float64 (the default) and in
+  float32 (``precision="float32"``; tiles summed in float64);
 * a straightforward float64 Numba double loop (prange over shading points, every cell, the
   textbook GGX + Lambert with an explicit half vector), defined below.
 
@@ -36,7 +37,7 @@ from _report import machine_details, write_section  # noqa: E402
 from domega.brdf import parse_brdf  # noqa: E402
 from domega.environment import quadrature  # noqa: E402
 from domega.environment.procedural import sky  # noqa: E402
-from domega.estimator.reference import TILE, reference, tile_cones  # noqa: E402
+from domega.estimator.reference import TILE, reference, tile_cones, tiled  # noqa: E402
 from domega.shading import orthographic_sphere  # noqa: E402
 
 SPEC = "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"
@@ -75,9 +76,13 @@ def baseline(n, wo, d, e, albedo, alpha, f0, out):
         out[s, 2] = acc2
 
 
-def culled_fraction(points, quad, sample: int = 2000, seed: int = 0) -> float:
-    """Fraction of (point, cell) pairs the kernel skips by horizon culling (on a sample of points)."""
-    axis, sin = tile_cones(quad.directions)
+def culled_fraction(points, quad, sample: int = 2000, seed: int = 0, storage_order: bool = False) -> float:
+    """Fraction of (point, cell) pairs the kernel skips by horizon culling (on a sample of points).
+
+    With ``storage_order`` the tiles are runs of the map's own cell order (rows of a lat-long
+    map), as before the k-d tile order; otherwise the kernel's own tiles.
+    """
+    axis, sin = tile_cones(quad.directions) if storage_order else tiled(quad)[2:]
     rng = np.random.default_rng(seed)
     idx = rng.choice(points.size, size=min(sample, points.size), replace=False)
     n = points.normals[idx]
@@ -128,44 +133,58 @@ def main() -> None:
     out = np.zeros((p, 3))
     d, e = np.ascontiguousarray(quad.directions), np.ascontiguousarray(quad.irradiance)
     baseline(points.normals[:8], points.view[:8], d, e, 0.5, 0.2, 0.04, out[:8])  # compile
-    ref = reference(quad, brdf, points, progress=False)  # warm up
+    ref = reference(quad, brdf, points, progress=False)  # warm up (and the tiling, kept per quadrature)
+    ref32 = reference(quad, brdf, points, progress=False, precision="float32")
     t_base = timed(lambda: baseline(points.normals, points.view, d, e, 0.5, 0.2, 0.04, out), repeats)
     t_ref = timed(lambda: reference(quad, brdf, points, progress=False), repeats)
+    t_32 = timed(lambda: reference(quad, brdf, points, progress=False, precision="float32"), repeats)
     agree = float(np.abs(out - ref.radiance).max() / np.abs(ref.radiance).max())
+    agree32 = float(np.abs(ref32.radiance - ref.radiance).max() / np.abs(ref.radiance).max())
     culled = culled_fraction(points, quad)
+    culled_rows = culled_fraction(points, quad, storage_order=True)
 
     full = orthographic_sphere(512)
-    t_full = timed(lambda: reference(quad, brdf, full, progress=False), 1 if args.quick else 3)
+    n_full = 1 if args.quick else 3
+    t_full = timed(lambda: reference(quad, brdf, full, progress=False), n_full)
+    t_full32 = timed(lambda: reference(quad, brdf, full, progress=False, precision="float32"), n_full)
     ct = compile_times()
 
-    m_base, m_ref, m_full = (float(np.median(t)) for t in (t_base, t_ref, t_full))
-    rate_ref, rate_base = p * k / m_ref, p * k / m_base
+    m_base, m_ref, m_32, m_full, m_full32 = (float(np.median(t)) for t in (t_base, t_ref, t_32, t_full, t_full32))
+    rate_ref, rate_32, rate_base = p * k / m_ref, p * k / m_32, p * k / m_base
     mach = machine_details()
     # Flops per evaluated pair of lambert + ggx (Schlick), counted from lobes.py (FMA = 2):
     # two dot products 10, Lambert 3, GGX D/G 17, Schlick 9, combine and accumulate 15.
     flops = 54
     peak64 = mach.get("peak_fp64_gflops")
+    peak32 = 2 * peak64 if peak64 else None
     lines = [
         f"BRDF `{SPEC}` (RGB), built-in sky 512x256 (K = {k}), orthographic sphere {res}x{res} (P = {p}).",
         "",
         "| kernel | median s | pairs/s (P K / t) | ratio |",
         "|---|---|---|---|",
         f"| straightforward float64 Numba double loop | {m_base:.3f} | {rate_base:.3g} | 1.0 |",
-        f"| domega reference (`reference_sum`) | {m_ref:.3f} | {rate_ref:.3g} | {m_base / m_ref:.2f} |",
+        f"| domega reference, F_r in float64 (default) | {m_ref:.3f} | {rate_ref:.3g} | {m_base / m_ref:.2f} |",
+        f"| domega reference, F_r in float32 (`precision='float32'`) | {m_32:.3f} | {rate_32:.3g} | {m_base / m_32:.2f} |",
         "",
-        f"- The two agree to {agree:.1e} (max abs difference / max value).",
-        f"- Horizon culling skips {100 * culled:.1f}% of the pairs; the kernel evaluates "
-        f"{rate_ref * (1 - culled):.3g} pairs/s.",
-        f"- 512x512 sphere ({full.size} points) against the 512x256 map: {m_full:.2f} s wall (median; target < 20 s).",
+        f"- The double loop and the float64 reference agree to {agree:.1e} (max abs difference / max value); "
+        f"float32 is within {agree32:.1e} of float64 here (up to 3.7e-5 at grazing views, `tests/test_kernels.py`).",
+        f"- Horizon culling skips {100 * culled:.1f}% of the pairs with k-d tiles ({100 * culled_rows:.1f}% "
+        f"with tiles that are runs of the map's rows); the kernel evaluates {rate_ref * (1 - culled):.3g} "
+        f"pairs/s in float64, {rate_32 * (1 - culled):.3g} in float32.",
+        f"- 512x512 sphere ({full.size} points) against the 512x256 map: {m_full:.2f} s wall in float64, "
+        f"{m_full32:.2f} s in float32 (median of {n_full}; target < 20 s).",
         f"- Compile time (first call in a new process): {ct['cold']:.2f} s with an empty kernel cache, "
-        f"{ct['warm']:.2f} s with a warm one (import of domega and its dependencies {ct['import']:.2f} s).",
+        f"{ct['warm']:.2f} s with a warm one (import of domega and its dependencies {ct['import']:.2f} s); "
+        "float32 compiles its own kernel the first time it is asked for.",
         f"- Roofline: about {flops} flops, 2 square roots and 1 division per evaluated pair; "
-        f"{rate_ref * (1 - culled) * flops / 1e9:.1f} GFLOP/s achieved against a float64 peak of "
-        f"{peak64} GFLOP/s ({mach.get('peak_note', '')}). The square roots and the division "
-        "(vsqrtpd/vdivpd, several cycles per 8 lanes) bound the loop before the FMA units do.",
+        f"{rate_ref * (1 - culled) * flops / 1e9:.1f} GFLOP/s achieved in float64 against a peak of "
+        f"{peak64} GFLOP/s ({mach.get('peak_note', '')}), {rate_32 * (1 - culled) * flops / 1e9:.1f} GFLOP/s "
+        f"in float32 against {peak32:.1f}. The square roots and the division (vsqrtpd/vsqrtps, "
+        "reciprocal, several cycles per vector) bound the loop before the FMA units do.",
     ]
-    if rate_ref < 2e9:
-        lines.append(f"- Below the issue's 2e9 pairs/s target: {rate_ref:.3g}. See the note below the table.")
+    for name, rate in (("float64", rate_ref), ("float32", rate_32)):
+        verdict = "meets" if rate >= 2e9 else "is below"
+        lines.append(f"- {name}: {rate:.3g} pairs/s {verdict} the issue's 2e9 pairs/s target on this run.")
     write_section("reference", "Reference sum throughput (issue 3)", lines, mach)
     print("\n".join(lines))
 

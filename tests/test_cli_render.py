@@ -102,7 +102,23 @@ def test_render_of_a_specular_brdf_is_finite_and_bounded(cli, constant_map, tmp_
     assert np.all(img[ortho_sphere_mask(16)] > 0.5 * LEVEL)
 
 
+def test_render_in_float32_agrees_with_float64(cli, constant_map, tmp_path):
+    spec = "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"
+    images = {}
+    for precision in ("float64", "float32"):
+        out = tmp_path / f"{precision}.exr"
+        r = cli("render", constant_map, "--brdf", spec, "--res", "16", "--precision", precision, "-o", out)
+        assert r.code == 0, r.err
+        assert f"F_r in {precision}" in r.out
+        images[precision] = read_exr(out)
+    # the EXR stores float32 either way; float32 F_r is within test_kernels.FLOAT32_RTOL of float64
+    np.testing.assert_allclose(images["float32"], images["float64"], rtol=1e-4, atol=0)
+    assert not np.array_equal(images["float32"], images["float64"])  # and it did run in float32
+
+
 @pytest.mark.parametrize("args, phrases", [
+    (["-o", "{tmp}/out.exr", "--precision", "float32", "--estimator", "eq3-unweighted"],
+     ["--precision float32", "eq7-weighted"]),
     (["-o", "{tmp}/out.txt"], ["-o", "out.txt", ".exr"]),
     (["-o", "{tmp}/out.exr", "--png", "{tmp}/out.jpg"], ["--png", "out.jpg", ".png"]),
     (["-o", "{tmp}"], ["-o", ".exr"]),  # a folder

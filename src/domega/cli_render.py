@@ -37,7 +37,7 @@ def shading_points(camera: str, res: int):
 
 
 def render_image(env, brdf_spec: str, res: int = 256, camera: str = "ortho", model: str = "box",
-                 subdivisions: int | None = None, progress: bool | None = None):
+                 subdivisions: int | None = None, progress: bool | None = None, precision: str = "float64"):
     """(image (res, res, 3), Estimate) of the reference sum for a sphere under ``env``."""
     from .brdf import parse_brdf
     from .environment import quadrature
@@ -46,7 +46,7 @@ def render_image(env, brdf_spec: str, res: int = 256, camera: str = "ortho", mod
     brdf = parse_brdf(brdf_spec)
     points = shading_points(camera, res)
     quad = quadrature(env, model, subdivisions)
-    est = reference(quad, brdf, points, progress=progress)
+    est = reference(quad, brdf, points, progress=progress, precision=precision)
     return est.image(points), est
 
 
@@ -63,18 +63,23 @@ def cmd_render(args) -> int:
     name = args.estimator or ("eq16-dirac" if args.lights else "eq7-weighted")
     if name not in ESTIMATORS:
         raise DomegaError(f"unknown --estimator {name!r}; use one of {', '.join(ESTIMATORS)}")
+    if args.precision != "float64" and name != "eq7-weighted":
+        raise DomegaError(f"--precision {args.precision} applies to the reference sum only "
+                          f"(--estimator eq7-weighted), not to --estimator {name}")
     if name in NEEDS_LIGHTS and not args.lights:
         raise DomegaError(f"--estimator {name} needs --lights lights.json (made by `domega lights`)")
     points = shading_points(args.camera, args.res)
     env = args._load(args)
     lights = load_lights(args.lights, env) if args.lights else None
     if name == "eq7-weighted":
-        img, est = render_image(env, args.brdf, args.res, args.camera, args.model, args.subdivisions)
+        img, est = render_image(env, args.brdf, args.res, args.camera, args.model, args.subdivisions,
+                                precision=args.precision)
     else:
         est = estimate(name, env, brdf, points, lights, samples=args.samples, seed=args.seed, count=args.count)
         img = est.image(points)
     write_exr(out, img)
-    print(f"wrote {out}  ({est.estimator}, model {est.model}, {est.pairs / max(est.seconds, 1e-9) / 1e9:.2f}e9 pairs/s)")
+    print(f"wrote {out}  ({est.estimator}, model {est.model}, F_r in {est.precision}, "
+          f"{est.pairs / max(est.seconds, 1e-9) / 1e9:.2f}e9 pairs/s)")
     if png:
         write_png(png, img, args.exposure)
         print(f"wrote {png}")
@@ -165,6 +170,7 @@ def _write_json(path: Path, obj) -> None:
 
 def add_commands(sub, add_env_args) -> None:
     from .selection import METHODS
+    from .estimator.build import PRECISIONS
 
     p = sub.add_parser("lights", help="reduce a map to L lights (Dirac or box) and write lights.json")
     add_env_args(p)
@@ -186,6 +192,9 @@ def add_commands(sub, add_env_args) -> None:
     p.add_argument("--camera", choices=("ortho", "persp"), default="ortho")
     p.add_argument("--model", choices=MODELS, default="box", help="reading of the map's pixels (default box)")
     p.add_argument("--subdivisions", type=int, default=None, help="sub-cells per cell edge for the quadrature")
+    p.add_argument("--precision", choices=PRECISIONS, default="float64",
+                   help="type the reference sum evaluates F_r in; float32 is about 1.6x faster, within "
+                        "about 2e-6 of float64 (tiles of 64 cells are summed in float64 either way; default float64)")
     p.add_argument("--lights", default=None, help="a lights.json from `domega lights`")
     p.add_argument("--estimator", default=None,
                    help="eq7-weighted (the reference; default without --lights), eq3-unweighted, eq16-dirac "

@@ -23,9 +23,12 @@ _FASTMATH = {"reassoc", "contract", "nsz", "arcp", "nnan", "ninf"}
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
-def _point_sum(p, nx, ny, nz, ox, oy, oz, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size):
-    """sum_k e[k] F_r(w_o, d[k], n) for one shading point, tile by tile (fixed order)."""
-    co = nx * ox + ny * oy + nz * oz
+def _point_sum(p, nx, ny, nz, ox, oy, oz, co, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, zero):
+    """sum_k e[k] F_r(w_o, d[k], n) for one shading point (co = n.w_o), tile by tile (fixed order).
+
+    Each tile's terms are summed from ``zero``, which carries the evaluation precision (so a
+    float32 kernel keeps its full vector width); the tile sums are accumulated in float64.
+    """
     ar = 0.0
     ag = 0.0
     ab = 0.0
@@ -39,9 +42,9 @@ def _point_sum(p, nx, ny, nz, ox, oy, oz, dx, dy, dz, er, eg, eb, tile_axis, til
         b = t * tile_size
         x, y, z = dx[b:b + tile_size], dy[b:b + tile_size], dz[b:b + tile_size]
         r_, g_, b_ = er[b:b + tile_size], eg[b:b + tile_size], eb[b:b + tile_size]
-        tr = 0.0
-        tg = 0.0
-        tb = 0.0
+        tr = zero
+        tg = zero
+        tb = zero
         for j in range(tile_size):
             ci = nx * x[j] + ny * y[j] + nz * z[j]
             cio = ox * x[j] + oy * y[j] + oz * z[j]
@@ -56,16 +59,20 @@ def _point_sum(p, nx, ny, nz, ox, oy, oz, dx, dy, dz, er, eg, eb, tile_axis, til
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def reference_sum(p, n, wo, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, out):
+def reference_sum(p, n, wo, cos_o, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, zero, out):
     """out[s] = sum_k e[k] F_r(wo[s], d[k], n[s])  (seed Eq. 12: R^Delta F_r^T).
+
+    cos_o[s] = n[s].wo[s], computed by the caller in float64 (in float32 from rounded vectors it
+    would lose its relative accuracy at grazing views, where GGX divides by it).
 
     (dx, dy, dz)[k] are unit directions and (er, eg, eb)[k] the R^Delta they carry, padded with
     zero irradiance to a whole number of tiles of ``tile_size`` points; each tile has a bounding
-    cone (unit axis, sine of its half-angle, 2 for "never cull").
+    cone (unit axis, sine of its half-angle, 2 for "never cull"). ``zero`` is 0 in the type F_r
+    is evaluated in (the type of n, wo, d, e and p).
     """
     for s in prange(n.shape[0]):
-        r, g, b = _point_sum(p, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2],
-                             dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size)
+        r, g, b = _point_sum(p, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], cos_o[s],
+                             dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, zero)
         out[s, 0] = r
         out[s, 1] = g
         out[s, 2] = b

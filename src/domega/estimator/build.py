@@ -5,10 +5,19 @@ by the template's source, written to the kernel cache under a name that hashes b
 ``cache=True`` then stores the compiled machine code next to it, so a BRDF compiles once per
 machine, not once per process. The cache folder is ``$DOMEGA_CACHE/kernels`` (default
 ``~/.cache/domega/kernels``).
+
+Precision. ``kernels(brdf)`` evaluates F_r in float64. ``kernels(brdf, "float32")`` evaluates it
+in float32, twice the SIMD width, from the *same* lobe sources: Numba types a Python float
+literal as float64, which would silently promote every expression back to float64, so the lobe
+modules are rewritten (:func:`single_precision`) with every float literal and ``math`` constant
+cast to ``numpy.float32``, and the generated BRDF imports the rewritten copies. The template is
+not rewritten: a tile's 64 terms are summed in the evaluation precision (so float32 keeps its
+16 lanes) and the tile sums in float64, in both precisions.
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib.util
 import os
@@ -17,7 +26,10 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..brdf import BRDF
+from ..errors import DomegaError
 
 _TEMPLATE = Path(__file__).with_name("_template.py")
 _loaded: dict[str, object] = {}
@@ -44,14 +56,90 @@ def _dependency_digest(brdf: BRDF) -> str:
     return h.hexdigest()[:16]
 
 
-def kernels(brdf: BRDF):
-    """The module of compiled kernels for ``brdf`` (built and imported on first use)."""
+PRECISIONS = ("float64", "float32")
+_F32 = "_np_f32"  # the name the rewritten modules import numpy under
+_MATH_CONSTANTS = {"pi", "e", "tau", "inf"}
+
+
+class _Float32Literals(ast.NodeTransformer):
+    """Cast float literals and math constants to numpy.float32; retarget imports of rewritten modules."""
+
+    def __init__(self, renamed: dict[str, str]):
+        self.renamed = renamed
+
+    @staticmethod
+    def _cast(node: ast.expr) -> ast.expr:
+        return ast.Call(ast.Attribute(ast.Name(_F32, ast.Load()), "float32", ast.Load()), [node], [])
+
+    def visit_Constant(self, node: ast.Constant):
+        if isinstance(node.value, float):
+            v = node.value
+            tiny = float(np.finfo(np.float32).tiny)
+            if 0.0 < abs(v) < tiny:  # a guard such as 1e-300 would flush to 0 in float32
+                v = tiny if v > 0 else -tiny
+            return ast.copy_location(self._cast(ast.Constant(v)), node)
+        return node
+
+    def visit_Attribute(self, node: ast.Attribute):
+        if isinstance(node.value, ast.Name) and node.value.id == "math" and node.attr in _MATH_CONSTANTS:
+            return ast.copy_location(self._cast(node), node)
+        return self.generic_visit(node)
+
+    def visit_ImportFrom(self, node: ast.ImportFrom):
+        if node.module in self.renamed:
+            node.module = self.renamed[node.module]
+        return node
+
+
+def single_precision(source: str, renamed: dict[str, str] | None = None) -> str:
+    """``source`` with every float literal and ``math.pi``-style constant cast to float32.
+
+    Integer literals are left alone (they index parameter arrays); a lobe written with float
+    literals, as the lobe contract asks, then computes in the precision of its arguments.
+    ``renamed`` maps module names to the names of their rewritten copies, for imports.
+    """
+    tree = _Float32Literals(renamed or {}).visit(ast.parse(source))
+    body = tree.body
+    at = 0
+    # after the docstring and any __future__ import, which must come first
+    while at < len(body) and (
+        (isinstance(body[at], ast.Expr) and isinstance(body[at].value, ast.Constant))
+        or (isinstance(body[at], ast.ImportFrom) and body[at].module == "__future__")
+    ):
+        at += 1
+    body.insert(at, ast.Import([ast.alias("numpy", _F32)]))
+    return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
+
+
+def _single_precision_modules(brdf: BRDF) -> dict[str, str]:
+    """Rewrite (and import) the lobe modules in float32; returns original -> rewritten name."""
+    renamed: dict[str, str] = {}
+    # domega's own lobes first: user modules that import from them are retargeted to the copy.
+    for name in ["domega.brdf.lobes"] + sorted({lobe.module for lobe in brdf.lobes} - {"domega.brdf.lobes"}):
+        spec = importlib.util.find_spec(name)
+        if spec is None or not spec.origin or not os.path.exists(spec.origin):
+            raise DomegaError(f"cannot build a float32 kernel: the lobe module {name!r} has no source file")
+        source = single_precision(Path(spec.origin).read_text(), renamed)
+        renamed[name] = load_generated(source, "f32", "domega_f32").__name__
+    return renamed
+
+
+def kernels(brdf: BRDF, precision: str = "float64"):
+    """The module of compiled kernels for ``brdf`` (built and imported on first use).
+
+    ``precision`` is the type F_r is evaluated in (``"float64"`` or ``"float32"``); sums are
+    accumulated in float64 across tiles either way.
+    """
+    if precision not in PRECISIONS:
+        raise DomegaError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
     head = brdf.source()
+    if precision == "float32":
+        head = single_precision(head, _single_precision_modules(brdf))
     body = _TEMPLATE.read_text().replace("brdf = None  # replaced by the generated BRDF  # noqa: F811\n", "")
     # The header names the lobes, not their parameters (which the kernels read from an array):
     # BRDFs of one structure share one compiled module.
     lobes = "+".join(type(lobe).__name__ for lobe in brdf.lobes)
-    source = (f"# generated by domega.estimator.build for the lobes {lobes}\n"
+    source = (f"# generated by domega.estimator.build for the lobes {lobes} in {precision}\n"
               f"# lobe sources: {_dependency_digest(brdf)}\n" + head + "\n\n" + body)
     return load_generated(source, "k", "domega_kernels")
 

@@ -3,14 +3,21 @@
 Ben-Artzi 2005, Eqs. 7-12: I(x, w_o, n) = sum_k R(omega_k) F_r(w_o, omega_k, n) Delta omega_k,
 evaluated for every shading point with R^Delta taken from a :class:`~domega.environment.Quadrature`
 (the box or bilinear reading of a map). Memory is O(P + K): no P x K matrix is formed. The sum
-runs in a multi-core Numba kernel (``_template.reference_sum``), float64 throughout, one thread
-per shading point, so results are deterministic and independent of the thread count.
+runs in a multi-core Numba kernel (``_template.reference_sum``), one thread per shading point,
+accumulated in float64, so results are deterministic and independent of the thread count.
+
+The cells are summed in tiles of ``TILE`` spatially compact cells (:func:`tile_order`, a k-d
+split of their directions), each with a bounding cone; a tile wholly below a point's horizon is
+skipped, exactly, since every lobe is zero there. F_r is evaluated in float64 by default (the
+ground truth, equal to a brute-force twin to 1e-12) or, with ``precision="float32"``, in float32
+at twice the SIMD width (relative difference about 2e-6, see docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+import weakref
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,6 +39,7 @@ class Estimate:
     brdf: str
     seconds: float
     pairs: int
+    precision: str = field(default="float64", kw_only=True)  # the type F_r was evaluated in
 
     def image(self, points: ShadingPoints) -> np.ndarray:
         return points.to_image(self.radiance)
@@ -58,17 +66,67 @@ def tile_cones(directions: np.ndarray, tile: int = TILE) -> tuple[np.ndarray, np
     return np.ascontiguousarray(axis), np.ascontiguousarray(sin)
 
 
-def tiled(quad: Quadrature, tile: int = TILE):
-    """Quadrature as 1-D float64 arrays padded to whole tiles (zero R^Delta), and tile cones."""
+def tile_order(directions: np.ndarray, tile: int = TILE) -> np.ndarray:
+    """A permutation putting unit directions into spatially compact runs of ``tile``.
+
+    A k-d split: each node is cut across its widest coordinate extent, at a whole number of
+    tiles, so every run of ``tile`` consecutive cells (except the last) is one leaf. Compact
+    tiles have narrow bounding cones, so horizon culling skips nearly half the pairs (a
+    lat-long map's rows, cut into runs of 64, skip 38% on a sphere; these 47%). Works for any
+    partition, and for the sub-cells of a bilinear reading.
+    """
+    d = np.asarray(directions, dtype=np.float64)
+    order = np.arange(len(d))
+    leaves = []
+    stack = [order]
+    while stack:
+        idx = stack.pop()
+        if len(idx) <= tile:
+            leaves.append(idx)
+            continue
+        pts = d[idx]
+        axis = int(np.argmax(pts.max(axis=0) - pts.min(axis=0)))
+        left = (-(-len(idx) // tile) // 2) * tile  # a whole number of tiles; the remainder goes right
+        part = np.argpartition(pts[:, axis], left - 1)
+        stack.append(idx[part[left:]])  # popped second: the left half comes first
+        stack.append(idx[part[:left]])
+    return np.concatenate(leaves) if leaves else order
+
+
+def tiled(quad: Quadrature, tile: int = TILE, dtype=np.float64):
+    """Quadrature in tile order as 1-D arrays padded to whole tiles (zero R^Delta), and tile cones.
+
+    Directions and R^Delta come in ``dtype`` (the precision F_r is evaluated in); the cones stay
+    float64, so culling is decided on the float64 geometry.
+    """
     m = quad.size
+    order, dirs, axis, sin = _tiling(quad, tile)
     pad = -(-m // tile) * tile
-    d = np.zeros((3, pad))
+    d = np.zeros((3, pad), dtype=dtype)
     d[1, :] = 1.0  # padding: any unit direction; it carries no irradiance
-    d[:, :m] = quad.directions.T
-    e = np.zeros((3, pad))
-    e[:, :m] = quad.irradiance.T
-    axis, sin = tile_cones(quad.directions, tile)
+    d[:, :m] = dirs.T
+    e = np.zeros((3, pad), dtype=dtype)
+    e[:, :m] = quad.irradiance[order].T
     return list(d), list(e), axis, sin
+
+
+_tilings: "weakref.WeakKeyDictionary[Quadrature, dict]" = weakref.WeakKeyDictionary()
+
+
+def _tiling(quad: Quadrature, tile: int):
+    """(order, ordered directions, cone axes, cone sines) of ``quad``, kept while it lives."""
+    per_quad = _tilings.setdefault(quad, {})
+    if tile not in per_quad:
+        # The k-d order, unless the storage order is already more compact (HEALPix NESTED is).
+        best = None
+        for order in (tile_order(quad.directions, tile), np.arange(quad.size)):
+            dirs = quad.directions[order]
+            axis, sin = tile_cones(dirs, tile)
+            spread = float(np.arcsin(np.minimum(sin, 1.0)).mean())
+            if best is None or spread < best[0]:
+                best = (spread, order, dirs, axis, sin)
+        per_quad[tile] = best[1:]
+    return per_quad[tile]
 
 
 def _chunks(n: int, size: int):
@@ -77,11 +135,20 @@ def _chunks(n: int, size: int):
 
 
 def reference(quad: Quadrature, brdf: BRDF, points: ShadingPoints, progress: bool | None = None,
-              chunk: int = 4096) -> Estimate:
-    """The full weighted sum (seed Eq. 7 / 12) for every shading point."""
-    k = kernels(brdf)
-    p = brdf.params()
-    d, e, axis, sin = tiled(quad)
+              chunk: int = 4096, precision: str = "float64") -> Estimate:
+    """The full weighted sum (seed Eq. 7 / 12) for every shading point.
+
+    ``precision`` is the type F_r is evaluated in, ``"float64"`` (default) or ``"float32"``;
+    each point's sum over tiles is float64 either way (in float32 the 64 terms of a tile are
+    summed in float32 first).
+    """
+    k = kernels(brdf, precision)  # checks precision
+    dtype = np.dtype(precision)
+    p = brdf.params().astype(dtype)
+    d, e, axis, sin = tiled(quad, TILE, dtype)
+    normals = points.normals.astype(dtype, copy=False)
+    view = points.view.astype(dtype, copy=False)
+    cos_o = np.einsum("pc,pc->p", points.normals, points.view).astype(dtype)  # in float64, then rounded
     out = np.zeros((points.size, 3))
     pairs = points.size * quad.size
     show = pairs > 5e9 if progress is None else progress
@@ -92,12 +159,13 @@ def reference(quad: Quadrature, brdf: BRDF, points: ShadingPoints, progress: boo
         bar = tqdm(total=points.size, unit="pt", desc=f"reference sum ({quad.size} cells)", leave=False)
     t0 = time.perf_counter()
     for sl in _chunks(points.size, chunk):
-        k.reference_sum(p, points.normals[sl], points.view[sl], *d, *e, axis, sin, TILE, out[sl])
+        k.reference_sum(p, normals[sl], view[sl], cos_o[sl], *d, *e, axis, sin, TILE, dtype.type(0), out[sl])
         if bar is not None:
             bar.update(sl.stop - sl.start)
     if bar is not None:
         bar.close()
-    return Estimate(out, "reference", quad.model, brdf.spec, time.perf_counter() - t0, pairs)
+    return Estimate(out, "reference", quad.model, brdf.spec, time.perf_counter() - t0, pairs,
+                    precision=precision)
 
 
 def evaluate_brdf(brdf: BRDF, w_o: np.ndarray, w_i: np.ndarray, n: np.ndarray) -> np.ndarray:
