@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from domega.brdf import parse_brdf
-from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
+from domega.environment import EnvironmentMap, quadrature
 from domega.environment.io import load_environment
 from domega.environment.resample import resample
 from domega.estimator.approximations import estimate
-from domega.estimator.local_frame import brdf_aggregate, brdf_regions
+from domega.estimator.local_frame import brdf_aggregate
 from domega.estimator.reference import reference
 from domega.selection import build_lights
 from domega.shading import orthographic_sphere
@@ -27,20 +27,10 @@ def test_constant_environment_gives_the_albedo(exact):
     env = EnvironmentMap(part, np.ones((part.size, 3)))
     pts = orthographic_sphere(8)
     brdf = parse_brdf("lambert:albedo=0.8")
-    got = brdf_aggregate(env, brdf, pts, 16, 4, exact=exact).radiance
-    # Lambert under L = 1 reflects rho; the local grid and map cells are a few degrees wide (2% budget).
+    got = brdf_aggregate(env, brdf, pts, 16, 16, exact=exact).radiance
+    # Lambert under L = 1 reflects rho; the map cells are a few degrees wide, and the fast form
+    # estimates each region's integral from 16 stratified draws (2% budget).
     np.testing.assert_allclose(got, 0.8, rtol=0.02)
-
-
-def test_brdf_regions_have_equal_mass():
-    brdf = parse_brdf("ggx:alpha=0.3")
-    reg = brdf_regions(brdf, 0.8, 16, 4)
-    m = reg.mass @ LUMINANCE_WEIGHTS
-    # Median cut halves the mass at every split: with 16 = 2^4 regions each holds ~1/16 of it,
-    # up to the mass of the grid cells a cut cannot divide.
-    assert m.sum() == pytest.approx(float((reg.mass @ LUMINANCE_WEIGHTS).sum()))
-    assert np.std(m) / np.mean(m) < 0.25
-    assert np.all(reg.omega > 0) and reg.omega.sum() == pytest.approx(4 * np.pi)
 
 
 def test_exact_brdf_aggregation_converges_with_the_region_count(hdri_dir):
@@ -49,7 +39,7 @@ def test_exact_brdf_aggregation_converges_with_the_region_count(hdri_dir):
     brdf = parse_brdf("lambert:albedo=0.8")
     ref = reference(quadrature(env), brdf, pts).radiance
     errs = [rel(brdf_aggregate(env, brdf, pts, n, 4, exact=True).radiance, ref) for n in (4, 16, 64)]
-    # Measured on forest (512x256): 0.112, 0.035, 0.009 for 16, 64, 256 regions.
+    # Measured on forest (512x256, 24x24 sphere): 0.082, 0.023, 0.007 for 16, 64, 256 regions.
     assert errs[0] > errs[1] > errs[2]
     assert errs[2] < 0.05
 

@@ -18,8 +18,10 @@ inputs:
                        every cell of the region, or ``-cheap`` with m cells per region drawn by
                        stratified sampling of the filter weights (each with weight 1/m).
 ``brdf-aggregate``     the selection built from the BRDF in a local frame (Sec. 4): L regions of
-                       equal BRDF mass, lighting aggregated into them by pyramid lookups
-                       (``-exact``: by summing every cell), see :mod:`.local_frame`.
+                       equal (defensive) BRDF mass; the L brightest cells summed exactly, the
+                       rest aggregated into the regions by m filtered pyramid lookups each,
+                       weighted by F_r for the point's own view (``-exact``: every cell summed
+                       into its region, the solid-angle filter of F_r), see :mod:`.local_frame`.
 ``mis-H[-compensated]`` multiple importance sampling of the map and the BRDF, balance or power
                        heuristic H, optionally with MIS compensation (:mod:`.mis`); seeded.
 ``cut``                the joint lighting-and-BRDF selection (Sec. 4): a per-point adaptive cut

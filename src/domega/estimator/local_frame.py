@@ -4,193 +4,467 @@
 case, there is a global brdf that is shared among all the surfaces, and the same approximations
 can be made by aggregating directions based on the brdf, instead of the lighting."
 
-Here the selection is built from the BRDF, once, and shared by every shading point:
+The selection is built from the BRDF, once per view elevation, and shared by every shading point:
 
-1. In the local frame (n = +Y), for the view elevation theta_o of each of ``bins`` bins in
-   cos(theta_o), F_r is tabulated on a lat-long grid of the local sphere and the grid is split
-   into L regions of (nearly) equal BRDF mass by median cut on the mass F_r Delta omega
-   (:func:`domega.selection.regions.split_regions`): S_brdf, K_local x L.
-2. Each region keeps its BRDF mass M_l = sum F_r Delta omega (RGB) and m directions drawn by
-   stratified sampling of the mass inside it (an importance sample of the BRDF restricted to
-   the region), and the solid angle Omega_l / m each of them stands for.
-3. Per shading point, the regions of its theta_o bin are turned into the world (local +Y to n,
-   local -Z to the tangent direction of w_o: isotropy makes the azimuth free), and the lighting
-   is aggregated into them: each direction reads a power-conserving box pyramid of the map
-   (lat-long, sums of R^Delta over 2^j x 2^j blocks) at the level whose cells are closest to
-   Omega_l / m. Then I = sum_l M_l mean_j L_pyr(omega_lj), the reduced product of Eq. 13 with
-   the selection taken from the BRDF.
+1. **The local grid.** Each point has the frame G = (t, b, n): n its normal, t the unit tangent
+   towards w_o, b = n x t. A lat-long grid of ``2 res x res`` cells is laid in G with its pole on
+   b (CONV-LATLONG read in G), so the plane of incidence is the grid's equator: n, w_o, the mirror
+   direction and the whole upper hemisphere (u in (1/4, 3/4)) lie away from the grid's poles,
+   and the horizon falls on cell edges. Isotropy makes the azimuth of t free.
+2. **The regions.** For the view elevation theta_b at the centre of each of ``bins`` bins
+   (uniform in theta_o on [0, pi/2)), F_r is tabulated on the grid and the grid is split into L
+   regions by median cut (:func:`domega.selection.regions.split_regions`) on the *defensive*
+   BRDF mass w_c = (1 - beta) |F_r Delta omega_c| / |M| + beta [c above the horizon] Delta
+   omega_c / 2 pi (luminance; Hesterberg 1995): a fraction 1 - beta of the regions follows the
+   lobe, beta of them tile the hemisphere evenly, so no region above the horizon stays wider than
+   about 2 pi / (beta L) however small F_r is there. That is S_brdf, K_local x L.
+3. **Per shading point** the regions of its bin are turned into the world by its frame G, and
+   the lighting is aggregated into them (R^Delta S_brdf), with the BRDF for the point's *own*
+   w_o as the filter (F_r S^+T), so the bin only shapes the regions and never biases the sum.
 
-The cost per point is L m lookups, independent of K. Errors come from the theta_o binning, the
-m-sample estimate of each region's lighting and the pyramid's box footprints; on maps whose
-power sits in a sun or lamps the lookups miss or smear it (measured in docs/RESULTS.md).
+``exact=True`` (``brdf-aggregate-exact``, O(K) per point) aggregates the lighting exactly, the
+seed's Eq. 13 with S from the BRDF and the solid-angle pseudo-inverse as the filter: every cell
+k of the map is located in the point's grid, and
 
-``exact=True`` aggregates the lighting exactly instead: every cell of the map is located in the
-point's local grid and its R^Delta summed into its BRDF region, Rbar_l = (R^Delta S_brdf)_l, and
-I = sum_l Rbar_l M_l / Omega_l (the solid-angle pseudo-inverse as the BRDF filter). That is the
-seed's construction itself, at O(K) per point: it isolates the error of choosing the selection
-from the BRDF.
+    I = sum_l Rbar_l Fbar_l,  Rbar_l = sum_{k in l} R^Delta_k,
+    Fbar_l = sum_{k in l} F_r(w_o, omega_k, n) Delta omega_k / sum_{k in l} Delta omega_k.
+
+Its only error is the variation of F_r inside a region, which vanishes as L grows (every region
+becomes a few map cells; the grid, tied to L, becomes as fine as the map).
+
+``exact=False`` (``brdf-aggregate``) costs O(L) per point, independent of K:
+
+    I = sum_{k in B} R^Delta_k F_r(omega_k)                      (B: the L brightest cells)
+      + sum_l sum_{j<m} F_r(w_o, d_lj, n) Ltilde(d_lj) a_lj        (the rest, region by region)
+
+* The L cells of largest luminance R^Delta are their own singleton regions, summed exactly: a
+  sun or a lamp of a few cells is never smeared or missed by lookups (seed Sec. 3: a box light
+  with a point BRDF fails where the lighting is concentrated; here the concentrated part is
+  not boxed at all).
+* The remaining lighting is read from a box pyramid of the map with those cells removed. In
+  region l the m directions d_lj are stratified draws from the defensive mass inside l (a grid
+  cell chosen with probability w_c / W_l, a uniform point in it), so a_lj = W_l / (m pdf_c),
+  pdf_c = w_c / Delta omega_c, is the solid angle each stands for; the sum over j is an
+  unbiased estimate of the region's integral of F_r L for the point's own w_o (importance
+  sampling restricted to the region). With beta = 0 and the point's view at the bin's centre it
+  is M_l times the mean lookup: the region's BRDF mass times the lighting aggregated into it.
+* Ltilde is the pyramid read at the level whose cells match a_lj, trilinearly (bilinear in
+  (u, theta) on two levels): the footprint rule of filtered importance sampling (Krivanek and
+  Colbert 2008, "Real-time shading with filtered importance sampling", EGSR), so the lookups
+  of a region together cover it once.
+
+As L grows the lookups shrink to single map cells and their number grows, so the fast form
+converges to the reference like a stratified estimate with L m samples; the draws are seeded.
+
+The bin count, the grid resolution and the number of bright cells are tied to the budget L
+(:func:`budget_settings`), so both forms converge as L grows.
+
+References: Ben-Artzi 2005 (the seed), Secs. 3-4; Hesterberg 1995, "Weighted average importance
+sampling and defensive mixture distributions", Technometrics 37(2); Krivanek and Colbert 2008.
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numba
 import numpy as np
 
-from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap
+from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature
 from ..environment.resample import resample
 from ..errors import DomegaError
 from ..sphere import LatLong
-from .reference import Estimate, evaluate_brdf
+from ..sphere.frame import direction_from_angles, uv_from_direction
+from .build import _dependency_digest, kernels, load_generated
+from .reference import Estimate, reference
+
+#: the defensive fraction beta of the region mass spread evenly over the upper hemisphere
+DEFENSIVE = 0.25
+#: the finest local grid: 2 MAX_RES^2 cells
+MAX_RES = 512
+#: shading points per task of the exact form's thread pool
+SLAB = 16
+
+
+def budget_settings(brdf, count: int, defensive: float = DEFENSIVE) -> tuple[int, int]:
+    """(view bins, grid resolution res) for a budget of ``count`` regions.
+
+    The bins narrow like 1/sqrt(L), in step with the regions' width. The grid (2 res^2 cells, res
+    a power of two from 64 to MAX_RES) is refined until no cell holds more than 1/(8 L) of the
+    defensive mass at any bin's view, so a median cut can place every region's edges inside the
+    lobe however sharp it is (a GGX alpha = 0.05 lobe spans two cells of the 64 grid).
+    """
+    bins = int(np.clip(round(2.0 * np.sqrt(count)), 8, 64))
+    res = 64
+    while res < MAX_RES:
+        part = LatLong(2 * res, res)
+        heaviest = max(float(_defensive_mass(brdf, part, np.cos(c), defensive)[0].max()) for c in _bin_centres(bins))
+        if heaviest <= 1.0 / (8.0 * count):
+            break
+        res *= 2
+    return bins, res
+
+
+def _bin_centres(bins: int) -> np.ndarray:
+    """View elevations theta_b at the centres of ``bins`` bins uniform on [0, pi/2)."""
+    return (np.arange(bins) + 0.5) * (0.5 * np.pi / bins)
+
+
+def _defensive_mass(brdf, part: LatLong, cos_o: float, defensive: float):
+    """(w_c, F_r) on the grid ``part`` for view elevation acos(cos_o): step 2 of the docstring."""
+    g = part.directions  # grid-frame directions: component 2 is n . w_i
+    f = np.maximum(_evaluate(brdf, g[:, 2], cos_o, g @ grid_view(cos_o)), 0.0)
+    sa = part.solid_angles
+    up = g[:, 2] > 0.0
+    f_mass = (f @ LUMINANCE_WEIGHTS) * sa
+    total = f_mass.sum()
+    w = np.where(up, sa, 0.0) / (2.0 * np.pi)
+    w = defensive * w + (1.0 - defensive) * (f_mass / total if total > 0 else w)
+    return w / w.sum(), f
 
 
 @dataclass(frozen=True)
 class BRDFRegions:
-    """The BRDF selection for one view elevation, in the local frame (n = +Y, w_o towards -Z)."""
+    """The BRDF selection for one view elevation, in the local grid frame G = (t, b, n).
+
+    ``weight`` is the defensive mass w_c per grid cell (sums to 1) and ``region_weight`` its sum
+    W_l per region; ``mass`` the BRDF mass M_l = sum F_r Delta omega (RGB) at this view.
+    ``directions`` (L, m, 3) are the stratified draws (grid frame) and ``footprint`` (L, m) the
+    solid angle a_lj = W_l / (m pdf_c) each stands for (0 where the region holds no mass).
+    """
 
     cos_o: float
-    mass: np.ndarray  # (L, 3) sum F_r dw per region
-    directions: np.ndarray  # (L, m, 3) local sample directions
-    footprint: np.ndarray  # (L,) solid angle per sample, Omega_l / m
-    labels: np.ndarray  # (K_local,) region of each local grid cell: S_brdf
-    omega: np.ndarray  # (L,) solid angle of each region
-    grid: LatLong  # the local grid
+    mass: np.ndarray
+    omega: np.ndarray
+    labels: np.ndarray
+    weight: np.ndarray
+    region_weight: np.ndarray
+    directions: np.ndarray
+    footprint: np.ndarray
+    grid: LatLong
+    axis: float = 0.0  # angle of the lobe's mean direction from n towards t (radians)
 
 
-def brdf_regions(brdf, cos_o: float, count: int, samples: int, res: int = 64, seed: int = 0) -> BRDFRegions:
-    """L equal-BRDF-mass regions of the local sphere for view elevation acos(cos_o)."""
+def grid_view(cos_o: float) -> np.ndarray:
+    """w_o in the grid frame (t, b, n) for a view of elevation acos(cos_o)."""
+    return np.array([np.sqrt(max(0.0, 1.0 - cos_o * cos_o)), 0.0, cos_o])
+
+
+def brdf_regions(brdf, cos_o: float, count: int, samples: int, res: int = 64, seed: int = 0,
+                 defensive: float = DEFENSIVE) -> BRDFRegions:
+    """L regions of the local grid of equal defensive BRDF mass for view elevation acos(cos_o)."""
     from ..selection.regions import split_regions
 
     part = LatLong(2 * res, res)
-    sin_o = np.sqrt(max(0.0, 1.0 - cos_o * cos_o))
-    w_o = np.array([0.0, cos_o, -sin_o])
-    f = evaluate_brdf(brdf, w_o[None, :], part.directions, np.array([[0.0, 1.0, 0.0]]))
-    f = np.maximum(f, 0.0)
-    table = EnvironmentMap(part, f)  # "irradiance" = F_r dw: the BRDF mass per local cell
-    labels = split_regions(table, count, "median_cut", "solid_angle")
-    mass_cell = table.irradiance
-    mass = np.stack([np.bincount(labels, weights=mass_cell[:, c], minlength=count) for c in range(3)], axis=1)
-    omega = np.bincount(labels, weights=part.solid_angles, minlength=count)
-    lum = mass_cell @ LUMINANCE_WEIGHTS
+    w, f = _defensive_mass(brdf, part, cos_o, defensive)
+    sa = part.solid_angles
+    g = part.directions
+    table = EnvironmentMap(part, np.repeat((w / sa)[:, None], 3, axis=1))  # R^Delta = w: the mass to split
+    labels = split_regions(table, count, "median_cut", "solid_angle").astype(np.int32)
+    mass = np.stack([np.bincount(labels, weights=f[:, c] * sa, minlength=count) for c in range(3)], axis=1)
+    omega = np.bincount(labels, weights=sa, minlength=count)
+    region_w = np.bincount(labels, weights=w, minlength=count)
+    dirs, foot = _stratified_draws(part, labels, w, region_w, count, samples, seed)
+    # The lobe's direction in the plane of incidence (angle from n towards t), for alignment.
+    fm = (f @ LUMINANCE_WEIGHTS) * sa
+    axis = float(np.arctan2(fm @ g[:, 0], fm @ g[:, 2])) if fm.sum() > 0 else 0.0
+    return BRDFRegions(float(cos_o), mass, omega, labels, w, region_w, dirs, foot, part, axis)
+
+
+def _stratified_draws(part: LatLong, labels, w, region_w, count, m, seed):
+    """m stratified draws per region from the cell weights w, uniform inside the chosen cell."""
     rng = np.random.default_rng(seed)
-    dirs = np.empty((count, samples, 3))
     order = np.argsort(labels, kind="stable")
     ptr = np.concatenate([[0], np.cumsum(np.bincount(labels, minlength=count))])
-    for r in range(count):
+    pick = np.zeros((count, m), dtype=np.int64)
+    live = region_w > 0
+    for r in np.flatnonzero(live):
         cells = order[ptr[r]:ptr[r + 1]]
-        w = lum[cells]
-        if w.sum() <= 0:
-            w = part.solid_angles[cells]
-        cdf = np.cumsum(w) / w.sum()
-        u = (np.arange(samples) + rng.random(samples)) / samples
-        pick = cells[np.minimum(np.searchsorted(cdf, u, side="right"), len(cells) - 1)]
-        dirs[r] = part.directions[pick]
-    return BRDFRegions(float(cos_o), mass, dirs, omega / samples, labels, omega, part)
+        cdf = np.cumsum(w[cells])
+        u = (np.arange(m) + rng.random(m)) / m * cdf[-1]
+        pick[r] = cells[np.minimum(np.searchsorted(cdf, u, side="right"), len(cells) - 1)]
+    # A uniform point of the cell: phi uniform, cos(theta) uniform (CONV-LATLONG cells).
+    j, i = np.divmod(pick, part.width)
+    phi = (i + rng.random(pick.shape)) * (2.0 * np.pi / part.width)
+    c0, c1 = np.cos(j * np.pi / part.height), np.cos((j + 1) * np.pi / part.height)
+    cos_t = c0 + rng.random(pick.shape) * (c1 - c0)
+    dirs = direction_from_angles(np.arccos(np.clip(cos_t, -1.0, 1.0)), phi)
+    pdf_sa = w[pick] / part.solid_angles[pick]  # density per steradian of the draw, over the whole sphere
+    foot = np.where(live[:, None], region_w[:, None] / (m * np.maximum(pdf_sa, 1e-300)), 0.0)
+    return dirs, foot
+
+
+def _evaluate(brdf, ci, co, cio) -> np.ndarray:
+    """F_r (N, 3) from arrays of the three dot products (the BRDF's generated kernel)."""
+    ci = np.ascontiguousarray(ci, dtype=np.float64).ravel()
+    cio = np.ascontiguousarray(cio, dtype=np.float64).ravel()
+    co = np.ascontiguousarray(np.broadcast_to(co, ci.shape), dtype=np.float64)
+    out = np.zeros((ci.size, 3))
+    kernels(brdf).evaluate(brdf.params(), ci, co, cio, out)
+    return out
 
 
 class _Pyramid:
-    """Box pyramid of a lat-long map: level j sums R^Delta over 2^j x 2^j blocks."""
+    """Box pyramid of a lat-long map: level j holds the mean radiance of 2^j x 2^j blocks."""
 
-    def __init__(self, env: EnvironmentMap):
-        if not isinstance(env.partition, LatLong) or not np.array_equal(env.to_world, np.eye(3)):
-            w = 512 if env.partition.size >= 512 * 256 else 256
-            env = resample(env, LatLong(w, w // 2))
-        h, w = env.partition.height, env.partition.width
-        e = env.partition.to_image(env.irradiance)
-        sa = env.partition.to_image(env.partition.solid_angles)
+    def __init__(self, part: LatLong, irradiance: np.ndarray):
+        h, w = part.height, part.width
+        e = part.to_image(irradiance)
+        sa = part.to_image(part.solid_angles)
         self.levels = []
         while True:
-            part = LatLong(w, h)
-            self.levels.append((part, part.from_image(e) / part.from_image(sa)[:, None]))
+            self.levels.append(e / sa[..., None])
             if w % 2 or h % 2 or h <= 2:
                 break
             e = e.reshape(h // 2, 2, w // 2, 2, 3).sum(axis=(1, 3))
             sa = sa.reshape(h // 2, 2, w // 2, 2).sum(axis=(1, 3))
             h, w = h // 2, w // 2
-        self.cell_sa = np.array([4.0 * np.pi / p.size for p, _ in self.levels])
+        self.cell_sa0 = 4.0 * np.pi / part.size  # mean solid angle of a level-0 cell
 
-    def level_for(self, footprint: np.ndarray) -> np.ndarray:
-        return np.argmin(np.abs(np.log(self.cell_sa[None, :]) - np.log(footprint[:, None])), axis=1)
+    def _bilinear(self, level: int, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        img = self.levels[level]
+        h, w = img.shape[:2]
+        x = u * w - 0.5  # cell centres at (i + 1/2) / w, periodic in u
+        y = np.clip(v * h - 0.5, 0.0, h - 1.0)  # clamped in theta
+        i0 = np.floor(x).astype(np.int64)
+        j0 = np.minimum(np.floor(y).astype(np.int64), h - 1)
+        fx, fy = (x - i0)[:, None], (y - j0)[:, None]
+        i0, i1 = i0 % w, (i0 + 1) % w
+        j1 = np.minimum(j0 + 1, h - 1)
+        top = img[j0, i0] * (1.0 - fx) + img[j0, i1] * fx
+        bot = img[j1, i0] * (1.0 - fx) + img[j1, i1] * fx
+        return top * (1.0 - fy) + bot * fy
 
-    def lookup(self, level: int, directions: np.ndarray) -> np.ndarray:
-        part, rad = self.levels[level]
-        return rad[part.locate(directions)]
+    def lookup(self, directions: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+        """Radiance (N, 3) averaged over about ``footprint`` sr around each direction."""
+        u, v = uv_from_direction(directions)
+        # Level of matching cell area: each level quadruples it (filtered importance sampling).
+        lod = np.clip(0.5 * np.log2(np.maximum(footprint, 1e-300) / self.cell_sa0), 0.0, len(self.levels) - 1.0)
+        lo = np.floor(lod).astype(np.int64)
+        t = (lod - lo)[:, None]
+        out = np.zeros((len(u), 3))
+        for lev in np.unique(lo):
+            s = lo == lev
+            a = self._bilinear(int(lev), u[s], v[s])
+            if lev + 1 < len(self.levels):
+                a = a * (1.0 - t[s]) + self._bilinear(int(lev) + 1, u[s], v[s]) * t[s]
+            out[s] = a
+        return out
 
 
 def _frames(n: np.ndarray, w_o: np.ndarray) -> np.ndarray:
-    """(P, 3, 3) rows e_x, e_y = n, e_z = -(tangent of w_o)."""
+    """(P, 3, 3) grid frames G with rows t (towards w_o), b = n x t, n (step 1 of the docstring)."""
     t = w_o - (w_o * n).sum(axis=1, keepdims=True) * n
     tn = np.linalg.norm(t, axis=1, keepdims=True)
     alt = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]])
     alt = alt - (alt * n).sum(axis=1, keepdims=True) * n
     t = np.where(tn > 1e-9, t / np.maximum(tn, 1e-300), alt / np.linalg.norm(alt, axis=1, keepdims=True))
-    ez = -t
-    ex = np.cross(n, ez)
-    return np.stack([ex, n, ez], axis=1)
+    return np.stack([t, np.cross(n, t), n], axis=1)
 
 
-def _exact_region_lighting(env, reg: BRDFRegions, frames: np.ndarray, chunk: int = 16) -> np.ndarray:
-    """(P, L, 3) lighting R^Delta S_brdf aggregated into each point's BRDF regions."""
-    count = len(reg.omega)
-    out = np.zeros((len(frames), count, 3))
-    d, e = env.directions, env.irradiance
-    for s0 in range(0, len(frames), chunk):
-        f = frames[s0:s0 + chunk]
-        local = np.einsum("pcd,kd->pkc", f, d)  # world -> local (rows of f are the local axes)
-        lab = reg.labels[reg.grid.locate(local)]  # (p, K)
-        flat = (np.arange(len(f))[:, None] * count + lab).ravel()
-        for c in range(3):
-            out[s0:s0 + chunk, :, c] = np.bincount(flat, weights=np.tile(e[:, c], len(f)),
-                                                   minlength=len(f) * count).reshape(len(f), count)
-    return out
+def brdf_aggregate(env: EnvironmentMap, brdf, points, count: int = 64, samples: int = 4, bins: int | None = None,
+                   seed: int = 0, res: int | None = None, exact: bool = False,
+                   defensive: float = DEFENSIVE) -> Estimate:
+    """The BRDF-selection estimator of the module docstring ('brdf-aggregate[-exact]').
 
-
-def brdf_aggregate(env: EnvironmentMap, brdf, points, count: int = 64, samples: int = 4, bins: int = 16,
-                   seed: int = 0, res: int = 64, exact: bool = False) -> Estimate:
-    """The BRDF-selection estimator of the module docstring ('brdf-aggregate[-exact]')."""
-    if count < 1 or samples < 1 or bins < 1:
+    ``bins`` and ``res`` default to :func:`budget_settings` of ``count``.
+    """
+    if count < 1 or samples < 1 or (bins is not None and bins < 1):
         raise DomegaError("brdf-aggregate needs --count, --samples and bins >= 1")
-    if count > 2 * res * res:
-        raise DomegaError(f"brdf-aggregate: at most {2 * res * res} regions at res {res}")
+    if not 0.0 < defensive <= 1.0:
+        raise DomegaError(f"brdf-aggregate: the defensive fraction must be in (0, 1], got {defensive}")
     t0 = time.perf_counter()
-    pyr = _Pyramid(env)
+    auto_bins, auto_res = _cached_settings(brdf.spec, count, defensive)
+    bins = auto_bins if bins is None else bins
+    res = auto_res if res is None else res
+    if count > res * res:
+        raise DomegaError(f"brdf-aggregate: at most {res * res} regions at grid resolution {res}")
     cos_o = np.einsum("pc,pc->p", points.normals, points.view)
-    edges = np.linspace(0.0, 1.0, bins + 1)
-    b = np.clip(np.searchsorted(edges, cos_o, side="right") - 1, 0, bins - 1)
+    theta_o = np.arccos(np.clip(cos_o, -1.0, 1.0))
+    b = np.minimum((theta_o / (0.5 * np.pi) * bins).astype(np.int64), bins - 1)
+    regions = _cached_regions(brdf, bins, count, samples, res, seed, defensive)
+    frames = _frames(points.normals, points.view)
+    # Align each bin's regions with the point's own lobe: turn them about b by gamma, the lobe
+    # axis of the bin's view minus that of the point's (interpolated between bin centres).
+    axes = np.array([r.axis for r in regions])
+    gamma = axes[b] - np.interp(theta_o, _bin_centres(bins), axes)
+    live = cos_o > 0.0  # lobes vanish when w_o is below the horizon
     out = np.zeros((points.size, 3))
-    regions = _cached_regions(brdf, tuple(0.5 * (edges[:-1] + edges[1:])), count, samples, res, seed)
-    for i in np.unique(b[cos_o > 0]):
-        sel = np.flatnonzero((b == i) & (cos_o > 0))
-        reg = regions[i]
-        levels = pyr.level_for(reg.footprint)
-        frames = _frames(points.normals[sel], points.view[sel])
-        if exact:
-            rbar = _exact_region_lighting(env, reg, frames)
-            fbar = np.where(reg.omega[:, None] > 0, reg.mass / np.maximum(reg.omega, 1e-300)[:, None], 0.0)
-            out[sel] = np.einsum("plc,lc->pc", rbar, fbar)  # seed Eq. 13 with S from the BRDF
-            continue
-        acc = np.zeros((len(sel), 3))
-        for r in range(count):
-            if not reg.mass[r].any():
-                continue
-            world = np.einsum("mc,pcd->pmd", reg.directions[r], frames)  # local -> world
-            rad = pyr.lookup(int(levels[r]), world.reshape(-1, 3)).reshape(len(sel), samples, 3)
-            acc += reg.mass[r] * rad.mean(axis=1)  # M_l x the lighting aggregated into region l
-        out[sel] = acc
+    if exact:
+        _exact_sum(env, brdf, regions, b, frames, cos_o, gamma, live, out)
+    else:
+        _fast_sum(env, brdf, regions, b, frames, cos_o, gamma, live, count, points, out)
     name = "brdf-aggregate-exact" if exact else "brdf-aggregate"
-    pairs = points.size * (env.partition.size if exact else count * samples)
+    pairs = points.size * (env.partition.size if exact else count * (samples + 1))
     return Estimate(out, name, "box", brdf.spec, time.perf_counter() - t0, pairs)
 
 
+def _fast_sum(env, brdf, regions, b, frames, cos_o, gamma, live, count, points, out):
+    """The O(L) form: the L brightest cells exactly, the rest by filtered lookups per region."""
+    # The brightest cells: their own regions, summed exactly.
+    lum = env.irradiance @ LUMINANCE_WEIGHTS
+    bright = np.argpartition(-lum, min(count, lum.size) - 1)[:count] if count < lum.size else np.arange(lum.size)
+    q = Quadrature(env.directions[bright], env.irradiance[bright], "box", env.partition.spec)
+    out += reference(q, brdf, points).radiance
+    rest = env.irradiance.copy()
+    rest[bright] = 0.0
+    part = env.partition
+    if not isinstance(part, LatLong) or not np.array_equal(env.to_world, np.eye(3)):
+        w = 512 if part.size >= 512 * 256 else 256
+        moved = resample(EnvironmentMap(part, rest / part.solid_angles[:, None], to_world=env.to_world), LatLong(w, w // 2))
+        part, rest = moved.partition, moved.irradiance
+    pyr = _Pyramid(part, rest)
+    for i in np.unique(b[live]):
+        sel = np.flatnonzero((b == i) & live)
+        reg = regions[i]
+        d = reg.directions.reshape(-1, 3)  # grid frame, shared by the bin
+        a = reg.footprint.ravel()
+        keep = a > 0.0
+        d, a = d[keep], a[keep]
+        for s0 in range(0, len(sel), 64):
+            s = sel[s0:s0 + 64]
+            # The bin's draws turned by -gamma about b, into each point's grid frame (rigidly:
+            # the solid angles a_lj are unchanged).
+            cg, sg = np.cos(gamma[s])[:, None], np.sin(gamma[s])[:, None]
+            g = np.empty((len(s), len(d), 3))
+            g[..., 0] = cg * d[None, :, 0] - sg * d[None, :, 2]
+            g[..., 1] = d[None, :, 1]
+            g[..., 2] = sg * d[None, :, 0] + cg * d[None, :, 2]
+            sin_o = np.sqrt(np.maximum(0.0, 1.0 - cos_o[s] ** 2))
+            # F_r for each point's own view: ci = n . d, cio = w_o . d = sin_o d_t + cos_o d_n.
+            cio = sin_o[:, None] * g[..., 0] + cos_o[s, None] * g[..., 2]
+            f = _evaluate(brdf, g[..., 2], np.repeat(cos_o[s], len(d)), cio)
+            world = np.einsum("pmc,pcd->pmd", g, frames[s]).reshape(-1, 3)  # grid frame -> world
+            rad = pyr.lookup(world, np.tile(a, len(s)))
+            out[s] += ((f * rad).reshape(len(s), len(d), 3) * a[None, :, None]).sum(axis=1)
+
+
+def _exact_sum(env, brdf, regions, b, frames, cos_o, gamma, live, out):
+    """The O(K) form: every map cell aggregated into its region, the filter from the point's F_r."""
+    k = _local_kernels(brdf)
+    p = brdf.params()
+    grid = regions[0].grid
+    labels = np.ascontiguousarray(np.stack([r.labels for r in regions]))
+    count = len(regions[0].omega)
+    d = np.ascontiguousarray(env.directions)
+    e = np.ascontiguousarray(env.irradiance)
+    sa = np.ascontiguousarray(env.partition.solid_angles)
+    idx = np.flatnonzero(live)
+    fr = np.ascontiguousarray(frames[idx])
+    co = np.ascontiguousarray(cos_o[idx])
+    bi = np.ascontiguousarray(b[idx])
+    cg = np.ascontiguousarray(np.cos(gamma[idx]))
+    sg = np.ascontiguousarray(np.sin(gamma[idx]))
+    res = np.zeros((len(idx), 3))
+
+    def run(s0):
+        sl = slice(s0, min(len(idx), s0 + SLAB))
+        k.exact_region_sum(p, fr[sl], co[sl], cg[sl], sg[sl], bi[sl], labels, grid.width, grid.height, count,
+                           d, e, sa, res[sl])
+
+    with ThreadPoolExecutor(max_workers=max(1, numba.get_num_threads())) as pool:
+        list(pool.map(run, range(0, len(idx), SLAB)))
+    out[idx] = res
+
+
+@lru_cache(maxsize=64)
+def _cached_settings(spec, count, defensive):
+    from ..brdf import parse_brdf
+
+    return budget_settings(parse_brdf(spec), count, defensive)
+
+
 @lru_cache(maxsize=32)
-def _cached_regions_key(spec, cos_bins, count, samples, res, seed):
+def _cached_regions_key(spec, bins, count, samples, res, seed, defensive):
     from ..brdf import parse_brdf
 
     brdf = parse_brdf(spec)
-    return [brdf_regions(brdf, c, count, samples, res, seed) for c in cos_bins]
+    return tuple(brdf_regions(brdf, float(np.cos(c)), count, samples, res, seed + i, defensive)
+                 for i, c in enumerate(_bin_centres(bins)))
 
 
-def _cached_regions(brdf, cos_bins, count, samples, res, seed):
-    return _cached_regions_key(brdf.spec, cos_bins, count, samples, res, seed)
+def _cached_regions(brdf, bins, count, samples, res, seed, defensive):
+    return _cached_regions_key(brdf.spec, bins, count, samples, res, seed, defensive)
+
+
+def _local_kernels(brdf):
+    """The generated module (the BRDF and ``_KERNEL``) for ``brdf``, built on first use."""
+    digest = hashlib.sha256(_dependency_digest(brdf).encode() + _KERNEL.encode()).hexdigest()[:16]
+    lobes = "+".join(type(lobe).__name__ for lobe in brdf.lobes)
+    source = (f"# generated by domega.estimator.local_frame for the lobes {lobes}\n# sources: {digest}\n"
+              + brdf.source() + "\n\n" + _KERNEL)
+    return load_generated(source, "lf", "domega_local_frame")
+
+
+_KERNEL = '''
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def exact_region_sum(p, frames, cos_o, cos_g, sin_g, bins, labels, width, height, count, d, e, sa, out):
+    """out[s] = sum_l Rbar_l Fbar_l over the BRDF regions of point s (local_frame docstring).
+
+    frames (S, 3, 3): rows t, b, n of each point's grid frame; (cos_g, sin_g) (S,): the turn
+    gamma about b that aligns its bin's regions with its lobe; bins (S,): its view bin; labels
+    (bins, width * height): the region of each grid cell; d (K, 3), e (K, 3), sa (K,): the map's
+    cell directions, R^Delta and solid angles. Each point sums its cells in order (deterministic).
+    """
+    rbar = np.zeros((count, 3))
+    fw = np.zeros((count, 3))
+    om = np.zeros(count)
+    inv2pi = 0.5 / math.pi
+    for s in range(frames.shape[0]):
+        rbar[:] = 0.0
+        fw[:] = 0.0
+        om[:] = 0.0
+        tx, ty, tz = frames[s, 0, 0], frames[s, 0, 1], frames[s, 0, 2]
+        bx, by, bz = frames[s, 1, 0], frames[s, 1, 1], frames[s, 1, 2]
+        nx, ny, nz = frames[s, 2, 0], frames[s, 2, 1], frames[s, 2, 2]
+        co = cos_o[s]
+        so = math.sqrt(max(0.0, 1.0 - co * co))
+        cg = cos_g[s]
+        sg = sin_g[s]
+        lab = labels[bins[s]]
+        for k in range(d.shape[0]):
+            gn = nx * d[k, 0] + ny * d[k, 1] + nz * d[k, 2]
+            if gn <= 0.0:  # below the horizon: every lobe is zero (and so is its region's filter)
+                continue
+            gt = tx * d[k, 0] + ty * d[k, 1] + tz * d[k, 2]
+            gb = bx * d[k, 0] + by * d[k, 1] + bz * d[k, 2]
+            # CONV-LATLONG in the bin's grid frame (t, b, n turned by gamma about b): pole on b,
+            # u = atan2(x, -z) / 2 pi.
+            u = math.atan2(cg * gt + sg * gn, sg * gt - cg * gn) * inv2pi
+            if u < 0.0:
+                u += 1.0
+            v = math.acos(min(1.0, max(-1.0, gb))) / math.pi
+            i = min(int(u * width), width - 1)
+            j = min(int(v * height), height - 1)
+            r = lab[j * width + i]
+            fr, fg, fb = brdf(p, gn, co, so * gt + co * gn)
+            rbar[r, 0] += e[k, 0]
+            rbar[r, 1] += e[k, 1]
+            rbar[r, 2] += e[k, 2]
+            fw[r, 0] += fr * sa[k]
+            fw[r, 1] += fg * sa[k]
+            fw[r, 2] += fb * sa[k]
+            om[r] += sa[k]
+        ar = 0.0
+        ag = 0.0
+        ab = 0.0
+        for r in range(count):
+            if om[r] > 0.0:
+                # seed Eq. 13 with S from the BRDF: Rbar_l times the solid-angle filter of F_r.
+                ar += rbar[r, 0] * fw[r, 0] / om[r]
+                ag += rbar[r, 1] * fw[r, 1] / om[r]
+                ab += rbar[r, 2] * fw[r, 2] / om[r]
+        out[s, 0] = ar
+        out[s, 1] = ag
+        out[s, 2] = ab
+'''
