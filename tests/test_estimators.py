@@ -18,7 +18,8 @@ from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
 from domega.environment.procedural import sky
 from domega.environment.resample import resample
 from domega.errors import DomegaError
-from domega.estimator.approximations import ESTIMATORS, NEEDS_BOX, NEEDS_LIGHTS, _subsample, estimate, vmf_quadrature
+from domega.estimator.approximations import (ESTIMATORS, NEEDS_BOX, NEEDS_LIGHTS, SG_NODES, _subsample, estimate,
+                                          lobe_quadrature, vmf_quadrature)
 from domega.estimator.reference import evaluate_brdf, reference
 from domega.selection import BOX_METHODS, DIRAC_METHODS, build_lights
 from domega.selection.lightset import dirac_lights
@@ -143,10 +144,11 @@ def test_box_estimators_against_the_matrix_form(part, method, spec):
         expected[f"sec4-filter-{filt}"] = exact
         expected[f"sec4-filter-{filt}-cheap"] = exact  # with a sample budget >= every region's size
     largest = int(np.bincount(sel.labels).max())
-    # sg-extent: each light's power times the BRDF averaged over its lobe's quadrature directions
-    dirs, w, ptr = vmf_quadrature(ls.directions, ls.sharpness, largest)
+    # sg-extent: each lobe's power times the BRDF averaged over the lobe's cubature directions
+    lb = ls.lobes
+    dirs, w, ptr = lobe_quadrature(lb.direction, lb.tangent, lb.sigma, SG_NODES)
     lobe = np.add.reduceat(w[None, :, None] * dense_brdf(brdf, dirs), ptr[:-1], axis=1)
-    expected["sg-extent"] = np.einsum("lc,plc->pc", ls.power, lobe)
+    expected["sg-extent"] = np.einsum("lc,plc->pc", lb.power, lobe)
     assert set(expected) == set(applicable(ls))
     for name, want in expected.items():
         assert_image_close(run(name, env, brdf, ls, samples=largest), want)

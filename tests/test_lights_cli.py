@@ -88,6 +88,10 @@ def test_lights_json_round_trip_reproduces_every_render_exactly(tmp_path, env, m
     if ls.selection.kind == "box":
         np.testing.assert_array_equal(back.selection.labels, ls.selection.labels)
         np.testing.assert_array_equal(back.selection.representative, ls.selection.representative)
+        for name in ("light", "direction", "tangent", "sigma", "power"):
+            np.testing.assert_array_equal(getattr(back.lobes, name), getattr(ls.lobes, name))
+    else:
+        assert ls.lobes is None and back.lobes is None
     brdf, pts = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"), orthographic_sphere(12)
     names = [n for n in ESTIMATORS if n not in ("eq3-unweighted", "eq7-weighted")
              and (ls.selection.kind == "box" or n not in NEEDS_BOX)]

@@ -201,10 +201,10 @@ def add_commands(sub, add_env_args) -> None:
                         "(default with --lights), eq18-box-point, sec4-filter-{count,solid-angle,lighting}[-cheap], "
                         "sg-extent, brdf-aggregate[-exact], mis-{balance,power}[-compensated], cut")
     p.add_argument("--samples", type=int, default=4,
-                   help="cells per region for the -cheap filters, lobe points for sg-extent (default 4)")
+                   help="cells per region for the -cheap filters (default 4)")
     p.add_argument("--count", type=int, default=None,
                    help="BRDF regions for brdf-aggregate (default 64); samples per pixel for mis-* (default 64); "
-                        "node budget per pixel for cut (default none)")
+                        "node budget per pixel for cut (default none); cubature nodes per lobe for sg-extent (default 64)")
     p.add_argument("--seed", type=int, default=0, help="seed for the -cheap filters")
     p.add_argument("-o", "--output", required=True, help="output EXR")
     p.add_argument("--png", default=None, help="also write a tone-mapped PNG")

@@ -27,10 +27,13 @@ inputs:
 ``cut``                the joint lighting-and-BRDF selection (Sec. 4): a per-point adaptive cut
                        through a light tree with a rigorous error bound (:mod:`.cut`); tolerance
                        10%, budget ``count`` nodes per point.
-``sg-extent``          lights that know their extent: each light's power spread over the von
-                       Mises-Fisher lobe fitted to its region's energy (``LightSet.sharpness``);
-                       the BRDF is averaged over m fixed quantile directions of that lobe. Needs
-                       only (direction, power, sharpness) per light, no per-cell data.
+``sg-extent``          lights that know their extent: each light's power spread over the lobes
+                       fitted to its region's energy (``LightSet.lobes``: its bright cells and the
+                       rest, each an anisotropic Gaussian, docs/conventions.md CONV-LOBES); the BRDF
+                       is integrated over each lobe by a fixed cubature of ``count`` nodes (default
+                       SG_NODES). Lights without lobes (Dirac sets, older lights.json) use the von
+                       Mises-Fisher lobe of ``LightSet.sharpness`` and ``vmf_quadrature``. Needs a
+                       few numbers per light, no per-cell data.
 =====================  =======================================================================
 
 With L = K (every cell its own region or sample), every estimator but Eq. 3 equals the
@@ -71,8 +74,8 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
     """Evaluate estimator ``name`` (one of ESTIMATORS) for ``points``.
 
     ``count`` is the number of BRDF regions for the FROM_BRDF estimators (default: the light
-    set's count, else 64) and the samples per point of each strategy for MONTE_CARLO ones
-    (default 64).
+    set's count, else 64), the samples per point of each strategy for MONTE_CARLO ones
+    (default 64) and the cubature nodes per lobe for ``sg-extent`` (default SG_NODES).
     """
     if name not in ESTIMATORS:
         raise DomegaError(f"unknown --estimator {name!r}; use one of {', '.join(ESTIMATORS)}")
@@ -108,8 +111,12 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
         q = Quadrature(lights.directions, lights.power, "lights", lights.method)  # seed Eq. 16
         return _renamed(reference(q, brdf, points, progress), name)
     if name == "sg-extent":
-        dirs, w, ptr = vmf_quadrature(lights.directions, lights.sharpness, samples)
-        return _grouped(name, dirs, w, lights.power, ptr, brdf, points)
+        lobes, m = lights.lobes, count if count is not None else SG_NODES
+        if lobes is None:
+            dirs, w, ptr = vmf_quadrature(lights.directions, lights.sharpness, m)
+            return _grouped(name, dirs, w, lights.power, ptr, brdf, points)
+        dirs, w, ptr = lobe_quadrature(lobes.direction, lobes.tangent, lobes.sigma, m)
+        return _grouped(name, dirs, w, lobes.power, ptr, brdf, points)
     sel = lights.selection
     if name == "eq18-box-point":
         q = Quadrature(env.directions[sel.representative], lights.power, "lights", lights.method)  # seed Eq. 18
@@ -124,6 +131,53 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
     if cheap:
         members, weights, ptr = _subsample(members, weights, ptr, samples, seed)
     return _grouped(name, env.directions[members], weights, lights.power, ptr, brdf, points)
+
+
+#: sg-extent's cubature nodes per lobe (``count``). On the 12 shared maps (median cut, L = 16, 64,
+#: 256; GGX alpha 0.05, 0.1, 0.2 with F = 1 or f0 = 0.04, and Lambert + GGX; 32x32 sphere) the
+#: point-light error / sg-extent error is below 2 in 8 of 324 cases with 16 nodes, in none with
+#: 32 (smallest 2.04) or 64 (smallest 2.56, median 8.7)
+SG_NODES = 64
+
+
+def lobe_quadrature(directions: np.ndarray, tangents: np.ndarray, sigma: np.ndarray, m: int):
+    """About m weighted directions per lobe integrating against its Gaussian (CONV-LOBES).
+
+    The standard planar Gaussian is integrated by a product rule: n_r rings at the Gauss-Laguerre
+    nodes of s = r^2 / 2 (weight e^-s, exact for polynomials in r^2 of degree 2 n_r - 1) times
+    n_phi equally spaced azimuths (staggered ring to ring), n_r = round(sqrt(m) / 2). Node (x, y)
+    is scaled by sigma along (tangent, direction x tangent) and put on the sphere by the
+    exponential map about the lobe's direction. A point lobe (sigma = 0), or any lobe when m < 3,
+    keeps one direction, its centre.
+    Returns (directions, weights summing to 1 per lobe, lobe pointers).
+    """
+    if m < 1:
+        raise DomegaError(f"sg-extent needs --count >= 1 nodes per lobe, got {m}")
+    n_r = max(1, int(round(np.sqrt(m) / 2.0)))
+    n_phi = max(1, m // n_r)
+    s, w_s = np.polynomial.laguerre.laggauss(n_r)
+    ring = np.repeat(np.arange(n_r), n_phi)
+    phi = (np.tile(np.arange(n_phi), n_r) + 0.5 * (ring % 2)) * (2.0 * np.pi / n_phi)
+    r = np.sqrt(2.0 * s)[ring]
+    unit = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)  # nodes of the standard 2D Gaussian
+    unit_w = w_s[ring] / n_phi
+    if n_phi < 3:  # fewer than 3 azimuths bias the mean: keep the lobe's centre only
+        unit, unit_w = np.zeros((1, 2)), np.ones(1)
+    point = sigma[:, 0] <= 0.0
+    per = np.where(point, 1, len(unit_w))
+    ptr = np.concatenate([[0], np.cumsum(per)])
+    lobe = np.repeat(np.arange(len(directions)), per)
+    j = np.arange(ptr[-1]) - ptr[lobe]
+    x = np.where(point[lobe], 0.0, unit[np.minimum(j, len(unit_w) - 1), 0] * sigma[lobe, 0])
+    y = np.where(point[lobe], 0.0, unit[np.minimum(j, len(unit_w) - 1), 1] * sigma[lobe, 1])
+    w = np.where(point[lobe], 1.0, unit_w[np.minimum(j, len(unit_w) - 1)])
+    # Exponential map: angle rho = |(x, y)| from the axis, towards x t + y (d x t).
+    z, t = directions[lobe], tangents[lobe]
+    b = np.cross(z, t)
+    rho = np.hypot(x, y)
+    sinc = np.where(rho > 0.0, np.sin(rho) / np.where(rho > 0.0, rho, 1.0), 1.0)
+    d = np.cos(rho)[:, None] * z + (sinc * x)[:, None] * t + (sinc * y)[:, None] * b
+    return d, w, ptr
 
 
 def vmf_quadrature(directions: np.ndarray, kappa: np.ndarray, m: int):

@@ -67,6 +67,94 @@ def region_spread(labels, d, lum, sa, lum_sum, axis, count):
 
 
 @njit(cache=True)
+def _lobe_fit(comp, m, d, e, lum, fallback):
+    """Per lobe j (cells i with comp[i] = j): (cells, power, luminance sum, unit energy centroid z,
+    tangent frame (t, b) of z, energy-weighted second moments (aa, ab, bb) of the log map about z,
+    rad^2). A lobe without energy takes the direction ``fallback[j]``."""
+    n = np.zeros(m, dtype=np.int64)
+    power = np.zeros((m, 3))
+    wsum = np.zeros(m)
+    c = np.zeros((m, 3))
+    # Sum each lobe's energy and energy centroid.
+    for i in range(comp.shape[0]):
+        j = comp[i]
+        n[j] += 1
+        for ch in range(3):
+            power[j, ch] += e[i, ch]
+            c[j, ch] += lum[i] * d[i, ch]
+        wsum[j] += lum[i]
+    # Unit axis per lobe and a tangent frame about it (Duff et al. 2017).
+    z = np.zeros((m, 3))
+    t = np.zeros((m, 3))
+    b = np.zeros((m, 3))
+    for j in range(m):
+        norm = math.sqrt(c[j, 0] ** 2 + c[j, 1] ** 2 + c[j, 2] ** 2)
+        for ch in range(3):
+            z[j, ch] = c[j, ch] / norm if norm > 1e-12 else fallback[j, ch]
+        x, y, w = z[j, 0], z[j, 1], z[j, 2]
+        sign = 1.0 if w >= 0.0 else -1.0
+        a = -1.0 / (sign + w)
+        q = x * y * a
+        t[j, 0], t[j, 1], t[j, 2] = 1.0 + sign * x * x * a, sign * q, -sign * x
+        b[j, 0], b[j, 1], b[j, 2] = q, sign + y * y * a, -y
+    # Second moments of the log map (angle times unit tangent) about each lobe's axis.
+    mom = np.zeros((m, 3))
+    for i in range(comp.shape[0]):
+        j = comp[i]
+        cos = d[i, 0] * z[j, 0] + d[i, 1] * z[j, 1] + d[i, 2] * z[j, 2]
+        px = d[i, 0] - cos * z[j, 0]
+        py = d[i, 1] - cos * z[j, 1]
+        pz = d[i, 2] - cos * z[j, 2]
+        s = math.sqrt(px * px + py * py + pz * pz)
+        if s <= 0.0:
+            continue
+        f = math.atan2(s, cos) / s  # exact near the axis
+        u = f * (px * t[j, 0] + py * t[j, 1] + pz * t[j, 2])
+        v = f * (px * b[j, 0] + py * b[j, 1] + pz * b[j, 2])
+        mom[j, 0] += lum[i] * u * u
+        mom[j, 1] += lum[i] * u * v
+        mom[j, 2] += lum[i] * v * v
+    for j in range(m):
+        if wsum[j] > 0.0:
+            for q in range(3):
+                mom[j, q] /= wsum[j]
+    return n, power, wsum, z, t, b, mom
+
+
+@njit(cache=True)
+def lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, split):
+    """Four energy lobes per region (docs/conventions.md, CONV-LOBES), lobe 4 r + 2 h + s of region
+    r: h = 1 for the cells whose radiance (luminance) exceeds ``split`` times the region's mean
+    radiance, h = 0 for the rest; each of those two parts then cut in two (s) by the great circle
+    through its energy centroid across its major axis. Returns ``_lobe_fit`` of the four lobes."""
+    k = labels.shape[0]
+    comp = np.empty(k, dtype=np.int64)
+    # Split each region into its bright cells and the rest.
+    for i in range(k):
+        r = labels[i]
+        bright = lum_sum[r] > 0.0 and lum[i] * omega[r] > split * lum_sum[r] * sa[i]  # radiance > split x mean
+        comp[i] = 2 * r + 1 if bright else 2 * r
+    fallback = np.empty((2 * count, 3))
+    for j in range(2 * count):
+        fallback[j] = light_dir[j // 2]
+    n, power, wsum, z, t, b, mom = _lobe_fit(comp, 2 * count, d, e, lum, fallback)
+    # Cut each part across the major axis of its covariance [[aa, ab], [ab, bb]] in (t, b).
+    axis = np.empty((2 * count, 3))
+    for j in range(2 * count):
+        psi = 0.5 * math.atan2(2.0 * mom[j, 1], mom[j, 0] - mom[j, 2])
+        for ch in range(3):
+            axis[j, ch] = math.cos(psi) * t[j, ch] + math.sin(psi) * b[j, ch]
+    for i in range(k):
+        j = comp[i]
+        side = d[i, 0] * axis[j, 0] + d[i, 1] * axis[j, 1] + d[i, 2] * axis[j, 2] > 0.0
+        comp[i] = 2 * j + 1 if side else 2 * j
+    fallback = np.empty((4 * count, 3))
+    for j in range(4 * count):
+        fallback[j] = z[j // 2]
+    return _lobe_fit(comp, 4 * count, d, e, lum, fallback)
+
+
+@njit(cache=True)
 def summed_area_tables(cnt, e, uc, vc):
     """(6, nv+1, nu+1) summed-area tables of cnt, e, e u, e u^2, e v, e v^2 in one pass."""
     nv, nu = e.shape

@@ -2,9 +2,12 @@
 
 ``power`` is irradiance at normal incidence, W m^-2 (radiance x sr): the region's
 sum of R^Delta (seed Eq. 12), so a directional light of that power reproduces the region's
-contribution to a surface that faces it. Exports:
+contribution to a surface that faces it. A box light also carries its region's energy as up to
+four anisotropic Gaussian lobes (``Lobes``, docs/conventions.md CONV-LOBES), which ``sg-extent``
+integrates the BRDF against. Exports:
 
-* ``lights.json`` (domega's own format, read back by ``domega render --lights``);
+* ``lights.json`` (domega's own format, read back by ``domega render --lights``), each box light
+  with its ``lobes`` (direction, tangent, sigma in rad, power);
 * glTF ``KHR_lights_punctual`` directional lights: ``intensity`` is in lux (lm m^-2). domega's
   power is radiometric (W m^-2) in linear RGB; the exporter writes ``color`` = power / max(power)
   and ``intensity`` = max(power) x ``lux_per_unit`` (default 1: one radiance unit of the map is
@@ -28,6 +31,32 @@ from ..errors import DomegaError
 from .matrix import Selection
 
 
+#: a cell is in a region's bright lobe when its radiance exceeds this multiple of the region's mean
+#: radiance (CONV-LOBES; 2 measured best of 2, 4, 8 on the 12 shared maps)
+LOBE_SPLIT = 2.0
+
+
+@dataclass(frozen=True, eq=False)
+class Lobes:
+    """The energy of each light's region as anisotropic Gaussian lobes (CONV-LOBES).
+
+    Lobe i belongs to light ``light[i]`` (ascending); its energy is a Gaussian in the tangent
+    plane of ``direction`` (log map), standard deviations ``sigma`` (rad; major, minor) along
+    ``tangent`` and ``direction x tangent``. A light's lobes sum to its power.
+    """
+
+    light: np.ndarray  # (n,) int64, owning light, ascending
+    direction: np.ndarray  # (n, 3) unit, world frame: the lobe's energy centroid
+    tangent: np.ndarray  # (n, 3) unit, orthogonal to direction: the major axis
+    sigma: np.ndarray  # (n, 2) rad, sigma[:, 0] >= sigma[:, 1] >= 0
+    power: np.ndarray  # (n, 3) W m^-2
+
+    def of(self, i: int) -> slice:
+        """The lobes of light i."""
+        lo, hi = np.searchsorted(self.light, [i, i + 1])
+        return slice(int(lo), int(hi))
+
+
 @dataclass(frozen=True, eq=False)
 class LightSet:
     """L lights and the selection they came from."""
@@ -45,6 +74,8 @@ class LightSet:
     #: (L,) concentration kappa of a von Mises-Fisher (spherical Gaussian) lobe fitted to the
     #: region's energy by moments; inf for a point (Dirac light or single cell)
     sharpness: np.ndarray | None = None
+    #: the region's energy as lobes (box sets); None for Dirac sets and old lights.json files
+    lobes: Lobes | None = None
 
     def __post_init__(self):
         if self.sharpness is None:
@@ -74,6 +105,11 @@ class LightSet:
             else:
                 d["representative_cell"] = int(sel.representative[i])
                 d["cells"] = int(np.count_nonzero(sel.labels == i)) if self.count <= 4096 else None
+            if self.lobes is not None:
+                lb, j = self.lobes, self.lobes.of(i)
+                d["lobes"] = [{"direction": lb.direction[q].tolist(), "tangent": lb.tangent[q].tolist(),
+                               "sigma": lb.sigma[q].tolist(), "power": lb.power[q].tolist()}
+                              for q in range(j.start, j.stop)]
             lights.append(d)
         out = {
             "lights": lights,
@@ -83,7 +119,8 @@ class LightSet:
             "partition": self.partition,
             "model": self.model,
             "kind": sel.kind,
-            "units": {"power": "W m^-2 (irradiance at normal incidence = radiance x sr)", "solid_angle": "sr", "spread": "rad"},
+            "units": {"power": "W m^-2 (irradiance at normal incidence = radiance x sr)", "solid_angle": "sr", "spread": "rad",
+                      "lobes": "direction, tangent: unit vectors; sigma: rad; power: W m^-2"},
             "params": self.params,
         }
         if sel.kind == "box":
@@ -197,8 +234,24 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     spread[n == 1] = 0.0  # a single cell is a point: no rounding noise
     # rep: the region's cell nearest the light direction, for Eq. 18's S_delta.
     sel = Selection("box", k, count, labels=labels, representative=rep)
+    lobes = _region_lobes(labels, d, e, lum, sa, lum_sum, omega, np.ascontiguousarray(c), count)
     return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {},
-                    sharpness=kappa)
+                    sharpness=kappa, lobes=lobes)
+
+
+def _region_lobes(labels, d, e, lum, sa, lum_sum, omega, light_dir, count) -> Lobes:
+    """Each region's energy as up to four Gaussian lobes fitted by moments (CONV-LOBES)."""
+    from ._stats import lobe_moments
+
+    n, power, _, z, t, b, mom = lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, LOBE_SPLIT)
+    keep = n > 0
+    aa, ab, bb = mom[keep].T
+    # Eigen-decomposition of the 2x2 covariance [[aa, ab], [ab, bb]] in the frame (t, b).
+    half_tr, dev = 0.5 * (aa + bb), np.hypot(0.5 * (aa - bb), ab)
+    sigma = np.sqrt(np.maximum(np.stack([half_tr + dev, half_tr - dev], axis=1), 0.0))
+    psi = 0.5 * np.arctan2(2.0 * ab, aa - bb)  # angle of the major axis from t
+    tangent = np.cos(psi)[:, None] * t[keep] + np.sin(psi)[:, None] * b[keep]
+    return Lobes(np.flatnonzero(keep) // 4, z[keep], tangent, sigma, power[keep])
 
 
 def dirac_lights(cells: np.ndarray, env, method: str, weights: np.ndarray | None = None,
@@ -223,6 +276,12 @@ def load_lights(path: str | Path, env=None) -> LightSet:
         omega = np.array([l_.get("solid_angle", 0.0) for l_ in lights], dtype=np.float64)
         spread = np.array([l_.get("spread", 0.0) for l_ in lights], dtype=np.float64)
         kappa = np.array([np.inf if l_.get("sharpness") is None else l_["sharpness"] for l_ in lights], dtype=np.float64)
+        lobes = None
+        if lights and all("lobes" in l_ for l_ in lights):
+            rows = [(i, q) for i, l_ in enumerate(lights) for q in l_["lobes"]]
+            lobes = Lobes(np.array([i for i, _ in rows], dtype=np.int64),
+                          *(np.array([q[key] for _, q in rows], dtype=np.float64).reshape(-1, width)
+                            for key, width in (("direction", 3), ("tangent", 3), ("sigma", 2), ("power", 3))))
     except FileNotFoundError:
         raise DomegaError(f"{path}: no such file") from None
     except (OSError, ValueError, KeyError, TypeError) as e:
@@ -245,4 +304,4 @@ def load_lights(path: str | Path, env=None) -> LightSet:
         sel = Selection("dirac", 0, len(lights), cells=np.zeros(len(lights), dtype=np.int64))
     return LightSet(d, p, omega, spread, sel, data.get("method", "?"), data.get("partition", "?"),
                     data.get("model", "box"), np.asarray(data.get("env_power", p.sum(axis=0)), dtype=np.float64),
-                    data.get("params", {}), sharpness=kappa)
+                    data.get("params", {}), sharpness=kappa, lobes=lobes)
