@@ -669,8 +669,10 @@ def write_doc(out: Path, doc: Path, figure_map: str) -> None:
          else "sampling inside the regions spends the evaluations better than more regions would."))
     if any(e == "sg-extent" for _, e in R.combos):
         w("")
-        w("For comparison, `sg-extent` (each light spread over a von Mises-Fisher lobe fitted to its region, the BRDF")
-        w(f"averaged over {spec['samples']} lobe directions, no per-cell data): median "
+        from domega.estimator.approximations import SG_NODES
+
+        w("For comparison, `sg-extent` (each light spread over up to four anisotropic Gaussian lobes fitted to its")
+        w(f"region's bright cells and the rest, the BRDF integrated over each by a {SG_NODES}-node cubature, no per-cell data): median "
           + ", ".join(f"{pct(R.med('median_cut', 'sg-extent', c))} at L = {c}" for c in C) + " on median cut, against "
           + ", ".join(f"{pct(R.med('median_cut', 'eq16-dirac', c))}" for c in C) + " for its point lights.")
     w("")

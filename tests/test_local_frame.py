@@ -51,7 +51,7 @@ def test_sg_extent_of_point_lights_is_the_dirac_estimator():
     pts = orthographic_sphere(8)
     brdf = parse_brdf("ggx:alpha=0.2")
     lights = build_lights(env, "fibonacci", 32)  # Dirac: sharpness inf
-    a = estimate("sg-extent", env, brdf, pts, lights, samples=8).radiance
+    a = estimate("sg-extent", env, brdf, pts, lights).radiance
     b = estimate("eq16-dirac", env, brdf, pts, lights).radiance
     np.testing.assert_allclose(a, b, rtol=1e-12)
 
@@ -63,8 +63,8 @@ def test_sg_extent_beats_point_lights_on_a_sky(hdri_dir):
     ref = reference(quadrature(env), brdf, pts).radiance
     lights = build_lights(env, "median_cut", 64)
     point = rel(estimate("eq16-dirac", env, brdf, pts, lights).radiance, ref)
-    sg = rel(estimate("sg-extent", env, brdf, pts, lights, samples=8).radiance, ref)
-    # Measured at 32x32: point 0.112, sg-extent 0.039 (2.9x). Issue 6 asks for 2x.
+    sg = rel(estimate("sg-extent", env, brdf, pts, lights).radiance, ref)
+    # Issue 6 asks for 2x; tests/test_sg_extent.py holds the measured ratios per map.
     assert sg < point / 2
 
 
