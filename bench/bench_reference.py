@@ -179,7 +179,7 @@ def main() -> None:
         f"- Roofline: about {flops} flops, 2 square roots and 1 division per evaluated pair; "
         f"{rate_ref * (1 - culled) * flops / 1e9:.1f} GFLOP/s achieved in float64 against a peak of "
         f"{peak64} GFLOP/s ({mach.get('peak_note', '')}), {rate_32 * (1 - culled) * flops / 1e9:.1f} GFLOP/s "
-        f"in float32 against {peak32:.1f}. The square roots and the division (vsqrtpd/vsqrtps, "
+        f"in float32 against {peak32 if peak32 is None else round(peak32, 1)}. The square roots and the division (vsqrtpd/vsqrtps, "
         "reciprocal, several cycles per vector) bound the loop before the FMA units do.",
     ]
     for name, rate in (("float64", rate_ref), ("float32", rate_32)):

@@ -113,7 +113,7 @@ def test_render_in_float32_agrees_with_float64(cli, constant_map, tmp_path):
         images[precision] = read_exr(out)
     # the EXR stores float32 either way; float32 F_r is within test_kernels.FLOAT32_RTOL of float64
     np.testing.assert_allclose(images["float32"], images["float64"], rtol=1e-4, atol=0)
-    assert not np.array_equal(images["float32"], images["float64"])  # and it did run in float32
+    assert not np.array_equal(images["float32"], images["float64"])  # inputs and F_r were float32
 
 
 @pytest.mark.parametrize("args, phrases", [

@@ -16,13 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from numba import types
 from test_reference import TWIN_SPECS, random_points, random_rotation, twin_sum
 
 from domega.brdf import BRDF, lobes, parse_brdf
 from domega.brdf.model import Lobe
 from domega.environment import EnvironmentMap, quadrature
 from domega.errors import DomegaError
-from domega.estimator.build import single_precision
+from domega.estimator.build import kernels, single_precision
 from domega.estimator.reference import TILE, reference, tile_cones, tile_order, tiled
 from domega.sphere import Cubemap, HEALPix, LatLong
 
@@ -31,7 +32,8 @@ from domega.sphere import Cubemap, HEALPix, LatLong
 #: sky's sphere; the worst case is a grazing view (n.w_o = 3e-4) with w_i almost opposite w_o, where
 #: |w_i + w_o|^2 = 2 + 2 w_o.w_i cancels: rounding w_o.w_i to float32 alone costs 3.7e-5 there
 FLOAT32_RTOL = 1e-4
-#: ... and more than float64 rounding, or the kernel silently ran in float64
+#: ... and more than float64 rounding (the inputs are rounded to float32; that F_r itself is computed
+#: in float32 is checked on the compiled types, by kernels() and below)
 FLOAT32_MIN_DIFF = 1e-9
 #: the sum in k-d tile order against the twin (different order of the same terms)
 SUM_RTOL = 1e-12
@@ -76,6 +78,22 @@ def test_tile_order_culls_more_of_a_latlong_map():
     assert raw < 0.40 and kd > 0.45  # measured 0.378 and 0.472 on a sphere's normals
 
 
+def test_tile_order_keeps_whole_tiles_together():
+    # 20 tight clusters of exactly one tile each, shuffled: every tile of the order is one cluster,
+    # which holds only if the k-d cuts fall on whole tiles (a cut mid-tile would mix two clusters).
+    rng = np.random.default_rng(11)
+    centres = rng.normal(size=(20, 3))
+    centres /= np.linalg.norm(centres, axis=1, keepdims=True)
+    d = np.repeat(centres, TILE, axis=0) + 1e-4 * rng.normal(size=(20 * TILE, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    cluster = np.repeat(np.arange(20), TILE)
+    perm = rng.permutation(len(d))
+    order = tile_order(d[perm])
+    tiles = cluster[perm][order].reshape(20, TILE)
+    assert np.all(tiles == tiles[:, :1])
+    assert sorted(tiles[:, 0]) == list(range(20))
+
+
 def test_tile_order_of_fewer_directions_than_a_tile():
     d = LatLong(4, 2).directions
     assert np.array_equal(np.sort(tile_order(d)), np.arange(8))
@@ -93,6 +111,12 @@ def test_float32_is_single_precision_and_within_its_error(spec):
     diff = np.abs(f32.radiance - f64.radiance).max() / np.abs(f64.radiance).max()
     assert FLOAT32_MIN_DIFF < diff < FLOAT32_RTOL, diff
     assert np.all(f32.radiance[np.all(f64.radiance == 0, axis=1)] == 0)  # horizons stay exact
+    # every lobe of the float32 module was compiled for float32 and returns float32
+    module = kernels(brdf, "float32")
+    for i in range(len(brdf.lobes)):
+        (sig,) = [o.signature for o in getattr(module, f"_lobe{i}").overloads.values()
+                  if o.signature.args[1] == types.float32]
+        assert sig.return_type == types.UniTuple(types.float32, 3)
 
 
 def test_float32_rewrite_leaves_no_float64_literal():
@@ -103,8 +127,10 @@ def test_float32_rewrite_leaves_no_float64_literal():
     floats = [node for node in ast.walk(tree) if isinstance(node, ast.Constant) and isinstance(node.value, float)]
     assert floats and all(id(node) in cast_args for node in floats)
     assert "_np_f32.float32(math.pi)" in source
-    # a guard below float32's smallest normal is kept nonzero rather than flushed to 0
-    assert "float32(1e-300)" not in single_precision("x = 1e-300\n")
+    assert "_np_f32.float32(np.pi)" in single_precision("import numpy as np\nx = np.pi\n")
+    # guards beyond float32's range stay nonzero and finite rather than flushing to 0 or inf
+    assert np.float32(eval(single_precision("x = 1e-300\n").split("= ")[-1].replace("_np_f32", "np"))) > 0
+    assert np.isfinite(np.float32(eval(single_precision("x = -1e300\n").split("= ")[-1].replace("_np_f32", "np"))))
 
 
 def test_unknown_precision_is_a_clear_error():
@@ -170,3 +196,66 @@ def test_user_lobe_in_its_own_module_matches_its_twin(tmp_path, monkeypatch, pre
     lamb = reference(quad, parse_brdf("lambert:albedo=0.3"), points).radiance
     np.testing.assert_allclose(lamb, twin_sum("lambert:albedo=0.3", quad.directions, quad.irradiance, points),
                                rtol=SUM_RTOL, atol=0)
+
+
+def _lobe_class(module: str, function: str):
+    class UserLobe(Backscatter):
+        pass
+
+    UserLobe.module, UserLobe.function = module, function
+    return UserLobe
+
+
+def test_user_lobe_that_computes_in_float64_is_refused_in_float32(tmp_path, monkeypatch):
+    # `1 - x` mixes an int literal into float32 arithmetic: Numba promotes it to float64. The
+    # float32 kernel would run (slowly, in float64); kernels() refuses it and says why.
+    (tmp_path / "domega_test_int_lobe.py").write_text(textwrap.dedent('''
+        from numba import njit
+
+        @njit(inline="always", cache=True, error_model="numpy")
+        def halfsies(p, o, ci, co, cio):
+            s = (1 - 0.5 * ci) * ci if (ci > 0.0 and co > 0.0) else 0.0
+            return p[o] * s, p[o + 1] * s, p[o + 2] * s
+    '''))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    brdf = BRDF((_lobe_class("domega_test_int_lobe", "halfsies")([0.5, 0.5, 0.5]),))
+    quad = quadrature(EnvironmentMap(LatLong(8, 4), np.ones((32, 3))), "box")
+    points = random_points(seed=2, count=5)
+    assert np.all(reference(quad, brdf, points).radiance > 0)  # float64 is fine
+    with pytest.raises(DomegaError, match=r"halfsies\) returns UniTuple\(float64 x 3\) for float32 inputs.*1\.0 - x"):
+        reference(quad, brdf, points, precision="float32")
+
+
+def test_user_lobe_in_a_package_with_relative_imports(tmp_path, monkeypatch):
+    pkg = tmp_path / "domega_test_pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "helpers.py").write_text(textwrap.dedent('''
+        from numba import njit
+
+        @njit(inline="always", cache=True, error_model="numpy")
+        def square(x):
+            return x * x
+    '''))
+    (pkg / "lobe.py").write_text(textwrap.dedent('''
+        from numba import njit
+
+        from .helpers import square
+
+        @njit(inline="always", cache=True, error_model="numpy")
+        def squared_cosine(p, o, ci, co, cio):
+            s = 3.0 / 6.283185307179586 * square(ci) if (ci > 0.0 and co > 0.0) else 0.0
+            return p[o] * s, p[o + 1] * s, p[o + 2] * s
+    '''))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    brdf = BRDF((_lobe_class("domega_test_pkg.lobe", "squared_cosine")([0.4, 0.6, 0.8]),))
+    env = EnvironmentMap(LatLong(32, 16), np.random.default_rng(12).random((512, 3)))
+    quad = quadrature(env, "box")
+    points = random_points(seed=13, count=40, above=False)
+    ci = points.normals @ quad.directions.T
+    co = np.einsum("pc,pc->p", points.normals, points.view)[:, None]
+    f = np.where((ci > 0) & (co > 0), 3.0 / (2.0 * np.pi) * ci * ci, 0.0)
+    want = (f @ quad.irradiance) * np.array([0.4, 0.6, 0.8])
+    for precision, rtol in (("float64", SUM_RTOL), ("float32", FLOAT32_RTOL)):
+        got = reference(quad, brdf, points, precision=precision).radiance
+        np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * np.abs(want).max())

@@ -5,6 +5,9 @@ ci = n.w_i, co = n.w_o and cio = w_o.w_i. A lobe function has the signature
 ``f(p, o, ci, co, cio) -> (r, g, b)``, reading its parameters from ``p[o:]``, and is zero
 when either direction is below the horizon of n (ci <= 0 or co <= 0). Kernels rely on that
 contract to skip work. Selects, not branches, keep the loops that inline these vectorizable.
+Float constants are written as float literals (``1.0 - x``, not ``1 - x``): the float32 kernel
+(:func:`domega.estimator.build.single_precision`) casts float literals to float32, while an int
+literal in float arithmetic promotes to float64, which that kernel refuses.
 
 Derived quantities, written once here:
 

@@ -24,7 +24,11 @@ def _rgb(value, name: str) -> tuple[float, float, float]:
 
 
 class Lobe:
-    """One term of F_r. Subclasses set ``function`` (and ``module``) and implement ``params``."""
+    """One term of F_r. Subclasses set ``function`` (and ``module``) and implement ``params``.
+
+    The function follows the contract of :mod:`domega.brdf.lobes` (signature, zero below either
+    horizon, float constants as float literals so that it also compiles in float32).
+    """
 
     #: the Numba lobe function ``f(p, o, ci, co, cio) -> (r, g, b)`` and the module holding it
     function: str = ""

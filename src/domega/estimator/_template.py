@@ -6,7 +6,8 @@ the result to the kernel cache, where Numba caches the compiled code on disk. Th
 arrays and scalars only.
 
 Determinism: every shading point is summed by one thread in a fixed order, so results do not
-depend on the number of threads. Accumulation is float64.
+depend on the number of threads. Each tile of cells is summed in the type F_r is evaluated in
+(float64, or float32 for the float32 kernel) and the tile sums in float64.
 """
 
 import math  # noqa: F401

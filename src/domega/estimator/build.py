@@ -12,7 +12,7 @@ literal as float64, which would silently promote every expression back to float6
 modules are rewritten (:func:`single_precision`) with every float literal and ``math`` constant
 cast to ``numpy.float32``, and the generated BRDF imports the rewritten copies. The template is
 not rewritten: a tile's 64 terms are summed in the evaluation precision (so float32 keeps its
-16 lanes) and the tile sums in float64, in both precisions.
+twice the lanes per vector) and the tile sums in float64, in both precisions.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib.util
+import math
 import os
 import sys
 import tempfile
@@ -58,14 +59,15 @@ def _dependency_digest(brdf: BRDF) -> str:
 
 PRECISIONS = ("float64", "float32")
 _F32 = "_np_f32"  # the name the rewritten modules import numpy under
-_MATH_CONSTANTS = {"pi", "e", "tau", "inf"}
+_CONSTANTS = {"math": {"pi", "e", "tau", "inf"}, "np": {"pi", "e", "inf"}, "numpy": {"pi", "e", "inf"}}
 
 
 class _Float32Literals(ast.NodeTransformer):
     """Cast float literals and math constants to numpy.float32; retarget imports of rewritten modules."""
 
-    def __init__(self, renamed: dict[str, str]):
+    def __init__(self, renamed: dict[str, str], package: str | None):
         self.renamed = renamed
+        self.package = package
 
     @staticmethod
     def _cast(node: ast.expr) -> ast.expr:
@@ -74,31 +76,45 @@ class _Float32Literals(ast.NodeTransformer):
     def visit_Constant(self, node: ast.Constant):
         if isinstance(node.value, float):
             v = node.value
-            tiny = float(np.finfo(np.float32).tiny)
+            tiny, big = float(np.finfo(np.float32).tiny), float(np.finfo(np.float32).max)
             if 0.0 < abs(v) < tiny:  # a guard such as 1e-300 would flush to 0 in float32
-                v = tiny if v > 0 else -tiny
+                v = math.copysign(tiny, v)
+            elif math.isfinite(v) and abs(v) > big:  # ... and 1e300 would overflow to inf
+                v = math.copysign(big, v)
             return ast.copy_location(self._cast(ast.Constant(v)), node)
         return node
 
     def visit_Attribute(self, node: ast.Attribute):
-        if isinstance(node.value, ast.Name) and node.value.id == "math" and node.attr in _MATH_CONSTANTS:
+        if isinstance(node.value, ast.Name) and node.attr in _CONSTANTS.get(node.value.id, ()):
             return ast.copy_location(self._cast(node), node)
         return self.generic_visit(node)
 
     def visit_ImportFrom(self, node: ast.ImportFrom):
-        if node.module in self.renamed:
-            node.module = self.renamed[node.module]
+        # The copy is a top-level module: relative imports are made absolute first.
+        module = _absolute(node, self.package)
+        node.module, node.level = self.renamed.get(module, module), 0
         return node
 
 
-def single_precision(source: str, renamed: dict[str, str] | None = None) -> str:
+def _absolute(node: ast.ImportFrom, package: str | None) -> str:
+    if not node.level:
+        return node.module or ""
+    if not package:
+        raise DomegaError(f"cannot build a float32 kernel: relative import 'from {'.' * node.level}"
+                          f"{node.module or ''}' outside a package")
+    return importlib.util.resolve_name("." * node.level + (node.module or ""), package)
+
+
+def single_precision(source: str, renamed: dict[str, str] | None = None, package: str | None = None) -> str:
     """``source`` with every float literal and ``math.pi``-style constant cast to float32.
 
-    Integer literals are left alone (they index parameter arrays); a lobe written with float
-    literals, as the lobe contract asks, then computes in the precision of its arguments.
-    ``renamed`` maps module names to the names of their rewritten copies, for imports.
+    Integer literals are left alone (they index parameter arrays): a lobe written with float
+    literals (``1.0 - x``, not ``1 - x``, the contract in :mod:`domega.brdf.lobes`) then computes
+    in the precision of its arguments; :func:`kernels` checks that it does. ``renamed`` maps
+    module names to the names of their rewritten copies, for imports; ``package`` resolves
+    relative imports.
     """
-    tree = _Float32Literals(renamed or {}).visit(ast.parse(source))
+    tree = _Float32Literals(renamed or {}, package).visit(ast.parse(source))
     body = tree.body
     at = 0
     # after the docstring and any __future__ import, which must come first
@@ -112,16 +128,50 @@ def single_precision(source: str, renamed: dict[str, str] | None = None) -> str:
 
 
 def _single_precision_modules(brdf: BRDF) -> dict[str, str]:
-    """Rewrite (and import) the lobe modules in float32; returns original -> rewritten name."""
-    renamed: dict[str, str] = {}
-    # domega's own lobes first: user modules that import from them are retargeted to the copy.
-    for name in ["domega.brdf.lobes"] + sorted({lobe.module for lobe in brdf.lobes} - {"domega.brdf.lobes"}):
+    """Rewrite (and import) the lobe modules in float32; returns original -> rewritten name.
+
+    A module is rewritten after the lobe modules it imports from, so its imports can be
+    retargeted to their float32 copies.
+    """
+    sources, deps = {}, {}
+    for name in {"domega.brdf.lobes"} | {lobe.module for lobe in brdf.lobes}:
         spec = importlib.util.find_spec(name)
         if spec is None or not spec.origin or not os.path.exists(spec.origin):
             raise DomegaError(f"cannot build a float32 kernel: the lobe module {name!r} has no source file")
-        source = single_precision(Path(spec.origin).read_text(), renamed)
-        renamed[name] = load_generated(source, "f32", "domega_f32").__name__
+        sources[name] = (Path(spec.origin).read_text(), spec.parent)
+    for name, (text, package) in sources.items():
+        deps[name] = {_absolute(node, package) for node in ast.walk(ast.parse(text))
+                      if isinstance(node, ast.ImportFrom)} & set(sources) - {name}
+    renamed: dict[str, str] = {}
+    while len(renamed) < len(sources):
+        ready = sorted(n for n in sources if n not in renamed and deps[n] <= set(renamed))
+        if not ready:
+            raise DomegaError("cannot build a float32 kernel: the lobe modules import each other in a cycle: "
+                              + ", ".join(sorted(set(sources) - set(renamed))))
+        for name in ready:
+            text, package = sources[name]
+            try:
+                renamed[name] = load_generated(single_precision(text, renamed, package), "f32", "domega_f32").__name__
+            except ImportError as exc:
+                raise DomegaError(f"cannot build a float32 kernel: the float32 copy of {name!r} fails to import: {exc}")
     return renamed
+
+
+def _check_single_precision(module, brdf: BRDF) -> None:
+    """Raise if a lobe of the float32 kernel module computes in float64 (it would be silently slow)."""
+    from numba import types
+
+    want = types.UniTuple(types.float32, 3)
+    args = (types.Array(types.float32, 1, "C"), types.float32, types.float32, types.float32)
+    for i, lobe in enumerate(brdf.lobes):
+        f = getattr(module, f"_lobe{i}")
+        f.compile(args)
+        got = f.overloads[args].signature.return_type
+        if got != want:
+            raise DomegaError(
+                f"lobe {lobe.spec!r} ({lobe.module}.{lobe.function}) returns {got} for float32 inputs, not float32: "
+                "write its float constants as float literals (1.0 - x, not 1 - x) and keep float64 values "
+                "(such as math.sqrt(2.0) at module level) out of it; its float64 kernel is unaffected")
 
 
 def kernels(brdf: BRDF, precision: str = "float64"):
@@ -141,7 +191,11 @@ def kernels(brdf: BRDF, precision: str = "float64"):
     lobes = "+".join(type(lobe).__name__ for lobe in brdf.lobes)
     source = (f"# generated by domega.estimator.build for the lobes {lobes} in {precision}\n"
               f"# lobe sources: {_dependency_digest(brdf)}\n" + head + "\n\n" + body)
-    return load_generated(source, "k", "domega_kernels")
+    module = load_generated(source, "k", "domega_kernels")
+    if precision == "float32" and not getattr(module, "CHECKED_FLOAT32", False):
+        _check_single_precision(module, brdf)
+        module.CHECKED_FLOAT32 = True
+    return module
 
 
 def load_generated(source: str, prefix: str, module_prefix: str):

@@ -97,7 +97,9 @@ def tiled(quad: Quadrature, tile: int = TILE, dtype=np.float64):
     """Quadrature in tile order as 1-D arrays padded to whole tiles (zero R^Delta), and tile cones.
 
     Directions and R^Delta come in ``dtype`` (the precision F_r is evaluated in); the cones stay
-    float64, so culling is decided on the float64 geometry.
+    float64 (the kernel tests them against the normals as given to it, rounded to ``dtype``;
+    the margin in :func:`tile_cones` covers float64 rounding only, so in float32 a cell within
+    about 1e-7 of a horizon may be culled, a term of that relative size).
     """
     m = quad.size
     order, dirs, axis, sin = _tiling(quad, tile)
@@ -116,6 +118,8 @@ _tilings: "weakref.WeakKeyDictionary[Quadrature, dict]" = weakref.WeakKeyDiction
 def _tiling(quad: Quadrature, tile: int):
     """(order, ordered directions, cone axes, cone sines) of ``quad``, kept while it lives."""
     per_quad = _tilings.setdefault(quad, {})
+    if tile not in per_quad and quad.size == 0:
+        per_quad[tile] = (np.arange(0), quad.directions, np.zeros((0, 3)), np.zeros(0))
     if tile not in per_quad:
         # The k-d order, unless the storage order is already more compact (HEALPix NESTED is).
         best = None
