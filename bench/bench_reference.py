@@ -36,6 +36,7 @@ from _report import machine_details, write_section  # noqa: E402
 
 from domega.brdf import parse_brdf  # noqa: E402
 from domega.environment import quadrature  # noqa: E402
+from domega.estimator.build import kernels  # noqa: E402
 from domega.environment.procedural import sky  # noqa: E402
 from domega.estimator.reference import TILE, reference, tile_cones, tiled  # noqa: E402
 from domega.shading import orthographic_sphere  # noqa: E402
@@ -92,6 +93,20 @@ def culled_fraction(points, quad, sample: int = 2000, seed: int = 0, storage_ord
     return float((culled * sizes[None, :]).sum() / (len(idx) * quad.size))
 
 
+def float32_terms_summed_in_float64(quad, brdf, points, repeats: int):
+    """The float32 kernel with a float64 zero: each term is added to a float64 tile sum."""
+    k = kernels(brdf, "float32")
+    dt = np.float32
+    d, e, axis, sin = tiled(quad, TILE, dt)
+    n, wo = points.normals.astype(dt), points.view.astype(dt)
+    cos_o = np.einsum("pc,pc->p", points.normals, points.view).astype(dt)
+    out = np.zeros((points.size, 3))
+    run = lambda: k.reference_sum(brdf.params().astype(dt), n, wo, cos_o, *d, *e, axis, sin, TILE,  # noqa: E731
+                                  np.float64(0.0), out)
+    run()  # compile this signature
+    return out.copy(), timed(run, repeats)
+
+
 def timed(f, repeats: int) -> list[float]:
     out = []
     for _ in range(repeats):
@@ -138,8 +153,10 @@ def main() -> None:
     t_base = timed(lambda: baseline(points.normals, points.view, d, e, 0.5, 0.2, 0.04, out), repeats)
     t_ref = timed(lambda: reference(quad, brdf, points, progress=False), repeats)
     t_32 = timed(lambda: reference(quad, brdf, points, progress=False, precision="float32"), repeats)
+    acc64, t_acc64 = float32_terms_summed_in_float64(quad, brdf, points, repeats)
     agree = float(np.abs(out - ref.radiance).max() / np.abs(ref.radiance).max())
     agree32 = float(np.abs(ref32.radiance - ref.radiance).max() / np.abs(ref.radiance).max())
+    agree_acc64 = float(np.abs(acc64 - ref.radiance).max() / np.abs(ref.radiance).max())
     culled = culled_fraction(points, quad)
     culled_rows = culled_fraction(points, quad, storage_order=True)
 
@@ -149,7 +166,8 @@ def main() -> None:
     t_full32 = timed(lambda: reference(quad, brdf, full, progress=False, precision="float32"), n_full)
     ct = compile_times()
 
-    m_base, m_ref, m_32, m_full, m_full32 = (float(np.median(t)) for t in (t_base, t_ref, t_32, t_full, t_full32))
+    m_base, m_ref, m_32, m_full, m_full32, m_acc64 = (
+        float(np.median(t)) for t in (t_base, t_ref, t_32, t_full, t_full32, t_acc64))
     rate_ref, rate_32, rate_base = p * k / m_ref, p * k / m_32, p * k / m_base
     mach = machine_details()
     # Flops per evaluated pair of lambert + ggx (Schlick), counted from lobes.py (FMA = 2):
@@ -165,9 +183,14 @@ def main() -> None:
         f"| straightforward float64 Numba double loop | {m_base:.3f} | {rate_base:.3g} | 1.0 |",
         f"| domega reference, F_r in float64 (default) | {m_ref:.3f} | {rate_ref:.3g} | {m_base / m_ref:.2f} |",
         f"| domega reference, F_r in float32 (`precision='float32'`) | {m_32:.3f} | {rate_32:.3g} | {m_base / m_32:.2f} |",
+        f"| same float32 kernel, every term added to a float64 sum (not used) | {m_acc64:.3f} | {p * k / m_acc64:.3g} "
+        f"| {m_base / m_acc64:.2f} |",
         "",
         f"- The double loop and the float64 reference agree to {agree:.1e} (max abs difference / max value); "
-        f"float32 is within {agree32:.1e} of float64 here (up to 3.7e-5 at grazing views, `tests/test_kernels.py`).",
+        f"float32 is within {agree32:.1e} of float64 here (up to 3.7e-5 at grazing views, `tests/test_kernels.py`). "
+        f"Adding every float32 term to a float64 sum instead of summing each tile of 64 in float32 gives "
+        f"{agree_acc64:.1e}: the error is the evaluation's, and float32 tile sums keep the full float32 vector width "
+        f"({m_acc64 / m_32:.2f}x faster).",
         f"- Horizon culling skips {100 * culled:.1f}% of the pairs with k-d tiles ({100 * culled_rows:.1f}% "
         f"with tiles that are runs of the map's rows); the kernel evaluates {rate_ref * (1 - culled):.3g} "
         f"pairs/s in float64, {rate_32 * (1 - culled):.3g} in float32.",
