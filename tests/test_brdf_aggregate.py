@@ -11,9 +11,10 @@ import pytest
 
 from domega.brdf import parse_brdf
 from domega.environment import EnvironmentMap, quadrature
-from domega.estimator.local_frame import brdf_aggregate, brdf_regions
-from domega.estimator.reference import reference
-from domega.shading import orthographic_sphere
+from domega.estimator.local_frame import (DEFENSIVE, _bin_centres, _cached_regions, _cached_settings, brdf_aggregate,
+                                         brdf_regions)
+from domega.estimator.reference import evaluate_brdf, reference
+from domega.shading import ShadingPoints, orthographic_sphere
 from domega.sphere import LatLong
 
 BUDGETS = (4, 16, 64)
@@ -79,3 +80,77 @@ def test_regions_follow_the_defensive_mass():
     assert reg.omega.sum() == pytest.approx(4 * np.pi)
     assert not np.any(reg.labels[up][:, None] == np.flatnonzero(~live)[None, :])
     assert reg.footprint.sum() == pytest.approx(2 * np.pi, rel=0.2)
+
+
+def ggx_albedo(brdf, theta_o: float, res: int = 1024) -> float:
+    """Directional albedo int F_r dw_i (green) by the midpoint rule on a fine upper hemisphere."""
+    d = LatLong(2 * res, res).directions
+    sa = LatLong(2 * res, res).solid_angles
+    up = d[:, 2] > 0
+    w_o = np.array([np.sin(theta_o), 0.0, np.cos(theta_o)])
+    return float(evaluate_brdf(brdf, w_o, d[up], np.array([0.0, 0.0, 1.0]))[:, 1] @ sa[up])
+
+
+GRAZING = np.radians([60.0, 70.0, 80.0])
+
+
+def test_turned_draws_cover_the_upper_hemisphere_at_grazing_views():
+    # The fast form is unbiased only if every direction above a point's horizon has a positive
+    # draw density after its bin's draws are turned by gamma about b. Before the even mass
+    # reached below the bin's horizon, 0.05%, 0.29% and 0.17% of the GGX albedo at 60, 70 and
+    # 80 degrees (gamma -1.6, -2.3, -1.0 degrees) was never sampled.
+    brdf = parse_brdf("ggx:alpha=0.1")
+    count = 16
+    bins, res = _cached_settings(brdf.spec, count, DEFENSIVE)
+    regions = _cached_regions(brdf, bins, count, 4, res, 0, DEFENSIVE)
+    axes = np.array([r.axis for r in regions])
+    part = LatLong(1024, 512)
+    d, sa = part.directions, part.solid_angles
+    up = d[:, 2] > 0
+    d, sa = d[up], sa[up]
+    for theta in GRAZING:
+        b = min(int(theta / (0.5 * np.pi) * bins), bins - 1)
+        gamma = axes[b] - np.interp(theta, _bin_centres(bins), axes)
+        assert abs(gamma) <= regions[b].band + 1e-12
+        w_o = np.array([np.sin(theta), 0.0, np.cos(theta)])
+        f = evaluate_brdf(brdf, w_o, d, np.array([0.0, 0.0, 1.0]))[:, 1] * sa
+        # undo the fast form's turn by -gamma: the point's grid frame -> its bin's grid frame
+        cg, sg = np.cos(gamma), np.sin(gamma)
+        in_bin = np.stack([cg * d[:, 0] + sg * d[:, 2], d[:, 1], -sg * d[:, 0] + cg * d[:, 2]], axis=1)
+        covered = regions[b].weight[regions[b].grid.locate(in_bin)] > 0
+        assert f[~covered].sum() == 0.0, np.degrees(theta)
+
+
+def test_constant_map_gives_the_ggx_albedo_at_grazing_views():
+    # The Lambert constant test cannot see gamma (a Lambert lobe's axis is n at every view).
+    part = LatLong(256, 128)
+    env = EnvironmentMap(part, np.ones((part.size, 3)))
+    brdf = parse_brdf("ggx:alpha=0.1")
+    n = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [0.6, 0.0, 0.8]])
+    for theta in GRAZING:
+        t = np.cross(n, [0.3, 0.5, 0.7])
+        t /= np.linalg.norm(t, axis=1, keepdims=True)
+        pts = ShadingPoints(n, np.cos(theta) * n + np.sin(theta) * t)
+        got = brdf_aggregate(env, brdf, pts, 16, 256).radiance
+        # 4096 stratified draws per point: measured noise 0.2-0.4% per seed at 512 x 256 (the
+        # missed wedge was a 0.05-0.3% bias; the coverage test above is the sharp check).
+        np.testing.assert_allclose(got, ggx_albedo(brdf, theta), rtol=0.01)
+
+
+def test_fast_form_sums_a_hot_cell_on_a_constant_background():
+    # Both paths carry energy: the hot cell (one of the L brightest) exactly, the background of
+    # radiance 1 (Lambert reflects rho from it) by the pyramid lookups, with the brightest cells
+    # cut out of the pyramid so nothing is counted twice.
+    part = LatLong(64, 32)
+    rad = np.ones((part.size, 3))
+    hot = part.locate(np.array([[0.3, 0.8, 0.52]]))[0]
+    rad[hot] = 2.0 / part.solid_angles[hot]  # R^Delta = 2: about as much as the background at its peak
+    env = EnvironmentMap(part, rad)
+    pts = orthographic_sphere(8)
+    brdf = parse_brdf("lambert:albedo=0.8")
+    ref = reference(quadrature(env), brdf, pts).radiance
+    got = brdf_aggregate(env, brdf, pts, 16, 16).radiance
+    lit = ref[:, 1] > 1.5 * 0.8  # points that see the hot cell
+    assert lit.sum() > 5 and (~lit).sum() > 5
+    # the background's share: 16 stratified draws per region (the Lambert constant test's 2%)
+    np.testing.assert_allclose(got, ref, rtol=0.02)

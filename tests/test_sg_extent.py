@@ -137,6 +137,35 @@ def test_lobes_are_the_moments_of_their_cells():
     np.testing.assert_allclose((lb.sigma ** 2).sum(1), msq[np.searchsorted(keep, match)], rtol=1e-7, atol=1e-14)
 
 
+def test_lobe_axes_and_widths_are_the_eigen_decomposition_of_their_covariance():
+    # The anisotropy itself (the test above checks only rotation-invariant sums): sigma^2 are the
+    # two nonzero eigenvalues of each lobe's energy-weighted covariance of the log map about its
+    # direction, and the tangent is the major eigenvector, up to sign (NumPy eigh twin).
+    env, _, _ = sun_sky()
+    lights = build_lights(env, "median_cut", 12)
+    lb = lights.lobes
+    comp, z = lobe_twin(env, lights)
+    d, lum = env.directions, np.maximum(env.irradiance @ LUMINANCE_WEIGHTS, 0.0)
+    checked = 0
+    for i, (light, zi) in enumerate(zip(lb.light, lb.direction)):
+        same = np.unique(comp[comp // 4 == light])
+        j = same[np.argmax(z[same] @ zi)]
+        cells = comp == j
+        p = d[cells] - np.outer(d[cells] @ z[j], z[j])
+        nrm = np.linalg.norm(p, axis=1)
+        ang = np.arctan2(nrm, d[cells] @ z[j])
+        v = p * np.where(nrm > 0, ang / np.where(nrm > 0, nrm, 1.0), 0.0)[:, None]
+        w = lum[cells]
+        cov = (w[:, None, None] * v[:, :, None] * v[:, None, :]).sum(0) / w.sum()
+        val, vec = np.linalg.eigh(cov)  # ascending; the smallest is ~0 (the normal z[j])
+        # variances, not sigmas: a rank-1 lobe's minor eigenvalue is rounding (1e-21 rad^2)
+        np.testing.assert_allclose(lb.sigma[i] ** 2, val[[2, 1]], rtol=1e-7, atol=1e-12 * val[2] + 1e-18)
+        if val[2] > 1e-12 and val[2] - val[1] > 1e-3 * val[2]:  # a well-defined major axis (not one cell)
+            assert abs(vec[:, 2] @ lb.tangent[i]) == pytest.approx(1.0, abs=1e-8), i
+            checked += 1
+    assert checked >= len(lb.light) // 2  # most lobes are anisotropic: the axis check is not vacuous
+
+
 def test_a_small_bright_source_keeps_its_own_lobe():
     # No smearing: the sun's power stays in lobes no wider than the sun, centred on it, although
     # its region also holds dim sky (the region's RMS spread, which its single vMF fits, is 3x wider).
@@ -181,3 +210,62 @@ def test_sg_extent_halves_the_point_light_error_on_shared_maps(hdri_dir, name):
             lights = build_lights(env, "median_cut", count)
             sg = rel(estimate("sg-extent", env, brdf, pts, lights).radiance, ref)
             assert sg < point_error(env, brdf, pts, lights, ref) / ISSUE_RATIO, (spec, count)
+
+
+# ---- lights.json lobes and the command line ----------------------------------------------------------
+
+def test_lights_json_lobes_are_validated(tmp_path):
+    import json
+
+    from domega.errors import DomegaError
+    from domega.selection import load_lights
+
+    env, _, _ = sun_sky()
+    path = build_lights(env, "median_cut", 6).save(tmp_path / "ok.json")
+    good = json.loads(path.read_text())
+    back = load_lights(path, env)
+    np.testing.assert_array_equal(back.lobes.power, build_lights(env, "median_cut", 6).lobes.power)
+    assert not back.lobes.power.flags.writeable  # shared by every estimate: read-only
+
+    def edited(change):
+        data = json.loads(json.dumps(good))
+        change(data["lights"])
+        bad = tmp_path / "bad.json"
+        bad.write_text(json.dumps(data))
+        return bad
+
+    def scale_power(lights):
+        lights[2]["power"] = [2.0 * v for v in lights[2]["power"]]
+
+    cases = [
+        (scale_power, "light 2's lobes sum to power"),
+        (lambda lights: lights[3].pop("lobes"), "5 of 6 lights carry \"lobes\" (light 3 does not)"),
+        (lambda lights: lights[1]["lobes"][0].update(tangent=[1.0, 1.0, 0.0]), "light 1, lobe 0: \"tangent\" is not a unit"),
+        (lambda lights: lights[0]["lobes"][1].update(sigma=[0.1, -0.01]), "light 0, lobe 1: \"sigma\" must be >= 0"),
+        (lambda lights: lights[4]["lobes"][0].update(direction=[0.0, 1.0]), "light 4, lobe 0: \"direction\" must be a list of 3"),
+    ]
+    for change, phrase in cases:
+        bad = edited(change)
+        with pytest.raises(DomegaError) as err:
+            load_lights(bad, env)
+        assert str(bad) in str(err.value) and phrase in str(err.value), str(err.value)
+    # Removing every light's lobes is the documented way out: sg-extent falls back to the vMF lobe.
+    assert load_lights(edited(lambda lights: [l_.pop("lobes") for l_ in lights]), env).lobes is None
+
+
+def test_render_samples_sets_sg_extent_nodes_per_lobe(cli, tmp_path):
+    # --samples gave sg-extent's lobe points before --count did: it still does.
+    from domega.environment.io import read_image, save_environment
+
+    env, _, _ = sun_sky()
+    path = save_environment(tmp_path / "sky.exr", env)
+    lights = build_lights(env, "median_cut", 8).save(tmp_path / "l.json")
+    render = ("render", path, "--brdf", "ggx:alpha=0.2", "--res", "8", "--lights", lights, "--estimator", "sg-extent")
+    assert cli(*render, "--samples", "16", "-o", tmp_path / "s.exr").code == 0
+    assert cli(*render, "--count", "16", "-o", tmp_path / "c.exr").code == 0
+    assert cli(*render, "-o", tmp_path / "d.exr").code == 0
+    s, c, d = (read_image(tmp_path / f"{n}.exr") for n in "scd")
+    np.testing.assert_array_equal(s, c)
+    assert not np.array_equal(s, d)  # the default is SG_NODES = 64, not 16
+    r = cli(*render, "--samples", "16", "--count", "32", "-o", tmp_path / "x.exr")
+    assert r.code == 2 and "--samples 16 and --count 32 both give the cubature nodes per lobe" in r.err

@@ -55,7 +55,7 @@ def add_commands(sub) -> None:
     p.add_argument("--res", type=int, default=64, help="sphere image size (default 64)")
     p.add_argument("--model", choices=MODELS, default="box", help="reading of the pixels for the reference")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--samples", type=int, default=4, help="cells per region for the -cheap filters")
+    p.add_argument("--samples", type=int, default=4, help="cells per region for the -cheap filters, lookups per region for brdf-aggregate")
     p.add_argument("--negative", choices=NEGATIVE_POLICIES, default="absorb")
     p.add_argument("--report-count", type=int, default=None, help="count whose images are kept for the report")
     p.add_argument("--scheduler", default="local",

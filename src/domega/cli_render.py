@@ -75,7 +75,15 @@ def cmd_render(args) -> int:
         img, est = render_image(env, args.brdf, args.res, args.camera, args.model, args.subdivisions,
                                 precision=args.precision)
     else:
-        est = estimate(name, env, brdf, points, lights, samples=args.samples, seed=args.seed, count=args.count)
+        count = args.count
+        if name == "sg-extent" and args.samples is not None:
+            # --samples set sg-extent's lobe points before --count did: honour it as nodes per lobe.
+            if count is not None and count != args.samples:
+                raise DomegaError(f"--estimator sg-extent: --samples {args.samples} and --count {args.count} both give "
+                                  "the cubature nodes per lobe; give one of them")
+            count = args.samples
+        samples = 4 if args.samples is None else args.samples
+        est = estimate(name, env, brdf, points, lights, samples=samples, seed=args.seed, count=count)
         img = est.image(points)
     write_exr(out, img)
     print(f"wrote {out}  ({est.estimator}, model {est.model}, F_r in {est.precision}, "
@@ -200,11 +208,13 @@ def add_commands(sub, add_env_args) -> None:
                    help="eq7-weighted (the reference; default without --lights), eq3-unweighted, eq16-dirac "
                         "(default with --lights), eq18-box-point, sec4-filter-{count,solid-angle,lighting}[-cheap], "
                         "sg-extent, brdf-aggregate[-exact], mis-{balance,power}[-compensated], cut")
-    p.add_argument("--samples", type=int, default=4,
-                   help="cells per region for the -cheap filters (default 4)")
+    p.add_argument("--samples", type=int, default=None,
+                   help="cells per region for the -cheap filters and lookups per region for brdf-aggregate "
+                        "(default 4); for sg-extent, the same as --count (cubature nodes per lobe)")
     p.add_argument("--count", type=int, default=None,
-                   help="BRDF regions for brdf-aggregate (default 64); samples per pixel for mis-* (default 64); "
-                        "node budget per pixel for cut (default none); cubature nodes per lobe for sg-extent (default 64)")
+                   help="BRDF regions for brdf-aggregate[-exact] (default 64); samples per pixel for mis-* (default 64); "
+                        "node budget per pixel for cut (default none); cubature nodes per lobe for sg-extent "
+                        "(default 64, approximations.SG_NODES)")
     p.add_argument("--seed", type=int, default=0, help="seed for the -cheap filters")
     p.add_argument("-o", "--output", required=True, help="output EXR")
     p.add_argument("--png", default=None, help="also write a tone-mapped PNG")

@@ -45,6 +45,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DomegaError
+from ..sphere.frame import duff_frame
 from .model import BRDF, GGX, BlinnPhong, Lambert, Lobe, Phong
 
 INV_PI = 1.0 / np.pi
@@ -56,13 +57,8 @@ TWO_PI = 2.0 * np.pi
 def local_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tangent t and bitangent b (..., 3) with (t, b, n) right-handed orthonormal (Duff et al. 2017)."""
     n = np.asarray(n, dtype=np.float64)
-    x, y, z = n[..., 0], n[..., 1], n[..., 2]
-    sign = np.where(z >= 0.0, 1.0, -1.0)
-    a = -1.0 / (sign + z)
-    c = x * y * a
-    t = np.stack([1.0 + sign * x * x * a, sign * c, -sign * x], axis=-1)
-    b = np.stack([c, sign + y * y * a, -y], axis=-1)
-    return t, b
+    t, b = duff_frame(np.ascontiguousarray(n.reshape(-1, 3)))
+    return t.reshape(n.shape), b.reshape(n.shape)
 
 
 def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:

@@ -189,7 +189,7 @@ def vmf_quadrature(directions: np.ndarray, kappa: np.ndarray, m: int):
     (kappa = inf) keeps its single direction.
     """
     if m < 1:
-        raise DomegaError(f"--samples must be >= 1, got {m}")
+        raise DomegaError(f"sg-extent needs --count >= 1 points per light, got {m}")
     n = len(directions)
     kappa = np.asarray(kappa, dtype=np.float64)
     point = ~np.isfinite(kappa)

@@ -14,20 +14,27 @@ The selection is built from the BRDF, once per view elevation, and shared by eve
 2. **The regions.** For the view elevation theta_b at the centre of each of ``bins`` bins
    (uniform in theta_o on [0, pi/2)), F_r is tabulated on the grid and the grid is split into L
    regions by median cut (:func:`domega.selection.regions.split_regions`) on the *defensive*
-   BRDF mass w_c = (1 - beta) |F_r Delta omega_c| / |M| + beta [c above the horizon] Delta
-   omega_c / 2 pi (luminance; Hesterberg 1995): a fraction 1 - beta of the regions follows the
-   lobe, beta of them tile the hemisphere evenly, so no region above the horizon stays wider than
-   about 2 pi / (beta L) however small F_r is there. That is S_brdf, K_local x L.
+   BRDF mass w_c = (1 - beta) |F_r Delta omega_c| / |M| + beta [c in U] Delta omega_c / |U|
+   (luminance; Hesterberg 1995), U the upper hemisphere widened by a band of max |gamma| below
+   its horizon (step 3; ``_support``): a fraction 1 - beta of the regions follows the lobe, beta
+   of them tile U evenly, so no region above the horizon stays wider than about 2 pi / (beta L)
+   however small F_r is there. That is S_brdf, K_local x L.
 3. **Per shading point** the regions of its bin are turned into the world by its frame G, and
    the lighting is aggregated into them (R^Delta S_brdf), with the BRDF for the point's *own*
-   w_o as the filter (F_r S^+T), so the bin only shapes the regions and never biases the sum.
+   w_o as the filter (F_r S^+T), so the bin only shapes the regions. They are first turned about
+   b by gamma, the bin's lobe axis minus the point's, to follow the point's lobe; the even part of
+   w_c reaches max |gamma| (over the bin's views) below the bin's horizon, so the turned draws
+   still cover the point's whole upper hemisphere.
 
 ``exact=True`` (``brdf-aggregate-exact``, O(K) per point) aggregates the lighting exactly, the
 seed's Eq. 13 with S from the BRDF and the solid-angle pseudo-inverse as the filter: every cell
 k of the map is located in the point's grid, and
 
-    I = sum_l Rbar_l Fbar_l,  Rbar_l = sum_{k in l} R^Delta_k,
-    Fbar_l = sum_{k in l} F_r(w_o, omega_k, n) Delta omega_k / sum_{k in l} Delta omega_k.
+    I = sum_l Rbar_l Fbar_l,  Rbar_l = sum_{k in l+} R^Delta_k,
+    Fbar_l = sum_{k in l+} F_r(w_o, omega_k, n) Delta omega_k / sum_{k in l+} Delta omega_k,
+
+l+ the map cells of region l above the point's horizon (below it F_r = 0, and those cells are
+skipped: they would only dilute Fbar_l).
 
 Its only error is the variation of F_r inside a region, which vanishes as L grows (every region
 becomes a few map cells; the grid, tied to L, becomes as fine as the map).
@@ -45,8 +52,10 @@ becomes a few map cells; the grid, tied to L, becomes as fine as the map).
   region l the m directions d_lj are stratified draws from the defensive mass inside l (a grid
   cell chosen with probability w_c / W_l, a uniform point in it), so a_lj = W_l / (m pdf_c),
   pdf_c = w_c / Delta omega_c, is the solid angle each stands for; the sum over j is an
-  unbiased estimate of the region's integral of F_r L for the point's own w_o (importance
-  sampling restricted to the region). With beta = 0 and the point's view at the bin's centre it
+  unbiased estimate of the region's integral of F_r Ltilde for the point's own w_o (importance
+  sampling restricted to the region), and the regions together cover the point's upper
+  hemisphere (step 3). The estimate of the integral of F_r L is biased only by the filtering,
+  Ltilde in place of L, which vanishes as the footprints shrink to single cells. With beta = 0 and the point's view at the bin's centre it
   is M_l times the mean lookup: the region's BRDF mass times the lighting aggregated into it.
 * Ltilde is the pyramid read at the level whose cells match a_lj, trilinearly (bilinear in
   (u, theta) on two levels): the footprint rule of filtered importance sampling (Krivanek and
@@ -55,6 +64,8 @@ becomes a few map cells; the grid, tied to L, becomes as fine as the map).
 
 As L grows the lookups shrink to single map cells and their number grows, so the fast form
 converges to the reference like a stratified estimate with L m samples; the draws are seeded.
+A lat-long map is looked up in its own frame (the lookups turned by ``to_world``, exactly); other
+layouts are resampled first to a lat-long map of at least as many cells (at most 4096 x 2048).
 
 The bin count, the grid resolution and the number of bright cells are tied to the budget L
 (:func:`budget_settings`), so both forms converge as L grows.
@@ -80,7 +91,7 @@ from ..errors import DomegaError
 from ..sphere import LatLong
 from ..sphere.frame import direction_from_angles, uv_from_direction
 from .build import _dependency_digest, kernels, load_generated
-from .reference import Estimate, reference
+from .reference import Estimate, evaluate_brdf, reference
 
 #: the defensive fraction beta of the region mass spread evenly over the upper hemisphere
 DEFENSIVE = 0.25
@@ -114,17 +125,65 @@ def _bin_centres(bins: int) -> np.ndarray:
     return (np.arange(bins) + 0.5) * (0.5 * np.pi / bins)
 
 
-def _defensive_mass(brdf, part: LatLong, cos_o: float, defensive: float):
-    """(w_c, F_r) on the grid ``part`` for view elevation acos(cos_o): step 2 of the docstring."""
+def _brdf_table(brdf, part: LatLong, cos_o: float) -> np.ndarray:
+    """F_r (K, 3), clipped at 0, on the grid ``part`` for view elevation acos(cos_o)."""
     g = part.directions  # grid-frame directions: component 2 is n . w_i
-    f = np.maximum(_evaluate(brdf, g[:, 2], cos_o, g @ grid_view(cos_o)), 0.0)
+    return np.maximum(evaluate_brdf(brdf, grid_view(cos_o), g, np.array([0.0, 0.0, 1.0])), 0.0)
+
+
+def _support(part: LatLong, band: float) -> np.ndarray:
+    """Cells of the grid reaching above the horizon of the grid turned by any |gamma| <= band about b.
+
+    A turn about b (the grid's pole) shifts u, so it moves cells along their row: cell column i
+    spans the angle psi = pi - 2 pi u from n towards t over [pi - 2 pi (i + 1) / W, pi - 2 pi i / W],
+    and is kept when that interval meets (-pi/2 - band, pi/2 + band). band = 0 keeps the upper
+    hemisphere (its horizon falls on cell edges when W is a multiple of 4).
+    """
+    w = part.width
+    i = np.arange(part.size) % w
+    lo, hi = np.pi - 2.0 * np.pi * (i + 1) / w, np.pi - 2.0 * np.pi * i / w
+    return (hi > -0.5 * np.pi - band) & (lo < 0.5 * np.pi + band)
+
+
+def _defensive_weights(part: LatLong, f: np.ndarray, defensive: float, band: float = 0.0) -> np.ndarray:
+    """The defensive mass w_c (sums to 1) of step 2 of the docstring from F_r on the grid.
+
+    The even part covers ``_support(part, band)``: the upper hemisphere and a band of ``band``
+    below it, so the draws turned by a point's gamma (|gamma| <= band) still cover the point's
+    whole upper hemisphere, and no direction where its F_r is nonzero has zero density.
+    """
     sa = part.solid_angles
-    up = g[:, 2] > 0.0
     f_mass = (f @ LUMINANCE_WEIGHTS) * sa
     total = f_mass.sum()
-    w = np.where(up, sa, 0.0) / (2.0 * np.pi)
-    w = defensive * w + (1.0 - defensive) * (f_mass / total if total > 0 else w)
-    return w / w.sum(), f
+    even = np.where(_support(part, band), sa, 0.0)
+    even = even / even.sum()
+    w = defensive * even + (1.0 - defensive) * (f_mass / total if total > 0 else even)
+    return w / w.sum()
+
+
+def _defensive_mass(brdf, part: LatLong, cos_o: float, defensive: float, band: float = 0.0):
+    """(w_c, F_r) on the grid ``part`` for view elevation acos(cos_o): step 2 of the docstring."""
+    f = _brdf_table(brdf, part, cos_o)
+    return _defensive_weights(part, f, defensive, band), f
+
+
+def _lobe_axis(part: LatLong, f: np.ndarray) -> float:
+    """The lobe's mean direction in the plane of incidence: its angle from n towards t (radians)."""
+    g = part.directions
+    fm = (f @ LUMINANCE_WEIGHTS) * part.solid_angles
+    return float(np.arctan2(fm @ g[:, 0], fm @ g[:, 2])) if fm.sum() > 0 else 0.0
+
+
+def _bin_bands(axes: np.ndarray) -> np.ndarray:
+    """max |gamma| over each bin's views: gamma = axes[b] - interp(theta_o, centres, axes).
+
+    The interpolant is linear between bin centres (and constant beyond the outer ones), so over
+    a bin [edge_b, edge_b+1) the largest |gamma| is at one of its two edges.
+    """
+    bins = len(axes)
+    edges = np.arange(bins + 1) * (0.5 * np.pi / bins)
+    at = np.interp(edges, _bin_centres(bins), axes)
+    return np.maximum(np.abs(axes - at[:-1]), np.abs(axes - at[1:]))
 
 
 @dataclass(frozen=True)
@@ -135,6 +194,8 @@ class BRDFRegions:
     W_l per region; ``mass`` the BRDF mass M_l = sum F_r Delta omega (RGB) at this view.
     ``directions`` (L, m, 3) are the stratified draws (grid frame) and ``footprint`` (L, m) the
     solid angle a_lj = W_l / (m pdf_c) each stands for (0 where the region holds no mass).
+    ``band`` is how far (radians) the even part of w_c reaches below the horizon (``_support``).
+    The arrays are read-only: one instance is cached and shared by every call.
     """
 
     cos_o: float
@@ -147,6 +208,11 @@ class BRDFRegions:
     footprint: np.ndarray
     grid: LatLong
     axis: float = 0.0  # angle of the lobe's mean direction from n towards t (radians)
+    band: float = 0.0
+
+    def __post_init__(self):
+        for name in ("mass", "omega", "labels", "weight", "region_weight", "directions", "footprint"):
+            getattr(self, name).setflags(write=False)
 
 
 def grid_view(cos_o: float) -> np.ndarray:
@@ -155,14 +221,17 @@ def grid_view(cos_o: float) -> np.ndarray:
 
 
 def brdf_regions(brdf, cos_o: float, count: int, samples: int, res: int = 64, seed: int = 0,
-                 defensive: float = DEFENSIVE) -> BRDFRegions:
-    """L regions of the local grid of equal defensive BRDF mass for view elevation acos(cos_o)."""
+                 defensive: float = DEFENSIVE, band: float = 0.0) -> BRDFRegions:
+    """L regions of the local grid of equal defensive BRDF mass for view elevation acos(cos_o).
+
+    ``band`` (radians) widens the even part of the mass below the horizon (``_support``).
+    """
     from ..selection.regions import split_regions
 
     part = LatLong(2 * res, res)
-    w, f = _defensive_mass(brdf, part, cos_o, defensive)
+    f = _brdf_table(brdf, part, cos_o)
+    w = _defensive_weights(part, f, defensive, band)
     sa = part.solid_angles
-    g = part.directions
     table = EnvironmentMap(part, np.repeat((w / sa)[:, None], 3, axis=1))  # R^Delta = w: the mass to split
     labels = split_regions(table, count, "median_cut", "solid_angle").astype(np.int32)
     mass = np.stack([np.bincount(labels, weights=f[:, c] * sa, minlength=count) for c in range(3)], axis=1)
@@ -170,9 +239,8 @@ def brdf_regions(brdf, cos_o: float, count: int, samples: int, res: int = 64, se
     region_w = np.bincount(labels, weights=w, minlength=count)
     dirs, foot = _stratified_draws(part, labels, w, region_w, count, samples, seed)
     # The lobe's direction in the plane of incidence (angle from n towards t), for alignment.
-    fm = (f @ LUMINANCE_WEIGHTS) * sa
-    axis = float(np.arctan2(fm @ g[:, 0], fm @ g[:, 2])) if fm.sum() > 0 else 0.0
-    return BRDFRegions(float(cos_o), mass, omega, labels, w, region_w, dirs, foot, part, axis)
+    return BRDFRegions(float(cos_o), mass, omega, labels, w, region_w, dirs, foot, part, _lobe_axis(part, f),
+                       float(band))
 
 
 def _stratified_draws(part: LatLong, labels, w, region_w, count, m, seed):
@@ -196,16 +264,6 @@ def _stratified_draws(part: LatLong, labels, w, region_w, count, m, seed):
     pdf_sa = w[pick] / part.solid_angles[pick]  # density per steradian of the draw, over the whole sphere
     foot = np.where(live[:, None], region_w[:, None] / (m * np.maximum(pdf_sa, 1e-300)), 0.0)
     return dirs, foot
-
-
-def _evaluate(brdf, ci, co, cio) -> np.ndarray:
-    """F_r (N, 3) from arrays of the three dot products (the BRDF's generated kernel)."""
-    ci = np.ascontiguousarray(ci, dtype=np.float64).ravel()
-    cio = np.ascontiguousarray(cio, dtype=np.float64).ravel()
-    co = np.ascontiguousarray(np.broadcast_to(co, ci.shape), dtype=np.float64)
-    out = np.zeros((ci.size, 3))
-    kernels(brdf).evaluate(brdf.params(), ci, co, cio, out)
-    return out
 
 
 class _Pyramid:
@@ -313,10 +371,13 @@ def _fast_sum(env, brdf, regions, b, frames, cos_o, gamma, live, count, points, 
     rest = env.irradiance.copy()
     rest[bright] = 0.0
     part = env.partition
-    if not isinstance(part, LatLong) or not np.array_equal(env.to_world, np.eye(3)):
-        w = 512 if part.size >= 512 * 256 else 256
+    to_map = env.to_world  # world -> map frame, for row vectors: d_map = d_world @ to_world
+    if not isinstance(part, LatLong):
+        # The pyramid needs a lat-long map: resample to one of at least as many cells (a power
+        # of two wide, for the 2 x 2 blocks), capped at 4096 x 2048.
+        w = int(min(4096, max(256, 2 ** int(np.ceil(np.log2(np.sqrt(2.0 * part.size)))))))
         moved = resample(EnvironmentMap(part, rest / part.solid_angles[:, None], to_world=env.to_world), LatLong(w, w // 2))
-        part, rest = moved.partition, moved.irradiance
+        part, rest, to_map = moved.partition, moved.irradiance, np.eye(3)
     pyr = _Pyramid(part, rest)
     for i in np.unique(b[live]):
         sel = np.flatnonzero((b == i) & live)
@@ -334,12 +395,12 @@ def _fast_sum(env, brdf, regions, b, frames, cos_o, gamma, live, count, points, 
             g[..., 0] = cg * d[None, :, 0] - sg * d[None, :, 2]
             g[..., 1] = d[None, :, 1]
             g[..., 2] = sg * d[None, :, 0] + cg * d[None, :, 2]
-            sin_o = np.sqrt(np.maximum(0.0, 1.0 - cos_o[s] ** 2))
-            # F_r for each point's own view: ci = n . d, cio = w_o . d = sin_o d_t + cos_o d_n.
-            cio = sin_o[:, None] * g[..., 0] + cos_o[s, None] * g[..., 2]
-            f = _evaluate(brdf, g[..., 2], np.repeat(cos_o[s], len(d)), cio)
-            world = np.einsum("pmc,pcd->pmd", g, frames[s]).reshape(-1, 3)  # grid frame -> world
-            rad = pyr.lookup(world, np.tile(a, len(s)))
+            # F_r for each point's own view, in its grid frame: n = (0, 0, 1), w_o = (sin_o, 0, cos_o).
+            w_o = np.stack([np.sqrt(np.maximum(0.0, 1.0 - cos_o[s] ** 2)), np.zeros(len(s)), cos_o[s]], axis=1)
+            f = evaluate_brdf(brdf, w_o[:, None, :], g, np.array([0.0, 0.0, 1.0])).reshape(-1, 3)
+            # Grid frame -> world -> the map's own frame (a rotation of the lookups, exact).
+            world = np.einsum("pmc,pcd->pmd", g, frames[s]).reshape(-1, 3)
+            rad = pyr.lookup(world @ to_map, np.tile(a, len(s)))
             out[s] += ((f * rad).reshape(len(s), len(d), 3) * a[None, :, None]).sum(axis=1)
 
 
@@ -383,8 +444,14 @@ def _cached_regions_key(spec, bins, count, samples, res, seed, defensive):
     from ..brdf import parse_brdf
 
     brdf = parse_brdf(spec)
-    return tuple(brdf_regions(brdf, float(np.cos(c)), count, samples, res, seed + i, defensive)
-                 for i, c in enumerate(_bin_centres(bins)))
+    part = LatLong(2 * res, res)
+    centres = _bin_centres(bins)
+    # First the lobe axes of every bin (gamma's ingredients), then each bin's regions with its
+    # even mass reaching max |gamma| below the horizon (unbiased coverage, _defensive_weights).
+    axes = np.array([_lobe_axis(part, _brdf_table(brdf, part, float(np.cos(c)))) for c in centres])
+    bands = _bin_bands(axes)
+    return tuple(brdf_regions(brdf, float(np.cos(c)), count, samples, res, seed + i, defensive, float(bands[i]))
+                 for i, c in enumerate(centres))
 
 
 def _cached_regions(brdf, bins, count, samples, res, seed, defensive):

@@ -11,6 +11,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ..sphere.frame import duff_frame
+
 
 @njit(cache=True)
 def region_stats(labels, d, e, lum, sa, count):
@@ -85,18 +87,11 @@ def _lobe_fit(comp, m, d, e, lum, fallback):
         wsum[j] += lum[i]
     # Unit axis per lobe and a tangent frame about it (Duff et al. 2017).
     z = np.zeros((m, 3))
-    t = np.zeros((m, 3))
-    b = np.zeros((m, 3))
     for j in range(m):
         norm = math.sqrt(c[j, 0] ** 2 + c[j, 1] ** 2 + c[j, 2] ** 2)
         for ch in range(3):
             z[j, ch] = c[j, ch] / norm if norm > 1e-12 else fallback[j, ch]
-        x, y, w = z[j, 0], z[j, 1], z[j, 2]
-        sign = 1.0 if w >= 0.0 else -1.0
-        a = -1.0 / (sign + w)
-        q = x * y * a
-        t[j, 0], t[j, 1], t[j, 2] = 1.0 + sign * x * x * a, sign * q, -sign * x
-        b[j, 0], b[j, 1], b[j, 2] = q, sign + y * y * a, -y
+    t, b = duff_frame(z)
     # Second moments of the log map (angle times unit tangent) about each lobe's axis.
     mom = np.zeros((m, 3))
     for i in range(comp.shape[0]):
@@ -122,11 +117,34 @@ def _lobe_fit(comp, m, d, e, lum, fallback):
 
 
 @njit(cache=True)
+def principal_axes(mom, t, b):
+    """(major axis (m, 3), sigma (m, 2) rad, major >= minor >= 0) of the covariances
+    [[aa, ab], [ab, bb]] = ``mom`` in the frames (t, b): the closed-form eigen-decomposition of a
+    symmetric 2 x 2 matrix, lambda = (aa + bb) / 2 +- hypot((aa - bb) / 2, ab), major axis at
+    psi = atan2(2 ab, aa - bb) / 2 from t."""
+    m = mom.shape[0]
+    axis = np.empty((m, 3))
+    sigma = np.empty((m, 2))
+    for j in range(m):
+        aa, ab, bb = mom[j, 0], mom[j, 1], mom[j, 2]
+        half_tr = 0.5 * (aa + bb)
+        dev = math.hypot(0.5 * (aa - bb), ab)
+        sigma[j, 0] = math.sqrt(max(half_tr + dev, 0.0))
+        sigma[j, 1] = math.sqrt(max(half_tr - dev, 0.0))
+        psi = 0.5 * math.atan2(2.0 * ab, aa - bb)
+        cp, sp = math.cos(psi), math.sin(psi)
+        for ch in range(3):
+            axis[j, ch] = cp * t[j, ch] + sp * b[j, ch]
+    return axis, sigma
+
+
+@njit(cache=True)
 def lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, split):
     """Four energy lobes per region (docs/conventions.md, CONV-LOBES), lobe 4 r + 2 h + s of region
     r: h = 1 for the cells whose radiance (luminance) exceeds ``split`` times the region's mean
     radiance, h = 0 for the rest; each of those two parts then cut in two (s) by the great circle
-    through its energy centroid across its major axis. Returns ``_lobe_fit`` of the four lobes."""
+    through its energy centroid across its major axis. Returns (cells, power, unit energy centroid,
+    major axis, sigma) of the four lobes (``_lobe_fit``, ``principal_axes``)."""
     k = labels.shape[0]
     comp = np.empty(k, dtype=np.int64)
     # Split each region into its bright cells and the rest.
@@ -138,12 +156,8 @@ def lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, split)
     for j in range(2 * count):
         fallback[j] = light_dir[j // 2]
     n, power, wsum, z, t, b, mom = _lobe_fit(comp, 2 * count, d, e, lum, fallback)
-    # Cut each part across the major axis of its covariance [[aa, ab], [ab, bb]] in (t, b).
-    axis = np.empty((2 * count, 3))
-    for j in range(2 * count):
-        psi = 0.5 * math.atan2(2.0 * mom[j, 1], mom[j, 0] - mom[j, 2])
-        for ch in range(3):
-            axis[j, ch] = math.cos(psi) * t[j, ch] + math.sin(psi) * b[j, ch]
+    # Cut each part across the major axis of its covariance.
+    axis, _ = principal_axes(mom, t, b)
     for i in range(k):
         j = comp[i]
         side = d[i, 0] * axis[j, 0] + d[i, 1] * axis[j, 1] + d[i, 2] * axis[j, 2] > 0.0
@@ -151,7 +165,9 @@ def lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, split)
     fallback = np.empty((4 * count, 3))
     for j in range(4 * count):
         fallback[j] = z[j // 2]
-    return _lobe_fit(comp, 4 * count, d, e, lum, fallback)
+    n, power, wsum, z, t, b, mom = _lobe_fit(comp, 4 * count, d, e, lum, fallback)
+    tangent, sigma = principal_axes(mom, t, b)
+    return n, power, z, tangent, sigma
 
 
 @njit(cache=True)

@@ -34,6 +34,12 @@ from .matrix import Selection
 #: a cell is in a region's bright lobe when its radiance exceeds this multiple of the region's mean
 #: radiance (CONV-LOBES; 2 measured best of 2, 4, 8 on the 12 shared maps)
 LOBE_SPLIT = 2.0
+#: a lights.json light's lobe powers must sum to its ``power`` within this relative tolerance
+#: (both are sums of the same cells in float64, written exactly: 1e-9 leaves room for rounding
+#: only, so a light whose power was edited without its lobes is caught)
+LOBE_POWER_RTOL = 1e-9
+#: unit vectors read from lights.json: |norm - 1| and |direction . tangent| at most this
+LOBE_UNIT_ATOL = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +56,16 @@ class Lobes:
     tangent: np.ndarray  # (n, 3) unit, orthogonal to direction: the major axis
     sigma: np.ndarray  # (n, 2) rad, sigma[:, 0] >= sigma[:, 1] >= 0
     power: np.ndarray  # (n, 3) W m^-2
+
+    def __post_init__(self):
+        # Own, typed, read-only copies: one instance is shared by every estimate of its light set.
+        for name, dtype, width in (("light", np.int64, None), ("direction", np.float64, 3), ("tangent", np.float64, 3),
+                                   ("sigma", np.float64, 2), ("power", np.float64, 3)):
+            a = np.array(getattr(self, name), dtype=dtype)
+            if a.shape != ((len(self.light),) if width is None else (len(self.light), width)):
+                raise ValueError(f"Lobes.{name} has shape {a.shape} for {len(self.light)} lobes")
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
 
     def of(self, i: int) -> slice:
         """The lobes of light i."""
@@ -243,15 +259,9 @@ def _region_lobes(labels, d, e, lum, sa, lum_sum, omega, light_dir, count) -> Lo
     """Each region's energy as up to four Gaussian lobes fitted by moments (CONV-LOBES)."""
     from ._stats import lobe_moments
 
-    n, power, _, z, t, b, mom = lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, LOBE_SPLIT)
+    n, power, z, tangent, sigma = lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, LOBE_SPLIT)
     keep = n > 0
-    aa, ab, bb = mom[keep].T
-    # Eigen-decomposition of the 2x2 covariance [[aa, ab], [ab, bb]] in the frame (t, b).
-    half_tr, dev = 0.5 * (aa + bb), np.hypot(0.5 * (aa - bb), ab)
-    sigma = np.sqrt(np.maximum(np.stack([half_tr + dev, half_tr - dev], axis=1), 0.0))
-    psi = 0.5 * np.arctan2(2.0 * ab, aa - bb)  # angle of the major axis from t
-    tangent = np.cos(psi)[:, None] * t[keep] + np.sin(psi)[:, None] * b[keep]
-    return Lobes(np.flatnonzero(keep) // 4, z[keep], tangent, sigma, power[keep])
+    return Lobes(np.flatnonzero(keep) // 4, z[keep], tangent[keep], sigma[keep], power[keep])
 
 
 def dirac_lights(cells: np.ndarray, env, method: str, weights: np.ndarray | None = None,
@@ -265,6 +275,53 @@ def dirac_lights(cells: np.ndarray, env, method: str, weights: np.ndarray | None
                     np.zeros(len(cells)), sel, method, env.partition.spec, "box", env.power.copy(), params or {})
 
 
+def _read_lobes(path: Path, lights: list, power: np.ndarray) -> Lobes | None:
+    """The ``lobes`` of every light of a lights.json, validated; None when no light has them."""
+    has = [isinstance(l_, dict) and "lobes" in l_ for l_ in lights]
+    if not any(has):
+        return None
+    if not all(has):
+        raise DomegaError(f"{path}: {sum(has)} of {len(lights)} lights carry \"lobes\" (light {has.index(False)} "
+                          f"does not); either every light has them or none (rebuild it with `domega lights`)")
+    owner, cols = [], {"direction": [], "tangent": [], "sigma": [], "power": []}
+    for i, l_ in enumerate(lights):
+        if not isinstance(l_["lobes"], list):
+            raise DomegaError(f"{path}: light {i}: \"lobes\" must be a list")
+        for q, lobe in enumerate(l_["lobes"]):
+            for key, width in (("direction", 3), ("tangent", 3), ("sigma", 2), ("power", 3)):
+                v = lobe.get(key) if isinstance(lobe, dict) else None
+                if not isinstance(v, list) or len(v) != width:
+                    raise DomegaError(f"{path}: light {i}, lobe {q}: \"{key}\" must be a list of {width} numbers")
+                cols[key].append(v)
+            owner.append(i)
+    light = np.array(owner, dtype=np.int64)
+    z, t, sigma, lp = (np.array(cols[k], dtype=np.float64).reshape(-1, w)
+                       for k, w in (("direction", 3), ("tangent", 3), ("sigma", 2), ("power", 3)))
+
+    def first_bad(bad, what):
+        if np.any(bad):
+            j = int(np.flatnonzero(bad)[0])
+            raise DomegaError(f"{path}: light {owner[j]}, lobe {j - owner.index(owner[j])}: {what}")
+
+    first_bad(~np.all(np.isfinite(np.concatenate([z, t, sigma, lp], axis=1)), axis=1), "values must be finite")
+    first_bad(np.abs(np.linalg.norm(z, axis=1) - 1.0) > LOBE_UNIT_ATOL, "\"direction\" is not a unit vector")
+    first_bad(np.abs(np.linalg.norm(t, axis=1) - 1.0) > LOBE_UNIT_ATOL, "\"tangent\" is not a unit vector")
+    first_bad(np.abs(np.einsum("ik,ik->i", z, t)) > LOBE_UNIT_ATOL, "\"tangent\" is not orthogonal to \"direction\"")
+    first_bad(np.any(sigma < 0.0, axis=1), "\"sigma\" must be >= 0")
+    # The lobes are the light's power spread out: they must add up to it (CONV-LOBES).
+    total = np.zeros_like(power)
+    np.add.at(total, light, lp)
+    scale = np.abs(power)
+    np.add.at(scale, light, np.abs(lp))
+    off = np.abs(total - power) > LOBE_POWER_RTOL * scale
+    if np.any(off):
+        i = int(np.flatnonzero(off.any(axis=1))[0])
+        raise DomegaError(f"{path}: light {i}'s lobes sum to power {total[i].tolist()}, but its \"power\" is "
+                          f"{power[i].tolist()}; scale the lobes' \"power\" with the light's, or remove \"lobes\" "
+                          f"from every light (sg-extent then uses each light's single vMF lobe)")
+    return Lobes(light, z, t, sigma, lp)
+
+
 def load_lights(path: str | Path, env=None) -> LightSet:
     """Read a lights.json; with ``env``, the selection is rebuilt against that map."""
     path = Path(path)
@@ -276,14 +333,11 @@ def load_lights(path: str | Path, env=None) -> LightSet:
         omega = np.array([l_.get("solid_angle", 0.0) for l_ in lights], dtype=np.float64)
         spread = np.array([l_.get("spread", 0.0) for l_ in lights], dtype=np.float64)
         kappa = np.array([np.inf if l_.get("sharpness") is None else l_["sharpness"] for l_ in lights], dtype=np.float64)
-        lobes = None
-        if lights and all("lobes" in l_ for l_ in lights):
-            rows = [(i, q) for i, l_ in enumerate(lights) for q in l_["lobes"]]
-            lobes = Lobes(np.array([i for i, _ in rows], dtype=np.int64),
-                          *(np.array([q[key] for _, q in rows], dtype=np.float64).reshape(-1, width)
-                            for key, width in (("direction", 3), ("tangent", 3), ("sigma", 2), ("power", 3))))
+        lobes = _read_lobes(path, lights, p)
     except FileNotFoundError:
         raise DomegaError(f"{path}: no such file") from None
+    except DomegaError:
+        raise
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise DomegaError(f"{path}: not a domega lights.json ({type(e).__name__}: {e})") from None
     if data.get("count", len(lights)) != len(lights):

@@ -12,6 +12,7 @@ theta = pi v and the azimuth phi = 2 pi u. See ``docs/conventions.md`` (label CO
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 def direction_from_angles(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
@@ -64,3 +65,24 @@ def check_rotation(m: np.ndarray, name: str = "rotation") -> np.ndarray:
     if not np.allclose(m @ m.T, np.eye(3), atol=1e-9) or np.linalg.det(m) < 0:
         raise DomegaError(f"{name} must be a proper rotation (orthonormal, det +1)")
     return m
+
+
+@njit(cache=True)
+def duff_frame(z: np.ndarray):
+    """Tangents t and bitangents b (N, 3) with (t, b, z) right-handed orthonormal for unit z (N, 3).
+
+    Duff et al. 2017, "Building an Orthonormal Basis, Revisited", JCGT 6(1): branchless, continuous
+    except across z.z = 0. One Numba function for both NumPy callers and jitted kernels. (Numba's
+    on-disk cache of a jitted caller in another file is keyed on the caller's file only: bump that
+    file when this body changes.)
+    """
+    t = np.empty_like(z)
+    b = np.empty_like(z)
+    for j in range(z.shape[0]):
+        x, y, w = z[j, 0], z[j, 1], z[j, 2]
+        sign = 1.0 if w >= 0.0 else -1.0
+        a = -1.0 / (sign + w)
+        c = x * y * a
+        t[j, 0], t[j, 1], t[j, 2] = 1.0 + sign * x * x * a, sign * c, -sign * x
+        b[j, 0], b[j, 1], b[j, 2] = c, sign + y * y * a, -y
+    return t, b
