@@ -18,7 +18,7 @@ from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
 from domega.environment.procedural import sky
 from domega.environment.resample import resample
 from domega.errors import DomegaError
-from domega.estimator.approximations import (ESTIMATORS, NEEDS_BOX, NEEDS_LIGHTS, SG_NODES, _subsample, estimate,
+from domega.estimator.approximations import (NEEDS_BOX, NEEDS_LIGHTS, SG_NODES, _subsample, estimate,
                                           lobe_quadrature, vmf_quadrature)
 from domega.estimator.reference import evaluate_brdf, reference
 from domega.selection import BOX_METHODS, DIRAC_METHODS, build_lights

@@ -90,7 +90,7 @@ from ..environment.resample import resample
 from ..errors import DomegaError
 from ..sphere import LatLong
 from ..sphere.frame import direction_from_angles, uv_from_direction
-from .build import _dependency_digest, kernels, load_generated
+from .build import _dependency_digest, load_generated
 from .reference import Estimate, evaluate_brdf, reference
 
 #: the defensive fraction beta of the region mass spread evenly over the upper hemisphere
