@@ -675,6 +675,16 @@ def write_doc(out: Path, doc: Path, figure_map: str) -> None:
         w(f"region's bright cells and the rest, the BRDF integrated over each by a {SG_NODES}-node cubature, no per-cell data): median "
           + ", ".join(f"{pct(R.med('median_cut', 'sg-extent', c))} at L = {c}" for c in C) + " on median cut, against "
           + ", ".join(f"{pct(R.med('median_cut', 'eq16-dirac', c))}" for c in C) + " for its point lights.")
+        per_light = 4 * SG_NODES  # up to four lobes per light, SG_NODES BRDF evaluations each
+        equal = [(c, c * per_light) for c in C if c * per_light in C]
+        wins = all(R.med('median_cut', 'eq16-dirac', e) < R.med('median_cut', 'sg-extent', c) for c, e in equal)
+        w(f"That is at equal light count. It costs up to {per_light} BRDF evaluations per light; at equal BRDF "
+          "evaluations, point lights from a finer median cut " + ("win" if wins else "do not always win")
+          + ("" if not equal else " (" + ", ".join(
+              f"sg-extent at L = {c}: {pct(R.med('median_cut', 'sg-extent', c))}, point lights at L = {e}: "
+              f"{pct(R.med('median_cut', 'eq16-dirac', e))}" for c, e in equal) + ")")
+          + ". The lobes pay off where the light count is what is limited, as for a real-time engine that "
+          "integrates each lobe in closed form.")
     w("")
 
     # timings
