@@ -21,7 +21,6 @@ import platform
 import statistics
 import sys
 import time
-from collections import defaultdict
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -519,7 +518,7 @@ def write_doc(out: Path, doc: Path, figure_map: str) -> None:
     pairs_cmp = [(a, d) for a, d in pairs_cmp if a is not None and d is not None]
     ratio = median(a / d for a, d in pairs_cmp if d > 0)
     worse = sum(a > d for a, d in pairs_cmp)
-    w(f"Against the same box set evaluated at each region's energy centroid (`eq16-dirac`), Eq. 18 is worse in")
+    w("Against the same box set evaluated at each region's energy centroid (`eq16-dirac`), Eq. 18 is worse in")
     by_count = {c: median(R.get(mp, b, m, "eq18-box-point", c) / R.get(mp, b, m, "eq16-dirac", c)
                           for mp in R.maps for b in R.brdfs for m in BOX_METHODS
                           if R.get(mp, b, m, "eq16-dirac", c)) for c in C}
