@@ -154,3 +154,29 @@ def test_fast_form_sums_a_hot_cell_on_a_constant_background():
     assert lit.sum() > 5 and (~lit).sum() > 5
     # the background's share: 16 stratified draws per region (the Lambert constant test's 2%)
     np.testing.assert_allclose(got, ref, rtol=0.02)
+
+
+def _rotation(seed: int) -> np.ndarray:
+    q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+@pytest.mark.parametrize("layout", ["rotated", "cubemap"])
+def test_fast_form_on_rotated_and_cubemap_maps(layout):
+    # A rotated lat-long map is looked up through to_world; a cubemap is resampled to lat-long
+    # first. Either way the fast form must stay within the plain map's tolerance. Measured at
+    # L = 64: plain 0.0013 (Lambert) and 0.0006 (GGX 0.1); rotated, Lambert 0.0012-0.0083 over six
+    # rotations (the same for every seed: it depends on where the sun falls relative to the
+    # sphere's terminator); cubemap 0.0015 and 0.0008. Ignoring to_world would give 1.19.
+    from domega.environment.resample import resample
+    from domega.sphere import Cubemap
+
+    plain = sun_map()
+    env = (EnvironmentMap(plain.partition, plain.radiance, to_world=_rotation(3)) if layout == "rotated"
+           else resample(plain, Cubemap(32)))
+    pts = orthographic_sphere(10)
+    for spec in ("lambert:albedo=0.8", "ggx:alpha=0.1"):
+        brdf = parse_brdf(spec)
+        ref = reference(quadrature(env), brdf, pts).radiance
+        assert rel(brdf_aggregate(env, brdf, pts, 64, 4).radiance, ref) < TOL["fast"], (layout, spec)
