@@ -167,8 +167,8 @@ def test_fast_form_on_rotated_and_cubemap_maps(layout):
     # A rotated lat-long map is looked up through to_world; a cubemap is resampled to lat-long
     # first. Either way the fast form must stay within the plain map's tolerance. Measured at
     # L = 64: plain 0.0013 (Lambert) and 0.0006 (GGX 0.1); rotated, Lambert 0.0012-0.0083 over six
-    # rotations (the same for every seed: it depends on where the sun falls relative to the
-    # sphere's terminator); cubemap 0.0015 and 0.0008. Ignoring to_world would give 1.19.
+    # rotations (the same for every seed, so it comes from the geometry of the regions, not from
+    # the draws); cubemap 0.0015 and 0.0008. Ignoring to_world would give 1.19.
     from domega.environment.resample import resample
     from domega.sphere import Cubemap
 
