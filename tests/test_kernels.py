@@ -23,7 +23,7 @@ from domega.brdf import BRDF, lobes, parse_brdf
 from domega.brdf.model import Lobe
 from domega.environment import EnvironmentMap, quadrature
 from domega.errors import DomegaError
-from domega.estimator.build import kernels, single_precision
+from domega.estimator.build import _dependency_digest, kernels, lobe_sources, single_precision
 from domega.estimator.reference import TILE, reference, tile_cones, tile_order, tiled
 from domega.sphere import Cubemap, HEALPix, LatLong
 
@@ -235,7 +235,7 @@ def test_user_lobe_in_a_package_with_relative_imports(tmp_path, monkeypatch):
 
         @njit(inline="always", cache=True, error_model="numpy")
         def square(x):
-            return x * x
+            return 0.5 * (x * x + x * x)  # a float literal: float32 only if this module is rewritten too
     '''))
     (pkg / "lobe.py").write_text(textwrap.dedent('''
         from numba import njit
@@ -259,3 +259,9 @@ def test_user_lobe_in_a_package_with_relative_imports(tmp_path, monkeypatch):
     for precision, rtol in (("float64", SUM_RTOL), ("float32", FLOAT32_RTOL)):
         got = reference(quad, brdf, points, precision=precision).radiance
         np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * np.abs(want).max())
+    # The helper is part of the kernel's identity: editing it must change the cache key, or
+    # Numba (which does not follow inlined callees into other files) would reuse stale code.
+    assert set(lobe_sources(brdf)) == {"domega.brdf.lobes", "domega_test_pkg.lobe", "domega_test_pkg.helpers"}
+    before = _dependency_digest(brdf)
+    (pkg / "helpers.py").write_text((pkg / "helpers.py").read_text().replace("0.5 *", "0.25 * 2.0 *"))
+    assert _dependency_digest(brdf) != before

@@ -152,7 +152,7 @@ def lobe_quadrature(directions: np.ndarray, tangents: np.ndarray, sigma: np.ndar
     Returns (directions, weights summing to 1 per lobe, lobe pointers).
     """
     if m < 1:
-        raise DomegaError(f"sg-extent needs --count >= 1 nodes per lobe, got {m}")
+        raise DomegaError(f"sg-extent needs --count (or --samples) >= 1 nodes per lobe, got {m}")
     n_r = max(1, int(round(np.sqrt(m) / 2.0)))
     n_phi = max(1, m // n_r)
     s, w_s = np.polynomial.laguerre.laggauss(n_r)
@@ -189,7 +189,7 @@ def vmf_quadrature(directions: np.ndarray, kappa: np.ndarray, m: int):
     (kappa = inf) keeps its single direction.
     """
     if m < 1:
-        raise DomegaError(f"sg-extent needs --count >= 1 points per light, got {m}")
+        raise DomegaError(f"sg-extent needs --count (or --samples) >= 1 points per light, got {m}")
     n = len(directions)
     kappa = np.asarray(kappa, dtype=np.float64)
     point = ~np.isfinite(kappa)

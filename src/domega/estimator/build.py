@@ -43,17 +43,52 @@ def cache_dir() -> Path:
     return d
 
 
+def lobe_sources(brdf: BRDF) -> dict[str, tuple[str, str | None, set[str]]]:
+    """Source, package and imports of every module the lobes' code comes from.
+
+    The lobe modules, ``domega.brdf.lobes``, and, transitively, every module they import (by
+    ``from ... import`` or ``import``, relative imports resolved) that lies in one of their
+    top-level packages: a user's lobe and the helpers it imports from its own package. Maps
+    module name -> (source text, package, names of the modules of this set it imports).
+    """
+    roots = {"domega.brdf.lobes"} | {lobe.module for lobe in brdf.lobes}
+    tops = {name.split(".")[0] for name in roots}
+    found: dict[str, tuple[str, str | None, set[str]]] = {}
+    todo = sorted(roots)
+    while todo:
+        name = todo.pop()
+        if name in found:
+            continue
+        spec = importlib.util.find_spec(name)
+        if spec is None or not spec.origin or not os.path.exists(spec.origin):
+            if name in roots:
+                raise DomegaError(f"cannot build a kernel: the lobe module {name!r} has no source file")
+            continue
+        text = Path(spec.origin).read_text()
+        imported = set()
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.ImportFrom):
+                imported.add(_absolute(node, spec.parent))
+            elif isinstance(node, ast.Import):
+                imported.update(alias.name for alias in node.names)
+        imported = {m for m in imported if m.split(".")[0] in tops and m != name}
+        found[name] = (text, spec.parent, imported)
+        todo.extend(sorted(imported - set(found)))
+    for name, (text, package, imported) in found.items():
+        imported &= set(found)  # keep the modules that have sources
+    return found
+
+
 def _dependency_digest(brdf: BRDF) -> str:
-    """Hash of the source of every module the lobes come from.
+    """Hash of the source of every module the lobes' code comes from (:func:`lobe_sources`).
 
     Numba's cache does not follow inlined callees into other files, so the generated module's
-    name must change whenever a lobe's source does, or stale machine code would be reused.
+    name must change whenever a lobe's source, or a helper it imports, does, or stale machine
+    code would be reused.
     """
     h = hashlib.sha256()
-    for name in sorted({lobe.module for lobe in brdf.lobes} | {"domega.brdf.lobes"}):
-        spec = importlib.util.find_spec(name)
-        if spec is not None and spec.origin and os.path.exists(spec.origin):
-            h.update(Path(spec.origin).read_bytes())
+    for name, (text, _, _) in sorted(lobe_sources(brdf).items()):
+        h.update(name.encode() + b"\0" + text.encode())
     return h.hexdigest()[:16]
 
 
@@ -128,28 +163,20 @@ def single_precision(source: str, renamed: dict[str, str] | None = None, package
 
 
 def _single_precision_modules(brdf: BRDF) -> dict[str, str]:
-    """Rewrite (and import) the lobe modules in float32; returns original -> rewritten name.
+    """Rewrite (and import) the lobes' modules in float32; returns original -> rewritten name.
 
-    A module is rewritten after the lobe modules it imports from, so its imports can be
-    retargeted to their float32 copies.
+    Every module of :func:`lobe_sources` is rewritten after the modules it imports from, so its
+    ``from ... import`` lines can be retargeted to their float32 copies.
     """
-    sources, deps = {}, {}
-    for name in {"domega.brdf.lobes"} | {lobe.module for lobe in brdf.lobes}:
-        spec = importlib.util.find_spec(name)
-        if spec is None or not spec.origin or not os.path.exists(spec.origin):
-            raise DomegaError(f"cannot build a float32 kernel: the lobe module {name!r} has no source file")
-        sources[name] = (Path(spec.origin).read_text(), spec.parent)
-    for name, (text, package) in sources.items():
-        deps[name] = {_absolute(node, package) for node in ast.walk(ast.parse(text))
-                      if isinstance(node, ast.ImportFrom)} & set(sources) - {name}
+    sources = lobe_sources(brdf)
     renamed: dict[str, str] = {}
     while len(renamed) < len(sources):
-        ready = sorted(n for n in sources if n not in renamed and deps[n] <= set(renamed))
+        ready = sorted(n for n in sources if n not in renamed and sources[n][2] <= set(renamed))
         if not ready:
-            raise DomegaError("cannot build a float32 kernel: the lobe modules import each other in a cycle: "
+            raise DomegaError("cannot build a float32 kernel: the lobes' modules import each other in a cycle: "
                               + ", ".join(sorted(set(sources) - set(renamed))))
         for name in ready:
-            text, package = sources[name]
+            text, package, _ = sources[name]
             try:
                 renamed[name] = load_generated(single_precision(text, renamed, package), "f32", "domega_f32").__name__
             except ImportError as exc:
@@ -170,8 +197,9 @@ def _check_single_precision(module, brdf: BRDF) -> None:
         if got != want:
             raise DomegaError(
                 f"lobe {lobe.spec!r} ({lobe.module}.{lobe.function}) returns {got} for float32 inputs, not float32: "
-                "write its float constants as float literals (1.0 - x, not 1 - x) and keep float64 values "
-                "(such as math.sqrt(2.0) at module level) out of it; its float64 kernel is unaffected")
+                "write its float constants as float literals (1.0 - x, not 1 - x), keep float64 values "
+                "(such as math.sqrt(2.0) at module level) out of it, and take helpers by 'from module import "
+                "name' from its own package (only those are rewritten to float32); its float64 kernel is unaffected")
 
 
 def kernels(brdf: BRDF, precision: str = "float64"):

@@ -17,8 +17,8 @@ The selection is built from the BRDF, once per view elevation, and shared by eve
    BRDF mass w_c = (1 - beta) |F_r Delta omega_c| / |M| + beta [c in U] Delta omega_c / |U|
    (luminance; Hesterberg 1995), U the upper hemisphere widened by a band of max |gamma| below
    its horizon (step 3; ``_support``): a fraction 1 - beta of the regions follows the lobe, beta
-   of them tile U evenly, so no region above the horizon stays wider than about 2 pi / (beta L)
-   however small F_r is there. That is S_brdf, K_local x L.
+   of them tile U evenly, so no region above the horizon stays wider than about |U| / (beta L)
+   (|U| a little over 2 pi) however small F_r is there. That is S_brdf, K_local x L.
 3. **Per shading point** the regions of its bin are turned into the world by its frame G, and
    the lighting is aggregated into them (R^Delta S_brdf), with the BRDF for the point's *own*
    w_o as the filter (F_r S^+T), so the bin only shapes the regions. They are first turned about
@@ -55,8 +55,8 @@ becomes a few map cells; the grid, tied to L, becomes as fine as the map).
   unbiased estimate of the region's integral of F_r Ltilde for the point's own w_o (importance
   sampling restricted to the region), and the regions together cover the point's upper
   hemisphere (step 3). The estimate of the integral of F_r L is biased only by the filtering,
-  Ltilde in place of L, which vanishes as the footprints shrink to single cells. With beta = 0 and the point's view at the bin's centre it
-  is M_l times the mean lookup: the region's BRDF mass times the lighting aggregated into it.
+  Ltilde in place of L, which vanishes as the footprints shrink to single cells. With beta = 0
+  and the point's view at the bin's centre it is M_l times the mean lookup: the region's BRDF mass times the lighting aggregated into it.
 * Ltilde is the pyramid read at the level whose cells match a_lj, trilinearly (bilinear in
   (u, theta) on two levels): the footprint rule of filtered importance sampling (Krivanek and
   Colbert 2008, "Real-time shading with filtered importance sampling", EGSR), so the lookups

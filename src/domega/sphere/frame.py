@@ -72,9 +72,9 @@ def duff_frame(z: np.ndarray):
     """Tangents t and bitangents b (N, 3) with (t, b, z) right-handed orthonormal for unit z (N, 3).
 
     Duff et al. 2017, "Building an Orthonormal Basis, Revisited", JCGT 6(1): branchless, continuous
-    except across z.z = 0. One Numba function for both NumPy callers and jitted kernels. (Numba's
-    on-disk cache of a jitted caller in another file is keyed on the caller's file only: bump that
-    file when this body changes.)
+    except across the plane z[2] = 0. One Numba function for both NumPy callers and jitted kernels.
+    (Numba's on-disk cache of a jitted caller in another file is keyed on the caller's file only:
+    when this body changes, touch its cached callers too, ``selection/_stats.py`` (``_lobe_fit``).)
     """
     t = np.empty_like(z)
     b = np.empty_like(z)
