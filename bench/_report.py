@@ -72,14 +72,24 @@ def machine_basics() -> dict:
     }
 
 
+def replace_section(begin: str, end: str, text: str, doc: Path | None = None) -> None:
+    """Replace the text between the markers ``begin`` and ``end`` of ``doc`` (or append it), keeping the rest."""
+    doc = DOC if doc is None else doc
+    section = f"{begin}\n{text.rstrip()}\n{end}"
+    old = doc.read_text() if doc.exists() else "# Benchmarks\n\nTimings are measurements, not tests.\n"
+    if begin in old and end in old[old.index(begin):]:
+        a = old.index(begin)
+        b = old.index(end, a) + len(end)
+        new = old[:a] + section + old[b:]
+    else:
+        new = old.rstrip("\n") + "\n\n" + section + "\n"
+    doc.parent.mkdir(parents=True, exist_ok=True)
+    doc.write_text(new)
+
+
 def write_section(key: str, title: str, lines: list[str], mach: dict) -> None:
-    """Replace (or append) the section between BEGIN/END markers for ``key``."""
+    """Replace (or append) the section between BEGIN/END markers for ``key``, with a machine line."""
     head = (f"Machine: {mach.get('cpu')}, {mach.get('cores')} cores, {mach.get('ram_gib')} GiB; "
             f"Python {mach.get('python')}, NumPy {mach.get('numpy')}, Numba {mach.get('numba')}; "
             f"{mach.get('date')}; load average at start {mach.get('load'):.2f}.")
-    body = f"<!-- BEGIN {key} -->\n## {title}\n\n{head}\n\n" + "\n".join(lines) + f"\n<!-- END {key} -->"
-    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n\nEach section is written by a script in `bench/`.\n"
-    pat = re.compile(rf"<!-- BEGIN {re.escape(key)} -->.*?<!-- END {re.escape(key)} -->", re.S)
-    text = pat.sub(lambda _: body, text) if pat.search(text) else text.rstrip() + "\n\n" + body + "\n"
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    DOC.write_text(text)
+    replace_section(f"<!-- BEGIN {key} -->", f"<!-- END {key} -->", f"## {title}\n\n{head}\n\n" + "\n".join(lines))

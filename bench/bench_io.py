@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_basics  # noqa: E402
+from _report import machine_basics, replace_section  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 HDRI_DIR = REPO.parent / "shared" / "data" / "hdri"
@@ -144,18 +144,6 @@ def render(info: dict, loads, conv: dict | None, repeats: int) -> str:
     return "\n".join(lines)
 
 
-def write_section(text: str, doc: Path = DOC) -> None:
-    """Replace this benchmark's section of the document (or append it), keeping the rest."""
-    section = f"{BEGIN}\n{text.rstrip()}\n{END}\n"
-    old = doc.read_text() if doc.exists() else "# Benchmarks\n\nTimings are measurements, not tests.\n"
-    if BEGIN in old and END in old:
-        new = old[: old.index(BEGIN)] + section + old[old.index(END) + len(END):].lstrip("\n")
-    else:
-        new = old.rstrip("\n") + "\n\n" + section
-    doc.parent.mkdir(parents=True, exist_ok=True)
-    doc.write_text(new)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5, help="timed loads per map (default 5)")
@@ -169,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     text = render(info, loads, conv, args.repeats)
     print(text)
     if not args.no_write:
-        write_section(text)
+        replace_section(BEGIN, END, text, DOC)
         print(f"updated {DOC}", file=sys.stderr)
     return 0
 

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _report import machine_basics  # noqa: E402
+from _report import machine_basics, replace_section  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 DOC = REPO / "docs" / "BENCHMARKS.md"
@@ -230,18 +230,6 @@ def render_markdown(info: dict, builders: dict | None, scaling: list | None, ren
     return "\n".join(lines)
 
 
-def write_section(text: str, doc: Path = DOC) -> None:
-    """Replace this benchmark's section of the document (or append it), keeping the rest."""
-    section = f"{BEGIN}\n{text.rstrip()}\n{END}\n"
-    old = doc.read_text() if doc.exists() else "# Benchmarks\n\nTimings are measurements, not tests.\n"
-    if BEGIN in old and END in old:
-        new = old[: old.index(BEGIN)] + section + old[old.index(END) + len(END):].lstrip("\n")
-    else:
-        new = old.rstrip("\n") + "\n\n" + section
-    doc.parent.mkdir(parents=True, exist_ok=True)
-    doc.write_text(new)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3, help="timed runs per measurement (default 3)")
@@ -260,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     text = render_markdown(info, builders, scaling, rend, args.repeats)
     print(text)
     if not args.no_write:
-        write_section(text)
+        replace_section(BEGIN, END, text, DOC)
         print(f"updated {DOC}", file=sys.stderr)
     return 0
 
