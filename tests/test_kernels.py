@@ -28,8 +28,8 @@ from domega.estimator.reference import TILE, reference, tile_cones, tile_order, 
 from domega.sphere import Cubemap, HEALPix, LatLong
 
 #: float32 F_r against float64, relative to the largest value: a few dozen float32 roundings per
-#: term (2^-24 = 6e-8 each) and a float32 sum over each tile of 64 terms give 1.9e-6 on the built-in
-#: sky's sphere; the worst case is a grazing view (n.w_o = 3e-4) with w_i almost opposite w_o, where
+#: term (2^-24 = 6e-8 each) and a float32 sum over each tile of 64 terms give 2.6e-6 on the built-in
+#: sky's 256x256 sphere (bench/bench_reference.py); the worst case is a grazing view (n.w_o = 3e-4) with w_i almost opposite w_o, where
 #: |w_i + w_o|^2 = 2 + 2 w_o.w_i cancels: rounding w_o.w_i to float32 alone costs 3.7e-5 there
 FLOAT32_RTOL = 1e-4
 #: ... and more than float64 rounding (the inputs are rounded to float32; that F_r itself is computed
@@ -75,7 +75,7 @@ def test_tile_order_culls_more_of_a_latlong_map():
         return float(np.mean(n @ axis.T < -sin[None, :]))
 
     raw, kd = culled(d), culled(d[tile_order(d)])
-    assert raw < 0.40 and kd > 0.45  # measured 0.378 and 0.472 on a sphere's normals
+    assert raw < 0.40 and kd > 0.45  # measured 0.380 and 0.473 for these normals
 
 
 def test_tile_order_keeps_whole_tiles_together():

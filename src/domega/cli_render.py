@@ -201,7 +201,7 @@ def add_commands(sub, add_env_args) -> None:
     p.add_argument("--model", choices=MODELS, default="box", help="reading of the map's pixels (default box)")
     p.add_argument("--subdivisions", type=int, default=None, help="sub-cells per cell edge for the quadrature")
     p.add_argument("--precision", choices=PRECISIONS, default="float64",
-                   help="type the reference sum evaluates F_r in; float32 is 1.4-1.7x faster, within "
+                   help="type the reference sum evaluates F_r in; float32 is about 1.7x faster, within "
                         "about 3e-6 of float64 (the sums of tiles of 64 cells are added in float64 either way; default float64)")
     p.add_argument("--lights", default=None, help="a lights.json from `domega lights`")
     p.add_argument("--estimator", default=None,

@@ -4,13 +4,13 @@ Ben-Artzi 2005, Eqs. 7-12: I(x, w_o, n) = sum_k R(omega_k) F_r(w_o, omega_k, n) 
 evaluated for every shading point with R^Delta taken from a :class:`~domega.environment.Quadrature`
 (the box or bilinear reading of a map). Memory is O(P + K): no P x K matrix is formed. The sum
 runs in a multi-core Numba kernel (``_template.reference_sum``), one thread per shading point,
-accumulated in float64, so results are deterministic and independent of the thread count.
+its tile sums accumulated in float64, so results are deterministic and independent of the thread count.
 
 The cells are summed in tiles of ``TILE`` spatially compact cells (:func:`tile_order`, a k-d
 split of their directions), each with a bounding cone; a tile wholly below a point's horizon is
 skipped, exactly, since every lobe is zero there. F_r is evaluated in float64 by default (the
 ground truth, equal to a brute-force twin to 1e-12) or, with ``precision="float32"``, in float32
-at twice the SIMD width (relative difference about 2e-6, see docs/BENCHMARKS.md).
+at twice the SIMD width (relative difference about 3e-6, see docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
