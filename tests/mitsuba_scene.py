@@ -87,6 +87,11 @@ def load_mitsuba(variants: tuple[str, ...] = VARIANTS):
         raise ImportError(f"cannot import mitsuba ({type(exc).__name__}: {exc}); pip install mitsuba") from exc
     errors = []
     for variant in variants:
+        if variant.startswith("llvm") and "DRJIT_LIBLLVM_PATH" not in os.environ:
+            # Without LLVM 19 Dr.Jit falls back to whatever libLLVM the system has; an older one
+            # (Debian 12 ships 14 and 15) aborts the process in code generation, past any except.
+            errors.append(f"{variant}: no LLVM 19 found ({', '.join(LIBLLVM_CANDIDATES)}); apt-get install libllvm19")
+            continue
         if variant not in mi.variants():
             errors.append(f"{variant}: not built")
             continue
