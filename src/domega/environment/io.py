@@ -23,8 +23,48 @@ from .layout import LAYOUTS, check_layout, detect_layout, faces_from_cross
 from .policies import apply_negative, apply_nonfinite
 
 
+#: Peak bytes per map cell while a map loads (float32 read, float64 radiance, directions, solid
+#: angles and the negative policy's work), measured on a 2048x1024 map: 412 MB for 2.1 M cells.
+LOAD_BYTES_PER_CELL = 200
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the system can give now (Linux MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(path: str, width: int, height: int, bytes_per_cell: int = LOAD_BYTES_PER_CELL) -> None:
+    """Refuse, before allocating, a map whose load would need more memory than the system has."""
+    need = int(width) * int(height) * bytes_per_cell
+    have = available_memory()
+    if have is not None and need > have:
+        raise DomegaError(f"{path}: a {width}x{height} map needs about {need / 2**30:.1f} GiB to load "
+                          f"and {have / 2**30:.1f} GiB is available; use a smaller map (resize it) or a "
+                          "machine with more memory")
+
+
+def _oiio_error(getter) -> str:
+    """The last line of an OpenImageIO error message, even when it is not valid UTF-8."""
+    try:
+        lines = getter().strip().splitlines()
+    except UnicodeDecodeError:  # a corrupt header attribute name quoted in the message
+        return "a header attribute is not valid text"
+    return lines[-1] if lines else ""
+
+
 def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Float32 RGB pixels (H, W, 3) of an image file; grey images are repeated to RGB."""
+    """Float32 RGB pixels (H, W, 3) of an image file; grey images are repeated to RGB.
+
+    Every failure of the file (missing, empty, corrupt, truncated, a header that declares more
+    pixels than memory holds) is a DomegaError naming it.
+    """
     path = str(path)
     if not os.path.exists(path):
         raise DomegaError(f"{path}: no such file")
@@ -32,22 +72,32 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         raise DomegaError(f"{path}: is a directory, not an image")
     if os.path.getsize(path) == 0:
         raise DomegaError(f"{path}: the file is empty (0 bytes)")
+    try:
+        return _read_pixels(path)
+    except DomegaError:
+        raise
+    except MemoryError:
+        raise DomegaError(f"{path}: out of memory while reading the image; use a smaller map") from None
+    except Exception as exc:  # the reader's own failure on a malformed file: name the file, no traceback
+        raise DomegaError(f"{path}: not a readable image ({type(exc).__name__}: {exc})") from None
+
+
+def _read_pixels(path: str) -> np.ndarray:
     # PFM stores rows bottom to top; OIIO 3.2 flips them to top-first only when opened with a config.
     config = oiio.ImageSpec()
     config.attribute("pnm:pfmflip", 1)
     inp = oiio.ImageInput.open(path, config)
     if inp is None:
-        msg = oiio.geterror().strip().splitlines()
-        raise DomegaError(f"{path}: not a readable image ({msg[-1] if msg else 'unknown format'})")
+        raise DomegaError(f"{path}: not a readable image ({_oiio_error(oiio.geterror) or 'unknown format'})")
     try:
         spec = inp.spec()
         if spec.width <= 0 or spec.height <= 0 or spec.nchannels <= 0:
             raise DomegaError(f"{path}: the image is empty ({spec.width}x{spec.height})")
+        check_memory(path, spec.width, spec.height)
         nch = min(spec.nchannels, 3)
         pixels = inp.read_image(0, 0, 0, nch, oiio.FLOAT)
         if pixels is None:
-            err = inp.geterror().strip().splitlines()
-            raise DomegaError(f"{path}: the file is truncated or corrupt ({err[-1] if err else 'read failed'})")
+            raise DomegaError(f"{path}: the file is truncated or corrupt ({_oiio_error(inp.geterror) or 'read failed'})")
     finally:
         inp.close()
     pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, nch)
@@ -146,9 +196,13 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
         else:
             cells = faces_from_cross(img, layout)
             partition = Cubemap(cells.shape[1])
-    radiance = partition.from_image(cells.astype(np.float64))
-    radiance, neg_report = apply_negative(radiance, partition.solid_angles, negative, path, warn=warn,
-                                          directions=partition.directions)
+    try:
+        radiance = partition.from_image(cells.astype(np.float64))
+        radiance, neg_report = apply_negative(radiance, partition.solid_angles, negative, path, warn=warn,
+                                              directions=partition.directions)
+    except MemoryError:
+        raise DomegaError(f"{path}: out of memory loading a map of {partition.size} cells ({partition.spec}); "
+                          f"it needs about {partition.size * LOAD_BYTES_PER_CELL / 2**30:.1f} GiB") from None
     report = {**report, **neg_report, "layout": layout, "file": path}
     return EnvironmentMap(partition, radiance, name=Path(path).stem.replace("{face}", ""), report=report)
 
