@@ -23,7 +23,7 @@ from domega.brdf import BRDF, lobes, parse_brdf
 from domega.brdf.model import Lobe
 from domega.environment import EnvironmentMap, quadrature
 from domega.errors import DomegaError
-from domega.estimator.build import _dependency_digest, kernels, lobe_sources, single_precision
+from domega.estimator.build import lobe_digest, kernels, lobe_sources, single_precision
 from domega.estimator.reference import TILE, reference, tile_cones, tile_order, tiled
 from domega.sphere import Cubemap, HEALPix, LatLong
 
@@ -262,6 +262,6 @@ def test_user_lobe_in_a_package_with_relative_imports(tmp_path, monkeypatch):
     # The helper is part of the kernel's identity: editing it must change the cache key, or
     # Numba (which does not follow inlined callees into other files) would reuse stale code.
     assert set(lobe_sources(brdf)) == {"domega.brdf.lobes", "domega_test_pkg.lobe", "domega_test_pkg.helpers"}
-    before = _dependency_digest(brdf)
+    before = lobe_digest(brdf)
     (pkg / "helpers.py").write_text((pkg / "helpers.py").read_text().replace("0.5 *", "0.25 * 2.0 *"))
-    assert _dependency_digest(brdf) != before
+    assert lobe_digest(brdf) != before

@@ -1,6 +1,6 @@
 """The seed's estimators of the reflection sum, each named after its equation.
 
-All of them run the same generated BRDF kernels as the reference (``_template``), on reduced
+All of them run the same generated BRDF kernels as the reference (``templates/reference.py``), on reduced
 inputs:
 
 =====================  =======================================================================

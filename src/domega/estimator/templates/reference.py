@@ -1,21 +1,18 @@
-"""Kernel templates, instantiated once per BRDF by :mod:`domega.estimator.build`.
+"""Kernel template of the reference sum and of the filtered (grouped) sums, one module per BRDF.
 
-This file is valid Python but is not used as a module: ``build`` prepends the generated
-definition of ``brdf(p, ci, co, cio) -> (r, g, b)`` (a sum of lobes, cosine folded in) and writes
-the result to the kernel cache, where Numba caches the compiled code on disk. The kernels take
-arrays and scalars only.
+Read as text by :func:`domega.estimator.build.kernels`, never imported: the generator drops the
+import of the placeholder ``brdf`` and puts the generated definition of ``brdf(p, ci, co, cio) ->
+(r, g, b)`` (a sum of lobes, cosine folded in) in its place, then writes the module to the kernel
+cache, where Numba caches the compiled code on disk. The kernels take arrays and scalars only.
 
 Determinism: every shading point is summed by one thread in a fixed order, so results do not
 depend on the number of threads. Each tile of cells is summed in the type F_r is evaluated in
 (float64, or float32 for the float32 kernel) and the tile sums in float64.
 """
 
-import math  # noqa: F401
-
-import numpy as np
 from numba import njit, prange
 
-brdf = None  # replaced by the generated BRDF  # noqa: F811
+from domega.estimator.templates._placeholders import brdf
 
 # reassoc lets LLVM vectorize the sums (the order is still fixed for a given build); nnan/ninf
 # let it use the vector sqrt instruction instead of libm's errno-setting call. Inputs are
