@@ -306,7 +306,7 @@ def strip_placeholders(text: str, filename: str = "<template>") -> tuple[str, li
                               f"(from {PLACEHOLDERS} import brdf), not their module")
     if not found:
         raise DomegaError(f"kernel template {filename}: no import of its placeholders (from {PLACEHOLDERS} "
-                          "import brdf, ...); the generator defines those names in their place")
+                          "import brdf, ...); the generator defines those names ahead of the template")
     lines = text.splitlines(keepends=True)
     needed = []
     for node in sorted(found, key=lambda n: (n.lineno, n.col_offset), reverse=True):
@@ -350,29 +350,37 @@ def _defined_names(source: str) -> set[str]:
     return names
 
 
-def helper_digest(sources: list[str], tops: set[str]) -> str:
-    """Hash of the source of every module that ``sources`` import from the packages ``tops``.
+def helper_modules(sources: list[str], tops: set[str]) -> dict[str, Path]:
+    """Name -> file of every module that ``sources`` import from the packages ``tops``.
 
     A template's helpers (the cut's ``cap_range`` and ``heap_push``, in
     :mod:`domega.estimator.cut`) are inlined into the generated kernels like the lobes, so their
     files are part of the kernel's identity. The placeholder module is not.
     """
-    modules = set()
+    names = set()
     for source in sources:
         for node in ast.walk(ast.parse(source)):
             if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                modules.add(node.module)
-                modules.update(f"{node.module}.{alias.name}" for alias in node.names)  # submodules
+                names.add(node.module)
+                names.update(f"{node.module}.{alias.name}" for alias in node.names)  # submodules
             elif isinstance(node, ast.Import):
-                modules.update(alias.name for alias in node.names)
-    h = hashlib.sha256()
-    for name in sorted(m for m in modules if m.split(".")[0] in tops and m != PLACEHOLDERS):
+                names.update(alias.name for alias in node.names)
+    found = {}
+    for name in sorted(n for n in names if n.split(".")[0] in tops and n != PLACEHOLDERS):
         try:
             spec = importlib.util.find_spec(name)
         except (ImportError, AttributeError, ValueError):  # a name imported from a module, not a module
             continue
         if spec is not None and spec.origin and os.path.exists(spec.origin):
-            h.update(name.encode() + b"\0" + Path(spec.origin).read_bytes())
+            found[name] = Path(spec.origin)
+    return found
+
+
+def helper_digest(sources: list[str], tops: set[str]) -> str:
+    """Hash of the source of every module of :func:`helper_modules`."""
+    h = hashlib.sha256()
+    for name, path in helper_modules(sources, tops).items():
+        h.update(name.encode() + b"\0" + path.read_bytes())
     return h.hexdigest()[:16]
 
 

@@ -1,9 +1,9 @@
 """Kernel template of the light-tree cut (:mod:`domega.estimator.cut`), one module per BRDF.
 
 Read as text by :func:`domega.estimator.cut._cut_kernels`, never imported: the generator drops
-the import of the placeholders and puts in their place the generated ``brdf`` (the BRDF) and
-``brdf_interval`` with the constants ``_NEEDS_RW`` and ``_NEEDS_NH`` (its enclosure over a cone,
-from the lobes' enclosures). Each point's cut is sequential, its sums in a fixed order.
+the import of the placeholders and defines, ahead of this text, the generated ``brdf`` (the BRDF)
+and ``brdf_interval`` with the constants ``_NEEDS_RW`` and ``_NEEDS_NH`` (its enclosure over a
+cone, from the lobes' enclosures). Each point's cut is sequential, its sums in a fixed order.
 """
 
 import numpy as np

@@ -1,7 +1,7 @@
 """Kernel template of the exact BRDF-region sum (:mod:`domega.estimator.local_frame`), one module per BRDF.
 
 Read as text by :func:`domega.estimator.local_frame._local_kernels`, never imported: the
-generator drops the import of the placeholder ``brdf`` and puts the generated BRDF in its place.
+generator drops the import of the placeholder ``brdf`` and puts the generated BRDF ahead of this text.
 """
 
 import math

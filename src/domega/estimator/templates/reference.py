@@ -2,7 +2,7 @@
 
 Read as text by :func:`domega.estimator.build.kernels`, never imported: the generator drops the
 import of the placeholder ``brdf`` and puts the generated definition of ``brdf(p, ci, co, cio) ->
-(r, g, b)`` (a sum of lobes, cosine folded in) in its place, then writes the module to the kernel
+(r, g, b)`` (a sum of lobes, cosine folded in) ahead of this text, then writes the module to the kernel
 cache, where Numba caches the compiled code on disk. The kernels take arrays and scalars only.
 
 Determinism: every shading point is summed by one thread in a fixed order, so results do not
