@@ -319,3 +319,31 @@ def test_run_slabs_raises_what_a_slab_raises():
 
     with pytest.raises(DomegaError, match="slab 32"):
         run_slabs(fail, 100, 16)
+
+
+def test_the_estimators_on_the_runner_are_bitwise_independent_of_the_thread_count():
+    # Both users of run_slabs: the cut (slabs of 64 points) and the exact BRDF aggregation (16).
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs at least 2 Numba threads")
+    from test_reference import random_points
+
+    from domega.environment import EnvironmentMap, quadrature
+    from domega.estimator.cut import cut
+    from domega.estimator.local_frame import brdf_aggregate
+    from domega.sphere import LatLong
+
+    env = EnvironmentMap(LatLong(32, 16), np.random.default_rng(21).random((512, 3)))
+    brdf = parse_brdf("lambert:albedo=0.4+ggx:alpha=0.3,f0=0.04")
+    points = random_points(seed=22, count=150)
+    results = {}
+    threads = numba.get_num_threads()
+    try:
+        for n in (1, 2):
+            numba.set_num_threads(n)
+            results[n] = (cut(quadrature(env, "box"), brdf, points, tol=0.05).radiance,
+                          brdf_aggregate(env, brdf, points, count=8, exact=True).radiance)
+    finally:
+        numba.set_num_threads(threads)
+    for one, two in zip(results[1], results[2]):
+        assert np.count_nonzero(one) > 0
+        np.testing.assert_array_equal(one, two)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib.util
+import io
 import math
 import os
 import sys
@@ -307,7 +308,7 @@ def strip_placeholders(text: str, filename: str = "<template>") -> tuple[str, li
     if not found:
         raise DomegaError(f"kernel template {filename}: no import of its placeholders (from {PLACEHOLDERS} "
                           "import brdf, ...); the generator defines those names ahead of the template")
-    lines = text.splitlines(keepends=True)
+    lines = io.StringIO(text, newline="").readlines()  # the line ends ast counts (not str.splitlines')
     needed = []
     for node in sorted(found, key=lambda n: (n.lineno, n.col_offset), reverse=True):
         needed += [alias.name for alias in node.names]
