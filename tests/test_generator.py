@@ -124,6 +124,13 @@ def test_a_template_without_a_proper_placeholder_import_is_refused(text, message
     assert "my_template.py" in str(info.value)
 
 
+def test_placeholders_may_be_defined_in_any_top_level_binding():
+    from domega.estimator.build import _defined_names
+
+    text = "import a.b\nfrom c import d as e\nx, (y, *z) = 1, (2, 3)\nw: int = 4\ndef f(): pass\nclass K: pass\n"
+    assert _defined_names(text) == {"a", "e", "x", "y", "z", "w", "f", "K"}
+
+
 def test_a_placeholder_no_generated_source_defines_is_refused(cache, tmp_path):
     path = tmp_path / "needs_interval.py"
     path.write_text(f"from {PLACEHOLDERS} import brdf, brdf_interval\n\nKERNELS = (brdf, brdf_interval)\n")
