@@ -1,4 +1,4 @@
-"""Benchmark of the joint lighting-and-BRDF cut (issue 6, item 2) on every shared map.
+"""Benchmark of the joint lighting-and-BRDF cut on every shared map.
 
 For each map of ``../shared/data/hdri/`` (512x256 lat-long, K = 131072 cells, negative pixels
 absorbed, the default policy) and each BRDF (GGX alpha = 0.1, 0.2, 0.5 without Fresnel, and

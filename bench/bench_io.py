@@ -1,4 +1,4 @@
-"""Benchmark: loading the shared maps, and lat-long 4096x2048 -> cubemap 1024 (issue 2).
+"""Benchmark: loading the shared maps, and lat-long 4096x2048 -> cubemap 1024.
 
 Not a test: it times, prints a markdown table and writes it into its own section of
 ``docs/BENCHMARKS.md`` (between the ``bench_io`` markers; other sections are left alone).

@@ -1,4 +1,4 @@
-"""Benchmark: MIS over lighting and BRDF, error against time (issue 6, item 3).
+"""Benchmark: MIS over lighting and BRDF, error against time.
 
 Not a test: it times, prints a markdown section and writes it into ``docs/BENCHMARKS.md``
 between the ``mis`` markers (``bench/_report.py``).

@@ -1,4 +1,4 @@
-"""Benchmark: light-set builders and L-light renders (issue 4, "Performance").
+"""Benchmark: light-set builders and L-light renders.
 
 Not a test: it times, prints a markdown section and writes it into ``docs/BENCHMARKS.md``
 between the ``selection`` markers (other sections are left alone).

@@ -1,4 +1,4 @@
-"""Benchmark: lights that know their extent against point lights (issue 6, item 4).
+"""Benchmark: lights that know their extent against point lights.
 
 Not a test, and it writes no document: it prints a markdown table of the ratio
 
@@ -7,8 +7,8 @@ Not a test, and it writes no document: it prints a markdown table of the ratio
 per shared map, BRDF and light count, for weighted median cut lights. The point-light error is
 the better of ``eq16-dirac`` (each light at its energy centroid) and ``eq18-box-point`` (at its
 region's cell nearest the centroid); errors are relative L2 norms over the pixels of an
-orthographic sphere against the reference sum (box reading). The issue asks for a ratio >= 2 at
-GGX alpha <= 0.2.
+orthographic sphere against the reference sum (box reading). The target is a ratio >= 2 at GGX
+alpha <= 0.2.
 
     python bench/bench_sg_extent.py [--maps sky,studio] [--counts 16,64,256] [--res 32]
                                     [--nodes 64]

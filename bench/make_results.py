@@ -3,7 +3,7 @@
     python bench/make_results.py                 # sweep (about 15-30 min on 2 cores), then write
     python bench/make_results.py --write-only    # rewrite RESULTS.md from an earlier sweep
 
-The sweep (issue 5, item 5) is ``domega compare`` over the maps of ``../shared/data/hdri``,
+The sweep is ``domega compare`` over the maps of ``../shared/data/hdri``,
 BRDFs Lambert (albedo 0.8) and GGX alpha = 0.5, 0.2, 0.05 (no Fresnel), every light-set method
 and estimator, counts 4, 16, 64, 256, 1024, on an orthographic sphere of ``--res`` pixels
 (default 16: see "Scale" in the output for why). Results go to ``bench/out/results`` (ignored by

@@ -1,4 +1,4 @@
-"""The ``absorb`` negative-value policy (issue 7): local, power-preserving, nothing negative left."""
+"""The ``absorb`` negative-value policy: local, power-preserving, nothing negative left."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from domega.estimator.reference import reference
 from domega.shading import orthographic_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong
 
-# Absorbing only moves energy between cells; the per-channel sum is kept to rounding (issue: 1e-9).
+# Absorbing only moves energy between cells; the per-channel sum is kept to rounding (1e-9 allowed).
 POWER_RTOL = 1e-9
 
 
@@ -69,7 +69,7 @@ def test_absorbed_sky_renders_like_the_signed_map_and_clamping_does_not(hdri_dir
         renders[policy] = reference(quadrature(env), brdf, pts).radiance
     keep = renders["keep"]
     rel = {p: float(np.sqrt(np.mean(((r - keep) / keep) ** 2))) for p, r in renders.items()}
-    # Measured: clamp is ~16% RMS off the signed render (issue 7), absorb well under 1%.
+    # Measured: clamp is ~16% RMS off the signed render, absorb well under 1%: absorbing must stay local.
     assert rel["clamp"] > 0.05
     assert rel["absorb"] < 0.01
     assert rel["absorb"] < rel["clamp"] / 20

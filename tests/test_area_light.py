@@ -1,4 +1,4 @@
-"""The seed's Fig. 1: a square area light split into equal areas, not equal solid angles (issue 4, item 5).
+"""The seed's Fig. 1: a square area light split into equal areas, not equal solid angles.
 
 Oracles: the closed-form irradiance against an independent numerical integration (SciPy's
 adaptive dblquad of L cos(theta) d(omega) = L h^2 / r^4 dx dy over the square); the light's total

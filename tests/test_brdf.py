@@ -1,4 +1,4 @@
-"""BRDF lobes and spec strings (issue 3, item 1), against a NumPy twin written from textbooks.
+"""BRDF lobes and spec strings, against a NumPy twin written from textbooks.
 
 The twin below works on vectors, not on the three dot products domega's lobes use: it forms the
 half vector h and the mirror direction r explicitly, writes D in its tan form, Smith G1 as

@@ -1,4 +1,4 @@
-"""``domega render`` and ``domega demo`` (issue 3, item 4).
+"""``domega render`` and ``domega demo``: images, sidecars and one-line user errors.
 
 Outputs are read back with the OpenEXR bindings and OpenImageIO, not domega's reader. A render of
 a constant map is an oracle by itself: a Lambert sphere is rho L on every pixel the sphere covers

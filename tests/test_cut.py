@@ -1,4 +1,4 @@
-"""The joint lighting-and-BRDF cut and its light tree (issue 6, item 2; seed Sec. 4).
+"""The joint lighting-and-BRDF cut and its light tree (seed Sec. 4).
 
 Oracles:
 

@@ -1,4 +1,4 @@
-"""Environment maps on partitions: R^Delta, conversion between partitions, rotation, readings (issue 2).
+"""Environment maps on partitions: R^Delta, conversion between partitions, rotation, readings.
 
 Oracles: a constant map has power 4 pi L (seed Eq. 4 with Eq. 12); conversion conserves
 sum R^Delta; a one-hot map stays a one-hot patch; symmetries of the partitions (yaw by 90 and
@@ -18,7 +18,7 @@ from domega.environment.resample import resample
 from domega.errors import DomegaError
 from domega.sphere import Cubemap, HEALPix, LatLong, rotation_yaw
 
-#: issue 2's bound on power after conversion; by construction only float64 summation rounding remains (~1e-15)
+#: bound on the relative change of power after conversion; by construction only float64 summation rounding remains (~1e-15)
 POWER_RTOL = 1e-6
 #: a permutation of cells read back through sub-cell sums: sum of s^2 exact sub-cell solid angles ~ 1e-15
 PERMUTATION_RTOL = 1e-12

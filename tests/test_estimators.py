@@ -1,4 +1,4 @@
-"""The seed's estimators of the reflection sum (issue 4, item 4; seed Eqs. 3, 7, 13, 16, 18, Sec. 4).
+"""The seed's estimators of the reflection sum (seed Eqs. 3, 7, 13, 16, 18, Sec. 4).
 
 Every estimator is checked against an independent dense NumPy evaluation of the seed's matrix
 form R^Delta S S^+ F_r^T, with F_r a P x K matrix from ``evaluate_brdf`` and S, S^+ from the
@@ -307,7 +307,7 @@ def test_lighting_filter_is_exact_on_a_grey_map(method):
 
 @pytest.mark.parametrize("method", ("median_cut", "variance", "kmeans", "equal_area"))
 def test_a_lamp_is_exact_for_point_forms_and_smeared_by_the_count_filter(method):
-    # One bright cell (issue 4, item 7): the point forms put the light where the lamp is; the count
+    # One bright cell (a lamp): the point forms put the light where the lamp is; the count
     # and solid-angle filters spread the lamp's energy over its whole region's BRDF.
     part = HEALPix(4)
     radiance = np.zeros((part.size, 3))

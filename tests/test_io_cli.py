@@ -1,4 +1,4 @@
-"""HDR I/O, image layouts, load policies and ``domega info`` (issue 2, items 4-6).
+"""HDR I/O, image layouts, load policies and ``domega info``.
 
 Files are written here by writers independent of domega's (the ``OpenEXR`` bindings, and
 hand-written PFM and Radiance RGBE), so a reader that flips, mirrors or misplaces a face fails.
@@ -188,7 +188,7 @@ def test_info_default_absorb_keeps_the_signed_power(cli, hdri_dir, name):
     raw = read_exr_openexr(path)
     info, err = info_json(cli, path)
     signed = np.einsum("hwc,h->c", raw, latlong_row_solid_angles(512, 256))
-    # Absorbing moves energy but never creates or destroys it (issue 7: 1e-9 per channel).
+    # Absorbing moves energy but never creates or destroys it (1e-9 per channel allowed).
     np.testing.assert_allclose(info["power"], signed, rtol=1e-9)
     assert info["negative_policy"] == "absorb"
     assert f"absorbed {info['negative_pixels']} negative" in err

@@ -1,4 +1,4 @@
-"""How the reference kernel is built and fed (issue 3, performance): tile order, float32, user lobes.
+"""How the reference kernel is built and fed for speed: tile order, float32, user lobes.
 
 * ``tile_order`` is a permutation into spatially compact tiles, on every partition and reading,
   and the sum does not depend on it (beyond summation order);

@@ -1,4 +1,4 @@
-"""Light-set files and the commands that make and use them (issue 4, item 6).
+"""Light-set files and the commands that make and use them.
 
 ``lights.json`` must carry the contract keys and read back into the same renders, bit for bit;
 the glTF export must place each ``KHR_lights_punctual`` directional light so that its local -Z

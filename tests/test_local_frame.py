@@ -1,4 +1,4 @@
-"""Selections from the BRDF (seed Sec. 4) and lights that know their extent (issue 6)."""
+"""Selections from the BRDF (seed Sec. 4) and lights that know their extent."""
 
 from __future__ import annotations
 
@@ -64,7 +64,7 @@ def test_sg_extent_beats_point_lights_on_a_sky(hdri_dir):
     lights = build_lights(env, "median_cut", 64)
     point = rel(estimate("eq16-dirac", env, brdf, pts, lights).radiance, ref)
     sg = rel(estimate("sg-extent", env, brdf, pts, lights).radiance, ref)
-    # Issue 6 asks for 2x; tests/test_sg_extent.py holds the measured ratios per map.
+    # sg-extent must at least halve the point-light error; tests/test_sg_extent.py holds the measured ratios per map.
     assert sg < point / 2
 
 

@@ -1,4 +1,4 @@
-"""Multiple importance sampling over lighting and BRDF (issue 6, item 3).
+"""Multiple importance sampling over lighting and BRDF: unbiased samplers and a seeded, reproducible estimate.
 
 Samplers are checked by chi-square tests of their densities: samples are histogrammed over cells
 of the sphere and compared with the counts expected from integrating pdf_sa over each cell. For

@@ -1,4 +1,4 @@
-"""domega's reference sum against Mitsuba 3, an independent renderer (issue 3, "Mitsuba 3").
+"""domega's reference sum against Mitsuba 3, an independent renderer.
 
 The same unit sphere, camera and environment map are rendered by Mitsuba (``direct`` integrator,
 ``envmap`` emitter, ``orthographic`` sensor, box filter; see ``mitsuba_scene``) with K seeds, and
@@ -30,9 +30,9 @@ RES = 32  # 600 interior pixels x 3 channels: RMS(z) known to ~3%, and CI stays 
 SPP = 2048
 SEEDS = tuple(range(32))  # stderr from 32 renders; null RMS(z) = sqrt(31/29) = 1.034
 
-#: Issue 3's acceptance band for RMS(z) under the bilinear reading.
+#: acceptance band for RMS(z) under the bilinear reading (null value 1.034 with 32 seeds).
 RMS_Z_RANGE = (0.8, 1.3)
-#: Issue 3: compare only where Mitsuba's stderr is below 1% of the value (else the test is blunt).
+#: compare only where Mitsuba's stderr is below 1% of the value (else the test is blunt).
 MAX_REL_STDERR = 0.01
 #: Whole pixel square inside this radius: no pixel is partly covered by the silhouette.
 INTERIOR = 0.9

@@ -1,4 +1,4 @@
-"""The reference sum I = R^Delta F_r^T (issue 3, item 3; Ben-Artzi 2005, Eqs. 7-12) as an oracle.
+"""The reference sum I = R^Delta F_r^T (Ben-Artzi 2005, Eqs. 7-12) as an oracle.
 
 Closed forms first: a constant map (the white furnace) gives rho for Lambert and the directional
 albedo for GGX, to the midpoint-rule error O(h^2) of the box reading; a spherical cap gives

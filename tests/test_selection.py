@@ -1,4 +1,4 @@
-"""Selection matrices and light-set builders (issue 4, items 1-3; seed Sec. 3, Eqs. 13-20).
+"""Selection matrices and light-set builders (seed Sec. 3, Eqs. 13-20).
 
 Oracles: the seed's stated properties of S_delta (Sec. 3.1: 0/1 entries, one 1 per column, at
 most one per row, S S^T the identity with zeros on its diagonal) and of S_box (Sec. 3.2: one 1
@@ -26,7 +26,7 @@ from domega.sphere import Cubemap, HEALPix, LatLong, rotation_yaw
 
 FOUR_PI = 4.0 * np.pi
 
-#: issue 4's bound for box builders; by construction sums of <= 8192 positive float64 terms (~1e-15)
+#: energy-conservation bound for box builders; by construction sums of <= 8192 positive float64 terms (~1e-15)
 ENERGY_RTOL = 1e-9
 #: identities between sparse matrices, sums of <= a few hundred float64 terms
 EXACT_RTOL = 1e-12
@@ -76,7 +76,7 @@ SMALL_PARTITIONS = {
 
 @pytest.fixture(scope="module")
 def big_env() -> EnvironmentMap:
-    """K = 8192 >= 2 x 4096, so every count of the issue's sweep fits."""
+    """K = 8192 >= 2 x 4096, so every count of the sweep below fits."""
     return sky_env(LatLong(128, 64))
 
 
@@ -89,7 +89,7 @@ def region_sums(labels: np.ndarray, values: np.ndarray, count: int) -> np.ndarra
 
 # ---- exact counts ---------------------------------------------------------------------------------
 
-#: the issue's sweep; the slowest builders (variance, k-means: ~1 s each at 4096) get a shorter one
+#: exact light counts from 1 to 4096; the slowest builders (variance, k-means: ~1 s each at 4096) get a shorter one
 COUNTS = (1, 2, 3, 5, 7, 16, 31, 64, 100, 257, 1000, 2048, 4095, 4096)
 SHORT_COUNTS = (1, 2, 3, 7, 31, 257, 4096)
 

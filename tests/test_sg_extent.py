@@ -1,4 +1,4 @@
-"""Lights that know their extent (issue 6, item 4): the energy lobes of a box light and sg-extent."""
+"""Lights that know their extent: the energy lobes of a box light and sg-extent."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from domega.selection.lightset import LOBE_SPLIT
 from domega.shading import orthographic_sphere
 from domega.sphere import LatLong
 
-#: the issue's claim: sg-extent's error at most half the point-light error at equal light count
+#: the claim protected here: sg-extent's error at most half the point-light error at equal light count
 ISSUE_RATIO = 2.0
 #: sums of a few hundred float64 terms
 SUM_RTOL = 1e-12
@@ -180,7 +180,7 @@ def test_a_small_bright_source_keeps_its_own_lobe():
     assert lights.spread[region] > 2 * radius  # measured 0.139 rad, 3.2 sun radii
 
 
-# ---- the issue's claim ------------------------------------------------------------------------------
+# ---- sg-extent halves the point-light error ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("spec", ("ggx:alpha=0.05", "ggx:alpha=0.2,f0=0.04"))
 def test_sg_extent_halves_the_point_light_error_under_a_sun(spec):

@@ -1,4 +1,4 @@
-"""Partitions of the sphere: exact solid angles, cell lookup and cell boundaries (issue 2).
+"""Partitions of the sphere: exact solid angles, cell lookup and cell boundaries.
 
 Oracles: the seed's Eq. 4 (the weights tile the sphere, sum Delta omega = 4 pi), an independent
 numerical integration of every kind of cell, ``locate`` of each centre, and random directions
@@ -16,9 +16,9 @@ from scipy.integrate import quad
 
 from domega.sphere import Cubemap, HEALPix, LatLong, direction_from_angles, parse_partition
 
-#: issue 2's bound; pairwise summation of K <= 8.4M terms of ~1e-16 relative error stays far below it
+#: bound on |sum Delta omega - 4 pi| / 4 pi; pairwise summation of K <= 8.4M terms of ~1e-16 relative error stays far below it
 SUM_RTOL = 1e-12
-#: issue 2's bound per cell; Gauss-Legendre and adaptive quadrature of these smooth integrands reach ~1e-15
+#: bound per cell against numerical integration; Gauss-Legendre and adaptive quadrature of these smooth integrands reach ~1e-15
 CELL_RTOL = 1e-10
 #: slack on analytic cell bounds: directions are normalised and projected in float64 (a few ulp)
 BOUND_ATOL = 1e-12

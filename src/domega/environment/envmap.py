@@ -95,10 +95,6 @@ class EnvironmentMap:
         m = check_rotation(rotation)
         return EnvironmentMap(self.partition, self.radiance, m @ self.to_world, self.name, self.report)
 
-    def with_radiance(self, radiance: np.ndarray, **report) -> "EnvironmentMap":
-        """A copy with new per-cell radiance and extra report entries."""
-        return EnvironmentMap(self.partition, radiance, self.to_world, self.name, {**self.report, **report})
-
     @property
     def image(self) -> np.ndarray:
         """Radiance in the partition's image layout."""
