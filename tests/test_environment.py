@@ -18,7 +18,7 @@ from domega.environment.resample import resample
 from domega.errors import DomegaError
 from domega.sphere import Cubemap, HEALPix, LatLong, rotation_yaw
 
-#: bound on the relative change of power after conversion; by construction only float64 summation rounding remains (~1e-15)
+#: bound on the relative change of power after conversion; only float64 summation rounding remains (~1e-15)
 POWER_RTOL = 1e-6
 #: a permutation of cells read back through sub-cell sums: sum of s^2 exact sub-cell solid angles ~ 1e-15
 PERMUTATION_RTOL = 1e-12

@@ -180,7 +180,7 @@ def test_a_small_bright_source_keeps_its_own_lobe():
     assert lights.spread[region] > 2 * radius  # measured 0.139 rad, 3.2 sun radii
 
 
-# ---- sg-extent halves the point-light error ------------------------------------------------------------------------------
+# ---- sg-extent halves the point-light error ----------------------------------------------------------------
 
 @pytest.mark.parametrize("spec", ("ggx:alpha=0.05", "ggx:alpha=0.2,f0=0.04"))
 def test_sg_extent_halves_the_point_light_error_under_a_sun(spec):

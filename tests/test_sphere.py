@@ -16,9 +16,9 @@ from scipy.integrate import quad
 
 from domega.sphere import Cubemap, HEALPix, LatLong, direction_from_angles, parse_partition
 
-#: bound on |sum Delta omega - 4 pi| / 4 pi; pairwise summation of K <= 8.4M terms of ~1e-16 relative error stays far below it
+#: bound on |sum Delta omega / 4 pi - 1|; pairwise summation of K <= 8.4M terms of ~1e-16 error stays far below it
 SUM_RTOL = 1e-12
-#: bound per cell against numerical integration; Gauss-Legendre and adaptive quadrature of these smooth integrands reach ~1e-15
+#: bound per cell against numerical integration; Gauss-Legendre and adaptive quadrature here reach ~1e-15
 CELL_RTOL = 1e-10
 #: slack on analytic cell bounds: directions are normalised and projected in float64 (a few ulp)
 BOUND_ATOL = 1e-12
