@@ -8,7 +8,7 @@ between the ``selection`` markers (other sections are left alone).
 * builders: median cut and variance minimization into 256 lights on a synthesized 4096x2048
   lat-long sky (``environment.procedural.sky``), the median of ``--repeats`` runs; the map's
   cached R^Delta and directions are computed before timing (they belong to the map, not to the
-  builder). The time of the region split alone (``selection.regions.split_regions``) is given
+  builder). The time of the region split alone (``selection.regions.split_map``) is given
   too; the rest is the light-set assembly (``selection.lightset.region_lights``).
 * scaling: every box builder and importance sampling at 256 lights on three map sizes (K x 4
   each step); a linear builder keeps its ns per cell. k-means runs on smaller maps (its Lloyd
@@ -84,14 +84,14 @@ def warm(env):
 def bench_builders(repeats: int) -> dict:
     from domega.environment.procedural import sky
     from domega.selection import build_lights
-    from domega.selection.regions import split_regions
+    from domega.selection.regions import split_map
 
     t0 = time.perf_counter()
     env = warm(sky(4096, 2048))
     out = {"map_seconds": time.perf_counter() - t0, "spec": env.partition.spec, "k": env.partition.size, "rows": {}}
     for method, kind in (("median_cut", "median_cut"), ("variance", "variance")):
         whole = timed(lambda: build_lights(env, method, COUNT), repeats)
-        split = timed(lambda: split_regions(env, COUNT, kind, "solid_angle"), repeats)
+        split = timed(lambda: split_map(env, COUNT, kind, "solid_angle"), repeats)
         ls = whole.pop("result")
         split.pop("result")
         rel = float(np.max(np.abs(ls.total_power / env.power - 1.0)))

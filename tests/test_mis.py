@@ -25,8 +25,9 @@ from scipy import stats
 from domega.brdf import parse_brdf
 from domega.brdf import sampling as S
 from domega.environment import EnvironmentMap, quadrature
+from domega.environment.sampling import MapSampler, cell_probabilities
 from domega.errors import DomegaError
-from domega.estimator.mis import MapSampler, MISEstimate, _Caps, cell_probabilities, mis_estimate
+from domega.estimator.mis import MISEstimate, mis_estimate
 from domega.estimator.reference import evaluate_brdf, reference
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong, rotation_yaw
@@ -249,7 +250,7 @@ def test_bounding_caps_contain_their_cells(part):
     d = rng.normal(size=(200_000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     k = part.locate(d)
-    axis, cos_max = _Caps(part).get(k)
+    axis, cos_max = part.bounding_caps(k)
     assert np.all(np.einsum("ij,ij->i", d, axis) >= cos_max)
 
 

@@ -45,39 +45,15 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DomegaError
-from ..sphere.frame import duff_frame
+from ..sphere.frame import around, from_local, to_local  # noqa: F401 (from_local, to_local re-exported)
+from ..sphere.frame import tangent_frame as local_frame  # noqa: F401 (re-exported)
 from .model import BRDF, GGX, BlinnPhong, Lambert, Lobe, Phong
 
 INV_PI = 1.0 / np.pi
 TWO_PI = 2.0 * np.pi
 
 
-# ---- frames -------------------------------------------------------------------------------
-
-def local_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tangent t and bitangent b (..., 3) with (t, b, n) right-handed orthonormal (Duff et al. 2017)."""
-    n = np.asarray(n, dtype=np.float64)
-    t, b = duff_frame(np.ascontiguousarray(n.reshape(-1, 3)))
-    return t.reshape(n.shape), b.reshape(n.shape)
-
-
-def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """World vectors v (..., 3) in the frame (t, b, n): (v.t, v.b, v.n)."""
-    return np.stack([np.einsum("...k,...k->...", v, t), np.einsum("...k,...k->...", v, b),
-                     np.einsum("...k,...k->...", v, n)], axis=-1)
-
-
-def from_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Local vectors v (..., 3) of the frame (t, b, n) back in the world frame."""
-    return v[..., 0:1] * t + v[..., 1:2] * b + v[..., 2:3] * n
-
-
-def around(axis: np.ndarray, cos: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """Unit vectors at angle acos(cos) from ``axis`` and azimuth phi in axis's Duff frame."""
-    t, b = local_frame(axis)
-    sin = np.sqrt(np.maximum(0.0, 1.0 - cos * cos))
-    return (sin * np.cos(phi))[..., None] * t + (sin * np.sin(phi))[..., None] * b + cos[..., None] * axis
-
+# ---- frames (one home: sphere.frame; the names stay importable from here) -----------------
 
 def _reflect(w_o: np.ndarray, h: np.ndarray) -> np.ndarray:
     """Mirror of w_o about h: 2 (w_o.h) h - w_o."""

@@ -48,6 +48,7 @@ import numpy as np
 
 from ..environment import LUMINANCE_WEIGHTS, Quadrature, quadrature
 from ..errors import DomegaError
+from ..sphere.frame import complete_frame, helper_axis_frame
 from .build import kernels
 from .reference import Estimate, _chunks, reference
 
@@ -173,7 +174,7 @@ def lobe_quadrature(directions: np.ndarray, tangents: np.ndarray, sigma: np.ndar
     w = np.where(point[lobe], 1.0, unit_w[np.minimum(j, len(unit_w) - 1)])
     # Exponential map: angle rho = |(x, y)| from the axis, towards x t + y (d x t).
     z, t = directions[lobe], tangents[lobe]
-    b = np.cross(z, t)
+    b = complete_frame(z, t)
     rho = np.hypot(x, y)
     sinc = np.where(rho > 0.0, np.sin(rho) / np.where(rho > 0.0, rho, 1.0), 1.0)
     d = np.cos(rho)[:, None] * z + (sinc * x)[:, None] * t + (sinc * y)[:, None] * b
@@ -205,10 +206,7 @@ def vmf_quadrature(directions: np.ndarray, kappa: np.ndarray, m: int):
     phi = j * (np.pi * (3.0 - np.sqrt(5.0)))
     # Orthonormal frame around each light direction.
     z = directions[light]
-    a = np.where(np.abs(z[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
-    x = np.cross(a, z)
-    x /= np.linalg.norm(x, axis=1, keepdims=True)
-    y = np.cross(z, x)
+    x, y = helper_axis_frame(z)
     d = cos[:, None] * z + (sin * np.cos(phi))[:, None] * x + (sin * np.sin(phi))[:, None] * y
     return d, 1.0 / per[light], ptr
 

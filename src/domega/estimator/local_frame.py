@@ -86,10 +86,11 @@ import numba
 import numpy as np
 
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature
+from ..environment.pyramid import Pyramid
 from ..environment.resample import resample
 from ..errors import DomegaError
 from ..sphere import LatLong
-from ..sphere.frame import direction_from_angles, uv_from_direction
+from ..sphere.frame import complete_frame, direction_from_angles
 from .build import _dependency_digest, load_generated
 from .reference import Estimate, evaluate_brdf, reference
 
@@ -232,8 +233,11 @@ def brdf_regions(brdf, cos_o: float, count: int, samples: int, res: int = 64, se
     f = _brdf_table(brdf, part, cos_o)
     w = _defensive_weights(part, f, defensive, band)
     sa = part.solid_angles
-    table = EnvironmentMap(part, np.repeat((w / sa)[:, None], 3, axis=1))  # R^Delta = w: the mass to split
-    labels = split_regions(table, count, "median_cut", "solid_angle").astype(np.int32)
+    # The mass to split, w per steradian as grey RGB: its luminance times Delta omega is w, rounded
+    # as the labels have always been (the median's ties between symmetric cells follow that rounding).
+    density = np.repeat((w / sa)[:, None], 3, axis=1)
+    labels = split_regions(part.directions, sa, density, count, "median_cut", "solid_angle",
+                           grid=part.uv_grid(np.eye(3)), spec=part.spec).astype(np.int32)
     mass = np.stack([np.bincount(labels, weights=f[:, c] * sa, minlength=count) for c in range(3)], axis=1)
     omega = np.bincount(labels, weights=sa, minlength=count)
     region_w = np.bincount(labels, weights=w, minlength=count)
@@ -255,63 +259,14 @@ def _stratified_draws(part: LatLong, labels, w, region_w, count, m, seed):
         cdf = np.cumsum(w[cells])
         u = (np.arange(m) + rng.random(m)) / m * cdf[-1]
         pick[r] = cells[np.minimum(np.searchsorted(cdf, u, side="right"), len(cells) - 1)]
-    # A uniform point of the cell: phi uniform, cos(theta) uniform (CONV-LATLONG cells).
-    j, i = np.divmod(pick, part.width)
-    phi = (i + rng.random(pick.shape)) * (2.0 * np.pi / part.width)
-    c0, c1 = np.cos(j * np.pi / part.height), np.cos((j + 1) * np.pi / part.height)
-    cos_t = c0 + rng.random(pick.shape) * (c1 - c0)
+    # A uniform point of the cell: phi uniform, cos(theta) uniform (LatLong.cell_angles), all
+    # the phi uniforms first, then all the cos(theta) ones (as LatLong.sample_in_cells draws them).
+    u = rng.random((2,) + pick.shape)
+    phi, cos_t = part.cell_angles(pick, u[0], u[1])
     dirs = direction_from_angles(np.arccos(np.clip(cos_t, -1.0, 1.0)), phi)
     pdf_sa = w[pick] / part.solid_angles[pick]  # density per steradian of the draw, over the whole sphere
     foot = np.where(live[:, None], region_w[:, None] / (m * np.maximum(pdf_sa, 1e-300)), 0.0)
     return dirs, foot
-
-
-class _Pyramid:
-    """Box pyramid of a lat-long map: level j holds the mean radiance of 2^j x 2^j blocks."""
-
-    def __init__(self, part: LatLong, irradiance: np.ndarray):
-        h, w = part.height, part.width
-        e = part.to_image(irradiance)
-        sa = part.to_image(part.solid_angles)
-        self.levels = []
-        while True:
-            self.levels.append(e / sa[..., None])
-            if w % 2 or h % 2 or h <= 2:
-                break
-            e = e.reshape(h // 2, 2, w // 2, 2, 3).sum(axis=(1, 3))
-            sa = sa.reshape(h // 2, 2, w // 2, 2).sum(axis=(1, 3))
-            h, w = h // 2, w // 2
-        self.cell_sa0 = 4.0 * np.pi / part.size  # mean solid angle of a level-0 cell
-
-    def _bilinear(self, level: int, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        img = self.levels[level]
-        h, w = img.shape[:2]
-        x = u * w - 0.5  # cell centres at (i + 1/2) / w, periodic in u
-        y = np.clip(v * h - 0.5, 0.0, h - 1.0)  # clamped in theta
-        i0 = np.floor(x).astype(np.int64)
-        j0 = np.minimum(np.floor(y).astype(np.int64), h - 1)
-        fx, fy = (x - i0)[:, None], (y - j0)[:, None]
-        i0, i1 = i0 % w, (i0 + 1) % w
-        j1 = np.minimum(j0 + 1, h - 1)
-        top = img[j0, i0] * (1.0 - fx) + img[j0, i1] * fx
-        bot = img[j1, i0] * (1.0 - fx) + img[j1, i1] * fx
-        return top * (1.0 - fy) + bot * fy
-
-    def lookup(self, directions: np.ndarray, footprint: np.ndarray) -> np.ndarray:
-        """Radiance (N, 3) averaged over about ``footprint`` sr around each direction."""
-        u, v = uv_from_direction(directions)
-        # Level of matching cell area: each level quadruples it (filtered importance sampling).
-        lod = np.clip(0.5 * np.log2(np.maximum(footprint, 1e-300) / self.cell_sa0), 0.0, len(self.levels) - 1.0)
-        lo = np.floor(lod).astype(np.int64)
-        t = (lod - lo)[:, None]
-        out = np.zeros((len(u), 3))
-        for lev in np.unique(lo):
-            s = lo == lev
-            a = self._bilinear(int(lev), u[s], v[s])
-            if lev + 1 < len(self.levels):
-                a = a * (1.0 - t[s]) + self._bilinear(int(lev) + 1, u[s], v[s]) * t[s]
-            out[s] = a
-        return out
 
 
 def _frames(n: np.ndarray, w_o: np.ndarray) -> np.ndarray:
@@ -321,7 +276,7 @@ def _frames(n: np.ndarray, w_o: np.ndarray) -> np.ndarray:
     alt = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]])
     alt = alt - (alt * n).sum(axis=1, keepdims=True) * n
     t = np.where(tn > 1e-9, t / np.maximum(tn, 1e-300), alt / np.linalg.norm(alt, axis=1, keepdims=True))
-    return np.stack([t, np.cross(n, t), n], axis=1)
+    return np.stack([t, complete_frame(n, t), n], axis=1)
 
 
 def brdf_aggregate(env: EnvironmentMap, brdf, points, count: int = 64, samples: int = 4, bins: int | None = None,
@@ -378,7 +333,7 @@ def _fast_sum(env, brdf, regions, b, frames, cos_o, gamma, live, count, points, 
         w = int(min(4096, max(256, 2 ** int(np.ceil(np.log2(np.sqrt(2.0 * part.size)))))))
         moved = resample(EnvironmentMap(part, rest / part.solid_angles[:, None], to_world=env.to_world), LatLong(w, w // 2))
         part, rest, to_map = moved.partition, moved.irradiance, np.eye(3)
-    pyr = _Pyramid(part, rest)
+    pyr = Pyramid(part, rest)
     for i in np.unique(b[live]):
         sel = np.flatnonzero((b == i) & live)
         reg = regions[i]

@@ -54,6 +54,7 @@ doi:10.1145/3355089.3356565; E. Heitz 2018, JCGT 7(4) (GGX visible normals).
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numba
@@ -62,9 +63,10 @@ import numpy as np
 from ..brdf import BRDF
 from ..brdf import sampling
 from ..environment import EnvironmentMap
+from ..environment.sampling import MapSampler
 from ..errors import DomegaError
 from ..shading import ShadingPoints
-from ..sphere import LatLong
+from ..sphere.frame import from_local, tangent_frame, to_local
 from .build import kernels
 from .reference import Estimate
 
@@ -73,10 +75,6 @@ HEURISTICS = ("balance", "power")
 POINT_BLOCK = 64
 #: iterations drawn per step within a stream
 ITER_BLOCK = 256
-#: bounding caps of cells: relative and absolute margin on the largest angle to the boundary
-CAP_MARGIN = (0.05, 1e-6)
-#: rejection rounds before declaring a cell's cap wrong (acceptance is >= 50% on sane cells)
-MAX_REJECTION_ROUNDS = 200
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,126 +84,6 @@ class MISEstimate(Estimate):
     stderr: np.ndarray
     samples: int  # N, iterations per point
     seed: int  # the SeedSequence entropy: passing it as ``seed`` reproduces the estimate
-
-
-# ---- the map strategy ---------------------------------------------------------------------
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
-
-
-def cell_probabilities(env: EnvironmentMap, compensation: bool = False) -> np.ndarray:
-    """p_k (K,) of the map strategy, summing to 1 (module docstring)."""
-    solid = env.partition.solid_angles
-    lum = np.maximum(0.0, env.luminance)  # negative cells: no samples, the BRDF strategy covers them
-    if compensation:
-        mean = float(lum @ solid) / (4.0 * np.pi)  # solid-angle mean of the luminance radiance
-        w = np.maximum(0.0, lum - mean) * solid  # Karlik et al. 2019: flatten by the mean
-    else:
-        w = lum * solid  # luminance of R^Delta (seed Eq. 12)
-    total = w.sum()
-    if not total > 0.0:
-        w, total = solid, solid.sum()  # nothing above zero: uniform in solid angle
-    return w / total
-
-
-class _Caps:
-    """Bounding spherical caps (axis, cos of half-angle) of cells, computed on first use."""
-
-    def __init__(self, partition):
-        self.partition = partition
-        self.axis = np.zeros((partition.size, 3))
-        self.cos = np.full(partition.size, np.nan)
-
-    def get(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        missing = np.unique(cells[np.isnan(self.cos[cells])])
-        for k in missing:
-            c = self.partition.directions_of(np.array([k]))[0]
-            edge = self.partition.boundary(int(k))
-            # The farthest point of a cell from its centre lies on its boundary.
-            angle = np.arccos(np.clip(edge @ c, -1.0, 1.0)).max()
-            angle = min(np.pi, angle * (1.0 + CAP_MARGIN[0]) + CAP_MARGIN[1])
-            self.axis[k], self.cos[k] = c, np.cos(angle)
-        return self.axis[cells], self.cos[cells]
-
-
-def _uniform_latlong(partition: LatLong, cells, rng, caps=None):
-    """Uniform directions in lat-long cells (map frame): phi and cos theta uniform over the cell."""
-    u = rng.random((2,) + cells.shape)
-    j, i = np.divmod(cells, partition.width)
-    phi = (i + u[0]) * (2.0 * np.pi / partition.width)
-    c0 = np.cos(j * (np.pi / partition.height))
-    c1 = np.cos((j + 1) * (np.pi / partition.height))
-    cos = c0 + u[1] * (c1 - c0)
-    sin = np.sqrt(np.maximum(0.0, (1.0 - cos) * (1.0 + cos)))
-    # direction_from_angles (CONV-LATLONG) written with cos theta, skipping the arccos
-    return np.stack([sin * np.sin(phi), cos, -sin * np.cos(phi)], axis=-1)
-
-
-def _uniform_rejection(partition, cells, rng, caps: _Caps):
-    """Uniform directions in arbitrary cells (map frame): uniform in the cell's bounding cap,
-    kept where ``locate`` returns the cell. A uniform density restricted to a subset is uniform."""
-    flat = cells.ravel()
-    out = np.empty((flat.size, 3))
-    todo = np.arange(flat.size)
-    for _ in range(MAX_REJECTION_ROUNDS):
-        if todo.size == 0:
-            return out.reshape(cells.shape + (3,))
-        axis, cmax = caps.get(flat[todo])
-        u = rng.random((2, todo.size))
-        cos = 1.0 - u[0] * (1.0 - cmax)  # uniform in the cap's solid angle
-        d = sampling.around(axis, cos, 2.0 * np.pi * u[1])
-        ok = partition.locate(d) == flat[todo]
-        out[todo[ok]] = d[ok]
-        todo = todo[~ok]
-    raise AssertionError(f"rejection sampling in cells of {partition.spec} did not finish; a bounding cap is wrong")
-
-
-_WITHIN_CELL = {LatLong: _uniform_latlong}
-
-
-@dataclass(frozen=True, eq=False)
-class MapSampler:
-    """Piecewise-constant sampling of a map: a cell by p_k, then uniform within it."""
-
-    env: EnvironmentMap
-    cell_pdf: np.ndarray  # p_k (K,)
-    cdf: np.ndarray  # cumulative p_k (K,), last entry 1
-    compensated: bool
-
-    @classmethod
-    def build(cls, env: EnvironmentMap, compensation: bool = False) -> "MapSampler":
-        p = cell_probabilities(env, compensation)
-        cdf = np.cumsum(p)
-        cdf /= cdf[-1]
-        return cls(env, _frozen(p), _frozen(cdf), bool(compensation))
-
-    def __post_init__(self):
-        object.__setattr__(self, "_caps", _Caps(self.env.partition))
-        object.__setattr__(self, "_pdf_per_sr", _frozen(self.cell_pdf / self.env.partition.solid_angles))
-
-    def sample_cells(self, u: np.ndarray) -> np.ndarray:
-        """Cells drawn by inverting the CDF at uniforms u."""
-        k = np.searchsorted(self.cdf, u, side="right")
-        return np.minimum(k, self.cdf.size - 1)
-
-    def sample(self, rng: np.random.Generator, shape) -> np.ndarray:
-        """World directions (*shape, 3) with density ``pdf_sa``."""
-        shape = (shape,) if np.isscalar(shape) else tuple(shape)
-        cells = self.sample_cells(rng.random(shape))
-        within = _WITHIN_CELL.get(type(self.env.partition), _uniform_rejection)
-        d = within(self.env.partition, cells, rng, self._caps)
-        return d @ self.env.to_world.T
-
-    def pdf_sa_cells(self, cells: np.ndarray) -> np.ndarray:
-        """Density per steradian p_k / Delta omega_k inside cells k."""
-        return self._pdf_per_sr[cells]
-
-    def pdf_sa(self, world_directions: np.ndarray) -> np.ndarray:
-        """Density per steradian of ``sample`` at world directions."""
-        return self.pdf_sa_cells(self.env.locate(world_directions))
 
 
 # ---- the estimator ------------------------------------------------------------------------
@@ -240,19 +118,25 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     lobe_c = sampling.mixture_weights(brdf)
     mean = np.zeros((points.size, 3))
     m2 = np.zeros((points.size, 3))
-    # The BRDF kernel runs on the calling thread: each call is short (one block of pairs), and
-    # opening a parallel region per call costs more than it saves, badly so on a loaded machine.
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        _accumulate(env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2)
-    finally:
-        numba.set_num_threads(threads)
+    # The BRDF kernel runs on one thread: each call is short (one block of pairs), and opening a
+    # parallel region per call costs more than it saves, badly so on a loaded machine. Numba's
+    # thread count is per thread, so a worker of our own runs with 1 and the caller's is left as
+    # it was. The kernel's values do not depend on the thread count (no reduction across threads).
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pool.submit(_serial, _accumulate, env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c,
+                    mean, m2).result()
     with np.errstate(invalid="ignore", divide="ignore"):
         stderr = np.sqrt(m2 / (samples - 1)) / np.sqrt(samples) if samples > 1 else np.full_like(mean, np.nan)
     name = f"mis-{heuristic}" + ("-compensated" if compensation else "")
     return MISEstimate(mean, name, "box", brdf.spec, time.perf_counter() - t0, points.size * samples * 2,
                        stderr, samples, entropy)
+
+
+def _serial(fn, *args) -> None:
+    """``fn(*args)`` with Numba's parallel regions on one thread (a per-thread setting: call it on a
+    thread of your own)."""
+    numba.set_num_threads(1)
+    fn(*args)
 
 
 def _accumulate(env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2) -> None:
@@ -263,8 +147,8 @@ def _accumulate(env, brdf, points, samples, entropy, power, mapper, k, params, l
         rng = _rng(entropy, block)
         n = points.normals[sl]
         w_o = points.view[sl]
-        t, b = sampling.local_frame(n)
-        wo_local = sampling.to_local(w_o, t, b, n)
+        t, b = tangent_frame(n)
+        wo_local = to_local(w_o, t, b, n)
         active = wo_local[:, 2] > 0.0  # F_r vanishes for w_o below the horizon
         wo_local[~active] = (0.0, 0.0, 1.0)  # keep the samplers finite there; values are zeroed
         # Pad to a full block so the stream does not depend on how many points share it.
@@ -279,11 +163,11 @@ def _accumulate(env, brdf, points, samples, entropy, power, mapper, k, params, l
             x_map = mapper.sample(rng, shape)
             u = rng.random((3,) + shape)
             xl_brdf = sampling.sample_brdf(brdf, wol_p[:, None, :], u[0], u[1], u[2], lobe_c)
-            x_brdf = sampling.from_local(xl_brdf, t_p[:, None, :], b_p[:, None, :], n_p[:, None, :])
+            x_brdf = from_local(xl_brdf, t_p[:, None, :], b_p[:, None, :], n_p[:, None, :])
             rows = n.shape[0]
             values = np.zeros((rows, m, 3))
             x_map = x_map[:rows]
-            xl_map = sampling.to_local(x_map, t[:, None, :], b[:, None, :], n[:, None, :])
+            xl_map = to_local(x_map, t[:, None, :], b[:, None, :], n[:, None, :])
             for x, x_local, own_is_map in ((x_map, xl_map, True), (x_brdf[:rows], xl_brdf[:rows], False)):
                 cells = env.locate(x)
                 p_map = mapper.pdf_sa_cells(cells)
@@ -318,4 +202,4 @@ def _brdf_values(k, params, x_local: np.ndarray, wo_local: np.ndarray) -> np.nda
     return out.reshape(shape + (3,))
 
 
-__all__ = ["HEURISTICS", "MISEstimate", "MapSampler", "cell_probabilities", "mis_estimate"]
+__all__ = ["HEURISTICS", "MISEstimate", "mis_estimate"]

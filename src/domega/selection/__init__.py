@@ -39,13 +39,13 @@ def build_lights(env, method: str, count: int, seed: int | None = 0) -> LightSet
     else:
         power = None
         if method == "median_cut":
-            labels = regions.split_regions(env, count, "median_cut", "solid_angle")
+            labels = regions.split_map(env, count, "median_cut", "solid_angle")
         elif method == "median_cut_unweighted":
-            labels = regions.split_regions(env, count, "median_cut", "none")
+            labels = regions.split_map(env, count, "median_cut", "none")
             power = env.radiance * (4.0 * np.pi / k)  # the common error: seed Eq. 3 with 4 pi / K
             params["weighting"] = "none"
         elif method == "variance":
-            labels = regions.split_regions(env, count, "variance", "solid_angle")
+            labels = regions.split_map(env, count, "variance", "solid_angle")
         elif method == "kmeans":
             labels = clustering.kmeans_labels(env, count, seed)
         else:

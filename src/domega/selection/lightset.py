@@ -28,7 +28,7 @@ import numpy as np
 
 from ..environment import LUMINANCE_WEIGHTS
 from ..errors import DomegaError
-from .matrix import Selection
+from .matrix import BoxSelection, DiracSelection, Selection
 
 
 #: a cell is in a region's bright lobe when its radiance exceeds this multiple of the region's mean
@@ -249,7 +249,7 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     spread = np.sqrt(s2 / wsum)
     spread[n == 1] = 0.0  # a single cell is a point: no rounding noise
     # rep: the region's cell nearest the light direction, for Eq. 18's S_delta.
-    sel = Selection("box", k, count, labels=labels, representative=rep)
+    sel = BoxSelection(k, count, labels=labels, representative=rep)
     lobes = _region_lobes(labels, d, e, lum, sa, lum_sum, omega, np.ascontiguousarray(c), count)
     return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {},
                     sharpness=kappa, lobes=lobes)
@@ -270,7 +270,7 @@ def dirac_lights(cells: np.ndarray, env, method: str, weights: np.ndarray | None
     cells = np.asarray(cells, dtype=np.int64)
     w = np.ones(len(cells)) if weights is None else np.asarray(weights, dtype=np.float64)
     power = env.irradiance[cells] * w[:, None]  # seed Eq. 16: the reduced lighting R^Delta S
-    sel = Selection("dirac", env.partition.size, len(cells), cells=cells, weights=None if weights is None else w)
+    sel = DiracSelection(env.partition.size, len(cells), cells=cells, weights=None if weights is None else w)
     return LightSet(env.directions[cells].copy(), power, env.partition.solid_angles[cells].copy(),
                     np.zeros(len(cells)), sel, method, env.partition.spec, "box", env.power.copy(), params or {})
 
@@ -351,11 +351,11 @@ def load_lights(path: str | Path, env=None) -> LightSet:
         if kind == "box" and "labels_rle" in data:
             labels = _unrle(data["labels_rle"], k)
             rep = np.array([l_["representative_cell"] for l_ in lights], dtype=np.int64)
-            sel = Selection("box", k, len(lights), labels=labels, representative=rep)
+            sel = BoxSelection(k, len(lights), labels=labels, representative=rep)
         elif kind == "dirac" and all("cell" in l_ for l_ in lights):
-            sel = Selection("dirac", k, len(lights), cells=np.array([l_["cell"] for l_ in lights], dtype=np.int64))
+            sel = DiracSelection(k, len(lights), cells=np.array([l_["cell"] for l_ in lights], dtype=np.int64))
     if sel is None:
-        sel = Selection("dirac", 0, len(lights), cells=np.zeros(len(lights), dtype=np.int64))
+        sel = DiracSelection(0, len(lights), cells=np.zeros(len(lights), dtype=np.int64))
     return LightSet(d, p, omega, spread, sel, data.get("method", "?"), data.get("partition", "?"),
                     data.get("model", "box"), np.asarray(data.get("env_power", p.sum(axis=0)), dtype=np.float64),
                     data.get("params", {}), sharpness=kappa, lobes=lobes)

@@ -132,26 +132,35 @@ def _split_variance(g: _Grid, r):
     return best_cut
 
 
-def split_regions(env, count: int, method: str = "median_cut", weighting: str = "solid_angle") -> np.ndarray:
-    """Per-cell region labels (K,) with exactly ``count`` non-empty regions."""
+def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.ndarray, count: int,
+                  method: str = "median_cut", weighting: str = "solid_angle", *, grid=None,
+                  spec: str = "the") -> np.ndarray:
+    """Per-cell region labels (K,) with exactly ``count`` non-empty regions.
+
+    The cells are given by their world ``directions`` (K, 3) and ``solid_angles`` (K,) in sr;
+    ``weights`` is what each cell holds per steradian: RGB radiance (K, 3), reduced to luminance,
+    or one channel (K,). The split balances the energy max(0, weights Delta omega) (luminance of
+    R^Delta for a map), or max(0, weights) with ``weighting='none'`` (the common error of
+    forgetting the solid angle). ``grid`` is the partition's ``uv_grid(to_world)`` when the cells
+    form a lat-long grid (None: cells are binned by their centres); ``spec`` names the partition
+    in errors.
+    """
     from ..environment import LUMINANCE_WEIGHTS
 
-    part = env.partition
-    k = part.size
+    k = len(solid_angles)
     if not 1 <= count <= k:
         raise DomegaError(f"{method}: --count must be between 1 and the number of cells K = {k}, got {count}")
+    weights = np.asarray(weights, dtype=np.float64)
     if weighting == "solid_angle":
-        energy = np.maximum(env.irradiance @ LUMINANCE_WEIGHTS, 0.0)
-    elif weighting == "none":
-        energy = np.maximum(env.radiance @ LUMINANCE_WEIGHTS, 0.0)  # the common error: no Delta omega
-    else:
+        weights = weights * (solid_angles[:, None] if weights.ndim == 2 else solid_angles)  # seed Eq. 12
+    elif weighting != "none":
         raise DomegaError(f"unknown weighting {weighting!r}; use solid_angle or none")
-    grid = part.uv_grid(env.to_world)
+    energy = np.maximum(weights @ LUMINANCE_WEIGHTS if weights.ndim == 2 else weights, 0.0)
     if grid is None:
         from ..sphere import uv_from_direction
 
         nv = max(1, int(np.sqrt(k / 2.0)))
-        u, v = uv_from_direction(env.directions)
+        u, v = uv_from_direction(directions)
         g = _Grid(u, v, energy, 2 * nv, nv)
     else:
         nu, nv, bins = grid
@@ -177,10 +186,17 @@ def split_regions(env, count: int, method: str = "median_cut", weighting: str = 
             serial += 1
     regions = done + [r for _, _, r in heap]
     if len(regions) != count:
-        raise DomegaError(f"{method}: the {part.spec} map cannot be split into {count} regions "
+        raise DomegaError(f"{method}: the {spec} map cannot be split into {count} regions "
                           f"(stopped at {len(regions)}); ask for fewer lights or use a finer map")
     bin_label = np.empty(g.nu * g.nv, dtype=np.int64)
     lab2d = bin_label.reshape(g.nv, g.nu)
     for i, (u0, u1, v0, v1) in enumerate(regions):
         lab2d[v0:v1, u0:u1] = i
     return bin_label[g.bins]
+
+
+def split_map(env, count: int, method: str = "median_cut", weighting: str = "solid_angle") -> np.ndarray:
+    """``split_regions`` of an environment map's cells by their radiance (the box light sets)."""
+    part = env.partition
+    return split_regions(env.directions, part.solid_angles, env.radiance, count, method, weighting,
+                         grid=part.uv_grid(env.to_world), spec=part.spec)

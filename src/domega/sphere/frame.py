@@ -1,4 +1,4 @@
-"""The world frame and the lat-long mapping, shared by every partition.
+"""The world frame, the lat-long mapping and tangent frames, shared by every package.
 
 World frame: right-handed, +Y up. The lat-long parameterisation matches Mitsuba 3's ``envmap``
 (``src/emitters/envmap.cpp``): for a unit direction d,
@@ -7,6 +7,20 @@ World frame: right-handed, +Y up. The lat-long parameterisation matches Mitsuba 
 
 so u = 0 is -Z, u = 0.25 is +X, u = 0.5 is +Z, u = 0.75 is -X and v = 0 is +Y. The polar angle
 theta = pi v and the azimuth phi = 2 pi u. See ``docs/conventions.md`` (label CONV-LATLONG).
+
+Tangent frames (t, b, n), right-handed orthonormal, are built here and nowhere else:
+
+* ``tangent_frame`` (``duff_frame`` for jitted callers): the frame of a unit vector alone
+  (Duff et al. 2017), used to sample about a normal or an axis (``around``);
+* ``complete_frame``: the frame of a unit vector and a given unit tangent, b = n x t (the
+  view-dependent grid frame of ``estimator.local_frame``, the lobes of a box light);
+* ``helper_axis_frame``: t from the cross product of a fixed helper axis with n (the vMF
+  quadrature of ``estimator.approximations``, whose node azimuths are pinned to it).
+
+``to_local`` and ``from_local`` change the coordinates of vectors between the world and a frame.
+
+Reference: T. Duff, J. Burgess, P. Christensen, C. Hery, A. Kensler, M. Liani and R. Villemin
+2017, "Building an Orthonormal Basis, Revisited", JCGT 6(1).
 """
 
 from __future__ import annotations
@@ -22,6 +36,15 @@ def direction_from_angles(theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
     theta, phi = np.broadcast_arrays(theta, phi)
     s = np.sin(theta)
     return np.stack([s * np.sin(phi), np.cos(theta), -s * np.cos(phi)], axis=-1)
+
+
+def direction_from_cos_angles(cos_theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """``direction_from_angles`` with cos(theta) given (CONV-LATLONG), skipping the arccos.
+
+    sin(theta) = sqrt((1 - cos)(1 + cos)), free of cancellation near the poles.
+    """
+    sin = np.sqrt(np.maximum(0.0, (1.0 - cos_theta) * (1.0 + cos_theta)))
+    return np.stack([sin * np.sin(phi), cos_theta, -sin * np.cos(phi)], axis=-1)
 
 
 def angles_from_direction(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,3 +109,47 @@ def duff_frame(z: np.ndarray):
         t[j, 0], t[j, 1], t[j, 2] = 1.0 + sign * x * x * a, sign * c, -sign * x
         b[j, 0], b[j, 1], b[j, 2] = c, sign + y * y * a, -y
     return t, b
+
+
+# ---- tangent frames -----------------------------------------------------------------------
+
+def tangent_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent t and bitangent b (..., 3) with (t, b, n) right-handed orthonormal (Duff et al. 2017)."""
+    n = np.asarray(n, dtype=np.float64)
+    t, b = duff_frame(np.ascontiguousarray(n.reshape(-1, 3)))
+    return t.reshape(n.shape), b.reshape(n.shape)
+
+
+def complete_frame(n: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The bitangent b = n x t (..., 3) completing unit n and a unit tangent t to a right-handed frame."""
+    return np.cross(n, t)
+
+
+def helper_axis_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t, b) (N, 3) of unit n (N, 3) from a helper axis a: t = a x n / |a x n|, b = n x t.
+
+    a = +Y, or +X where |n.y| >= 0.9 (so a is never nearly parallel to n). Continuous except
+    where the helper switches; ``tangent_frame`` is the frame to use in new code.
+    """
+    a = np.where(np.abs(n[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    t = np.cross(a, n)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    return t, complete_frame(n, t)
+
+
+def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """World vectors v (..., 3) in the frame (t, b, n): (v.t, v.b, v.n)."""
+    return np.stack([np.einsum("...k,...k->...", v, t), np.einsum("...k,...k->...", v, b),
+                     np.einsum("...k,...k->...", v, n)], axis=-1)
+
+
+def from_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Local vectors v (..., 3) of the frame (t, b, n) back in the world frame."""
+    return v[..., 0:1] * t + v[..., 1:2] * b + v[..., 2:3] * n
+
+
+def around(axis: np.ndarray, cos: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Unit vectors at angle acos(cos) from unit ``axis`` and azimuth phi in its ``tangent_frame``."""
+    t, b = tangent_frame(axis)
+    sin = np.sqrt(np.maximum(0.0, 1.0 - cos * cos))
+    return (sin * np.cos(phi))[..., None] * t + (sin * np.sin(phi))[..., None] * b + cos[..., None] * axis

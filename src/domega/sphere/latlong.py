@@ -16,7 +16,7 @@ import re
 
 import numpy as np
 
-from .frame import direction_from_angles, uv_from_direction
+from .frame import direction_from_angles, direction_from_cos_angles, uv_from_direction
 from .partition import Partition
 
 
@@ -86,6 +86,27 @@ class LatLong(Partition):
         theta = np.concatenate([np.full_like(s, t0), t0 + s * (t1 - t0), np.full_like(s, t1), t1 - s * (t1 - t0)])
         phi = np.concatenate([p0 + s * (p1 - p0), np.full_like(s, p1), p1 - s * (p1 - p0), np.full_like(s, p0)])
         return direction_from_angles(np.append(theta, t0), np.append(phi, p0))
+
+    def cell_angles(self, cells: np.ndarray, u_phi: np.ndarray, u_cos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(phi, cos theta) of the point of each cell at uniforms (u_phi, u_cos) in [0, 1).
+
+        A cell's solid angle is d(phi) d(cos theta) over a rectangle (CONV-LATLONG), so phi and
+        cos theta each uniform over the cell's ranges give a point uniform in solid angle, exactly.
+        """
+        j, i = np.divmod(cells, self.width)
+        phi = (i + u_phi) * (2.0 * np.pi / self.width)
+        c0 = np.cos(j * (np.pi / self.height))
+        c1 = np.cos((j + 1) * (np.pi / self.height))
+        return phi, c0 + u_cos * (c1 - c0)
+
+    def sample_in_cells(self, cells: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Directions (*cells.shape, 3) uniform in solid angle inside each cell, in closed form.
+
+        Draws (2, *cells.shape) uniforms from ``rng``: the first half for phi, the second for cos theta.
+        """
+        u = rng.random((2,) + np.shape(cells))
+        phi, cos = self.cell_angles(cells, u[0], u[1])
+        return direction_from_cos_angles(cos, phi)
 
     def uv_grid(self, to_world: np.ndarray):
         if not np.array_equal(to_world, np.eye(3)):

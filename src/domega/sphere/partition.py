@@ -13,6 +13,14 @@ from functools import cached_property
 
 import numpy as np
 
+from .frame import around
+
+
+#: bounding caps of cells: relative and absolute margin on the largest angle to the boundary
+CAP_MARGIN = (0.05, 1e-6)
+#: rejection rounds before declaring a cell's cap wrong (acceptance is >= 50% on sane cells)
+MAX_REJECTION_ROUNDS = 200
+
 
 def _frozen(a: np.ndarray) -> np.ndarray:
     a = np.ascontiguousarray(a)
@@ -93,6 +101,49 @@ class Partition(abc.ABC):
         if image.shape[:n] != self.image_shape:
             raise ValueError(f"image of shape {image.shape} does not match {self.spec}")
         return image.reshape((self.size,) + image.shape[n:])
+
+    # ---- uniform sampling inside cells ------------------------------------------------------
+
+    def bounding_caps(self, cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding spherical caps of cells: axes (n, 3) and cosines of the half-angles (n,).
+
+        The farthest point of a cell from its centre lies on its boundary; the cap's half-angle
+        is that distance widened by ``CAP_MARGIN``. Computed on first use per cell and kept.
+        """
+        cells = np.asarray(cells, dtype=np.int64)
+        caps = self.__dict__.get("_bounding_caps")
+        if caps is None:
+            caps = self.__dict__["_bounding_caps"] = (np.zeros((self.size, 3)), np.full(self.size, np.nan))
+        axis, cos = caps
+        for k in np.unique(cells[np.isnan(cos[cells])]):
+            c = self.directions_of(np.array([k]))[0]
+            edge = self.boundary(int(k))
+            angle = np.arccos(np.clip(edge @ c, -1.0, 1.0)).max()
+            angle = min(np.pi, angle * (1.0 + CAP_MARGIN[0]) + CAP_MARGIN[1])
+            axis[k], cos[k] = c, np.cos(angle)
+        return axis[cells], cos[cells]
+
+    def sample_in_cells(self, cells: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Directions (*cells.shape, 3), partition frame, uniform in solid angle inside each cell.
+
+        Here by rejection: uniform in the cell's bounding cap, kept where ``locate`` returns the
+        cell (a uniform density restricted to a subset is uniform on it). Each round draws
+        (2, cells left) uniforms from ``rng``. Partitions with a closed form override it.
+        """
+        flat = np.asarray(cells).ravel()
+        out = np.empty((flat.size, 3))
+        todo = np.arange(flat.size)
+        for _ in range(MAX_REJECTION_ROUNDS):
+            if todo.size == 0:
+                return out.reshape(np.shape(cells) + (3,))
+            axis, cmax = self.bounding_caps(flat[todo])
+            u = rng.random((2, todo.size))
+            cos = 1.0 - u[0] * (1.0 - cmax)  # uniform in the cap's solid angle
+            d = around(axis, cos, 2.0 * np.pi * u[1])
+            ok = self.locate(d) == flat[todo]
+            out[todo[ok]] = d[ok]
+            todo = todo[~ok]
+        raise AssertionError(f"rejection sampling in cells of {self.spec} did not finish; a bounding cap is wrong")
 
     def uv_grid(self, to_world: np.ndarray) -> tuple[int, int, np.ndarray] | None:
         """(nu, nv, bin of each cell) if the cells, turned by ``to_world``, form a lat-long grid.
