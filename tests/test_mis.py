@@ -18,6 +18,7 @@ matches the spread across seeds; with MIS compensation too. The test maps hold n
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 from scipy import stats
@@ -361,6 +362,23 @@ def test_deterministic_and_independent_of_batching(case):
     # seed=None draws fresh entropy and records it: passing it back reproduces the estimate.
     fresh = mis_estimate(env, brdf, head, 16, seed=None)
     np.testing.assert_array_equal(mis_estimate(env, brdf, head, 16, seed=fresh.seed).radiance, fresh.radiance)
+
+
+def test_leaves_numba_threads_alone_and_ignores_their_count(case):
+    """The estimate runs its kernel serially on a thread of its own: the caller's Numba thread
+    count is never changed, and the numbers do not depend on it."""
+    env, brdf, _ = case
+    threads = numba.get_num_threads()
+    full = mis_estimate(env, brdf, POINTS, 64, seed=3)
+    assert numba.get_num_threads() == threads
+    try:
+        numba.set_num_threads(1)
+        one = mis_estimate(env, brdf, POINTS, 64, seed=3)
+        assert numba.get_num_threads() == 1
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(one.radiance, full.radiance)
+    np.testing.assert_array_equal(one.stderr, full.stderr)
 
 
 def test_estimate_record_and_edge_cases(case):

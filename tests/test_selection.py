@@ -20,7 +20,7 @@ from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap
 from domega.environment.procedural import sky
 from domega.environment.resample import resample
 from domega.errors import DomegaError
-from domega.selection import BOX_METHODS, DIRAC_METHODS, METHODS, PSEUDO_INVERSES, build_lights
+from domega.selection import BOX_METHODS, DIRAC_METHODS, METHODS, PSEUDO_INVERSES, Selection, build_lights
 from domega.selection.lightset import dirac_lights
 from domega.sphere import Cubemap, HEALPix, LatLong, rotation_yaw
 
@@ -497,3 +497,35 @@ def test_a_black_map_gives_finite_lights_and_importance_refuses_it():
         np.testing.assert_allclose(np.linalg.norm(ls.directions, axis=1), 1.0, rtol=EXACT_RTOL)
         if ls.selection.kind == "box":
             assert ls.solid_angle.sum() == pytest.approx(FOUR_PI, rel=EXACT_RTOL)
+
+
+def test_selection_kinds_are_classes_with_the_recorded_kind():
+    """A Dirac and a box selection are two classes of one base; ``kind`` (what lights.json and the
+    reports record) stays 'dirac' / 'box', and each answers None for the other kind's arrays."""
+    from domega.selection.matrix import BoxSelection, DiracSelection
+
+    dirac = DiracSelection(5, 2, cells=np.array([1, 3]))
+    box = BoxSelection(5, 2, labels=np.array([0, 0, 1, 1, 1]), representative=np.array([0, 4]))
+    assert isinstance(dirac, Selection) and isinstance(box, Selection)
+    assert (dirac.kind, box.kind) == ("dirac", "box")
+    assert dirac.labels is None and dirac.representative is None
+    assert box.cells is None and box.weights is None
+    assert dirac.diagnostics(np.ones(5), np.ones(5))["pinv"] == "transpose"
+    assert box.diagnostics(np.ones(5), np.ones(5))["pinv"] == "count"
+    np.testing.assert_array_equal(box.projector(None).toarray(), box.matrix.toarray() @ box.delta().toarray().T)
+
+
+@pytest.mark.parametrize("part", [LatLong(32, 16), HEALPix(8)], ids=lambda p: p.spec)
+def test_split_regions_needs_cells_and_weights_not_a_map(part):
+    """Any per-cell weight (here a one-channel density, as brdf-aggregate's BRDF mass) is split
+    by its measure weights * Delta omega; a map's RGB radiance splits as its builders do."""
+    from domega.selection.regions import split_map, split_regions
+
+    grid = part.uv_grid(np.eye(3))
+    density = 1.0 + np.maximum(part.directions[:, 1], 0.0) ** 4
+    labels = split_regions(part.directions, part.solid_angles, density, 16, grid=grid, spec=part.spec)
+    assert labels.shape == (part.size,) and np.unique(labels).size == 16
+    grey = np.repeat(density[:, None], 3, axis=1)
+    env = EnvironmentMap(part, grey)
+    np.testing.assert_array_equal(split_map(env, 16), split_regions(env.directions, part.solid_angles, grey, 16,
+                                                                  grid=grid, spec=part.spec))
