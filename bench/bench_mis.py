@@ -49,7 +49,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import machine_details, write_section  # noqa: E402
 
-from domega.brdf import parse_brdf  # noqa: E402
+from domega.analysis.mitsuba import (LIBRARY, footprint_points, interior_pixels, load_mitsuba,  # noqa: E402
+                                     render_domega, sphere_scene)
 from domega.environment import quadrature  # noqa: E402
 from domega.environment.io import load_environment  # noqa: E402
 from domega.estimator.approximations import estimate  # noqa: E402
@@ -70,96 +71,28 @@ FOOTPRINT_ORDER = 2
 #: MIS variants: (heuristic, compensation)
 MIS_VARIANTS = (("balance", False), ("power", False), ("balance", True))
 
-#: domega spec and the same BRDF as a Mitsuba BSDF (roughconductor with material=none: F = 1,
-#: separable Smith G1 G1, which is domega's ggx without f0)
-MATERIALS = {
-    "ggx-0.2": ("ggx:alpha=0.2", {"type": "roughconductor", "distribution": "ggx", "alpha": 0.2, "material": "none"}),
-    "diffuse": ("lambert:albedo=0.5", {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.5, 0.5, 0.5]}}),
-}
-
-#: where Debian and Ubuntu put LLVM 19 for Dr.Jit's LLVM back end (DRJIT_LIBLLVM_PATH)
-LIBLLVM = ("/usr/lib/llvm-19/lib/libLLVM.so.1", "/usr/lib/llvm-19/lib/libLLVM.so",
-           "/usr/lib/x86_64-linux-gnu/libLLVM.so.19.1", "/usr/lib/x86_64-linux-gnu/libLLVM-19.so")
+#: the BRDFs of the runs, as domega specs and Mitsuba BSDFs (``domega.analysis.mitsuba``)
+MATERIALS = {name: LIBRARY[name] for name in ("ggx-0.2", "diffuse")}
 
 
-# ---- geometry shared by both renderers ---------------------------------------------------------
-
-def pixel_centres(res: int) -> tuple[np.ndarray, np.ndarray]:
-    """Film (x, y) of each pixel centre in row-major order (Mitsuba's and domega's layout)."""
-    i, j = np.meshgrid(np.arange(res), np.arange(res))
-    return (-1.0 + (2 * i + 1) / res).ravel(), (1.0 - (2 * j + 1) / res).ravel()
-
-
-def interior_pixels(res: int) -> np.ndarray:
-    x, y = pixel_centres(res)
-    half = 1.0 / res
-    return np.flatnonzero(np.hypot(np.abs(x) + half, np.abs(y) + half) < INTERIOR)
-
-
-def sphere_points(sx: np.ndarray, sy: np.ndarray) -> ShadingPoints:
-    """The unit sphere seen along -Z at film points (sx, sy): n on the sphere, w_o = +Z."""
-    n = np.stack([sx, sy, np.sqrt(1.0 - sx * sx - sy * sy)], axis=1)
-    return ShadingPoints(n, np.broadcast_to([0.0, 0.0, 1.0], n.shape))
-
+# ---- geometry shared by both renderers (``domega.analysis.mitsuba``) ---------------------------
 
 def centre_points(res: int, pixels: np.ndarray) -> ShadingPoints:
-    x, y = pixel_centres(res)
-    return sphere_points(x[pixels], y[pixels])
-
-
-def footprint_truth(quad, brdf, res: int, pixels: np.ndarray) -> np.ndarray:
-    """The reference over ``quad`` averaged over each pixel's square (box filter), (P, 3)."""
-    nodes, weights = np.polynomial.legendre.leggauss(FOOTPRINT_ORDER)
-    ox, oy = np.meshgrid(nodes / res, nodes / res)
-    w = np.outer(weights / 2.0, weights / 2.0).ravel()
-    x, y = pixel_centres(res)
-    sx = (x[pixels, None] + ox.ravel()[None, :]).ravel()
-    sy = (y[pixels, None] + oy.ravel()[None, :]).ravel()
-    rad = reference(quad, brdf, sphere_points(sx, sy), progress=False).radiance
-    return np.einsum("psc,s->pc", rad.reshape(len(pixels), w.size, 3), w)
+    """The sphere's shading points at the pixel centres (a one-node footprint rule)."""
+    return footprint_points(res, pixels, 1)[0]
 
 
 def rel_l2(est: np.ndarray, truth: np.ndarray) -> float:
     return float(np.linalg.norm(est - truth) / np.linalg.norm(truth))
 
 
-# ---- Mitsuba ------------------------------------------------------------------------------------
-
-def load_mitsuba():
+def load_mitsuba_or_none():
     """Mitsuba with ``llvm_ad_rgb`` (LLVM 19 found on disk), else ``scalar_rgb``; None if neither."""
-    if "DRJIT_LIBLLVM_PATH" not in os.environ:
-        found = next((p for p in LIBLLVM if os.path.exists(p)), None)
-        if found:
-            os.environ["DRJIT_LIBLLVM_PATH"] = found
     try:
-        import mitsuba as mi
-    except Exception as exc:  # ImportError or a missing shared library below it
+        return load_mitsuba()
+    except ImportError as exc:
         print(f"mitsuba unavailable: {exc}", file=sys.stderr)
         return None
-    for variant in ("llvm_ad_rgb", "scalar_rgb"):
-        try:
-            mi.set_variant(variant)
-            float(np.asarray(mi.Float(1.0) + 1.0).ravel()[0])  # starts the back end
-            return mi
-        except Exception as exc:
-            print(f"mitsuba variant {variant} failed: {exc}", file=sys.stderr)
-    return None
-
-
-def mitsuba_scene(mi, env_path: Path, bsdf: dict, res: int):
-    return mi.load_dict({
-        "type": "scene",
-        "integrator": {"type": "direct"},
-        "sensor": {
-            "type": "orthographic",
-            "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 5], target=[0, 0, 0], up=[0, 1, 0]),
-            "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"},
-                     "pixel_format": "rgb"},
-            "sampler": {"type": "independent", "sample_count": 1},
-        },
-        "emitter": {"type": "envmap", "filename": str(env_path)},
-        "sphere": {"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "bsdf": bsdf},
-    })
 
 
 # ---- one case -----------------------------------------------------------------------------------
@@ -176,10 +109,10 @@ def median_time(fn, repeats: int):
 
 def run_case(name: str, material: str, args, mi) -> dict:
     path = HDRI_DIR / f"{name}.exr"
-    spec, bsdf = MATERIALS[material]
-    brdf = parse_brdf(spec)
+    spec = MATERIALS[material].domega
+    brdf = MATERIALS[material].brdf()
     env = load_environment(path, negative="keep", warn=False)
-    pixels = interior_pixels(args.res)
+    pixels = interior_pixels(args.res, INTERIOR)
     pts = centre_points(args.res, pixels)
     load0 = os.getloadavg()[0]
     rows = []
@@ -223,9 +156,9 @@ def run_case(name: str, material: str, args, mi) -> dict:
     mrows, truth_bil_s = [], None
     if mi is not None:
         t0 = time.perf_counter()
-        truth_bil = footprint_truth(quadrature(env, "bilinear"), brdf, args.res, pixels)
+        truth_bil = render_domega(quadrature(env, "bilinear"), brdf, args.res, pixels, FOOTPRINT_ORDER)
         truth_bil_s = time.perf_counter() - t0
-        scene = mitsuba_scene(mi, path, bsdf, args.res)
+        scene = sphere_scene(mi, path, MATERIALS[material], args.res, 1)
         for n in args.samples:
             mi.render(scene, seed=0, spp=n)  # untimed: Dr.Jit compiles its kernels
 
@@ -282,7 +215,7 @@ def main(argv=None) -> int:
         if m not in MATERIALS:
             ap.error(f"unknown material {m!r}; use {', '.join(MATERIALS)}")
     mach = machine_details()
-    mi = None if args.no_mitsuba else load_mitsuba()
+    mi = None if args.no_mitsuba else load_mitsuba_or_none()
     lines = [
         "Error against time of the MIS estimator (`domega.estimator.mis.mis_estimate`: one map and one BRDF "
         "sample per iteration, balance or power heuristic, optional MIS compensation), the deterministic "

@@ -1,7 +1,7 @@
 """Validate domega's reference sum against Mitsuba 3 and write ``docs/VALIDATION.md``.
 
-A larger run of ``tests/test_mitsuba.py`` (same scene, same statistics, helpers in
-``tests/mitsuba_scene.py``): more pixels, more samples, more maps. For each map and BRDF it
+A larger run of ``tests/test_mitsuba.py`` (same scene, same statistics, both from
+``domega.analysis.mitsuba``): more pixels, more samples, more maps. For each map and BRDF it
 renders Mitsuba with K seeds, takes the per-pixel mean and standard error of the mean, and reports
 z = (domega - mean) / stderr for
 
@@ -21,17 +21,15 @@ import os
 import platform
 import re
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))  # the scene helpers live with the test that uses them
+from domega.analysis.mitsuba import (MATERIALS, agreement, interior_pixels, load_mitsuba, null_rms_z, render_domega,
+                                     render_mitsuba, rotation_y)
 
-from mitsuba_scene import (MATERIALS, agreement, interior_pixels, load_mitsuba, null_rms_z,  # noqa: E402
-                           render_domega, render_mitsuba, rotation_y)
+ROOT = Path(__file__).resolve().parents[1]
 
 HDRI_DIR = ROOT.parent / "shared" / "data" / "hdri"
 DOC = ROOT / "docs" / "VALIDATION.md"

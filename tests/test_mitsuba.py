@@ -1,7 +1,7 @@
 """domega's reference sum against Mitsuba 3, an independent renderer.
 
 The same unit sphere, camera and environment map are rendered by Mitsuba (``direct`` integrator,
-``envmap`` emitter, ``orthographic`` sensor, box filter; see ``mitsuba_scene``) with K seeds, and
+``envmap`` emitter, ``orthographic`` sensor, box filter; see ``domega.analysis.mitsuba``) with K seeds, and
 by domega's reference sum under the bilinear reading (Mitsuba's envmap node model). Pixel by pixel,
 z = (domega - Mitsuba mean) / Mitsuba stderr; the bilinear reading must give RMS(z) in [0.8, 1.3]
 at a spp where Mitsuba's stderr is below 1% of every compared value. The box reading is reported
@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from conftest import HDRI_DIR
-from mitsuba_scene import (MATERIALS, agreement, interior_pixels, load_mitsuba, null_rms_z, render_domega,
-                           render_mitsuba, rotation_y)
+from domega.analysis.mitsuba import (MATERIALS, agreement, interior_pixels, load_mitsuba, null_rms_z, render_domega,
+                                     render_mitsuba, rotation_y)
 
 pytestmark = pytest.mark.slow
 

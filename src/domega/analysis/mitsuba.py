@@ -1,7 +1,9 @@
 """Mitsuba 3 twins of domega's sphere renders, and the statistics that compare the two.
 
-Used by ``tests/test_mitsuba.py`` (small, CI) and ``bench/validate_mitsuba.py`` (larger, writes
-``docs/VALIDATION.md``). Mitsuba is an independent Monte Carlo renderer; domega's reference sum is
+The one definition of the validation scene, used by ``tests/test_mitsuba.py`` (small, CI),
+``bench/validate_mitsuba.py`` (larger, writes ``docs/VALIDATION.md``) and ``bench/bench_mis.py``
+(error against time). Mitsuba is an optional dependency (the ``test`` extra): it is imported only
+by ``load_mitsuba``, so importing this module needs no Mitsuba. Mitsuba is an independent Monte Carlo renderer; domega's reference sum is
 deterministic. Agreement is judged pixel by pixel in units of Mitsuba's own standard error:
 
     z = (domega - mean_k X_k) / (std_k X_k / sqrt(K))
@@ -11,7 +13,7 @@ and near-normal, z follows Student's t with K - 1 degrees of freedom, so RMS(z) 
 sqrt((K - 1) / (K - 3)) (``null_rms_z``); a bias of b standard errors raises it to about
 sqrt(null^2 + b^2).
 
-The scene (issue 3): a unit sphere at the origin; Mitsuba's ``direct`` integrator, an ``envmap``
+The scene: a unit sphere at the origin; Mitsuba's ``direct`` integrator, an ``envmap``
 emitter (default frame: lat-long u = atan2(d.x, -d.z) / 2 pi, v = acos(d.y) / pi, the same as
 domega's ``LatLong`` with no ``to_world``), an ``orthographic`` sensor at (0, 0, 5) looking at the
 origin, up +Y (film [-1, 1]^2, column i at x = -1 + (2i + 1)/W, row j at y = 1 - (2j + 1)/H, the
@@ -61,16 +63,24 @@ class Material:
         return parse_brdf(self.domega)
 
 
-#: The three BRDFs of issue 3. Mitsuba's ``roughconductor`` with ``material=none`` has F = 1 and
-#: the separable Smith G1(w_i) G1(w_o), which is domega's ``ggx:alpha=..`` (no f0).
-MATERIALS = {
+def _ggx(alpha: float) -> Material:
+    # Mitsuba's ``roughconductor`` with ``material=none`` has F = 1 and the separable Smith
+    # G1(w_i) G1(w_o), which is domega's ``ggx:alpha=..`` (no f0).
+    return Material(f"ggx:alpha={alpha}",
+                    {"type": "roughconductor", "distribution": "ggx", "alpha": alpha, "material": "none"})
+
+
+#: Every BRDF the comparisons use, by name.
+LIBRARY = {
     "diffuse": Material("lambert:albedo=0.5",
                         {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.5, 0.5, 0.5]}}),
-    "ggx-0.1": Material("ggx:alpha=0.1",
-                        {"type": "roughconductor", "distribution": "ggx", "alpha": 0.1, "material": "none"}),
-    "ggx-0.3": Material("ggx:alpha=0.3",
-                        {"type": "roughconductor", "distribution": "ggx", "alpha": 0.3, "material": "none"}),
+    "ggx-0.1": _ggx(0.1),
+    "ggx-0.2": _ggx(0.2),
+    "ggx-0.3": _ggx(0.3),
 }
+#: The three BRDFs domega's reference is validated on against Mitsuba (a Lambertian and two GGX
+#: lobes, one sharp enough to notice a half-pixel shift of the map).
+MATERIALS = {name: LIBRARY[name] for name in ("diffuse", "ggx-0.1", "ggx-0.3")}
 
 
 # ---- Mitsuba side -----------------------------------------------------------------------------
