@@ -3,8 +3,9 @@
 The one definition of the validation scene, used by ``tests/test_mitsuba.py`` (small, CI),
 ``bench/validate_mitsuba.py`` (larger, writes ``docs/VALIDATION.md``) and ``bench/bench_mis.py``
 (error against time). Mitsuba is an optional dependency (the ``test`` extra): it is imported only
-by ``load_mitsuba``, so importing this module needs no Mitsuba. Mitsuba is an independent Monte Carlo renderer; domega's reference sum is
-deterministic. Agreement is judged pixel by pixel in units of Mitsuba's own standard error:
+by ``load_mitsuba``, so importing this module needs no Mitsuba.
+
+Mitsuba is an independent Monte Carlo renderer; domega's reference sum is deterministic. Agreement is judged pixel by pixel in units of Mitsuba's own standard error:
 
     z = (domega - mean_k X_k) / (std_k X_k / sqrt(K))
 

@@ -1,47 +1,14 @@
 """Joint selection from lighting and BRDF: an adaptive cut through a light tree, per shading point.
 
-The seed's Sec. 4 closes with "choices on deviations from the true identity matrix can be made
-based on both the brdf and lighting simultaneously". Here the choice is made per shading point:
-the selection is a cut through a light tree over the map's quadrature points
-(:mod:`domega.selection.tree`), each node of the cut standing for its points as one light of
-the node's power at its energy centroid x (a box selection S with a Dirac pseudo-inverse at x,
-seed Eqs. 17-18). The deviation of S S^+ from the identity is then priced by both factors: for a
-node T with points k,
-
-    | sum_k R^Delta_k F_r(d_k) - P_T F_r(x) |  <=  |P|_T  max(F_hi - F_r(x), F_r(x) - F_lo),
-
-per RGB channel, where |P|_T = sum_k |R^Delta_k| and [F_lo, F_hi] encloses F_r over the node's
-bounding cone (both x and every d_k lie in the cone). The cut starts at the root and splits the
-node with the largest bound (luminance) until the total bound is at most ``tol`` times the
-current estimate (luminance) or ``budget`` nodes were evaluated. A leaf is one point, evaluated
-exactly with bound 0, so ``tol = 0`` reproduces the reference sum to rounding. Per point the
-result reports the estimate, the bound (RGB) and the number of nodes evaluated (one BRDF
-evaluation and one enclosure each).
-
-Enclosures of F_r over a cone (axis a, half-angle beta < pi/2; wider cones count as the whole
-sphere), with co = n.w_o fixed per point:
-
-* the ranges of ci = n.w_i, cio = w_o.w_i and rw = r.w_i (r the mirror of w_o) over a spherical
-  cap are exact: for a unit vector u at angle t from a, u.w_i spans [cos(min(pi, t + beta)),
-  cos(max(0, t - beta))];
-* nh = n.h, h the half vector: the map w_i -> h has differential norm at most 1 / (2 h.w_i), so
-  along the radial arc from a to w_i (inside the cap, where h.w_i >= hw_min =
-  sqrt((1 + cio_lo)/2)) h moves by at most gamma = beta / (2 hw_min), and nh lies in the cap
-  range of n.h(a) widened by gamma. It is intersected with the interval of
-  (ci + co) / sqrt(2 + 2 cio) over the (ci, cio) box. Both are enclosures, so is their meet;
-* each lobe is written as a product of non-negative factors, each monotone in one of those
-  variables on [0, 1] (proofs beside each function below), so its enclosure is the product of the
-  factors at the interval ends: Lambert ci; Phong (rw+)^n ci; Blinn-Phong (nh+)^n ci; GGX
-  D(nh) G1(ci) (D grows with nh on [0, 1] for alpha <= 1, G1 and the height-correlated
-  2 ci / (ci (1 + 2 Lambda_o) + sqrt(ci^2 + alpha^2 (1 - ci^2))) grow with ci); Schlick's
-  Fresnel is affine in (1 - h.w_i)^5; the conductor Fresnel is taken as unimodal in h.w_i (its
-  single minimum located on a grid of CONDUCTOR_GRID points, which is checked when the kernel
-  is set up, the minimum lowered by a margin from the grid's second differences);
-* a sum of lobes gets the sum of the enclosures.
-
-Assumptions: the lobes vanish below either horizon (the contract of :mod:`domega.brdf.lobes`);
-ks, albedo and F0 may have any sign (intervals are scaled with it). A lobe without an
-enclosure here raises a DomegaError naming it; add one to ``_INTERVALS``.
+The seed's Sec. 4 choice "based on both the brdf and lighting simultaneously", made per shading
+point: a cut through a light tree over the map's quadrature points (:mod:`domega.selection.tree`),
+each node standing for its points as one light at its energy centroid x. A node's error is
+bounded by |P|_T max(F_hi - F_r(x), F_r(x) - F_lo), [F_lo, F_hi] an enclosure of F_r over the
+node's bounding cone; the node with the largest bound is split until the total bound is at most
+``tol`` times the estimate or ``budget`` nodes were evaluated (``tol = 0``: the reference sum).
+The bound, the cone ranges of ci, cio, rw and nh, the monotone factors of each lobe and the
+assumptions are derived in docs/conventions.md, CONV-CUT. A lobe without an enclosure here
+raises a DomegaError naming it; add one to ``_INTERVALS``.
 
 Kernels: one generated module per BRDF, like :mod:`domega.estimator.build`: the BRDF's
 ``brdf`` source, its ``brdf_interval`` built from the per-lobe enclosures below, and the
@@ -175,7 +142,7 @@ def cap_range(c, cb, sb):
 
 @njit(inline="always", cache=True, error_model="numpy")
 def half_range(nx, ny, nz, ox, oy, oz, a0, a1, a2, beta, co, ci_lo, ci_hi, cio_lo, cio_hi):
-    """Enclosure of n.h over the cap (axis a, half-angle beta), clamped to [0, 1] (module docstring)."""
+    """Enclosure of n.h over the cap (axis a, half-angle beta), clamped to [0, 1] (CONV-CUT)."""
     lo, hi = -1.0, 1.0
     # Lipschitz: h moves by at most beta / (2 hw_min) from the half vector of the axis.
     hx, hy, hz = a0 + ox, a1 + oy, a2 + oz

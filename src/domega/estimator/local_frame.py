@@ -1,74 +1,15 @@
 """BRDF-based aggregation in a local frame (seed Sec. 4, second paragraph).
 
-"An alternative would be to use a local frame-of-reference and a global view-direction. In that
-case, there is a global brdf that is shared among all the surfaces, and the same approximations
-can be made by aggregating directions based on the brdf, instead of the lighting."
-
-The selection is built from the BRDF, once per view elevation, and shared by every shading point:
-
-1. **The local grid.** Each point has the frame G = (t, b, n): n its normal, t the unit tangent
-   towards w_o, b = n x t. A lat-long grid of ``2 res x res`` cells is laid in G with its pole on
-   b (CONV-LATLONG read in G), so the plane of incidence is the grid's equator: n, w_o, the mirror
-   direction and the whole upper hemisphere (u in (1/4, 3/4)) lie away from the grid's poles,
-   and the horizon falls on cell edges. Isotropy makes the azimuth of t free.
-2. **The regions.** For the view elevation theta_b at the centre of each of ``bins`` bins
-   (uniform in theta_o on [0, pi/2)), F_r is tabulated on the grid and the grid is split into L
-   regions by median cut (:func:`domega.selection.regions.split_regions`) on the *defensive*
-   BRDF mass w_c = (1 - beta) |F_r Delta omega_c| / |M| + beta [c in U] Delta omega_c / |U|
-   (luminance; Hesterberg 1995), U the upper hemisphere widened by a band of max |gamma| below
-   its horizon (step 3; ``_support``): a fraction 1 - beta of the regions follows the lobe, beta
-   of them tile U evenly, so no region above the horizon stays wider than about |U| / (beta L)
-   (|U| a little over 2 pi) however small F_r is there. That is S_brdf, K_local x L.
-3. **Per shading point** the regions of its bin are turned into the world by its frame G, and
-   the lighting is aggregated into them (R^Delta S_brdf), with the BRDF for the point's *own*
-   w_o as the filter (F_r S^+T), so the bin only shapes the regions. They are first turned about
-   b by gamma, the bin's lobe axis minus the point's, to follow the point's lobe; the even part of
-   w_c reaches max |gamma| (over the bin's views) below the bin's horizon, so the turned draws
-   still cover the point's whole upper hemisphere.
-
-``exact=True`` (``brdf-aggregate-exact``, O(K) per point) aggregates the lighting exactly, the
-seed's Eq. 13 with S from the BRDF and the solid-angle pseudo-inverse as the filter: every cell
-k of the map is located in the point's grid, and
-
-    I = sum_l Rbar_l Fbar_l,  Rbar_l = sum_{k in l+} R^Delta_k,
-    Fbar_l = sum_{k in l+} F_r(w_o, omega_k, n) Delta omega_k / sum_{k in l+} Delta omega_k,
-
-l+ the map cells of region l above the point's horizon (below it F_r = 0, and those cells are
-skipped: they would only dilute Fbar_l).
-
-Its only error is the variation of F_r inside a region, which vanishes as L grows (every region
-becomes a few map cells; the grid, tied to L, becomes as fine as the map).
-
-``exact=False`` (``brdf-aggregate``) costs O(L) per point, independent of K:
-
-    I = sum_{k in B} R^Delta_k F_r(omega_k)                      (B: the L brightest cells)
-      + sum_l sum_{j<m} F_r(w_o, d_lj, n) Ltilde(d_lj) a_lj        (the rest, region by region)
-
-* The L cells of largest luminance R^Delta are their own singleton regions, summed exactly: a
-  sun or a lamp of a few cells is never smeared or missed by lookups (seed Sec. 3: a box light
-  with a point BRDF fails where the lighting is concentrated; here the concentrated part is
-  not boxed at all).
-* The remaining lighting is read from a box pyramid of the map with those cells removed. In
-  region l the m directions d_lj are stratified draws from the defensive mass inside l (a grid
-  cell chosen with probability w_c / W_l, a uniform point in it), so a_lj = W_l / (m pdf_c),
-  pdf_c = w_c / Delta omega_c, is the solid angle each stands for; the sum over j is an
-  unbiased estimate of the region's integral of F_r Ltilde for the point's own w_o (importance
-  sampling restricted to the region), and the regions together cover the point's upper
-  hemisphere (step 3). The estimate of the integral of F_r L is biased only by the filtering,
-  Ltilde in place of L, which vanishes as the footprints shrink to single cells. With beta = 0
-  and the point's view at the bin's centre it is M_l times the mean lookup: the region's BRDF mass times the lighting aggregated into it.
-* Ltilde is the pyramid read at the level whose cells match a_lj, trilinearly (bilinear in
-  (u, theta) on two levels): the footprint rule of filtered importance sampling (Krivanek and
-  Colbert 2008, "Real-time shading with filtered importance sampling", EGSR), so the lookups
-  of a region together cover it once.
-
-As L grows the lookups shrink to single map cells and their number grows, so the fast form
-converges to the reference like a stratified estimate with L m samples; the draws are seeded.
-A lat-long map is looked up in its own frame (the lookups turned by ``to_world``, exactly); other
-layouts are resampled first to a lat-long map of at least as many cells (at most 4096 x 2048).
-
-The bin count, the grid resolution and the number of bright cells are tied to the budget L
-(:func:`budget_settings`), so both forms converge as L grows.
+The selection is built from the BRDF, once per view elevation bin, and shared by every shading
+point: a lat-long grid in each point's frame G = (t towards w_o, b = n x t, n) with its pole on
+b; the grid split into L regions of equal defensive BRDF mass by median cut; the regions turned
+into the world by G and about b by gamma to follow the point's lobe. ``exact=True``
+(``brdf-aggregate-exact``, O(K) per point) aggregates every map cell into its region (seed
+Eq. 13 with the solid-angle filter of the point's F_r); ``exact=False`` (``brdf-aggregate``,
+O(L) per point) sums the L brightest cells exactly and reads the rest from a box pyramid
+(:mod:`domega.environment.pyramid`) at stratified draws of each region, with the footprint rule
+of filtered importance sampling. The steps, both forms and their convergence are derived in
+docs/conventions.md, CONV-BRDFSEL.
 
 References: Ben-Artzi 2005 (the seed), Secs. 3-4; Hesterberg 1995, "Weighted average importance
 sampling and defensive mixture distributions", Technometrics 37(2); Krivanek and Colbert 2008.
@@ -147,7 +88,7 @@ def _support(part: LatLong, band: float) -> np.ndarray:
 
 
 def _defensive_weights(part: LatLong, f: np.ndarray, defensive: float, band: float = 0.0) -> np.ndarray:
-    """The defensive mass w_c (sums to 1) of step 2 of the docstring from F_r on the grid.
+    """The defensive mass w_c (sums to 1) of CONV-BRDFSEL step 2 from F_r on the grid.
 
     The even part covers ``_support(part, band)``: the upper hemisphere and a band of ``band``
     below it, so the draws turned by a point's gamma (|gamma| <= band) still cover the point's
@@ -163,7 +104,7 @@ def _defensive_weights(part: LatLong, f: np.ndarray, defensive: float, band: flo
 
 
 def _defensive_mass(brdf, part: LatLong, cos_o: float, defensive: float, band: float = 0.0):
-    """(w_c, F_r) on the grid ``part`` for view elevation acos(cos_o): step 2 of the docstring."""
+    """(w_c, F_r) on the grid ``part`` for view elevation acos(cos_o): CONV-BRDFSEL step 2."""
     f = _brdf_table(brdf, part, cos_o)
     return _defensive_weights(part, f, defensive, band), f
 
@@ -270,7 +211,7 @@ def _stratified_draws(part: LatLong, labels, w, region_w, count, m, seed):
 
 
 def _frames(n: np.ndarray, w_o: np.ndarray) -> np.ndarray:
-    """(P, 3, 3) grid frames G with rows t (towards w_o), b = n x t, n (step 1 of the docstring)."""
+    """(P, 3, 3) grid frames G with rows t (towards w_o), b = n x t, n (CONV-BRDFSEL step 1)."""
     t = w_o - (w_o * n).sum(axis=1, keepdims=True) * n
     tn = np.linalg.norm(t, axis=1, keepdims=True)
     alt = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]])
@@ -282,7 +223,7 @@ def _frames(n: np.ndarray, w_o: np.ndarray) -> np.ndarray:
 def brdf_aggregate(env: EnvironmentMap, brdf, points, count: int = 64, samples: int = 4, bins: int | None = None,
                    seed: int = 0, res: int | None = None, exact: bool = False,
                    defensive: float = DEFENSIVE) -> Estimate:
-    """The BRDF-selection estimator of the module docstring ('brdf-aggregate[-exact]').
+    """The BRDF-selection estimator of CONV-BRDFSEL ('brdf-aggregate[-exact]').
 
     ``bins`` and ``res`` default to :func:`budget_settings` of ``count``.
     """

@@ -1,48 +1,12 @@
 """Multiple importance sampling of the reflection integral over the lighting and the BRDF.
 
-The seed's abstract suggests "a possible framework for multiple importance sampling on both
-lighting and brdf"; this module is that estimator. It estimates the integral of the box reading
-(radiance R_k constant over each cell omega_k, seed Eq. 7) against F_r (cosine folded in, seed
-Eq. 2):
-
-    I(x, w_o, n) = int_S2 L(w) F_r(w_o, w, n) dw,   L(w) = R_k for w in omega_k.
-
-Note that this is the integral the cell-centre sum ``reference(quadrature(env))`` approximates
-by one point per cell; it is the limit of ``quadrature(env, 'box', subdivisions=s)`` as s grows.
-
-Two strategies, one sample of each per iteration (Veach 1997, Sec. 9.2, the one-sample-per-
-technique multi-sample model with n_1 = n_2 = 1):
-
-* map: a cell k with probability p_k (a CDF over cells), then a direction uniform in the cell,
-  so pdf_sa(w) = p_k / Delta omega_k (the Delta omega Jacobian, seed Eq. 6). p_k is proportional
-  to the luminance of R^Delta_k = R_k Delta omega_k (seed Eq. 12), negative cells clamped to 0.
-  Uniform sampling within a cell is exact: in closed form on a lat-long partition (phi uniform,
-  cos theta uniform over the cell), and by rejection from a bounding spherical cap of the cell,
-  keeping the points that ``locate`` puts in the cell, on any other partition.
-* BRDF: the lobe mixture of :mod:`domega.brdf.sampling` in the local frame of n (GGX visible
-  normals, cosine for Lambert, the cos^n lobes of Phong and Blinn-Phong).
-
-Iteration j combines the two samples X_m, X_b with the balance or the power (beta = 2)
-heuristic, f = L F_r:
-
-    balance:  F_j = f(X_m) / (p_m(X_m) + p_b(X_m)) + f(X_b) / (p_m(X_b) + p_b(X_b))
-    power:    F_j = f(X_m) p_m / (p_m^2 + p_b^2) |_{X_m} + f(X_b) p_b / (p_m^2 + p_b^2) |_{X_b}
-
-and the estimate is the mean of N iterations, with stderr = std(F_j) / sqrt(N) per point and
-channel. Because the BRDF mixture's density is positive wherever F_r is, the estimator stays
-unbiased where the map density is zero (negative or black cells, the compensated map).
-
-MIS compensation (Karlik et al. 2019): the map density is flattened to
-p_k proportional to max(0, lum R_k - mean) Delta omega_k, the mean being the solid-angle mean of
-the clamped luminance radiance, so that the map strategy spends no samples where the BRDF
-strategy already does well; when nothing is left above the mean (a constant map) it falls back
-to the uniform density p_k = Delta omega_k / 4 pi.
-
-Random numbers come from one stream per block of ``POINT_BLOCK`` consecutive shading points,
-``np.random.default_rng(SeedSequence(seed, spawn_key=(block,)))``, drawn ``ITER_BLOCK``
-iterations at a time and always for a full block of points (a short last block is padded), so
-a point's result depends on (seed, its index, N) only: not on the number of points, on how
-they are batched, or on the thread count.
+Estimates the integral of the box reading (radiance R_k constant over each cell, seed Eq. 7)
+against F_r (seed Eq. 2) with one map sample (:mod:`domega.environment.sampling`) and one BRDF
+sample (:mod:`domega.brdf.sampling`) per iteration, combined by the balance or the power
+heuristic, optionally with MIS compensation of the map density; the mean of N iterations and its
+standard error per point and channel. Seeded streams per block of points make a point's result
+depend on (seed, its index, N) only. The derivation, the heuristics' formulas and the stream
+layout are docs/conventions.md, CONV-MIS (the map strategy: CONV-MAPSAMPLING).
 
 References: E. Veach and L. Guibas 1995, "Optimally Combining Sampling Techniques for Monte
 Carlo Rendering", SIGGRAPH, doi:10.1145/218380.218498; E. Veach 1997, PhD thesis, Stanford,
@@ -97,7 +61,7 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
                  heuristic: str = "balance", compensation: bool = False) -> MISEstimate:
     """MIS estimate of the reflection integral at ``points`` with N = ``samples`` iterations.
 
-    Each iteration draws one map and one BRDF sample per point (module docstring). Returns a
+    Each iteration draws one map and one BRDF sample per point (CONV-MIS). Returns a
     :class:`MISEstimate` named ``mis-<heuristic>`` (``-compensated`` appended with MIS
     compensation) with the mean radiance (P, 3) and its standard error (P, 3); the standard
     error is NaN when N = 1. ``seed=None`` draws fresh entropy, recorded in the result's ``seed``.
