@@ -28,7 +28,7 @@ from domega.brdf import sampling as S
 from domega.environment import EnvironmentMap, quadrature
 from domega.environment.sampling import MapSampler, cell_probabilities
 from domega.errors import DomegaError
-from domega.estimator.mis import MISEstimate, mis_estimate
+from domega.estimator.mis import MISEstimate, _serial, mis_estimate
 from domega.estimator.reference import evaluate_brdf, reference
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong, rotation_yaw
@@ -379,6 +379,12 @@ def test_leaves_numba_threads_alone_and_ignores_their_count(case):
         numba.set_num_threads(threads)
     np.testing.assert_array_equal(one.radiance, full.radiance)
     np.testing.assert_array_equal(one.stderr, full.stderr)
+    # The serial worker sees one thread, and what it raises reaches the caller.
+    seen = []
+    _serial(lambda: seen.append(numba.get_num_threads()))
+    assert seen == [1] and numba.get_num_threads() == threads
+    with pytest.raises(DomegaError, match="inside"):
+        _serial(lambda: (_ for _ in ()).throw(DomegaError("raised inside")))
 
 
 def test_estimate_record_and_edge_cases(case):

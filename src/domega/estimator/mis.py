@@ -17,8 +17,8 @@ doi:10.1145/3355089.3356565; E. Heitz 2018, JCGT 7(4) (GGX visible normals).
 
 from __future__ import annotations
 
+import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numba
@@ -86,9 +86,7 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     # parallel region per call costs more than it saves, badly so on a loaded machine. Numba's
     # thread count is per thread, so a worker of our own runs with 1 and the caller's is left as
     # it was. The kernel's values do not depend on the thread count (no reduction across threads).
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        pool.submit(_serial, _accumulate, env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c,
-                    mean, m2).result()
+    _serial(_accumulate, env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2)
     with np.errstate(invalid="ignore", divide="ignore"):
         stderr = np.sqrt(m2 / (samples - 1)) / np.sqrt(samples) if samples > 1 else np.full_like(mean, np.nan)
     name = f"mis-{heuristic}" + ("-compensated" if compensation else "")
@@ -97,10 +95,26 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
 
 
 def _serial(fn, *args) -> None:
-    """``fn(*args)`` with Numba's parallel regions on one thread (a per-thread setting: call it on a
-    thread of your own)."""
-    numba.set_num_threads(1)
-    fn(*args)
+    """``fn(*args)`` on a thread of its own whose Numba parallel regions run on one thread.
+
+    ``numba.set_num_threads`` is a per-thread setting, so the caller's thread count is never
+    touched. The thread is a daemon, so an interrupt (Ctrl-C) of the caller is not held up until
+    the computation ends; an exception inside ``fn`` is raised here.
+    """
+    failure = []
+
+    def run():
+        try:
+            numba.set_num_threads(1)
+            fn(*args)
+        except BaseException as exc:  # handed to the caller
+            failure.append(exc)
+
+    worker = threading.Thread(target=run, name="domega-mis", daemon=True)
+    worker.start()
+    worker.join()
+    if failure:
+        raise failure[0]
 
 
 def _accumulate(env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2) -> None:
