@@ -45,15 +45,14 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DomegaError
-from ..sphere.frame import around, from_local, to_local  # noqa: F401 (from_local, to_local re-exported)
-from ..sphere.frame import tangent_frame as local_frame  # noqa: F401 (re-exported)
+# Frames live in sphere.frame; local_frame, to_local and from_local stay importable from here.
+from ..sphere.frame import around, from_local, to_local  # noqa: F401
+from ..sphere.frame import tangent_frame as local_frame  # noqa: F401
 from .model import BRDF, GGX, BlinnPhong, Lambert, Lobe, Phong
 
 INV_PI = 1.0 / np.pi
 TWO_PI = 2.0 * np.pi
 
-
-# ---- frames (one home: sphere.frame; the names stay importable from here) -----------------
 
 def _reflect(w_o: np.ndarray, h: np.ndarray) -> np.ndarray:
     """Mirror of w_o about h: 2 (w_o.h) h - w_o."""
