@@ -1,4 +1,4 @@
-"""Multiple importance sampling over lighting and BRDF (issue 6, item 3).
+"""Multiple importance sampling over lighting and BRDF: unbiased samplers and a seeded, reproducible estimate.
 
 Samplers are checked by chi-square tests of their densities: samples are histogrammed over cells
 of the sphere and compared with the counts expected from integrating pdf_sa over each cell. For
@@ -18,6 +18,7 @@ matches the spread across seeds; with MIS compensation too. The test maps hold n
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
 from scipy import stats
@@ -25,8 +26,9 @@ from scipy import stats
 from domega.brdf import parse_brdf
 from domega.brdf import sampling as S
 from domega.environment import EnvironmentMap, quadrature
+from domega.environment.sampling import MapSampler, cell_probabilities
 from domega.errors import DomegaError
-from domega.estimator.mis import MapSampler, MISEstimate, _Caps, cell_probabilities, mis_estimate
+from domega.estimator.mis import MISEstimate, _serial, mis_estimate
 from domega.estimator.reference import evaluate_brdf, reference
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong, rotation_yaw
@@ -249,7 +251,7 @@ def test_bounding_caps_contain_their_cells(part):
     d = rng.normal(size=(200_000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     k = part.locate(d)
-    axis, cos_max = _Caps(part).get(k)
+    axis, cos_max = part.bounding_caps(k)
     assert np.all(np.einsum("ij,ij->i", d, axis) >= cos_max)
 
 
@@ -360,6 +362,29 @@ def test_deterministic_and_independent_of_batching(case):
     # seed=None draws fresh entropy and records it: passing it back reproduces the estimate.
     fresh = mis_estimate(env, brdf, head, 16, seed=None)
     np.testing.assert_array_equal(mis_estimate(env, brdf, head, 16, seed=fresh.seed).radiance, fresh.radiance)
+
+
+def test_leaves_numba_threads_alone_and_ignores_their_count(case):
+    """The estimate runs its kernel serially on a thread of its own: the caller's Numba thread
+    count is never changed, and the numbers do not depend on it."""
+    env, brdf, _ = case
+    threads = numba.get_num_threads()
+    full = mis_estimate(env, brdf, POINTS, 64, seed=3)
+    assert numba.get_num_threads() == threads
+    try:
+        numba.set_num_threads(1)
+        one = mis_estimate(env, brdf, POINTS, 64, seed=3)
+        assert numba.get_num_threads() == 1
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(one.radiance, full.radiance)
+    np.testing.assert_array_equal(one.stderr, full.stderr)
+    # The serial worker sees one thread, and what it raises reaches the caller.
+    seen = []
+    _serial(lambda: seen.append(numba.get_num_threads()))
+    assert seen == [1] and numba.get_num_threads() == threads
+    with pytest.raises(DomegaError, match="inside"):
+        _serial(lambda: (_ for _ in ()).throw(DomegaError("raised inside")))
 
 
 def test_estimate_record_and_edge_cases(case):

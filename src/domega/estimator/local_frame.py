@@ -1,74 +1,15 @@
 """BRDF-based aggregation in a local frame (seed Sec. 4, second paragraph).
 
-"An alternative would be to use a local frame-of-reference and a global view-direction. In that
-case, there is a global brdf that is shared among all the surfaces, and the same approximations
-can be made by aggregating directions based on the brdf, instead of the lighting."
-
-The selection is built from the BRDF, once per view elevation, and shared by every shading point:
-
-1. **The local grid.** Each point has the frame G = (t, b, n): n its normal, t the unit tangent
-   towards w_o, b = n x t. A lat-long grid of ``2 res x res`` cells is laid in G with its pole on
-   b (CONV-LATLONG read in G), so the plane of incidence is the grid's equator: n, w_o, the mirror
-   direction and the whole upper hemisphere (u in (1/4, 3/4)) lie away from the grid's poles,
-   and the horizon falls on cell edges. Isotropy makes the azimuth of t free.
-2. **The regions.** For the view elevation theta_b at the centre of each of ``bins`` bins
-   (uniform in theta_o on [0, pi/2)), F_r is tabulated on the grid and the grid is split into L
-   regions by median cut (:func:`domega.selection.regions.split_regions`) on the *defensive*
-   BRDF mass w_c = (1 - beta) |F_r Delta omega_c| / |M| + beta [c in U] Delta omega_c / |U|
-   (luminance; Hesterberg 1995), U the upper hemisphere widened by a band of max |gamma| below
-   its horizon (step 3; ``_support``): a fraction 1 - beta of the regions follows the lobe, beta
-   of them tile U evenly, so no region above the horizon stays wider than about |U| / (beta L)
-   (|U| a little over 2 pi) however small F_r is there. That is S_brdf, K_local x L.
-3. **Per shading point** the regions of its bin are turned into the world by its frame G, and
-   the lighting is aggregated into them (R^Delta S_brdf), with the BRDF for the point's *own*
-   w_o as the filter (F_r S^+T), so the bin only shapes the regions. They are first turned about
-   b by gamma, the bin's lobe axis minus the point's, to follow the point's lobe; the even part of
-   w_c reaches max |gamma| (over the bin's views) below the bin's horizon, so the turned draws
-   still cover the point's whole upper hemisphere.
-
-``exact=True`` (``brdf-aggregate-exact``, O(K) per point) aggregates the lighting exactly, the
-seed's Eq. 13 with S from the BRDF and the solid-angle pseudo-inverse as the filter: every cell
-k of the map is located in the point's grid, and
-
-    I = sum_l Rbar_l Fbar_l,  Rbar_l = sum_{k in l+} R^Delta_k,
-    Fbar_l = sum_{k in l+} F_r(w_o, omega_k, n) Delta omega_k / sum_{k in l+} Delta omega_k,
-
-l+ the map cells of region l above the point's horizon (below it F_r = 0, and those cells are
-skipped: they would only dilute Fbar_l).
-
-Its only error is the variation of F_r inside a region, which vanishes as L grows (every region
-becomes a few map cells; the grid, tied to L, becomes as fine as the map).
-
-``exact=False`` (``brdf-aggregate``) costs O(L) per point, independent of K:
-
-    I = sum_{k in B} R^Delta_k F_r(omega_k)                      (B: the L brightest cells)
-      + sum_l sum_{j<m} F_r(w_o, d_lj, n) Ltilde(d_lj) a_lj        (the rest, region by region)
-
-* The L cells of largest luminance R^Delta are their own singleton regions, summed exactly: a
-  sun or a lamp of a few cells is never smeared or missed by lookups (seed Sec. 3: a box light
-  with a point BRDF fails where the lighting is concentrated; here the concentrated part is
-  not boxed at all).
-* The remaining lighting is read from a box pyramid of the map with those cells removed. In
-  region l the m directions d_lj are stratified draws from the defensive mass inside l (a grid
-  cell chosen with probability w_c / W_l, a uniform point in it), so a_lj = W_l / (m pdf_c),
-  pdf_c = w_c / Delta omega_c, is the solid angle each stands for; the sum over j is an
-  unbiased estimate of the region's integral of F_r Ltilde for the point's own w_o (importance
-  sampling restricted to the region), and the regions together cover the point's upper
-  hemisphere (step 3). The estimate of the integral of F_r L is biased only by the filtering,
-  Ltilde in place of L, which vanishes as the footprints shrink to single cells. With beta = 0
-  and the point's view at the bin's centre it is M_l times the mean lookup: the region's BRDF mass times the lighting aggregated into it.
-* Ltilde is the pyramid read at the level whose cells match a_lj, trilinearly (bilinear in
-  (u, theta) on two levels): the footprint rule of filtered importance sampling (Krivanek and
-  Colbert 2008, "Real-time shading with filtered importance sampling", EGSR), so the lookups
-  of a region together cover it once.
-
-As L grows the lookups shrink to single map cells and their number grows, so the fast form
-converges to the reference like a stratified estimate with L m samples; the draws are seeded.
-A lat-long map is looked up in its own frame (the lookups turned by ``to_world``, exactly); other
-layouts are resampled first to a lat-long map of at least as many cells (at most 4096 x 2048).
-
-The bin count, the grid resolution and the number of bright cells are tied to the budget L
-(:func:`budget_settings`), so both forms converge as L grows.
+The selection is built from the BRDF, once per view elevation bin, and shared by every shading
+point: a lat-long grid in each point's frame G = (t towards w_o, b = n x t, n) with its pole on
+b; the grid split into L regions of equal defensive BRDF mass by median cut; the regions turned
+into the world by G and about b by gamma to follow the point's lobe. ``exact=True``
+(``brdf-aggregate-exact``, O(K) per point) aggregates every map cell into its region (seed
+Eq. 13 with the solid-angle filter of the point's F_r); ``exact=False`` (``brdf-aggregate``,
+O(L) per point) sums the L brightest cells exactly and reads the rest from a box pyramid
+(:mod:`domega.environment.pyramid`) at stratified draws of each region, with the footprint rule
+of filtered importance sampling. The steps, both forms and their convergence are derived in
+docs/conventions.md, CONV-BRDFSEL.
 
 References: Ben-Artzi 2005 (the seed), Secs. 3-4; Hesterberg 1995, "Weighted average importance
 sampling and defensive mixture distributions", Technometrics 37(2); Krivanek and Colbert 2008.
@@ -83,10 +24,11 @@ from functools import lru_cache
 import numpy as np
 
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature
+from ..environment.pyramid import Pyramid
 from ..environment.resample import resample
 from ..errors import DomegaError
 from ..sphere import LatLong
-from ..sphere.frame import direction_from_angles, uv_from_direction
+from ..sphere.frame import complete_frame, direction_from_angles
 from .build import generate
 from .parallel import run_slabs
 from .reference import Estimate, evaluate_brdf, reference
@@ -144,7 +86,7 @@ def _support(part: LatLong, band: float) -> np.ndarray:
 
 
 def _defensive_weights(part: LatLong, f: np.ndarray, defensive: float, band: float = 0.0) -> np.ndarray:
-    """The defensive mass w_c (sums to 1) of step 2 of the docstring from F_r on the grid.
+    """The defensive mass w_c (sums to 1) of CONV-BRDFSEL step 2 from F_r on the grid.
 
     The even part covers ``_support(part, band)``: the upper hemisphere and a band of ``band``
     below it, so the draws turned by a point's gamma (|gamma| <= band) still cover the point's
@@ -160,7 +102,7 @@ def _defensive_weights(part: LatLong, f: np.ndarray, defensive: float, band: flo
 
 
 def _defensive_mass(brdf, part: LatLong, cos_o: float, defensive: float, band: float = 0.0):
-    """(w_c, F_r) on the grid ``part`` for view elevation acos(cos_o): step 2 of the docstring."""
+    """(w_c, F_r) on the grid ``part`` for view elevation acos(cos_o): CONV-BRDFSEL step 2."""
     f = _brdf_table(brdf, part, cos_o)
     return _defensive_weights(part, f, defensive, band), f
 
@@ -230,8 +172,11 @@ def brdf_regions(brdf, cos_o: float, count: int, samples: int, res: int = 64, se
     f = _brdf_table(brdf, part, cos_o)
     w = _defensive_weights(part, f, defensive, band)
     sa = part.solid_angles
-    table = EnvironmentMap(part, np.repeat((w / sa)[:, None], 3, axis=1))  # R^Delta = w: the mass to split
-    labels = split_regions(table, count, "median_cut", "solid_angle").astype(np.int32)
+    # The mass to split, w per steradian as grey RGB: its luminance times Delta omega is w, rounded
+    # as the labels have always been (the median's ties between symmetric cells follow that rounding).
+    density = np.repeat((w / sa)[:, None], 3, axis=1)
+    labels = split_regions(part.directions, sa, density, count, "median_cut", "solid_angle",
+                           grid=part.uv_grid(np.eye(3)), spec=part.spec).astype(np.int32)
     mass = np.stack([np.bincount(labels, weights=f[:, c] * sa, minlength=count) for c in range(3)], axis=1)
     omega = np.bincount(labels, weights=sa, minlength=count)
     region_w = np.bincount(labels, weights=w, minlength=count)
@@ -253,79 +198,30 @@ def _stratified_draws(part: LatLong, labels, w, region_w, count, m, seed):
         cdf = np.cumsum(w[cells])
         u = (np.arange(m) + rng.random(m)) / m * cdf[-1]
         pick[r] = cells[np.minimum(np.searchsorted(cdf, u, side="right"), len(cells) - 1)]
-    # A uniform point of the cell: phi uniform, cos(theta) uniform (CONV-LATLONG cells).
-    j, i = np.divmod(pick, part.width)
-    phi = (i + rng.random(pick.shape)) * (2.0 * np.pi / part.width)
-    c0, c1 = np.cos(j * np.pi / part.height), np.cos((j + 1) * np.pi / part.height)
-    cos_t = c0 + rng.random(pick.shape) * (c1 - c0)
+    # A uniform point of the cell: phi uniform, cos(theta) uniform (LatLong.cell_angles), all
+    # the phi uniforms first, then all the cos(theta) ones (as LatLong.sample_in_cells draws them).
+    u = rng.random((2,) + pick.shape)
+    phi, cos_t = part.cell_angles(pick, u[0], u[1])
     dirs = direction_from_angles(np.arccos(np.clip(cos_t, -1.0, 1.0)), phi)
     pdf_sa = w[pick] / part.solid_angles[pick]  # density per steradian of the draw, over the whole sphere
     foot = np.where(live[:, None], region_w[:, None] / (m * np.maximum(pdf_sa, 1e-300)), 0.0)
     return dirs, foot
 
 
-class _Pyramid:
-    """Box pyramid of a lat-long map: level j holds the mean radiance of 2^j x 2^j blocks."""
-
-    def __init__(self, part: LatLong, irradiance: np.ndarray):
-        h, w = part.height, part.width
-        e = part.to_image(irradiance)
-        sa = part.to_image(part.solid_angles)
-        self.levels = []
-        while True:
-            self.levels.append(e / sa[..., None])
-            if w % 2 or h % 2 or h <= 2:
-                break
-            e = e.reshape(h // 2, 2, w // 2, 2, 3).sum(axis=(1, 3))
-            sa = sa.reshape(h // 2, 2, w // 2, 2).sum(axis=(1, 3))
-            h, w = h // 2, w // 2
-        self.cell_sa0 = 4.0 * np.pi / part.size  # mean solid angle of a level-0 cell
-
-    def _bilinear(self, level: int, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        img = self.levels[level]
-        h, w = img.shape[:2]
-        x = u * w - 0.5  # cell centres at (i + 1/2) / w, periodic in u
-        y = np.clip(v * h - 0.5, 0.0, h - 1.0)  # clamped in theta
-        i0 = np.floor(x).astype(np.int64)
-        j0 = np.minimum(np.floor(y).astype(np.int64), h - 1)
-        fx, fy = (x - i0)[:, None], (y - j0)[:, None]
-        i0, i1 = i0 % w, (i0 + 1) % w
-        j1 = np.minimum(j0 + 1, h - 1)
-        top = img[j0, i0] * (1.0 - fx) + img[j0, i1] * fx
-        bot = img[j1, i0] * (1.0 - fx) + img[j1, i1] * fx
-        return top * (1.0 - fy) + bot * fy
-
-    def lookup(self, directions: np.ndarray, footprint: np.ndarray) -> np.ndarray:
-        """Radiance (N, 3) averaged over about ``footprint`` sr around each direction."""
-        u, v = uv_from_direction(directions)
-        # Level of matching cell area: each level quadruples it (filtered importance sampling).
-        lod = np.clip(0.5 * np.log2(np.maximum(footprint, 1e-300) / self.cell_sa0), 0.0, len(self.levels) - 1.0)
-        lo = np.floor(lod).astype(np.int64)
-        t = (lod - lo)[:, None]
-        out = np.zeros((len(u), 3))
-        for lev in np.unique(lo):
-            s = lo == lev
-            a = self._bilinear(int(lev), u[s], v[s])
-            if lev + 1 < len(self.levels):
-                a = a * (1.0 - t[s]) + self._bilinear(int(lev) + 1, u[s], v[s]) * t[s]
-            out[s] = a
-        return out
-
-
 def _frames(n: np.ndarray, w_o: np.ndarray) -> np.ndarray:
-    """(P, 3, 3) grid frames G with rows t (towards w_o), b = n x t, n (step 1 of the docstring)."""
+    """(P, 3, 3) grid frames G with rows t (towards w_o), b = n x t, n (CONV-BRDFSEL step 1)."""
     t = w_o - (w_o * n).sum(axis=1, keepdims=True) * n
     tn = np.linalg.norm(t, axis=1, keepdims=True)
     alt = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]])
     alt = alt - (alt * n).sum(axis=1, keepdims=True) * n
     t = np.where(tn > 1e-9, t / np.maximum(tn, 1e-300), alt / np.linalg.norm(alt, axis=1, keepdims=True))
-    return np.stack([t, np.cross(n, t), n], axis=1)
+    return np.stack([t, complete_frame(n, t), n], axis=1)
 
 
 def brdf_aggregate(env: EnvironmentMap, brdf, points, count: int = 64, samples: int = 4, bins: int | None = None,
                    seed: int = 0, res: int | None = None, exact: bool = False,
                    defensive: float = DEFENSIVE) -> Estimate:
-    """The BRDF-selection estimator of the module docstring ('brdf-aggregate[-exact]').
+    """The BRDF-selection estimator of CONV-BRDFSEL ('brdf-aggregate[-exact]').
 
     ``bins`` and ``res`` default to :func:`budget_settings` of ``count``.
     """
@@ -376,7 +272,7 @@ def _fast_sum(env, brdf, regions, b, frames, cos_o, gamma, live, count, points, 
         w = int(min(4096, max(256, 2 ** int(np.ceil(np.log2(np.sqrt(2.0 * part.size)))))))
         moved = resample(EnvironmentMap(part, rest / part.solid_angles[:, None], to_world=env.to_world), LatLong(w, w // 2))
         part, rest, to_map = moved.partition, moved.irradiance, np.eye(3)
-    pyr = _Pyramid(part, rest)
+    pyr = Pyramid(part, rest)
     for i in np.unique(b[live]):
         sel = np.flatnonzero((b == i) & live)
         reg = regions[i]

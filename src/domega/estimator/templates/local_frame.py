@@ -14,7 +14,7 @@ from domega.estimator.templates._placeholders import brdf
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def exact_region_sum(p, frames, cos_o, cos_g, sin_g, bins, labels, width, height, count, d, e, sa, out):
-    """out[s] = sum_l Rbar_l Fbar_l over the BRDF regions of point s (local_frame docstring).
+    """out[s] = sum_l Rbar_l Fbar_l over the BRDF regions of point s (CONV-BRDFSEL).
 
     frames (S, 3, 3): rows t, b, n of each point's grid frame; (cos_g, sin_g) (S,): the turn
     gamma about b that aligns its bin's regions with its lobe; bins (S,): its view bin; labels
