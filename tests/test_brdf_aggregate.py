@@ -101,7 +101,7 @@ def test_turned_draws_cover_the_upper_hemisphere_at_grazing_views():
     # 80 degrees (gamma -1.6, -2.3, -1.0 degrees) was never sampled.
     brdf = parse_brdf("ggx:alpha=0.1")
     count = 16
-    bins, res = _cached_settings(brdf.spec, count, DEFENSIVE)
+    bins, res = _cached_settings(brdf, count, DEFENSIVE)
     regions = _cached_regions(brdf, bins, count, 4, res, 0, DEFENSIVE)
     axes = np.array([r.axis for r in regions])
     part = LatLong(1024, 512)

@@ -26,8 +26,8 @@ from domega.brdf import BRDF, parse_brdf
 from domega.brdf.model import Lobe
 from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
 from domega.errors import DomegaError
-from domega.estimator.cut import (CutEstimate, _conductor_minimum, _conductor_table, _cut_kernels, bound_params, cut,
-                                  fresnel_conductor_interval, fresnel_schlick_interval)
+from domega.brdf.fresnel import conductor_minimum, conductor_table, fresnel_conductor_interval, fresnel_schlick_interval
+from domega.estimator.cut import CutEstimate, _cut_kernels, cut
 from domega.estimator.reference import Estimate, evaluate_brdf, reference
 from domega.selection.tree import SPLITS, light_tree, quadrature_tree
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
@@ -164,7 +164,7 @@ def test_the_enclosure_of_a_cone_holds_at_every_direction_in_it(spec):
     # One node of unit power: its bound is the largest |F(d) - F(x)| the enclosure allows over
     # the cone (x the centroid); F at 400 directions of the cone (a quarter on its rim) stays in it.
     brdf = parse_brdf(spec)
-    k, p, pb = _cut_kernels(brdf), brdf.params(), bound_params(brdf)
+    k, p, pb = _cut_kernels(brdf), brdf.params(), brdf.bound_params()
     cones = list(random_cones(300, seed=11))
     dev = np.zeros((len(cones), 3))
     bound = np.zeros_like(dev)
@@ -189,7 +189,7 @@ def test_fresnel_enclosures_hold_on_every_interval():
     # k 3.9: minimum near cos 0.3), so an interval around the dip is bounded by the grid minimum.
     conductor = parse_brdf("ggx:alpha=0.3,eta=0.2/0.9/1.1,k=3.9/2.4/2.2").lobes[0]
     schlick = parse_brdf("ggx:alpha=0.3,f0=0.04/0.5/1.3").lobes[0]
-    pb = np.array(_conductor_minimum(conductor))
+    pb = np.array(conductor_minimum(conductor))
     rng = np.random.default_rng(5)
     ends = np.sort(rng.uniform(0.0, 1.0, (3000, 2)), axis=1)
     ends[:1000] = np.clip(0.3 + rng.normal(0.0, 0.02, (1000, 1)) + [[-0.004, 0.004]], 0.0, 1.0)  # about the dip
@@ -200,7 +200,7 @@ def test_fresnel_enclosures_hold_on_every_interval():
             c = np.linspace(a, b, 101)
             for ch in range(3):
                 if lobe is conductor:
-                    f = _conductor_table(lobe.eta[ch], lobe.k[ch], c)
+                    f = conductor_table(lobe.eta[ch], lobe.k[ch], c)
                 else:
                     f = lobe.f0[ch] + (1.0 - lobe.f0[ch]) * (1.0 - c) ** 5
                 assert lo[ch] <= f.min() * (1 + SLACK) and f.max() <= hi[ch] * (1 + SLACK), (lobe.spec, a, b, ch)

@@ -24,6 +24,7 @@ from scipy import stats
 
 from domega.brdf import parse_brdf
 from domega.brdf import sampling as S
+from domega.brdf.ggx import smith_g1_array
 from domega.environment import EnvironmentMap, quadrature
 from domega.errors import DomegaError
 from domega.estimator.mis import MapSampler, MISEstimate, _Caps, cell_probabilities, mis_estimate
@@ -159,7 +160,7 @@ def test_sampler_weights_closed_forms():
     w_i = S.sample(ggx.lobes[0], w_o, u[0], u[1])
     up = w_i[:, 2] > 0.0
     ratio = evaluate_brdf(ggx, w_o, w_i[up], N_LOCAL)[:, 0] / S.pdf_sa(ggx.lobes[0], w_o, w_i[up])
-    np.testing.assert_allclose(ratio, S.smith_g1(0.3, w_i[up, 2]), rtol=RATIO_RTOL)
+    np.testing.assert_allclose(ratio, smith_g1_array(0.3, w_i[up, 2]), rtol=RATIO_RTOL)
     # Phong: ks (n+2)/(2pi) cos^n ci over (n+1)/(2pi) cos^n = ks (n+2)/(n+1) ci.
     ph = parse_brdf("phong:exponent=12")
     w_i = S.sample(ph.lobes[0], w_o, u[0], u[1])

@@ -1,6 +1,6 @@
-"""Numba primitives of the BRDF lobes, cosine folded in (the seed's F_r, Eq. 2).
+"""The lobe contract and the Numba helpers shared by the lobe modules (the seed's F_r, Eq. 2).
 
-Every lobe here is isotropic about n, so F_r(w_o, w_i, n) depends on three dot products only:
+Every lobe is isotropic about n, so F_r(w_o, w_i, n) depends on three dot products only:
 ci = n.w_i, co = n.w_o and cio = w_o.w_i. A lobe function has the signature
 ``f(p, o, ci, co, cio) -> (r, g, b)``, reading its parameters from ``p[o:]``, and is zero
 when either direction is below the horizon of n (ci <= 0 or co <= 0). Kernels rely on that
@@ -13,18 +13,24 @@ Derived quantities, written once here:
 
 * mirror direction r = 2 (n.w_o) n - w_o, so  r.w_i = 2 co ci - cio;
 * half vector h = (w_i + w_o)/|w_i + w_o|, |w_i + w_o|^2 = 2 + 2 cio, so
-  n.h = (ci + co)/sqrt(2 + 2 cio) and h.w_i = sqrt((1 + cio)/2).
+  n.h = (ci + co)/sqrt(2 + 2 cio) and h.w_i = sqrt((1 + cio)/2) (:func:`half_cos`).
 
-References: Lambert; Phong and Blinn-Phong with the energy normalizations (n+2)/2pi and
-(n+2)(n+4)/(8pi(2^(-n/2)+n)) (Akenine-Moller et al., Real-Time Rendering 4th ed., Sec. 9.8); GGX / Trowbridge-Reitz
-(Walter et al. 2007, "Microfacet Models for Refraction through Rough Surfaces", EGSR) with Smith
-masking, separable G1(wi) G1(wo) as in Mitsuba 3's ``roughconductor``, or height-correlated
-(Heitz 2014, "Understanding the Masking-Shadowing Function", JCGT 3(2)); Schlick's Fresnel
-(Schlick 1994) and the exact conductor Fresnel for a complex IOR eta + i k (Pharr et al., pbrt).
+Each lobe family is one module of this package, holding its evaluation, its ``Lobe`` class, its
+importance sampler and its interval enclosure: :mod:`.lambert`, :mod:`.phong` (Phong and
+Blinn-Phong), :mod:`.ggx` (with the Fresnel terms of :mod:`.fresnel`). This module holds what
+they share, and imports nothing of domega: the kernel builder hashes and rewrites to float32
+every module a lobe imports from, transitively. The lobe functions that lived here before are
+still importable from it (``from domega.brdf.lobes import ggx_d``); they are forwarded to their
+family modules.
+
+The interval helpers (``unit``, ``scaled``, ``product``) serve the lobes' enclosures over a cone
+of directions, for the light-tree cut (:mod:`domega.estimator.cut`): an enclosure returns
+(lo_r, lo_g, lo_b, hi_r, hi_g, hi_b).
 """
 
 from __future__ import annotations
 
+import importlib
 import math
 
 from numba import njit
@@ -39,131 +45,53 @@ def positive(x):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def lambert(p, o, ci, co, cio):
-    """rho / pi * ci; parameters rho_r, rho_g, rho_b."""
-    s = ci * INV_PI if (ci > 0.0 and co > 0.0) else 0.0
-    return p[o] * s, p[o + 1] * s, p[o + 2] * s
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def phong(p, o, ci, co, cio):
-    """Normalized Phong ks (n+2)/(2 pi) max(r.w_i, 0)^n ci; parameters ks_rgb, n."""
-    n = p[o + 3]
-    cr = positive(2.0 * co * ci - cio)  # r.w_i with r the mirror of w_o
-    s = (n + 2.0) * (0.5 * INV_PI) * cr ** n * ci
-    s = s if (ci > 0.0 and co > 0.0) else 0.0
-    return p[o] * s, p[o + 1] * s, p[o + 2] * s
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def blinn_phong(p, o, ci, co, cio):
-    """Normalized Blinn-Phong c(n) (n.h)^n ci; parameters ks_rgb, n.
-
-    c(n) = (n + 2)(n + 4) / (8 pi (2^(-n/2) + n)) makes the albedo at normal incidence exactly 1
-    (the popular (n + 8)/(8 pi) approximates it and reflects up to 7.5% more than it receives).
-    """
-    n = p[o + 3]
-    nh = (ci + co) / math.sqrt(positive(2.0 + 2.0 * cio) + 1e-300)
-    s = (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (2.0 ** (-0.5 * n) + n)) * positive(nh) ** n * ci
-    s = s if (ci > 0.0 and co > 0.0) else 0.0
-    return p[o] * s, p[o + 1] * s, p[o + 2] * s
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def ggx_d(alpha, nh):
-    """GGX normal distribution D(h) per unit solid angle of h."""
-    a2 = alpha * alpha
-    t = nh * nh * (a2 - 1.0) + 1.0
-    return a2 / (math.pi * t * t)
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def smith_g1_ggx(alpha, c):
-    """Smith G1 for GGX: 2c / (c + sqrt(alpha^2 + (1 - alpha^2) c^2))."""
-    a2 = alpha * alpha
-    return 2.0 * c / (c + math.sqrt(a2 + (1.0 - a2) * c * c))
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def smith_lambda_ggx(alpha, c):
-    """Smith Lambda for GGX: (sqrt(1 + alpha^2 tan^2) - 1) / 2."""
-    c2 = c * c
-    return 0.5 * (math.sqrt(1.0 + alpha * alpha * (1.0 - c2) / c2) - 1.0)
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def ggx_separable(alpha, ci, co, cio):
-    """D G1(wi) G1(wo) / (4 co): GGX reflection with F = 1, cosine folded in, Mitsuba's G.
-
-    Written with one square root and one division per pair: with q = 2 + 2 cio = |wi + wo|^2,
-    (n.h)^2 = (ci + co)^2 / q, so D = alpha^2 q^2 / (pi u^2) with u = (ci + co)^2 (alpha^2 - 1) + q,
-    and G1(ci) = 2 ci / (ci + sqrt(alpha^2 + (1 - alpha^2) ci^2)). Equal to
-    ggx_d(alpha, n.h) * smith_g1_ggx(alpha, ci) * smith_g1_ggx(alpha, co) / (4 co).
-    """
-    a2 = alpha * alpha
-    q = 2.0 + 2.0 * cio
-    u = (ci + co) * (ci + co) * (a2 - 1.0) + q
-    g1o = smith_g1_ggx(alpha, co)  # loop-invariant per shading point
-    den = math.pi * u * u * (ci + math.sqrt(a2 + (1.0 - a2) * ci * ci)) * (4.0 * co)
-    s = a2 * q * q * 2.0 * ci * g1o / den
-    return s if (ci > 0.0 and co > 0.0) else 0.0
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def ggx_correlated(alpha, ci, co, cio):
-    """D G2 / (4 co) with the height-correlated G2 = 1 / (1 + Lambda(wi) + Lambda(wo)).
-
-    With Lambda(ci) = (sqrt(ci^2 + alpha^2 (1 - ci^2)) / ci - 1) / 2,
-    G2 = 2 ci / (ci (1 + 2 Lambda(wo)) + sqrt(ci^2 + alpha^2 (1 - ci^2))); D as in ggx_separable.
-    """
-    a2 = alpha * alpha
-    q = 2.0 + 2.0 * cio
-    u = (ci + co) * (ci + co) * (a2 - 1.0) + q
-    lo = smith_lambda_ggx(alpha, co)  # loop-invariant per shading point
-    den = math.pi * u * u * (ci * (1.0 + 2.0 * lo) + math.sqrt(ci * ci + a2 * (1.0 - ci * ci))) * (4.0 * co)
-    s = a2 * q * q * 2.0 * ci / den
-    return s if (ci > 0.0 and co > 0.0) else 0.0
-
-
-@njit(inline="always", cache=True, error_model="numpy")
 def half_cos(cio):
     """h.w_i = sqrt((1 + w_o.w_i)/2)."""
     return math.sqrt(positive(0.5 + 0.5 * cio))
 
 
-@njit(inline="always", cache=True, error_model="numpy")
-def fresnel_none(p, o, cd):
-    """F = 1."""
-    return 1.0, 1.0, 1.0
+# ---- interval arithmetic of the enclosures ---------------------------------------------------
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def fresnel_schlick(p, o, cd):
-    """Schlick: F0 + (1 - F0)(1 - cos)^5; parameters F0_rgb."""
-    m = 1.0 - cd
-    m5 = m * m * m * m * m
-    return p[o] + (1.0 - p[o]) * m5, p[o + 1] + (1.0 - p[o + 1]) * m5, p[o + 2] + (1.0 - p[o + 2]) * m5
+def unit(x):
+    """x clamped to [0, 1]."""
+    return min(positive(x), 1.0)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _conductor(eta, k, cd):
-    # Exact unpolarized Fresnel reflectance of a conductor eta + i k seen from vacuum (pbrt).
-    c2 = cd * cd
-    s2 = 1.0 - c2
-    t0 = eta * eta - k * k - s2
-    a2b2 = math.sqrt(t0 * t0 + 4.0 * eta * eta * k * k)
-    a = math.sqrt(positive(0.5 * (a2b2 + t0)))
-    t1 = a2b2 + c2
-    t2 = 2.0 * a * cd
-    rs = (t1 - t2) / (t1 + t2)
-    t3 = c2 * a2b2 + s2 * s2
-    t4 = t2 * s2
-    rp = rs * (t3 - t4) / (t3 + t4)
-    return 0.5 * (rs + rp)
+def scaled(lo, hi, k):
+    """k [lo, hi] for a scalar k of either sign."""
+    return (k * lo, k * hi) if k >= 0.0 else (k * hi, k * lo)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def fresnel_conductor(p, o, cd):
-    """Conductor Fresnel; parameters eta_rgb, k_rgb."""
-    return (_conductor(p[o], p[o + 3], cd), _conductor(p[o + 1], p[o + 4], cd),
-            _conductor(p[o + 2], p[o + 5], cd))
+def product(alo, ahi, blo, bhi):
+    """[alo, ahi] x [blo, bhi], interval product."""
+    p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
+    return min(min(p1, p2), min(p3, p4)), max(max(p1, p2), max(p3, p4))
+
+
+# ---- the lobe functions, forwarded to their family modules ------------------------------------
+
+#: name -> family module (in this package) that defines it
+_FORWARDED = {
+    "lambert": "lambert",
+    "phong": "phong", "blinn_phong": "phong",
+    "ggx_d": "ggx", "smith_g1_ggx": "ggx", "smith_lambda_ggx": "ggx", "ggx_separable": "ggx",
+    "ggx_correlated": "ggx",
+    "fresnel_none": "fresnel", "fresnel_schlick": "fresnel", "fresnel_conductor": "fresnel",
+}
+
+
+def __getattr__(name):
+    # Resolved on use, so that importing this module imports nothing of domega; the kernel
+    # builder follows a forwarded name to its family module (estimator.build.lobe_sources).
+    home = _FORWARDED.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"domega.brdf.{home}"), name)
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_FORWARDED))

@@ -1,10 +1,27 @@
-"""BRDF objects: lobes with parameters, their sums, and the CLI spec strings.
+"""BRDF objects: the lobe interface, sums of lobes, and the CLI spec strings.
 
-A :class:`Lobe` is a Python description of one term of F_r: its parameters (a flat float64
-vector) and the name of the Numba function (signature ``f(p, o, ci, co, cio)``, see
-:mod:`domega.brdf.lobes`) that evaluates it. A :class:`BRDF` is a sum of lobes. Kernels are
-generated for a BRDF from these names (:mod:`domega.estimator.build`), so a user adds a BRDF by
-writing one Numba function and one ``Lobe`` subclass, without touching estimator code.
+A :class:`Lobe` is one term of F_r. It declares what it can do, each a capability that an
+estimator may need:
+
+=============  ==========================================================================
+capability     what the lobe defines
+=============  ==========================================================================
+evaluation     ``function`` and ``module``: a Numba function ``f(p, o, ci, co, cio)`` (the
+               contract of :mod:`domega.brdf.lobes`), or ``emit``; every estimator needs it
+sampling       ``sample``, ``pdf_sa`` and ``weight``: an importance sampler in the local
+               frame of n and its density per steradian (:mod:`domega.brdf.sampling`); the
+               ``mis-*`` estimators need it
+enclosure      ``interval``: an enclosure of the lobe over a cone of directions, in Numba;
+               the light-tree ``cut`` needs it
+=============  ==========================================================================
+
+plus its parameters (``params``, a flat float64 vector) and its ``spec``. A lobe class that
+sets ``spec_name`` and ``spec_keys`` and defines ``from_spec`` is registered with
+:func:`register_lobe`, and :func:`parse_brdf` then reads it in spec strings. The built-in
+lobes live one family per module (:mod:`.lambert`, :mod:`.phong`, :mod:`.ggx`), each with
+all of its capabilities. A :class:`BRDF` is a sum of lobes; kernels are generated for it from
+the lobes' emitted sources (:meth:`BRDF.source`, :meth:`BRDF.interval_source`), so a user adds
+a lobe by writing one module, without touching estimator code.
 """
 
 from __future__ import annotations
@@ -15,24 +32,66 @@ import numpy as np
 
 from ..errors import DomegaError
 
+#: capability -> what a lobe class defines to have it (for the error that names a missing one)
+CAPABILITIES = {
+    "evaluation": "function and module (a Numba function f(p, o, ci, co, cio)), or emit",
+    "sampling": "sample, pdf_sa and weight",
+    "enclosure": "interval",
+}
+#: capability -> the Lobe attributes that provide it (all of them, or for evaluation either)
+_PROVIDERS = {"evaluation": ("function", "emit"), "sampling": ("sample", "pdf_sa", "weight"),
+              "enclosure": ("interval",)}
 
-def _rgb(value, name: str) -> tuple[float, float, float]:
+
+def as_rgb(value, name: str) -> tuple[float, float, float]:
+    """An RGB triple of finite floats from one number or three; ``name`` for the error."""
     v = np.broadcast_to(np.asarray(value, dtype=np.float64), (3,))
     if not np.all(np.isfinite(v)):
         raise DomegaError(f"{name} must be finite, got {value}")
     return tuple(float(x) for x in v)
 
 
-class Lobe:
-    """One term of F_r. Subclasses set ``function`` (and ``module``) and implement ``params``.
+def format_rgb(rgb) -> str:
+    """An RGB triple as in spec strings: one number when the channels agree, else r/g/b."""
+    return f"{rgb[0]:g}" if rgb[0] == rgb[1] == rgb[2] else "/".join(f"{v:g}" for v in rgb)
 
-    The function follows the contract of :mod:`domega.brdf.lobes` (signature, zero below either
-    horizon, float constants as float literals so that it also compiles in float32).
+
+@dataclass(frozen=True)
+class Enclosure:
+    """A lobe's enclosure over a cone, as code for the generated ``brdf_interval``.
+
+    ``expr`` is a Numba expression in the arguments of ``brdf_interval`` (``p, pb, co, ci_lo,
+    ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi``) giving (lo_r, lo_g, lo_b, hi_r, hi_g,
+    hi_b); ``imports`` the ``from ... import`` lines it needs; ``bound`` the extra parameters it
+    reads from ``pb`` (at the offset it was given); ``needs`` the geometry ranges it reads
+    beyond ci and cio: "rw" (r.w_i, r the mirror of w_o) and/or "nh" (n.h). The cut computes
+    only the ranges some lobe needs; the others hold [-1, 1] (rw) and [0, 1] (nh).
+    """
+
+    imports: tuple = ()
+    expr: str = ""
+    bound: tuple = ()
+    needs: frozenset = frozenset()
+
+
+class Lobe:
+    """One term of F_r, with the capabilities of the module docstring.
+
+    A subclass sets ``function`` (and ``module``) and implements ``params`` and ``spec``; it
+    adds ``sample``/``pdf_sa``/``weight`` and ``interval`` where it has them. A capability
+    counts only where it is declared at or below the class that declares the evaluation, so a
+    subclass with a new ``function`` does not inherit its base's sampler or enclosure.
     """
 
     #: the Numba lobe function ``f(p, o, ci, co, cio) -> (r, g, b)`` and the module holding it
     function: str = ""
     module: str = "domega.brdf.lobes"
+    #: the parser's registration (:func:`register_lobe`): the lobe's name in spec strings, its
+    #: keys, the keys whose values are words rather than numbers, its part of the grammar
+    spec_name: str = ""
+    spec_keys: tuple = ()
+    spec_words: tuple = ()
+    spec_grammar: str = ""
 
     def params(self) -> np.ndarray:
         raise NotImplementedError
@@ -41,113 +100,68 @@ class Lobe:
     def spec(self) -> str:
         raise NotImplementedError
 
+    @classmethod
+    def from_spec(cls, kw: dict, spec: str) -> "Lobe":
+        """The lobe from the parsed ``key=value`` pairs of its part of the spec string ``spec``."""
+        raise DomegaError(f"the lobe {cls.__name__} has no spec parser; define {cls.__name__}.from_spec")
+
+    # ---- capabilities ----------------------------------------------------------------------
+
     def emit(self, name: str, offset: int) -> tuple[list[str], str]:
         """(imports, source) of a Numba function ``name(p, ci, co, cio)`` for this lobe."""
+        if not self.function:
+            raise self.lacks("evaluation")
         imports = [f"from {self.module} import {self.function}"]
         src = f"def {name}(p, ci, co, cio):\n    return {self.function}(p, {offset}, ci, co, cio)\n"
         return imports, src
 
+    def sample(self, w_o_local: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
+        """Directions w_i (..., 3) in the local frame of n (= +z), drawn by (u1, u2) in [0, 1).
 
-@dataclass(frozen=True)
-class Lambert(Lobe):
-    albedo: tuple = (0.5, 0.5, 0.5)
-    function = "lambert"
+        Called through :func:`domega.brdf.sampling.sample`, with float64 arrays: w_o (..., 3)
+        above the horizon, u1 and u2 broadcast to the shape of the result.
+        """
+        raise self.lacks("sampling")
 
-    def __post_init__(self):
-        object.__setattr__(self, "albedo", _rgb(self.albedo, "lambert albedo"))
+    def pdf_sa(self, w_o_local: np.ndarray, w_i_local: np.ndarray) -> np.ndarray:
+        """Density per steradian (...) with which ``sample`` draws w_i given w_o (local frame)."""
+        raise self.lacks("sampling")
 
-    def params(self):
-        return np.array(self.albedo)
+    def weight(self) -> float:
+        """A direction-independent albedo estimate (RGB average): the lobe's mixture weight."""
+        raise self.lacks("sampling")
 
-    @property
-    def spec(self):
-        return f"lambert:albedo={_fmt(self.albedo)}"
+    def interval(self, offset: int, bound_offset: int) -> Enclosure:
+        """The lobe's enclosure, its parameters at ``p[offset:]`` and its bound ones at ``pb[bound_offset:]``."""
+        raise self.lacks("enclosure")
 
+    def provides(self, capability: str) -> bool:
+        """Whether this lobe declares ``capability`` (a key of CAPABILITIES)."""
+        cls = type(self)
+        names = _PROVIDERS[capability]
+        if capability == "evaluation":
+            return bool(self.function) or _owner(cls, "emit") is not Lobe
+        evaluation = min((_owner(cls, "function"), _owner(cls, "emit")), key=cls.__mro__.index)
+        owners = [_owner(cls, n) for n in names]
+        return all(o is not Lobe and issubclass(o, evaluation) for o in owners)
 
-@dataclass(frozen=True)
-class Phong(Lobe):
-    exponent: float = 32.0
-    ks: tuple = (1.0, 1.0, 1.0)
-    function = "phong"
-
-    def __post_init__(self):
-        object.__setattr__(self, "ks", _rgb(self.ks, "phong ks"))
-        if not self.exponent >= 0:
-            raise DomegaError(f"phong exponent must be >= 0, got {self.exponent}")
-
-    def params(self):
-        return np.array([*self.ks, self.exponent])
-
-    @property
-    def spec(self):
-        return f"phong:exponent={self.exponent:g},ks={_fmt(self.ks)}"
-
-
-@dataclass(frozen=True)
-class BlinnPhong(Phong):
-    function = "blinn_phong"
-
-    @property
-    def spec(self):
-        return f"blinn:exponent={self.exponent:g},ks={_fmt(self.ks)}"
+    def lacks(self, capability: str) -> DomegaError:
+        """The error for a missing ``capability``: it names the lobe and what to define."""
+        cls = type(self).__name__
+        return DomegaError(f"no {capability} of the lobe {_spec_of(self)!r} ({cls}); "
+                           f"{cls} must define {CAPABILITIES[capability]} (see domega.brdf.model.Lobe)")
 
 
-@dataclass(frozen=True)
-class GGX(Lobe):
-    """GGX microfacet reflection. ``fresnel`` is 'none', 'schlick' (``f0``) or 'conductor'
-    (``eta``, ``k``); ``smith`` is 'separable' (Mitsuba 3) or 'correlated'."""
-
-    alpha: float = 0.3
-    fresnel: str = "none"
-    f0: tuple = (0.04, 0.04, 0.04)
-    eta: tuple = (0.2, 0.9, 1.1)
-    k: tuple = (3.9, 2.4, 2.2)
-    smith: str = "separable"
-    ks: tuple = (1.0, 1.0, 1.0)
-
-    def __post_init__(self):
-        if not 0.0 < self.alpha <= 1.0:
-            raise DomegaError(f"ggx alpha must be in (0, 1], got {self.alpha}")
-        if self.fresnel not in ("none", "schlick", "conductor"):
-            raise DomegaError(f"ggx fresnel must be none, schlick or conductor, got {self.fresnel!r}")
-        if self.smith not in ("separable", "correlated"):
-            raise DomegaError(f"ggx smith must be separable or correlated, got {self.smith!r}")
-        for name in ("f0", "eta", "k", "ks"):
-            object.__setattr__(self, name, _rgb(getattr(self, name), f"ggx {name}"))
-
-    def params(self):
-        fres = {"none": [], "schlick": list(self.f0), "conductor": [*self.eta, *self.k]}[self.fresnel]
-        return np.array([self.alpha, *self.ks, *fres])
-
-    def emit(self, name, offset):
-        g = {"separable": "ggx_separable", "correlated": "ggx_correlated"}[self.smith]
-        f = f"fresnel_{self.fresnel}"
-        imports = [f"from domega.brdf.lobes import {g}, {f}, half_cos"]
-        o = offset
-        src = (
-            f"def {name}(p, ci, co, cio):\n"
-            f"    s = {g}(p[{o}], ci, co, cio)\n"
-            f"    fr, fg, fb = {f}(p, {o + 4}, half_cos(cio))\n"
-            f"    return s * p[{o + 1}] * fr, s * p[{o + 2}] * fg, s * p[{o + 3}] * fb\n"
-        )
-        return imports, src
-
-    @property
-    def spec(self):
-        s = f"ggx:alpha={self.alpha:g}"
-        if self.fresnel == "schlick":
-            s += f",f0={_fmt(self.f0)}"
-        elif self.fresnel == "conductor":
-            s += f",eta={_fmt(self.eta)},k={_fmt(self.k)}"
-        if self.smith != "separable":
-            s += f",smith={self.smith}"
-        if self.ks != (1.0, 1.0, 1.0):
-            s += f",ks={_fmt(self.ks)}"
-        return s
+def _owner(cls: type, name: str) -> type:
+    """The class of ``cls``'s MRO that defines attribute ``name``."""
+    return next(c for c in cls.__mro__ if name in c.__dict__)
 
 
-def _fmt(rgb) -> str:
-    return f"{rgb[0]:g}" if rgb[0] == rgb[1] == rgb[2] else "/".join(f"{v:g}" for v in rgb)
+def _spec_of(lobe) -> str:
+    try:
+        return lobe.spec
+    except Exception:  # a user lobe without a spec still gets a readable error
+        return type(lobe).__name__
 
 
 @dataclass(frozen=True)
@@ -168,6 +182,13 @@ class BRDF:
     def params(self) -> np.ndarray:
         return np.concatenate([lobe.params() for lobe in self.lobes]).astype(np.float64)
 
+    def require(self, capability: str, estimator: str) -> None:
+        """Raise, before any work, if a lobe lacks the ``capability`` that ``estimator`` needs."""
+        for lobe in self.lobes:
+            if not lobe.provides(capability):
+                raise DomegaError(f"estimator {estimator} needs the {capability} of every lobe: "
+                                  f"{lobe.lacks(capability)}")
+
     def source(self) -> str:
         """Numba source defining ``brdf(p, ci, co, cio) -> (r, g, b)`` for this sum of lobes."""
         imports, bodies, offset = [], [], 0
@@ -186,64 +207,99 @@ class BRDF:
         header = "from numba import njit\n" + "\n".join(sorted(set(imports))) + "\n\n"
         return header + "\n\n".join(bodies) + "\n\n" + brdf
 
+    def interval_source(self) -> tuple[str, list[float]]:
+        """Numba source of ``brdf_interval`` for this sum of lobes, and its bound parameters.
+
+        ``brdf_interval(p, pb, co, ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi)``
+        returns (lo rgb, hi rgb), the sum of the lobes' enclosures (:meth:`Lobe.interval`); the
+        source also defines the constants ``_NEEDS_RW`` and ``_NEEDS_NH`` (whether a lobe reads
+        those ranges) and carries its own imports, as :meth:`source` does.
+        """
+        args = "p, pb, co, ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi"
+        imports, bodies, bound, needs, offset = [], [], [], set(), 0
+        for i, lobe in enumerate(self.lobes):
+            enc = lobe.interval(offset, len(bound))
+            imports += enc.imports
+            bound += [float(v) for v in enc.bound]
+            needs |= set(enc.needs)
+            bodies.append(f"@njit(inline='always', cache=True, error_model='numpy')\n"
+                          f"def _ilobe{i}({args}):\n    return {enc.expr}\n")
+            offset += len(lobe.params())
+        n = len(self.lobes)
+        # Which enclosures of the geometry the lobes read: compile-time constants of the kernel.
+        flags = f"_NEEDS_RW = {'rw' in needs}\n_NEEDS_NH = {'nh' in needs}\n\n"
+        lines = [f"    t{i} = _ilobe{i}({args})" for i in range(n)]
+        tot = ", ".join(" + ".join(f"t{i}[{c}]" for i in range(n)) for c in range(6))
+        header = "from numba import njit\n" + "\n".join(sorted(set(imports))) + "\n\n"
+        src = header + flags + "\n\n".join(bodies) + (
+            "\n\n@njit(inline='always', cache=True, error_model='numpy')\n"
+            f"def brdf_interval({args}):\n" + "\n".join(lines) + f"\n    return {tot}\n")
+        return src, bound
+
+    def bound_params(self) -> np.ndarray:
+        """The extra parameters the enclosures read (``pb``), in lobe order (never empty)."""
+        pb = self.interval_source()[1]
+        return np.array(pb if pb else [0.0], dtype=np.float64)
+
     def __add__(self, other: "BRDF") -> "BRDF":
         return BRDF(self.lobes + other.lobes)
 
 
 # ---- spec strings ------------------------------------------------------------------------
 
-_GRAMMAR = (
-    "lambert:albedo=A | phong:exponent=N[,ks=S] | blinn:exponent=N[,ks=S] | "
-    "ggx:alpha=A[,f0=F | ,eta=E,k=K][,smith=separable|correlated][,ks=S]; "
-    "RGB values as one number or r/g/b; lobes joined by '+', e.g. lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"
-)
+#: spec name -> registered Lobe class, in registration order (the grammar's order)
+LOBES: dict[str, type] = {}
 
-_KEYS = {
-    "lambert": {"albedo"},
-    "phong": {"exponent", "ks"},
-    "blinn": {"exponent", "ks"},
-    "ggx": {"alpha", "f0", "eta", "k", "smith", "ks"},
-}
+
+def register_lobe(cls: type) -> type:
+    """Make ``parse_brdf`` read the lobe class ``cls`` (a decorator).
+
+    ``cls`` sets ``spec_name``, ``spec_keys`` (and ``spec_words``, ``spec_grammar``) and defines
+    ``from_spec``. A name taken by another class is an error.
+    """
+    name = cls.spec_name
+    if not (isinstance(name, str) and name.isidentifier()):
+        raise DomegaError(f"register_lobe: {cls.__name__}.spec_name must be a name, got {name!r}")
+    old = LOBES.get(name)
+    if old is not None and (old.__module__, old.__qualname__) != (cls.__module__, cls.__qualname__):
+        raise DomegaError(f"register_lobe: the lobe name {name!r} is taken by {old.__module__}.{old.__qualname__}")
+    LOBES[name] = cls
+    return cls
+
+
+def grammar() -> str:
+    """What spec strings accept, from the registered lobes."""
+    forms = " | ".join(cls.spec_grammar or f"{name}:[key=value,...]" for name, cls in LOBES.items())
+    return (f"{forms}; RGB values as one number or r/g/b; lobes joined by '+', "
+            "e.g. lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
 
 
 def _value(text: str, key: str, spec: str):
-    if key == "smith":
-        return text
     try:
         parts = [float(v) for v in text.split("/")]
     except ValueError:
-        raise DomegaError(f"bad value {key}={text!r} in BRDF {spec!r}; accepted: {_GRAMMAR}") from None
+        raise DomegaError(f"bad value {key}={text!r} in BRDF {spec!r}; accepted: {grammar()}") from None
     if len(parts) not in (1, 3):
         raise DomegaError(f"{key} takes one number or r/g/b in BRDF {spec!r}")
     return parts[0] if len(parts) == 1 else tuple(parts)
 
 
 def parse_lobe(text: str, spec: str) -> Lobe:
+    """One lobe of the spec string ``spec`` from its part ``text`` (``name:key=value,...``)."""
     kind, _, args = text.strip().partition(":")
-    if kind not in _KEYS:
-        raise DomegaError(f"unknown BRDF lobe {kind!r} in {spec!r}; accepted: {_GRAMMAR}")
+    cls = LOBES.get(kind)
+    if cls is None:
+        raise DomegaError(f"unknown BRDF lobe {kind!r} in {spec!r}; accepted: {grammar()}")
     kw = {}
     for item in filter(None, args.split(",")):
         key, eq, val = item.partition("=")
         key = key.strip()
-        if not eq or key not in _KEYS[kind]:
-            raise DomegaError(f"bad parameter {item!r} for {kind} in BRDF {spec!r}; {kind} takes {', '.join(sorted(_KEYS[kind]))}")
-        kw[key] = _value(val.strip(), key, spec)
+        if not eq or key not in cls.spec_keys:
+            raise DomegaError(f"bad parameter {item!r} for {kind} in BRDF {spec!r}; "
+                              f"{kind} takes {', '.join(sorted(cls.spec_keys))}")
+        kw[key] = val.strip() if key in cls.spec_words else _value(val.strip(), key, spec)
     try:
-        if kind == "lambert":
-            return Lambert(albedo=kw.get("albedo", 0.5))
-        if kind in ("phong", "blinn"):
-            if "exponent" not in kw:
-                raise DomegaError(f"{kind} needs exponent=N in BRDF {spec!r}")
-            cls = Phong if kind == "phong" else BlinnPhong
-            return cls(exponent=float(kw["exponent"]), ks=kw.get("ks", 1.0))
-        if "alpha" not in kw:
-            raise DomegaError(f"ggx needs alpha=A in BRDF {spec!r}")
-        if "f0" in kw and ("eta" in kw or "k" in kw):
-            raise DomegaError(f"ggx takes f0 (Schlick) or eta,k (conductor), not both, in {spec!r}")
-        fresnel = "schlick" if "f0" in kw else "conductor" if ("eta" in kw or "k" in kw) else "none"
-        extra = {k: kw[k] for k in ("f0", "eta", "k", "ks") if k in kw}
-        return GGX(alpha=float(kw["alpha"]), fresnel=fresnel, smith=kw.get("smith", "separable"), **extra)
+        return cls.from_spec(kw, spec)
     except TypeError as e:
         raise DomegaError(f"bad BRDF {spec!r}: {e}") from None
 
@@ -251,5 +307,5 @@ def parse_lobe(text: str, spec: str) -> Lobe:
 def parse_brdf(spec: str) -> BRDF:
     """A BRDF from a CLI spec string; the error lists what is accepted."""
     if not spec or not spec.strip():
-        raise DomegaError(f"empty BRDF spec; accepted: {_GRAMMAR}")
+        raise DomegaError(f"empty BRDF spec; accepted: {grammar()}")
     return BRDF(tuple(parse_lobe(t, spec) for t in spec.split("+")))

@@ -68,7 +68,10 @@ def lobe_sources(brdf: BRDF) -> dict[str, tuple[str, str | None, set[str]]]:
         imported = set()
         for node in ast.walk(ast.parse(text)):
             if isinstance(node, ast.ImportFrom):
-                imported.add(_absolute(node, spec.parent))
+                module = _absolute(node, spec.parent)
+                imported.add(module)
+                if module.split(".")[0] in tops:  # and where a forwarded name is defined
+                    imported.update(_home(module, alias.name) for alias in node.names)
             elif isinstance(node, ast.Import):
                 imported.update(alias.name for alias in node.names)
         imported = {m for m in imported if m.split(".")[0] in tops and m != name}
@@ -77,6 +80,17 @@ def lobe_sources(brdf: BRDF) -> dict[str, tuple[str, str | None, set[str]]]:
     for name, (text, package, imported) in found.items():
         imported &= set(found)  # keep the modules that have sources
     return found
+
+
+def _home(module: str, name: str) -> str:
+    """The module that defines ``module.name``: ``module`` itself, unless it forwards the name
+    (``domega.brdf.lobes`` forwards the lobe functions to their family modules)."""
+    try:
+        obj = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        return module
+    home = getattr(getattr(obj, "py_func", obj), "__module__", None)  # a Numba dispatcher: its function's
+    return home if isinstance(home, str) else module
 
 
 def _dependency_digest(brdf: BRDF) -> str:
@@ -125,10 +139,15 @@ class _Float32Literals(ast.NodeTransformer):
         return self.generic_visit(node)
 
     def visit_ImportFrom(self, node: ast.ImportFrom):
-        # The copy is a top-level module: relative imports are made absolute first.
+        # The copy is a top-level module: relative imports are made absolute first. A name that
+        # a rewritten module forwards is imported from the rewritten copy of its home instead.
         module = _absolute(node, self.package)
-        node.module, node.level = self.renamed.get(module, module), 0
-        return node
+        groups: dict[str, list[ast.alias]] = {}
+        for alias in node.names:
+            home = _home(module, alias.name) if module in self.renamed else module
+            target = home if home in self.renamed else module
+            groups.setdefault(self.renamed.get(target, target), []).append(alias)
+        return [ast.copy_location(ast.ImportFrom(target, names, 0), node) for target, names in groups.items()]
 
 
 def _absolute(node: ast.ImportFrom, package: str | None) -> str:

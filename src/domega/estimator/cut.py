@@ -41,7 +41,7 @@ sphere), with co = n.w_o fixed per point:
 
 Assumptions: the lobes vanish below either horizon (the contract of :mod:`domega.brdf.lobes`);
 ks, albedo and F0 may have any sign (intervals are scaled with it). A lobe without an
-enclosure here raises a DomegaError naming it; add one to ``_INTERVALS``.
+enclosure (its ``interval``, :class:`domega.brdf.Lobe`) is refused, the error naming it.
 
 Kernels: one generated module per BRDF, like :mod:`domega.estimator.build`: the BRDF's
 ``brdf`` source, its ``brdf_interval`` built from the per-lobe enclosures below, and the
@@ -56,7 +56,6 @@ cut refined by the largest error bound; Ben-Artzi 2005 (the seed), Secs. 3-4.
 
 from __future__ import annotations
 
-import functools
 import hashlib
 import math
 import time
@@ -69,19 +68,15 @@ import numpy as np
 from numba import njit
 
 from ..brdf import BRDF
-from ..brdf.lobes import _conductor, ggx_d, positive, smith_g1_ggx, smith_lambda_ggx
-from ..brdf.model import GGX, BlinnPhong, Lambert, Phong
+from ..brdf.lobes import positive
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, quadrature
 from ..errors import DomegaError
 from ..selection.tree import LightTree, quadrature_tree
 from .build import _dependency_digest, load_generated
 from .reference import Estimate
 
-#: points of the grid on which the conductor Fresnel's unimodality is checked
-CONDUCTOR_GRID = 4097
 #: shading points per task of the thread pool (one scratch heap per task)
 SLAB = 64
-INV_PI = 1.0 / math.pi
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,9 +125,10 @@ def cut(source, brdf: BRDF, points, tol: float = 0.1, budget: int | None = None,
     if cap < 1:
         raise DomegaError(f"cut: --budget must be >= 1 node, got {budget!r}")
     cap = min(cap, tree.size)
+    brdf.require("enclosure", "cut")
     k = _cut_kernels(brdf)
     p = brdf.params()
-    pb = bound_params(brdf)
+    pb = brdf.bound_params()
     m = points.size
     out = np.zeros((m, 3))
     bnd = np.zeros((m, 3))
@@ -197,149 +193,6 @@ def half_range(nx, ny, nz, ox, oy, oz, a0, a1, a2, beta, co, ci_lo, ci_hi, cio_l
     return min(lo, hi), hi
 
 
-@njit(inline="always", cache=True, error_model="numpy")
-def scaled(lo, hi, k):
-    """k [lo, hi] for a scalar k of either sign."""
-    return (k * lo, k * hi) if k >= 0.0 else (k * hi, k * lo)
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def product(alo, ahi, blo, bhi):
-    """[alo, ahi] x [blo, bhi], interval product."""
-    p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
-    return min(min(p1, p2), min(p3, p4)), max(max(p1, p2), max(p3, p4))
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def _unit(x):
-    return min(positive(x), 1.0)
-
-
-# ---- enclosures: lobes -----------------------------------------------------------------------
-# Each returns (lo_r, lo_g, lo_b, hi_r, hi_g, hi_b) for one lobe with parameters at p[o:].
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def lambert_interval(p, o, ci_lo, ci_hi):
-    """rho / pi ci+: non-decreasing in ci."""
-    a, b = _unit(ci_lo) * INV_PI, _unit(ci_hi) * INV_PI
-    r0, r1 = scaled(a, b, p[o])
-    g0, g1 = scaled(a, b, p[o + 1])
-    b0, b1 = scaled(a, b, p[o + 2])
-    return r0, g0, b0, r1, g1, b1
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def phong_interval(p, o, ci_lo, ci_hi, rw_lo, rw_hi):
-    """(n+2)/(2 pi) (rw+)^n ci+: a product of non-negative non-decreasing factors (n >= 0)."""
-    n = p[o + 3]
-    c = (n + 2.0) * (0.5 * INV_PI)
-    a = c * _unit(rw_lo) ** n * _unit(ci_lo)
-    b = c * _unit(rw_hi) ** n * _unit(ci_hi)
-    r0, r1 = scaled(a, b, p[o])
-    g0, g1 = scaled(a, b, p[o + 1])
-    b0, b1 = scaled(a, b, p[o + 2])
-    return r0, g0, b0, r1, g1, b1
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def blinn_phong_interval(p, o, ci_lo, ci_hi, nh_lo, nh_hi):
-    """c(n) (nh+)^n ci+: a product of non-negative non-decreasing factors (n >= 0)."""
-    n = p[o + 3]
-    c = (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (2.0 ** (-0.5 * n) + n))
-    a = c * _unit(nh_lo) ** n * _unit(ci_lo)
-    b = c * _unit(nh_hi) ** n * _unit(ci_hi)
-    r0, r1 = scaled(a, b, p[o])
-    g0, g1 = scaled(a, b, p[o + 1])
-    b0, b1 = scaled(a, b, p[o + 2])
-    return r0, g0, b0, r1, g1, b1
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def ggx_separable_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
-    """D(nh) G1(ci) G1(co) / (4 co).
-
-    D = alpha^2 / (pi (1 - nh^2 (1 - alpha^2))^2) grows with nh on [0, 1] for alpha <= 1;
-    G1(c) = 2 / (1 + sqrt(alpha^2 / c^2 + 1 - alpha^2)) grows with c on (0, 1], G1(0) = 0.
-    """
-    k = smith_g1_ggx(alpha, co) / (4.0 * co)
-    lo = ggx_d(alpha, _unit(nh_lo)) * smith_g1_ggx(alpha, _unit(ci_lo)) * k
-    hi = ggx_d(alpha, _unit(nh_hi)) * smith_g1_ggx(alpha, _unit(ci_hi)) * k
-    return lo, hi
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def _g2_over_g1o(alpha, c, lam_o):
-    # 2 c / (c (1 + 2 Lambda_o) + sqrt(c^2 + alpha^2 (1 - c^2))) = 2 / (1 + 2 Lambda_o +
-    # sqrt(1 + alpha^2 (1/c^2 - 1))): grows with c on (0, 1]; 0 at c = 0.
-    return 2.0 * c / (c * (1.0 + 2.0 * lam_o) + math.sqrt(c * c + alpha * alpha * (1.0 - c * c)))
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def ggx_correlated_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
-    """D(nh) G2(ci, co) / (4 co), G2 height-correlated: factors as in ``_g2_over_g1o``."""
-    lam = smith_lambda_ggx(alpha, co)
-    k = 1.0 / (4.0 * co)
-    lo = ggx_d(alpha, _unit(nh_lo)) * _g2_over_g1o(alpha, _unit(ci_lo), lam) * k
-    hi = ggx_d(alpha, _unit(nh_hi)) * _g2_over_g1o(alpha, _unit(ci_hi), lam) * k
-    return lo, hi
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def fresnel_none_interval(p, o, pb, ob, hw_lo, hw_hi):
-    return 1.0, 1.0, 1.0, 1.0, 1.0, 1.0
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def _schlick1(f0, hw_lo, hw_hi):
-    # F0 + (1 - F0) m^5 with m = 1 - h.w_i: monotone in h.w_i, so its ends bound it.
-    a = 1.0 - hw_lo
-    b = 1.0 - hw_hi
-    fa = f0 + (1.0 - f0) * a * a * a * a * a
-    fb = f0 + (1.0 - f0) * b * b * b * b * b
-    return min(fa, fb), max(fa, fb)
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def fresnel_schlick_interval(p, o, pb, ob, hw_lo, hw_hi):
-    r0, r1 = _schlick1(p[o], hw_lo, hw_hi)
-    g0, g1 = _schlick1(p[o + 1], hw_lo, hw_hi)
-    b0, b1 = _schlick1(p[o + 2], hw_lo, hw_hi)
-    return r0, g0, b0, r1, g1, b1
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def _conductor1(eta, k, hw_lo, hw_hi, c_lo, c_hi, f_min):
-    # Unimodal in h.w_i (checked on a grid at setup): the maximum is at an end; the minimum is
-    # at an end unless the interval meets [c_lo, c_hi], the grid cells around the minimum.
-    fa = _conductor(eta, k, hw_lo)
-    fb = _conductor(eta, k, hw_hi)
-    lo = min(fa, fb)
-    if hw_lo <= c_hi and hw_hi >= c_lo:
-        lo = min(lo, f_min)
-    return lo, max(fa, fb)
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def fresnel_conductor_interval(p, o, pb, ob, hw_lo, hw_hi):
-    r0, r1 = _conductor1(p[o], p[o + 3], hw_lo, hw_hi, pb[ob], pb[ob + 1], pb[ob + 2])
-    g0, g1 = _conductor1(p[o + 1], p[o + 4], hw_lo, hw_hi, pb[ob + 3], pb[ob + 4], pb[ob + 5])
-    b0, b1 = _conductor1(p[o + 2], p[o + 5], hw_lo, hw_hi, pb[ob + 6], pb[ob + 7], pb[ob + 8])
-    return r0, g0, b0, r1, g1, b1
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def ggx_combine(s, ks_r, ks_g, ks_b, f):
-    """[s_lo, s_hi] ks_c [F_lo_c, F_hi_c] per channel; s = (s_lo, s_hi), f = (F_lo rgb, F_hi rgb)."""
-    r0, r1 = scaled(s[0], s[1], ks_r)
-    g0, g1 = scaled(s[0], s[1], ks_g)
-    b0, b1 = scaled(s[0], s[1], ks_b)
-    r0, r1 = product(r0, r1, f[0], f[3])
-    g0, g1 = product(g0, g1, f[1], f[4])
-    b0, b1 = product(b0, b1, f[2], f[5])
-    return r0, g0, b0, r1, g1, b1
-
-
 # ---- the max-heap of a point's cut -------------------------------------------------------------
 
 
@@ -386,101 +239,9 @@ def heap_pop(key, slot, n):
 # ---- per-BRDF kernel generation --------------------------------------------------------------------
 
 
-def _lambert_src(lobe, o, ob):
-    return "lambert_interval(p, {o}, ci_lo, ci_hi)".format(o=o), []
-
-
-def _phong_src(lobe, o, ob):
-    return f"phong_interval(p, {o}, ci_lo, ci_hi, rw_lo, rw_hi)", []
-
-
-def _blinn_src(lobe, o, ob):
-    return f"blinn_phong_interval(p, {o}, ci_lo, ci_hi, nh_lo, nh_hi)", []
-
-
-def _ggx_src(lobe, o, ob):
-    g = {"separable": "ggx_separable_interval", "correlated": "ggx_correlated_interval"}[lobe.smith]
-    f = f"fresnel_{lobe.fresnel}_interval"
-    expr = (f"ggx_combine({g}(p[{o}], co, ci_lo, ci_hi, nh_lo, nh_hi), p[{o + 1}], p[{o + 2}], p[{o + 3}], "
-            f"{f}(p, {o + 4}, pb, {ob}, half_cos(cio_lo), half_cos(cio_hi)))")
-    extra = _conductor_minimum(lobe) if lobe.fresnel == "conductor" else []
-    return expr, extra
-
-
-#: Lobe type -> emitter of its enclosure (an expression) and the bound parameters it reads
-_INTERVALS = {Lambert: _lambert_src, Phong: _phong_src, BlinnPhong: _blinn_src, GGX: _ggx_src}
-
-
-def _conductor_minimum(lobe) -> list[float]:
-    """Per channel (c_lo, c_hi, F_min): grid cells around the minimum of the conductor Fresnel in
-    h.w_i and a lower bound of its minimum; raises if it is not unimodal on the grid."""
-    out = []
-    for eta, k in zip(lobe.eta, lobe.k):
-        out += _conductor_channel(float(eta), float(k))
-    return out
-
-
-@functools.lru_cache(maxsize=64)
-def _conductor_channel(eta: float, k: float) -> list[float]:
-    c = np.linspace(0.0, 1.0, CONDUCTOR_GRID)
-    f = _conductor_table(eta, k, c)
-    j = int(np.argmin(f))
-    df = np.diff(f)
-    slack = 1e-14 * np.max(np.abs(f))
-    if np.any(df[:j] > slack) or np.any(df[j:] < -slack):
-        raise DomegaError(f"cut: the conductor Fresnel eta={eta:g}, k={k:g} is not unimodal in cos; "
-                          "the cut has no enclosure for it (use fresnel=schlick or none)")
-    # Between grid points the function dips below the grid's minimum by at most about its
-    # second difference; four of them is the margin.
-    d2 = float(np.max(np.abs(np.diff(f, 2))))
-    return [float(c[max(j - 1, 0)]), float(c[min(j + 1, len(c) - 1)]), float(f[j]) - 4.0 * d2 - slack]
-
-
-@njit(cache=True, error_model="numpy")
-def _conductor_table(eta, k, c):
-    """The conductor Fresnel at every cosine of c."""
-    out = np.empty(c.shape[0])
-    for i in range(c.shape[0]):
-        out[i] = _conductor(eta, k, c[i])
-    return out
-
-
-def bound_params(brdf: BRDF) -> np.ndarray:
-    """The extra parameters the enclosures read (``pb``), in lobe order (never empty)."""
-    pb = _interval_source(brdf)[1]
-    return np.array(pb if pb else [0.0], dtype=np.float64)
-
-
-def _interval_source(brdf: BRDF) -> tuple[str, list[float]]:
-    """Source of ``brdf_interval(p, pb, co, ci_lo, ...)``: the sum of the lobes' enclosures."""
-    args = "p, pb, co, ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi"
-    bodies, pb, offset = [], [], 0
-    for i, lobe in enumerate(brdf.lobes):
-        emit = _INTERVALS.get(type(lobe))
-        if emit is None:
-            raise DomegaError(f"cut: no enclosure of the lobe {lobe.spec!r} ({type(lobe).__name__}); "
-                              "add one to domega.estimator.cut._INTERVALS")
-        expr, extra = emit(lobe, offset, len(pb))
-        pb += extra
-        bodies.append(f"@njit(inline='always', cache=True, error_model='numpy')\n"
-                      f"def _ilobe{i}({args}):\n    return {expr}\n")
-        offset += len(lobe.params())
-    n = len(brdf.lobes)
-    # Which enclosures of the geometry the lobes read: compile-time constants of the kernel.
-    kinds = {type(lobe) for lobe in brdf.lobes}
-    flags = f"_NEEDS_RW = {Phong in kinds}\n_NEEDS_NH = {bool(kinds & {BlinnPhong, GGX})}\n\n"
-    lines = [f"    t{i} = _ilobe{i}({args})" for i in range(n)]
-    tot = ", ".join(" + ".join(f"t{i}[{c}]" for i in range(n)) for c in range(6))
-    src = flags + "\n\n".join(bodies) + (
-        "\n\n@njit(inline='always', cache=True, error_model='numpy')\n"
-        f"def brdf_interval({args}):\n" + "\n".join(lines) + f"\n    return {tot}\n")
-    return src, pb
-
-
-
 def _cut_kernels(brdf: BRDF):
     """The generated module (BRDF, its enclosure, the traversal) for ``brdf``, built on first use."""
-    interval, _ = _interval_source(brdf)
+    interval, _ = brdf.interval_source()
     digest = hashlib.sha256(_dependency_digest(brdf).encode() + Path(__file__).read_bytes()).hexdigest()[:16]
     # The header names the lobes, not their parameters: BRDFs of one structure share a kernel.
     lobes = "+".join(type(lobe).__name__ for lobe in brdf.lobes)
@@ -494,11 +255,7 @@ import math
 
 import numpy as np
 
-from domega.brdf.lobes import half_cos
-from domega.estimator.cut import (blinn_phong_interval, cap_range, fresnel_conductor_interval,
-                                  fresnel_none_interval, fresnel_schlick_interval, ggx_combine,
-                                  ggx_correlated_interval, ggx_separable_interval, half_range, heap_pop,
-                                  heap_push, lambert_interval, phong_interval)
+from domega.estimator.cut import cap_range, half_range, heap_pop, heap_push
 """
 
 _KERNEL = '''\

@@ -336,7 +336,7 @@ def brdf_aggregate(env: EnvironmentMap, brdf, points, count: int = 64, samples: 
     if not 0.0 < defensive <= 1.0:
         raise DomegaError(f"brdf-aggregate: the defensive fraction must be in (0, 1], got {defensive}")
     t0 = time.perf_counter()
-    auto_bins, auto_res = _cached_settings(brdf.spec, count, defensive)
+    auto_bins, auto_res = _cached_settings(brdf, count, defensive)
     bins = auto_bins if bins is None else bins
     res = auto_res if res is None else res
     if count > res * res:
@@ -432,18 +432,33 @@ def _exact_sum(env, brdf, regions, b, frames, cos_o, gamma, live, out):
     out[idx] = res
 
 
-@lru_cache(maxsize=64)
-def _cached_settings(spec, count, defensive):
-    from ..brdf import parse_brdf
+class _Keyed:
+    """A BRDF for the caches below, hashed and compared by what it computes (its generated source
+    and its parameters), so that a user's lobe, which has no spec string to parse back, is cached too."""
 
-    return budget_settings(parse_brdf(spec), count, defensive)
+    def __init__(self, brdf):
+        self.brdf = brdf
+        self.key = (brdf.source(), brdf.params().tobytes())
+
+    def __hash__(self):
+        return hash(self.key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Keyed) and self.key == other.key
+
+
+def _cached_settings(brdf, count, defensive):
+    return _cached_settings_key(_Keyed(brdf), count, defensive)
+
+
+@lru_cache(maxsize=64)
+def _cached_settings_key(keyed, count, defensive):
+    return budget_settings(keyed.brdf, count, defensive)
 
 
 @lru_cache(maxsize=32)
-def _cached_regions_key(spec, bins, count, samples, res, seed, defensive):
-    from ..brdf import parse_brdf
-
-    brdf = parse_brdf(spec)
+def _cached_regions_key(keyed, bins, count, samples, res, seed, defensive):
+    brdf = keyed.brdf
     part = LatLong(2 * res, res)
     centres = _bin_centres(bins)
     # First the lobe axes of every bin (gamma's ingredients), then each bin's regions with its
@@ -455,7 +470,7 @@ def _cached_regions_key(spec, bins, count, samples, res, seed, defensive):
 
 
 def _cached_regions(brdf, bins, count, samples, res, seed, defensive):
-    return _cached_regions_key(brdf.spec, bins, count, samples, res, seed, defensive)
+    return _cached_regions_key(_Keyed(brdf), bins, count, samples, res, seed, defensive)
 
 
 def _local_kernels(brdf):

@@ -230,6 +230,8 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
         raise DomegaError(f"--samples must be a positive integer, got {samples!r}")
     if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0):
         raise DomegaError(f"--seed must be a non-negative integer or None, got {seed!r}")
+    name = f"mis-{heuristic}" + ("-compensated" if compensation else "")
+    brdf.require("sampling", name)
     samples = int(samples)
     power = heuristic == "power"
     entropy = np.random.SeedSequence(seed).entropy  # seed None: fresh entropy, kept in the result
@@ -250,7 +252,6 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
         numba.set_num_threads(threads)
     with np.errstate(invalid="ignore", divide="ignore"):
         stderr = np.sqrt(m2 / (samples - 1)) / np.sqrt(samples) if samples > 1 else np.full_like(mean, np.nan)
-    name = f"mis-{heuristic}" + ("-compensated" if compensation else "")
     return MISEstimate(mean, name, "box", brdf.spec, time.perf_counter() - t0, points.size * samples * 2,
                        stderr, samples, entropy)
 

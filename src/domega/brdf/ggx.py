@@ -1,0 +1,311 @@
+"""The GGX microfacet lobe: evaluation, class, visible-normal sampler and enclosure.
+
+Evaluation (cosine folded in, zero below either horizon, the contract of :mod:`.lobes`):
+ks F(h.w_i) D(h) G / (4 co), with the GGX / Trowbridge-Reitz normal distribution D
+(:func:`ggx_d`, the one definition of it in domega) and Smith masking (:func:`smith_g1_ggx`, the
+one definition of G1), either separable, G1(wi) G1(wo) as in Mitsuba 3's ``roughconductor``, or
+height-correlated, 1 / (1 + Lambda(wi) + Lambda(wo)); the Fresnel terms F are in :mod:`.fresnel`.
+
+Sampler: visible normals (Heitz 2018), w_i = reflect(w_o, h), in the local frame of n = +z:
+D_v(h) = G1(w_o) max(0, w_o.h) D(h) / cos_o, pdf_sa = D_v(h) / (4 |w_o.h|) = G1(w_o) D(h) /
+(4 cos_o). The density is over the whole sphere; some samples fall below the horizon (where
+F_r = 0 and an estimator counts them as zero), so over the upper hemisphere it integrates to the
+fraction of visible normals whose mirror direction stays above the horizon: 1 at normal incidence
+for small alpha, falling at grazing w_o. Its mixture weight is ks times the hemispherical average
+of F (RGB average). The NumPy-facing :func:`ggx_d_array` and :func:`smith_g1_array` evaluate
+the Numba D and G1 over arrays.
+
+Enclosure over a cone: D(nh) G1(ci) (and the height-correlated G2 / G1(wo)) are each monotone
+in one variable on [0, 1] (proofs beside the functions below), times ks and the Fresnel
+enclosure per channel (:func:`ggx_combine`).
+
+References: B. Walter et al. 2007, "Microfacet Models for Refraction through Rough Surfaces", EGSR
+(D, Eq. 33, and G1); E. Heitz 2014, "Understanding the Masking-Shadowing Function in
+Microfacet-Based BRDFs", JCGT 3(2) (height-correlated G2); E. Heitz 2018, "Sampling the GGX
+Distribution of Visible Normals", JCGT 7(4).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..errors import DomegaError
+from .fresnel import FRESNEL_PARAMS, conductor_minimum, fresnel_average
+from .lobes import product, scaled, unit
+from .model import Enclosure, Lobe, as_rgb, format_rgb, register_lobe
+from .sampling import TWO_PI, half_vector, reflect, rgb_mean
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_d(alpha, nh):
+    """GGX normal distribution D(h) per unit solid angle of h (Walter et al. 2007, Eq. 33)."""
+    a2 = alpha * alpha
+    t = nh * nh * (a2 - 1.0) + 1.0
+    return a2 / (math.pi * t * t)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def smith_g1_ggx(alpha, c):
+    """Smith G1 for GGX: 2c / (c + sqrt(alpha^2 + (1 - alpha^2) c^2))."""
+    a2 = alpha * alpha
+    return 2.0 * c / (c + math.sqrt(a2 + (1.0 - a2) * c * c))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def smith_lambda_ggx(alpha, c):
+    """Smith Lambda for GGX: (sqrt(1 + alpha^2 tan^2) - 1) / 2."""
+    c2 = c * c
+    return 0.5 * (math.sqrt(1.0 + alpha * alpha * (1.0 - c2) / c2) - 1.0)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_separable(alpha, ci, co, cio):
+    """D G1(wi) G1(wo) / (4 co): GGX reflection with F = 1, cosine folded in, Mitsuba's G.
+
+    Written with one square root and one division per pair: with q = 2 + 2 cio = |wi + wo|^2,
+    (n.h)^2 = (ci + co)^2 / q, so D = alpha^2 q^2 / (pi u^2) with u = (ci + co)^2 (alpha^2 - 1) + q,
+    and G1(ci) = 2 ci / (ci + sqrt(alpha^2 + (1 - alpha^2) ci^2)). Equal to
+    ggx_d(alpha, n.h) * smith_g1_ggx(alpha, ci) * smith_g1_ggx(alpha, co) / (4 co).
+    """
+    a2 = alpha * alpha
+    q = 2.0 + 2.0 * cio
+    u = (ci + co) * (ci + co) * (a2 - 1.0) + q
+    g1o = smith_g1_ggx(alpha, co)  # loop-invariant per shading point
+    den = math.pi * u * u * (ci + math.sqrt(a2 + (1.0 - a2) * ci * ci)) * (4.0 * co)
+    s = a2 * q * q * 2.0 * ci * g1o / den
+    return s if (ci > 0.0 and co > 0.0) else 0.0
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_correlated(alpha, ci, co, cio):
+    """D G2 / (4 co) with the height-correlated G2 = 1 / (1 + Lambda(wi) + Lambda(wo)).
+
+    With Lambda(ci) = (sqrt(ci^2 + alpha^2 (1 - ci^2)) / ci - 1) / 2,
+    G2 = 2 ci / (ci (1 + 2 Lambda(wo)) + sqrt(ci^2 + alpha^2 (1 - ci^2))); D as in ggx_separable.
+    """
+    a2 = alpha * alpha
+    q = 2.0 + 2.0 * cio
+    u = (ci + co) * (ci + co) * (a2 - 1.0) + q
+    lo = smith_lambda_ggx(alpha, co)  # loop-invariant per shading point
+    den = math.pi * u * u * (ci * (1.0 + 2.0 * lo) + math.sqrt(ci * ci + a2 * (1.0 - ci * ci))) * (4.0 * co)
+    s = a2 * q * q * 2.0 * ci / den
+    return s if (ci > 0.0 and co > 0.0) else 0.0
+
+
+# ---- D and G1 over arrays, for the sampler's density --------------------------------------------
+
+
+@njit(cache=True, error_model="numpy")
+def _ggx_d_each(alpha, nh, out):
+    for i in range(nh.shape[0]):
+        out[i] = ggx_d(alpha, nh[i]) if nh[i] > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _smith_g1_each(alpha, c, out):
+    for i in range(c.shape[0]):
+        out[i] = smith_g1_ggx(alpha, c[i]) if c[i] > 0.0 else 0.0
+
+
+def _each(kernel, alpha: float, x) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    flat = np.ascontiguousarray(x).ravel()
+    out = np.empty_like(flat)
+    kernel(float(alpha), flat, out)
+    return out.reshape(x.shape)
+
+
+def ggx_d_array(alpha: float, nh: np.ndarray) -> np.ndarray:
+    """:func:`ggx_d` at every n.h of an array (any shape), 0 where n.h <= 0 (h below the horizon)."""
+    return _each(_ggx_d_each, alpha, nh)
+
+
+def smith_g1_array(alpha: float, c: np.ndarray) -> np.ndarray:
+    """:func:`smith_g1_ggx` at every cosine of an array (any shape), 0 where it is <= 0."""
+    return _each(_smith_g1_each, alpha, c)
+
+
+# ---- enclosures over a cone -------------------------------------------------------------------
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_separable_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
+    """D(nh) G1(ci) G1(co) / (4 co).
+
+    D = alpha^2 / (pi (1 - nh^2 (1 - alpha^2))^2) grows with nh on [0, 1] for alpha <= 1;
+    G1(c) = 2 / (1 + sqrt(alpha^2 / c^2 + 1 - alpha^2)) grows with c on (0, 1], G1(0) = 0.
+    """
+    k = smith_g1_ggx(alpha, co) / (4.0 * co)
+    lo = ggx_d(alpha, unit(nh_lo)) * smith_g1_ggx(alpha, unit(ci_lo)) * k
+    hi = ggx_d(alpha, unit(nh_hi)) * smith_g1_ggx(alpha, unit(ci_hi)) * k
+    return lo, hi
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _g2_over_g1o(alpha, c, lam_o):
+    # 2 c / (c (1 + 2 Lambda_o) + sqrt(c^2 + alpha^2 (1 - c^2))) = 2 / (1 + 2 Lambda_o +
+    # sqrt(1 + alpha^2 (1/c^2 - 1))): grows with c on (0, 1]; 0 at c = 0.
+    return 2.0 * c / (c * (1.0 + 2.0 * lam_o) + math.sqrt(c * c + alpha * alpha * (1.0 - c * c)))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_correlated_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
+    """D(nh) G2(ci, co) / (4 co), G2 height-correlated: factors as in ``_g2_over_g1o``."""
+    lam = smith_lambda_ggx(alpha, co)
+    k = 1.0 / (4.0 * co)
+    lo = ggx_d(alpha, unit(nh_lo)) * _g2_over_g1o(alpha, unit(ci_lo), lam) * k
+    hi = ggx_d(alpha, unit(nh_hi)) * _g2_over_g1o(alpha, unit(ci_hi), lam) * k
+    return lo, hi
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_combine(s, ks_r, ks_g, ks_b, f):
+    """[s_lo, s_hi] ks_c [F_lo_c, F_hi_c] per channel; s = (s_lo, s_hi), f = (F_lo rgb, F_hi rgb)."""
+    r0, r1 = scaled(s[0], s[1], ks_r)
+    g0, g1 = scaled(s[0], s[1], ks_g)
+    b0, b1 = scaled(s[0], s[1], ks_b)
+    r0, r1 = product(r0, r1, f[0], f[3])
+    g0, g1 = product(g0, g1, f[1], f[4])
+    b0, b1 = product(b0, b1, f[2], f[5])
+    return r0, g0, b0, r1, g1, b1
+
+
+# ---- the lobe -----------------------------------------------------------------------------------
+
+_SMITH = {"separable": "ggx_separable", "correlated": "ggx_correlated"}
+
+
+@register_lobe
+@dataclass(frozen=True)
+class GGX(Lobe):
+    """GGX microfacet reflection. ``fresnel`` is 'none', 'schlick' (``f0``) or 'conductor'
+    (``eta``, ``k``); ``smith`` is 'separable' (Mitsuba 3) or 'correlated'."""
+
+    alpha: float = 0.3
+    fresnel: str = "none"
+    f0: tuple = (0.04, 0.04, 0.04)
+    eta: tuple = (0.2, 0.9, 1.1)
+    k: tuple = (3.9, 2.4, 2.2)
+    smith: str = "separable"
+    ks: tuple = (1.0, 1.0, 1.0)
+    module = "domega.brdf.ggx"
+    spec_name = "ggx"
+    spec_keys = ("alpha", "f0", "eta", "k", "smith", "ks")
+    spec_words = ("smith",)
+    spec_grammar = "ggx:alpha=A[,f0=F | ,eta=E,k=K][,smith=separable|correlated][,ks=S]"
+
+    def __post_init__(self):
+        if not 0.0 < self.alpha <= 1.0:
+            raise DomegaError(f"ggx alpha must be in (0, 1], got {self.alpha}")
+        if self.fresnel not in FRESNEL_PARAMS:
+            raise DomegaError(f"ggx fresnel must be none, schlick or conductor, got {self.fresnel!r}")
+        if self.smith not in _SMITH:
+            raise DomegaError(f"ggx smith must be separable or correlated, got {self.smith!r}")
+        for name in ("f0", "eta", "k", "ks"):
+            object.__setattr__(self, name, as_rgb(getattr(self, name), f"ggx {name}"))
+
+    def params(self):
+        fres = [v for name in FRESNEL_PARAMS[self.fresnel] for v in getattr(self, name)]
+        return np.array([self.alpha, *self.ks, *fres])
+
+    @property
+    def spec(self):
+        s = f"ggx:alpha={self.alpha:g}"
+        if self.fresnel == "schlick":
+            s += f",f0={format_rgb(self.f0)}"
+        elif self.fresnel == "conductor":
+            s += f",eta={format_rgb(self.eta)},k={format_rgb(self.k)}"
+        if self.smith != "separable":
+            s += f",smith={self.smith}"
+        if self.ks != (1.0, 1.0, 1.0):
+            s += f",ks={format_rgb(self.ks)}"
+        return s
+
+    @classmethod
+    def from_spec(cls, kw, spec):
+        if "alpha" not in kw:
+            raise DomegaError(f"ggx needs alpha=A in BRDF {spec!r}")
+        if "f0" in kw and ("eta" in kw or "k" in kw):
+            raise DomegaError(f"ggx takes f0 (Schlick) or eta,k (conductor), not both, in {spec!r}")
+        fresnel = "schlick" if "f0" in kw else "conductor" if ("eta" in kw or "k" in kw) else "none"
+        extra = {k: kw[k] for k in ("f0", "eta", "k", "ks") if k in kw}
+        return cls(alpha=float(kw["alpha"]), fresnel=fresnel, smith=kw.get("smith", "separable"), **extra)
+
+    # ---- evaluation: ks F D G / (4 co) -------------------------------------------------------
+
+    def emit(self, name, offset):
+        g = _SMITH[self.smith]
+        f = f"fresnel_{self.fresnel}"
+        imports = [f"from domega.brdf.ggx import {g}", f"from domega.brdf.fresnel import {f}",
+                   "from domega.brdf.lobes import half_cos"]
+        o = offset
+        src = (
+            f"def {name}(p, ci, co, cio):\n"
+            f"    s = {g}(p[{o}], ci, co, cio)\n"
+            f"    fr, fg, fb = {f}(p, {o + 4}, half_cos(cio))\n"
+            f"    return s * p[{o + 1}] * fr, s * p[{o + 2}] * fg, s * p[{o + 3}] * fb\n"
+        )
+        return imports, src
+
+    # ---- sampling: visible normals -----------------------------------------------------------
+
+    def sample(self, w_o, u1, u2):
+        # Heitz 2018, Listing 1, isotropic alpha.
+        a = self.alpha
+        shape = np.broadcast_shapes(np.shape(u1), np.shape(w_o)[:-1])
+        w_o = np.broadcast_to(w_o, shape + (3,))
+        u1 = np.broadcast_to(u1, shape)
+        u2 = np.broadcast_to(u2, shape)
+        # Transform the view direction to the hemisphere configuration (alpha = 1).
+        v = w_o * np.array([a, a, 1.0])
+        v = v / np.linalg.norm(v, axis=-1, keepdims=True)
+        # Orthonormal basis (T1, T2, v), T1 = (-v.y, v.x, 0) / |.| or +x at normal incidence.
+        lensq = v[..., 0] ** 2 + v[..., 1] ** 2
+        inv = np.where(lensq > 0.0, 1.0 / np.sqrt(np.where(lensq > 0.0, lensq, 1.0)), 0.0)
+        t1 = np.stack([-v[..., 1] * inv, v[..., 0] * inv, np.zeros(shape)], axis=-1)
+        t1[lensq <= 0.0] = (1.0, 0.0, 0.0)
+        t2 = np.cross(v, t1)
+        # Uniform point on the disk, warped onto the visible half of the projected hemisphere.
+        r = np.sqrt(u1)
+        phi = TWO_PI * u2
+        p1 = r * np.cos(phi)
+        p2 = r * np.sin(phi)
+        s = 0.5 * (1.0 + v[..., 2])
+        p2 = (1.0 - s) * np.sqrt(np.maximum(0.0, 1.0 - p1 * p1)) + s * p2
+        # Reproject onto the hemisphere, then back to the ellipsoid configuration.
+        nh = (p1[..., None] * t1 + p2[..., None] * t2
+              + np.sqrt(np.maximum(0.0, 1.0 - p1 * p1 - p2 * p2))[..., None] * v)
+        h = nh * np.array([a, a, 1.0])
+        h[..., 2] = np.maximum(h[..., 2], 0.0)
+        h = h / np.linalg.norm(h, axis=-1, keepdims=True)
+        return reflect(w_o, h)
+
+    def pdf_sa(self, w_o, w_i):
+        co = w_o[..., 2]
+        h, norm = half_vector(w_o, w_i)
+        d = ggx_d_array(self.alpha, h[..., 2])
+        g1 = smith_g1_array(self.alpha, co)
+        # Heitz 2018, Eq. 3 and 17: D_v / (4 w_o.h) = G1(w_o) D(h) / (4 cos_o); w_o.h >= 0 always.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where((norm > 0.0) & (co > 0.0), g1 * d / (4.0 * co), 0.0)
+
+    def weight(self):
+        # Cosine-weighted hemispherical average of the Fresnel term (fresnel.fresnel_average).
+        return rgb_mean(np.asarray(self.ks) * fresnel_average(self.fresnel, self.f0, self.eta, self.k))
+
+    # ---- enclosure ---------------------------------------------------------------------------
+
+    def interval(self, offset, bound_offset):
+        g = _SMITH[self.smith] + "_interval"
+        f = f"fresnel_{self.fresnel}_interval"
+        o = offset
+        expr = (f"ggx_combine({g}(p[{o}], co, ci_lo, ci_hi, nh_lo, nh_hi), p[{o + 1}], p[{o + 2}], p[{o + 3}], "
+                f"{f}(p, {o + 4}, pb, {bound_offset}, half_cos(cio_lo), half_cos(cio_hi)))")
+        bound = conductor_minimum(self) if self.fresnel == "conductor" else []
+        imports = (f"from domega.brdf.ggx import ggx_combine, {g}", f"from domega.brdf.fresnel import {f}",
+                   "from domega.brdf.lobes import half_cos")
+        return Enclosure(imports, expr, tuple(bound), frozenset({"nh"}))

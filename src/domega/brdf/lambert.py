@@ -1,0 +1,80 @@
+"""The Lambertian lobe rho / pi ci: evaluation, class, sampler and enclosure.
+
+* Evaluation: rho / pi * ci, zero below either horizon (the contract of :mod:`.lobes`).
+* Sampler: cosine-weighted hemisphere (Malley's method, a uniform point on the unit disk lifted
+  to the hemisphere), pdf_sa = max(0, z) / pi; weight: the albedo rho (RGB average).
+* Enclosure over a cone: rho / pi ci+ is non-decreasing in ci, so the ends of the range of ci
+  bound it (scaled with the sign of rho).
+
+Reference: J. H. Lambert 1760, Photometria; Pharr et al., pbrt-v4, Sec. 13.6 (Malley's method).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .lobes import INV_PI, scaled, unit
+from .model import Enclosure, Lobe, as_rgb, format_rgb, register_lobe
+from .sampling import TWO_PI, rgb_mean
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def lambert(p, o, ci, co, cio):
+    """rho / pi * ci; parameters rho_r, rho_g, rho_b."""
+    s = ci * INV_PI if (ci > 0.0 and co > 0.0) else 0.0
+    return p[o] * s, p[o + 1] * s, p[o + 2] * s
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def lambert_interval(p, o, ci_lo, ci_hi):
+    """rho / pi ci+: non-decreasing in ci."""
+    a, b = unit(ci_lo) * INV_PI, unit(ci_hi) * INV_PI
+    r0, r1 = scaled(a, b, p[o])
+    g0, g1 = scaled(a, b, p[o + 1])
+    b0, b1 = scaled(a, b, p[o + 2])
+    return r0, g0, b0, r1, g1, b1
+
+
+@register_lobe
+@dataclass(frozen=True)
+class Lambert(Lobe):
+    albedo: tuple = (0.5, 0.5, 0.5)
+    function = "lambert"
+    module = "domega.brdf.lambert"
+    spec_name = "lambert"
+    spec_keys = ("albedo",)
+    spec_grammar = "lambert:albedo=A"
+
+    def __post_init__(self):
+        object.__setattr__(self, "albedo", as_rgb(self.albedo, "lambert albedo"))
+
+    def params(self):
+        return np.array(self.albedo)
+
+    @property
+    def spec(self):
+        return f"lambert:albedo={format_rgb(self.albedo)}"
+
+    @classmethod
+    def from_spec(cls, kw, spec):
+        return cls(albedo=kw.get("albedo", 0.5))
+
+    def sample(self, w_o, u1, u2):
+        # Cosine-weighted hemisphere: uniform on the unit disk, lifted to the hemisphere (Malley).
+        r = np.sqrt(u1)
+        phi = TWO_PI * u2
+        z = np.sqrt(np.maximum(0.0, 1.0 - u1))
+        return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+
+    def pdf_sa(self, w_o, w_i):
+        return np.maximum(0.0, w_i[..., 2]) * INV_PI
+
+    def weight(self):
+        return rgb_mean(self.albedo)
+
+    def interval(self, offset, bound_offset):
+        return Enclosure(("from domega.brdf.lambert import lambert_interval",),
+                         f"lambert_interval(p, {offset}, ci_lo, ci_hi)")

@@ -1,0 +1,176 @@
+"""The normalized Phong and Blinn-Phong lobes: evaluation, classes, samplers and enclosures.
+
+Evaluation (cosine folded in, zero below either horizon, the contract of :mod:`.lobes`):
+
+* Phong ks (n+2)/(2 pi) max(r.w_i, 0)^n ci, r = 2 (n.w_o) n - w_o, so r.w_i = 2 co ci - cio;
+* Blinn-Phong ks c(n) (n.h)^n ci with c(n) = (n + 2)(n + 4) / (8 pi (2^(-n/2) + n)), which makes
+  the albedo at normal incidence exactly 1 (the popular (n + 8)/(8 pi) approximates it and
+  reflects up to 7.5% more than it receives).
+
+Samplers, in the local frame of n = +z (densities over the whole sphere; samples below the
+horizon, where F_r = 0, count as zero):
+
+* Phong: cos^n about the mirror direction r = (-w_o.x, -w_o.y, w_o.z): cos(angle to r) =
+  u1^(1 / (n + 1)), pdf_sa = (n + 1) / (2 pi) max(0, r.w_i)^n over the hemisphere about r;
+* Blinn-Phong: the half vector h with density (n + 1) / (2 pi) (n.h)^n over the upper
+  hemisphere, w_i = reflect(w_o, h); the Jacobian dw_h / dw_i = 1 / (4 |w_o.h|) gives
+  pdf_sa = (n + 1) / (2 pi) |n.h|^n / (4 |w_o.h|), h = (w_i + w_o) / |w_i + w_o|.
+
+Both are weighted in a mixture by ks (RGB average).
+
+Enclosures over a cone: each lobe is a product of non-negative non-decreasing factors (n >= 0):
+(rw+)^n and ci+ for Phong, (nh+)^n and ci+ for Blinn-Phong, so the ends of the ranges of rw =
+r.w_i (resp. nh = n.h) and ci bound it, scaled with the sign of ks.
+
+References: Akenine-Moller et al., Real-Time Rendering 4th ed., Sec. 9.8 (the normalizations);
+E. Lafortune and Y. Willems 1994, "Using the Modified Phong Reflectance Model for Physically Based
+Rendering", KU Leuven CW 197 (the cos^n lobe sampler).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..errors import DomegaError
+from .lobes import INV_PI, positive, scaled, unit
+from .model import Enclosure, Lobe, as_rgb, format_rgb, register_lobe
+from .sampling import TWO_PI, around, half_vector, reflect, rgb_mean
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def phong(p, o, ci, co, cio):
+    """Normalized Phong ks (n+2)/(2 pi) max(r.w_i, 0)^n ci; parameters ks_rgb, n."""
+    n = p[o + 3]
+    cr = positive(2.0 * co * ci - cio)  # r.w_i with r the mirror of w_o
+    s = (n + 2.0) * (0.5 * INV_PI) * cr ** n * ci
+    s = s if (ci > 0.0 and co > 0.0) else 0.0
+    return p[o] * s, p[o + 1] * s, p[o + 2] * s
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def blinn_phong(p, o, ci, co, cio):
+    """Normalized Blinn-Phong c(n) (n.h)^n ci; parameters ks_rgb, n (c(n): module docstring)."""
+    n = p[o + 3]
+    nh = (ci + co) / math.sqrt(positive(2.0 + 2.0 * cio) + 1e-300)
+    s = (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (2.0 ** (-0.5 * n) + n)) * positive(nh) ** n * ci
+    s = s if (ci > 0.0 and co > 0.0) else 0.0
+    return p[o] * s, p[o + 1] * s, p[o + 2] * s
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def phong_interval(p, o, ci_lo, ci_hi, rw_lo, rw_hi):
+    """(n+2)/(2 pi) (rw+)^n ci+: a product of non-negative non-decreasing factors (n >= 0)."""
+    n = p[o + 3]
+    c = (n + 2.0) * (0.5 * INV_PI)
+    a = c * unit(rw_lo) ** n * unit(ci_lo)
+    b = c * unit(rw_hi) ** n * unit(ci_hi)
+    r0, r1 = scaled(a, b, p[o])
+    g0, g1 = scaled(a, b, p[o + 1])
+    b0, b1 = scaled(a, b, p[o + 2])
+    return r0, g0, b0, r1, g1, b1
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def blinn_phong_interval(p, o, ci_lo, ci_hi, nh_lo, nh_hi):
+    """c(n) (nh+)^n ci+: a product of non-negative non-decreasing factors (n >= 0)."""
+    n = p[o + 3]
+    c = (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (2.0 ** (-0.5 * n) + n))
+    a = c * unit(nh_lo) ** n * unit(ci_lo)
+    b = c * unit(nh_hi) ** n * unit(ci_hi)
+    r0, r1 = scaled(a, b, p[o])
+    g0, g1 = scaled(a, b, p[o + 1])
+    b0, b1 = scaled(a, b, p[o + 2])
+    return r0, g0, b0, r1, g1, b1
+
+
+def _mirror(w_o):
+    """Mirror direction r of w_o about n = +z."""
+    return w_o * np.array([-1.0, -1.0, 1.0])
+
+
+@register_lobe
+@dataclass(frozen=True)
+class Phong(Lobe):
+    exponent: float = 32.0
+    ks: tuple = (1.0, 1.0, 1.0)
+    function = "phong"
+    module = "domega.brdf.phong"
+    spec_name = "phong"
+    spec_keys = ("exponent", "ks")
+    spec_grammar = "phong:exponent=N[,ks=S]"
+
+    def __post_init__(self):
+        object.__setattr__(self, "ks", as_rgb(self.ks, "phong ks"))
+        if not self.exponent >= 0:
+            raise DomegaError(f"phong exponent must be >= 0, got {self.exponent}")
+
+    def params(self):
+        return np.array([*self.ks, self.exponent])
+
+    @property
+    def spec(self):
+        return f"phong:exponent={self.exponent:g},ks={format_rgb(self.ks)}"
+
+    @classmethod
+    def from_spec(cls, kw, spec):
+        if "exponent" not in kw:
+            raise DomegaError(f"{cls.spec_name} needs exponent=N in BRDF {spec!r}")
+        return cls(exponent=float(kw["exponent"]), ks=kw.get("ks", 1.0))
+
+    def sample(self, w_o, u1, u2):
+        # cos^n lobe about r: cos(angle to r) = u1^(1 / (n + 1)) has density (n + 1) cos^n / (2 pi).
+        cos = u1 ** (1.0 / (self.exponent + 1.0))
+        r = np.broadcast_to(_mirror(w_o), np.shape(cos) + (3,))
+        return around(r, cos, TWO_PI * u2)
+
+    def pdf_sa(self, w_o, w_i):
+        cr = np.einsum("...k,...k->...", _mirror(w_o), w_i)
+        return (self.exponent + 1.0) / TWO_PI * np.maximum(0.0, cr) ** self.exponent
+
+    def weight(self):
+        return rgb_mean(self.ks)
+
+    def interval(self, offset, bound_offset):
+        return Enclosure(("from domega.brdf.phong import phong_interval",),
+                         f"phong_interval(p, {offset}, ci_lo, ci_hi, rw_lo, rw_hi)", needs=frozenset({"rw"}))
+
+
+@register_lobe
+@dataclass(frozen=True)
+class BlinnPhong(Phong):
+    function = "blinn_phong"
+    spec_name = "blinn"
+    spec_grammar = "blinn:exponent=N[,ks=S]"
+
+    @property
+    def spec(self):
+        return f"blinn:exponent={self.exponent:g},ks={format_rgb(self.ks)}"
+
+    def sample(self, w_o, u1, u2):
+        # Half vector with density (n + 1)/(2 pi) (n.h)^n about +z, then reflect w_o about it.
+        cos = u1 ** (1.0 / (self.exponent + 1.0))
+        z = np.zeros(np.shape(cos) + (3,))
+        z[..., 2] = 1.0
+        h = around(z, cos, TWO_PI * u2)
+        return reflect(np.broadcast_to(w_o, h.shape), h)
+
+    def pdf_sa(self, w_o, w_i):
+        # Exactly one of +-h lies in the upper hemisphere and maps to w_i, hence the absolute values.
+        h, norm = half_vector(w_o, w_i)
+        nh = np.abs(h[..., 2])
+        oh = np.abs(np.einsum("...k,...k->...", w_o, h))
+        pdf_h = (self.exponent + 1.0) / TWO_PI * nh ** self.exponent
+        # Change of measure from the half vector to w_i: dw_h / dw_i = 1 / (4 |w_o.h|).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(norm > 0.0, pdf_h / (4.0 * oh), 0.0)
+
+    def weight(self):  # the same as Phong's, declared here with this lobe's sampler
+        return rgb_mean(self.ks)
+
+    def interval(self, offset, bound_offset):
+        return Enclosure(("from domega.brdf.phong import blinn_phong_interval",),
+                         f"blinn_phong_interval(p, {offset}, ci_lo, ci_hi, nh_lo, nh_hi)", needs=frozenset({"nh"}))
