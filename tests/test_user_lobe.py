@@ -324,3 +324,43 @@ def test_evaluation_only_lobe_is_refused_by_name(case, user):
             estimate("cut", env, brdf, points)
     with pytest.raises(DomegaError, match="no sampling of the lobe 'squared"):
         S.sample_brdf(BRDF((only,)), local_wo(30.0), 0.5, 0.5, 0.5)
+
+
+# ---- a lobe built on a forwarded helper -----------------------------------------------------------
+
+FORWARDED_MODULE = textwrap.dedent('''
+    """A user's lobe on the GGX NDF, imported by its old path: ks D(alpha = 0.5, n.h := ci) ci / 4."""
+    from numba import njit
+
+    from domega.brdf.lobes import ggx_d
+
+
+    @njit(inline="always", cache=True, error_model="numpy")
+    def ndf_glow(p, o, ci, co, cio):
+        s = 0.25 * ggx_d(0.5, ci) * ci if (ci > 0.0 and co > 0.0) else 0.0
+        return p[o] * s, p[o + 1] * s, p[o + 2] * s
+''')
+
+
+def test_forwarded_helper_is_part_of_the_kernel_in_both_precisions(tmp_path, monkeypatch, user):
+    # domega.brdf.lobes forwards ggx_d to domega.brdf.ggx: that module must be hashed into the
+    # kernel's identity and rewritten to float32, or the float32 kernel would compute in float64.
+    from domega.estimator.build import lobe_sources
+
+    (tmp_path / "domega_test_forwarded_lobe.py").write_text(FORWARDED_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    lobe = user.SquaredCosine(KS)
+    lobe.module, lobe.function = "domega_test_forwarded_lobe", "ndf_glow"
+    brdf = BRDF((lobe,))
+    assert {"domega.brdf.lobes", "domega.brdf.ggx", "domega_test_forwarded_lobe"} <= set(lobe_sources(brdf))
+    env = smooth_map(LatLong(16, 8))
+    quad = quadrature(env, "box")
+    points = random_points(seed=32, count=30)
+    ci = points.normals @ quad.directions.T
+    co = np.einsum("pc,pc->p", points.normals, points.view)[:, None]
+    t = ci * ci * (0.25 - 1.0) + 1.0
+    f = np.where((ci > 0) & (co > 0), 0.25 * 0.25 / (np.pi * t * t) * ci, 0.0)
+    want = (f @ quad.irradiance) * np.asarray(KS)
+    for precision, rtol in (("float64", EXACT_RTOL), ("float32", FLOAT32_RTOL)):
+        got = reference(quad, brdf, points, precision=precision).radiance
+        np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * np.abs(want).max())

@@ -70,6 +70,8 @@ def half_vector(w_o: np.ndarray, w_i: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return h, norm
 
 
+# ---- helpers of the lobes' samplers and of the mixture -------------------------------------
+
 def rgb_mean(rgb) -> float:
     """The plain RGB average, for lobe weights: the BRDF package stays free of colour-space constants."""
     return float(np.mean(np.asarray(rgb, dtype=np.float64)))

@@ -48,8 +48,10 @@ def lobe_sources(brdf: BRDF) -> dict[str, tuple[str, str | None, set[str]]]:
 
     The lobe modules, ``domega.brdf.lobes``, and, transitively, every module they import (by
     ``from ... import`` or ``import``, relative imports resolved) that lies in one of their
-    top-level packages: a user's lobe and the helpers it imports from its own package. Maps
-    module name -> (source text, package, names of the modules of this set it imports).
+    top-level packages: a user's lobe and the helpers it imports from its own package. A name
+    imported from a module that forwards it counts as imported from the module defining it
+    (``from domega.brdf.lobes import ggx_d`` brings in ``domega.brdf.ggx``). Maps module name ->
+    (source text, package, names of the modules of this set it imports).
     """
     roots = {"domega.brdf.lobes"} | {lobe.module for lobe in brdf.lobes}
     tops = {name.split(".")[0] for name in roots}
