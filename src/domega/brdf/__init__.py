@@ -7,8 +7,8 @@ lobes with the spec parser on import; the interface and the sums are in :mod:`.m
 from .model import BRDF, Lobe, parse_brdf
 
 # The built-in lobes register with the parser as they are imported: this order is the grammar's.
-from .lambert import Lambert  # noqa: E402,I001
-from .phong import BlinnPhong, Phong  # noqa: E402
-from .ggx import GGX  # noqa: E402
+from .lambert import Lambert
+from .phong import BlinnPhong, Phong
+from .ggx import GGX
 
 __all__ = ["BRDF", "GGX", "BlinnPhong", "Lambert", "Lobe", "Phong", "parse_brdf"]

@@ -24,7 +24,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DomegaError
-from ..sphere.frame import duff_frame
 from .model import BRDF, Lobe
 
 TWO_PI = 2.0 * np.pi
@@ -34,6 +33,9 @@ TWO_PI = 2.0 * np.pi
 
 def local_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tangent t and bitangent b (..., 3) with (t, b, n) right-handed orthonormal (Duff et al. 2017)."""
+    # Imported on use: importing domega.brdf (whose lobe modules import this one) stays light.
+    from ..sphere.frame import duff_frame
+
     n = np.asarray(n, dtype=np.float64)
     t, b = duff_frame(np.ascontiguousarray(n.reshape(-1, 3)))
     return t.reshape(n.shape), b.reshape(n.shape)
