@@ -204,6 +204,20 @@ def test_spec_round_trip_and_capabilities(user):
         brdf_model.register_lobe(type("Lambert2", (user.Backscatter,), {"spec_name": "lambert"}))
 
 
+def test_ggx_d_and_smith_g1_are_defined_once_in_the_package():
+    # One home per formula: the NumPy samplers evaluate the Numba D and G1 (ggx_d_array,
+    # smith_g1_array), so no twin of them may come back into the package (twins live in tests).
+    import ast
+    from pathlib import Path
+
+    import domega
+
+    names = [node.name for path in Path(domega.__file__).parent.rglob("*.py")
+             for node in ast.walk(ast.parse(path.read_text())) if isinstance(node, ast.FunctionDef)]
+    assert names.count("ggx_d") == 1 and names.count("smith_g1_ggx") == 1
+    assert not {"smith_g1", "_pdf_ggx", "_sample_ggx"} & set(names)
+
+
 @pytest.mark.parametrize("theta", [0.0, 50.0, 80.0])
 def test_sampler_is_a_density_its_samples_follow(user, theta):
     brdf = BRDF((user.Backscatter(KS),)) + parse_brdf("lambert:albedo=0.3")
