@@ -72,6 +72,8 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
         raise DomegaError(f"--samples must be a positive integer, got {samples!r}")
     if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0):
         raise DomegaError(f"--seed must be a non-negative integer or None, got {seed!r}")
+    name = f"mis-{heuristic}" + ("-compensated" if compensation else "")
+    brdf.require("sampling", name)
     samples = int(samples)
     power = heuristic == "power"
     entropy = np.random.SeedSequence(seed).entropy  # seed None: fresh entropy, kept in the result
@@ -89,7 +91,6 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     _serial(_accumulate, env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2)
     with np.errstate(invalid="ignore", divide="ignore"):
         stderr = np.sqrt(m2 / (samples - 1)) / np.sqrt(samples) if samples > 1 else np.full_like(mean, np.nan)
-    name = f"mis-{heuristic}" + ("-compensated" if compensation else "")
     return MISEstimate(mean, name, "box", brdf.spec, time.perf_counter() - t0, points.size * samples * 2,
                        stderr, samples, entropy)
 
