@@ -9,13 +9,13 @@ library failures into one-line :class:`DomegaError` messages that name the file.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
 
 from ..errors import DomegaError
+from ..files import atomic_write
 from ..sphere import Cubemap, LatLong
 from ..sphere.cubemap import FACE_FILE_TAGS
 from .envmap import EnvironmentMap
@@ -58,20 +58,6 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     return pixels
 
 
-def _atomic_write(path: Path, writer) -> None:
-    """Write through a temporary file in the same folder, then rename: no half-written files."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".domega-", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        writer(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _write(path: str, pixels: np.ndarray, fmt, attrs: dict) -> None:
     h, w = pixels.shape[:2]
     c = 1 if pixels.ndim == 2 else pixels.shape[2]
@@ -91,7 +77,7 @@ def write_exr(path: str | os.PathLike, pixels: np.ndarray, half: bool = False) -
     """Write linear float pixels (H, W[, C]) to an OpenEXR file (ZIP compression)."""
     path = Path(path)
     arr = np.asarray(pixels, dtype=np.float32)
-    _atomic_write(path, lambda tmp: _write(tmp, arr, oiio.HALF if half else oiio.FLOAT, {"compression": "zip"}))
+    atomic_write(path, lambda tmp: _write(tmp, arr, oiio.HALF if half else oiio.FLOAT, {"compression": "zip"}))
     return path
 
 
@@ -106,7 +92,7 @@ def write_png(path: str | os.PathLike, pixels: np.ndarray, exposure: float = 0.0
     """Write a tone-mapped 8-bit sRGB PNG preview of linear pixels."""
     path = Path(path)
     arr = tonemap(pixels, exposure)
-    _atomic_write(path, lambda tmp: _write(tmp, arr, oiio.UINT8, {}))
+    atomic_write(path, lambda tmp: _write(tmp, arr, oiio.UINT8, {}))
     return path
 
 

@@ -1,6 +1,7 @@
 """The seed's estimators of the reflection sum, each named after its equation.
 
-All of them run the same generated BRDF kernels as the reference (``_template``), on reduced
+Each is an entry of :mod:`.registry` (what it needs, what ``count`` and ``samples`` mean, its run
+function); :func:`estimate` checks the entry's needs and runs it. All of them run the same generated BRDF kernels as the reference (``_template``), on reduced
 inputs:
 
 =====================  =======================================================================
@@ -48,96 +49,81 @@ import numpy as np
 
 from ..environment import LUMINANCE_WEIGHTS, Quadrature, quadrature
 from ..errors import DomegaError
+from . import registry
 from .build import kernels
 from .reference import Estimate, _chunks, reference
 
-FILTERS = {"count": "count", "solid-angle": "solid_angle", "lighting": "lighting"}
-ESTIMATORS = ("eq3-unweighted", "eq7-weighted", "eq16-dirac", "eq18-box-point",
-              *(f"sec4-filter-{f}" for f in FILTERS), *(f"sec4-filter-{f}-cheap" for f in FILTERS), "sg-extent",
-              "brdf-aggregate", "brdf-aggregate-exact",
-              "mis-balance", "mis-power", "mis-balance-compensated", "mis-power-compensated", "cut")
-#: Monte Carlo estimators (seed abstract: MIS over lighting and BRDF); their budget is samples per point
-MONTE_CARLO = ("mis-balance", "mis-power", "mis-balance-compensated", "mis-power-compensated")
-#: the estimators that build their selection from the BRDF (seed Sec. 4): they take --count, no lights
-FROM_BRDF = ("brdf-aggregate", "brdf-aggregate-exact")
-#: what ``compare`` runs by default: all but the O(K)-per-point exact BRDF aggregation
-DEFAULT_ESTIMATORS = tuple(e for e in ESTIMATORS if e != "brdf-aggregate-exact")
-#: the joint lighting-and-BRDF cut through a light tree (seed Sec. 4); its budget is nodes per point
-ADAPTIVE = ("cut",)
-NEEDS_LIGHTS = tuple(e for e in ESTIMATORS
-                     if e not in ("eq3-unweighted", "eq7-weighted") + FROM_BRDF + MONTE_CARLO + ADAPTIVE)
-NEEDS_BOX = tuple(e for e in ESTIMATORS if e.startswith(("eq18", "sec4")))
+#: the names, derived from the registry (kept here for the callers that import them from this module)
+ESTIMATORS, DEFAULT_ESTIMATORS = registry.ESTIMATORS, registry.DEFAULT_ESTIMATORS
+NEEDS_LIGHTS, NEEDS_BOX = registry.NEEDS_LIGHTS, registry.NEEDS_BOX
+MONTE_CARLO, FROM_BRDF, ADAPTIVE = registry.MONTE_CARLO, registry.FROM_BRDF, registry.ADAPTIVE
+FILTERS, SG_NODES = registry.FILTERS, registry.SG_NODES
 
 
 def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samples: int = 4,
              seed: int | None = 0, progress: bool | None = None, count: int | None = None) -> Estimate:
-    """Evaluate estimator ``name`` (one of ESTIMATORS) for ``points``.
+    """Evaluate estimator ``name`` (a name in :data:`.registry.REGISTRY`) for ``points``.
 
-    ``count`` is the number of BRDF regions for the FROM_BRDF estimators (default: the light
-    set's count, else 64), the samples per point of each strategy for MONTE_CARLO ones
-    (default 64) and the cubature nodes per lobe for ``sg-extent`` (default SG_NODES).
+    The registry entry says what ``count`` and ``samples`` mean for it: the number of BRDF
+    regions for brdf-aggregate (default: the light set's count, else 64), the samples per point
+    of each strategy for mis-* (default 64), the node budget for cut and the cubature nodes per
+    lobe for ``sg-extent`` (default SG_NODES). An estimator that needs a (box) light set refuses
+    to run without one.
     """
-    if name not in ESTIMATORS:
-        raise DomegaError(f"unknown --estimator {name!r}; use one of {', '.join(ESTIMATORS)}")
-    if name == "cut":
-        from .cut import cut
-
-        return cut(env, brdf, points, tol=0.1, budget=count, model=model)
-    if name in MONTE_CARLO:
-        from .mis import mis_estimate
-
-        n = count if count is not None else 64
-        heuristic = name.split("-")[1]
-        return mis_estimate(env, brdf, points, n, seed, heuristic=heuristic, compensation=name.endswith("-compensated"))
-    if name in FROM_BRDF:
-        from .local_frame import brdf_aggregate
-
-        n = count if count is not None else (lights.count if lights is not None else 64)
-        return brdf_aggregate(env, brdf, points, n, samples, seed=seed or 0, exact=name.endswith("-exact"))
-    if name in NEEDS_LIGHTS and lights is None:
+    e = registry.entry(name)
+    if e.needs_lights and lights is None:
         raise DomegaError(f"--estimator {name} needs a light set (--lights lights.json)")
-    if name in NEEDS_BOX and lights.selection.kind != "box":
+    if e.needs == registry.BOX and lights.selection.kind != "box":
         raise DomegaError(f"--estimator {name} needs a box light set (median_cut, variance, kmeans, equal_area); "
                           f"{lights.method} is a Dirac set")
-    if name in NEEDS_BOX and lights.selection.size != env.partition.size:
+    if e.needs == registry.BOX and lights.selection.size != env.partition.size:
         raise DomegaError(f"--estimator {name}: the light set was built on {lights.partition}, the map is {env.partition.spec}")
+    return e.run(env, brdf, points, lights, model=model, samples=samples, seed=seed, progress=progress, count=count)
+
+
+def all_cells(env, brdf, points, model: str, progress, weighted: bool) -> Estimate:
+    """The sum over every cell: the reference (Eq. 7) or, unweighted, the common sum of Eq. 3."""
+    if weighted:
+        return _renamed(reference(quadrature(env, model), brdf, points, progress), "eq7-weighted")
     k = env.partition.size
-    if name == "eq7-weighted":
-        return _renamed(reference(quadrature(env, model), brdf, points, progress), name)
-    if name == "eq3-unweighted":
-        q = Quadrature(env.directions, env.radiance * (4.0 * np.pi / k), "box", env.partition.spec)  # seed Eq. 3
-        return _renamed(reference(q, brdf, points, progress), name)
-    if name == "eq16-dirac":
-        q = Quadrature(lights.directions, lights.power, "lights", lights.method)  # seed Eq. 16
-        return _renamed(reference(q, brdf, points, progress), name)
-    if name == "sg-extent":
-        lobes, m = lights.lobes, count if count is not None else SG_NODES
-        if lobes is None:
-            dirs, w, ptr = vmf_quadrature(lights.directions, lights.sharpness, m)
-            return _grouped(name, dirs, w, lights.power, ptr, brdf, points)
-        dirs, w, ptr = lobe_quadrature(lobes.direction, lobes.tangent, lobes.sigma, m)
-        return _grouped(name, dirs, w, lobes.power, ptr, brdf, points)
+    q = Quadrature(env.directions, env.radiance * (4.0 * np.pi / k), "box", env.partition.spec)  # seed Eq. 3
+    return _renamed(reference(q, brdf, points, progress), "eq3-unweighted")
+
+
+def point_lights(lights, brdf, points, progress) -> Estimate:
+    """Every light of a set as a point light at its direction."""
+    q = Quadrature(lights.directions, lights.power, "lights", lights.method)  # seed Eq. 16
+    return _renamed(reference(q, brdf, points, progress), "eq16-dirac")
+
+
+def box_point(env, lights, brdf, points, progress) -> Estimate:
+    """Box lighting with the BRDF at each region's representative cell."""
     sel = lights.selection
-    if name == "eq18-box-point":
-        q = Quadrature(env.directions[sel.representative], lights.power, "lights", lights.method)  # seed Eq. 18
-        return _renamed(reference(q, brdf, points, progress), name)
-    # Sec. 4: the pseudo-inverse as a filter on the BRDF.
-    cheap = name.endswith("-cheap")
-    filt = FILTERS[name.removeprefix("sec4-filter-").removesuffix("-cheap")]
-    w = sel.member_weights(filt, env.partition.solid_angles, env.irradiance @ LUMINANCE_WEIGHTS)
+    q = Quadrature(env.directions[sel.representative], lights.power, "lights", lights.method)  # seed Eq. 18
+    return _renamed(reference(q, brdf, points, progress), "eq18-box-point")
+
+
+def sg_extent(lights, brdf, points, m: int) -> Estimate:
+    """Each light's power over its lobes (or its vMF lobe), the BRDF integrated by ``m`` nodes per lobe."""
+    lobes = lights.lobes
+    if lobes is None:
+        dirs, w, ptr = vmf_quadrature(lights.directions, lights.sharpness, m)
+        return _grouped("sg-extent", dirs, w, lights.power, ptr, brdf, points)
+    dirs, w, ptr = lobe_quadrature(lobes.direction, lobes.tangent, lobes.sigma, m)
+    return _grouped("sg-extent", dirs, w, lobes.power, ptr, brdf, points)
+
+
+def filtered(name: str, env, lights, brdf, points, pinv: str, cheap: bool, samples: int, seed) -> Estimate:
+    """Sec. 4: the pseudo-inverse ``pinv`` as a filter on the BRDF over every cell of each region,
+    or, ``cheap``, over ``samples`` cells per region drawn by stratified sampling."""
+    sel = lights.selection
+    w = sel.member_weights(pinv, env.partition.solid_angles, env.irradiance @ LUMINANCE_WEIGHTS)
     order = np.argsort(sel.labels, kind="stable")
     members, weights = order, w[order]
     ptr = np.concatenate([[0], np.cumsum(np.bincount(sel.labels, minlength=sel.count))])
     if cheap:
         members, weights, ptr = _subsample(members, weights, ptr, samples, seed)
     return _grouped(name, env.directions[members], weights, lights.power, ptr, brdf, points)
-
-
-#: sg-extent's cubature nodes per lobe (``count``). On the 12 shared maps (median cut, L = 16, 64,
-#: 256; GGX alpha 0.05, 0.1, 0.2 with F = 1 or f0 = 0.04, and Lambert + GGX; 32x32 sphere) the
-#: point-light error / sg-extent error is below 2 in 8 of 324 cases with 16 nodes, in none with
-#: 32 (smallest 2.04) or 64 (smallest 2.56, median 8.7)
-SG_NODES = 64
 
 
 def lobe_quadrature(directions: np.ndarray, tangents: np.ndarray, sigma: np.ndarray, m: int):

@@ -21,7 +21,6 @@ from the harness and the selection module.
 from __future__ import annotations
 
 import io
-import os
 import re
 from pathlib import Path
 
@@ -31,7 +30,8 @@ from matplotlib.colors import LogNorm, SymLogNorm
 from matplotlib.figure import Figure
 
 from ..environment import LUMINANCE_WEIGHTS
-from ..environment.io import _atomic_write, tonemap
+from ..environment.io import tonemap
+from ..files import write_bytes
 from ..sphere.frame import direction_from_angles, uv_from_direction
 
 #: Fixed colour per light-set method, so every figure of a report agrees.
@@ -58,11 +58,7 @@ def _finish(fig: Figure, path: str | Path | None, dpi: int = 100) -> bytes:
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     data = buf.getvalue()
     if path is not None:
-        def write(tmp):
-            Path(tmp).write_bytes(data)
-            os.chmod(tmp, 0o644)  # a figure to share, not mkstemp's private 0600
-
-        _atomic_write(Path(path), write)
+        write_bytes(path, data, mode=0o644)  # a figure to share, not mkstemp's private 0600
     return data
 
 
@@ -242,22 +238,6 @@ def render_grid(images: dict, pixels, shape, title: str = "", labels: dict | Non
 
 def _error_norm(limit: float) -> SymLogNorm:
     return SymLogNorm(linthresh=ERROR_LINEAR_BELOW, linscale=0.5, vmin=-limit, vmax=limit, base=10)
-
-
-def error_map(approx: np.ndarray, ref: np.ndarray, pixels, shape, title: str = "",
-              limit: float = ERROR_LIMIT, path: str | Path | None = None) -> bytes:
-    """One false-colour map of the signed relative luminance error of ``approx``."""
-    from ..analysis.metrics import error_image
-
-    fig = Figure(figsize=(3.2, 2.7), layout="constrained")
-    ax = fig.subplots()
-    im = ax.imshow(sphere_image(error_image(approx, ref), pixels, shape), cmap=DIVERGING,
-                   norm=_error_norm(limit), interpolation="nearest")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    fig.colorbar(im, ax=ax, extend="both", label="(approx - ref) / ref")
-    ax.set_title(title, fontsize=8)
-    return _finish(fig, path)
 
 
 def error_grid(images: dict, pixels, shape, title: str = "", labels: dict | None = None,

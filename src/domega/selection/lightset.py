@@ -144,12 +144,9 @@ class LightSet:
         return out
 
     def save(self, path: str | Path) -> Path:
-        from ..environment.io import _atomic_write
+        from ..files import write_text
 
-        path = Path(path)
-        text = json.dumps(self.to_dict())
-        _atomic_write(path, lambda tmp: Path(tmp).write_text(text))
-        return path
+        return write_text(path, json.dumps(self.to_dict()))
 
     def to_gltf(self, lux_per_unit: float = 1.0) -> dict:
         """A glTF 2.0 document with one KHR_lights_punctual directional light per light."""

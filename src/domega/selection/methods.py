@@ -1,0 +1,118 @@
+"""The light-set methods, one registry entry each: what ``domega lights --method`` can build.
+
+An entry names the method, says whether it yields Dirac lights (one cell per light, seed Eq. 14)
+or box lights (a partition of the cells into regions, seed Eq. 15), and holds its builder
+``build(env, count, seed) -> LightSet``, a one-line description and the colour every report
+figure draws it in. :func:`domega.selection.build_lights` validates the count and calls the
+builder; the CLI help, ``compare``, the report and the README list :data:`LIGHT_METHODS`.
+Adding a method is one entry here (and its tests). Builders import their numerics lazily.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+DIRAC, BOX = "dirac", "box"
+
+
+@dataclass(frozen=True)
+class LightMethod:
+    """One light-set method: ``build(env, count, seed)`` returns exactly ``count`` lights."""
+
+    name: str
+    kind: str  # DIRAC or BOX
+    build: Callable
+    description: str
+    colour: str  # matplotlib colour of the method in every report figure
+
+
+def _dirac(name: str, cells_of: str):
+    """The builder of a Dirac method whose cells are ``dirac.<cells_of>(env, count, seed)``."""
+    def build(env, count, seed):
+        from . import dirac
+        from .lightset import dirac_lights
+
+        cells = getattr(dirac, cells_of)(env, count, seed)
+        return dirac_lights(cells, env, name, params={"seed": seed})
+
+    return build
+
+
+def _importance(env, count, seed):
+    from . import dirac
+    from .lightset import dirac_lights
+
+    cells, w = dirac.importance_cells(env, count, seed)
+    return dirac_lights(cells, env, "importance", weights=w, params={"seed": seed})
+
+
+def _median_cut(env, count, seed):
+    from . import regions
+    from .lightset import region_lights
+
+    labels = regions.split_regions(env, count, "median_cut", "solid_angle")
+    return region_lights(labels, count, env, "median_cut", params={"seed": seed})
+
+
+def _median_cut_unweighted(env, count, seed):
+    import numpy as np
+
+    from . import regions
+    from .lightset import region_lights
+
+    labels = regions.split_regions(env, count, "median_cut", "none")
+    power = env.radiance * (4.0 * np.pi / env.partition.size)  # the common error: seed Eq. 3 with 4 pi / K
+    return region_lights(labels, count, env, "median_cut_unweighted", power_irradiance=power,
+                         params={"seed": seed, "weighting": "none"})
+
+
+def _variance(env, count, seed):
+    from . import regions
+    from .lightset import region_lights
+
+    labels = regions.split_regions(env, count, "variance", "solid_angle")
+    return region_lights(labels, count, env, "variance", params={"seed": seed})
+
+
+def _kmeans(env, count, seed):
+    from . import clustering
+    from .lightset import region_lights
+
+    labels = clustering.kmeans_labels(env, count, seed)
+    return region_lights(labels, count, env, "kmeans", params={"seed": seed})
+
+
+def _equal_area(env, count, seed):
+    from . import clustering
+    from .lightset import region_lights
+
+    labels = clustering.equal_area_region_labels(env, count)
+    return region_lights(labels, count, env, "equal_area", params={"seed": seed})
+
+
+
+#: Every light-set method, in the order the CLI, ``compare`` and the report list them.
+LIGHT_METHODS: dict[str, LightMethod] = {m.name: m for m in (
+    LightMethod("grid", DIRAC, _dirac("grid", "grid_cells"), "the centres of L equal-area regions", "#1f77b4"),
+    LightMethod("stratified", DIRAC, _dirac("stratified", "stratified_cells"),
+                "one uniformly random direction in each of L equal-area regions (seeded)", "#aec7e8"),
+    LightMethod("importance", DIRAC, _importance,
+                "L cells drawn with probability ~ luminance of R^Delta (stratified, seeded), weights 1 / (L p)",
+                "#ff7f0e"),
+    LightMethod("fibonacci", DIRAC, _dirac("fibonacci", "fibonacci_cells"),
+                "the spherical Fibonacci point set (Marques et al. 2013)", "#ffbb78"),
+    LightMethod("median_cut", BOX, _median_cut, "median cut of the solid-angle weighted energy (Debevec 2005)",
+                "#2ca02c"),
+    LightMethod("median_cut_unweighted", BOX, _median_cut_unweighted,
+                "median cut of raw pixel luminance, the common error (no dOmega; powers R 4 pi / K)", "#98df8a"),
+    LightMethod("variance", BOX, _variance, "variance minimization of the weighted energy (Viriyothai & Debevec 2009)",
+                "#d62728"),
+    LightMethod("kmeans", BOX, _kmeans, "weighted k-means of the cells' directions (structured importance, Agarwal et al. 2003)", "#9467bd"),
+    LightMethod("equal_area", BOX, _equal_area, "cells grouped by the equal-area region (4 pi / L) holding their centre",
+                "#8c564b"),
+)}
+
+DIRAC_METHODS = tuple(n for n, m in LIGHT_METHODS.items() if m.kind == DIRAC)
+BOX_METHODS = tuple(n for n, m in LIGHT_METHODS.items() if m.kind == BOX)
+METHODS = DIRAC_METHODS + BOX_METHODS
