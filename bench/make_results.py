@@ -177,7 +177,7 @@ def equal_area_check(spec: dict, out: Path) -> dict:
             return data["rows"]
     from domega.analysis.metrics import energy_ratio, relative_l2
     from domega.brdf import parse_brdf
-    from domega.cli_render import shading_points
+    from domega.shading import shading_points
     from domega.environment.io import load_environment
     from domega.environment.resample import resample
     from domega.estimator.approximations import estimate
@@ -231,9 +231,7 @@ def brightest_polar_angle(spec: dict) -> dict:
 
 def make_figures(out: Path, map_name: str, rows: list[dict], spec: dict) -> list[tuple[str, str]]:
     """The report's figures for one map into docs/figures; [(file name, caption)]."""
-    import numpy as np
-
-    from domega.analysis.compare import _pair_name
+    from domega.analysis.folder import lights_path, read_images
     from domega.environment.io import load_environment
     from domega.report import plots
     from domega.selection import load_lights
@@ -249,15 +247,13 @@ def make_figures(out: Path, map_name: str, rows: list[dict], spec: dict) -> list
     name = f"results_{map_name}_error_vs_count.png"
     plots.error_vs_count(rows, map_name, brdf, TARGET, path=FIGURES / name)
     figs.append((name, f"{map_name}, {brdf}: relative L2 error against light count, every method and estimator."))
-    with np.load(out / "images" / f"{_pair_name(map_name, brdf)}.npz") as z:
-        images = {k: z[k] for k in z.files if k not in ("pixels", "shape")}
-        pixels, shape = z["pixels"], z["shape"]
+    pixels, shape, images = read_images(out, map_name, brdf)
     name = f"results_{map_name}_error_maps.png"
     plots.error_grid(images, pixels, shape, f"{map_name}, {brdf}, L = {count}: signed relative error", path=FIGURES / name)
     figs.append((name, f"{map_name}, {brdf}, L = {count}: signed per-pixel error of every approximation "
                        "(red too bright, blue too dark; symmetric-log scale saturating at 100%)."))
-    sets = {m: load_lights(out / "lights" / f"{map_name}_{m}.json", env)
-            for m in ("grid", "importance", "median_cut", "kmeans") if (out / "lights" / f"{map_name}_{m}.json").is_file()}
+    sets = {m: load_lights(lights_path(out, map_name, m), env)
+            for m in ("grid", "importance", "median_cut", "kmeans") if lights_path(out, map_name, m).is_file()}
     name = f"results_{map_name}_lights.png"
     plots.lights_figure(env, list(sets.values()), cols=2, title=f"{map_name}: light sets at L = {count}", path=FIGURES / name)
     figs.append((name, f"{map_name}: four light sets of {count} lights over the map (markers sized by power; "

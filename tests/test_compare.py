@@ -84,7 +84,7 @@ def sync_run(maps, tmp_path_factory):
 
 def test_harness_numbers_are_the_estimators_own(sync_run, maps):
     from domega.brdf import parse_brdf
-    from domega.cli_render import shading_points
+    from domega.shading import shading_points
     from domega.environment import quadrature
     from domega.environment.io import load_environment
     from domega.estimator import approximations as approx

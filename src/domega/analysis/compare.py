@@ -4,20 +4,21 @@ For each (map, BRDF) pair the reference R^Delta F_r^T is computed once (and cach
 content hash); then, for each light-set method and count, every requested estimator is run and
 measured: relative L2 error, max relative error, energy ratio, the energy lost by S S^+ (the
 seed's diagnostic: 1 - R^Delta S S^+ 1 / R^Delta 1, and the lighting-weighted diagonal deficit),
-and the time. One task per (map, BRDF) pair; tasks run on Dask (local processes by default, or
-an existing cluster), or in this process with ``scheduler='sync'``. Results do not depend on
-where they ran: every kernel is deterministic.
+and the time. One task per map: it loads the map once, builds each light set once per (method,
+count) and measures it for every BRDF. Tasks run on Dask (local processes by default, or an
+existing cluster), or in this process with ``scheduler='sync'``. Results do not depend on where
+they ran: every kernel is deterministic.
 
-Outputs in DIR: ``results.json`` (the spec, machine and rows), ``results.csv``, ``cache/``
-(references), ``images/<pair>.npz`` (reference and approximations at the report count, for
-``domega report``) and ``lights/<map>_<method>.json`` (light sets at the report count).
+Outputs in DIR, laid out by :mod:`.folder`: ``results.json`` (the spec, machine and rows),
+``results.csv``, ``cache/`` (references), ``images/<pair>.npz`` (reference and approximations at
+the report count, for ``domega report``) and ``lights/<map>_<method>.json`` (light sets at the
+report count). Which estimators run, and how (per light set, per count, once per pair), is read
+from :mod:`domega.estimator.registry`.
 """
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import json
 import os
 import platform
 import time
@@ -28,10 +29,13 @@ import numpy as np
 
 from .. import __version__
 from ..errors import DomegaError
+from ..files import atomic_write
+from . import folder
+from .folder import ALL_CELLS, ROW_KEYS, image_key
 from .metrics import energy_ratio, max_relative, relative_l2
 
-ROW_KEYS = ("map", "brdf", "method", "estimator", "count", "rel_l2", "max_rel", "energy_ratio",
-            "ssplus_energy_lost", "ssplus_diagonal_deficit", "ssplus_off_diagonal", "seconds", "pairs")
+__all__ = ["ROW_KEYS", "SweepSpec", "cached_reference", "lights_needed", "run_map", "run_pair", "run_sweep",
+           "validate"]
 
 
 @dataclass(frozen=True)
@@ -61,7 +65,7 @@ def validate(spec: SweepSpec) -> dict:
     """Check every input before any work; return the maps' cell counts. Raises DomegaError."""
     from ..brdf import parse_brdf
     from ..environment.io import load_environment
-    from ..estimator.approximations import ESTIMATORS
+    from ..estimator.registry import ESTIMATORS
     from ..selection import METHODS
 
     if not spec.maps:
@@ -115,117 +119,123 @@ def cached_reference(env, brdf, points, model: str, cache_dir: Path):
     if path.exists():
         return np.load(path), True, 0.0
     est = reference(quadrature(env, model), brdf, points, progress=False)
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
-    np.save(tmp, est.radiance)
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: np.save(tmp, est.radiance), mode=0o644)
     return est.radiance, False, est.seconds
 
 
 def _ssplus(lights, name, env) -> tuple[float, float, float]:
     from ..environment import LUMINANCE_WEIGHTS
+    from ..estimator.registry import REGISTRY
 
     if lights is None:
         return 0.0, 0.0, 0.0
     sel = lights.selection
     if sel.kind == "dirac":
         pinv = "count"
-    elif name.startswith("sec4-filter-"):
-        pinv = {"count": "count", "solid-angle": "solid_angle", "lighting": "lighting"}[
-            name.removeprefix("sec4-filter-").removesuffix("-cheap")]
     else:
-        pinv = None  # box lighting with a point BRDF: S_box S_delta^T (Eq. 18)
+        pinv = REGISTRY[name].filter  # None: box lighting with a point BRDF, S_box S_delta^T (Eq. 18)
     d = sel.diagnostics(env.irradiance @ LUMINANCE_WEIGHTS, env.partition.solid_angles, pinv)
     return 1.0 - d["energy_kept"], d["diagonal_deficit"], d["off_diagonal_mass"]
 
 
-def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> list[dict]:
-    """All rows of one (map, BRDF) pair; writes its cache entry, images and light sets."""
+def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = None) -> list[dict]:
+    """All rows of one map, BRDF by BRDF (``brdfs``, default the spec's), in the order of
+    :func:`run_pair` for each; writes the cache entries, images and light sets.
+
+    Each light set is built once per (method, count) and measured for every BRDF (the build is
+    deterministic, so the rows are those of one pair at a time); its ``build_seconds`` is that
+    one build's time.
+    """
     from ..brdf import parse_brdf
-    from ..cli_render import shading_points
     from ..environment.io import load_environment
-    from ..estimator.approximations import ADAPTIVE, FROM_BRDF, MONTE_CARLO, NEEDS_BOX, NEEDS_LIGHTS, estimate
+    from ..estimator.approximations import estimate
+    from ..estimator.registry import BOX, REGISTRY
     from ..selection import build_lights
+    from ..shading import shading_points
 
     out = Path(out_dir)
     env = load_environment(map_path, negative=spec.negative, warn=False)
-    brdf = parse_brdf(brdf_spec)
     points = shading_points(spec.camera, spec.res)
-    ref, hit, ref_seconds = cached_reference(env, brdf, points, spec.model, out / "cache")
-    rows, images = [], {"reference": ref}
-    base = {"map": env.name, "brdf": brdf.spec}
-
-    def measure(approx, name, method, count, seconds, pairs, lights):
-        lost, deficit, off = _ssplus(lights, name, env)
-        return {**base, "method": method, "estimator": name, "count": int(count),
-                "rel_l2": relative_l2(approx, ref), "max_rel": max_relative(approx, ref),
-                "energy_ratio": energy_ratio(approx, ref), "ssplus_energy_lost": lost,
-                "ssplus_diagonal_deficit": deficit, "ssplus_off_diagonal": off,
-                "seconds": float(seconds), "pairs": int(pairs)}
-
     k = env.partition.size
-    for name in spec.estimators:
-        if name in FROM_BRDF + MONTE_CARLO + ADAPTIVE:  # regions, samples or nodes per point: a row per count
-            method = "brdf-regions" if name in FROM_BRDF else "monte-carlo" if name in MONTE_CARLO else "light-tree"
-            for count in spec.counts:
-                est = estimate(name, env, brdf, points, samples=spec.samples, seed=spec.seed, count=int(count))
-                rows.append(measure(est.radiance, name, method, count, est.seconds, est.pairs, None))
-                if int(count) == spec.chosen_count:
-                    images[f"{method}|{name}"] = est.radiance
-            continue
-        if name not in NEEDS_LIGHTS:  # independent of the light set: once per pair
-            t0 = time.perf_counter()
-            est = estimate(name, env, brdf, points, model=spec.model)
-            rows.append(measure(est.radiance, name, "all-cells", k, time.perf_counter() - t0, est.pairs, None))
-            images[name] = est.radiance
+    chosen = spec.chosen_count
+    entries = [REGISTRY[name] for name in spec.estimators]
+    pairs = []  # per BRDF: (brdf, reference cached?, reference seconds, its rows, its images, measure)
+
+    for brdf_spec in (spec.brdfs if brdfs is None else brdfs):
+        brdf = parse_brdf(brdf_spec)
+        ref, hit, ref_seconds = cached_reference(env, brdf, points, spec.model, folder.cache_dir(out))
+        rows, images = [], {folder.REFERENCE: ref}
+
+        def measure(approx, name, method, count, seconds, pairs_, lights, ref=ref, brdf=brdf):
+            lost, deficit, off = _ssplus(lights, name, env)
+            return {"map": env.name, "brdf": brdf.spec, "method": method, "estimator": name, "count": int(count),
+                    "rel_l2": relative_l2(approx, ref), "max_rel": max_relative(approx, ref),
+                    "energy_ratio": energy_ratio(approx, ref), "ssplus_energy_lost": lost,
+                    "ssplus_diagonal_deficit": deficit, "ssplus_off_diagonal": off,
+                    "seconds": float(seconds), "pairs": int(pairs_)}
+
+        for e in entries:
+            if e.per_count:  # regions, samples or nodes per point: a row per count
+                for count in spec.counts:
+                    est = estimate(e.name, env, brdf, points, samples=spec.samples, seed=spec.seed, count=int(count))
+                    rows.append(measure(est.radiance, e.name, e.family, count, est.seconds, est.pairs, None))
+                    if int(count) == chosen:
+                        images[image_key(e.family, e.name)] = est.radiance
+            elif not e.needs_lights:  # independent of the light set: once per pair
+                t0 = time.perf_counter()
+                est = estimate(e.name, env, brdf, points, model=spec.model)
+                rows.append(measure(est.radiance, e.name, ALL_CELLS, k, time.perf_counter() - t0, est.pairs, None))
+                images[image_key(ALL_CELLS, e.name)] = est.radiance
+        pairs.append((brdf, hit, ref_seconds, rows, images, measure))
+
     for method in spec.methods:
         for count in spec.counts:
             t0 = time.perf_counter()
             lights = build_lights(env, method, int(count), spec.seed)
             build_seconds = time.perf_counter() - t0
-            if int(count) == spec.chosen_count:
-                (out / "lights").mkdir(parents=True, exist_ok=True)
-                lights.save(out / "lights" / f"{env.name}_{method}.json")
-            for name in spec.estimators:
-                if name not in NEEDS_LIGHTS or (name in NEEDS_BOX and lights.selection.kind != "box"):
-                    continue
-                est = estimate(name, env, brdf, points, lights, samples=spec.samples, seed=spec.seed)
-                row = measure(est.radiance, name, method, count, est.seconds, est.pairs, lights)
-                row["build_seconds"] = build_seconds
-                rows.append(row)
-                if int(count) == spec.chosen_count:
-                    images[f"{method}|{name}"] = est.radiance
-    (out / "images").mkdir(parents=True, exist_ok=True)
-    pair = _pair_name(env.name, brdf.spec)
-    np.savez_compressed(out / "images" / f"{pair}.npz", pixels=points.pixels, shape=np.array(points.image_shape),
-                        **{k_.replace("|", "__"): v for k_, v in images.items()})
-    for r in rows:
-        r["reference_cached"] = hit
-        r["reference_seconds"] = ref_seconds
-    return rows
+            if int(count) == chosen:
+                lights.save(folder.lights_path(out, env.name, method))
+            for brdf, _, _, rows, images, measure in pairs:
+                for e in entries:
+                    if not e.needs_lights or (e.needs == BOX and lights.selection.kind != "box"):
+                        continue
+                    est = estimate(e.name, env, brdf, points, lights, samples=spec.samples, seed=spec.seed)
+                    row = measure(est.radiance, e.name, method, count, est.seconds, est.pairs, lights)
+                    row["build_seconds"] = build_seconds
+                    rows.append(row)
+                    if int(count) == chosen:
+                        images[image_key(method, e.name)] = est.radiance
+    out_rows = []
+    for brdf, hit, ref_seconds, rows, images, _ in pairs:
+        folder.write_images(out, env.name, brdf.spec, points, images)
+        for r in rows:
+            r["reference_cached"] = hit
+            r["reference_seconds"] = ref_seconds
+        out_rows += rows
+    return out_rows
 
 
-def _pair_name(map_name: str, brdf_spec: str) -> str:
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in brdf_spec)
-    return f"{map_name}__{safe}"
+def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> list[dict]:
+    """All rows of one (map, BRDF) pair; writes its cache entry, images and light sets."""
+    return run_map(map_path, spec, out_dir, brdfs=(brdf_spec,))
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", progress: bool = True) -> list[dict]:
-    """Run every (map, BRDF) task and write results.json and results.csv in ``out_dir``."""
+    """Run one task per map (each over every BRDF) and write results.json and results.csv in ``out_dir``."""
     validate(spec)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    tasks = [(m, b) for m in spec.maps for b in spec.brdfs]
+    tasks = list(spec.maps)
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(tasks), unit="pair", desc="compare")
+        bar = tqdm(total=len(tasks), unit="map", desc="compare")
     t0 = time.perf_counter()
-    results: dict[tuple, list] = {}
+    results: dict[str, list] = {}
     if scheduler == "sync":
         for t in tasks:
-            results[t] = run_pair(t[0], t[1], spec, str(out))
+            results[t] = run_map(t, spec, str(out))
             if bar is not None:
                 bar.update()
     else:
@@ -242,7 +252,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", pr
             except (OSError, TimeoutError) as e:
                 raise DomegaError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})") from None
         try:
-            futures = {client.submit(run_pair, m, b, spec, str(out), pure=False): (m, b) for m, b in tasks}
+            futures = {client.submit(run_map, m, spec, str(out), pure=False): m for m in tasks}
             for fut in as_completed(futures):
                 results[futures[fut]] = fut.result()
                 if bar is not None:
@@ -258,13 +268,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", pr
             "processor": platform.processor(), "cpus": os.cpu_count(), "scheduler": scheduler,
             "wall_seconds": time.perf_counter() - t0, "report_count": spec.chosen_count}
     payload = {"spec": asdict(spec), "meta": meta, "rows": rows}
-    (out / "results.json").write_text(json.dumps(payload, indent=1))
-    with open(out / "results.csv", "w", newline="") as f:
-        keys = list(ROW_KEYS) + sorted({k for r in rows for k in r} - set(ROW_KEYS))
-        w = csv.DictWriter(f, fieldnames=keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow(r)
+    folder.write_results(out, payload)
     return rows
 
 
@@ -272,7 +276,7 @@ def lights_needed(rows: list[dict], target: float = 0.01) -> dict:
     """Smallest count with rel_l2 <= target, per (map, brdf, method, estimator); None if never."""
     best: dict = {}
     for r in rows:
-        if r["method"] == "all-cells":
+        if r["method"] == ALL_CELLS:
             continue
         key = (r["map"], r["brdf"], r["method"], r["estimator"])
         cur = best.get(key)

@@ -48,7 +48,9 @@ class EstimatorEntry:
     used); ``default_count`` is used when no count is given (None: the run function decides, or
     no count). ``family`` is the compare row label (a key of FAMILIES) for estimators that need
     no light set; ``per_count`` means compare runs it once per light count of the sweep.
-    ``precision``: it honours ``--precision`` (the others refuse a non-default one);
+    ``reference``: it is the reference sum, which ``render`` evaluates over the map's quadrature
+    with ``model``, ``subdivisions`` and ``precision`` (the others refuse a precision other than
+    float64, and ``render`` gives them the box model);
     ``samples_is_count``: ``--samples`` is another name for its ``--count``; ``filter``: the
     pseudo-inverse of its box light set (for the S S^+ diagnostics; None: S_delta^T).
     """
@@ -63,7 +65,7 @@ class EstimatorEntry:
     family: str | None = None
     per_count: bool = False
     in_compare: bool = True
-    precision: bool = False
+    reference: bool = False
     samples_is_count: bool = False
     filter: str | None = None
 
@@ -155,7 +157,7 @@ def _entries():
     yield EstimatorEntry("eq3-unweighted", NONE, "sum_k R_k F_r(omega_k) 4 pi / K: the weights omitted (seed Eq. 3)",
                          _run_unweighted, family="all-cells")
     yield EstimatorEntry("eq7-weighted", NONE, "the reference, sum_k R_k F_r(omega_k) Delta omega_k (seed Eq. 7 / 12)",
-                         _run_reference, family="all-cells", precision=True)
+                         _run_reference, family="all-cells", reference=True)
     yield EstimatorEntry("eq16-dirac", LIGHTS, "point lights of a light set, each at its direction (seed Eq. 16)",
                          _run_dirac)
     yield EstimatorEntry("eq18-box-point", BOX, "box lighting, BRDF at one representative cell per region (seed Eq. 18)",

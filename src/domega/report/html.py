@@ -15,13 +15,10 @@ from __future__ import annotations
 
 import base64
 import html
-import json
 import math
-import os
 from pathlib import Path
 
-import numpy as np
-
+from ..analysis.folder import ALL_CELLS, lights_path, read_images, read_results, split_image_key
 from ..errors import DomegaError
 
 #: Columns of the all-rows table: (row key, header, number format or None for text).
@@ -80,27 +77,6 @@ _JS = """
 
 
 # ---- reading the folder ---------------------------------------------------------------------
-
-def read_results(folder: str | Path) -> dict:
-    """The parsed ``results.json`` of a compare folder, or a DomegaError saying what is missing."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise DomegaError(f"{folder}: no such folder; give a folder written by `domega compare -o DIR`")
-    path = folder / "results.json"
-    if not path.is_file():
-        raise DomegaError(f"{folder}: has no results.json; run `domega compare ... -o {folder}` first")
-    try:
-        data = json.loads(path.read_text())
-        rows, spec = data["rows"], data["spec"]
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise DomegaError(f"{path}: not a domega results file ({type(e).__name__}: {e})") from None
-    if not isinstance(rows, list) or not rows:
-        raise DomegaError(f"{path}: holds no rows; rerun `domega compare`")
-    data.setdefault("meta", {})
-    if not isinstance(spec, dict):
-        raise DomegaError(f"{path}: not a domega results file (no spec)")
-    return data
-
 
 def _map_path(text: str, folder: Path) -> Path | None:
     """A map file named in the spec: as written (relative to the working folder), or next to DIR."""
@@ -174,7 +150,7 @@ def _table(table_id: str, columns, rows, row_class=None, filter_hint: str = "") 
 def _lights_needed_rows(rows: list[dict], target: float) -> list[dict]:
     from ..analysis.compare import lights_needed
 
-    counts = sorted({r["count"] for r in rows if r["method"] != "all-cells"})
+    counts = sorted({r["count"] for r in rows if r["method"] != ALL_CELLS})
     top = counts[-1] if counts else 0
     out = []
     for (m, b, method, est), n in lights_needed(rows, target).items():
@@ -198,26 +174,23 @@ def _lights_needed_table(rows: list[dict], target: float) -> str:
 
 
 def _pair_section(folder: Path, map_name: str, brdf: str, rows: list[dict], count: int) -> str:
-    from ..analysis.compare import _pair_name
+    from ..analysis.folder import images_path
     from . import plots
 
     parts = [f'<h3 id="{_anchor("pair", map_name, brdf)}">{_esc(map_name)} &middot; {_esc(brdf)}</h3>']
     parts.append(_img(plots.error_vs_count(rows, map_name, brdf, TARGET), f"error against light count, {map_name}, {brdf}",
                       "Relative L2 error against light count L, one panel per estimator, one line per method; "
                       "dashed: the all-cells Eq. 3 sum (weights omitted); dotted: the 1% target."))
-    npz = folder / "images" / f"{_pair_name(map_name, brdf)}.npz"
-    if not npz.is_file():
-        parts.append(f'<p class="note">{_esc(npz)} is missing: no sphere images for this pair.</p>')
+    found = read_images(folder, map_name, brdf)
+    if found is None:
+        parts.append(f'<p class="note">{_esc(images_path(folder, map_name, brdf))} is missing: no sphere images for this pair.</p>')
         return "\n".join(parts)
-    with np.load(npz) as z:
-        pixels, shape = z["pixels"], z["shape"]
-        images = {k: z[k] for k in z.files if k not in ("pixels", "shape")}
+    pixels, shape, images = found
     at = {(r["method"], r["estimator"]): r for r in rows
-          if r["map"] == map_name and r["brdf"] == brdf and (r["count"] == count or r["method"] == "all-cells")}
+          if r["map"] == map_name and r["brdf"] == brdf and (r["count"] == count or r["method"] == ALL_CELLS)}
     labels = {}
     for key in images:
-        method, est = key.split("__", 1) if "__" in key else ("all-cells", key)
-        r = at.get((method, est))
+        r = at.get(split_image_key(key))
         if r is not None:
             labels[key] = f"{100 * r['rel_l2']:.3g}% L2"
     title = f"{map_name}, {brdf}, L = {count}"
@@ -238,7 +211,7 @@ def _map_section(folder: Path, env, spec: dict, count: int) -> str:
     name = env.name
     sets, missing = [], []
     for method in spec.get("methods", []):
-        path = folder / "lights" / f"{name}_{method}.json"
+        path = lights_path(folder, name, method)
         if path.is_file():
             sets.append(load_lights(path, env))
         else:
@@ -268,7 +241,7 @@ def _map_section(folder: Path, env, spec: dict, count: int) -> str:
 
 def write_report(dir: str | Path, count: int | None = None, output: str | Path | None = None) -> Path:
     """Write the HTML report of compare folder ``dir`` (default ``dir/report.html``) atomically."""
-    from ..environment.io import _atomic_write
+    from ..files import write_text
 
     folder = Path(dir)
     data = read_results(folder)
@@ -322,9 +295,5 @@ def write_report(dir: str | Path, count: int | None = None, output: str | Path |
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<title>domega report: {_esc(folder.name)}</title><style>{_CSS}</style></head><body>\n"
             + "\n".join(body) + f"\n<script>{_JS}</script>\n</body></html>\n")
-    def write(tmp):
-        Path(tmp).write_text(page, encoding="utf-8")
-        os.chmod(tmp, 0o644)  # a page to share, not mkstemp's private 0600
-
-    _atomic_write(out, write)
+    write_text(out, page, mode=0o644)  # a page to share, not mkstemp's private 0600
     return out

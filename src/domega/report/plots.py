@@ -29,17 +29,18 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm, SymLogNorm
 from matplotlib.figure import Figure
 
+from ..analysis.folder import ALL_CELLS, REFERENCE, split_image_key
 from ..environment import LUMINANCE_WEIGHTS
+from ..estimator.registry import FAMILIES
 from ..environment.io import tonemap
 from ..files import write_bytes
+from ..selection.methods import LIGHT_METHODS
 from ..sphere.frame import direction_from_angles, uv_from_direction
 
-#: Fixed colour per light-set method, so every figure of a report agrees.
-METHOD_COLOURS = {
-    "grid": "#1f77b4", "stratified": "#aec7e8", "importance": "#ff7f0e", "fibonacci": "#ffbb78",
-    "median_cut": "#2ca02c", "median_cut_unweighted": "#98df8a", "variance": "#d62728",
-    "kmeans": "#9467bd", "equal_area": "#8c564b", "brdf-regions": "#e377c2", "monte-carlo": "#17becf",
-}
+#: Fixed colour per row label (light-set method or estimator family), so every figure of a report
+#: agrees; read from the registries (each entry carries its colour).
+METHOD_COLOURS = {**{m.name: m.colour for m in LIGHT_METHODS.values()},
+                  **{f.name: f.colour for f in FAMILIES.values()}}
 #: Colours for methods not listed above, picked by a stable hash of the name.
 SPARE_COLOURS = ("#bcbd22", "#7f7f7f", "#f7b6d2", "#9edae5", "#c49c94", "#dbdb8d", "#c5b0d5")
 #: Error-map limit: |relative error| of 1 (100 %) saturates the colormap.
@@ -86,8 +87,8 @@ def error_vs_count(rows: list[dict], map_name: str, brdf: str, target: float = 0
                    metric: str = "rel_l2", path: str | Path | None = None) -> bytes:
     """Log-log ``metric`` against light count for one (map, BRDF), a panel per estimator."""
     rows = [r for r in rows if r["map"] == map_name and r["brdf"] == brdf]
-    flat = [r for r in rows if r["method"] == "all-cells"]
-    lit = [r for r in rows if r["method"] != "all-cells"]
+    flat = [r for r in rows if r["method"] == ALL_CELLS]
+    lit = [r for r in rows if r["method"] != ALL_CELLS]
     estimators = list(dict.fromkeys(r["estimator"] for r in lit))
     methods = list(dict.fromkeys(r["method"] for r in lit))
     n = max(1, len(estimators))
@@ -163,7 +164,8 @@ def _grid_layout(names: list[str]) -> tuple[list[str], list[str], dict]:
     """Rows (methods) and columns (estimators) of image keys 'est' or 'method__est'."""
     cells, row_names, col_names = {}, [], []
     for key in names:
-        method, est = key.split("__", 1) if "__" in key else ("all cells", key)
+        method, est = split_image_key(key)
+        method = "all cells" if method == ALL_CELLS else method
         row_names.append(method)
         col_names.append(est)
         cells[(method, est)] = key
@@ -173,7 +175,7 @@ def _grid_layout(names: list[str]) -> tuple[list[str], list[str], dict]:
 def _sphere_grid(images: dict, pixels, shape, draw, title: str, labels: dict | None,
                  with_reference: bool, colourbar=None) -> Figure:
     """A grid of sphere panels with a fixed layout (inches), axes off: cheap to draw for many panels."""
-    keys = [k for k in images if k != "reference"]
+    keys = [k for k in images if k != REFERENCE]
     row_names, col_names, cells = _grid_layout(keys)
     if with_reference:
         col_names = ["reference"] + col_names

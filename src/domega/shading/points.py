@@ -88,3 +88,18 @@ def perspective_sphere(width: int, height: int | None = None, fov_deg: float = 3
     tt = -b[hit] - np.sqrt(disc[hit])
     pts = o + tt[:, None] * d[hit]
     return ShadingPoints(pts, -d[hit], np.flatnonzero(hit), (height, width))
+
+
+#: the cameras of :func:`shading_points`
+CAMERAS = ("ortho", "persp")
+
+
+def shading_points(camera: str, res: int) -> ShadingPoints:
+    """The points of a ``res`` x ``res`` image of the unit sphere: ``ortho`` or ``persp`` camera."""
+    if res < 1 or res > 8192:
+        raise DomegaError(f"--res must be between 1 and 8192, got {res}")
+    if camera == "ortho":
+        return orthographic_sphere(res)
+    if camera == "persp":
+        return perspective_sphere(res)
+    raise DomegaError(f"unknown --camera {camera!r}; use ortho or persp")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .errors import DomegaError
+from ..errors import DomegaError
 
 
 def _counts(text: str) -> tuple[int, ...]:
@@ -18,24 +18,19 @@ def _counts(text: str) -> tuple[int, ...]:
 
 
 def cmd_compare(args) -> int:
-    from .analysis.compare import SweepSpec, run_sweep
-    from .estimator.approximations import DEFAULT_ESTIMATORS
-    from .selection import METHODS
+    from ..api import compare
 
-    spec = SweepSpec(
-        maps=tuple(args.env), brdfs=tuple(args.brdf), methods=tuple(args.methods or METHODS),
-        estimators=tuple(args.estimators or DEFAULT_ESTIMATORS), counts=_counts(args.counts), res=args.res,
-        model=args.model, seed=args.seed, samples=args.samples, negative=args.negative,
-        report_count=args.report_count,
-    )
-    rows = run_sweep(spec, args.output, scheduler=args.scheduler, progress=not args.quiet)
+    rows = compare(args.env, args.brdf, args.output, methods=args.methods, estimators=args.estimators,
+                   counts=_counts(args.counts), res=args.res, model=args.model, seed=args.seed, samples=args.samples,
+                   negative=args.negative, report_count=args.report_count, scheduler=args.scheduler,
+                   progress=not args.quiet)
     out = Path(args.output)
     print(f"wrote {out / 'results.json'} and {out / 'results.csv'} ({len(rows)} rows)")
     return 0
 
 
 def cmd_report(args) -> int:
-    from .report.html import write_report
+    from ..report.html import write_report
 
     path = write_report(args.dir, count=args.count, output=args.output)
     print(f"wrote {path}")
@@ -43,14 +38,17 @@ def cmd_report(args) -> int:
 
 
 def add_commands(sub) -> None:
-    from .environment.policies import NEGATIVE_POLICIES
-    from .environment.readings import MODELS
+    from ..environment.policies import NEGATIVE_POLICIES
+    from ..environment.readings import MODELS
+
+    from ..estimator.registry import DEFAULT_ESTIMATORS, ESTIMATORS
 
     p = sub.add_parser("compare", help="measure every estimator and light set against the reference")
     p.add_argument("env", metavar="ENV", nargs="+", help="environment maps")
     p.add_argument("--brdf", nargs="+", required=True, help="BRDF specs")
     p.add_argument("--methods", nargs="+", default=None, help="light-set methods (default: all)")
-    p.add_argument("--estimators", nargs="+", default=None, help="estimators (default: all but brdf-aggregate-exact)")
+    p.add_argument("--estimators", nargs="+", default=None,
+                   help=f"estimators (default: all but {', '.join(n for n in ESTIMATORS if n not in DEFAULT_ESTIMATORS)})")
     p.add_argument("--counts", default="4,16,64,256,1024", help="light counts, comma separated")
     p.add_argument("--res", type=int, default=64, help="sphere image size (default 64)")
     p.add_argument("--model", choices=MODELS, default="box", help="reading of the pixels for the reference")

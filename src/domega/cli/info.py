@@ -1,46 +1,18 @@
-"""The ``domega`` command line. Argument parsing and printing only; the work lives elsewhere.
-
-Every user error (a bad file, a bad argument) ends in one line on stderr, ``domega: error: ...``,
-and exit status 2, with no traceback.
-"""
+"""``domega info``: describe an environment map."""
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
-import warnings
 
 import numpy as np
 
-from .errors import DomegaError, DomegaWarning
-
-
-def _add_env_args(p: argparse.ArgumentParser) -> None:
-    from .environment.layout import LAYOUTS
-    from .environment.policies import NEGATIVE_POLICIES, NONFINITE_POLICIES
-
-    p.add_argument("env", metavar="ENV", help="environment map (EXR, HDR, PFM); a path with {face} for six face files")
-    p.add_argument("--layout", choices=LAYOUTS, default="auto", help="image layout (default: detected from the aspect ratio)")
-    p.add_argument("--negative", choices=NEGATIVE_POLICIES, default="absorb",
-                   help="negative pixels: absorb into positive neighbours (default, power-preserving), clamp, keep or error")
-    p.add_argument("--nonfinite", choices=NONFINITE_POLICIES, default="error", help="what to do with NaN/Inf pixels (default: error)")
-    p.add_argument("--yaw", type=float, default=0.0, help="turn the environment about +Y by this many degrees")
-
-
-def _load(args):
-    from .environment.io import load_environment
-    from .sphere import rotation_yaw
-
-    env = load_environment(args.env, layout=args.layout, negative=args.negative, nonfinite=args.nonfinite)
-    if args.yaw:
-        env = env.rotated(rotation_yaw(args.yaw))
-    return env
+from ..errors import DomegaError
+from .common import add_env_args, load_env
 
 
 def info_dict(env) -> dict:
     """The ``domega info --json`` object for a loaded map."""
-    from .environment.envmap import LUMINANCE_WEIGHTS
+    from ..environment.envmap import LUMINANCE_WEIGHTS
 
     p = env.partition
     shape = p.image_shape
@@ -70,8 +42,8 @@ def info_dict(env) -> dict:
 
 def policy_table(path: str, layout: str, nonfinite: str) -> dict:
     """Power of a map under each negative-value policy, with the absorb statistics."""
-    from .environment.io import load_environment
-    from .environment.policies import apply_negative
+    from ..environment.io import load_environment
+    from ..environment.policies import apply_negative
 
     raw = load_environment(path, layout=layout, negative="keep", nonfinite=nonfinite, warn=False)
     out = {}
@@ -86,7 +58,7 @@ def policy_table(path: str, layout: str, nonfinite: str) -> dict:
 
 
 def cmd_info(args) -> int:
-    env = _load(args)
+    env = load_env(args)
     d = info_dict(env)
     if d["negative_pixels"] or args.negative == "keep":
         try:
@@ -118,45 +90,8 @@ def cmd_info(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
-
-    parser = argparse.ArgumentParser(prog="domega", description="Image-based lighting that keeps its d(omega).")
-    parser.add_argument("--version", action="version", version=f"domega {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def add_commands(sub) -> None:
     p = sub.add_parser("info", help="describe an environment map: size, solid angles, power, bad pixels")
-    _add_env_args(p)
+    add_env_args(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_info)
-
-    from . import cli_render
-
-    cli_render.add_commands(sub, _add_env_args)
-    from . import cli_analysis
-
-    cli_analysis.add_commands(sub)
-    return parser
-
-
-def _warning_line(message, category, filename, lineno, file=None, line=None):
-    prefix = "domega: warning: " if issubclass(category, DomegaWarning) else f"{category.__name__}: "
-    print(prefix + str(message), file=sys.stderr)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    args._load = _load
-    if not hasattr(args, "negative"):
-        args.negative = "absorb"
-    with warnings.catch_warnings():
-        warnings.showwarning = _warning_line
-        try:
-            return int(args.func(args) or 0)
-        except DomegaError as e:
-            print(f"domega: error: {e}", file=sys.stderr)
-            return 2
-        except KeyboardInterrupt:
-            print("domega: interrupted", file=sys.stderr)
-            return 130

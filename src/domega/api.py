@@ -1,0 +1,288 @@
+"""domega's public Python API: the functions behind the CLI's commands, with the CLI's defaults.
+
+``import domega`` resolves these names lazily (``domega.render`` imports this module on first
+use), so importing the package stays cheap. The CLI calls them too: one home per command.
+Examples: docs/api.md (each one is run by tests/test_api.py).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import DomegaError
+
+__all__ = ["RenderResult", "build_lights", "compare", "estimate", "load_environment", "parse_brdf", "render",
+           "resolve_estimator"]
+
+
+def load_environment(path, *, layout: str = "auto", negative: str = "absorb", nonfinite: str = "error",
+                     yaw: float = 0.0):
+    """Load an environment map from an image file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        An EXR, HDR or PFM file, or a path with ``{face}`` naming six face files.
+    layout : str
+        ``auto`` (from the aspect ratio), ``latlong``, ``cross-h``, ``cross-v`` or ``faces``.
+    negative : str
+        Negative pixels: ``absorb`` into positive neighbours (power-preserving), ``clamp``,
+        ``keep`` or ``error``.
+    nonfinite : str
+        NaN/Inf pixels: ``error`` or another policy of :mod:`domega.environment.policies`.
+    yaw : float
+        Turn the environment about +Y by this many degrees (``domega --yaw``).
+
+    Returns
+    -------
+    EnvironmentMap
+        The map: its partition of the sphere, radiance per cell and a load report.
+
+    Raises
+    ------
+    DomegaError
+        The file is missing, unreadable or has bad pixels under the chosen policy.
+    """
+    from .environment.io import load_environment as _load
+    from .sphere import rotation_yaw
+
+    env = _load(path, layout=layout, negative=negative, nonfinite=nonfinite)
+    if yaw:
+        env = env.rotated(rotation_yaw(yaw))
+    return env
+
+
+def parse_brdf(spec: str):
+    """A BRDF from a spec string, e.g. ``lambert:albedo=0.8+ggx:alpha=0.2,f0=0.04``.
+
+    Parameters
+    ----------
+    spec : str
+        Lobes joined by ``+``, each ``name:key=value,...`` (the CLI's ``--brdf``).
+
+    Returns
+    -------
+    BRDF
+        The parsed BRDF; ``.spec`` is its canonical spec string.
+
+    Raises
+    ------
+    DomegaError
+        An unknown lobe or key, or a value out of range; the message lists what is accepted.
+    """
+    from .brdf import parse_brdf as _parse
+
+    return _parse(spec)
+
+
+def _brdf(brdf):
+    return parse_brdf(brdf) if isinstance(brdf, str) else brdf
+
+
+def resolve_estimator(estimator: str | None, with_lights: bool, precision: str = "float64"):
+    """The registry entry ``render`` runs: ``estimator``, or its default (the reference without
+    lights, point lights with them); a DomegaError if it cannot honour the inputs."""
+    from .estimator import registry
+
+    name = estimator or ("eq16-dirac" if with_lights else "eq7-weighted")
+    entry = registry.entry(name)
+    if precision != "float64" and not entry.reference:
+        raise DomegaError(f"--precision {precision} applies to the reference sum only "
+                          f"(--estimator eq7-weighted), not to --estimator {name}")
+    if entry.needs_lights and not with_lights:
+        raise DomegaError(f"--estimator {name} needs --lights lights.json (made by `domega lights`)")
+    return entry
+
+
+@dataclass(frozen=True, eq=False)
+class RenderResult:
+    """A rendered sphere: ``image`` (res, res, 3) linear radiance (0 off the sphere), the
+    :class:`~domega.estimator.reference.Estimate` it came from, and its shading points."""
+
+    image: np.ndarray
+    estimate: object
+    points: object
+
+
+def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "box", estimator: str | None = None,
+           lights=None, precision: str = "float64", subdivisions: int | None = None, count: int | None = None,
+           samples: int | None = None, seed: int = 0, progress: bool | None = None) -> RenderResult:
+    """Render a sphere under ``env``: what ``domega render`` writes for the same arguments.
+
+    Parameters
+    ----------
+    env : EnvironmentMap
+        The lighting, e.g. from :func:`load_environment`.
+    brdf : BRDF or str
+        The sphere's BRDF, or its spec string (see :func:`parse_brdf`).
+    res : int
+        Image width and height in pixels (1 to 8192).
+    camera : str
+        ``ortho`` (Mitsuba's orthographic sensor on the unit sphere) or ``persp``.
+    model : str
+        Reading of the map's pixels for the reference sum: ``box`` or ``bilinear``.
+    estimator : str or None
+        A name in :data:`domega.estimator.registry.REGISTRY`; default ``eq7-weighted`` (the
+        reference) without ``lights``, ``eq16-dirac`` with them.
+    lights : LightSet, str, os.PathLike or None
+        A light set (:func:`build_lights`) or a lights.json written by ``domega lights``.
+    precision : str
+        ``float64`` or ``float32``: the type the reference evaluates F_r in (reference only).
+    subdivisions : int or None
+        Sub-cells per cell edge of the reference's quadrature.
+    count, samples : int or None
+        What the estimator's registry entry says they mean (regions, samples per point, nodes).
+    seed : int
+        Seed of the randomized estimators.
+    progress : bool or None
+        Show a progress bar (None: when the sum is large).
+
+    Returns
+    -------
+    RenderResult
+        ``.image`` (res, res, 3), ``.estimate`` (its radiance per point, estimator, timing).
+
+    Raises
+    ------
+    DomegaError
+        An unknown estimator, a missing light set, or an option the estimator cannot honour.
+    """
+    from .environment import quadrature
+    from .estimator.approximations import estimate as _estimate
+    from .estimator.reference import reference
+    from .selection import load_lights
+    from .shading import shading_points
+
+    brdf = _brdf(brdf)
+    entry = resolve_estimator(estimator, lights is not None, precision)
+    points = shading_points(camera, res)
+    if isinstance(lights, (str, os.PathLike)):
+        lights = load_lights(lights, env)
+    if entry.reference:  # the reference sum over the map's quadrature
+        est = reference(quadrature(env, model, subdivisions), brdf, points, progress=progress, precision=precision)
+    else:
+        if entry.samples_is_count and samples is not None:
+            # --samples set sg-extent's lobe points before --count did: honour it as nodes per lobe.
+            if count is not None and count != samples:
+                raise DomegaError(f"--estimator {entry.name}: --samples {samples} and --count {count} both give "
+                                  "the cubature nodes per lobe; give one of them")
+            count = samples
+        est = _estimate(entry.name, env, brdf, points, lights, samples=4 if samples is None else samples,
+                        seed=seed, count=count)
+    return RenderResult(est.image(points), est, points)
+
+
+def build_lights(env, method: str, count: int, *, seed: int | None = 0):
+    """Reduce ``env`` to exactly ``count`` lights (``domega lights``).
+
+    Parameters
+    ----------
+    env : EnvironmentMap
+        The map.
+    method : str
+        A name in :data:`domega.selection.LIGHT_METHODS` (Dirac: grid, stratified, importance,
+        fibonacci; box: median_cut, median_cut_unweighted, variance, kmeans, equal_area).
+    count : int
+        The number of lights L, 1 to the map's cell count.
+    seed : int or None
+        Seed of the randomized methods.
+
+    Returns
+    -------
+    LightSet
+        Directions, power and the selection matrix; ``.save(path)`` writes lights.json.
+
+    Raises
+    ------
+    DomegaError
+        An unknown method or a count out of range.
+    """
+    from .selection import build_lights as _build
+
+    return _build(env, method, count, seed)
+
+
+def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,
+             seed: int | None = 0, count: int | None = None, progress: bool | None = None):
+    """Evaluate one estimator of the reflection sum at given shading points.
+
+    Parameters
+    ----------
+    name : str
+        A name in :data:`domega.estimator.registry.REGISTRY`.
+    env : EnvironmentMap
+        The lighting.
+    brdf : BRDF or str
+        The BRDF, or its spec string.
+    points : ShadingPoints
+        Normals and view directions (e.g. :func:`domega.shading.orthographic_sphere`).
+    lights : LightSet or None
+        The light set, for the estimators whose entry needs one.
+    model, samples, seed, count, progress
+        As the estimator's registry entry declares (see :func:`render`).
+
+    Returns
+    -------
+    Estimate
+        ``.radiance`` (P, 3), ``.estimator``, ``.seconds``, ``.pairs``; ``.image(points)``.
+
+    Raises
+    ------
+    DomegaError
+        An unknown estimator, or a light set missing or of the wrong kind.
+    """
+    from .estimator.approximations import estimate as _estimate
+
+    return _estimate(name, env, _brdf(brdf), points, lights, model=model, samples=samples, seed=seed,
+                     progress=progress, count=count)
+
+
+def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16, 64, 256, 1024), res: int = 64,
+            model: str = "box", seed: int = 0, samples: int = 4, negative: str = "absorb",
+            report_count: int | None = None, scheduler: str = "sync", progress: bool = False) -> list[dict]:
+    """Measure estimators and light sets against the reference into a folder (``domega compare``).
+
+    Parameters
+    ----------
+    maps : sequence of str or os.PathLike
+        Environment map files.
+    brdfs : sequence of str
+        BRDF spec strings.
+    output : str or os.PathLike
+        The folder to write (results.json, results.csv, images/, lights/, cache/;
+        :mod:`domega.analysis.folder`); ``domega report`` reads it.
+    methods : sequence of str or None
+        Light-set methods (default: all of :data:`domega.selection.LIGHT_METHODS`).
+    estimators : sequence of str or None
+        Estimators (default: those whose registry entry is ``in_compare``).
+    counts : sequence of int
+        Light counts (and, for estimators without lights, regions, samples or node budgets).
+    res, model, seed, samples, negative, report_count
+        As ``domega compare``'s flags.
+    scheduler : str
+        ``sync`` (this process, the default here), ``local`` (Dask local processes, the CLI's
+        default) or a Dask scheduler address.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    list of dict
+        The rows of results.json, one per (map, BRDF, method, estimator, count).
+
+    Raises
+    ------
+    DomegaError
+        Any bad input, before any work.
+    """
+    from .analysis.compare import SweepSpec, run_sweep
+    from .estimator.registry import DEFAULT_ESTIMATORS
+    from .selection import METHODS
+
+    spec = SweepSpec(maps=tuple(str(m) for m in maps), brdfs=tuple(brdfs), methods=tuple(methods or METHODS),
+                     estimators=tuple(estimators or DEFAULT_ESTIMATORS), counts=tuple(counts), res=res, model=model,
+                     seed=seed, samples=samples, negative=negative, report_count=report_count)
+    return run_sweep(spec, output, scheduler=scheduler, progress=progress)

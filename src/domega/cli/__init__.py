@@ -1,0 +1,51 @@
+"""The ``domega`` command line. Argument parsing and printing only; the work lives elsewhere.
+
+One module per command group: :mod:`.info` (``info``), :mod:`.lights` (``lights``),
+:mod:`.render` (``render``, ``demo``), :mod:`.analysis` (``compare``, ``report``); what they
+share (the map arguments, output checks) is in :mod:`.common`. Nothing below the CLI imports it.
+
+Every user error (a bad file, a bad argument) ends in one line on stderr, ``domega: error: ...``,
+and exit status 2, with no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+
+from ..errors import DomegaError, DomegaWarning
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+    from . import analysis, info, lights, render
+
+    parser = argparse.ArgumentParser(prog="domega", description="Image-based lighting that keeps its d(omega).")
+    parser.add_argument("--version", action="version", version=f"domega {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for group in (info, lights, render, analysis):  # the order of `domega --help`
+        group.add_commands(sub)
+    return parser
+
+
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    prefix = "domega: warning: " if issubclass(category, DomegaWarning) else f"{category.__name__}: "
+    print(prefix + str(message), file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "negative"):
+        args.negative = "absorb"
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_line
+        try:
+            return int(args.func(args) or 0)
+        except DomegaError as e:
+            print(f"domega: error: {e}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("domega: interrupted", file=sys.stderr)
+            return 130

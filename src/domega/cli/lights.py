@@ -1,0 +1,41 @@
+"""``domega lights``: reduce a map to L lights and write them (lights.json, glTF, Mitsuba)."""
+
+from __future__ import annotations
+
+from .common import add_env_args, check_output, load_env, write_json
+
+
+def cmd_lights(args) -> int:
+    from ..api import build_lights
+
+    out = check_output(args.output, (".json",), "-o")
+    gltf = check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
+    mts = check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None
+    env = load_env(args)
+    lights = build_lights(env, args.method, args.count, seed=args.seed)
+    lights.save(out)
+    tot, ref = lights.total_power, env.power
+    print(f"wrote {out}: {lights.count} lights by {lights.method} ({lights.selection.kind}); "
+          f"power {tot.sum() / ref.sum():.9f} of the map's")
+    if gltf:
+        write_json(gltf, lights.to_gltf())
+        print(f"wrote {gltf}")
+    if mts:
+        write_json(mts, lights.to_mitsuba())
+        print(f"wrote {mts}")
+    return 0
+
+
+def add_commands(sub) -> None:
+    from ..selection import METHODS
+
+    p = sub.add_parser("lights", help="reduce a map to L lights (Dirac or box) and write lights.json")
+    add_env_args(p)
+    # No argparse choices: an unknown method is a DomegaError, one line like every user error.
+    p.add_argument("--method", required=True, metavar="METHOD", help=f"light-set builder: {', '.join(METHODS)}")
+    p.add_argument("--count", required=True, type=int, help="number of lights L (exactly this many)")
+    p.add_argument("--seed", type=int, default=0, help="seed for the random builders (default 0)")
+    p.add_argument("-o", "--output", required=True, help="output lights.json")
+    p.add_argument("--gltf", default=None, help="also write glTF KHR_lights_punctual directional lights")
+    p.add_argument("--mitsuba", default=None, help="also write a Mitsuba 3 scene dict of directional emitters (JSON)")
+    p.set_defaults(func=cmd_lights)

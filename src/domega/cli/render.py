@@ -1,0 +1,121 @@
+"""CLI commands that render: ``domega render`` and ``domega demo``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .common import add_env_args, check_output, load_env
+
+DEMO_BRDFS = ("lambert:albedo=0.8", "ggx:alpha=0.3", "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
+
+
+def cmd_render(args) -> int:
+    from ..api import parse_brdf, render, resolve_estimator
+    from ..environment.io import write_exr, write_png
+    from ..shading import shading_points
+
+    out = check_output(args.output, (".exr",), "-o")
+    png = check_output(args.png, (".png",), "--png") if args.png else None
+    brdf = parse_brdf(args.brdf)  # fail on a bad spec, estimator or size before loading anything
+    resolve_estimator(args.estimator, bool(args.lights), args.precision)
+    shading_points(args.camera, args.res)
+    env = load_env(args)
+    r = render(env, brdf, res=args.res, camera=args.camera, model=args.model, estimator=args.estimator,
+               lights=args.lights or None, precision=args.precision, subdivisions=args.subdivisions,
+               count=args.count, samples=args.samples, seed=args.seed)
+    img, est = r.image, r.estimate
+    write_exr(out, img)
+    print(f"wrote {out}  ({est.estimator}, model {est.model}, F_r in {est.precision}, "
+          f"{est.pairs / max(est.seconds, 1e-9) / 1e9:.2f}e9 pairs/s)")
+    if png:
+        write_png(png, img, args.exposure)
+        print(f"wrote {png}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from ..api import render
+    from ..environment.io import save_environment, write_png
+    from ..environment.procedural import sky
+
+    outdir = Path(args.output)
+    outdir.mkdir(parents=True, exist_ok=True)
+    env = sky()
+    paths = [save_environment(outdir / "sky.exr", env), write_png(outdir / "sky.png", env.image)]
+    images = []
+    for spec in DEMO_BRDFS:
+        r = render(env, spec, res=args.res, progress=True)
+        img, est = r.image, r.estimate
+        stem = spec.split(":")[0] if "+" not in spec else "lambert+ggx"
+        stem = {"lambert": "lambert", "ggx": "ggx"}.get(stem, stem)
+        paths += [_write_pair(outdir / f"sphere_{stem}", img)]
+        images.append((spec, img))
+        print(f"  {spec:45s} {est.seconds:6.2f} s  mean radiance {est.radiance.mean(axis=0).round(4).tolist()}")
+    paths.append(_contact_sheet(outdir / "demo.png", env, images))
+    for p in paths:
+        for q in (p if isinstance(p, tuple) else (p,)):
+            print(f"wrote {q}")
+    return 0
+
+
+def _write_pair(stem: Path, img: np.ndarray) -> tuple[Path, Path]:
+    from ..environment.io import write_exr, write_png
+
+    return write_exr(stem.with_suffix(".exr"), img), write_png(stem.with_suffix(".png"), img)
+
+
+def _contact_sheet(path: Path, env, images) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from ..environment.io import tonemap
+    from ..files import atomic_write
+
+    fig = Figure(figsize=(4 * (len(images) + 1), 4.2))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(images) + 1, gridspec_kw={"width_ratios": [2] + [1] * len(images)})
+    axes[0].imshow(tonemap(env.image))
+    axes[0].set_title("built-in sky (lat-long)")
+    for ax, (spec, img) in zip(axes[1:], images):
+        ax.imshow(tonemap(img))
+        ax.set_title(spec, fontsize=8)
+    for ax in axes:
+        ax.set_axis_off()
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"), mode=0o644)
+    return path
+
+
+def add_commands(sub) -> None:
+    from ..environment.readings import MODELS
+    from ..estimator import registry
+    from ..estimator.build import PRECISIONS
+    from ..shading import CAMERAS
+
+    p = sub.add_parser("render", help="render a sphere under an environment with the exact reference sum")
+    add_env_args(p)
+    p.add_argument("--brdf", required=True, help="BRDF spec, e.g. lambert:albedo=0.8 or ggx:alpha=0.1,f0=0.04")
+    p.add_argument("--res", type=int, default=256, help="image width and height in pixels (default 256)")
+    p.add_argument("--camera", choices=CAMERAS, default="ortho")
+    p.add_argument("--model", choices=MODELS, default="box", help="reading of the map's pixels (default box)")
+    p.add_argument("--subdivisions", type=int, default=None, help="sub-cells per cell edge for the quadrature")
+    p.add_argument("--precision", choices=PRECISIONS, default="float64",
+                   help="type the reference sum evaluates F_r in; float32 is about 1.7x faster, within "
+                        "about 3e-6 of float64 (the sums of tiles of 64 cells are added in float64 either way; default float64)")
+    p.add_argument("--lights", default=None, help="a lights.json from `domega lights`")
+    # No argparse choices: an unknown estimator is a DomegaError, one line like every user error.
+    p.add_argument("--estimator", default=None, metavar="ESTIMATOR", help=registry.help_text())
+    p.add_argument("--samples", type=int, default=None, help=registry.option_help("samples"))
+    p.add_argument("--count", type=int, default=None, help=registry.option_help("count"))
+    p.add_argument("--seed", type=int, default=0, help="seed for the -cheap filters")
+    p.add_argument("-o", "--output", required=True, help="output EXR")
+    p.add_argument("--png", default=None, help="also write a tone-mapped PNG")
+    p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("demo", help="render spheres under domega's built-in sky for three BRDFs")
+    p.add_argument("-o", "--output", default="demo-out", help="output folder (default demo-out)")
+    p.add_argument("--res", type=int, default=256, help="image size (default 256)")
+    p.set_defaults(func=cmd_demo)
