@@ -170,7 +170,8 @@ def _entries():
         yield EstimatorEntry(f"sec4-filter-{suffix}-cheap", BOX,
                              f"sec4-filter-{suffix} on m cells per region (stratified, seeded)",
                              _filter(f"sec4-filter-{suffix}-cheap", pinv, True), samples=_CHEAP, filter=pinv)
-    yield EstimatorEntry("sg-extent", LIGHTS, "lights that know their extent: power spread over fitted lobes",
+    yield EstimatorEntry("sg-extent", LIGHTS, "lights that know their extent: each light's power spread over up to four anisotropic "
+                         "Gaussian lobes fitted to its region (docs/conventions.md CONV-LOBES)",
                          _run_sg_extent, count="cubature nodes per lobe (default 64, SG_NODES)",
                          samples="the same as --count (cubature nodes per lobe)", default_count=SG_NODES,
                          samples_is_count=True)
@@ -235,3 +236,16 @@ def option_help(option: str) -> str:
         if meaning is not None:
             users.setdefault(meaning, []).append(e.name)
     return "; ".join(f"{', '.join(names)}: {meaning}" for meaning, names in users.items())
+
+
+def markdown() -> str:
+    """The README's table of estimators (tests/test_registry.py checks the README holds it)."""
+    needs = {NONE: "", LIGHTS: "a light set", BOX: "a box light set"}
+    lines = ["| estimator | needs | `--count` | `--samples` | compare row | what it computes |",
+             "|---|---|---|---|---|---|"]
+    for e in REGISTRY.values():
+        row = e.family or "the light-set method"
+        if not e.in_compare:
+            row += " (not by default)"
+        lines.append(f"| `{e.name}` | {needs[e.needs]} | {e.count or ''} | {e.samples or ''} | {row} | {e.description} |")
+    return "\n".join(lines)

@@ -116,3 +116,10 @@ LIGHT_METHODS: dict[str, LightMethod] = {m.name: m for m in (
 DIRAC_METHODS = tuple(n for n, m in LIGHT_METHODS.items() if m.kind == DIRAC)
 BOX_METHODS = tuple(n for n, m in LIGHT_METHODS.items() if m.kind == BOX)
 METHODS = DIRAC_METHODS + BOX_METHODS
+
+
+def markdown() -> str:
+    """The README's table of light-set methods (tests/test_registry.py checks the README holds it)."""
+    lines = ["| method | lights | what it builds |", "|---|---|---|"]
+    lines += [f"| `{m.name}` | {m.kind} | {m.description} |" for m in LIGHT_METHODS.values()]
+    return "\n".join(lines)
