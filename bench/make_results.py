@@ -274,9 +274,10 @@ def make_figures(out: Path, map_name: str, rows: list[dict], spec: dict) -> list
 
 def write_doc(out: Path, doc: Path, figure_map: str) -> None:
     from domega.analysis.compare import lights_needed
+    from domega.analysis.folder import read_results
     from domega.selection import BOX_METHODS, DIRAC_METHODS
 
-    data = json.loads((out / "results.json").read_text())
+    data = read_results(out)
     rows, spec, meta = data["rows"], data["spec"], data["meta"]
     R = Rows(rows)
     needed = lights_needed(rows, TARGET)
