@@ -90,11 +90,16 @@ def test_cli_help_lists_every_estimator_and_method():
 
 def test_readme_tables_are_the_registries():
     """The README's estimator and light-method tables are generated from the registries."""
+    import importlib.util
+
     from domega.selection import methods
 
+    spec = importlib.util.spec_from_file_location("make_tables", ROOT / "docs" / "make_tables.py")
+    make_tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(make_tables)
     readme = (ROOT / "README.md").read_text()
-    assert registry.markdown() in readme, "regenerate README's table: domega.estimator.registry.markdown()"
-    assert methods.markdown() in readme, "regenerate README's table: domega.selection.methods.markdown()"
+    assert registry.markdown() in readme and methods.markdown() in readme
+    assert make_tables.render(readme) == readme, "README.md is stale: run python docs/make_tables.py"
 
 
 def _imports(path: Path) -> set[str]:
@@ -115,13 +120,15 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-def test_nothing_below_the_cli_imports_it():
-    files = [p for p in (ROOT / "src" / "domega").rglob("*.py") if "cli" not in p.relative_to(ROOT / "src").parts]
+def test_nothing_below_the_cli_and_the_api_imports_them():
+    src = ROOT / "src" / "domega"
+    files = [p for p in src.rglob("*.py") if "cli" not in p.relative_to(src).parts]
     files += list((ROOT / "bench").glob("*.py"))
     for path in files:
-        if path.name == "__main__.py":
+        if path in (src / "__main__.py", src / "api.py"):
             continue
-        bad = {m for m in _imports(path) if m == "domega.cli" or m.startswith(("domega.cli.", "domega.cli_"))}
+        top = {"domega.cli"} | ({"domega.api"} if path != src / "__init__.py" else set())  # __init__ resolves the API lazily
+        bad = {m for m in _imports(path) if m in top or m.startswith(("domega.cli.", "domega.cli_", "domega.api."))}
         assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
 
 

@@ -138,9 +138,31 @@ def _ssplus(lights, name, env) -> tuple[float, float, float]:
     return 1.0 - d["energy_kept"], d["diagonal_deficit"], d["off_diagonal_mass"]
 
 
+def _row(env, brdf, ref, approx, name, method, count, seconds, pairs, lights) -> dict:
+    """One measurement of ``approx`` against the reference ``ref``."""
+    lost, deficit, off = _ssplus(lights, name, env)
+    return {"map": env.name, "brdf": brdf.spec, "method": method, "estimator": name, "count": int(count),
+            "rel_l2": relative_l2(approx, ref), "max_rel": max_relative(approx, ref),
+            "energy_ratio": energy_ratio(approx, ref), "ssplus_energy_lost": lost,
+            "ssplus_diagonal_deficit": deficit, "ssplus_off_diagonal": off,
+            "seconds": float(seconds), "pairs": int(pairs)}
+
+
+@dataclass
+class _Pair:
+    """The work in progress of one (map, BRDF) pair inside a map's task."""
+
+    brdf: object
+    ref: np.ndarray
+    cached: bool
+    ref_seconds: float
+    rows: list
+    images: dict
+
+
 def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = None) -> list[dict]:
-    """All rows of one map, BRDF by BRDF (``brdfs``, default the spec's), in the order of
-    :func:`run_pair` for each; writes the cache entries, images and light sets.
+    """All rows of one map, BRDF by BRDF (``brdfs``, default the spec's), each BRDF's rows in the
+    order :func:`run_pair` gives them; writes the cache entries, images and light sets.
 
     Each light set is built once per (method, count) and measured for every BRDF (the build is
     deterministic, so the rows are those of one pair at a time); its ``build_seconds`` is that
@@ -159,34 +181,26 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
     k = env.partition.size
     chosen = spec.chosen_count
     entries = [REGISTRY[name] for name in spec.estimators]
-    pairs = []  # per BRDF: (brdf, reference cached?, reference seconds, its rows, its images, measure)
-
+    pairs = []
     for brdf_spec in (spec.brdfs if brdfs is None else brdfs):
         brdf = parse_brdf(brdf_spec)
         ref, hit, ref_seconds = cached_reference(env, brdf, points, spec.model, folder.cache_dir(out))
-        rows, images = [], {folder.REFERENCE: ref}
-
-        def measure(approx, name, method, count, seconds, pairs_, lights, ref=ref, brdf=brdf):
-            lost, deficit, off = _ssplus(lights, name, env)
-            return {"map": env.name, "brdf": brdf.spec, "method": method, "estimator": name, "count": int(count),
-                    "rel_l2": relative_l2(approx, ref), "max_rel": max_relative(approx, ref),
-                    "energy_ratio": energy_ratio(approx, ref), "ssplus_energy_lost": lost,
-                    "ssplus_diagonal_deficit": deficit, "ssplus_off_diagonal": off,
-                    "seconds": float(seconds), "pairs": int(pairs_)}
-
+        pair = _Pair(brdf, ref, hit, ref_seconds, [], {folder.REFERENCE: ref})
         for e in entries:
             if e.per_count:  # regions, samples or nodes per point: a row per count
                 for count in spec.counts:
                     est = estimate(e.name, env, brdf, points, samples=spec.samples, seed=spec.seed, count=int(count))
-                    rows.append(measure(est.radiance, e.name, e.family, count, est.seconds, est.pairs, None))
+                    pair.rows.append(_row(env, brdf, ref, est.radiance, e.name, e.family, count, est.seconds,
+                                          est.pairs, None))
                     if int(count) == chosen:
-                        images[image_key(e.family, e.name)] = est.radiance
+                        pair.images[image_key(e.family, e.name)] = est.radiance
             elif not e.needs_lights:  # independent of the light set: once per pair
                 t0 = time.perf_counter()
                 est = estimate(e.name, env, brdf, points, model=spec.model)
-                rows.append(measure(est.radiance, e.name, ALL_CELLS, k, time.perf_counter() - t0, est.pairs, None))
-                images[image_key(ALL_CELLS, e.name)] = est.radiance
-        pairs.append((brdf, hit, ref_seconds, rows, images, measure))
+                pair.rows.append(_row(env, brdf, ref, est.radiance, e.name, ALL_CELLS, k, time.perf_counter() - t0,
+                                      est.pairs, None))
+                pair.images[image_key(ALL_CELLS, e.name)] = est.radiance
+        pairs.append(pair)
 
     for method in spec.methods:
         for count in spec.counts:
@@ -195,24 +209,25 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
             build_seconds = time.perf_counter() - t0
             if int(count) == chosen:
                 lights.save(folder.lights_path(out, env.name, method))
-            for brdf, _, _, rows, images, measure in pairs:
+            for pair in pairs:
                 for e in entries:
                     if not e.needs_lights or (e.needs == BOX and lights.selection.kind != "box"):
                         continue
-                    est = estimate(e.name, env, brdf, points, lights, samples=spec.samples, seed=spec.seed)
-                    row = measure(est.radiance, e.name, method, count, est.seconds, est.pairs, lights)
+                    est = estimate(e.name, env, pair.brdf, points, lights, samples=spec.samples, seed=spec.seed)
+                    row = _row(env, pair.brdf, pair.ref, est.radiance, e.name, method, count, est.seconds,
+                               est.pairs, lights)
                     row["build_seconds"] = build_seconds
-                    rows.append(row)
+                    pair.rows.append(row)
                     if int(count) == chosen:
-                        images[image_key(method, e.name)] = est.radiance
-    out_rows = []
-    for brdf, hit, ref_seconds, rows, images, _ in pairs:
-        folder.write_images(out, env.name, brdf.spec, points, images)
-        for r in rows:
-            r["reference_cached"] = hit
-            r["reference_seconds"] = ref_seconds
-        out_rows += rows
-    return out_rows
+                        pair.images[image_key(method, e.name)] = est.radiance
+    rows = []
+    for pair in pairs:
+        folder.write_images(out, env.name, pair.brdf.spec, points, pair.images)
+        for r in pair.rows:
+            r["reference_cached"] = pair.cached
+            r["reference_seconds"] = pair.ref_seconds
+        rows += pair.rows
+    return rows
 
 
 def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> list[dict]:

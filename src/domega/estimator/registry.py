@@ -7,7 +7,8 @@ light-set method), whether ``compare`` runs it by default, which other inputs it
 run function. :func:`domega.estimator.approximations.estimate`, ``compare``, ``domega render``'s
 help, the report's colours and the README read :data:`REGISTRY` (the tuples of names below are
 derived from it). Adding an estimator is one entry here (and its tests); its numerics live in
-their own module, imported by the run function when it runs.
+their own module, imported by the run function when it runs; ``python docs/make_tables.py``
+regenerates the README's table from this registry.
 
 Cheap to import: no NumPy kernels, no Numba, no SciPy, no Matplotlib (``domega --help`` reads it).
 """

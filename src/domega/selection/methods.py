@@ -5,7 +5,8 @@ or box lights (a partition of the cells into regions, seed Eq. 15), and holds it
 ``build(env, count, seed) -> LightSet``, a one-line description and the colour every report
 figure draws it in. :func:`domega.selection.build_lights` validates the count and calls the
 builder; the CLI help, ``compare``, the report and the README list :data:`LIGHT_METHODS`.
-Adding a method is one entry here (and its tests). Builders import their numerics lazily.
+Adding a method is one entry here (and its tests); ``python docs/make_tables.py`` regenerates
+the README's table. Builders import their numerics lazily.
 """
 
 from __future__ import annotations
