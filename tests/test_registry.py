@@ -179,3 +179,31 @@ def test_compare_builds_each_light_set_once_per_map(tmp_path, monkeypatch):
     assert sorted(built) == sorted({(b[0], b[1], b[2]) for b in built}) and len(built) == 4
     assert len(rows) == 3 * (2 * 2 + 1 * 2)  # per BRDF: both estimators on the box set, eq16 on the Dirac one
     assert np.all([r["map"] == "sky" for r in rows])
+
+
+@pytest.fixture(scope="module")
+def tiny_scene():
+    from domega.brdf import parse_brdf
+    from domega.environment.procedural import sky
+    from domega.selection import build_lights
+    from domega.shading import orthographic_sphere
+
+    env = sky(32, 16)
+    box = build_lights(env, "median_cut", 8)  # a box set serves both kinds of light-set estimators
+    return env, parse_brdf("lambert:albedo=0.5+ggx:alpha=0.3"), orthographic_sphere(4), {BOX: box, LIGHTS: box}
+
+
+@pytest.mark.parametrize("name", list(REGISTRY))
+def test_an_entry_without_a_meaning_for_count_or_samples_ignores_them(tiny_scene, name):
+    """The registry declares what each estimator reads: an input it declares no meaning for
+    (count or samples None) leaves its result unchanged, bit for bit."""
+    from domega.estimator.approximations import estimate
+
+    env, brdf, points, lights = tiny_scene
+    e = REGISTRY[name]
+    ls = lights.get(e.needs)
+    base = estimate(name, env, brdf, points, ls, samples=4, seed=0, count=6).radiance
+    if e.count is None:
+        np.testing.assert_array_equal(estimate(name, env, brdf, points, ls, samples=4, seed=0, count=3).radiance, base)
+    if e.samples is None or e.samples_is_count:  # sg-extent's alias is applied by render, not estimate
+        np.testing.assert_array_equal(estimate(name, env, brdf, points, ls, samples=2, seed=0, count=6).radiance, base)
