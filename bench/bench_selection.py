@@ -117,7 +117,7 @@ def bench_scaling(repeats: int, largest: dict | None) -> list[dict]:
                 t.pop("result")
             rows.append({"method": method, "spec": env.partition.spec, "k": env.partition.size, **t})
             print(f"  {method} {env.partition.spec}: {t['median']:.3f} s", file=sys.stderr)
-        del env
+        env = None  # free the map before the next size
     return rows
 
 

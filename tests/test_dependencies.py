@@ -42,10 +42,15 @@ def declared() -> set[str]:
 
 
 def local_modules() -> set[str]:
-    """Names importable from the repository itself: the package, test and bench helpers."""
+    """Names importable from the repository itself: the package, test and bench helpers, and the
+    modules a test writes itself (a file name ``"name.py"`` spelled in its source)."""
     names = {p.name for p in (ROOT / "src").iterdir() if p.is_dir()}
     for folder in ("tests", "bench"):
-        names |= {p.stem for p in (ROOT / folder).glob("*.py")}
+        for path in (ROOT / folder).glob("*.py"):
+            names.add(path.stem)
+            names |= {Path(node.value).stem for node in ast.walk(ast.parse(path.read_text()))
+                      if isinstance(node, ast.Constant) and isinstance(node.value, str)
+                      and re.fullmatch(r"\w+\.py", node.value)}
     return names
 
 
