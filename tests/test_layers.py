@@ -1,0 +1,65 @@
+"""The package's imports point one way: from the CLI down to the sphere, never back up.
+
+Layers, lowest first: errors and files; the sphere and its partitions; environment maps and
+BRDFs (independent of each other); shading points; selection; estimators; analysis; report; the
+public API; the CLI. A module may import its own layer or lower ones. Kernel templates are read
+as text, never imported, and are left out.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1] / "src" / "domega"
+LAYERS = {"errors": 0, "files": 0, "sphere": 1, "environment": 2, "brdf": 2, "shading": 3, "selection": 4,
+          "estimator": 5, "analysis": 6, "report": 7, "api": 8, "cli": 9, "__init__": 10, "__main__": 10}
+#: pairs of one layer that must not import each other either
+INDEPENDENT = {("brdf", "environment"), ("environment", "brdf")}
+
+
+def imports_of(path: Path) -> set[str]:
+    parts = path.relative_to(ROOT.parent).with_suffix("").parts
+    package = ".".join(parts[:-1]) if parts[-1] != "__init__" else ".".join(parts[:-1])
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            name = node.module or ""
+            found.add(importlib.util.resolve_name("." * node.level + name, package) if node.level else name)
+        elif isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+    return {m for m in found if m == "domega" or m.startswith("domega.")}
+
+
+def violations() -> list[tuple[str, str]]:
+    out = []
+    for path in sorted(ROOT.rglob("*.py")):
+        if "templates" in path.parts:
+            continue
+        me = path.relative_to(ROOT).with_suffix("").parts[0]
+        for target in imports_of(path):
+            if target == "domega":  # the package top: __version__ (its API names resolve lazily)
+                continue
+            them = target.split(".")[1]
+            if LAYERS[them] > LAYERS[me] or (me, them) in INDEPENDENT:
+                out.append((str(path.relative_to(ROOT)), target))
+    return out
+
+
+def test_every_package_has_a_layer():
+    tops = {p.stem if p.is_file() else p.name for p in ROOT.iterdir() if p.suffix == ".py" or p.is_dir()}
+    assert tops - {"__pycache__"} <= set(LAYERS)
+
+
+def test_no_import_points_up():
+    assert violations() == []
+
+
+def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
+    # Guard the checker: a brdf module importing the estimator is reported.
+    fake = tmp_path / "domega"
+    (fake / "brdf").mkdir(parents=True)
+    (fake / "brdf" / "bad.py").write_text("from ..estimator.reference import reference\n")
+    monkeypatch.setattr(__import__(__name__), "ROOT", fake)
+    assert violations() == [("brdf/bad.py", "domega.estimator.reference")]
