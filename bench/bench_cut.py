@@ -206,7 +206,7 @@ def main() -> None:
     met = all(r["l2"] <= TARGET_ERROR and r["max"] <= BUDGET_FRACTION for r in rows if r["brdf"].startswith("ggx"))
     lines += [
         "",
-        f"- Target (issue 6): <= 1% relative error on every shared map for GGX alpha >= 0.1 at <= 1% of K per "
+        f"- Target: <= 1% relative error on every shared map for GGX alpha >= 0.1 at <= 1% of K per "
         f"shading point: {'met' if met else 'NOT met'} by the main configuration (table above).",
         f"- The bound held (|cut - reference| <= bound per channel) on every shading point of every run: "
         f"{'yes' if held else 'NO'}.",
@@ -230,7 +230,7 @@ def main() -> None:
     ]
     print("\n".join(lines))
     if not args.no_write:
-        write_section("cut", "Joint lighting-and-BRDF cut (issue 6, item 2)", lines, mach)
+        write_section("cut", "Joint lighting-and-BRDF cut", lines, mach)
 
 
 if __name__ == "__main__":

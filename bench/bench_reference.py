@@ -170,7 +170,7 @@ def main() -> None:
         float(np.median(t)) for t in (t_base, t_ref, t_32, t_full, t_full32, t_acc64))
     rate_ref, rate_32, rate_base = p * k / m_ref, p * k / m_32, p * k / m_base
     mach = machine_details()
-    # Flops per evaluated pair of lambert + ggx (Schlick), counted from lobes.py (FMA = 2):
+    # Flops per evaluated pair of lambert + ggx (Schlick), counted from brdf/lambert.py, ggx.py and fresnel.py (FMA = 2):
     # two dot products 10, Lambert 3, GGX D/G 17, Schlick 9, combine and accumulate 15.
     flops = 54
     peak64 = mach.get("peak_fp64_gflops")
@@ -208,7 +208,7 @@ def main() -> None:
     for name, rate in (("float64", rate_ref), ("float32", rate_32)):
         verdict = "meets" if rate >= 2e9 else "is below"
         lines.append(f"- {name}: {rate:.3g} pairs/s {verdict} the issue's 2e9 pairs/s target on this run.")
-    write_section("reference", "Reference sum throughput (issue 3)", lines, mach)
+    write_section("reference", "Reference sum throughput", lines, mach)
     print("\n".join(lines))
 
 

@@ -176,9 +176,56 @@ def test_the_cache_key_follows_the_helpers_a_template_imports(tmp_path, monkeypa
     path = write_template(tmp_path / "helped.py", f"from domega.estimator.cut import cap_range\n"
                                                    f"from {PLACEHOLDERS} import brdf\nHELPER = cap_range")
     body, _ = strip_placeholders(path.read_text())
-    source = generated_source(parse_brdf("lambert:albedo=0.5"), path)
-    assert f"# template helpers: {helper_digest([body], {'domega'})}\n" in source
+    brdf = parse_brdf("lambert:albedo=0.5")
+    source = generated_source(brdf, path)
+    assert f"# template helpers: {helper_digest([brdf.source(), body], {'domega'})}\n" in source
     assert helper_digest([body], {"domega"}) != helper_digest([], {"domega"})
+
+
+USER_EMIT = '''\
+from dataclasses import dataclass
+
+import numpy as np
+
+from domega.brdf import Lobe
+
+
+@dataclass(frozen=True)
+class Emitted(Lobe):
+    """A lobe whose own ``emit`` calls a helper of another top-level module."""
+
+    def params(self):
+        return np.array([1.0])
+
+    @property
+    def spec(self):
+        return "emitted"
+
+    def emit(self, name, offset):
+        imports = ["from domega_test_emit_helpers import shape"]
+        src = (f"def {name}(p, ci, co, cio):\\n"
+               f"    s = shape(ci) * p[{offset}] if (ci > 0.0 and co > 0.0) else 0.0\\n"
+               "    return s, s, s\\n")
+        return imports, src
+'''
+
+
+def test_the_cache_key_follows_what_a_lobes_own_emit_imports(cache, tmp_path, monkeypatch):
+    # A user lobe may write its own ``emit`` that imports from a module outside its package: that
+    # module is inlined into the kernel too, so editing it must change the key (else Numba would
+    # reuse stale machine code).
+    from domega.brdf import BRDF
+
+    (tmp_path / "domega_test_emit_lobe.py").write_text(USER_EMIT)
+    helper = tmp_path / "domega_test_emit_helpers.py"
+    helper.write_text("from numba import njit\n\n\n@njit(inline='always')\ndef shape(c):\n    return c\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import domega_test_emit_lobe
+
+    brdf = BRDF((domega_test_emit_lobe.Emitted(),))
+    before = generated_source(brdf, "reference")
+    helper.write_text("from numba import njit\n\n\n@njit(inline='always')\ndef shape(c):\n    return c * c\n")
+    assert generated_source(brdf, "reference") != before
 
 
 def test_the_header_names_the_lobe_structure_not_the_parameters(cache):

@@ -148,7 +148,9 @@ def _conductor_channel(eta: float, k: float) -> list[float]:
     return [float(c[max(j - 1, 0)]), float(c[min(j + 1, len(c) - 1)]), float(f[j]) - 4.0 * d2 - slack]
 
 
-@njit(cache=True, error_model="numpy")
+# Not cached on disk: it inlines ``positive`` from lobes.py, and Numba keys a file's cache on
+# that file alone, so an edit of lobes.py could reuse stale code. It compiles in well under a second.
+@njit(error_model="numpy")
 def conductor_table(eta, k, c):
     """The conductor Fresnel at every cosine of c."""
     out = np.empty(c.shape[0])

@@ -129,7 +129,10 @@ def helper_axis_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(t, b) (N, 3) of unit n (N, 3) from a helper axis a: t = a x n / |a x n|, b = n x t.
 
     a = +Y, or +X where |n.y| >= 0.9 (so a is never nearly parallel to n). Continuous except
-    where the helper switches; ``tangent_frame`` is the frame to use in new code.
+    where the helper switches; ``tangent_frame`` is the frame to use in new code. This one is
+    kept for the vMF cubature of ``sg-extent`` (:func:`domega.estimator.approximations.vmf_quadrature`,
+    lights without lobes): its nodes sit in this frame, and moving them to Duff's frame would
+    change those results by the cubature's rotation error.
     """
     a = np.where(np.abs(n[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
     t = np.cross(a, n)
