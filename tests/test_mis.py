@@ -33,6 +33,7 @@ from domega.estimator.mis import MISEstimate, _serial, mis_estimate
 from domega.estimator.reference import evaluate_brdf, reference
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong, rotation_yaw
+from domega.sphere.frame import from_local, tangent_frame, to_local
 
 #: chi-square: a seeded test passes or fails forever; 1e-3 leaves room for 30-odd such tests
 P_MIN = 1e-3
@@ -176,12 +177,12 @@ def test_local_frame_is_orthonormal():
     n = rng.normal(size=(1000, 3))
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     n[:3] = [[0, 0, 1], [0, 0, -1], [0, 1e-300, -1]]
-    t, b = S.local_frame(n)
+    t, b = tangent_frame(n)
     for a, c in ((t, b), (t, n), (b, n)):
         np.testing.assert_allclose(np.einsum("ij,ij->i", a, c), 0.0, atol=1e-12)
     np.testing.assert_allclose(np.cross(t, b), n, atol=1e-12)
     v = rng.normal(size=(1000, 3))
-    np.testing.assert_allclose(S.from_local(S.to_local(v, t, b, n), t, b, n), v, atol=1e-12)
+    np.testing.assert_allclose(from_local(to_local(v, t, b, n), t, b, n), v, atol=1e-12)
 
 
 def test_mixture_weights():

@@ -66,7 +66,7 @@ USER_MODULE = textwrap.dedent('''
 
     from domega.brdf.lobes import positive, scaled, unit
     from domega.brdf.model import Enclosure, Lobe, as_rgb, register_lobe
-    from domega.brdf.sampling import around
+    from domega.sphere.frame import around
 
 
     @njit(inline="always", cache=True, error_model="numpy")
@@ -340,13 +340,13 @@ def test_evaluation_only_lobe_is_refused_by_name(case, user):
         S.sample_brdf(BRDF((only,)), local_wo(30.0), 0.5, 0.5, 0.5)
 
 
-# ---- a lobe built on a forwarded helper -----------------------------------------------------------
+# ---- a lobe built on a helper of domega ------------------------------------------------------------
 
-FORWARDED_MODULE = textwrap.dedent('''
-    """A user's lobe on the GGX NDF, imported by its old path: ks D(alpha = 0.5, n.h := ci) ci / 4."""
+HELPED_MODULE = textwrap.dedent('''
+    """A user's lobe on domega's GGX NDF: ks D(alpha = 0.5, n.h := ci) ci / 4."""
     from numba import njit
 
-    from domega.brdf.lobes import ggx_d
+    from domega.brdf.ggx import ggx_d
 
 
     @njit(inline="always", cache=True, error_model="numpy")
@@ -356,17 +356,17 @@ FORWARDED_MODULE = textwrap.dedent('''
 ''')
 
 
-def test_forwarded_helper_is_part_of_the_kernel_in_both_precisions(tmp_path, monkeypatch, user):
-    # domega.brdf.lobes forwards ggx_d to domega.brdf.ggx: that module must be hashed into the
-    # kernel's identity and rewritten to float32, or the float32 kernel would compute in float64.
+def test_a_domega_helper_is_part_of_the_kernel_in_both_precisions(tmp_path, monkeypatch, user):
+    # A user lobe calling domega.brdf.ggx.ggx_d: that module must be hashed into the kernel's
+    # identity and rewritten to float32, or the float32 kernel would compute in float64.
     from domega.estimator.build import lobe_sources
 
-    (tmp_path / "domega_test_forwarded_lobe.py").write_text(FORWARDED_MODULE)
+    (tmp_path / "domega_test_helped_lobe.py").write_text(HELPED_MODULE)
     monkeypatch.syspath_prepend(str(tmp_path))
     lobe = user.SquaredCosine(KS)
-    lobe.module, lobe.function = "domega_test_forwarded_lobe", "ndf_glow"
+    lobe.module, lobe.function = "domega_test_helped_lobe", "ndf_glow"
     brdf = BRDF((lobe,))
-    assert {"domega.brdf.lobes", "domega.brdf.ggx", "domega_test_forwarded_lobe"} <= set(lobe_sources(brdf))
+    assert {"domega.brdf.lobes", "domega.brdf.ggx", "domega_test_helped_lobe"} <= set(lobe_sources(brdf))
     env = smooth_map(LatLong(16, 8))
     quad = quadrature(env, "box")
     points = random_points(seed=32, count=30)

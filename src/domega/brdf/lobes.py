@@ -19,9 +19,8 @@ Each lobe family is one module of this package, holding its evaluation, its ``Lo
 importance sampler and its interval enclosure: :mod:`.lambert`, :mod:`.phong` (Phong and
 Blinn-Phong), :mod:`.ggx` (with the Fresnel terms of :mod:`.fresnel`). This module holds what
 they share, and imports nothing of domega: the kernel builder hashes and rewrites to float32
-every module a lobe imports from, transitively. The lobe functions that lived here before are
-still importable from it (``from domega.brdf.lobes import ggx_d``); they are forwarded to their
-family modules.
+every module a lobe imports from, transitively. Each lobe function is imported from its family
+module (``from domega.brdf.ggx import ggx_d``).
 
 The interval helpers (``unit``, ``scaled``, ``product``) serve the lobes' enclosures over a cone
 of directions, for the light-tree cut (:mod:`domega.estimator.cut`): an enclosure returns
@@ -30,7 +29,6 @@ of directions, for the light-tree cut (:mod:`domega.estimator.cut`): an enclosur
 
 from __future__ import annotations
 
-import importlib
 import math
 
 from numba import njit
@@ -70,28 +68,3 @@ def product(alo, ahi, blo, bhi):
     """[alo, ahi] x [blo, bhi], interval product."""
     p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi
     return min(min(p1, p2), min(p3, p4)), max(max(p1, p2), max(p3, p4))
-
-
-# ---- the lobe functions, forwarded to their family modules ------------------------------------
-
-#: name -> family module (in this package) that defines it
-_FORWARDED = {
-    "lambert": "lambert",
-    "phong": "phong", "blinn_phong": "phong",
-    "ggx_d": "ggx", "smith_g1_ggx": "ggx", "smith_lambda_ggx": "ggx", "ggx_separable": "ggx",
-    "ggx_correlated": "ggx",
-    "fresnel_none": "fresnel", "fresnel_schlick": "fresnel", "fresnel_conductor": "fresnel",
-}
-
-
-def __getattr__(name):
-    # Resolved on use, so that importing this module imports nothing of domega; the kernel
-    # builder follows a forwarded name to its family module (estimator.build.lobe_sources).
-    home = _FORWARDED.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f"domega.brdf.{home}"), name)
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_FORWARDED))

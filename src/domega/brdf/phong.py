@@ -38,7 +38,7 @@ from numba import njit
 from ..errors import DomegaError
 from .lobes import INV_PI, positive, scaled, unit
 from .model import Enclosure, Lobe, as_rgb, format_rgb, register_lobe
-from .sampling import TWO_PI, around, half_vector, reflect, rgb_mean
+from .sampling import TWO_PI, half_vector, reflect, rgb_mean
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -125,6 +125,8 @@ class Phong(Lobe):
         # cos^n lobe about r: cos(angle to r) = u1^(1 / (n + 1)) has density (n + 1) cos^n / (2 pi).
         cos = u1 ** (1.0 / (self.exponent + 1.0))
         r = np.broadcast_to(_mirror(w_o), np.shape(cos) + (3,))
+        from ..sphere.frame import around  # on use: importing domega.brdf stays light
+
         return around(r, cos, TWO_PI * u2)
 
     def pdf_sa(self, w_o, w_i):
@@ -155,6 +157,8 @@ class BlinnPhong(Phong):
         cos = u1 ** (1.0 / (self.exponent + 1.0))
         z = np.zeros(np.shape(cos) + (3,))
         z[..., 2] = 1.0
+        from ..sphere.frame import around
+
         h = around(z, cos, TWO_PI * u2)
         return reflect(np.broadcast_to(w_o, h.shape), h)
 

@@ -5,7 +5,7 @@ written beside its evaluation: :mod:`.lambert`, :mod:`.phong`, :mod:`.ggx`): a m
 ``w_i_local = lobe.sample(w_o_local, u1, u2)`` from two uniform numbers in [0, 1) to a
 direction, the density ``lobe.pdf_sa(w_o_local, w_i_local)`` of that direction per steradian,
 and a direction-independent albedo estimate ``lobe.weight()``. The local frame has n = +z
-(``local_frame`` builds it from a world normal); all arrays broadcast, directions on the last
+(:func:`domega.sphere.frame.tangent_frame` builds it from a world normal); all arrays broadcast, directions on the last
 axis (..., 3). The densities are over the whole sphere, so each integrates to 1 there; samples
 below the horizon (where F_r = 0) count as zero, which keeps an estimator unbiased.
 
@@ -27,38 +27,6 @@ from ..errors import DomegaError
 from .model import BRDF, Lobe
 
 TWO_PI = 2.0 * np.pi
-
-
-# ---- frames -------------------------------------------------------------------------------
-# Frames live in :mod:`domega.sphere.frame` (CONV-FRAME). These names stay importable from here;
-# they import on use so that importing domega.brdf (whose lobe modules import this one) stays light.
-
-def local_frame(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Tangent t and bitangent b (..., 3) of n: :func:`domega.sphere.frame.tangent_frame`."""
-    from ..sphere.frame import tangent_frame
-
-    return tangent_frame(n)
-
-
-def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """World vectors v in the frame (t, b, n): :func:`domega.sphere.frame.to_local`."""
-    from ..sphere import frame
-
-    return frame.to_local(v, t, b, n)
-
-
-def from_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Local vectors v of the frame (t, b, n) in the world: :func:`domega.sphere.frame.from_local`."""
-    from ..sphere import frame
-
-    return frame.from_local(v, t, b, n)
-
-
-def around(axis: np.ndarray, cos: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """Unit vectors at angle acos(cos) from ``axis``: :func:`domega.sphere.frame.around`."""
-    from ..sphere import frame
-
-    return frame.around(axis, cos, phi)
 
 
 def reflect(w_o: np.ndarray, h: np.ndarray) -> np.ndarray:

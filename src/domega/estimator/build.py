@@ -57,9 +57,7 @@ def lobe_sources(brdf: BRDF) -> dict[str, tuple[str, str | None, set[str]]]:
 
     The lobe modules, ``domega.brdf.lobes``, and, transitively, every module they import (by
     ``from ... import`` or ``import``, relative imports resolved) that lies in one of their
-    top-level packages: a user's lobe and the helpers it imports from its own package. A name
-    imported from a module that forwards it counts as imported from the module defining it
-    (``from domega.brdf.lobes import ggx_d`` brings in ``domega.brdf.ggx``). Maps module name ->
+    top-level packages: a user's lobe and the helpers it imports from its own package. Maps module name ->
     (source text, package, names of the modules of this set it imports).
     """
     roots = {"domega.brdf.lobes"} | {lobe.module for lobe in brdf.lobes}
@@ -79,10 +77,7 @@ def lobe_sources(brdf: BRDF) -> dict[str, tuple[str, str | None, set[str]]]:
         imported = set()
         for node in ast.walk(ast.parse(text)):
             if isinstance(node, ast.ImportFrom):
-                module = _absolute(node, spec.parent)
-                imported.add(module)
-                if module.split(".")[0] in tops:  # and where a forwarded name is defined
-                    imported.update(_home(module, alias.name) for alias in node.names)
+                imported.add(_absolute(node, spec.parent))
             elif isinstance(node, ast.Import):
                 imported.update(alias.name for alias in node.names)
         imported = {m for m in imported if m.split(".")[0] in tops and m != name}
@@ -91,17 +86,6 @@ def lobe_sources(brdf: BRDF) -> dict[str, tuple[str, str | None, set[str]]]:
     for name, (text, package, imported) in found.items():
         imported &= set(found)  # keep the modules that have sources
     return found
-
-
-def _home(module: str, name: str) -> str:
-    """The module that defines ``module.name``: ``module`` itself, unless it forwards the name
-    (``domega.brdf.lobes`` forwards the lobe functions to their family modules)."""
-    try:
-        obj = getattr(importlib.import_module(module), name)
-    except (ImportError, AttributeError):
-        return module
-    home = getattr(getattr(obj, "py_func", obj), "__module__", None)  # a Numba dispatcher: its function's
-    return home if isinstance(home, str) else module
 
 
 def lobe_digest(brdf: BRDF) -> str:
@@ -150,15 +134,10 @@ class _Float32Literals(ast.NodeTransformer):
         return self.generic_visit(node)
 
     def visit_ImportFrom(self, node: ast.ImportFrom):
-        # The copy is a top-level module: relative imports are made absolute first. A name that
-        # a rewritten module forwards is imported from the rewritten copy of its home instead.
+        # The copy is a top-level module: relative imports are made absolute first.
         module = _absolute(node, self.package)
-        groups: dict[str, list[ast.alias]] = {}
-        for alias in node.names:
-            home = _home(module, alias.name) if module in self.renamed else module
-            target = home if home in self.renamed else module
-            groups.setdefault(self.renamed.get(target, target), []).append(alias)
-        return [ast.copy_location(ast.ImportFrom(target, names, 0), node) for target, names in groups.items()]
+        node.module, node.level = self.renamed.get(module, module), 0
+        return node
 
 
 def _absolute(node: ast.ImportFrom, package: str | None) -> str:
