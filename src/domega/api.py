@@ -153,14 +153,16 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     from .environment import quadrature
     from .estimator.approximations import estimate as _estimate
     from .estimator.reference import reference
-    from .selection import load_lights
+    from .selection import check_map, load_lights
     from .shading import shading_points
 
     brdf = _brdf(brdf)
     entry = resolve_estimator(estimator, lights is not None, precision)
     points = shading_points(camera, res)
     if isinstance(lights, (str, os.PathLike)):
-        lights = load_lights(lights, env)
+        lights = load_lights(lights, env)  # warns when it was built on another map
+    elif lights is not None:
+        check_map(lights, env)
     if entry.reference:  # the reference sum over the map's quadrature
         est = reference(quadrature(env, model, subdivisions), brdf, points, progress=progress, precision=precision)
     else:
@@ -175,7 +177,7 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     return RenderResult(est.image(points), est, points)
 
 
-def build_lights(env, method: str, count: int, *, seed: int | None = 0):
+def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights: str | None = None):
     """Reduce ``env`` to exactly ``count`` lights (``domega lights``).
 
     Parameters
@@ -189,20 +191,25 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0):
         The number of lights L, 1 to the map's cell count.
     seed : int or None
         Seed of the randomized methods.
+    weights : str or None
+        What a Dirac light's power is: ``transpose`` (None, the default: its own cell's R^Delta,
+        seed Eq. 16 with S^+ = S^T, about L / K of the map's power) or ``voronoi`` (the R^Delta of
+        its Voronoi region on the sphere: the whole map's power). Box methods take neither.
 
     Returns
     -------
     LightSet
-        Directions, power and the selection matrix; ``.save(path)`` writes lights.json.
+        Directions, power and the selection matrix; ``.save(path)`` writes lights.json;
+        ``.power_fraction`` is the share of the map's power the lights carry.
 
     Raises
     ------
     DomegaError
-        An unknown method or a count out of range.
+        An unknown method, a count out of range, or weights the method does not take.
     """
     from .selection import build_lights as _build
 
-    return _build(env, method, count, seed)
+    return _build(env, method, count, seed, weights=weights)
 
 
 def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,

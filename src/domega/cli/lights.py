@@ -2,21 +2,31 @@
 
 from __future__ import annotations
 
+import warnings
+
+from ..errors import DomegaWarning
 from .common import add_env_args, check_output, load_env, write_json
 
 
 def cmd_lights(args) -> int:
     from ..api import build_lights
+    from ..selection import LIGHT_METHODS
 
     out = check_output(args.output, (".json",), "-o")
     gltf = check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
     mts = check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None
     env = load_env(args)
-    lights = build_lights(env, args.method, args.count, seed=args.seed)
+    lights = build_lights(env, args.method, args.count, seed=args.seed, weights=args.weights)
     lights.save(out)
     tot, ref = lights.total_power, env.power
-    print(f"wrote {out}: {lights.count} lights by {lights.method} ({lights.selection.kind}); "
-          f"power {tot.sum() / ref.sum():.9f} of the map's")
+    entry = LIGHT_METHODS.get(lights.method)
+    kind = entry.kind if entry is not None else lights.selection.kind
+    kept = f"power {tot.sum() / ref.sum():.9f} of the map's" if ref.sum() != 0 else "the map has no power"
+    print(f"wrote {out}: {lights.count} lights by {lights.method} ({kind}"
+          f"{', ' + lights.weights + ' weights' if kind == 'dirac' else ''}); {kept}")
+    weak = lights.weak_power_warning()
+    if weak:
+        warnings.warn(weak, DomegaWarning, stacklevel=2)
     if gltf:
         write_json(gltf, lights.to_gltf())
         print(f"wrote {gltf}")
@@ -35,6 +45,12 @@ def add_commands(sub) -> None:
     p.add_argument("--method", required=True, metavar="METHOD", help=f"light-set builder: {', '.join(METHODS)}")
     p.add_argument("--count", required=True, type=int, help="number of lights L (exactly this many)")
     p.add_argument("--seed", type=int, default=0, help="seed for the random builders (default 0)")
+    # No argparse choices (one error line, as for --method); the registry checks the value.
+    p.add_argument("--weights", default=None, metavar="transpose|voronoi",
+                   help="what a Dirac light's power is: transpose (default; its own cell's R^Delta, seed Eq. 16 "
+                        "with S+ = S^T: about L/K of the map's power, for measuring that loss) or voronoi (the "
+                        "R^Delta of its Voronoi region on the sphere: the whole map's power, for export). "
+                        "Box methods carry their regions' power and take neither")
     p.add_argument("-o", "--output", required=True, help="output lights.json")
     p.add_argument("--gltf", default=None, help="also write glTF KHR_lights_punctual directional lights")
     p.add_argument("--mitsuba", default=None, help="also write a Mitsuba 3 scene dict of directional emitters (JSON)")

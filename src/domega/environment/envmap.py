@@ -67,6 +67,14 @@ class EnvironmentMap:
         p.setflags(write=False)
         return p
 
+    @cached_property
+    def radiance_hash(self) -> str:
+        """blake2b (128-bit, hex) of the float64 radiance bytes in cell order: the map's content,
+        independent of ``to_world`` (a lights.json records it to recognise its map)."""
+        import hashlib
+
+        return hashlib.blake2b(memoryview(self.radiance).cast("B"), digest_size=16).hexdigest()
+
     @property
     def luminance_power(self) -> float:
         """Luminance of ``power`` (Rec. 709 weights)."""

@@ -14,6 +14,11 @@ Grid, stratified and Fibonacci points are looked up in the partition (``locate``
 points fall in one cell, the later one moves to the nearest free cell, so the L lights sample L
 distinct cells and S_delta keeps at most one 1 per row (seed Sec. 3.1, property 3).
 
+Voronoi regions (``voronoi_labels``, for ``--weights voronoi``): every cell goes to the light
+direction nearest its centre in great-circle distance. For unit vectors the chord |a - b| =
+2 sin(angle / 2) grows with the angle, so the nearest by chord (a k-d tree on the unit vectors)
+is the nearest on the sphere.
+
 Equal-area regions: n_b = round(sqrt(pi L / 4)) bands in z = cos(theta) (uniform in z is
 uniform in area); band b gets m_b of the L regions (as even as possible) and the height
 2 m_b / L in z, so every region has area exactly 4 pi / L.
@@ -107,6 +112,24 @@ def distinct_cells(env, points: np.ndarray) -> np.ndarray:
                     break
                 kq *= 4
     return out
+
+
+#: cells per k-d tree query of ``voronoi_labels`` (bounds its temporaries to a few tens of MB)
+VORONOI_CHUNK = 1 << 20
+
+
+def voronoi_labels(env, light_directions: np.ndarray) -> np.ndarray:
+    """(K,) index of the light direction nearest each cell's centre on the sphere (its Voronoi region).
+
+    Nearest by chord is nearest by great-circle distance (module docstring). An exact tie goes to
+    the k-d tree's choice; co-located lights (a cell drawn twice) leave all but one region empty.
+    """
+    tree = cKDTree(np.ascontiguousarray(light_directions, dtype=np.float64))
+    d = env.directions
+    labels = np.empty(len(d), dtype=np.int64)
+    for lo in range(0, len(d), VORONOI_CHUNK):
+        labels[lo:lo + VORONOI_CHUNK] = tree.query(d[lo:lo + VORONOI_CHUNK], k=1)[1]
+    return labels
 
 
 def grid_cells(env, count: int, seed=None) -> np.ndarray:

@@ -16,6 +16,22 @@ integrates the BRDF against. Exports:
 * a Mitsuba 3 scene dict of ``directional`` emitters, whose ``irradiance`` is exactly ``power``
   (Mitsuba's directional emitter takes irradiance on a surface facing it) and whose ``direction``
   is the direction of travel, -direction.
+
+Weights of a Dirac set (``LightSet.weights``, ``domega lights --weights``):
+
+* ``transpose`` (the default, seed Eq. 16 with S^+ = S_delta^T, Sec. 3.1): a light carries only
+  its own cell's R^Delta (times the Monte Carlo weight 1 / (L p) for ``importance``). Right for
+  measuring what Eq. 16 loses; exported, such a set keeps about L / K of the map's power;
+* ``voronoi``: a light carries the R^Delta summed over its Voronoi region on the sphere (every
+  cell goes to its nearest light direction, ``dirac.voronoi_labels``), so the set carries the
+  whole map's power. As a selection this is S_box of the Voronoi regions with the Dirac
+  pseudo-inverse S_delta^T at the lights' cells (seed Eq. 18's form, with the representative
+  being the light's own cell), so the S S^+ diagnostics, ``eq18-box-point`` and the Sec. 4
+  filters apply to it, and Eq. 16 at the light directions equals Eq. 18.
+
+Box sets record ``region`` (their regions' power). A lights.json also records the map it was
+built on (``source``: partition, cell count, layout, yaw and rotation, negative policy and a
+blake2b hash of the radiance); :func:`load_lights` warns when the map it is used with differs.
 """
 
 from __future__ import annotations
@@ -26,8 +42,11 @@ from pathlib import Path
 
 import numpy as np
 
+import math
+import warnings
+
 from ..environment import LUMINANCE_WEIGHTS
-from ..errors import DomegaError
+from ..errors import DomegaError, DomegaWarning
 from .matrix import BoxSelection, DiracSelection, Selection
 
 
@@ -40,6 +59,16 @@ LOBE_SPLIT = 2.0
 LOBE_POWER_RTOL = 1e-9
 #: unit vectors read from lights.json: |norm - 1| and |direction . tangent| at most this
 LOBE_UNIT_ATOL = 1e-6
+#: a light's ``direction`` read from lights.json: |norm - 1| at most this (domega writes them to
+#: float64 rounding; 1e-6 admits hand-edited files with six decimals and catches a scaled vector,
+#: which scales every cosine and BRDF argument: ten times too long made the image ten times too bright)
+DIRECTION_UNIT_ATOL = 1e-6
+#: the weights a light set can carry (module docstring); ``--weights`` picks one of the first two
+WEIGHTS = ("transpose", "voronoi", "region")
+#: ``domega lights`` warns when a set carries less than this fraction of the map's power (luminance)
+WEAK_POWER_FRACTION = 0.5
+#: two maps' rotations (to_world) are the same when no entry differs by more than this
+ROTATION_ATOL = 1e-9
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,6 +121,10 @@ class LightSet:
     sharpness: np.ndarray | None = None
     #: the region's energy as lobes (box sets); None for Dirac sets and old lights.json files
     lobes: Lobes | None = None
+    #: what each light's power is (``WEIGHTS``; module docstring); None: not recorded (old files)
+    weights: str | None = None
+    #: the map the set was built on (``map_record``); None: not recorded (old files)
+    source: dict | None = None
 
     def __post_init__(self):
         if self.sharpness is None:
@@ -104,6 +137,25 @@ class LightSet:
     @property
     def total_power(self) -> np.ndarray:
         return self.power.sum(axis=0)
+
+    @property
+    def power_fraction(self) -> float:
+        """Luminance of the set's power over the map's; nan for a map without power."""
+        ref = float(np.asarray(self.env_power) @ LUMINANCE_WEIGHTS)
+        return float(self.total_power @ LUMINANCE_WEIGHTS) / ref if ref > 0 else math.nan
+
+    def weak_power_warning(self) -> str | None:
+        """Why this set carries under WEAK_POWER_FRACTION of the map's power and what to use, or None."""
+        f = self.power_fraction
+        if not f < WEAK_POWER_FRACTION:
+            return None
+        what = (f"the {self.count} {self.method} lights carry {f:.2%} of the map's power (luminance): "
+                "these point samples keep only their own cells' power (seed Sec. 3.1, S+ = S^T), right for "
+                "measuring Eq. 16's loss, but exported to glTF or Mitsuba they render that much too dark")
+        if self.selection.kind == "dirac":
+            return what + "; use --weights voronoi (each light carries its Voronoi region's power) or a box method " \
+                          "such as --method median_cut"
+        return what + "; use a box method such as --method median_cut"
 
     def to_dict(self) -> dict:
         sel = self.selection
@@ -119,6 +171,8 @@ class LightSet:
             if sel.kind == "dirac":
                 d["cell"] = int(sel.cells[i])
             else:
+                if self.weights == "voronoi":  # a Dirac light: its cell, as for transpose weights
+                    d["cell"] = int(sel.representative[i])
                 d["representative_cell"] = int(sel.representative[i])
                 d["cells"] = int(np.count_nonzero(sel.labels == i)) if self.count <= 4096 else None
             if self.lobes is not None:
@@ -139,6 +193,10 @@ class LightSet:
                       "lobes": "direction, tangent: unit vectors; sigma: rad; power: W m^-2"},
             "params": self.params,
         }
+        if self.weights is not None:
+            out["weights"] = self.weights
+        if self.source is not None:
+            out["source"] = self.source
         if sel.kind == "box":
             out["labels_rle"] = _rle(sel.labels)
         return out
@@ -207,10 +265,12 @@ def _rle(labels: np.ndarray) -> list[int]:
 
 def _unrle(rle: list[int], size: int) -> np.ndarray:
     a = np.asarray(rle, dtype=np.int64).reshape(-1, 2)
-    out = np.repeat(a[:, 0], a[:, 1])
-    if out.size != size:
-        raise DomegaError(f"lights.json region labels cover {out.size} cells, the map has {size}")
-    return out
+    if a.size and a[:, 1].min() < 1:
+        raise DomegaError("lights.json region labels have a run of length < 1")
+    total = int(a[:, 1].sum())
+    if total != size:  # before np.repeat: a run of 10^18 cells must not be allocated
+        raise DomegaError(f"lights.json region labels cover {total} cells, the map has {size}")
+    return np.repeat(a[:, 0], a[:, 1])
 
 
 def region_lights(labels: np.ndarray, count: int, env, method: str, model: str = "box",
@@ -249,7 +309,7 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     sel = BoxSelection(k, count, labels=labels, representative=rep)
     lobes = _region_lobes(labels, d, e, lum, sa, lum_sum, omega, np.ascontiguousarray(c), count)
     return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {},
-                    sharpness=kappa, lobes=lobes)
+                    sharpness=kappa, lobes=lobes, weights="region")
 
 
 def _region_lobes(labels, d, e, lum, sa, lum_sum, omega, light_dir, count) -> Lobes:
@@ -269,7 +329,87 @@ def dirac_lights(cells: np.ndarray, env, method: str, weights: np.ndarray | None
     power = env.irradiance[cells] * w[:, None]  # seed Eq. 16: the reduced lighting R^Delta S
     sel = DiracSelection(env.partition.size, len(cells), cells=cells, weights=None if weights is None else w)
     return LightSet(env.directions[cells].copy(), power, env.partition.solid_angles[cells].copy(),
-                    np.zeros(len(cells)), sel, method, env.partition.spec, "box", env.power.copy(), params or {})
+                    np.zeros(len(cells)), sel, method, env.partition.spec, "box", env.power.copy(), params or {},
+                    weights="transpose")
+
+
+def voronoi_lights(cells: np.ndarray, env, method: str, params: dict | None = None) -> LightSet:
+    """Dirac lights at ``cells`` that carry their Voronoi regions' power (``--weights voronoi``).
+
+    Light l points at cell ``cells[l]``'s centre; every cell of the map goes to the light
+    direction nearest it on the sphere (``dirac.voronoi_labels``), and light l's power is the sum
+    of R^Delta over its region (seed Eq. 12, exact Delta omega), its ``solid_angle`` the region's.
+    The selection is S_box of the regions with S_delta at the lights' cells (module docstring), so
+    the lights' powers sum to the map's power exactly (up to float64 summation order). A cell
+    listed twice (``importance``) gives co-located lights: the first carries the region, the
+    others zero power. The lights stay points: spread is the energy-weighted RMS angle of the
+    region about the light (reported), sharpness inf, no lobes.
+    """
+    from ._stats import region_spread, region_stats
+    from .dirac import voronoi_labels
+
+    cells = np.ascontiguousarray(cells, dtype=np.int64)
+    count, k = len(cells), env.partition.size
+    d = np.ascontiguousarray(env.directions)
+    labels = voronoi_labels(env, d[cells])
+    sa = np.ascontiguousarray(env.partition.solid_angles)
+    e = np.ascontiguousarray(env.irradiance)
+    lum = np.maximum(e @ LUMINANCE_WEIGHTS, 0.0)
+    _, power, omega, _, wsum, lum_sum, _ = region_stats(labels, d, e, lum, sa, count)  # seed Eq. 17: R^Delta S_box
+    s2, _ = region_spread(labels, d, lum, sa, lum_sum, np.ascontiguousarray(d[cells]), count)
+    spread = np.sqrt(np.divide(s2, wsum, out=np.zeros(count), where=wsum > 0))
+    sel = BoxSelection(k, count, labels=labels, representative=cells.copy())
+    return LightSet(d[cells].copy(), power, omega, spread, sel, method, env.partition.spec, "box", env.power.copy(),
+                    params or {}, weights="voronoi")
+
+
+def yaw_of(to_world: np.ndarray) -> float | None:
+    """The yaw in degrees of a rotation about +Y (``sphere.rotation_yaw``), or None for any other rotation."""
+    m = np.asarray(to_world, dtype=np.float64)
+    about_y = np.abs(m[1] - [0.0, 1.0, 0.0]).max() <= ROTATION_ATOL and np.abs(m[:, 1] - [0.0, 1.0, 0.0]).max() <= ROTATION_ATOL
+    return float(np.degrees(np.arctan2(m[0, 2], m[0, 0]))) if about_y else None
+
+
+def map_record(env) -> dict:
+    """What a lights.json records of the map it was built on (``LightSet.source``)."""
+    return {
+        "name": env.name,
+        "partition": env.partition.spec,
+        "cells": int(env.partition.size),
+        "layout": env.report.get("layout"),
+        "yaw": yaw_of(env.to_world),
+        "to_world": env.to_world.tolist(),
+        "negative": env.report.get("negative_policy"),
+        "radiance_blake2b": env.radiance_hash,
+    }
+
+
+def map_differences(source: dict | None, env) -> list[str]:
+    """What differs between the map a light set records (``source``) and ``env``, as phrases."""
+    if not source:
+        return []
+    here = map_record(env)
+    out = []
+    for key, what in (("partition", "size"), ("layout", "layout"), ("negative", "--negative policy")):
+        if source.get(key) is not None and here[key] is not None and source[key] != here[key]:
+            out.append(f"{what} {source[key]} (this map: {here[key]})")
+    if source.get("to_world") is not None and np.abs(np.asarray(source["to_world"]) - env.to_world).max() > ROTATION_ATOL:
+        a, b = source.get("yaw"), here["yaw"]
+        out.append(f"yaw {a:g} deg (this map: {b:g} deg)" if a is not None and b is not None else
+                   "rotation (to_world)")
+    if source.get("radiance_blake2b") is not None and source["radiance_blake2b"] != here["radiance_blake2b"]:
+        out.append("radiance (content hash)")
+    return out
+
+
+def check_map(lights: LightSet, env, where: str = "the light set") -> None:
+    """Warn (DomegaWarning) when ``lights`` was built on a map other than ``env``, naming what differs."""
+    diff = map_differences(lights.source, env)
+    if diff:
+        name = lights.source.get("name") or "?"
+        warnings.warn(f"{where}: built on another map ({name}): {'; '.join(diff)}; its lights stand for that map's "
+                      "lighting, not this one's (rebuild them with `domega lights` on this map)", DomegaWarning,
+                      stacklevel=3)
 
 
 def _read_lobes(path: Path, lights: list, power: np.ndarray) -> Lobes | None:
@@ -319,40 +459,215 @@ def _read_lobes(path: Path, lights: list, power: np.ndarray) -> Lobes | None:
     return Lobes(light, z, t, sigma, lp)
 
 
+class _Reader:
+    """Typed access to a parsed lights.json: every bad value is a DomegaError naming the file."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, what: str):
+        raise DomegaError(f"{self.path}: {what}")
+
+    def number(self, v, where: str, lo: float = -math.inf, finite: bool = True) -> float:
+        """A JSON number (not a boolean), finite, >= lo."""
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(f"{where} must be a number, got {_show(v)}")
+        try:
+            x = float(v)
+        except OverflowError:
+            self.fail(f"{where} is too large ({str(v)[:20]}...)")
+        if finite and not math.isfinite(x):
+            self.fail(f"{where} must be finite, got {x}")
+        if not x >= lo:
+            self.fail(f"{where} must be >= {lo:g}, got {x!r}")
+        return x
+
+    def integer(self, v, where: str, lo: int = 0, hi: int | None = None) -> int:
+        """A JSON integer (not a boolean) in [lo, hi)."""
+        if isinstance(v, bool) or not isinstance(v, int):
+            self.fail(f"{where} must be an integer, got {_show(v)}")
+        if v < lo or (hi is not None and v >= hi):
+            self.fail(f"{where} is {v}, out of range [{lo}, {hi if hi is not None else 'inf'})")
+        return v
+
+    def vector(self, v, n: int, where: str) -> list[float]:
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(f"{where} must be a list of {n} numbers, got {_show(v)}")
+        return [self.number(x, f"{where}[{i}]") for i, x in enumerate(v)]
+
+    def text(self, v, where: str, optional: bool = True) -> str | None:
+        if v is None and optional:
+            return None
+        if not isinstance(v, str):
+            self.fail(f"{where} must be a string, got {_show(v)}")
+        return v
+
+
+def _show(v) -> str:
+    """A short, one-line rendering of a JSON value for an error message."""
+    t = json.dumps(v) if not isinstance(v, float) or math.isfinite(v) else repr(v)
+    return t if len(t) <= 40 else t[:37] + "..."
+
+
+def _read_source(r: _Reader, v) -> dict | None:
+    """The ``source`` record (``map_record``), validated; None when absent."""
+    if v is None:
+        return None
+    if not isinstance(v, dict):
+        r.fail(f'"source" must be an object, got {_show(v)}')
+    out = dict(v)
+    for key in ("name", "partition", "layout", "negative", "radiance_blake2b"):
+        r.text(v.get(key), f'"source.{key}"')
+    if v.get("cells") is not None:
+        r.integer(v["cells"], '"source.cells"', lo=1)
+    if v.get("yaw") is not None:
+        r.number(v["yaw"], '"source.yaw"')
+    if v.get("to_world") is not None:
+        m = v["to_world"]
+        if not isinstance(m, list) or len(m) != 3:
+            r.fail(f'"source.to_world" must be a 3x3 list of numbers, got {_show(m)}')
+        out["to_world"] = [r.vector(row, 3, f'"source.to_world"[{i}]') for i, row in enumerate(m)]
+    return out
+
+
 def load_lights(path: str | Path, env=None) -> LightSet:
-    """Read a lights.json; with ``env``, the selection is rebuilt against that map."""
+    """Read a lights.json; with ``env``, the selection is rebuilt against that map.
+
+    Every malformed or inconsistent value is a DomegaError naming the file: not JSON, a missing
+    or mistyped key, an empty light list, NaN or infinite numbers, a ``direction`` that is not a
+    unit vector (or is zero), negative power where the recorded map cannot have it (only a map
+    loaded with ``--negative keep`` has negative R^Delta; a box set from a file that does not
+    record its map is given the benefit of the doubt), cell indices outside the map, region
+    labels that do not cover the map. With ``env``, a different partition is an error and a map
+    that differs otherwise (layout, yaw, --negative policy, content) a DomegaWarning
+    (``check_map``); files without the ``source`` record load without one.
+    """
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
-        lights = data["lights"]
-        d = np.array([l_["direction"] for l_ in lights], dtype=np.float64).reshape(-1, 3)
-        p = np.array([l_["power"] for l_ in lights], dtype=np.float64).reshape(-1, 3)
-        omega = np.array([l_.get("solid_angle", 0.0) for l_ in lights], dtype=np.float64)
-        spread = np.array([l_.get("spread", 0.0) for l_ in lights], dtype=np.float64)
-        kappa = np.array([np.inf if l_.get("sharpness") is None else l_["sharpness"] for l_ in lights], dtype=np.float64)
-        lobes = _read_lobes(path, lights, p)
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise DomegaError(f"{path}: no such file") from None
-    except DomegaError:
-        raise
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise DomegaError(f"{path}: not a domega lights.json ({type(e).__name__}: {e})") from None
+    except OSError as e:
+        raise DomegaError(f"{path}: cannot read it ({e.strerror or type(e).__name__})") from None
+    try:
+        data = json.loads(raw)
+    except (ValueError, RecursionError) as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        msg = " ".join(str(e).split())[:200]
+        raise DomegaError(f"{path}: not a domega lights.json ({type(e).__name__}: {msg})") from None
+    try:
+        return _parse_lights(_Reader(path), data, env)
+    except RecursionError:
+        raise DomegaError(f"{path}: not a domega lights.json (nested too deeply)") from None
+
+
+def _parse_lights(r: _Reader, data, env) -> LightSet:
+    path = r.path
+    if not isinstance(data, dict):
+        r.fail(f"not a domega lights.json (the top level must be an object, got {_show(data)})")
+    if "lights" not in data:
+        r.fail('not a domega lights.json (no "lights" list)')
+    lights = data["lights"]
+    if not isinstance(lights, list):
+        r.fail(f'"lights" must be a list of lights, got {_show(lights)}')
+    if not lights:
+        r.fail('"lights" is empty: a light set needs at least one light (rebuild it with `domega lights`)')
     if data.get("count", len(lights)) != len(lights):
-        raise DomegaError(f"{path}: says count {data.get('count')} but holds {len(lights)} lights")
+        r.fail(f"says count {_show(data.get('count'))} but holds {len(lights)} lights")
     kind = data.get("kind", "dirac")
+    if kind not in ("dirac", "box"):
+        r.fail(f'"kind" must be "dirac" or "box", got {_show(kind)}')
+    method = r.text(data.get("method", "?"), '"method"', optional=False)
+    partition = r.text(data.get("partition"), '"partition"')
+    model = r.text(data.get("model", "box"), '"model"', optional=False)
+    weights = data.get("weights")
+    if weights is not None and weights not in WEIGHTS:
+        r.fail(f'"weights" must be one of {", ".join(WEIGHTS)}, got {_show(weights)}')
+    params = data.get("params", {})
+    if not isinstance(params, dict):
+        r.fail(f'"params" must be an object, got {_show(params)}')
+    source = _read_source(r, data.get("source"))
+    if env is not None and partition not in (None, env.partition.spec):
+        r.fail(f"was built on {partition}, the map is {env.partition.spec}")
+    k = env.partition.size if env is not None else (source or {}).get("cells")
+    n = len(lights)
+
+    d, p = np.empty((n, 3)), np.empty((n, 3))
+    omega, spread, kappa = np.empty(n), np.empty(n), np.empty(n)
+    cells, reps = [], []
+    for i, light in enumerate(lights):
+        at = f"light {i}"
+        if not isinstance(light, dict):
+            r.fail(f"{at} must be an object, got {_show(light)}")
+        for key in ("direction", "power"):
+            if key not in light:
+                r.fail(f'{at} has no "{key}"')
+        d[i] = r.vector(light["direction"], 3, f'{at}: "direction"')
+        length = float(np.linalg.norm(d[i]))
+        if length == 0.0:
+            r.fail(f'{at}: "direction" is the zero vector; a light needs a unit direction towards it')
+        if abs(length - 1.0) > DIRECTION_UNIT_ATOL:
+            r.fail(f'{at}: "direction" {d[i].tolist()} has length {length:.9g}, not 1: directions must be unit '
+                   "vectors (a longer one brightens the image by its length); normalize it")
+        p[i] = r.vector(light["power"], 3, f'{at}: "power"')
+        omega[i] = r.number(light.get("solid_angle", 0.0), f'{at}: "solid_angle"', lo=0.0)
+        if omega[i] > 4.0 * np.pi * (1.0 + 1e-9):
+            r.fail(f'{at}: "solid_angle" is {omega[i]!r} sr, more than the sphere\'s 4 pi')
+        spread[i] = r.number(light.get("spread", 0.0), f'{at}: "spread"', lo=0.0)
+        sharp = light.get("sharpness")
+        kappa[i] = np.inf if sharp is None else r.number(sharp, f'{at}: "sharpness"', lo=0.0)
+        if "cell" in light:
+            cells.append(r.integer(light["cell"], f'{at}: "cell"', 0, k))
+        if "representative_cell" in light:
+            reps.append(r.integer(light["representative_cell"], f'{at}: "representative_cell"', 0, k))
+        if light.get("cells") is not None:
+            r.integer(light["cells"], f'{at}: "cells"', lo=0)
+    if cells and len(cells) != n:
+        r.fail(f'{len(cells)} of {n} lights carry "cell"; either every light has one or none')
+    if reps and len(reps) != n:
+        r.fail(f'{len(reps)} of {n} lights carry "representative_cell"; either every light has one or none')
+
+    # Negative power: only R^Delta of a map loaded with --negative keep can be negative.
+    recorded = (source or {}).get("negative")
+    neg = np.flatnonzero((p < 0.0).any(axis=1))
+    if neg.size and recorded != "keep" and (kind == "dirac" or source is not None):
+        i = int(neg[0])
+        why = (f"the map was loaded with --negative {recorded}" if recorded else
+               "this file does not record a map loaded with --negative keep")
+        r.fail(f'light {i}: "power" {p[i].tolist()} is negative, but {why}: a {kind} light\'s power is a sum of '
+               "the map's R^Delta, which is >= 0 then; rebuild the lights with `domega lights`")
+
+    env_power = (p.sum(axis=0) if data.get("env_power") is None
+                 else np.array(r.vector(data["env_power"], 3, '"env_power"')))
+    try:
+        lobes = _read_lobes(path, lights, p)
+    except (ValueError, TypeError, OverflowError) as e:
+        if isinstance(e, DomegaError):
+            raise
+        r.fail(f'malformed "lobes" ({type(e).__name__}: {" ".join(str(e).split())[:120]})')
+
+    rle = data.get("labels_rle")
+    if rle is not None:
+        if not isinstance(rle, list) or len(rle) % 2:
+            r.fail('"labels_rle" must be a list of [region, length, region, length, ...] integers')
+        for j in range(0, len(rle), 2):
+            r.integer(rle[j], f'"labels_rle"[{j}] (a region)', 0, n)
+            r.integer(rle[j + 1], f'"labels_rle"[{j + 1}] (a run length)', 1)
+
     sel = None
     if env is not None:
-        if data.get("partition") not in (None, env.partition.spec):
-            raise DomegaError(f"{path}: was built on {data.get('partition')}, the map is {env.partition.spec}")
-        k = env.partition.size
-        if kind == "box" and "labels_rle" in data:
-            labels = _unrle(data["labels_rle"], k)
-            rep = np.array([l_["representative_cell"] for l_ in lights], dtype=np.int64)
-            sel = BoxSelection(k, len(lights), labels=labels, representative=rep)
-        elif kind == "dirac" and all("cell" in l_ for l_ in lights):
-            sel = DiracSelection(k, len(lights), cells=np.array([l_["cell"] for l_ in lights], dtype=np.int64))
+        if kind == "box" and rle is not None:
+            if not reps:
+                r.fail('a box set\'s lights need "representative_cell" (rebuild it with `domega lights`)')
+            total = sum(rle[1::2])
+            if total != k:
+                r.fail(f"region labels cover {total} cells, the map has {k}")
+            sel = BoxSelection(k, n, labels=_unrle(rle, k), representative=np.array(reps, dtype=np.int64))
+        elif kind == "dirac" and cells:
+            sel = DiracSelection(k, n, cells=np.array(cells, dtype=np.int64))
     if sel is None:
-        sel = DiracSelection(0, len(lights), cells=np.zeros(len(lights), dtype=np.int64))
-    return LightSet(d, p, omega, spread, sel, data.get("method", "?"), data.get("partition", "?"),
-                    data.get("model", "box"), np.asarray(data.get("env_power", p.sum(axis=0)), dtype=np.float64),
-                    data.get("params", {}), sharpness=kappa, lobes=lobes)
+        sel = DiracSelection(0, n, cells=np.zeros(n, dtype=np.int64))
+    ls = LightSet(d, p, omega, spread, sel, method, partition or "?", model, env_power, params, sharpness=kappa,
+                  lobes=lobes, weights=weights, source=source)
+    if env is not None:
+        check_map(ls, env, str(path))
+    return ls

@@ -4,7 +4,9 @@ An entry names the method, says whether it yields Dirac lights (one cell per lig
 or box lights (a partition of the cells into regions, seed Eq. 15), and holds its builder
 ``build(env, count, seed) -> LightSet``, a one-line description and the colour every report
 figure draws it in. :func:`domega.selection.build_lights` validates the count and calls the
-builder; the CLI help, ``compare``, the report and the README list :data:`LIGHT_METHODS`.
+builder, then applies the weights asked for (``LightMethod.weights``: a Dirac set's lights carry
+their own cells' power, ``transpose``, the default, or their Voronoi regions', ``voronoi``; a box
+set's carry their regions' power, ``region``, and nothing else applies); the CLI help, ``compare``, the report and the README list :data:`LIGHT_METHODS`.
 Adding a method is one entry here (and its tests); ``python docs/make_tables.py`` regenerates
 the README's table. Builders import their numerics lazily.
 """
@@ -26,6 +28,17 @@ class LightMethod:
     build: Callable
     description: str
     colour: str  # matplotlib colour of the method in every report figure
+
+    @property
+    def weights(self) -> tuple[str, ...]:
+        """The weights (``lightset.WEIGHTS``) this method's lights can carry; the first is the default.
+
+        Dirac methods take ``voronoi`` too. So does ``importance``: its cells are drawn by luminance
+        and voronoi replaces the Monte Carlo weights 1 / (L p) by each light's Voronoi region power,
+        which is structured importance sampling's assignment (Agarwal et al. 2003, Sec. 4): exact
+        total power instead of an unbiased one. Box lights already carry their regions' power.
+        """
+        return ("transpose", "voronoi") if self.kind == DIRAC else ("region",)
 
 
 def _dirac(name: str, cells_of: str):
