@@ -122,13 +122,17 @@ def voronoi_labels(env, light_directions: np.ndarray) -> np.ndarray:
     """(K,) index of the light direction nearest each cell's centre on the sphere (its Voronoi region).
 
     Nearest by chord is nearest by great-circle distance (module docstring). An exact tie goes to
-    the k-d tree's choice; co-located lights (a cell drawn twice) leave all but one region empty.
+    the k-d tree's choice; co-located lights (a cell drawn twice): the first gets the region, the others none.
     """
-    tree = cKDTree(np.ascontiguousarray(light_directions, dtype=np.float64))
+    lights = np.ascontiguousarray(light_directions, dtype=np.float64)
+    # Co-located lights: the tree holds each direction once, and its region goes to the first.
+    _, first = np.unique(lights, axis=0, return_index=True)
+    first = np.sort(first)
+    tree = cKDTree(lights[first])
     d = env.directions
     labels = np.empty(len(d), dtype=np.int64)
     for lo in range(0, len(d), VORONOI_CHUNK):
-        labels[lo:lo + VORONOI_CHUNK] = tree.query(d[lo:lo + VORONOI_CHUNK], k=1)[1]
+        labels[lo:lo + VORONOI_CHUNK] = first[tree.query(d[lo:lo + VORONOI_CHUNK], k=1)[1]]
     return labels
 
 
