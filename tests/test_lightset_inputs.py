@@ -268,14 +268,30 @@ BAD_BOX = {
     "representative-1e9": (_set(("lights", 3, "representative_cell"), 10 ** 9), ('"representative_cell" is 1000000000',)),
     "lobe-nan": (_set(("lights", 0, "lobes", 0, "sigma", 0), float("nan")), ("lobe 0: values must be finite",)),
     "lobe-string": (_set(("lights", 0, "lobes", 0, "power", 0), "a lot"), ('malformed "lobes"',)),
+    "lobe-huge": (_set(("lights", 0, "lobes", 0, "direction"), [1e300, 1e300, 0]), ('"direction" is not a unit',)),
 }
+
+
+def _all_powers(value):
+    def fn(d):
+        for light in d["lights"]:
+            light["power"] = [value] * 3
+    return fn
+
+
+BAD_DIRAC.update({
+    # found by tests/test_fuzz_lights.py: NumPy overflow warnings before the error
+    "direction-1e300": (_set(("lights", 0, "direction"), [1e300, 1e300, 0.0]), ('"direction"', "has length 1.41421356e+300")),
+    "power-sum-overflows": (_all_powers(1e308), ("the lights' powers sum to [inf, inf, inf]: too large",)),
+})
 
 
 @pytest.mark.parametrize("case", BAD_DIRAC)
 def test_bad_dirac_lights_json_is_an_error_naming_the_file(tmp_path, env, dirac_data, case):
     edit, phrases = BAD_DIRAC[case]
     path = _file(tmp_path, _edit(dirac_data, edit))
-    with pytest.raises(DomegaError) as info:
+    with pytest.raises(DomegaError) as info, warnings.catch_warnings():
+        warnings.simplefilter("error")  # no NumPy RuntimeWarning on the way to the error
         load_lights(path, env)
     msg = str(info.value)
     assert msg.startswith(f"{path}: ") and "\n" not in msg, msg
@@ -287,7 +303,8 @@ def test_bad_dirac_lights_json_is_an_error_naming_the_file(tmp_path, env, dirac_
 def test_bad_box_lights_json_is_an_error_naming_the_file(tmp_path, env, box_data, case):
     edit, phrases = BAD_BOX[case]
     path = _file(tmp_path, _edit(box_data, edit))
-    with pytest.raises(DomegaError) as info:
+    with pytest.raises(DomegaError) as info, warnings.catch_warnings():
+        warnings.simplefilter("error")
         load_lights(path, env)
     msg = str(info.value)
     assert msg.startswith(f"{path}: ") and "\n" not in msg, msg

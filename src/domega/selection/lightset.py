@@ -602,7 +602,7 @@ def _parse_lights(r: _Reader, data, env) -> LightSet:
             if key not in light:
                 r.fail(f'{at} has no "{key}"')
         d[i] = r.vector(light["direction"], 3, f'{at}: "direction"')
-        length = float(np.linalg.norm(d[i]))
+        length = math.hypot(*d[i])  # no overflow for components near 1e308
         if length == 0.0:
             r.fail(f'{at}: "direction" is the zero vector; a light needs a unit direction towards it')
         if abs(length - 1.0) > DIRECTION_UNIT_ATOL:
@@ -636,10 +636,14 @@ def _parse_lights(r: _Reader, data, env) -> LightSet:
         r.fail(f'light {i}: "power" {p[i].tolist()} is negative, but {why}: a {kind} light\'s power is a sum of '
                "the map's R^Delta, which is >= 0 then; rebuild the lights with `domega lights`")
 
-    env_power = (p.sum(axis=0) if data.get("env_power") is None
-                 else np.array(r.vector(data["env_power"], 3, '"env_power"')))
+    with np.errstate(over="ignore"):
+        total = p.sum(axis=0)
+    if not np.isfinite(total).all():
+        r.fail(f"the lights' powers sum to {total.tolist()}: too large for float64")
+    env_power = total if data.get("env_power") is None else np.array(r.vector(data["env_power"], 3, '"env_power"'))
     try:
-        lobes = _read_lobes(path, lights, p)
+        with np.errstate(over="ignore", invalid="ignore"):  # huge lobe values fail the checks, not NumPy
+            lobes = _read_lobes(path, lights, p)
     except (ValueError, TypeError, OverflowError) as e:
         if isinstance(e, DomegaError):
             raise
