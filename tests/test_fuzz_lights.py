@@ -94,10 +94,13 @@ def mutate_json(doc, ops):
         nodes = list(_nodes(doc))
         path, node = nodes[which % len(nodes)]
         if op == "scale":
-            if isinstance(node, (int, float)) and not isinstance(node, bool):
-                new = node * factor
-            else:
+            if not isinstance(node, (int, float)) or isinstance(node, bool):
                 continue
+            try:
+                new = node * factor
+            except OverflowError:  # 10^400 * 10.0: no float holds it; keep the huge integer
+                new = node * 10
+
         elif op == "set":
             new = json.loads(json.dumps(ODD_VALUES[value])) if not isinstance(ODD_VALUES[value], float) \
                 else ODD_VALUES[value]
