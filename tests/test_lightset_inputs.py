@@ -403,9 +403,10 @@ def test_a_different_map_is_a_warning_naming_what_differs(tmp_path, env):
     cases = {
         "yaw": (env.rotated(rotation_yaw(90)), ("yaw 0 deg (this map: 90 deg)",)),
         "radiance": (replace(env, radiance=env.radiance * 1.5), ("radiance (content hash)",)),
-        "layout": (replace(env, report={**env.report, "layout": "cross-v"}), ("layout latlong (this map: cross-v)",)),
-        "negative": (replace(env, report={**env.report, "negative_policy": "keep"}),
-                     ("--negative policy absorb (this map: keep)",)),
+        "layout": (replace(env, radiance=env.radiance[::-1], report={**env.report, "layout": "cross-v"}),
+                   ("layout latlong (this map: cross-v)", "radiance (content hash)")),
+        "negative": (replace(env, radiance=env.radiance - 0.01, report={**env.report, "negative_policy": "keep"}),
+                     ("--negative policy absorb (this map: keep)", "radiance (content hash)")),
     }
     for case, (other, phrases) in cases.items():
         msgs = _warnings_of(path, other)
@@ -413,6 +414,10 @@ def test_a_different_map_is_a_warning_naming_what_differs(tmp_path, env):
         assert msgs[0].startswith(f"{path}: built on another map") and "rebuild" in msgs[0], msgs[0]
         for phrase in phrases:
             assert phrase in msgs[0], (case, phrase, msgs[0])
+    # the same cells read another way (a layout or policy that changes nothing) hold the same lighting
+    for same in (replace(env, report={**env.report, "layout": "cross-v"}),
+                 replace(env, report={**env.report, "negative_policy": "keep"})):
+        assert _warnings_of(path, same) == []
     # a different size stays an error
     with pytest.raises(DomegaError, match="was built on latlong:16x8, the map is latlong:32x16"):
         load_lights(path, sky_env(LatLong(32, 16)))
@@ -441,3 +446,15 @@ def test_render_refuses_a_scaled_direction_in_one_line(cli, tmp_path, map_file):
     r = cli("render", map_file, "--brdf", "lambert:albedo=0.5", "--res", 8, "--lights", lights, "-o", out)
     assert_user_error(r, str(lights), "light 0", "direction", "length 10")
     assert not out.exists()
+
+
+def test_api_takes_weights_and_render_warns_for_a_set_of_another_map(env):
+    import domega
+
+    ls = domega.build_lights(env, "fibonacci", 8, weights="voronoi")
+    assert ls.weights == "voronoi" and ls.power_fraction == pytest.approx(1.0, rel=POWER_RTOL)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        domega.render(env, "lambert:albedo=0.5", res=4, lights=ls)
+    with pytest.warns(DomegaWarning, match=r"the light set: built on another map .*yaw 0 deg \(this map: 10 deg\)"):
+        domega.render(env.rotated(rotation_yaw(10)), "lambert:albedo=0.5", res=4, lights=ls)

@@ -263,16 +263,6 @@ def _rle(labels: np.ndarray) -> list[int]:
     return np.stack([labels[starts], lengths], axis=1).ravel().astype(int).tolist()
 
 
-def _unrle(rle: list[int], size: int) -> np.ndarray:
-    a = np.asarray(rle, dtype=np.int64).reshape(-1, 2)
-    if a.size and a[:, 1].min() < 1:
-        raise DomegaError("lights.json region labels have a run of length < 1")
-    total = int(a[:, 1].sum())
-    if total != size:  # before np.repeat: a run of 10^18 cells must not be allocated
-        raise DomegaError(f"lights.json region labels cover {total} cells, the map has {size}")
-    return np.repeat(a[:, 0], a[:, 1])
-
-
 def region_lights(labels: np.ndarray, count: int, env, method: str, model: str = "box",
                   power_irradiance: np.ndarray | None = None, params: dict | None = None) -> LightSet:
     """A box light set from per-cell region labels (every region must hold a cell).
@@ -385,12 +375,20 @@ def map_record(env) -> dict:
 
 
 def map_differences(source: dict | None, env) -> list[str]:
-    """What differs between the map a light set records (``source``) and ``env``, as phrases."""
+    """What differs between the map a light set records (``source``) and ``env``, as phrases.
+
+    When both radiance hashes are known and equal, the cells hold the same lighting whatever the
+    layout or ``--negative`` policy (a map without negative pixels reads the same under every
+    policy): then only the rotation can differ.
+    """
     if not source:
         return []
     here = map_record(env)
+    same = source.get("radiance_blake2b") is not None and source["radiance_blake2b"] == here["radiance_blake2b"]
     out = []
     for key, what in (("partition", "size"), ("layout", "layout"), ("negative", "--negative policy")):
+        if same and key != "partition":
+            continue
         if source.get(key) is not None and here[key] is not None and source[key] != here[key]:
             out.append(f"{what} {source[key]} (this map: {here[key]})")
     if source.get("to_world") is not None and np.abs(np.asarray(source["to_world"]) - env.to_world).max() > ROTATION_ATOL:
@@ -653,19 +651,25 @@ def _parse_lights(r: _Reader, data, env) -> LightSet:
     if rle is not None:
         if not isinstance(rle, list) or len(rle) % 2:
             r.fail('"labels_rle" must be a list of [region, length, region, length, ...] integers')
-        for j in range(0, len(rle), 2):
-            r.integer(rle[j], f'"labels_rle"[{j}] (a region)', 0, n)
-            r.integer(rle[j + 1], f'"labels_rle"[{j + 1}] (a run length)', 1)
+        ints = [type(v) is int and -(1 << 62) < v < (1 << 62) for v in rle]
+        runs = np.array([v if ok else 0 for v, ok in zip(rle, ints)], dtype=np.int64).reshape(-1, 2)
+        bad = ~np.array(ints, dtype=bool).reshape(-1, 2) | (runs < [0, 1]) | (runs >= [n, 1 << 62])
+        if bad.any():  # the first bad entry, with the message of a one-by-one check
+            j = int(np.flatnonzero(bad.ravel())[0])
+            if j % 2 == 0:
+                r.integer(rle[j], f'"labels_rle"[{j}] (a region)', 0, n)
+            r.integer(rle[j], f'"labels_rle"[{j}] (a run length)', 1, 1 << 62)
 
     sel = None
     if env is not None:
         if kind == "box" and rle is not None:
             if not reps:
                 r.fail('a box set\'s lights need "representative_cell" (rebuild it with `domega lights`)')
-            total = sum(rle[1::2])
+            total = sum(rle[1::2])  # Python integers: no overflow
             if total != k:
                 r.fail(f"region labels cover {total} cells, the map has {k}")
-            sel = BoxSelection(k, n, labels=_unrle(rle, k), representative=np.array(reps, dtype=np.int64))
+            sel = BoxSelection(k, n, labels=np.repeat(runs[:, 0], runs[:, 1]),
+                               representative=np.array(reps, dtype=np.int64))
         elif kind == "dirac" and cells:
             sel = DiracSelection(k, n, cells=np.array(cells, dtype=np.int64))
     if sel is None:
