@@ -37,13 +37,12 @@ blake2b hash of the radiance); :func:`load_lights` warns when the map it is used
 from __future__ import annotations
 
 import json
+import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-import math
-import warnings
 
 from ..environment import LUMINANCE_WEIGHTS
 from ..errors import DomegaError, DomegaWarning
@@ -149,13 +148,13 @@ class LightSet:
         f = self.power_fraction
         if not f < WEAK_POWER_FRACTION:
             return None
-        what = (f"the {self.count} {self.method} lights carry {f:.2%} of the map's power (luminance): "
-                "these point samples keep only their own cells' power (seed Sec. 3.1, S+ = S^T), right for "
-                "measuring Eq. 16's loss, but exported to glTF or Mitsuba they render that much too dark")
+        what = f"the {self.count} {self.method} lights carry {f:.2%} of the map's power (luminance)"
         if self.selection.kind == "dirac":
-            return what + "; use --weights voronoi (each light carries its Voronoi region's power) or a box method " \
-                          "such as --method median_cut"
-        return what + "; use a box method such as --method median_cut"
+            return (what + ": these point samples keep only their own cells' power (seed Sec. 3.1, S+ = S^T), "
+                    "right for measuring Eq. 16's loss, but exported to glTF or Mitsuba they render that much too "
+                    "dark; use --weights voronoi (each light carries its Voronoi region's power) or a box method "
+                    "such as --method median_cut")
+        return what + "; exported to glTF or Mitsuba they render that much too dark"
 
     def to_dict(self) -> dict:
         sel = self.selection
@@ -466,7 +465,7 @@ class _Reader:
     def fail(self, what: str):
         raise DomegaError(f"{self.path}: {what}")
 
-    def number(self, v, where: str, lo: float = -math.inf, finite: bool = True) -> float:
+    def number(self, v, where: str, lo: float = -math.inf) -> float:
         """A JSON number (not a boolean), finite, >= lo."""
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.fail(f"{where} must be a number, got {_show(v)}")
@@ -474,7 +473,7 @@ class _Reader:
             x = float(v)
         except OverflowError:
             self.fail(f"{where} is too large ({str(v)[:20]}...)")
-        if finite and not math.isfinite(x):
+        if not math.isfinite(x):
             self.fail(f"{where} must be finite, got {x}")
         if not x >= lo:
             self.fail(f"{where} must be >= {lo:g}, got {x!r}")
