@@ -175,7 +175,7 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     return RenderResult(est.image(points), est, points)
 
 
-def build_lights(env, method: str, count: int, *, seed: int | None = 0):
+def build_lights(env, method: str, count: int, *, seed: int | None = 0, progress: bool = False):
     """Reduce ``env`` to exactly ``count`` lights (``domega lights``).
 
     Parameters
@@ -189,6 +189,8 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0):
         The number of lights L, 1 to the map's cell count.
     seed : int or None
         Seed of the randomized methods.
+    progress : bool
+        Show the builder's stages on a progress bar (drawn only when stderr is a terminal).
 
     Returns
     -------
@@ -202,7 +204,7 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0):
     """
     from .selection import build_lights as _build
 
-    return _build(env, method, count, seed)
+    return _build(env, method, count, seed, progress=progress)
 
 
 def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,

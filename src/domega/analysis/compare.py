@@ -18,6 +18,7 @@ from :mod:`domega.estimator.registry`.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import platform
@@ -119,7 +120,7 @@ def cached_reference(env, brdf, points, model: str, cache_dir: Path):
     if path.exists():
         return np.load(path), True, 0.0
     est = reference(quadrature(env, model), brdf, points, progress=False)
-    atomic_write(path, lambda tmp: np.save(tmp, est.radiance), mode=0o644)
+    atomic_write(path, lambda tmp: np.save(tmp, est.radiance))
     return est.radiance, False, est.seconds
 
 
@@ -160,9 +161,26 @@ class _Pair:
     images: dict
 
 
-def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = None) -> list[dict]:
+def map_steps(spec: SweepSpec, brdfs: tuple | None = None) -> int:
+    """How many times :func:`run_map` calls ``tick``: per BRDF its reference, each per-count
+    estimator at each count and each all-cells estimator; per (method, count) the build and each BRDF."""
+    from ..estimator.registry import REGISTRY
+
+    entries = [REGISTRY[name] for name in spec.estimators]
+    per_count = sum(1 for e in entries if e.per_count)
+    all_cells = sum(1 for e in entries if not e.per_count and not e.needs_lights)
+    b, c = len(spec.brdfs if brdfs is None else brdfs), len(spec.counts)
+    return b * (1 + per_count * c + all_cells) + len(spec.methods) * c * (1 + b)
+
+
+def _no_tick(n: int = 1) -> None:
+    pass
+
+
+def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = None, tick=None) -> list[dict]:
     """All rows of one map, BRDF by BRDF (``brdfs``, default the spec's), each BRDF's rows in the
     order :func:`run_pair` gives them; writes the cache entries, images and light sets.
+    ``tick()`` is called after each of its :func:`map_steps` steps (progress).
 
     Each light set is built once per (method, count) and measured for every BRDF (the build is
     deterministic, so the rows are those of one pair at a time); its ``build_seconds`` is that
@@ -175,8 +193,9 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
     from ..selection import build_lights
     from ..shading import shading_points
 
+    tick = tick or _no_tick
     out = Path(out_dir)
-    env = load_environment(map_path, negative=spec.negative, warn=False)
+    env = load_environment(map_path, negative=spec.negative)  # its warnings reach the user (run_sweep)
     points = shading_points(spec.camera, spec.res)
     k = env.partition.size
     chosen = spec.chosen_count
@@ -185,6 +204,7 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
     for brdf_spec in (spec.brdfs if brdfs is None else brdfs):
         brdf = parse_brdf(brdf_spec)
         ref, hit, ref_seconds = cached_reference(env, brdf, points, spec.model, folder.cache_dir(out))
+        tick()
         pair = _Pair(brdf, ref, hit, ref_seconds, [], {folder.REFERENCE: ref})
         for e in entries:
             if e.per_count:  # regions, samples or nodes per point: a row per count
@@ -194,12 +214,14 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
                                           est.pairs, None))
                     if int(count) == chosen:
                         pair.images[image_key(e.family, e.name)] = est.radiance
+                    tick()
             elif not e.needs_lights:  # independent of the light set: once per pair
                 t0 = time.perf_counter()
                 est = estimate(e.name, env, brdf, points, model=spec.model)
                 pair.rows.append(_row(env, brdf, ref, est.radiance, e.name, ALL_CELLS, k, time.perf_counter() - t0,
                                       est.pairs, None))
                 pair.images[image_key(ALL_CELLS, e.name)] = est.radiance
+                tick()
         pairs.append(pair)
 
     for method in spec.methods:
@@ -209,6 +231,7 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
             build_seconds = time.perf_counter() - t0
             if int(count) == chosen:
                 lights.save(folder.lights_path(out, env.name, method))
+            tick()
             for pair in pairs:
                 for e in entries:
                     if not e.needs_lights or (e.needs == BOX and lights.selection.kind != "box"):
@@ -220,6 +243,7 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
                     pair.rows.append(row)
                     if int(count) == chosen:
                         pair.images[image_key(method, e.name)] = est.radiance
+                tick()
     rows = []
     for pair in pairs:
         folder.write_images(out, env.name, pair.brdf.spec, points, pair.images)
@@ -235,55 +259,138 @@ def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> li
     return run_map(map_path, spec, out_dir, brdfs=(brdf_spec,))
 
 
+def _map_key(spec: SweepSpec, map_path: str) -> str:
+    """The key of one map's rows in an unfinished run: a hash of everything they depend on (the
+    spec but its list of maps, the map's path and bytes, domega's version)."""
+    import json
+
+    from ..sphere.cubemap import FACE_FILE_TAGS
+
+    fields = {k: v for k, v in asdict(spec).items() if k != "maps"}
+    h = hashlib.sha256(json.dumps({"spec": fields, "map": map_path, "domega": __version__}, sort_keys=True).encode())
+    files = [map_path.replace("{face}", tag) for tag in FACE_FILE_TAGS] if "{face}" in map_path else [map_path]
+    for name in files:
+        with open(name, "rb") as f:
+            for block in iter(lambda: f.read(1 << 22), b""):
+                h.update(block)
+    return h.hexdigest()[:24]
+
+
+def _map_task(map_path: str, spec: SweepSpec, out_dir: str, tick=None) -> tuple[list[dict], list[tuple[str, str]]]:
+    """:func:`run_map` and the warnings it raised, as (category name, message): a worker process
+    cannot show them, so :func:`run_sweep` raises them again where the user sees them."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rows = run_map(map_path, spec, out_dir, tick=tick)
+    seen = list(dict.fromkeys((w.category.__name__, str(w.message)) for w in caught))
+    return rows, seen
+
+
+def _rewarn(caught: list[tuple[str, str]]) -> None:
+    import builtins
+    import warnings
+
+    from ..errors import DomegaWarning
+
+    for name, message in caught:
+        category = DomegaWarning if name == DomegaWarning.__name__ else getattr(builtins, name, UserWarning)
+        if not (isinstance(category, type) and issubclass(category, Warning)):
+            category = UserWarning
+        warnings.warn(message, category, stacklevel=2)
+
+
+def _worker_tick(topic: str, n: int = 1) -> None:
+    """Progress from a Dask worker: an event the client's bar subscribes to."""
+    from distributed import get_worker
+
+    get_worker().log_event(topic, n)
+
+
+def _connect(scheduler: str, n_tasks: int):
+    """(client, cluster or None) for ``scheduler``, or a DomegaError naming --scheduler."""
+    from dask.distributed import Client, LocalCluster
+
+    if scheduler == "local":
+        cluster = LocalCluster(n_workers=min(2, n_tasks), threads_per_worker=1, processes=True,
+                               dashboard_address=":0")  # None still binds 8787
+        return Client(cluster), cluster
+    try:
+        return Client(scheduler, timeout=10), None
+    except (OSError, TimeoutError) as e:
+        raise DomegaError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})") from None
+    except (ValueError, TypeError) as e:
+        raise DomegaError(f"--scheduler {scheduler}: not 'local', 'sync' or a Dask scheduler address such as "
+                          f"tcp://host:8786 ({e})") from None
+
+
 def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", progress: bool = True) -> list[dict]:
-    """Run one task per map (each over every BRDF) and write results.json and results.csv in ``out_dir``."""
+    """Run one task per map (each over every BRDF) and write results.json and results.csv in ``out_dir``.
+
+    The folder is checked (made, and a file created in it) before any work. Each finished map's
+    rows are kept in ``out_dir/partial/`` until the end, so that a run interrupted (Ctrl-C) and
+    started again with the same arguments reuses the maps it finished and computes the rest: the
+    rows are those of an uninterrupted run. Warnings of the tasks (worker processes included) are
+    raised here. ``progress`` shows a bar of every task's steps (:func:`map_steps`), on a
+    terminal only.
+    """
+    import uuid
+
+    from ..files import prepare_folder, prepare_output
+    from ..progress import bar as progress_bar
+
     validate(spec)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    tasks = list(spec.maps)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(tasks), unit="map", desc="compare")
+    if scheduler not in ("sync", "local"):
+        _connect(scheduler, 1)[0].close()  # a bad address fails before the folder is touched
+    out = prepare_folder(out_dir, "-o")
+    outputs = [prepare_output(out / folder.RESULTS, "-o"), prepare_output(out / folder.CSV, "-o")]
     t0 = time.perf_counter()
+    keys = {m: _map_key(spec, m) for m in spec.maps}
     results: dict[str, list] = {}
-    if scheduler == "sync":
-        for t in tasks:
-            results[t] = run_map(t, spec, str(out))
-            if bar is not None:
-                bar.update()
-    else:
-        from dask.distributed import Client, LocalCluster, as_completed
+    for m in spec.maps:
+        rows = folder.read_partial(out, keys[m])
+        if rows is not None:
+            results[m] = rows
+    todo = [m for m in spec.maps if m not in results]
 
-        cluster = None
-        if scheduler == "local":
-            cluster = LocalCluster(n_workers=min(2, len(tasks)), threads_per_worker=1, processes=True,
-                                   dashboard_address=":0")  # None still binds 8787
-            client = Client(cluster)
-        else:
-            try:
-                client = Client(scheduler, timeout=10)
-            except (OSError, TimeoutError) as e:
-                raise DomegaError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})") from None
-        try:
-            futures = {client.submit(run_map, m, spec, str(out), pure=False): m for m in tasks}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                if bar is not None:
-                    bar.update()
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-    if bar is not None:
-        bar.close()
-    rows = [r for t in tasks for r in results[t]]  # fixed order, whatever finished first
-    meta = {"domega": __version__, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": platform.platform(),
-            "processor": platform.processor(), "cpus": os.cpu_count(), "scheduler": scheduler,
-            "wall_seconds": time.perf_counter() - t0, "report_count": spec.chosen_count}
-    payload = {"spec": asdict(spec), "meta": meta, "rows": rows}
-    folder.write_results(out, payload)
+    def finish(m, rows, caught):
+        _rewarn(caught)
+        folder.write_partial(out, keys[m], rows)
+        results[m] = rows
+
+    try:
+        with progress_bar(map_steps(spec) * len(todo), "compare", show=progress) as bar:
+            if scheduler == "sync":
+                for m in todo:
+                    finish(m, *_map_task(m, spec, str(out), tick=bar.update))
+            elif todo:
+                from dask.distributed import as_completed
+
+                client, cluster = _connect(scheduler, len(todo))
+                try:
+                    topic = f"domega-progress-{uuid.uuid4().hex}"
+                    client.subscribe_topic(topic, lambda event: bar.update(event[1]))
+                    tick = functools.partial(_worker_tick, topic)
+                    futures = {client.submit(_map_task, m, spec, str(out), tick, pure=False): m for m in todo}
+                    for fut in as_completed(futures):
+                        finish(futures[fut], *fut.result())
+                finally:
+                    client.close()
+                    if cluster is not None:
+                        cluster.close()
+        rows = [r for t in spec.maps for r in results[t]]  # fixed order, whatever finished first
+        meta = {"domega": __version__, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": platform.platform(),
+                "processor": platform.processor(), "cpus": os.cpu_count(), "scheduler": scheduler,
+                "wall_seconds": time.perf_counter() - t0, "report_count": spec.chosen_count,
+                "resumed_maps": [m for m in spec.maps if m not in todo]}
+        payload = {"spec": asdict(spec), "meta": meta, "rows": rows}
+        folder.write_results(outputs, payload)
+    finally:
+        for o in outputs:
+            if not o.done:  # interrupted or failed: no temporary file stays
+                o.discard()
+    folder.remove_partial(out)
     return rows
 
 

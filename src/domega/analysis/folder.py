@@ -7,6 +7,9 @@ One home for the file names and formats, so the writer and the reader cannot dri
     DIR/cache/ref_<hash>.npy    reference radiance (P, 3) by content hash of its inputs
     DIR/images/<pair>.npz       pixels (P,), shape (H, W) and one (P, 3) radiance per image key
     DIR/lights/<map>_<method>.json  the light set of each method at the report count
+    DIR/partial/<key>.json      while a run is unfinished: the rows of each map done so far, under a
+                                key hashing the spec, the map's path and bytes and domega's version;
+                                a rerun with the same arguments reuses them; removed at the end
 
 ``<pair>`` is :func:`pair_name` of the map name and the BRDF spec. An image key is ``reference``,
 an all-cells estimator's name (e.g. ``eq7-weighted``), or ``<method>__<estimator>``
@@ -24,7 +27,7 @@ import numpy as np
 from ..errors import DomegaError
 from ..files import atomic_write, write_text
 
-RESULTS, CSV, CACHE, IMAGES, LIGHTS = "results.json", "results.csv", "cache", "images", "lights"
+RESULTS, CSV, CACHE, IMAGES, LIGHTS, PARTIAL = "results.json", "results.csv", "cache", "images", "lights", "partial"
 #: the columns of every row, in results.csv's order (rows may hold more, e.g. build_seconds)
 ROW_KEYS = ("map", "brdf", "method", "estimator", "count", "rel_l2", "max_rel", "energy_ratio",
             "ssplus_energy_lost", "ssplus_diagonal_deficit", "ssplus_off_diagonal", "seconds", "pairs")
@@ -65,11 +68,39 @@ def lights_path(folder: str | Path, map_name: str, method: str) -> Path:
     return Path(folder) / LIGHTS / f"{map_name}_{method}.json"
 
 
+def partial_path(folder: str | Path, key: str) -> Path:
+    return Path(folder) / PARTIAL / f"{key}.json"
+
+
+def write_partial(folder: str | Path, key: str, rows: list[dict]) -> Path:
+    """Keep one finished map's rows until the run ends (so that an interrupted run can resume)."""
+    return write_text(partial_path(folder, key), json.dumps({"key": key, "rows": rows}))
+
+
+def read_partial(folder: str | Path, key: str) -> list[dict] | None:
+    """The rows an unfinished run kept under ``key``, or None (missing, unreadable or another key)."""
+    path = partial_path(folder, key)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("key") != key or not isinstance(data.get("rows"), list):
+        return None
+    return data["rows"]
+
+
+def remove_partial(folder: str | Path) -> None:
+    """Remove the rows an unfinished run kept (the run is complete)."""
+    import shutil
+
+    shutil.rmtree(Path(folder) / PARTIAL, ignore_errors=True)
+
+
 def write_images(folder: str | Path, map_name: str, brdf_spec: str, points, images: dict) -> Path:
     """Write a pair's images (``{image key: (P, 3) radiance}``) with the points' pixel placement."""
     path = images_path(folder, map_name, brdf_spec)
     arrays = {"pixels": points.pixels, "shape": np.array(points.image_shape), **images}
-    return atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays), mode=0o644)
+    return atomic_write(path, lambda tmp: np.savez_compressed(tmp, **arrays))
 
 
 def read_images(folder: str | Path, map_name: str, brdf_spec: str):
@@ -81,11 +112,15 @@ def read_images(folder: str | Path, map_name: str, brdf_spec: str):
         return z["pixels"], z["shape"], {k: z[k] for k in z.files if k not in ("pixels", "shape")}
 
 
-def write_results(folder: str | Path, payload: dict) -> None:
-    """results.json (the whole payload) and results.csv (its rows)."""
-    folder = Path(folder)
+def write_results(folder, payload: dict) -> None:
+    """results.json (the whole payload) and results.csv (its rows). ``folder`` is the folder, or
+    the two :class:`~domega.files.OutputFile` (results.json, results.csv) prepared before the work."""
+    if isinstance(folder, (list, tuple)):
+        json_out, csv_out = folder
+    else:
+        json_out, csv_out = Path(folder) / RESULTS, Path(folder) / CSV
     rows = payload["rows"]
-    write_text(folder / RESULTS, json.dumps(payload, indent=1), mode=0o644)
+    write_text(json_out, json.dumps(payload, indent=1))
     keys = list(ROW_KEYS) + sorted({k for r in rows for k in r} - set(ROW_KEYS))
 
     def write_csv(tmp):
@@ -95,7 +130,7 @@ def write_results(folder: str | Path, payload: dict) -> None:
             for r in rows:
                 w.writerow(r)
 
-    atomic_write(folder / CSV, write_csv, mode=0o644)
+    atomic_write(csv_out, write_csv)
 
 
 def read_results(folder: str | Path) -> dict:

@@ -4,8 +4,9 @@ One module per command group: :mod:`.info` (``info``), :mod:`.lights` (``lights`
 :mod:`.render` (``render``, ``demo``), :mod:`.analysis` (``compare``, ``report``); what they
 share (the map arguments, output checks) is in :mod:`.common`. Nothing below the CLI imports it.
 
-Every user error (a bad file, a bad argument) ends in one line on stderr, ``domega: error: ...``,
-and exit status 2, with no traceback.
+Every user error (a bad file, a bad argument, an output path that cannot be written) ends in one
+line on stderr, ``domega: error: ...``, and exit status 2, with no traceback. Ctrl-C ends in
+``domega: interrupted`` and exit status 130, with no partial output and no temporary file left.
 """
 
 from __future__ import annotations
@@ -35,17 +36,21 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not hasattr(args, "negative"):
-        args.negative = "absorb"
-    with warnings.catch_warnings():
-        warnings.showwarning = _warning_line
-        try:
+    from ..files import discard_pending
+
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not hasattr(args, "negative"):
+            args.negative = "absorb"
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_line
             return int(args.func(args) or 0)
-        except DomegaError as e:
-            print(f"domega: error: {e}", file=sys.stderr)
-            return 2
-        except KeyboardInterrupt:
-            print("domega: interrupted", file=sys.stderr)
-            return 130
+    except DomegaError as e:
+        print(f"domega: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("domega: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        discard_pending()  # no temporary output file outlives the command, whatever ended it

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 from ..errors import DomegaError
@@ -30,20 +29,23 @@ def load_env(args):
                             yaw=args.yaw)
 
 
-def check_output(path: str, suffixes: tuple[str, ...], flag: str) -> Path:
-    """``path`` as a Path, or a DomegaError if it has the wrong suffix or cannot be written."""
+#: said in the help of every output flag
+MAKES_FOLDERS = "missing folders are created"
+
+
+def check_output(path: str, suffixes: tuple[str, ...], flag: str):
+    """An :class:`~domega.files.OutputFile` for ``path``, checked before any work: a DomegaError
+    naming ``flag`` if it has the wrong suffix or cannot be written (:func:`domega.files.prepare_output`
+    creates its temporary file next to it; the CLI removes it on any exit)."""
+    from ..files import prepare_output
+
     p = Path(path)
     if p.suffix.lower() not in suffixes:
         raise DomegaError(f"{flag} {path}: the file name must end in {' or '.join(suffixes)}")
-    parent = p.parent if str(p.parent) else Path(".")
-    if parent.exists() and not os.access(parent, os.W_OK):
-        raise DomegaError(f"{flag} {path}: the folder {parent} is not writable")
-    if p.is_dir():
-        raise DomegaError(f"{flag} {path}: is a directory")
-    return p
+    return prepare_output(p, flag)
 
 
-def write_json(path: Path, obj) -> None:
+def write_json(path, obj) -> None:
     import json
 
     from ..files import write_text

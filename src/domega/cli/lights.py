@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .common import add_env_args, check_output, load_env, write_json
+from .common import MAKES_FOLDERS, add_env_args, check_output, load_env, write_json
 
 
 def cmd_lights(args) -> int:
@@ -12,7 +12,7 @@ def cmd_lights(args) -> int:
     gltf = check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
     mts = check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None
     env = load_env(args)
-    lights = build_lights(env, args.method, args.count, seed=args.seed)
+    lights = build_lights(env, args.method, args.count, seed=args.seed, progress=True)
     lights.save(out)
     tot, ref = lights.total_power, env.power
     print(f"wrote {out}: {lights.count} lights by {lights.method} ({lights.selection.kind}); "
@@ -35,7 +35,7 @@ def add_commands(sub) -> None:
     p.add_argument("--method", required=True, metavar="METHOD", help=f"light-set builder: {', '.join(METHODS)}")
     p.add_argument("--count", required=True, type=int, help="number of lights L (exactly this many)")
     p.add_argument("--seed", type=int, default=0, help="seed for the random builders (default 0)")
-    p.add_argument("-o", "--output", required=True, help="output lights.json")
-    p.add_argument("--gltf", default=None, help="also write glTF KHR_lights_punctual directional lights")
-    p.add_argument("--mitsuba", default=None, help="also write a Mitsuba 3 scene dict of directional emitters (JSON)")
+    p.add_argument("-o", "--output", required=True, help=f"output lights.json ({MAKES_FOLDERS})")
+    p.add_argument("--gltf", default=None, help=f"also write glTF KHR_lights_punctual directional lights ({MAKES_FOLDERS})")
+    p.add_argument("--mitsuba", default=None, help=f"also write a Mitsuba 3 scene dict of directional emitters (JSON; {MAKES_FOLDERS})")
     p.set_defaults(func=cmd_lights)

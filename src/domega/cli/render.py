@@ -4,9 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
-from .common import add_env_args, check_output, load_env
+from .common import MAKES_FOLDERS, add_env_args, check_output, load_env
 
 DEMO_BRDFS = ("lambert:albedo=0.8", "ggx:alpha=0.3", "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
 
@@ -35,38 +33,36 @@ def cmd_render(args) -> int:
     return 0
 
 
+def _demo_stem(spec: str) -> str:
+    return "lambert+ggx" if "+" in spec else spec.split(":")[0]
+
+
 def cmd_demo(args) -> int:
     from ..api import render
-    from ..environment.io import save_environment, write_png
+    from ..environment.io import save_environment, write_exr, write_png
     from ..environment.procedural import sky
+    from ..files import prepare_folder, prepare_output
 
-    outdir = Path(args.output)
-    outdir.mkdir(parents=True, exist_ok=True)
+    outdir = prepare_folder(args.output, "-o")
+    names = ["sky.exr", "sky.png"] + [f"sphere_{_demo_stem(s)}{x}" for s in DEMO_BRDFS for x in (".exr", ".png")]
+    outs = {n: prepare_output(outdir / n, "-o") for n in names + ["demo.png"]}  # every file checked before work
     env = sky()
-    paths = [save_environment(outdir / "sky.exr", env), write_png(outdir / "sky.png", env.image)]
+    paths = [save_environment(outs["sky.exr"], env), write_png(outs["sky.png"], env.image)]
     images = []
     for spec in DEMO_BRDFS:
         r = render(env, spec, res=args.res, progress=True)
         img, est = r.image, r.estimate
-        stem = spec.split(":")[0] if "+" not in spec else "lambert+ggx"
-        stem = {"lambert": "lambert", "ggx": "ggx"}.get(stem, stem)
-        paths += [_write_pair(outdir / f"sphere_{stem}", img)]
+        stem = f"sphere_{_demo_stem(spec)}"
+        paths += [write_exr(outs[stem + ".exr"], img), write_png(outs[stem + ".png"], img)]
         images.append((spec, img))
         print(f"  {spec:45s} {est.seconds:6.2f} s  mean radiance {est.radiance.mean(axis=0).round(4).tolist()}")
-    paths.append(_contact_sheet(outdir / "demo.png", env, images))
+    paths.append(_contact_sheet(outs["demo.png"], env, images))
     for p in paths:
-        for q in (p if isinstance(p, tuple) else (p,)):
-            print(f"wrote {q}")
+        print(f"wrote {p}")
     return 0
 
 
-def _write_pair(stem: Path, img: np.ndarray) -> tuple[Path, Path]:
-    from ..environment.io import write_exr, write_png
-
-    return write_exr(stem.with_suffix(".exr"), img), write_png(stem.with_suffix(".png"), img)
-
-
-def _contact_sheet(path: Path, env, images) -> Path:
+def _contact_sheet(path, env, images) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -84,8 +80,7 @@ def _contact_sheet(path: Path, env, images) -> Path:
     for ax in axes:
         ax.set_axis_off()
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"), mode=0o644)
-    return path
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
 
 
 def add_commands(sub) -> None:
@@ -110,12 +105,12 @@ def add_commands(sub) -> None:
     p.add_argument("--samples", type=int, default=None, help=registry.option_help("samples"))
     p.add_argument("--count", type=int, default=None, help=registry.option_help("count"))
     p.add_argument("--seed", type=int, default=0, help="seed for the -cheap filters")
-    p.add_argument("-o", "--output", required=True, help="output EXR")
-    p.add_argument("--png", default=None, help="also write a tone-mapped PNG")
+    p.add_argument("-o", "--output", required=True, help=f"output EXR ({MAKES_FOLDERS})")
+    p.add_argument("--png", default=None, help=f"also write a tone-mapped PNG ({MAKES_FOLDERS})")
     p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("demo", help="render spheres under domega's built-in sky for three BRDFs")
-    p.add_argument("-o", "--output", default="demo-out", help="output folder (default demo-out)")
+    p.add_argument("-o", "--output", default="demo-out", help=f"output folder (default demo-out; {MAKES_FOLDERS})")
     p.add_argument("--res", type=int, default=256, help="image size (default 256)")
     p.set_defaults(func=cmd_demo)

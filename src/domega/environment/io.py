@@ -125,10 +125,8 @@ def _write(path: str, pixels: np.ndarray, fmt, attrs: dict) -> None:
 
 def write_exr(path: str | os.PathLike, pixels: np.ndarray, half: bool = False) -> Path:
     """Write linear float pixels (H, W[, C]) to an OpenEXR file (ZIP compression)."""
-    path = Path(path)
     arr = np.asarray(pixels, dtype=np.float32)
-    atomic_write(path, lambda tmp: _write(tmp, arr, oiio.HALF if half else oiio.FLOAT, {"compression": "zip"}))
-    return path
+    return atomic_write(path, lambda tmp: _write(tmp, arr, oiio.HALF if half else oiio.FLOAT, {"compression": "zip"}))
 
 
 def tonemap(pixels: np.ndarray, exposure: float = 0.0) -> np.ndarray:
@@ -140,10 +138,8 @@ def tonemap(pixels: np.ndarray, exposure: float = 0.0) -> np.ndarray:
 
 def write_png(path: str | os.PathLike, pixels: np.ndarray, exposure: float = 0.0) -> Path:
     """Write a tone-mapped 8-bit sRGB PNG preview of linear pixels."""
-    path = Path(path)
     arr = tonemap(pixels, exposure)
-    atomic_write(path, lambda tmp: _write(tmp, arr, oiio.UINT8, {}))
-    return path
+    return atomic_write(path, lambda tmp: _write(tmp, arr, oiio.UINT8, {}))
 
 
 def load_environment(path: str | os.PathLike, layout: str = "auto", negative: str = "absorb",

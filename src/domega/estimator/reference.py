@@ -23,6 +23,7 @@ import numpy as np
 
 from ..brdf import BRDF
 from ..environment import Quadrature
+from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
 from .build import kernels
 
@@ -156,18 +157,11 @@ def reference(quad: Quadrature, brdf: BRDF, points: ShadingPoints, progress: boo
     out = np.zeros((points.size, 3))
     pairs = points.size * quad.size
     show = pairs > 5e9 if progress is None else progress
-    bar = None
-    if show:
-        from tqdm import tqdm
-
-        bar = tqdm(total=points.size, unit="pt", desc=f"reference sum ({quad.size} cells)", leave=False)
     t0 = time.perf_counter()
-    for sl in _chunks(points.size, chunk):
-        k.reference_sum(p, normals[sl], view[sl], cos_o[sl], *d, *e, axis, sin, TILE, dtype.type(0), out[sl])
-        if bar is not None:
+    with progress_bar(points.size, f"reference sum ({quad.size} cells)", "pt", show=show) as bar:  # terminal only
+        for sl in _chunks(points.size, chunk):
+            k.reference_sum(p, normals[sl], view[sl], cos_o[sl], *d, *e, axis, sin, TILE, dtype.type(0), out[sl])
             bar.update(sl.stop - sl.start)
-    if bar is not None:
-        bar.close()
     return Estimate(out, "reference", quad.model, brdf.spec, time.perf_counter() - t0, pairs,
                     precision=precision)
 

@@ -295,5 +295,5 @@ def write_report(dir: str | Path, count: int | None = None, output: str | Path |
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<title>domega report: {_esc(folder.name)}</title><style>{_CSS}</style></head><body>\n"
             + "\n".join(body) + f"\n<script>{_JS}</script>\n</body></html>\n")
-    write_text(out, page, mode=0o644)  # a page to share, not mkstemp's private 0600
+    write_text(out, page)
     return out

@@ -59,7 +59,7 @@ def _finish(fig: Figure, path: str | Path | None, dpi: int = 100) -> bytes:
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
     data = buf.getvalue()
     if path is not None:
-        write_bytes(path, data, mode=0o644)  # a figure to share, not mkstemp's private 0600
+        write_bytes(path, data)
     return data
 
 

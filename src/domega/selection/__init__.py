@@ -7,14 +7,16 @@ import numpy as np
 from ..errors import DomegaError
 from .lightset import LightSet, load_lights
 from .matrix import PSEUDO_INVERSES, Selection
-from .methods import BOX_METHODS, DIRAC_METHODS, LIGHT_METHODS, METHODS, LightMethod
+from .methods import BOX_METHODS, DIRAC_METHODS, LIGHT_METHODS, METHODS, STEPS, LightMethod
 
 __all__ = ["BOX_METHODS", "DIRAC_METHODS", "LIGHT_METHODS", "METHODS", "PSEUDO_INVERSES", "LightMethod", "LightSet",
            "Selection", "build_lights", "load_lights"]
 
 
-def build_lights(env, method: str, count: int, seed: int | None = 0) -> LightSet:
-    """Exactly ``count`` lights from ``env`` by ``method`` (a name in LIGHT_METHODS), or a DomegaError."""
+def build_lights(env, method: str, count: int, seed: int | None = 0, progress: bool = False) -> LightSet:
+    """Exactly ``count`` lights from ``env`` by ``method`` (a name in LIGHT_METHODS), or a DomegaError.
+
+    ``progress``: show the builder's stages (:data:`.methods.STEPS`) on a bar (on a terminal only)."""
     k = env.partition.size
     if method not in METHODS:
         raise DomegaError(f"unknown --method {method!r}; use one of {', '.join(METHODS)}")
@@ -22,7 +24,19 @@ def build_lights(env, method: str, count: int, seed: int | None = 0) -> LightSet
         raise DomegaError(f"--count must be a positive integer, got {count!r}")
     if count > k:
         raise DomegaError(f"--count {count} is more than the map's {k} cells ({env.partition.spec})")
-    ls = LIGHT_METHODS[method].build(env, count, seed)
+    from ..progress import bar
+
+    with bar(len(STEPS), f"{method} lights ({count})", show=progress) as b:
+        done = []
+
+        def step(name):
+            if done:
+                b.update()
+            done.append(name)
+            b.set_postfix_str(name, refresh=True)
+
+        ls = LIGHT_METHODS[method].build(env, count, seed, step)
+        b.update()
     if ls.count != count:  # invariant: every builder returns exactly what was asked
         raise AssertionError(f"{method} returned {ls.count} lights for {count}")
     return ls

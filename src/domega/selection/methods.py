@@ -15,11 +15,20 @@ from dataclasses import dataclass
 from typing import Callable
 
 DIRAC, BOX = "dirac", "box"
+#: the stages every builder reports to ``step``: choosing the cells or regions, then the lights' powers
+STEPS = ("cells", "powers")
+
+
+def _no_step(name: str) -> None:
+    pass
 
 
 @dataclass(frozen=True)
 class LightMethod:
-    """One light-set method: ``build(env, count, seed)`` returns exactly ``count`` lights."""
+    """One light-set method: ``build(env, count, seed, step=None)`` returns exactly ``count`` lights.
+
+    ``step(name)``, when given, is called as each of the builder's :data:`STEPS` stages begins
+    (a progress bar's tick: :func:`domega.selection.build_lights`)."""
 
     name: str
     kind: str  # DIRAC or BOX
@@ -30,65 +39,79 @@ class LightMethod:
 
 def _dirac(name: str, cells_of: str):
     """The builder of a Dirac method whose cells are ``dirac.<cells_of>(env, count, seed)``."""
-    def build(env, count, seed):
+    def build(env, count, seed, step=_no_step):
         from . import dirac
         from .lightset import dirac_lights
 
+        step("cells")
         cells = getattr(dirac, cells_of)(env, count, seed)
+        step("powers")
         return dirac_lights(cells, env, name, params={"seed": seed})
 
     return build
 
 
-def _importance(env, count, seed):
+def _importance(env, count, seed, step=_no_step):
     from . import dirac
     from .lightset import dirac_lights
 
+    step("cells")
     cells, w = dirac.importance_cells(env, count, seed)
+    step("powers")
     return dirac_lights(cells, env, "importance", weights=w, params={"seed": seed})
 
 
-def _median_cut(env, count, seed):
+def _median_cut(env, count, seed, step=_no_step):
     from . import regions
     from .lightset import region_lights
 
+    step("cells")
     labels = regions.split_map(env, count, "median_cut", "solid_angle")
+    step("powers")
     return region_lights(labels, count, env, "median_cut", params={"seed": seed})
 
 
-def _median_cut_unweighted(env, count, seed):
+def _median_cut_unweighted(env, count, seed, step=_no_step):
     import numpy as np
 
     from . import regions
     from .lightset import region_lights
 
+    step("cells")
     labels = regions.split_map(env, count, "median_cut", "none")
+    step("powers")
     power = env.radiance * (4.0 * np.pi / env.partition.size)  # the common error: seed Eq. 3 with 4 pi / K
     return region_lights(labels, count, env, "median_cut_unweighted", power_irradiance=power,
                          params={"seed": seed, "weighting": "none"})
 
 
-def _variance(env, count, seed):
+def _variance(env, count, seed, step=_no_step):
     from . import regions
     from .lightset import region_lights
 
+    step("cells")
     labels = regions.split_map(env, count, "variance", "solid_angle")
+    step("powers")
     return region_lights(labels, count, env, "variance", params={"seed": seed})
 
 
-def _kmeans(env, count, seed):
+def _kmeans(env, count, seed, step=_no_step):
     from . import clustering
     from .lightset import region_lights
 
+    step("cells")
     labels = clustering.kmeans_labels(env, count, seed)
+    step("powers")
     return region_lights(labels, count, env, "kmeans", params={"seed": seed})
 
 
-def _equal_area(env, count, seed):
+def _equal_area(env, count, seed, step=_no_step):
     from . import clustering
     from .lightset import region_lights
 
+    step("cells")
     labels = clustering.equal_area_region_labels(env, count)
+    step("powers")
     return region_lights(labels, count, env, "equal_area", params={"seed": seed})
 
 
