@@ -246,14 +246,16 @@ def atomic_write(path: str | os.PathLike | OutputFile, writer: Callable[[str], o
     the work). The temporary file has the target's suffix (writers that pick a format by suffix
     work). The result gets ``mode`` if given, else the old file's mode, or the umask's for a new
     file. The folder is created if missing. On any failure (or Ctrl-C) the temporary file is
-    removed and ``path`` keeps its old contents; an OSError of the writer becomes a DomegaError
-    naming the file. Returns the target as a Path.
+    removed and ``path`` keeps its old contents; an OSError of the writer is re-raised, or becomes a
+    DomegaError naming the flag for an output prepared with one. Returns the target as a Path.
     """
     out = prepare_output(path)
     with out:
         try:
             writer(str(out.tmp))
         except OSError as e:
+            if out.flag is None:  # the API's callers get the OSError itself
+                raise
             raise DomegaError(f"{_name(out.path, out.flag)}: cannot write ({_reason(e)})") from None
         if mode is not None:
             out.mode = mode

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import logging
 import os
 import platform
 import time
@@ -308,13 +309,55 @@ def _worker_tick(topic: str, n: int = 1) -> None:
     get_worker().log_event(topic, n)
 
 
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker with its leak warnings off: when Ctrl-C stops the
+    Dask workers mid-task, it reports the semaphores of Dask's queues on the user's stderr."""
+    import sys
+    from multiprocessing import resource_tracker
+
+    option = "ignore:resource_tracker:UserWarning"
+    sys.warnoptions.append(option)  # the tracker process is started with this process's -W options
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        sys.warnoptions.remove(option)
+
+
+def _quiet_dask():
+    """Silence the ``distributed`` loggers of this process; returns the function that restores them."""
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+
+    def restore():
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+    return restore
+
+
 def _connect(scheduler: str, n_tasks: int):
     """(client, cluster or None) for ``scheduler``, or a DomegaError naming --scheduler."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler == "local":
-        cluster = LocalCluster(n_workers=min(2, n_tasks), threads_per_worker=1, processes=True,
-                               dashboard_address=":0")  # None still binds 8787
+        import signal
+        import threading
+
+        # The worker processes are started with Ctrl-C ignored (an ignored signal stays ignored in a
+        # child): Ctrl-C at a terminal reaches the whole process group, and a worker would print
+        # its own KeyboardInterrupt traceback. This process handles it and stops them.
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            _start_resource_tracker()
+            cluster = LocalCluster(n_workers=min(2, n_tasks), threads_per_worker=1, processes=True,
+                                   dashboard_address=":0",  # None still binds 8787
+                                   silence_logs=logging.CRITICAL)  # the workers' log lines are Dask's, not ours
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, old)
         return Client(cluster), cluster
     try:
         return Client(scheduler, timeout=10), None
@@ -368,6 +411,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", pr
                 from dask.distributed import as_completed
 
                 client, cluster = _connect(scheduler, len(todo))
+                quiet = _quiet_dask()  # Dask's own log lines (e.g. workers killed on Ctrl-C) are not the user's
                 try:
                     topic = f"domega-progress-{uuid.uuid4().hex}"
                     client.subscribe_topic(topic, lambda event: bar.update(event[1]))
@@ -376,9 +420,12 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", pr
                     for fut in as_completed(futures):
                         finish(futures[fut], *fut.result())
                 finally:
-                    client.close()
-                    if cluster is not None:
-                        cluster.close()
+                    try:
+                        client.close()
+                        if cluster is not None:
+                            cluster.close()
+                    finally:
+                        quiet()
         rows = [r for t in spec.maps for r in results[t]]  # fixed order, whatever finished first
         meta = {"domega": __version__, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": platform.platform(),
                 "processor": platform.processor(), "cpus": os.cpu_count(), "scheduler": scheduler,

@@ -149,6 +149,13 @@ def read_results(folder: str | Path) -> dict:
     if not isinstance(rows, list) or not rows:
         raise DomegaError(f"{path}: holds no rows; rerun `domega compare`")
     data.setdefault("meta", {})
+    if (folder / PARTIAL).is_dir():
+        import warnings
+
+        from ..errors import DomegaWarning
+
+        warnings.warn(f"{folder}: a later `domega compare` in this folder was interrupted, so its images may not "
+                      f"match results.json; run that compare again to finish it", DomegaWarning, stacklevel=2)
     if not isinstance(spec, dict):
         raise DomegaError(f"{path}: not a domega results file (no spec)")
     return data

@@ -49,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     except DomegaError as e:
         print(f"domega: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # the system refused (disk full, I/O error) while writing a file
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"domega: error: {where}{e.strerror or e}; check the disk and the path", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("domega: interrupted", file=sys.stderr)
         return 130

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import DomegaError
+from .common import MAKES_FOLDERS
 
 
 def _counts(text: str) -> tuple[int, ...]:
@@ -32,7 +33,7 @@ def cmd_compare(args) -> int:
 def cmd_report(args) -> int:
     from ..report.html import write_report
 
-    path = write_report(args.dir, count=args.count, output=args.output)
+    path = write_report(args.dir, count=args.count, output=args.output, progress=True)
     print(f"wrote {path}")
     return 0
 
@@ -58,12 +59,14 @@ def add_commands(sub) -> None:
     p.add_argument("--report-count", type=int, default=None, help="count whose images are kept for the report")
     p.add_argument("--scheduler", default="local",
                    help="'local' (Dask local processes, default), 'sync' (this process) or a Dask scheduler address")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (a bar is drawn only on a terminal anyway)")
+    p.add_argument("-o", "--output", required=True,
+                   help=f"output folder ({MAKES_FOLDERS}); a run stopped by Ctrl-C resumes when started again "
+                        "with the same arguments")
     p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("report", help="write a self-contained HTML report of a compare folder")
     p.add_argument("dir", metavar="DIR", help="a folder written by domega compare")
     p.add_argument("--count", type=int, default=None, help="light count to show images for (default: the sweep's)")
-    p.add_argument("-o", "--output", default=None, help="HTML file (default DIR/report.html)")
+    p.add_argument("-o", "--output", default=None, help=f"HTML file (default DIR/report.html; {MAKES_FOLDERS})")
     p.set_defaults(func=cmd_report)

@@ -30,7 +30,6 @@ import io
 import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -416,10 +415,9 @@ def load_generated(source: str, tag: str):
         return _loaded[key]
     path = cache_dir() / f"{tag}_{key}.py"
     if not path.exists() or path.read_text() != source:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".py")
-        with os.fdopen(fd, "w") as f:
-            f.write(source)
-        os.replace(tmp, path)
+        from ..files import write_text
+
+        write_text(path, source)  # whole or not at all, no temporary file left on Ctrl-C
     name = f"domega_{tag}_{key}"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)

@@ -239,9 +239,13 @@ def _map_section(folder: Path, env, spec: dict, count: int) -> str:
 
 # ---- the page -------------------------------------------------------------------------------
 
-def write_report(dir: str | Path, count: int | None = None, output: str | Path | None = None) -> Path:
-    """Write the HTML report of compare folder ``dir`` (default ``dir/report.html``) atomically."""
-    from ..files import write_text
+def write_report(dir: str | Path, count: int | None = None, output: str | Path | None = None,
+                 progress: bool = False) -> Path:
+    """Write the HTML report of compare folder ``dir`` (default ``dir/report.html``) atomically.
+
+    The output is checked (:func:`domega.files.prepare_output`) before any figure is drawn;
+    ``progress`` shows a bar of its sections (on a terminal only)."""
+    from ..files import prepare_output
 
     folder = Path(dir)
     data = read_results(folder)
@@ -257,6 +261,13 @@ def write_report(dir: str | Path, count: int | None = None, output: str | Path |
     out = Path(output) if output is not None else folder / "report.html"
     if out.exists() and out.is_dir():
         raise DomegaError(f"-o {out}: is a folder; give an .html file name")
+    with prepare_output(out, "-o") as handle:  # checked before the work; removed on failure or Ctrl-C
+        return _write_report(folder, rows, spec, meta, count, handle, progress)
+
+
+def _write_report(folder: Path, rows, spec, meta, count: int, out, progress: bool) -> Path:
+    from ..files import write_text
+    from ..progress import bar as progress_bar
 
     envs, notes = _load_maps(spec, folder)
     pairs = list(dict.fromkeys((r["map"], r["brdf"]) for r in rows))
@@ -280,13 +291,16 @@ def write_report(dir: str | Path, count: int | None = None, output: str | Path |
                 "<p>The smallest light count in the sweep whose relative L2 error is at most 1%, per map, BRDF, "
                 "method and estimator (&gt; the largest count: never reached).</p>")
     body.append(_lights_needed_table(rows, TARGET))
-    body.append("<h2>Per map and BRDF</h2>")
-    for m, b in pairs:
-        body.append(_pair_section(folder, m, b, rows, count))
-    body.append("<h2>Light sets and S S+ per map</h2>")
-    for m in maps:
-        if m in envs:
+    shown = [m for m in maps if m in envs]
+    with progress_bar(len(pairs) + len(shown), "report", "section", show=progress) as bar:
+        body.append("<h2>Per map and BRDF</h2>")
+        for m, b in pairs:
+            body.append(_pair_section(folder, m, b, rows, count))
+            bar.update()
+        body.append("<h2>Light sets and S S+ per map</h2>")
+        for m in shown:
             body.append(_map_section(folder, envs[m], spec, count))
+            bar.update()
     body.append('<h2 id="rows-h">All measurements</h2><p>Every row of results.json; click a header to sort, '
                 "type words to filter (rows at 1% error or better are shaded).</p>")
     body.append(_table("rows", ROW_COLUMNS, rows, row_class=lambda r: "hit" if r["rel_l2"] <= TARGET else "",
@@ -295,5 +309,4 @@ def write_report(dir: str | Path, count: int | None = None, output: str | Path |
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<title>domega report: {_esc(folder.name)}</title><style>{_CSS}</style></head><body>\n"
             + "\n".join(body) + f"\n<script>{_JS}</script>\n</body></html>\n")
-    write_text(out, page)
-    return out
+    return write_text(out, page)
