@@ -258,7 +258,7 @@ def as_nobody(argv: list, folder: Path):
 
 
 def test_write_protected_file_is_refused_and_kept(shared_dir, small_map):
-    from domega.selection import build_lights  # noqa: F401 - imported before the privileges go
+    __import__("domega.selection")  # imported before the privileges go
 
     m = shutil.copy(small_map, shared_dir / "m.exr")
     target = shared_dir / "lights.json"
@@ -455,3 +455,86 @@ def test_an_error_in_a_log_is_one_line(cli_subprocess, small_map, tmp_path):
     r = cli_subprocess("compare", small_map, "--brdf", "lambert:albedo=0.5", "--methods", "grid", "--counts", "4",
                        "--res", "4", "--scheduler", "sync", "-o", blocker / "out")
     assert_one_line_error(r, "-o", "is a file, not a folder")
+
+
+# ---- progress inside the work: compare's steps, the builders' stages, the report's sections ----
+
+class Recorder:
+    """Stands in for :func:`domega.progress.bar`: records each bar's total, updates and stages."""
+
+    bars: list = []
+
+    def __init__(self, total, desc, unit="step", show=True, leave=False):
+        self.total, self.desc, self.show, self.updates, self.stages = total, desc, show, [], []
+        Recorder.bars.append(self)
+
+    def update(self, n=1):
+        self.updates.append(n)
+
+    def set_postfix_str(self, s, refresh=True):
+        self.stages.append(s)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+
+@pytest.fixture
+def recorder(monkeypatch):
+    import domega.progress
+
+    Recorder.bars = []
+    monkeypatch.setattr(domega.progress, "bar", Recorder)
+    return Recorder
+
+
+def _two_maps(tmp_path) -> tuple[str, str]:
+    return str(_map(tmp_path / "a.exr", 16, 32)), str(_map(tmp_path / "b.exr", 16, 32))
+
+
+def test_compare_progress_moves_inside_each_map(recorder, tmp_path):
+    from domega.analysis.compare import SweepSpec, map_steps, run_sweep
+
+    spec = SweepSpec(maps=_two_maps(tmp_path), brdfs=("lambert:albedo=0.5", "ggx:alpha=0.3"),
+                     methods=("grid", "median_cut"), estimators=("eq7-weighted", "eq16-dirac", "eq18-box-point"),
+                     counts=(4, 16), res=4)
+    run_sweep(spec, tmp_path / "cmp", scheduler="sync", progress=True)
+    (bar,) = [b for b in recorder.bars if b.desc == "compare"]
+    assert bar.show and bar.total == 2 * map_steps(spec) and sum(bar.updates) == bar.total
+    assert len(bar.updates) == bar.total  # one step at a time, not one per map
+
+    recorder.bars = []  # the report of that folder: a step per section
+    from domega.report.html import write_report
+
+    write_report(tmp_path / "cmp", progress=True)
+    (bar,) = [b for b in recorder.bars if b.desc == "report"]
+    assert bar.total == 2 * 2 + 2 and sum(bar.updates) == bar.total  # 4 (map, BRDF) pairs, 2 maps
+
+
+@pytest.mark.parametrize("method", sorted(__import__("domega.selection", fromlist=["METHODS"]).METHODS))
+def test_every_light_builder_reports_its_stages(recorder, method):
+    from domega.environment.procedural import sky
+    from domega.selection import build_lights
+    from domega.selection.methods import STEPS
+
+    build_lights(sky(16, 8), method, 4, progress=True)
+    (bar,) = recorder.bars
+    assert bar.total == len(STEPS) and bar.stages == list(STEPS) and sum(bar.updates) == len(STEPS)
+
+
+def _negative_map(tmp_path) -> Path:
+    img = 0.2 + np.random.default_rng(5).random((16, 32, 3))
+    img[5, 7] = -0.05
+    return write_exr(tmp_path / "neg.exr", img)
+
+
+@pytest.mark.parametrize("scheduler", ["sync", "local"])
+def test_warnings_of_the_workers_reach_the_user(cli_subprocess, tmp_path, scheduler):
+    m = _negative_map(tmp_path)
+    r = cli_subprocess("compare", m, "--brdf", "lambert:albedo=0.5", "--methods", "grid", "--counts", "4",
+                       "--res", "4", "--scheduler", scheduler, "-o", tmp_path / "cmp", timeout=600)
+    assert r.code == 0, r.err
+    lines = [ln for ln in r.err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("domega: warning: ") and "absorbed 1 negative" in lines[0], r.err

@@ -346,19 +346,28 @@ def _connect(scheduler: str, n_tasks: int):
         import threading
 
         # The worker processes are started with Ctrl-C ignored (an ignored signal stays ignored in a
-        # child): Ctrl-C at a terminal reaches the whole process group, and a worker would print
-        # its own KeyboardInterrupt traceback. This process handles it and stops them.
+        # child; a blocked one does not stay blocked through multiprocessing's spawn): Ctrl-C at a
+        # terminal reaches the whole process group, and a worker would print its own traceback.
+        # The cost: a Ctrl-C in the few seconds the cluster takes to start is lost.
         main = threading.current_thread() is threading.main_thread()
         old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        cluster = None
         try:
             _start_resource_tracker()
             cluster = LocalCluster(n_workers=min(2, n_tasks), threads_per_worker=1, processes=True,
                                    dashboard_address=":0",  # None still binds 8787
                                    silence_logs=logging.CRITICAL)  # the workers' log lines are Dask's, not ours
+            if main:
+                main = False
+                signal.signal(signal.SIGINT, old)
+            return Client(cluster), cluster
+        except BaseException:
+            if cluster is not None:
+                cluster.close()
+            raise
         finally:
             if main:
                 signal.signal(signal.SIGINT, old)
-        return Client(cluster), cluster
     try:
         return Client(scheduler, timeout=10), None
     except (OSError, TimeoutError) as e:
@@ -410,8 +419,12 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", pr
             elif todo:
                 from dask.distributed import as_completed
 
-                client, cluster = _connect(scheduler, len(todo))
                 quiet = _quiet_dask()  # Dask's own log lines (e.g. workers killed on Ctrl-C) are not the user's
+                try:
+                    client, cluster = _connect(scheduler, len(todo))
+                except BaseException:
+                    quiet()
+                    raise
                 try:
                     topic = f"domega-progress-{uuid.uuid4().hex}"
                     client.subscribe_topic(topic, lambda event: bar.update(event[1]))
