@@ -14,6 +14,12 @@ Outputs in DIR, laid out by :mod:`.folder`: ``results.json`` (the spec, machine 
 the report count, for ``domega report``) and ``lights/<map>_<method>.json`` (light sets at the
 report count). Which estimators run, and how (per light set, per count, once per pair), is read
 from :mod:`domega.estimator.registry`.
+
+Long runs. The folder and its results files are checked before any work. Progress counts the
+steps inside each map's task (:func:`map_steps`), from Dask workers too (worker events). Each
+finished map's rows are kept in ``DIR/partial/`` until the run ends, so that a run stopped by
+Ctrl-C resumes when started again with the same arguments. Warnings raised in a task (a worker
+process included) are raised again in the caller's process, where the user sees them.
 """
 
 from __future__ import annotations
