@@ -271,15 +271,6 @@ def test_write_protected_file_is_refused_and_kept(shared_dir, small_map):
     assert temporaries(shared_dir) == []
 
 
-def test_write_protected_file_was_replaced_before(shared_dir):
-    # the old check: renaming over a 444 file in a writable folder needs no write permission on it
-    target = shared_dir / "a.txt"
-    target.write_text("protected")
-    target.chmod(0o444)
-    os.chown(target, NOBODY, NOBODY)
-    assert os.access(shared_dir, os.W_OK)
-
-
 @pytest.mark.parametrize("command", ["demo", "compare"])
 @pytest.mark.parametrize("missing", [False, True], ids=["folder", "folder-inside"])
 def test_read_only_folder(shared_dir, small_map, report_dir, command, missing):

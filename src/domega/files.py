@@ -206,8 +206,8 @@ def prepare_output(path: str | os.PathLike, flag: str | None = None) -> OutputFi
     except OSError as e:
         raise _folder_error(shown, flag, folder, e) from None
     os.close(fd)
-    if owner is not None and owner == (os.getuid(), os.getgid()):
-        owner = None
+    if owner is not None and (not hasattr(os, "getuid") or owner == (os.getuid(), os.getgid())):
+        owner = None  # ours already (or no owners on this system)
     return OutputFile(target, Path(tmp), mode, owner, flag)
 
 
