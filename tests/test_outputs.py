@@ -187,6 +187,15 @@ def test_output_that_is_a_folder(cli, small_map, report_dir, tmp_path, no_work, 
     assert target.is_dir() and temporaries(tmp_path) == []
 
 
+@pytest.mark.parametrize("command, flag, suffix", [w for w in WRITERS if w[2]],
+                         ids=[i for w, i in zip(WRITERS, WRITER_IDS) if w[2]])
+def test_output_ending_in_a_slash(cli, small_map, report_dir, tmp_path, no_work, command, flag, suffix):
+    target = f"{tmp_path}/x{suffix}/"
+    r = cli(*_argv(command, flag, target, small_map, report_dir))
+    assert_one_line_error(r, flag, "folder")
+    assert not Path(target).exists() and temporaries(tmp_path) == []
+
+
 def test_device_file_is_refused(cli, small_map, report_dir, no_work):
     # `-o /dev/null.json` is no such thing; a real device under a json name would be replaced by a rename
     r = cli("lights", small_map, "--method", "grid", "--count", "4", "-o", "/dev/null", )

@@ -94,6 +94,9 @@ def _make_folder(path, flag, folder: Path) -> None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as e:
+        if e.errno in (errno.ENOENT, errno.EROFS, errno.ENOSPC, errno.EIO):  # e.g. under /proc
+            raise DomegaError(f"{_name(path, flag)}: cannot create the folder {folder} ({_reason(e)}); "
+                              f"choose another folder") from None
         raise _folder_error(path, flag, folder, e) from None
 
 
@@ -171,6 +174,8 @@ def prepare_output(path: str | os.PathLike, flag: str | None = None) -> OutputFi
     """
     if isinstance(path, OutputFile):
         return path
+    if str(path).endswith(("/", os.sep)):
+        raise DomegaError(f"{_name(path, flag)}: names a folder (it ends in {os.sep}); give a file name")
     shown = Path(path)
     target = Path(os.path.realpath(shown)) if shown.is_symlink() else shown  # write through a link
     what = _name(shown, flag)

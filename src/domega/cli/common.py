@@ -42,7 +42,7 @@ def check_output(path: str, suffixes: tuple[str, ...], flag: str):
     p = Path(path)
     if p.suffix.lower() not in suffixes:
         raise DomegaError(f"{flag} {path}: the file name must end in {' or '.join(suffixes)}")
-    return prepare_output(p, flag)
+    return prepare_output(path, flag)  # the text as given: a trailing / is refused
 
 
 def write_json(path, obj) -> None:

@@ -261,7 +261,7 @@ def write_report(dir: str | Path, count: int | None = None, output: str | Path |
     out = Path(output) if output is not None else folder / "report.html"
     if out.exists() and out.is_dir():
         raise DomegaError(f"-o {out}: is a folder; give an .html file name")
-    with prepare_output(out, "-o") as handle:  # checked before the work; removed on failure or Ctrl-C
+    with prepare_output(out if output is None else output, "-o") as handle:  # checked before the work; removed on failure or Ctrl-C
         return _write_report(folder, rows, spec, meta, count, handle, progress)
 
 
