@@ -81,6 +81,8 @@ def _folder_error(path, flag, folder: Path, e: OSError) -> DomegaError:
         blocker = p if p.exists() and not p.is_dir() else folder
         return DomegaError(f"{what}: {blocker} is a file, not a folder; choose another output path")
     if isinstance(e, PermissionError) or e.errno in (errno.EACCES, errno.EPERM):
+        while not folder.exists() and folder != folder.parent:  # the folder that refused a new entry
+            folder = folder.parent
         return DomegaError(f"{what}: may not write in the folder {folder} ({_reason(e)}); "
                            f"choose another folder or change its permissions")
     if e.errno == errno.EROFS:
