@@ -177,7 +177,8 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     return RenderResult(est.image(points), est, points)
 
 
-def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights: str | None = None):
+def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights: str | None = None,
+                 progress: bool = False):
     """Reduce ``env`` to exactly ``count`` lights (``domega lights``).
 
     Parameters
@@ -195,6 +196,8 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights:
         What a Dirac light's power is: ``transpose`` (None, the default: its own cell's R^Delta,
         seed Eq. 16 with S^+ = S^T, about L / K of the map's power) or ``voronoi`` (the R^Delta of
         its Voronoi region on the sphere: the whole map's power). Box methods take neither.
+    progress : bool
+        Show the builder's stages on a progress bar (drawn only when stderr is a terminal).
 
     Returns
     -------
@@ -209,7 +212,7 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights:
     """
     from .selection import build_lights as _build
 
-    return _build(env, method, count, seed, weights=weights)
+    return _build(env, method, count, seed, weights=weights, progress=progress)
 
 
 def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import warnings
 
 from ..errors import DomegaWarning
-from .common import add_env_args, check_output, load_env, write_json
+from .common import MAKES_FOLDERS, add_env_args, check_output, load_env, write_json
 
 
 def cmd_lights(args) -> int:
@@ -16,7 +16,7 @@ def cmd_lights(args) -> int:
     gltf = check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
     mts = check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None
     env = load_env(args)
-    lights = build_lights(env, args.method, args.count, seed=args.seed, weights=args.weights)
+    lights = build_lights(env, args.method, args.count, seed=args.seed, weights=args.weights, progress=True)
     lights.save(out)
     tot, ref = lights.total_power, env.power
     entry = LIGHT_METHODS.get(lights.method)
@@ -51,7 +51,7 @@ def add_commands(sub) -> None:
                         "with S+ = S^T: about L/K of the map's power, for measuring that loss) or voronoi (the "
                         "R^Delta of its Voronoi region on the sphere: the whole map's power, for export). "
                         "Box methods carry their regions' power and take neither")
-    p.add_argument("-o", "--output", required=True, help="output lights.json")
-    p.add_argument("--gltf", default=None, help="also write glTF KHR_lights_punctual directional lights")
-    p.add_argument("--mitsuba", default=None, help="also write a Mitsuba 3 scene dict of directional emitters (JSON)")
+    p.add_argument("-o", "--output", required=True, help=f"output lights.json ({MAKES_FOLDERS})")
+    p.add_argument("--gltf", default=None, help=f"also write glTF KHR_lights_punctual directional lights ({MAKES_FOLDERS})")
+    p.add_argument("--mitsuba", default=None, help=f"also write a Mitsuba 3 scene dict of directional emitters (JSON; {MAKES_FOLDERS})")
     p.set_defaults(func=cmd_lights)

@@ -413,7 +413,7 @@ def load_generated(source: str, tag: str):
         return _loaded[key]
     path = cache_dir() / f"{tag}_{key}.py"
     if not path.exists() or path.read_text() != source:
-        write_text(path, source)
+        write_text(path, source)  # whole or not at all, no temporary file left on Ctrl-C
     name = f"domega_{tag}_{key}"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)

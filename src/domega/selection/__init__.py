@@ -9,17 +9,19 @@ import numpy as np
 from ..errors import DomegaError
 from .lightset import WEIGHTS, LightSet, check_map, load_lights, map_record, voronoi_lights
 from .matrix import PSEUDO_INVERSES, Selection
-from .methods import BOX, BOX_METHODS, DIRAC_METHODS, LIGHT_METHODS, METHODS, LightMethod
+from .methods import BOX, BOX_METHODS, DIRAC_METHODS, LIGHT_METHODS, METHODS, STEPS, LightMethod
 
 __all__ = ["BOX_METHODS", "DIRAC_METHODS", "LIGHT_METHODS", "METHODS", "PSEUDO_INVERSES", "WEIGHTS", "LightMethod",
            "LightSet", "Selection", "build_lights", "check_map", "load_lights", "map_record"]
 
 
-def build_lights(env, method: str, count: int, seed: int | None = 0, weights: str | None = None) -> LightSet:
+def build_lights(env, method: str, count: int, seed: int | None = 0, weights: str | None = None,
+                 progress: bool = False) -> LightSet:
     """Exactly ``count`` lights from ``env`` by ``method`` (a name in LIGHT_METHODS), or a DomegaError.
 
     ``weights``: what each light's power is (``LightMethod.weights``); None is the method's default
     (``transpose`` for Dirac sets, seed Eq. 16). The set records the map it was built on (``source``).
+    ``progress``: show the builder's stages (:data:`.methods.STEPS`) on a bar (on a terminal only).
     """
     k = env.partition.size
     if method not in METHODS:
@@ -34,7 +36,19 @@ def build_lights(env, method: str, count: int, seed: int | None = 0, weights: st
             raise DomegaError(f"--weights {weights}: {method} is a box method, its lights already carry their "
                               f"regions' power; --weights applies to the Dirac methods ({', '.join(DIRAC_METHODS)})")
         raise DomegaError(f"unknown --weights {weights!r}; use one of {', '.join(entry.weights)}")
-    ls = entry.build(env, count, seed)
+    from ..progress import bar
+
+    with bar(len(STEPS), f"{method} lights ({count})", show=progress) as b:
+        done = []
+
+        def step(name):
+            if done:
+                b.update()
+            done.append(name)
+            b.set_postfix_str(name, refresh=True)
+
+        ls = entry.build(env, count, seed, step)
+        b.update()
     if weights == "voronoi":  # the same cells, each light carrying its Voronoi region's power
         ls = voronoi_lights(ls.selection.cells, env, method, ls.params)
     if ls.count != count:  # invariant: every builder returns exactly what was asked
