@@ -21,7 +21,7 @@ from domega.environment import EnvironmentMap
 from domega.environment.io import read_image, save_environment
 from domega.environment.procedural import sky
 from domega.environment.resample import resample
-from domega.errors import DomegaError
+from domega.errors import DomegaError, DomegaWarning
 from domega.estimator.approximations import ESTIMATORS, NEEDS_BOX, estimate
 from domega.selection import build_lights, load_lights
 from domega.selection.lightset import _quat_from_to
@@ -217,7 +217,10 @@ def test_lights_command_writes_json_gltf_and_mitsuba(cli, tmp_path, env, env_fil
     assert "16 lights by median_cut (box); power 1.000000000 of the map's" in r.out
     data = json.loads(out.read_text())
     assert CONTRACT_KEYS <= set(data) and data["count"] == 16
-    loaded = load_lights(out, env)
+    # The file was built from the EXR (float32 pixels), ``env`` is the float64 map it came from:
+    # the same layout and size but another content hash, which loading names.
+    with pytest.warns(DomegaWarning, match="content hash"):
+        loaded = load_lights(out, env)
     ls = build_lights(env, "median_cut", 16)  # the file's map is float32: compare loosely
     np.testing.assert_allclose(loaded.power, ls.power, rtol=EXR_RTOL)
     doc = json.loads(gltf.read_text())
