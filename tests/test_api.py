@@ -94,3 +94,23 @@ def test_render_equals_the_cli_exr(cli, small_map, tmp_path, extra):
     result = domega.render(env, "ggx:alpha=0.3", res=12, **kw)
     assert result.image.shape == (12, 12, 3)
     np.testing.assert_array_equal(read_image(out), result.image.astype(np.float32))
+
+
+def test_render_is_the_reference_sum_of_the_reading_at_the_sphere_points(small_map):
+    # Independent of the CLI (which calls render): the image holds, at the sphere's pixels, the
+    # reference sum R^Delta F_r^T of the quadrature of the requested reading, and 0 off the sphere.
+    from domega.environment import quadrature
+    from domega.estimator.reference import reference
+    from domega.shading import shading_points
+
+    env = domega.load_environment(small_map, yaw=30.0)
+    brdf = domega.parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
+    for model in ("box", "bilinear"):
+        image = domega.render(env, brdf, res=10, model=model).image
+        points = shading_points("ortho", 10)
+        pixels = points.pixels
+        expected = reference(quadrature(env, model), brdf, points).radiance
+        flat = image.reshape(-1, 3)
+        np.testing.assert_allclose(flat[pixels], expected, rtol=1e-12, atol=0.0)
+        off = np.setdiff1d(np.arange(100), pixels)
+        assert off.size and np.all(flat[off] == 0.0)
