@@ -1,6 +1,6 @@
 """The package's imports point one way: from the CLI down to the sphere, never back up.
 
-Layers, lowest first: errors and files; the sphere and its partitions; environment maps and
+Layers, lowest first: errors, files and limits; the sphere and its partitions; environment maps and
 BRDFs (independent of each other); shading points; selection; estimators; analysis; report; the
 public API; the CLI. A module may import its own layer or lower ones. Kernel templates are read
 as text, never imported, and are left out.
@@ -13,7 +13,7 @@ import importlib.util
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1] / "src" / "domega"
-LAYERS = {"errors": 0, "files": 0, "sphere": 1, "environment": 2, "brdf": 2, "shading": 3, "selection": 4,
+LAYERS = {"errors": 0, "files": 0, "limits": 0, "sphere": 1, "environment": 2, "brdf": 2, "shading": 3, "selection": 4,
           "estimator": 5, "analysis": 6, "report": 7, "api": 8, "cli": 9, "__init__": 10, "__main__": 10}
 #: pairs of one layer that must not import each other either
 INDEPENDENT = {("brdf", "environment"), ("environment", "brdf")}

@@ -47,12 +47,8 @@ def load_environment(path, *, layout: str = "auto", negative: str = "absorb", no
         The file is missing, unreadable or has bad pixels under the chosen policy.
     """
     from .environment.io import load_environment as _load
-    from .sphere import rotation_yaw
 
-    env = _load(path, layout=layout, negative=negative, nonfinite=nonfinite)
-    if yaw:
-        env = env.rotated(rotation_yaw(yaw))
-    return env
+    return _load(path, layout=layout, negative=negative, nonfinite=nonfinite, yaw=yaw)
 
 
 def parse_brdf(spec: str):
@@ -95,6 +91,17 @@ def resolve_estimator(estimator: str | None, with_lights: bool, precision: str =
     if entry.needs_lights and not with_lights:
         raise DomegaError(f"--estimator {name} needs --lights lights.json (made by `domega lights`)")
     return entry
+
+
+def check_render_counts(res: int, count: int | None = None, samples: int | None = None,
+                        subdivisions: int | None = None) -> None:
+    """Refuse, before any work, a ``render`` count above its limit (:mod:`domega.limits`)."""
+    from .limits import check_count, check_res, check_samples, check_subdivisions
+
+    points = int(0.785 * check_res(res) ** 2)
+    check_count(count, points=points)
+    check_samples(samples, points=points)
+    check_subdivisions(subdivisions)
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,6 +165,7 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
 
     brdf = _brdf(brdf)
     entry = resolve_estimator(estimator, lights is not None, precision)
+    check_render_counts(res, count, samples, subdivisions)
     points = shading_points(camera, res)
     if isinstance(lights, (str, os.PathLike)):
         lights = load_lights(lights, env)
@@ -200,9 +208,10 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0):
     DomegaError
         An unknown method or a count out of range.
     """
+    from .limits import check_lights
     from .selection import build_lights as _build
 
-    return _build(env, method, count, seed)
+    return _build(env, method, check_lights(count), seed)
 
 
 def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,
@@ -235,14 +244,18 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
         An unknown estimator, or a light set missing or of the wrong kind.
     """
     from .estimator.approximations import estimate as _estimate
+    from .limits import check_count, check_samples
 
+    check_count(count, points=points.size)
+    check_samples(samples, points=points.size)
     return _estimate(name, env, _brdf(brdf), points, lights, model=model, samples=samples, seed=seed,
                      progress=progress, count=count)
 
 
 def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16, 64, 256, 1024), res: int = 64,
             model: str = "box", seed: int = 0, samples: int = 4, negative: str = "absorb",
-            report_count: int | None = None, scheduler: str = "sync", progress: bool = False) -> list[dict]:
+            report_count: int | None = None, scheduler: str = "sync", progress: bool = False,
+            layout: str = "auto", nonfinite: str = "error", yaw: float = 0.0) -> list[dict]:
     """Measure estimators and light sets against the reference into a folder (``domega compare``).
 
     Parameters
@@ -260,8 +273,8 @@ def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16
         Estimators (default: those whose registry entry is ``in_compare``).
     counts : sequence of int
         Light counts (and, for estimators without lights, regions, samples or node budgets).
-    res, model, seed, samples, negative, report_count
-        As ``domega compare``'s flags.
+    res, model, seed, samples, negative, report_count, layout, nonfinite, yaw
+        As ``domega compare``'s flags (the last four read every map, as in :func:`load_environment`).
     scheduler : str
         ``sync`` (this process, the default here), ``local`` (Dask local processes, the CLI's
         default) or a Dask scheduler address.
@@ -284,5 +297,6 @@ def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16
 
     spec = SweepSpec(maps=tuple(str(m) for m in maps), brdfs=tuple(brdfs), methods=tuple(methods or METHODS),
                      estimators=tuple(estimators or DEFAULT_ESTIMATORS), counts=tuple(counts), res=res, model=model,
-                     seed=seed, samples=samples, negative=negative, report_count=report_count)
+                     seed=seed, samples=samples, negative=negative, report_count=report_count, layout=layout,
+                     nonfinite=nonfinite, yaw=float(yaw))
     return run_sweep(spec, output, scheduler=scheduler, progress=progress)

@@ -52,6 +52,16 @@ class SweepSpec:
     samples: int = 4
     negative: str = "absorb"
     report_count: int | None = None
+    layout: str = "auto"
+    nonfinite: str = "error"
+    yaw: float = 0.0
+
+    def load(self, path: str, warn: bool = False):
+        """The map at ``path`` read as the spec's map flags say (--layout, --negative, --nonfinite, --yaw)."""
+        from ..environment.io import load_environment
+
+        return load_environment(path, layout=self.layout, negative=self.negative, nonfinite=self.nonfinite,
+                                yaw=self.yaw, warn=warn)
 
     @property
     def chosen_count(self) -> int:
@@ -64,8 +74,10 @@ class SweepSpec:
 def validate(spec: SweepSpec) -> dict:
     """Check every input before any work; return the maps' cell counts. Raises DomegaError."""
     from ..brdf import parse_brdf
-    from ..environment.io import load_environment
+    from ..environment.envmap import has_power, no_power_message
+    from ..environment.io import check_yaw
     from ..estimator.registry import ESTIMATORS
+    from ..limits import MAX_COMPARE_RES, check_count, check_res, check_samples
     from ..selection import METHODS
 
     if not spec.maps:
@@ -82,12 +94,20 @@ def validate(spec: SweepSpec) -> dict:
             raise DomegaError(f"unknown estimator {e!r} in --estimators; use {', '.join(ESTIMATORS)}")
     if not spec.counts or any(int(c) < 1 for c in spec.counts):
         raise DomegaError(f"--counts must be positive integers, got {list(spec.counts)}")
-    if spec.res < 1 or spec.res > 4096:
-        raise DomegaError(f"--res must be between 1 and 4096, got {spec.res}")
+    check_res(spec.res, limit=MAX_COMPARE_RES)
+    check_samples(spec.samples)
+    for c in spec.counts:
+        check_count(c, "--counts", points=int(0.785 * spec.res * spec.res))
+    if spec.report_count is not None:
+        check_count(spec.report_count, "--report-count")
+    check_yaw(spec.yaw)
     sizes = {}
     names = set()
     for path in spec.maps:
-        env = load_environment(path, negative=spec.negative, warn=False)
+        env = spec.load(path)
+        if not has_power(env):  # every relative error would be 0 / 0
+            raise DomegaError(no_power_message(env, path) + "; compare measures relative errors against the "
+                              "reference, which are undefined for a map without power: leave it out")
         sizes[path] = env.partition.size
         if max(spec.counts) > env.partition.size:
             raise DomegaError(f"{path}: --counts up to {max(spec.counts)} but the map has {env.partition.size} cells")
@@ -169,14 +189,13 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
     one build's time.
     """
     from ..brdf import parse_brdf
-    from ..environment.io import load_environment
     from ..estimator.approximations import estimate
     from ..estimator.registry import BOX, REGISTRY
     from ..selection import build_lights
     from ..shading import shading_points
 
     out = Path(out_dir)
-    env = load_environment(map_path, negative=spec.negative, warn=False)
+    env = spec.load(map_path)
     points = shading_points(spec.camera, spec.res)
     k = env.partition.size
     chosen = spec.chosen_count

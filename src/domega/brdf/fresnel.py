@@ -39,6 +39,16 @@ CONDUCTOR_GRID = 4097
 FRESNEL_PARAMS = {"none": (), "schlick": ("f0",), "conductor": ("eta", "k")}
 
 
+def check_fresnel(f0, eta, k, lobe: str) -> None:
+    """Raise unless the Fresnel parameters (RGB triples) are in range: Schlick's F0 in [0, 1] (a
+    reflectance), the conductor's eta > 0 and k >= 0 (a complex index of refraction eta + i k)."""
+    from .model import check_range
+
+    check_range(f0, f"{lobe} f0", 0.0, 1.0)
+    check_range(eta, f"{lobe} eta", 0.0, open_lo=True)
+    check_range(k, f"{lobe} k", 0.0)
+
+
 @njit(inline="always", cache=True, error_model="numpy")
 def fresnel_none(p, o, cd):
     """F = 1."""

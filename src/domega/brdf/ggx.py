@@ -34,9 +34,9 @@ import numpy as np
 from numba import njit
 
 from ..errors import DomegaError
-from .fresnel import FRESNEL_PARAMS, conductor_minimum, fresnel_average
+from .fresnel import FRESNEL_PARAMS, check_fresnel, conductor_minimum, fresnel_average
 from .lobes import product, scaled, unit
-from .model import Enclosure, Lobe, as_rgb, format_rgb, register_lobe
+from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, as_scalar, check_range, format_rgb, register_lobe
 from .sampling import TWO_PI, half_vector, reflect, rgb_mean
 
 
@@ -199,6 +199,7 @@ class GGX(Lobe):
     spec_grammar = "ggx:alpha=A[,f0=F | ,eta=E,k=K][,smith=separable|correlated][,ks=S]"
 
     def __post_init__(self):
+        object.__setattr__(self, "alpha", as_scalar(self.alpha, "ggx alpha"))
         if not 0.0 < self.alpha <= 1.0:
             raise DomegaError(f"ggx alpha must be in (0, 1], got {self.alpha}")
         if self.fresnel not in FRESNEL_PARAMS:
@@ -207,6 +208,9 @@ class GGX(Lobe):
             raise DomegaError(f"ggx smith must be separable or correlated, got {self.smith!r}")
         for name in ("f0", "eta", "k", "ks"):
             object.__setattr__(self, name, as_rgb(getattr(self, name), f"ggx {name}"))
+        check_fresnel(self.f0, self.eta, self.k, "ggx")
+        # ks scales F D G: above 1 the lobe's albedo can exceed 1 (legal, warned)
+        check_range(self.ks, "ggx ks", 0.0, warn_above=1.0, why=ENERGY_ABOVE_ONE)
 
     def params(self):
         fres = [v for name in FRESNEL_PARAMS[self.fresnel] for v in getattr(self, name)]
@@ -233,7 +237,7 @@ class GGX(Lobe):
             raise DomegaError(f"ggx takes f0 (Schlick) or eta,k (conductor), not both, in {spec!r}")
         fresnel = "schlick" if "f0" in kw else "conductor" if ("eta" in kw or "k" in kw) else "none"
         extra = {k: kw[k] for k in ("f0", "eta", "k", "ks") if k in kw}
-        return cls(alpha=float(kw["alpha"]), fresnel=fresnel, smith=kw.get("smith", "separable"), **extra)
+        return cls(alpha=kw["alpha"], fresnel=fresnel, smith=kw.get("smith", "separable"), **extra)
 
     # ---- evaluation: ks F D G / (4 co) -------------------------------------------------------
 

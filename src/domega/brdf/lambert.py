@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from .lobes import INV_PI, scaled, unit
-from .model import Enclosure, Lobe, as_rgb, format_rgb, register_lobe
+from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, check_range, format_rgb, register_lobe
 from .sampling import TWO_PI, rgb_mean
 
 
@@ -50,6 +50,8 @@ class Lambert(Lobe):
 
     def __post_init__(self):
         object.__setattr__(self, "albedo", as_rgb(self.albedo, "lambert albedo"))
+        # rho < 0 is no reflectance; rho > 1 reflects more than it receives (legal, warned)
+        check_range(self.albedo, "lambert albedo", 0.0, warn_above=1.0, why=ENERGY_ABOVE_ONE)
 
     def params(self):
         return np.array(self.albedo)

@@ -38,6 +38,8 @@ CAPABILITIES = {
     "sampling": "sample, pdf_sa and weight",
     "enclosure": "interval",
 }
+#: why a reflectance above 1 is warned about (a lobe's range checks)
+ENERGY_ABOVE_ONE = "the lobe reflects more energy than it receives (legal, but not a physical material)"
 #: capability -> the Lobe attributes that provide it (all of them, or for evaluation either)
 _PROVIDERS = {"evaluation": ("function", "emit"), "sampling": ("sample", "pdf_sa", "weight"),
               "enclosure": ("interval",)}
@@ -45,10 +47,45 @@ _PROVIDERS = {"evaluation": ("function", "emit"), "sampling": ("sample", "pdf_sa
 
 def as_rgb(value, name: str) -> tuple[float, float, float]:
     """An RGB triple of finite floats from one number or three; ``name`` for the error."""
-    v = np.broadcast_to(np.asarray(value, dtype=np.float64), (3,))
+    try:
+        v = np.broadcast_to(np.asarray(value, dtype=np.float64), (3,))
+    except (TypeError, ValueError):
+        raise DomegaError(f"{name} must be one number or three (r/g/b), got {value!r}") from None
     if not np.all(np.isfinite(v)):
         raise DomegaError(f"{name} must be finite, got {value}")
     return tuple(float(x) for x in v)
+
+
+def as_scalar(value, name: str) -> float:
+    """A finite float from one number; ``name`` for the error."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise DomegaError(f"{name} takes one number, got {value!r}") from None
+    if not np.isfinite(v):
+        raise DomegaError(f"{name} must be finite, got {value}")
+    return v
+
+
+def check_range(rgb, name: str, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False,
+                warn_above: float | None = None, why: str = "") -> None:
+    """Raise if a channel of ``rgb`` is outside [lo, hi] ((lo, hi] with ``open_lo``); warn
+    (DomegaWarning) if one is above ``warn_above``, legal but suspicious (``why`` says why)."""
+    import warnings
+
+    from ..errors import DomegaWarning
+
+    values = np.atleast_1d(np.asarray(rgb, dtype=np.float64))
+    shown = format_rgb(tuple(values)) if values.size == 3 else f"{values[0]:g}"
+    below = (values <= lo) if (lo is not None and open_lo) else (values < lo) if lo is not None else False
+    if np.any(below) or (hi is not None and np.any(values > hi)):
+        if hi is None:
+            allowed = f"{'>' if open_lo else '>='} {lo:g}"
+        else:
+            allowed = f"in {'(' if open_lo else '['}{lo:g}, {hi:g}]"
+        raise DomegaError(f"{name} must be {allowed}, got {shown}")
+    if warn_above is not None and np.any(values > warn_above):
+        warnings.warn(f"{name} = {shown} is above {warn_above:g}: {why}", DomegaWarning, stacklevel=4)
 
 
 def format_rgb(rgb) -> str:
@@ -171,9 +208,16 @@ class BRDF:
     lobes: tuple = field(default_factory=tuple)
 
     def __post_init__(self):
-        if not self.lobes:
+        from ..limits import check_lobes
+
+        lobes = tuple(self.lobes)
+        if not lobes:
             raise DomegaError("a BRDF needs at least one lobe")
-        object.__setattr__(self, "lobes", tuple(self.lobes))
+        check_lobes(len(lobes))
+        for lobe in lobes:
+            if not isinstance(lobe, Lobe):
+                raise DomegaError(f"a BRDF is a sum of Lobe objects (domega.brdf.model.Lobe), got {lobe!r}")
+        object.__setattr__(self, "lobes", lobes)
 
     @property
     def spec(self) -> str:
@@ -281,6 +325,8 @@ def _value(text: str, key: str, spec: str):
         raise DomegaError(f"bad value {key}={text!r} in BRDF {spec!r}; accepted: {grammar()}") from None
     if len(parts) not in (1, 3):
         raise DomegaError(f"{key} takes one number or r/g/b in BRDF {spec!r}")
+    if not all(np.isfinite(parts)):  # float() reads 'nan', 'inf' and '1e999'
+        raise DomegaError(f"{key}={text!r} in BRDF {spec!r} is not a finite number")
     return parts[0] if len(parts) == 1 else tuple(parts)
 
 
@@ -297,6 +343,8 @@ def parse_lobe(text: str, spec: str) -> Lobe:
         if not eq or key not in cls.spec_keys:
             raise DomegaError(f"bad parameter {item!r} for {kind} in BRDF {spec!r}; "
                               f"{kind} takes {', '.join(sorted(cls.spec_keys))}")
+        if key in kw:
+            raise DomegaError(f"{kind} has {key} twice in BRDF {spec!r}; give each key once")
         kw[key] = val.strip() if key in cls.spec_words else _value(val.strip(), key, spec)
     try:
         return cls.from_spec(kw, spec)
@@ -306,6 +354,12 @@ def parse_lobe(text: str, spec: str) -> Lobe:
 
 def parse_brdf(spec: str) -> BRDF:
     """A BRDF from a CLI spec string; the error lists what is accepted."""
+    from ..limits import check_lobes
+
+    if not isinstance(spec, str):
+        raise DomegaError(f"a BRDF spec is a string, got {type(spec).__name__}; accepted: {grammar()}")
     if not spec or not spec.strip():
         raise DomegaError(f"empty BRDF spec; accepted: {grammar()}")
-    return BRDF(tuple(parse_lobe(t, spec) for t in spec.split("+")))
+    parts = spec.split("+")
+    check_lobes(len(parts))  # at once, before any lobe is parsed or compiled
+    return BRDF(tuple(parse_lobe(t, spec) for t in parts))

@@ -37,7 +37,7 @@ from numba import njit
 
 from ..errors import DomegaError
 from .lobes import INV_PI, positive, scaled, unit
-from .model import Enclosure, Lobe, as_rgb, format_rgb, register_lobe
+from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, as_scalar, check_range, format_rgb, register_lobe
 from .sampling import TWO_PI, around, half_vector, reflect, rgb_mean
 
 
@@ -104,9 +104,13 @@ class Phong(Lobe):
     spec_grammar = "phong:exponent=N[,ks=S]"
 
     def __post_init__(self):
-        object.__setattr__(self, "ks", as_rgb(self.ks, "phong ks"))
+        name = self.spec_name or "phong"
+        object.__setattr__(self, "ks", as_rgb(self.ks, f"{name} ks"))
+        object.__setattr__(self, "exponent", as_scalar(self.exponent, f"{name} exponent"))
         if not self.exponent >= 0:
             raise DomegaError(f"phong exponent must be >= 0, got {self.exponent}")
+        # ks is the albedo at normal incidence (normalized lobe): ks > 1 reflects more than it receives
+        check_range(self.ks, f"{name} ks", 0.0, warn_above=1.0, why=ENERGY_ABOVE_ONE)
 
     def params(self):
         return np.array([*self.ks, self.exponent])
@@ -119,7 +123,7 @@ class Phong(Lobe):
     def from_spec(cls, kw, spec):
         if "exponent" not in kw:
             raise DomegaError(f"{cls.spec_name} needs exponent=N in BRDF {spec!r}")
-        return cls(exponent=float(kw["exponent"]), ks=kw.get("ks", 1.0))
+        return cls(exponent=kw["exponent"], ks=kw.get("ks", 1.0))
 
     def sample(self, w_o, u1, u2):
         # cos^n lobe about r: cos(angle to r) = u1^(1 / (n + 1)) has density (n + 1) cos^n / (2 pi).

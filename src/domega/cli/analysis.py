@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import DomegaError
+from .common import add_map_flags
 
 
 def _counts(text: str) -> tuple[int, ...]:
@@ -23,7 +24,7 @@ def cmd_compare(args) -> int:
     rows = compare(args.env, args.brdf, args.output, methods=args.methods, estimators=args.estimators,
                    counts=_counts(args.counts), res=args.res, model=args.model, seed=args.seed, samples=args.samples,
                    negative=args.negative, report_count=args.report_count, scheduler=args.scheduler,
-                   progress=not args.quiet)
+                   progress=not args.quiet, layout=args.layout, nonfinite=args.nonfinite, yaw=args.yaw)
     out = Path(args.output)
     print(f"wrote {out / 'results.json'} and {out / 'results.csv'} ({len(rows)} rows)")
     return 0
@@ -38,7 +39,6 @@ def cmd_report(args) -> int:
 
 
 def add_commands(sub) -> None:
-    from ..environment.policies import NEGATIVE_POLICIES
     from ..environment.readings import MODELS
 
     from ..estimator.registry import DEFAULT_ESTIMATORS, ESTIMATORS
@@ -54,7 +54,7 @@ def add_commands(sub) -> None:
     p.add_argument("--model", choices=MODELS, default="box", help="reading of the pixels for the reference")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--samples", type=int, default=4, help="cells per region for the -cheap filters, lookups per region for brdf-aggregate")
-    p.add_argument("--negative", choices=NEGATIVE_POLICIES, default="absorb")
+    add_map_flags(p)
     p.add_argument("--report-count", type=int, default=None, help="count whose images are kept for the report")
     p.add_argument("--scheduler", default="local",
                    help="'local' (Dask local processes, default), 'sync' (this process) or a Dask scheduler address")

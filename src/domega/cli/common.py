@@ -11,10 +11,16 @@ from ..errors import DomegaError
 
 def add_env_args(p: argparse.ArgumentParser) -> None:
     """ENV and the flags that say how to read it: --layout, --negative, --nonfinite, --yaw."""
+    p.add_argument("env", metavar="ENV", help="environment map (EXR, HDR, PFM); a path with {face} for six face files")
+    add_map_flags(p)
+
+
+def add_map_flags(p: argparse.ArgumentParser) -> None:
+    """The flags that say how to read a map: --layout, --negative, --nonfinite, --yaw (every command
+    that loads maps takes all of them)."""
     from ..environment.layout import LAYOUTS
     from ..environment.policies import NEGATIVE_POLICIES, NONFINITE_POLICIES
 
-    p.add_argument("env", metavar="ENV", help="environment map (EXR, HDR, PFM); a path with {face} for six face files")
     p.add_argument("--layout", choices=LAYOUTS, default="auto", help="image layout (default: detected from the aspect ratio)")
     p.add_argument("--negative", choices=NEGATIVE_POLICIES, default="absorb",
                    help="negative pixels: absorb into positive neighbours (default, power-preserving), clamp, keep or error")

@@ -10,6 +10,10 @@ from ..errors import DomegaError
 from .common import add_env_args, load_env
 
 
+def _fraction(value):
+    return None if value is None else float(value)  # None: the signed total is not positive
+
+
 def info_dict(env) -> dict:
     """The ``domega info --json`` object for a loaded map."""
     from ..environment.envmap import LUMINANCE_WEIGHTS
@@ -31,7 +35,7 @@ def info_dict(env) -> dict:
         "luminance_power": float(env.power @ LUMINANCE_WEIGHTS),
         "negative_policy": env.report.get("negative_policy"),
         "negative_pixels": int(env.report.get("negative_pixels", 0)),
-        "negative_power_fraction": float(env.report.get("negative_power_fraction", 0.0)),
+        "negative_power_fraction": _fraction(env.report.get("negative_power_fraction", 0.0)),
         "nonfinite_pixels": int(env.report.get("nonfinite_pixels", 0)),
         "max_radiance": float(env.radiance.max()),
         "max_luminance": lum,
@@ -58,6 +62,8 @@ def policy_table(path: str, layout: str, nonfinite: str) -> dict:
 
 
 def cmd_info(args) -> int:
+    from ..environment.policies import percent_of_power
+
     env = load_env(args)
     d = info_dict(env)
     if d["negative_pixels"] or args.negative == "keep":
@@ -71,7 +77,8 @@ def cmd_info(args) -> int:
     print(f"{d['file']}: {d['layout']} {d['width']}x{d['height']}, {d['partition']}, K = {d['cells']} cells")
     print(f"  sum of solid angles  {d['solid_angle_sum']:.15f} sr (4 pi = {4 * np.pi:.15f})")
     print(f"  power (box, sum R dw) R {d['power'][0]:.6g}  G {d['power'][1]:.6g}  B {d['power'][2]:.6g}  W m^-2")
-    print(f"  negative pixels      {d['negative_pixels']} (policy {d['negative_policy']}, {100 * d['negative_power_fraction']:.3g}% of power)")
+    print(f"  negative pixels      {d['negative_pixels']} (policy {d['negative_policy']}, "
+          f"{percent_of_power(d['negative_power_fraction'])})")
     print(f"  non-finite pixels    {d['nonfinite_pixels']}")
     print(f"  max radiance         {d['max_radiance']:.6g}; brightest direction {np.round(d['brightest_direction'], 4).tolist()}")
     pol = d.get("policies", {})
@@ -84,7 +91,8 @@ def cmd_info(args) -> int:
             if name == "absorb":
                 extra = (f"  moved {100 * entry['absorb_relocated_fraction']:.3g}% of power, "
                          f"at most {entry['absorb_max_angle_deg']:.3g} deg")
-            print(f"    {name:7s} {np.round(p_, 5).tolist()}  {100 * (p_.sum() / keep.sum() - 1):+.3g}%{extra}")
+            change = f"{100 * (p_.sum() / keep.sum() - 1):+.3g}%" if keep.sum() > 0 else "n/a (keep's total <= 0)"
+            print(f"    {name:7s} {np.round(p_, 5).tolist()}  {change}{extra}")
     elif "error" in pol:
         print(f"  policies: {pol['error']}")
     return 0

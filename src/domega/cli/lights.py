@@ -7,7 +7,9 @@ from .common import add_env_args, check_output, load_env, write_json
 
 def cmd_lights(args) -> int:
     from ..api import build_lights
+    from ..limits import check_lights
 
+    check_lights(args.count)  # before the map is loaded
     out = check_output(args.output, (".json",), "-o")
     gltf = check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
     mts = check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None

@@ -12,15 +12,17 @@ DEMO_BRDFS = ("lambert:albedo=0.8", "ggx:alpha=0.3", "lambert:albedo=0.5+ggx:alp
 
 
 def cmd_render(args) -> int:
-    from ..api import parse_brdf, render, resolve_estimator
-    from ..environment.io import write_exr, write_png
+    from ..api import check_render_counts, parse_brdf, render, resolve_estimator
+    from ..environment.io import check_exposure, write_exr, write_png
     from ..shading import shading_points
 
     out = check_output(args.output, (".exr",), "-o")
     png = check_output(args.png, (".png",), "--png") if args.png else None
-    brdf = parse_brdf(args.brdf)  # fail on a bad spec, estimator or size before loading anything
+    brdf = parse_brdf(args.brdf)  # fail on a bad spec, estimator, size or count before loading anything
     resolve_estimator(args.estimator, bool(args.lights), args.precision)
+    check_render_counts(args.res, args.count, args.samples, args.subdivisions)
     shading_points(args.camera, args.res)
+    check_exposure(args.exposure)
     env = load_env(args)
     r = render(env, brdf, res=args.res, camera=args.camera, model=args.model, estimator=args.estimator,
                lights=args.lights or None, precision=args.precision, subdivisions=args.subdivisions,
@@ -39,7 +41,9 @@ def cmd_demo(args) -> int:
     from ..api import render
     from ..environment.io import save_environment, write_png
     from ..environment.procedural import sky
+    from ..limits import check_res
 
+    check_res(args.res)  # before the folder is made
     outdir = Path(args.output)
     outdir.mkdir(parents=True, exist_ok=True)
     env = sky()

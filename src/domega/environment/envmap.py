@@ -104,3 +104,15 @@ class EnvironmentMap:
         """(cell, world direction, luminance radiance) of the brightest cell."""
         k = int(np.argmax(self.luminance))
         return k, self.directions[k].copy(), float(self.luminance[k])
+
+
+def has_power(env: EnvironmentMap) -> bool:
+    """Whether the map's luminance power sum R^Delta is positive (an all-zero map has none)."""
+    return bool(float(env.power @ LUMINANCE_WEIGHTS) > 0.0)
+
+
+def no_power_message(env: EnvironmentMap, source: str) -> str:
+    """What is wrong with a map without power (see :func:`has_power`), for a warning or an error."""
+    what = ("is 0 in every pixel" if not np.any(env.radiance)
+            else f"has no positive power (RGB {np.round(env.power, 6).tolist()})")
+    return f"{source}: the map {what}, so it lights nothing"

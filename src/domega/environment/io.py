@@ -9,16 +9,17 @@ library failures into one-line :class:`DomegaError` messages that name the file.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
 
-from ..errors import DomegaError
+from ..errors import DomegaError, DomegaWarning
 from ..files import atomic_write
 from ..sphere import Cubemap, LatLong
 from ..sphere.cubemap import FACE_FILE_TAGS
-from .envmap import EnvironmentMap
+from .envmap import EnvironmentMap, has_power, no_power_message
 from .layout import LAYOUTS, check_layout, detect_layout, faces_from_cross
 from .policies import apply_negative, apply_nonfinite
 
@@ -26,6 +27,8 @@ from .policies import apply_negative, apply_nonfinite
 #: Peak bytes per map cell while a map loads (float32 read, float64 radiance, directions, solid
 #: angles and the negative policy's work), measured on a 2048x1024 map: 412 MB for 2.1 M cells.
 LOAD_BYTES_PER_CELL = 200
+#: the PNG preview's exposure range in stops (2^64 ~ 1.8e19 already maps any float32 pixel to 0 or 1)
+MAX_EXPOSURE = 64
 
 
 def available_memory() -> int | None:
@@ -94,6 +97,7 @@ def _read_pixels(path: str) -> np.ndarray:
         if spec.width <= 0 or spec.height <= 0 or spec.nchannels <= 0:
             raise DomegaError(f"{path}: the image is empty ({spec.width}x{spec.height})")
         check_memory(path, spec.width, spec.height)
+        warn_ldr(path, inp.format_name(), spec.format)
         nch = min(spec.nchannels, 3)
         pixels = inp.read_image(0, 0, 0, nch, oiio.FLOAT)
         if pixels is None:
@@ -106,6 +110,23 @@ def _read_pixels(path: str) -> np.ndarray:
     elif nch == 2:
         raise DomegaError(f"{path}: has 2 channels; domega needs RGB or grey")
     return pixels
+
+
+#: pixel types of high-dynamic-range files (OpenEXR half/float, RGBE and PFM read as float)
+_HDR_TYPES = (oiio.HALF, oiio.FLOAT, oiio.DOUBLE)
+
+
+def warn_ldr(path: str, format_name: str, pixel_type) -> bool:
+    """Warn (DomegaWarning) if a file stores integer pixels (PNG, JPEG, 8/16-bit TIFF): LDR,
+    display-referred values that domega reads as linear radiance; True if it warned."""
+    if pixel_type.basetype in _HDR_TYPES:
+        return False
+    bits = 8 * pixel_type.size()
+    warnings.warn(f"{path}: a {format_name.upper()} image of {bits}-bit pixels is LDR (low dynamic range, display-referred, "
+                  "usually sRGB-encoded and clipped at 1): its values are taken as linear radiance in [0, 1], so "
+                  "the lighting's power and contrast are wrong; use an HDR map (OpenEXR .exr, Radiance .hdr or "
+                  ".pfm)", DomegaWarning, stacklevel=4)
+    return True
 
 
 def _write(path: str, pixels: np.ndarray, fmt, attrs: dict) -> None:
@@ -131,8 +152,21 @@ def write_exr(path: str | os.PathLike, pixels: np.ndarray, half: bool = False) -
     return path
 
 
+def check_exposure(exposure, flag: str = "--exposure") -> float:
+    """``exposure`` (stops) as a finite float, or a DomegaError naming ``flag``."""
+    try:
+        value = float(exposure)
+    except (TypeError, ValueError):
+        raise DomegaError(f"{flag} must be a number of stops, got {exposure!r}") from None
+    if not np.isfinite(value) or abs(value) > MAX_EXPOSURE:
+        raise DomegaError(f"{flag} must be a finite number of stops between -{MAX_EXPOSURE} and {MAX_EXPOSURE}, "
+                          f"got {exposure!r}; e.g. {flag} 0 or {flag} -2")
+    return value
+
+
 def tonemap(pixels: np.ndarray, exposure: float = 0.0) -> np.ndarray:
     """8-bit sRGB of linear pixels: scale by 2^exposure, clip to [0, 1], sRGB transfer curve."""
+    exposure = check_exposure(exposure)
     x = np.clip(np.nan_to_num(np.asarray(pixels, dtype=np.float64)) * 2.0 ** exposure, 0.0, 1.0)
     srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
     return np.round(srgb * 255.0).astype(np.uint8)
@@ -146,14 +180,28 @@ def write_png(path: str | os.PathLike, pixels: np.ndarray, exposure: float = 0.0
     return path
 
 
+def check_yaw(yaw, flag: str = "--yaw") -> float:
+    """``yaw`` (degrees) as a finite float, or a DomegaError naming ``flag``."""
+    try:
+        value = float(yaw)
+    except (TypeError, ValueError):
+        raise DomegaError(f"{flag} must be a number of degrees, got {yaw!r}") from None
+    if not np.isfinite(value):
+        raise DomegaError(f"{flag} must be a finite number of degrees, got {yaw!r}; e.g. {flag} 90")
+    return value
+
+
 def load_environment(path: str | os.PathLike, layout: str = "auto", negative: str = "absorb",
-                     nonfinite: str = "error", warn: bool = True) -> EnvironmentMap:
+                     nonfinite: str = "error", warn: bool = True, yaw: float = 0.0) -> EnvironmentMap:
     """Load an environment map from a file (or six face files, a path with ``{face}``).
 
     ``layout`` is one of ``auto``, ``latlong``, ``cross-h``, ``cross-v``, ``faces``; the
-    negative and non-finite policies are those of :mod:`domega.environment.policies`.
+    negative and non-finite policies are those of :mod:`domega.environment.policies`; ``yaw``
+    turns the map about +Y by that many degrees (``--yaw``). A map with no power (every pixel 0
+    after the policies) loads, with a warning (``warn``).
     """
     path = str(path)
+    yaw = check_yaw(yaw)  # before the file is read
     if layout not in LAYOUTS:
         raise DomegaError(f"unknown --layout {layout!r}; use one of {', '.join(LAYOUTS)}")
     if layout == "faces" or (layout == "auto" and "{face}" in path):
@@ -190,7 +238,23 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
         raise DomegaError(f"{path}: out of memory loading a map of {partition.size} cells ({partition.spec}); "
                           f"it needs about {partition.size * LOAD_BYTES_PER_CELL / 2**30:.1f} GiB") from None
     report = {**report, **neg_report, "layout": layout, "file": path}
-    return EnvironmentMap(partition, radiance, name=Path(path).stem.replace("{face}", ""), report=report)
+    env = EnvironmentMap(partition, radiance, name=Path(path).stem.replace("{face}", ""), report=report)
+    if warn:
+        warn_no_power(env, path)
+    if yaw:
+        from ..sphere import rotation_yaw
+
+        env = env.rotated(rotation_yaw(yaw))
+    return env
+
+
+def warn_no_power(env: EnvironmentMap, source: str) -> bool:
+    """Warn (DomegaWarning) if the map has no power; True if it has none."""
+    if has_power(env):
+        return False
+    warnings.warn(no_power_message(env, source) + ": renders under it are black; check the file, its exposure "
+                  "and --negative", DomegaWarning, stacklevel=3)
+    return True
 
 
 def save_environment(path: str | os.PathLike, env: EnvironmentMap) -> Path:

@@ -43,13 +43,22 @@ def apply_nonfinite(pixels: np.ndarray, policy: str, source: str) -> tuple[np.nd
     return out, report
 
 
+def percent_of_power(fraction: float | None) -> str:
+    """A ``negative_power_fraction`` in words: "1.2% of the map's power", or, when the signed total
+    is not positive (None), that there is no such percentage."""
+    if fraction is None:
+        return "no percentage of the map's power: its signed total is not positive"
+    return f"{100 * fraction:.3g}% of the map's power"
+
+
 def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, source: str,
                    warn: bool = True, directions: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """Apply a negative-value policy to per-cell radiance (K, 3); return it and a report.
 
     The report gives ``negative_pixels`` (cells with any channel < 0) and
     ``negative_power_fraction``: the luminance-weighted sum |R^Delta| of the negative values
-    over the signed total, i.e. how much clamping raises the map's power.
+    over the signed total, i.e. how much clamping raises the map's power; None when the signed
+    total is not positive (e.g. an all-negative map), where no such fraction exists.
     """
     if policy not in NEGATIVE_POLICIES:
         raise DomegaError(f"unknown --negative policy {policy!r}; use one of {', '.join(NEGATIVE_POLICIES)}")
@@ -61,7 +70,7 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
     from .envmap import LUMINANCE_WEIGHTS
 
     total_lum = float(signed @ LUMINANCE_WEIGHTS)
-    frac = float(removed @ LUMINANCE_WEIGHTS) / total_lum if total_lum > 0 else float("inf")
+    frac = float(removed @ LUMINANCE_WEIGHTS) / total_lum if total_lum > 0 else None
     report = {"negative_pixels": cells, "negative_policy": policy, "negative_power_fraction": frac if cells else 0.0}
     if cells == 0 or policy == "keep":
         return radiance, report
@@ -79,15 +88,15 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
         report.update(stats)
         if warn:
             warnings.warn(
-                f"{source}: absorbed {cells} negative pixel(s) into their neighbours ({100 * frac:.3g}% of the map's "
-                f"power moved, at most {stats['absorb_max_angle_deg']:.3g} deg; total power unchanged)",
+                f"{source}: absorbed {cells} negative pixel(s) into their neighbours ({percent_of_power(frac)} "
+                f"moved, at most {stats['absorb_max_angle_deg']:.3g} deg; total power unchanged)",
                 DomegaWarning, stacklevel=3,
             )
         # Cells the absorption did not touch keep their radiance bit for bit.
         return np.where(absorbed == irr, radiance, absorbed / solid_angles[:, None]), report
     if warn:
         warnings.warn(
-            f"{source}: clamped {cells} negative pixel(s) to 0 ({100 * frac:.3g}% of the map's power added)",
+            f"{source}: clamped {cells} negative pixel(s) to 0 ({percent_of_power(frac)} added)",
             DomegaWarning, stacklevel=3,
         )
     return np.maximum(radiance, 0.0), report

@@ -53,6 +53,9 @@ class Quadrature:
 
 def quadrature(env: EnvironmentMap, model: str = "box", subdivisions: int | None = None) -> Quadrature:
     """The quadrature of ``env`` under reading ``model`` ('box' or 'bilinear')."""
+    from ..limits import check_subdivisions
+
+    subdivisions = check_subdivisions(subdivisions, env.partition.size)
     if model == "box":
         s = 1 if subdivisions is None else int(subdivisions)
         return _box(env, s)

@@ -96,8 +96,9 @@ CAMERAS = ("ortho", "persp")
 
 def shading_points(camera: str, res: int) -> ShadingPoints:
     """The points of a ``res`` x ``res`` image of the unit sphere: ``ortho`` or ``persp`` camera."""
-    if res < 1 or res > 8192:
-        raise DomegaError(f"--res must be between 1 and 8192, got {res}")
+    from ..limits import check_res
+
+    res = check_res(res)
     if camera == "ortho":
         return orthographic_sphere(res)
     if camera == "persp":
