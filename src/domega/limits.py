@@ -117,8 +117,8 @@ def check_count(count, flag: str = "--count", limit: int = MAX_COUNT, points: in
         _refuse(flag, count, limit,
                 f"the estimators read it as regions, samples or nodes per shading point, so {count} of them cost "
                 f"at least {count:.3g} x {p} points = {count * p:.3g} BRDF evaluations (about "
-                f"{_time(count * p / PAIRS_PER_SECOND)} at ~1e9 per second) and about "
-                f"{_size(count * BYTES_PER_NODE)} per point or region set", f"use {flag} {limit} or less")
+                f"{_time(count * p / PAIRS_PER_SECOND)} at ~1e9 per second), and their tables about "
+                f"{_size(count * BYTES_PER_NODE)} ({BYTES_PER_NODE} bytes each)", f"use {flag} {limit} or less")
     return count
 
 

@@ -43,12 +43,12 @@ def apply_nonfinite(pixels: np.ndarray, policy: str, source: str) -> tuple[np.nd
     return out, report
 
 
-def percent_of_power(fraction: float | None) -> str:
-    """A ``negative_power_fraction`` in words: "1.2% of the map's power", or, when the signed total
-    is not positive (None), that there is no such percentage."""
+def percent_of_power(fraction: float | None, verb: str = "") -> str:
+    """A ``negative_power_fraction`` in words: "1.2% of the map's power [verb]", or, when the
+    signed total is not positive (None), that there is no such percentage."""
     if fraction is None:
-        return "no percentage of the map's power: its signed total is not positive"
-    return f"{100 * fraction:.3g}% of the map's power"
+        return f"no percentage of the map's power{' ' + verb if verb else ''}: its signed total is not positive"
+    return f"{100 * fraction:.3g}% of the map's power{' ' + verb if verb else ''}"
 
 
 def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, source: str,
@@ -88,15 +88,15 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
         report.update(stats)
         if warn:
             warnings.warn(
-                f"{source}: absorbed {cells} negative pixel(s) into their neighbours ({percent_of_power(frac)} "
-                f"moved, at most {stats['absorb_max_angle_deg']:.3g} deg; total power unchanged)",
+                f"{source}: absorbed {cells} negative pixel(s) into their neighbours ({percent_of_power(frac, 'moved')}"
+                f", at most {stats['absorb_max_angle_deg']:.3g} deg; total power unchanged)",
                 DomegaWarning, stacklevel=3,
             )
         # Cells the absorption did not touch keep their radiance bit for bit.
         return np.where(absorbed == irr, radiance, absorbed / solid_angles[:, None]), report
     if warn:
         warnings.warn(
-            f"{source}: clamped {cells} negative pixel(s) to 0 ({percent_of_power(frac)} added)",
+            f"{source}: clamped {cells} negative pixel(s) to 0 ({percent_of_power(frac, 'added')})",
             DomegaWarning, stacklevel=3,
         )
     return np.maximum(radiance, 0.0), report
