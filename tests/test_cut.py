@@ -188,7 +188,10 @@ def test_fresnel_enclosures_hold_on_every_interval():
     # The conductor's reflectance dips below its normal-incidence value near grazing (eta 0.2,
     # k 3.9: minimum near cos 0.3), so an interval around the dip is bounded by the grid minimum.
     conductor = parse_brdf("ggx:alpha=0.3,eta=0.2/0.9/1.1,k=3.9/2.4/2.2").lobes[0]
-    schlick = parse_brdf("ggx:alpha=0.3,f0=0.04/0.5/1.3").lobes[0]
+    schlick = parse_brdf("ggx:alpha=0.3,f0=0.04/0.5/1").lobes[0]
+    # f0 = 1.3 (Schlick decreasing in h.w_i) is outside the lobe's range, an error since issue 12;
+    # set past the check, the kernel's enclosure is still tested on that side.
+    object.__setattr__(schlick, "f0", (0.04, 0.5, 1.3))
     pb = np.array(conductor_minimum(conductor))
     rng = np.random.default_rng(5)
     ends = np.sort(rng.uniform(0.0, 1.0, (3000, 2)), axis=1)

@@ -7,7 +7,8 @@
   eta > 0, k >= 0); a key given twice and a NaN/inf value are errors.
 * Float flags (--yaw, --exposure) must be finite, and the error names the flag.
 * An LDR image (PNG/JPEG) given as ENV is read, with a warning that says what it is and what to use.
-* A map without power: every command warns; ``lights`` and ``compare`` refuse it (no NaN anywhere).
+* A map without power: every command warns; ``lights`` writes zero-power lights (``importance``
+  refuses) and prints power 0, not nan; ``compare`` refuses it (its relative errors would be 0 / 0).
 * ``info --negative clamp`` on an all-negative map prints no ``inf%`` and writes valid JSON.
 * ``compare`` takes every map flag of ``render`` (--layout, --negative, --nonfinite, --yaw),
   passes them to every load, and records them in results.json's spec.
@@ -326,23 +327,25 @@ def test_info_on_an_all_zero_map_warns_and_prints_no_nan(cli, zero_map):
     assert json.loads(r.out)["power"] == [0.0, 0.0, 0.0]
 
 
-def test_lights_refuses_an_all_zero_map(cli, zero_map, tmp_path):
+@pytest.mark.parametrize("method", ["grid", "median_cut", "kmeans"])
+def test_lights_on_an_all_zero_map_are_zero_power_lights_without_nan(cli, zero_map, tmp_path, method):
+    # Zero-power lights, as tests/test_selection.py asks of the API: they render what the map does
+    # (black); the load's warning says the map has none, and the power line says 0, not nan.
     out = tmp_path / "lights.json"
-    r = cli("lights", zero_map, "--method", "median_cut", "--count", "4", "-o", out)
-    assert_one_line_error(r, str(zero_map), "0 in every pixel", "no power to reduce to lights")
-    assert "nan" not in r.err and "RuntimeWarning" not in r.err
+    r = cli("lights", zero_map, "--method", method, "--count", "4", "-o", out)
+    assert r.code == 0, r.err
+    assert any("0 in every pixel" in ln and str(zero_map) in ln for ln in warning_lines(r)), r.err
+    assert "nan" not in (r.out + r.err).lower() and "RuntimeWarning" not in r.err
+    assert "power 0 (the map has none)" in r.out
+    data = json.loads(out.read_text(), parse_constant=lambda name: pytest.fail(f"not JSON: {name}"))
+    assert "NaN" not in out.read_text() and data
+
+
+def test_importance_lights_on_an_all_zero_map_are_an_error(cli, zero_map, tmp_path):
+    out = tmp_path / "lights.json"
+    r = cli("lights", zero_map, "--method", "importance", "--count", "4", "-o", out)
+    assert_one_line_error(r, "positive power")
     assert not out.exists()
-
-
-@pytest.mark.parametrize("method", ["grid", "importance", "median_cut", "kmeans"])
-def test_build_lights_refuses_an_all_zero_map(zero_map, method):
-    import domega
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", RuntimeWarning)
-        env = load_environment(zero_map, warn=False)
-        with pytest.raises(DomegaError, match="no power to reduce to lights"):
-            domega.build_lights(env, method, 4)
 
 
 def test_render_under_an_all_zero_map_is_black_with_a_warning(cli, zero_map, tmp_path):

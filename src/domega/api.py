@@ -292,11 +292,12 @@ def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16
         Any bad input, before any work.
     """
     from .analysis.compare import SweepSpec, run_sweep
+    from .environment.io import check_yaw
     from .estimator.registry import DEFAULT_ESTIMATORS
     from .selection import METHODS
 
     spec = SweepSpec(maps=tuple(str(m) for m in maps), brdfs=tuple(brdfs), methods=tuple(methods or METHODS),
                      estimators=tuple(estimators or DEFAULT_ESTIMATORS), counts=tuple(counts), res=res, model=model,
                      seed=seed, samples=samples, negative=negative, report_count=report_count, layout=layout,
-                     nonfinite=nonfinite, yaw=float(yaw))
+                     nonfinite=nonfinite, yaw=check_yaw(yaw))
     return run_sweep(spec, output, scheduler=scheduler, progress=progress)

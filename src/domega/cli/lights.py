@@ -17,8 +17,9 @@ def cmd_lights(args) -> int:
     lights = build_lights(env, args.method, args.count, seed=args.seed)
     lights.save(out)
     tot, ref = lights.total_power, env.power
-    print(f"wrote {out}: {lights.count} lights by {lights.method} ({lights.selection.kind}); "
-          f"power {tot.sum() / ref.sum():.9f} of the map's")
+    # A map without power (warned at load) gives zero-power lights: no fraction of nothing to print.
+    kept = f"power {tot.sum() / ref.sum():.9f} of the map's" if ref.sum() > 0 else "power 0 (the map has none)"
+    print(f"wrote {out}: {lights.count} lights by {lights.method} ({lights.selection.kind}); {kept}")
     if gltf:
         write_json(gltf, lights.to_gltf())
         print(f"wrote {gltf}")
