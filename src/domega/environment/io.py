@@ -252,8 +252,8 @@ def warn_no_power(env: EnvironmentMap, source: str) -> bool:
     """Warn (DomegaWarning) if the map has no power; True if it has none."""
     if has_power(env):
         return False
-    warnings.warn(no_power_message(env, source) + ": renders under it are black and its lights carry no power; check the file, its exposure "
-                  "and --negative", DomegaWarning, stacklevel=3)
+    warnings.warn(no_power_message(env, source) + ": renders under it are black and its lights carry no power; "
+                  "check the file, its exposure and --negative", DomegaWarning, stacklevel=3)
     return True
 
 
