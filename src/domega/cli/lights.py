@@ -11,7 +11,9 @@ from .common import MAKES_FOLDERS, add_env_args, check_output, load_env, write_j
 def cmd_lights(args) -> int:
     from ..api import build_lights
     from ..selection import LIGHT_METHODS
+    from ..limits import check_lights
 
+    check_lights(args.count)  # before the map is loaded
     out = check_output(args.output, (".json",), "-o")
     gltf = check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
     mts = check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None
@@ -21,7 +23,8 @@ def cmd_lights(args) -> int:
     tot, ref = lights.total_power, env.power
     entry = LIGHT_METHODS.get(lights.method)
     kind = entry.kind if entry is not None else lights.selection.kind
-    kept = f"power {tot.sum() / ref.sum():.9f} of the map's" if ref.sum() != 0 else "the map has no power"
+    # A map without power (warned at load) gives zero-power lights: no fraction of nothing to print.
+    kept = f"power {tot.sum() / ref.sum():.9f} of the map's" if ref.sum() > 0 else "power 0 (the map has none)"
     print(f"wrote {out}: {lights.count} lights by {lights.method} ({kind}"
           f"{', ' + lights.weights + ' weights' if kind == 'dirac' else ''}); {kept}")
     weak = lights.weak_power_warning()
