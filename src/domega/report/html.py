@@ -205,7 +205,7 @@ def _pair_section(folder: Path, map_name: str, brdf: str, rows: list[dict], coun
 
 
 def _map_section(folder: Path, env, spec: dict, count: int) -> str:
-    from ..selection import DIRAC_METHODS, load_lights
+    from ..selection import DIRAC_METHODS, DiracSelection, load_lights
     from . import plots
 
     name = env.name
@@ -226,7 +226,7 @@ def _map_section(folder: Path, env, spec: dict, count: int) -> str:
                       "Light directions over the tone-mapped map (markers sized by power); cyan: box region boundaries."))
     panels = []
     for ls in sets:
-        if ls.selection.kind == "dirac" or ls.method in DIRAC_METHODS:
+        if isinstance(ls.selection, DiracSelection) or ls.method in DIRAC_METHODS:  # voronoi sets too
             panels.append((ls.method, ls.selection, "count"))
         else:
             panels.extend((ls.method, ls.selection, p) for p in (None, "count", "lighting"))

@@ -34,6 +34,7 @@ from ..environment import LUMINANCE_WEIGHTS
 from ..estimator.registry import FAMILIES
 from ..environment.io import tonemap
 from ..files import write_bytes
+from ..selection.matrix import BoxSelection, DiracSelection
 from ..selection.methods import LIGHT_METHODS
 from ..sphere.frame import direction_from_angles, uv_from_direction
 
@@ -300,7 +301,7 @@ def _draw_lights(ax, env, lights, width: int, exposure: float | None) -> None:
     ev = auto_exposure(rad @ LUMINANCE_WEIGHTS) if exposure is None else exposure
     rgb = tonemap(rad, ev)
     sel = lights.selection
-    if sel.kind == "box" and sel.labels is not None and sel.size == env.partition.size:
+    if isinstance(sel, BoxSelection) and sel.size == env.partition.size:
         edge = _boundaries(sel.labels[cells])
         rgb[edge] = (0, 255, 255)
     ax.imshow(rgb, interpolation="nearest", extent=(-0.5, width - 0.5, width // 2 - 0.5, -0.5))
@@ -346,7 +347,7 @@ def lights_figure(env, light_sets: list, width: int | None = None, exposure: flo
 
 
 def _pinv_label(selection, pinv) -> str:
-    if selection.kind == "dirac":
+    if isinstance(selection, DiracSelection):
         return "S S^T (Dirac)"
     if pinv is None:
         return "S_box S_delta^T (Eq. 18)"

@@ -8,11 +8,12 @@ import numpy as np
 
 from ..errors import DomegaError
 from .lightset import WEIGHTS, LightSet, check_map, load_lights, map_record, voronoi_lights
-from .matrix import PSEUDO_INVERSES, Selection
+from .matrix import PSEUDO_INVERSES, BoxSelection, DiracSelection, Selection
 from .methods import BOX, BOX_METHODS, DIRAC_METHODS, LIGHT_METHODS, METHODS, STEPS, LightMethod
 
-__all__ = ["BOX_METHODS", "DIRAC_METHODS", "LIGHT_METHODS", "METHODS", "PSEUDO_INVERSES", "WEIGHTS", "LightMethod",
-           "LightSet", "Selection", "build_lights", "check_map", "load_lights", "map_record"]
+__all__ = ["BOX_METHODS", "DIRAC_METHODS", "LIGHT_METHODS", "METHODS", "PSEUDO_INVERSES", "WEIGHTS", "BoxSelection",
+           "DiracSelection", "LightMethod", "LightSet", "Selection", "build_lights", "check_map", "load_lights",
+           "map_record"]
 
 
 def build_lights(env, method: str, count: int, seed: int | None = 0, weights: str | None = None,

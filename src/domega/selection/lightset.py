@@ -149,7 +149,7 @@ class LightSet:
         if not f < WEAK_POWER_FRACTION:
             return None
         what = f"the {self.count} {self.method} lights carry {f:.2%} of the map's power (luminance)"
-        if self.selection.kind == "dirac":
+        if isinstance(self.selection, DiracSelection):
             return (what + ": these point samples keep only their own cells' power (seed Sec. 3.1, S+ = S^T), "
                     "right for measuring Eq. 16's loss, but exported to glTF or Mitsuba they render that much too "
                     "dark; use --weights voronoi (each light carries its Voronoi region's power) or a box method "
@@ -167,7 +167,7 @@ class LightSet:
                 "spread": float(self.spread[i]),
                 "sharpness": float(self.sharpness[i]) if np.isfinite(self.sharpness[i]) else None,
             }
-            if sel.kind == "dirac":
+            if isinstance(sel, DiracSelection):
                 d["cell"] = int(sel.cells[i])
             else:
                 if self.weights == "voronoi":  # a Dirac light: its cell, as for transpose weights
@@ -196,7 +196,7 @@ class LightSet:
             out["weights"] = self.weights
         if self.source is not None:
             out["source"] = self.source
-        if sel.kind == "box":
+        if isinstance(sel, BoxSelection):
             out["labels_rle"] = _rle(sel.labels)
         return out
 
