@@ -82,16 +82,27 @@ def _brdf(brdf):
     return parse_brdf(brdf) if isinstance(brdf, str) else brdf
 
 
-def resolve_estimator(estimator: str | None, with_lights: bool, precision: str = "float64"):
+def resolve_estimator(estimator: str | None, with_lights: bool, precision: str = "float64", *, model: str = "box",
+                      subdivisions: int | None = None, count: int | None = None, samples: int | None = None):
     """The registry entry ``render`` runs: ``estimator``, or its default (the reference without
-    lights, point lights with them); a DomegaError if it cannot honour the inputs."""
+    lights, point lights with them); a DomegaError if it cannot honour the inputs (an input its
+    entry does not honour, given a value other than its default, is refused: never ignored)."""
     from .estimator import registry
 
     name = estimator or ("eq16-dirac" if with_lights else "eq7-weighted")
     entry = registry.entry(name)
-    if precision != "float64" and not entry.reference:
+    if precision != "float64" and "precision" not in entry.honours:
         raise DomegaError(f"--precision {precision} applies to the reference sum only "
                           f"(--estimator eq7-weighted), not to --estimator {name}")
+    for flag, value in (("model", model), ("subdivisions", subdivisions)):
+        if value != registry.HONOURABLE[flag] and flag not in entry.honours:
+            raise DomegaError(f"--estimator {name} cannot honour --{flag} {value}; leave --{flag} out, "
+                              f"or use --estimator eq7-weighted (the reference sum of that reading)")
+    for flag, value in (("count", count), ("samples", samples)):
+        if value is not None and getattr(entry, flag) is None:
+            users = [e.name for e in registry.REGISTRY.values() if getattr(e, flag) is not None]
+            raise DomegaError(f"--estimator {name} takes no --{flag} (it would be ignored); leave it out, "
+                              f"or use one of {', '.join(users)}")
     if entry.needs_lights and not with_lights:
         raise DomegaError(f"--estimator {name} needs --lights lights.json (made by `domega lights`)")
     return entry
@@ -123,7 +134,8 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     camera : str
         ``ortho`` (Mitsuba's orthographic sensor on the unit sphere) or ``persp``.
     model : str
-        Reading of the map's pixels for the reference sum: ``box`` or ``bilinear``.
+        Reading of the map's pixels: ``box`` or ``bilinear``. Every estimator runs on it (its
+        quadrature, light tree and light set are read through it); the result's ``model`` names it.
     estimator : str or None
         A name in :data:`domega.estimator.registry.REGISTRY`; default ``eq7-weighted`` (the
         reference) without ``lights``, ``eq16-dirac`` with them.
@@ -132,7 +144,7 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     precision : str
         ``float64`` or ``float32``: the type the reference evaluates F_r in (reference only).
     subdivisions : int or None
-        Sub-cells per cell edge of the reference's quadrature.
+        Sub-cells per cell edge of the reading (box: default 1; bilinear: even, default 2).
     count, samples : int or None
         What the estimator's registry entry says they mean (regions, samples per point, nodes).
     seed : int
@@ -157,7 +169,8 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     from .shading import shading_points
 
     brdf = _brdf(brdf)
-    entry = resolve_estimator(estimator, lights is not None, precision)
+    entry = resolve_estimator(estimator, lights is not None, precision, model=model, subdivisions=subdivisions,
+                              count=count, samples=samples)
     points = shading_points(camera, res)
     if isinstance(lights, (str, os.PathLike)):
         lights = load_lights(lights, env)
@@ -170,12 +183,13 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
                 raise DomegaError(f"--estimator {entry.name}: --samples {samples} and --count {count} both give "
                                   "the cubature nodes per lobe; give one of them")
             count = samples
-        est = _estimate(entry.name, env, brdf, points, lights, samples=4 if samples is None else samples,
-                        seed=seed, count=count)
+        est = _estimate(entry.name, env, brdf, points, lights, model=model, subdivisions=subdivisions,
+                        samples=4 if samples is None else samples, seed=seed, count=count, progress=progress)
     return RenderResult(est.image(points), est, points)
 
 
-def build_lights(env, method: str, count: int, *, seed: int | None = 0):
+def build_lights(env, method: str, count: int, *, seed: int | None = 0, model: str = "box",
+                 subdivisions: int | None = None):
     """Reduce ``env`` to exactly ``count`` lights (``domega lights``).
 
     Parameters
@@ -189,6 +203,12 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0):
         The number of lights L, 1 to the map's cell count.
     seed : int or None
         Seed of the randomized methods.
+    model, subdivisions : str, int or None
+        Build on the map under this reading (see :func:`render`): the set's cells are the
+        reading's points (at most their number of lights), and every estimator given the same
+        reading uses it as it is. The default, the box reading with one point per cell, builds on
+        the map's cells; such a set is read through any other reading by its cells
+        (:mod:`domega.selection.reading`).
 
     Returns
     -------
@@ -200,13 +220,19 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0):
     DomegaError
         An unknown method or a count out of range.
     """
+    import dataclasses
+
+    from .environment import read
     from .selection import build_lights as _build
 
-    return _build(env, method, count, seed)
+    reading = read(env, model, subdivisions)
+    lights = _build(reading.map, method, count, seed)
+    return lights if reading.identity else dataclasses.replace(lights, model=reading.model)
 
 
 def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,
-             seed: int | None = 0, count: int | None = None, progress: bool | None = None):
+             seed: int | None = 0, count: int | None = None, progress: bool | None = None,
+             subdivisions: int | None = None):
     """Evaluate one estimator of the reflection sum at given shading points.
 
     Parameters
@@ -221,7 +247,9 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
         Normals and view directions (e.g. :func:`domega.shading.orthographic_sphere`).
     lights : LightSet or None
         The light set, for the estimators whose entry needs one.
-    model, samples, seed, count, progress
+    model, subdivisions
+        The reading of the map the estimator runs on (see :func:`render`).
+    samples, seed, count, progress
         As the estimator's registry entry declares (see :func:`render`).
 
     Returns
@@ -237,7 +265,7 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
     from .estimator.approximations import estimate as _estimate
 
     return _estimate(name, env, _brdf(brdf), points, lights, model=model, samples=samples, seed=seed,
-                     progress=progress, count=count)
+                     progress=progress, count=count, subdivisions=subdivisions)
 
 
 def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16, 64, 256, 1024), res: int = 64,

@@ -189,7 +189,8 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
         for e in entries:
             if e.per_count:  # regions, samples or nodes per point: a row per count
                 for count in spec.counts:
-                    est = estimate(e.name, env, brdf, points, samples=spec.samples, seed=spec.seed, count=int(count))
+                    est = estimate(e.name, env, brdf, points, model=spec.model, samples=spec.samples, seed=spec.seed,
+                                   count=int(count))
                     pair.rows.append(_row(env, brdf, ref, est.radiance, e.name, e.family, count, est.seconds,
                                           est.pairs, None))
                     if int(count) == chosen:
@@ -213,7 +214,8 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
                 for e in entries:
                     if not e.needs_lights or (e.needs == BOX and lights.selection.kind != "box"):
                         continue
-                    est = estimate(e.name, env, pair.brdf, points, lights, samples=spec.samples, seed=spec.seed)
+                    est = estimate(e.name, env, pair.brdf, points, lights, model=spec.model, samples=spec.samples,
+                                   seed=spec.seed)
                     row = _row(env, pair.brdf, pair.ref, est.radiance, e.name, method, count, est.seconds,
                                est.pairs, lights)
                     row["build_seconds"] = build_seconds

@@ -51,7 +51,7 @@ def add_commands(sub) -> None:
                    help=f"estimators (default: all but {', '.join(n for n in ESTIMATORS if n not in DEFAULT_ESTIMATORS)})")
     p.add_argument("--counts", default="4,16,64,256,1024", help="light counts, comma separated")
     p.add_argument("--res", type=int, default=64, help="sphere image size (default 64)")
-    p.add_argument("--model", choices=MODELS, default="box", help="reading of the pixels for the reference")
+    p.add_argument("--model", choices=MODELS, default="box", help="reading of the pixels, for the reference and every estimator (default box)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--samples", type=int, default=4, help="cells per region for the -cheap filters, lookups per region for brdf-aggregate")
     p.add_argument("--negative", choices=NEGATIVE_POLICIES, default="absorb")

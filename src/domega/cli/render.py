@@ -19,7 +19,8 @@ def cmd_render(args) -> int:
     out = check_output(args.output, (".exr",), "-o")
     png = check_output(args.png, (".png",), "--png") if args.png else None
     brdf = parse_brdf(args.brdf)  # fail on a bad spec, estimator or size before loading anything
-    resolve_estimator(args.estimator, bool(args.lights), args.precision)
+    resolve_estimator(args.estimator, bool(args.lights), args.precision, model=args.model,
+                      subdivisions=args.subdivisions, count=args.count, samples=args.samples)
     shading_points(args.camera, args.res)
     env = load_env(args)
     r = render(env, brdf, res=args.res, camera=args.camera, model=args.model, estimator=args.estimator,
@@ -99,8 +100,9 @@ def add_commands(sub) -> None:
     p.add_argument("--brdf", required=True, help="BRDF spec, e.g. lambert:albedo=0.8 or ggx:alpha=0.1,f0=0.04")
     p.add_argument("--res", type=int, default=256, help="image width and height in pixels (default 256)")
     p.add_argument("--camera", choices=CAMERAS, default="ortho")
-    p.add_argument("--model", choices=MODELS, default="box", help="reading of the map's pixels (default box)")
-    p.add_argument("--subdivisions", type=int, default=None, help="sub-cells per cell edge for the quadrature")
+    p.add_argument("--model", choices=MODELS, default="box", help="reading of the map's pixels, for every estimator: its quadrature, light tree and light set "
+                        "are read through it (default box)")
+    p.add_argument("--subdivisions", type=int, default=None, help="sub-cells per cell edge of the reading (box: default 1; bilinear: even, default 2)")
     p.add_argument("--precision", choices=PRECISIONS, default="float64",
                    help="type the reference sum evaluates F_r in; float32 is about 1.7x faster, within "
                         "about 3e-6 of float64 (the sums of tiles of 64 cells are added in float64 either way; default float64)")

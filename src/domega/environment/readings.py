@@ -18,11 +18,20 @@
 
 A deterministic sum only matches Mitsuba when it reads the map as Mitsuba does; every result
 names its reading.
+
+Both readings are themselves box maps on a finer partition: the box reading with s sub-cells is
+the map on ``partition.refined(s)``, the bilinear one the map on ``LatLong(s W, s (H - 1))`` (its
+sub-cells are exactly that grid's cells, their centres and solid angles the same), each sub-cell
+with radiance R^Delta / Delta omega. :func:`read` returns that map as a :class:`Reading`, with
+the cell of the original map each sub-cell's centre lies in, so that every estimator runs on
+the reading it was given: a light set built on the map's cells is read through it by grouping
+the sub-cells by their cell (:mod:`domega.selection.reading`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -60,6 +69,69 @@ def quadrature(env: EnvironmentMap, model: str = "box", subdivisions: int | None
         s = 2 if subdivisions is None else int(subdivisions)
         return _bilinear(env, s)
     raise DomegaError(f"unknown reading --model {model!r}; use one of {', '.join(MODELS)}")
+
+
+@dataclass(frozen=True, eq=False)
+class Reading:
+    """A map read under ``model`` with ``subdivisions``, as a box map of its own (module docstring).
+
+    ``map`` holds one cell per point of the reading (radiance R^Delta / Delta omega, the source's
+    frame); ``cells`` (M,) is the cell of ``source`` each of them lies in. ``identity``: the box
+    reading with one point per cell, whose ``map`` is ``source`` itself.
+    """
+
+    source: EnvironmentMap
+    map: EnvironmentMap
+    cells: np.ndarray  # (M,) int64, index into source.partition
+    model: str
+    subdivisions: int
+
+    @property
+    def identity(self) -> bool:
+        return self.map is self.source
+
+    @cached_property
+    def quadrature(self) -> Quadrature:
+        """The reading's quadrature, as :func:`quadrature` gives it."""
+        return quadrature(self.source, self.model, self.subdivisions)
+
+    @cached_property
+    def cell_irradiance(self) -> np.ndarray:
+        """(K, 3) R^Delta of each cell of ``source`` under the reading: its points' sum."""
+        k = self.source.partition.size
+        e = self.map.irradiance
+        out = np.stack([np.bincount(self.cells, weights=e[:, c], minlength=k) for c in range(3)], axis=1)
+        out.setflags(write=False)
+        return out
+
+
+def read(env: EnvironmentMap, model: str = "box", subdivisions: int | None = None) -> Reading:
+    """``env`` under reading ``model`` ('box' or 'bilinear') as a :class:`Reading`."""
+    if model not in MODELS:
+        raise DomegaError(f"unknown reading --model {model!r}; use one of {', '.join(MODELS)}")
+    p = env.partition
+    if model == "box":
+        s = 1 if subdivisions is None else int(subdivisions)
+        if s < 1:
+            raise DomegaError(f"subdivisions must be >= 1, got {s}")
+        if s == 1:
+            cells = np.arange(p.size)
+            cells.setflags(write=False)
+            return Reading(env, env, cells, "box", 1)
+        s = p.valid_factor(s)
+        fine = p.refined(s)
+        parent = p.coarse_index(np.arange(fine.size), s)
+        fine_map = EnvironmentMap(fine, env.radiance[parent], to_world=env.to_world, name=env.name, report=env.report)
+        parent.setflags(write=False)
+        return Reading(env, fine_map, parent, "box", s)
+    s = 2 if subdivisions is None else int(subdivisions)
+    q = _bilinear(env, s)  # validates the partition and s
+    fine = LatLong(s * p.width, s * (p.height - 1))  # the sub-cells of CONV-BILINEAR, cell for cell
+    sa = fine.solid_angles
+    fine_map = EnvironmentMap(fine, q.irradiance / sa[:, None], to_world=env.to_world, name=env.name, report=env.report)
+    cells = p.locate(fine.directions)  # both in the map's own frame
+    cells.setflags(write=False)
+    return Reading(env, fine_map, cells, "bilinear", s)
 
 
 def _box(env: EnvironmentMap, s: int) -> Quadrature:

@@ -38,16 +38,24 @@ inputs:
 =====================  =======================================================================
 
 With L = K (every cell its own region or sample), every estimator but Eq. 3 equals the
-reference.
+reference of the box reading with one point per cell.
+
+Each runs on the reading it is given (``model``, ``subdivisions``): :func:`estimate` reads the
+map (:func:`domega.environment.read`, a box map of the reading's points) and hands it, and the
+light set read through it, to the entry's run function. Under a reading with several points per
+cell a light set still selects cells, so the point-light forms (Eqs. 16, 18) keep their
+within-cell error at L = K; the cut at tol = 0 and the filters over a reading whose radiance is
+constant per cell (box with sub-cells) stay exact.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
-from ..environment import LUMINANCE_WEIGHTS, Quadrature, quadrature
+from ..environment import LUMINANCE_WEIGHTS, Quadrature, read
 from ..errors import DomegaError
 from ..sphere.frame import complete_frame, helper_axis_frame
 from . import registry
@@ -62,7 +70,8 @@ FILTERS, SG_NODES = registry.FILTERS, registry.SG_NODES
 
 
 def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samples: int = 4,
-             seed: int | None = 0, progress: bool | None = None, count: int | None = None) -> Estimate:
+             seed: int | None = 0, progress: bool | None = None, count: int | None = None,
+             subdivisions: int | None = None) -> Estimate:
     """Evaluate estimator ``name`` (a name in :data:`.registry.REGISTRY`) for ``points``.
 
     The registry entry says what ``count`` and ``samples`` mean for it: the number of BRDF
@@ -70,24 +79,36 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
     of each strategy for mis-* (default 64), the node budget for cut and the cubature nodes per
     lobe for ``sg-extent`` (default SG_NODES). An estimator that needs a (box) light set refuses
     to run without one.
+
+    Every estimator runs on the map read under ``model`` with ``subdivisions``
+    (:func:`domega.environment.read`): it is given the reading's map, and the light set read
+    through it (:func:`domega.selection.reading.read_lights`); the result names the reading.
     """
+    from ..selection.reading import read_lights
+
     e = registry.entry(name)
     if e.needs_lights and lights is None:
         raise DomegaError(f"--estimator {name} needs a light set (--lights lights.json)")
     if e.needs == registry.BOX and lights.selection.kind != "box":
         raise DomegaError(f"--estimator {name} needs a box light set (median_cut, variance, kmeans, equal_area); "
                           f"{lights.method} is a Dirac set")
-    if e.needs == registry.BOX and lights.selection.size != env.partition.size:
+    reading = read(env, model, subdivisions)
+    if e.needs == registry.BOX and lights.selection.size not in (env.partition.size, reading.map.partition.size):
         raise DomegaError(f"--estimator {name}: the light set was built on {lights.partition}, the map is {env.partition.spec}")
-    return e.run(env, brdf, points, lights, model=model, samples=samples, seed=seed, progress=progress, count=count)
+    if lights is not None and e.needs_lights:
+        lights = read_lights(lights, reading)
+    est = e.run(reading.map, brdf, points, lights, reading=reading, samples=samples, seed=seed, progress=progress,
+                count=count)
+    return est if est.model == reading.model else dataclasses.replace(est, model=reading.model)
 
 
-def all_cells(env, brdf, points, model: str, progress, weighted: bool) -> Estimate:
-    """The sum over every cell: the reference (Eq. 7) or, unweighted, the common sum of Eq. 3."""
+def all_cells(env, brdf, points, reading, progress, weighted: bool) -> Estimate:
+    """The sum over every point of ``reading`` (its map ``env``): the reference (Eq. 7) or,
+    unweighted, the common sum of Eq. 3 (each point's radiance times 4 pi / M)."""
     if weighted:
-        return _renamed(reference(quadrature(env, model), brdf, points, progress), "eq7-weighted")
+        return _renamed(reference(reading.quadrature, brdf, points, progress), "eq7-weighted")
     k = env.partition.size
-    q = Quadrature(env.directions, env.radiance * (4.0 * np.pi / k), "box", env.partition.spec)  # seed Eq. 3
+    q = Quadrature(env.directions, env.radiance * (4.0 * np.pi / k), reading.model, env.partition.spec)  # seed Eq. 3
     return _renamed(reference(q, brdf, points, progress), "eq3-unweighted")
 
 

@@ -19,6 +19,11 @@ from dataclasses import dataclass
 from typing import Callable
 
 NONE, LIGHTS, BOX = "none", "lights", "box"
+#: the inputs that say how the map's pixels are read (``--model``, ``--subdivisions``): every
+#: estimator honours them (its lights, tree and quadrature are built on the reading)
+READING = frozenset({"model", "subdivisions"})
+#: the inputs an entry may honour, with the value that means "not given"
+HONOURABLE = {"model": "box", "subdivisions": None, "precision": "float64"}
 
 
 @dataclass(frozen=True)
@@ -43,15 +48,18 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
 class EstimatorEntry:
     """One estimator: what it needs and honours, and how to run it.
 
-    ``run(env, brdf, points, lights, *, model, samples, seed, progress, count)`` returns an
+    ``run(env, brdf, points, lights, *, reading, samples, seed, progress, count)`` returns an
     :class:`~domega.estimator.reference.Estimate`; :func:`~.approximations.estimate` checks
-    ``needs`` before calling it. ``count`` and ``samples`` say what those inputs mean (None: not
+    ``needs`` before calling it, reads the map (``reading``, a
+    :class:`~domega.environment.readings.Reading`) and passes its map as ``env`` and the light set
+    read through it (:func:`domega.selection.reading.read_lights`) as ``lights``. ``count`` and ``samples`` say what those inputs mean (None: not
     used); ``default_count`` is used when no count is given (None: the run function decides, or
     no count). ``family`` is the compare row label (a key of FAMILIES) for estimators that need
     no light set; ``per_count`` means compare runs it once per light count of the sweep.
     ``reference``: it is the reference sum, which ``render`` evaluates over the map's quadrature
-    with ``model``, ``subdivisions`` and ``precision`` (the others refuse a precision other than
-    float64, and ``render`` gives them the box model);
+    with ``model``, ``subdivisions`` and ``precision``; ``honours``: the inputs besides its count
+    and samples that it takes into account (a :data:`READING` of the map, ``precision``), any
+    other given a value besides its default is refused (:func:`domega.api.resolve_estimator`);
     ``samples_is_count``: ``--samples`` is another name for its ``--count``; ``filter``: the
     pseudo-inverse of its box light set (for the S S^+ diagnostics; None: S_delta^T).
     """
@@ -69,6 +77,7 @@ class EstimatorEntry:
     reference: bool = False
     samples_is_count: bool = False
     filter: str | None = None
+    honours: frozenset = READING
 
     @property
     def needs_lights(self) -> bool:
@@ -77,32 +86,32 @@ class EstimatorEntry:
 
 # ---- run functions: thin, each imports its numerics when called ------------------------------
 
-def _run_reference(env, brdf, points, lights, *, model, samples, seed, progress, count):
+def _run_reference(env, brdf, points, lights, *, reading, samples, seed, progress, count):
     from . import approximations
 
-    return approximations.all_cells(env, brdf, points, model, progress, weighted=True)
+    return approximations.all_cells(env, brdf, points, reading, progress, weighted=True)
 
 
-def _run_unweighted(env, brdf, points, lights, *, model, samples, seed, progress, count):
+def _run_unweighted(env, brdf, points, lights, *, reading, samples, seed, progress, count):
     from . import approximations
 
-    return approximations.all_cells(env, brdf, points, model, progress, weighted=False)
+    return approximations.all_cells(env, brdf, points, reading, progress, weighted=False)
 
 
-def _run_dirac(env, brdf, points, lights, *, model, samples, seed, progress, count):
+def _run_dirac(env, brdf, points, lights, *, reading, samples, seed, progress, count):
     from . import approximations
 
     return approximations.point_lights(lights, brdf, points, progress)
 
 
-def _run_box_point(env, brdf, points, lights, *, model, samples, seed, progress, count):
+def _run_box_point(env, brdf, points, lights, *, reading, samples, seed, progress, count):
     from . import approximations
 
     return approximations.box_point(env, lights, brdf, points, progress)
 
 
 def _filter(name: str, pinv: str, cheap: bool):
-    def run(env, brdf, points, lights, *, model, samples, seed, progress, count):
+    def run(env, brdf, points, lights, *, reading, samples, seed, progress, count):
         from . import approximations
 
         return approximations.filtered(name, env, lights, brdf, points, pinv, cheap, samples, seed)
@@ -110,14 +119,14 @@ def _filter(name: str, pinv: str, cheap: bool):
     return run
 
 
-def _run_sg_extent(env, brdf, points, lights, *, model, samples, seed, progress, count):
+def _run_sg_extent(env, brdf, points, lights, *, reading, samples, seed, progress, count):
     from . import approximations
 
     return approximations.sg_extent(lights, brdf, points, count if count is not None else SG_NODES)
 
 
 def _brdf_aggregate(exact: bool):
-    def run(env, brdf, points, lights, *, model, samples, seed, progress, count):
+    def run(env, brdf, points, lights, *, reading, samples, seed, progress, count):
         from .local_frame import brdf_aggregate
 
         n = count if count is not None else (lights.count if lights is not None else 64)
@@ -127,7 +136,7 @@ def _brdf_aggregate(exact: bool):
 
 
 def _mis(heuristic: str, compensation: bool):
-    def run(env, brdf, points, lights, *, model, samples, seed, progress, count):
+    def run(env, brdf, points, lights, *, reading, samples, seed, progress, count):
         from .mis import mis_estimate
 
         n = count if count is not None else 64
@@ -136,10 +145,10 @@ def _mis(heuristic: str, compensation: bool):
     return run
 
 
-def _run_cut(env, brdf, points, lights, *, model, samples, seed, progress, count):
+def _run_cut(env, brdf, points, lights, *, reading, samples, seed, progress, count):
     from .cut import cut
 
-    return cut(env, brdf, points, tol=0.1, budget=count, model=model)
+    return cut(reading.quadrature, brdf, points, tol=0.1, budget=count)
 
 
 #: sg-extent's cubature nodes per lobe (``count``). On the 12 shared maps (median cut, L = 16, 64,
@@ -158,7 +167,8 @@ def _entries():
     yield EstimatorEntry("eq3-unweighted", NONE, "sum_k R_k F_r(omega_k) 4 pi / K: the weights omitted (seed Eq. 3)",
                          _run_unweighted, family="all-cells")
     yield EstimatorEntry("eq7-weighted", NONE, "the reference, sum_k R_k F_r(omega_k) Delta omega_k (seed Eq. 7 / 12)",
-                         _run_reference, family="all-cells", reference=True)
+                         _run_reference, family="all-cells", reference=True,
+                         honours=READING | {"precision"})
     yield EstimatorEntry("eq16-dirac", LIGHTS, "point lights of a light set, each at its direction (seed Eq. 16)",
                          _run_dirac)
     yield EstimatorEntry("eq18-box-point", BOX, "box lighting, BRDF at one representative cell per region (seed Eq. 18)",
