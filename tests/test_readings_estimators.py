@@ -258,3 +258,32 @@ def test_cli_render_with_an_estimator_records_the_bilinear_reading(cli, tmp_path
         assert f"model {model}" in r.out
         out[model] = read_image(tmp_path / f"{model}.exr")
     assert rel(out["bilinear"], out["box"]) > 1e-3
+
+
+def test_cli_lights_built_on_the_reading_make_render_exact_at_every_point_a_light(cli, tmp_path):
+    from domega.environment.io import read_image, save_environment
+
+    env_path = save_environment(tmp_path / "sky.exr", ENV)
+    m = read(ENV, "bilinear", 2).map.partition.size
+    cells = tmp_path / "cells.json"
+    points = tmp_path / "points.json"
+    assert cli("lights", str(env_path), "--method", "median_cut", "--count", str(ENV.partition.size),
+               "-o", str(cells)).code == 0
+    r = cli("lights", str(env_path), "--method", "median_cut", "--count", str(m), "--model", "bilinear",
+            "-o", str(points))
+    assert r.code == 0, r.err
+    common = ("--brdf", BRDF, "--res", "8", "--model", "bilinear")
+    assert cli("render", str(env_path), *common, "-o", str(tmp_path / "ref.exr")).code == 0
+    want = read_image(tmp_path / "ref.exr")
+    for lights, tol in ((points, EXACT_RTOL), (cells, 0.1 * rel(want, read_image(_box_render(cli, env_path, tmp_path))))):
+        r = cli("render", str(env_path), *common, "--lights", str(lights), "--estimator", "sec4-filter-lighting",
+                "-o", str(tmp_path / "approx.exr"))
+        assert r.code == 0, r.err
+        assert "model bilinear" in r.out
+        assert rel(read_image(tmp_path / "approx.exr"), want) <= tol
+
+
+def _box_render(cli, env_path, tmp_path):
+    out = tmp_path / "box.exr"
+    assert cli("render", str(env_path), "--brdf", BRDF, "--res", "8", "-o", str(out)).code == 0
+    return out

@@ -173,7 +173,7 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
                               count=count, samples=samples)
     points = shading_points(camera, res)
     if isinstance(lights, (str, os.PathLike)):
-        lights = load_lights(lights, env)
+        lights = load_lights(lights, _lights_map(lights, env, model, subdivisions))
     if entry.reference:  # the reference sum over the map's quadrature
         est = reference(quadrature(env, model, subdivisions), brdf, points, progress=progress, precision=precision)
     else:
@@ -186,6 +186,25 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
         est = _estimate(entry.name, env, brdf, points, lights, model=model, subdivisions=subdivisions,
                         samples=4 if samples is None else samples, seed=seed, count=count, progress=progress)
     return RenderResult(est.image(points), est, points)
+
+
+def _lights_map(path, env, model: str, subdivisions):
+    """The map a lights.json selects cells of: ``env``, or ``env`` under the reading when the set
+    was built on that reading (``domega lights --model``)."""
+    from .environment import read
+    from .selection import load_lights
+
+    ls = load_lights(path)
+    if ls.partition in (env.partition.spec, "?"):
+        return env
+    reading = read(env, model, subdivisions)
+    if ls.partition == reading.map.partition.spec:
+        return reading.map
+    if ls.model != "box" or model != "box":
+        raise DomegaError(f"{path}: was built on the {ls.model} reading's points ({ls.partition}); this map under "
+                          f"--model {model} has {reading.map.partition.spec}: give the --model and --subdivisions "
+                          "it was built with, or rebuild it with `domega lights`")
+    return env
 
 
 def build_lights(env, method: str, count: int, *, seed: int | None = 0, model: str = "box",

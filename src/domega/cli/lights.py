@@ -12,9 +12,10 @@ def cmd_lights(args) -> int:
     gltf = check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
     mts = check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None
     env = load_env(args)
-    lights = build_lights(env, args.method, args.count, seed=args.seed)
+    lights = build_lights(env, args.method, args.count, seed=args.seed, model=args.model,
+                          subdivisions=args.subdivisions)
     lights.save(out)
-    tot, ref = lights.total_power, env.power
+    tot, ref = lights.total_power, lights.env_power  # the power of the reading it was built on
     print(f"wrote {out}: {lights.count} lights by {lights.method} ({lights.selection.kind}); "
           f"power {tot.sum() / ref.sum():.9f} of the map's")
     if gltf:
@@ -27,6 +28,7 @@ def cmd_lights(args) -> int:
 
 
 def add_commands(sub) -> None:
+    from ..environment.readings import MODELS
     from ..selection import METHODS
 
     p = sub.add_parser("lights", help="reduce a map to L lights (Dirac or box) and write lights.json")
@@ -35,6 +37,12 @@ def add_commands(sub) -> None:
     p.add_argument("--method", required=True, metavar="METHOD", help=f"light-set builder: {', '.join(METHODS)}")
     p.add_argument("--count", required=True, type=int, help="number of lights L (exactly this many)")
     p.add_argument("--seed", type=int, default=0, help="seed for the random builders (default 0)")
+    p.add_argument("--model", choices=MODELS, default="box",
+                   help="build on the map under this reading: the set's cells are the reading's points, and "
+                        "`domega render --model` with the same reading uses it as it is (default box, the map's cells; "
+                        "such a set is read through any reading by its cells)")
+    p.add_argument("--subdivisions", type=int, default=None,
+                   help="sub-cells per cell edge of the reading (box: default 1; bilinear: even, default 2)")
     p.add_argument("-o", "--output", required=True, help="output lights.json")
     p.add_argument("--gltf", default=None, help="also write glTF KHR_lights_punctual directional lights")
     p.add_argument("--mitsuba", default=None, help="also write a Mitsuba 3 scene dict of directional emitters (JSON)")

@@ -113,7 +113,7 @@ def read(env: EnvironmentMap, model: str = "box", subdivisions: int | None = Non
     if model == "box":
         s = 1 if subdivisions is None else int(subdivisions)
         if s < 1:
-            raise DomegaError(f"subdivisions must be >= 1, got {s}")
+            raise DomegaError(f"--subdivisions must be >= 1 for the box reading, got {s}")
         if s == 1:
             cells = np.arange(p.size)
             cells.setflags(write=False)
@@ -136,7 +136,7 @@ def read(env: EnvironmentMap, model: str = "box", subdivisions: int | None = Non
 
 def _box(env: EnvironmentMap, s: int) -> Quadrature:
     if s < 1:
-        raise DomegaError(f"subdivisions must be >= 1, got {s}")
+        raise DomegaError(f"--subdivisions must be >= 1 for the box reading, got {s}")
     p = env.partition
     if s == 1:
         d, e = env.directions, env.irradiance
@@ -155,7 +155,7 @@ def _bilinear(env: EnvironmentMap, s: int) -> Quadrature:
     if not isinstance(p, LatLong):
         raise DomegaError(f"the bilinear reading is Mitsuba's lat-long model; {p.spec} has none, use --model box")
     if s < 2 or s % 2:
-        raise DomegaError(f"bilinear subdivisions must be even and >= 2, got {s}")
+        raise DomegaError(f"--subdivisions must be even and >= 2 for the bilinear reading, got {s}")
     w, h = p.width, p.height
     if h < 2:
         raise DomegaError("the bilinear reading needs a map at least 2 pixels high")

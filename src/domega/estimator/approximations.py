@@ -41,11 +41,16 @@ With L = K (every cell its own region or sample), every estimator but Eq. 3 equa
 reference of the box reading with one point per cell.
 
 Each runs on the reading it is given (``model``, ``subdivisions``): :func:`estimate` reads the
-map (:func:`domega.environment.read`, a box map of the reading's points) and hands it, and the
-light set read through it, to the entry's run function. Under a reading with several points per
-cell a light set still selects cells, so the point-light forms (Eqs. 16, 18) keep their
-within-cell error at L = K; the cut at tol = 0 and the filters over a reading whose radiance is
-constant per cell (box with sub-cells) stay exact.
+map (:func:`domega.environment.read`, a box map of the reading's M points) and hands it, and the
+light set read through it (:mod:`domega.selection.reading`), to the entry's run function; Eq. 3
+weights each of the M points 4 pi / M, the cut's tree is built on the M points, brdf-aggregate
+and mis-* run on the reading's map (Monte Carlo converges to the integral of its piecewise
+constant radiance, of which Eq. 7 is the midpoint rule). A light set built on the reading
+(``domega.build_lights(..., model=...)``) is exact at L = M wherever a box set is at L = K. A set
+built on the map's cells is read through the reading by its cells: its powers are the reading's;
+the lighting filter and ``sg-extent`` resolve the reading inside each cell, while the point forms
+(Eqs. 16, 18) keep one direction per cell (at L = K on domega's sky at 64 x 32, GGX alpha 0.1,
+bilinear: Eq. 16 errs 22%, the lighting filter 0.05%).
 """
 
 from __future__ import annotations

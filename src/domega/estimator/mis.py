@@ -1,6 +1,8 @@
 """Multiple importance sampling of the reflection integral over the lighting and the BRDF.
 
-Estimates the integral of the box reading (radiance R_k constant over each cell, seed Eq. 7)
+Estimates the integral of the box reading of the map it is given (radiance R_k constant over
+each cell, seed Eq. 7; under another reading, the reading's map of its points:
+:func:`domega.environment.read`, so the bilinear reading is sampled through its sub-cells)
 against F_r (seed Eq. 2) with one map sample (:mod:`domega.environment.sampling`) and one BRDF
 sample (:mod:`domega.brdf.sampling`) per iteration, combined by the balance or the power
 heuristic, optionally with MIS compensation of the map density; the mean of N iterations and its
