@@ -287,3 +287,16 @@ def _box_render(cli, env_path, tmp_path):
     out = tmp_path / "box.exr"
     assert cli("render", str(env_path), "--brdf", BRDF, "--res", "8", "-o", str(out)).code == 0
     return out
+
+
+def test_a_light_set_that_an_estimator_does_not_read_is_warned_about():
+    from domega.errors import DomegaWarning
+
+    ls = build_lights(ENV, "median_cut", 8)
+    with pytest.warns(DomegaWarning, match="--estimator cut uses no light set"):
+        render(ENV, BRDF, res=4, estimator="cut", lights=ls)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DomegaWarning)
+        render(ENV, BRDF, res=4, estimator="brdf-aggregate-exact", lights=ls)  # its default count is the set's

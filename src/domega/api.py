@@ -172,6 +172,12 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     entry = resolve_estimator(estimator, lights is not None, precision, model=model, subdivisions=subdivisions,
                               count=count, samples=samples)
     points = shading_points(camera, res)
+    if lights is not None and not entry.takes_lights:
+        import warnings
+
+        from .errors import DomegaWarning
+
+        warnings.warn(DomegaWarning(f"--estimator {entry.name} uses no light set: --lights is not used"), stacklevel=2)
     if isinstance(lights, (str, os.PathLike)):
         lights = load_lights(lights, _lights_map(lights, env, model, subdivisions))
     if entry.reference:  # the reference sum over the map's quadrature

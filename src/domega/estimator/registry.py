@@ -60,7 +60,8 @@ class EstimatorEntry:
     with ``model``, ``subdivisions`` and ``precision``; ``honours``: the inputs besides its count
     and samples that it takes into account (a :data:`READING` of the map, ``precision``), any
     other given a value besides its default is refused (:func:`domega.api.resolve_estimator`);
-    ``samples_is_count``: ``--samples`` is another name for its ``--count``; ``filter``: the
+    ``samples_is_count``: ``--samples`` is another name for its ``--count``; ``uses_lights``: it
+    reads a light set it does not need (a given set that no entry reads is warned about); ``filter``: the
     pseudo-inverse of its box light set (for the S S^+ diagnostics; None: S_delta^T).
     """
 
@@ -78,10 +79,16 @@ class EstimatorEntry:
     samples_is_count: bool = False
     filter: str | None = None
     honours: frozenset = READING
+    uses_lights: bool = False  # reads a light set it does not need (brdf-aggregate: its count)
 
     @property
     def needs_lights(self) -> bool:
         return self.needs in (LIGHTS, BOX)
+
+    @property
+    def takes_lights(self) -> bool:
+        """It uses a light set when given one (it needs one, or reads its count)."""
+        return self.needs_lights or self.uses_lights
 
 
 # ---- run functions: thin, each imports its numerics when called ------------------------------
@@ -193,7 +200,7 @@ def _entries():
             + (": every cell summed into its region" if exact else ""),
             _brdf_aggregate(exact), count="BRDF regions (default the light set's count, else 64)",
             samples=None if exact else "filtered pyramid lookups per region (default 4)",
-            family="brdf-regions", per_count=True, in_compare=not exact)  # -exact is O(K) per point
+            family="brdf-regions", per_count=True, in_compare=not exact, uses_lights=True)  # -exact is O(K) per point
     for compensation in (False, True):
         for heuristic in ("balance", "power"):
             yield EstimatorEntry(
