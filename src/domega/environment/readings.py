@@ -25,7 +25,7 @@ sub-cells are exactly that grid's cells, their centres and solid angles the same
 with radiance R^Delta / Delta omega. :func:`read` returns that map as a :class:`Reading`, with
 the cell of the original map each sub-cell's centre lies in, so that every estimator runs on
 the reading it was given: a light set built on the map's cells is read through it by grouping
-the sub-cells by their cell (:mod:`domega.selection.reading`).
+the sub-cells by their cell (:mod:`domega.selection.reading`; docs/conventions.md, CONV-READING).
 """
 
 from __future__ import annotations
@@ -106,9 +106,18 @@ class Reading:
 
 
 def read(env: EnvironmentMap, model: str = "box", subdivisions: int | None = None) -> Reading:
-    """``env`` under reading ``model`` ('box' or 'bilinear') as a :class:`Reading`."""
+    """``env`` under reading ``model`` ('box' or 'bilinear') as a :class:`Reading`, kept while
+    ``env`` lives (every estimate of a map under one reading shares it, and its quadrature)."""
     if model not in MODELS:
         raise DomegaError(f"unknown reading --model {model!r}; use one of {', '.join(MODELS)}")
+    key = (model, subdivisions)
+    per_env = env.__dict__.setdefault("_readings", {})  # lives and dies with env, like its cached properties
+    if key not in per_env:
+        per_env[key] = _read(env, model, subdivisions)
+    return per_env[key]
+
+
+def _read(env: EnvironmentMap, model: str, subdivisions: int | None) -> Reading:
     p = env.partition
     if model == "box":
         s = 1 if subdivisions is None else int(subdivisions)

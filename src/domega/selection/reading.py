@@ -1,4 +1,4 @@
-"""A light set read through a reading of its map (:func:`domega.environment.read`).
+"""A light set read through a reading of its map (:func:`domega.environment.read`; CONV-READING).
 
 A light set is a selection over the map's cells (seed Sec. 3); its values come from a reading.
 Built on the box reading, a set is read under another one (the bilinear reading, or sub-cells)
@@ -29,7 +29,19 @@ from ..errors import DomegaError
 
 
 def read_lights(lights, reading):
-    """``lights`` (built on ``reading.source``'s cells) under ``reading`` (module docstring)."""
+    """``lights`` (built on ``reading.source``'s cells) under ``reading`` (module docstring); the
+    result is kept while ``lights`` lives, for the same reading."""
+    kept = lights.__dict__.setdefault("_read_under", [])  # lives and dies with lights
+    for r, out in kept:
+        if r is reading:
+            return out
+    out = _read_lights(lights, reading)
+    if out is not lights:
+        kept.append((reading, out))
+    return out
+
+
+def _read_lights(lights, reading):
     sel = lights.selection
     if reading.identity or (sel.size == reading.map.partition.size and lights.partition == reading.map.partition.spec
                             and lights.model == reading.model):
