@@ -300,3 +300,17 @@ def test_a_light_set_that_an_estimator_does_not_read_is_warned_about():
     with warnings.catch_warnings():
         warnings.simplefilter("error", DomegaWarning)
         render(ENV, BRDF, res=4, estimator="brdf-aggregate-exact", lights=ls)  # its default count is the set's
+
+
+def test_compare_runs_every_estimator_on_its_model(tmp_path):
+    # Without the reading passed on, the cut and the filter ran on the box reading and missed the
+    # bilinear reference by the readings' gap (15% here).
+    from domega.api import compare
+    from domega.environment.io import save_environment
+
+    env_path = save_environment(tmp_path / "sky.exr", ENV)
+    rows = compare([env_path], [BRDF], tmp_path / "cmp", methods=["median_cut"],
+                   estimators=["cut", "sec4-filter-lighting"], counts=(ENV.partition.size,), res=8, model="bilinear")
+    assert {r["estimator"] for r in rows} == {"cut", "sec4-filter-lighting"}
+    for r in rows:
+        assert r["rel_l2"] < 0.01, r
