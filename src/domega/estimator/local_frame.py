@@ -266,11 +266,16 @@ def _fast_sum(env, brdf, regions, b, frames, cos_o, gamma, live, count, points, 
     rest[bright] = 0.0
     part = env.partition
     to_map = env.to_world  # world -> map frame, for row vectors: d_map = d_world @ to_world
-    if not isinstance(part, LatLong):
-        # The pyramid needs a lat-long map: resample to one of at least as many cells (a power
-        # of two wide, for the 2 x 2 blocks), capped at 4096 x 2048.
+    if not isinstance(part, LatLong) or _coarsest_height(part.width, part.height) > 16:
+        # The pyramid needs a lat-long map that halves down to a few rows (a bilinear reading's
+        # map is s (H - 1) high, 510 for 512 x 256, which halves once): resample to one of at least
+        # as many cells (a power of two wide, for the 2 x 2 blocks), capped at 4096 x 2048.
         w = int(min(4096, max(256, 2 ** int(np.ceil(np.log2(np.sqrt(2.0 * part.size)))))))
-        moved = resample(EnvironmentMap(part, rest / part.solid_angles[:, None], to_world=env.to_world), LatLong(w, w // 2))
+        # A lat-long map of about as many cells only needs a few sub-cells per cell (the default
+        # refinement, made for any partition, is 37 for 1024 x 510 onto 1024 x 512).
+        factor = 4 if isinstance(part, LatLong) else None
+        moved = resample(EnvironmentMap(part, rest / part.solid_angles[:, None], to_world=env.to_world), LatLong(w, w // 2),
+                         factor=factor)
         part, rest, to_map = moved.partition, moved.irradiance, np.eye(3)
     pyr = Pyramid(part, rest)
     for i in np.unique(b[live]):
@@ -296,6 +301,13 @@ def _fast_sum(env, brdf, regions, b, frames, cos_o, gamma, live, count, points, 
             world = np.einsum("pmc,pcd->pmd", g, frames[s]).reshape(-1, 3)
             rad = pyr.lookup(world @ to_map, np.tile(a, len(s)))
             out[s] += ((f * rad).reshape(len(s), len(d), 3) * a[None, :, None]).sum(axis=1)
+
+
+def _coarsest_height(w: int, h: int) -> int:
+    """The height of the coarsest level of a :class:`Pyramid` over a w x h lat-long map."""
+    while w % 2 == 0 and h % 2 == 0 and h > 2:
+        w, h = w // 2, h // 2
+    return h
 
 
 def _exact_sum(env, brdf, regions, b, frames, cos_o, gamma, live, out):
