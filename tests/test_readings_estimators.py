@@ -314,3 +314,12 @@ def test_compare_runs_every_estimator_on_its_model(tmp_path):
     assert {r["estimator"] for r in rows} == {"cut", "sec4-filter-lighting"}
     for r in rows:
         assert r["rel_l2"] < 0.01, r
+
+
+def test_brdf_aggregate_reads_a_bilinear_map_through_a_full_pyramid():
+    # The bilinear reading of a 128 x 64 map is 256 x 126 points, whose pyramid halves once: read
+    # as such, the filtered lookups missed by 9.5%; resampled to a power of two, 2.4%.
+    env, brdf, pts = sky(128, 64), "ggx:alpha=0.3", orthographic_sphere(8)
+    want = reference(quadrature(env, "bilinear"), parse_brdf(brdf), pts).radiance
+    got = estimate("brdf-aggregate", env, brdf, pts, model="bilinear", count=16)
+    assert got.model == "bilinear" and rel(got.radiance, want) < 0.05
