@@ -78,16 +78,27 @@ def _brdf(brdf):
     return parse_brdf(brdf) if isinstance(brdf, str) else brdf
 
 
-def resolve_estimator(estimator: str | None, with_lights: bool, precision: str = "float64"):
+def resolve_estimator(estimator: str | None, with_lights: bool, precision: str = "float64", *, model: str = "box",
+                      subdivisions: int | None = None, count: int | None = None, samples: int | None = None):
     """The registry entry ``render`` runs: ``estimator``, or its default (the reference without
-    lights, point lights with them); a DomegaError if it cannot honour the inputs."""
+    lights, point lights with them); a DomegaError if it cannot honour the inputs (an input its
+    entry does not honour, given a value other than its default, is refused: never ignored)."""
     from .estimator import registry
 
     name = estimator or ("eq16-dirac" if with_lights else "eq7-weighted")
     entry = registry.entry(name)
-    if precision != "float64" and not entry.reference:
+    if precision != "float64" and "precision" not in entry.honours:
         raise DomegaError(f"--precision {precision} applies to the reference sum only "
                           f"(--estimator eq7-weighted), not to --estimator {name}")
+    for flag, value in (("model", model), ("subdivisions", subdivisions)):
+        if value != registry.HONOURABLE[flag] and flag not in entry.honours:
+            raise DomegaError(f"--estimator {name} cannot honour --{flag} {value}; leave --{flag} out, "
+                              f"or use --estimator eq7-weighted (the reference sum of that reading)")
+    for flag, value in (("count", count), ("samples", samples)):
+        if value is not None and getattr(entry, flag) is None:
+            users = [e.name for e in registry.REGISTRY.values() if getattr(e, flag) is not None]
+            raise DomegaError(f"--estimator {name} takes no --{flag} (it would be ignored); leave it out, "
+                              f"or use one of {', '.join(users)}")
     if entry.needs_lights and not with_lights:
         raise DomegaError(f"--estimator {name} needs --lights lights.json (made by `domega lights`)")
     return entry
@@ -130,7 +141,8 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     camera : str
         ``ortho`` (Mitsuba's orthographic sensor on the unit sphere) or ``persp``.
     model : str
-        Reading of the map's pixels for the reference sum: ``box`` or ``bilinear``.
+        Reading of the map's pixels: ``box`` or ``bilinear``. Every estimator runs on it (its
+        quadrature, light tree and light set are read through it); the result's ``model`` names it.
     estimator : str or None
         A name in :data:`domega.estimator.registry.REGISTRY`; default ``eq7-weighted`` (the
         reference) without ``lights``, ``eq16-dirac`` with them.
@@ -139,7 +151,7 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     precision : str
         ``float64`` or ``float32``: the type the reference evaluates F_r in (reference only).
     subdivisions : int or None
-        Sub-cells per cell edge of the reference's quadrature.
+        Sub-cells per cell edge of the reading (box: default 1; bilinear: even, default 2).
     count, samples : int or None
         What the estimator's registry entry says they mean (regions, samples per point, nodes).
     seed : int
@@ -164,11 +176,18 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     from .shading import shading_points
 
     brdf = _brdf(brdf)
-    entry = resolve_estimator(estimator, lights is not None, precision)
+    entry = resolve_estimator(estimator, lights is not None, precision, model=model, subdivisions=subdivisions,
+                              count=count, samples=samples)
     check_render_counts(res, count, samples, subdivisions)
     points = shading_points(camera, res)
+    if lights is not None and not entry.takes_lights:
+        import warnings
+
+        from .errors import DomegaWarning
+
+        warnings.warn(DomegaWarning(f"--estimator {entry.name} uses no light set: --lights is not used"), stacklevel=2)
     if isinstance(lights, (str, os.PathLike)):
-        lights = load_lights(lights, env)  # warns when it was built on another map
+        lights = load_lights(lights, _lights_map(lights, env, model, subdivisions))  # warns for another map
     elif lights is not None:
         check_map(lights, env)
     if entry.reference:  # the reference sum over the map's quadrature
@@ -180,13 +199,32 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
                 raise DomegaError(f"--estimator {entry.name}: --samples {samples} and --count {count} both give "
                                   "the cubature nodes per lobe; give one of them")
             count = samples
-        est = _estimate(entry.name, env, brdf, points, lights, samples=4 if samples is None else samples,
-                        seed=seed, count=count)
+        est = _estimate(entry.name, env, brdf, points, lights, model=model, subdivisions=subdivisions,
+                        samples=4 if samples is None else samples, seed=seed, count=count, progress=progress)
     return RenderResult(est.image(points), est, points)
 
 
+def _lights_map(path, env, model: str, subdivisions):
+    """The map a lights.json selects cells of: ``env``, or ``env`` under the reading when the set
+    was built on that reading (``domega lights --model``)."""
+    from .environment import read
+    from .selection import load_lights
+
+    ls = load_lights(path)
+    if ls.partition in (env.partition.spec, "?"):
+        return env
+    reading = read(env, model, subdivisions)
+    if ls.partition == reading.map.partition.spec:
+        return reading.map
+    if ls.model != "box" or model != "box":
+        raise DomegaError(f"{path}: was built on the {ls.model} reading's points ({ls.partition}); this map under "
+                          f"--model {model} has {reading.map.partition.spec}: give the --model and --subdivisions "
+                          "it was built with, or rebuild it with `domega lights`")
+    return env
+
+
 def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights: str | None = None,
-                 progress: bool = False):
+                 model: str = "box", subdivisions: int | None = None, progress: bool = False):
     """Reduce ``env`` to exactly ``count`` lights (``domega lights``).
 
     Parameters
@@ -206,6 +244,12 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights:
         its Voronoi region on the sphere: the whole map's power). Box methods take neither.
     progress : bool
         Show the builder's stages on a progress bar (drawn only when stderr is a terminal).
+    model, subdivisions : str, int or None
+        Build on the map under this reading (see :func:`render`): the set's cells are the
+        reading's points (at most their number of lights), and every estimator given the same
+        reading uses it as it is. The default, the box reading with one point per cell, builds on
+        the map's cells; such a set is read through any other reading by its cells
+        (:mod:`domega.selection.reading`).
 
     Returns
     -------
@@ -218,14 +262,20 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights:
     DomegaError
         An unknown method, a count out of range, or weights the method does not take.
     """
+    import dataclasses
+
+    from .environment import read
     from .limits import check_lights
     from .selection import build_lights as _build
 
-    return _build(env, method, check_lights(count), seed, weights=weights, progress=progress)
+    reading = read(env, model, subdivisions)
+    lights = _build(reading.map, method, check_lights(count), seed, weights=weights, progress=progress)
+    return lights if reading.identity else dataclasses.replace(lights, model=reading.model)
 
 
 def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,
-             seed: int | None = 0, count: int | None = None, progress: bool | None = None):
+             seed: int | None = 0, count: int | None = None, progress: bool | None = None,
+             subdivisions: int | None = None):
     """Evaluate one estimator of the reflection sum at given shading points.
 
     Parameters
@@ -240,7 +290,9 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
         Normals and view directions (e.g. :func:`domega.shading.orthographic_sphere`).
     lights : LightSet or None
         The light set, for the estimators whose entry needs one.
-    model, samples, seed, count, progress
+    model, subdivisions
+        The reading of the map the estimator runs on (see :func:`render`).
+    samples, seed, count, progress
         As the estimator's registry entry declares (see :func:`render`).
 
     Returns
@@ -259,7 +311,7 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
     check_count(count, points=points.size)
     check_samples(samples, points=points.size)
     return _estimate(name, env, _brdf(brdf), points, lights, model=model, samples=samples, seed=seed,
-                     progress=progress, count=count)
+                     progress=progress, count=count, subdivisions=subdivisions)
 
 
 def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16, 64, 256, 1024), res: int = 64,

@@ -18,9 +18,10 @@ def cmd_lights(args) -> int:
     gltf = check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
     mts = check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None
     env = load_env(args)
-    lights = build_lights(env, args.method, args.count, seed=args.seed, weights=args.weights, progress=True)
+    lights = build_lights(env, args.method, args.count, seed=args.seed, weights=args.weights, model=args.model,
+                          subdivisions=args.subdivisions, progress=True)
     lights.save(out)
-    tot, ref = lights.total_power, env.power
+    tot, ref = lights.total_power, lights.env_power  # the power of the reading it was built on
     entry = LIGHT_METHODS.get(lights.method)
     kind = entry.kind if entry is not None else lights.selection.kind
     # A map without power (warned at load) gives zero-power lights: no fraction of nothing to print.
@@ -40,6 +41,7 @@ def cmd_lights(args) -> int:
 
 
 def add_commands(sub) -> None:
+    from ..environment.readings import MODELS
     from ..selection import METHODS
 
     p = sub.add_parser("lights", help="reduce a map to L lights (Dirac or box) and write lights.json")
@@ -54,6 +56,12 @@ def add_commands(sub) -> None:
                         "with S+ = S^T: about L/K of the map's power, for measuring that loss) or voronoi (the "
                         "R^Delta of its Voronoi region on the sphere: the whole map's power, for export). "
                         "Box methods carry their regions' power and take neither")
+    p.add_argument("--model", choices=MODELS, default="box",
+                   help="build on the map under this reading: the set's cells are the reading's points, and "
+                        "`domega render --model` with the same reading uses it as it is (default box, the map's cells; "
+                        "such a set is read through any reading by its cells)")
+    p.add_argument("--subdivisions", type=int, default=None,
+                   help="sub-cells per cell edge of the reading (box: default 1; bilinear: even, default 2)")
     p.add_argument("-o", "--output", required=True, help=f"output lights.json ({MAKES_FOLDERS})")
     p.add_argument("--gltf", default=None, help=f"also write glTF KHR_lights_punctual directional lights ({MAKES_FOLDERS})")
     p.add_argument("--mitsuba", default=None, help=f"also write a Mitsuba 3 scene dict of directional emitters (JSON; {MAKES_FOLDERS})")
