@@ -178,7 +178,7 @@ def no_work(monkeypatch):
     def boom(*a, **k):
         raise AssertionError("compare started work on bad input")
 
-    monkeypatch.setattr(compare, "run_pair", boom)
+    monkeypatch.setattr(compare, "run_map", boom)
     monkeypatch.setattr(compare, "cached_reference", boom)
 
 

@@ -387,6 +387,7 @@ def test_leaves_numba_threads_alone_and_ignores_their_count(case):
     assert seen == [1] and numba.get_num_threads() == threads
     with pytest.raises(DomegaError, match="inside"):
         _serial(lambda: (_ for _ in ()).throw(DomegaError("raised inside")))
+    assert numba.get_num_threads() == threads  # restored after a failure too
 
 
 def test_estimate_record_and_edge_cases(case):

@@ -323,3 +323,29 @@ def test_brdf_aggregate_reads_a_bilinear_map_through_a_full_pyramid():
     want = reference(quadrature(env, "bilinear"), parse_brdf(brdf), pts).radiance
     got = estimate("brdf-aggregate", env, brdf, pts, model="bilinear", count=16)
     assert got.model == "bilinear" and rel(got.radiance, want) < 0.05
+
+
+def test_voronoi_point_lights_stay_points_under_another_reading():
+    # --weights voronoi: point lights carrying their Voronoi regions' power. Read through the
+    # bilinear reading they keep their directions, carry their regions' power under it (so the
+    # whole reading's power), and Eq. 18 samples the reading's point nearest each light.
+    from domega.environment import read
+    from domega.environment.procedural import sky
+    from domega.selection import build_lights
+    from domega.selection.reading import read_lights
+
+    env = sky(32, 16)
+    lights = build_lights(env, "fibonacci", 12, weights="voronoi")
+    reading = read(env, "bilinear", 2)
+    out = read_lights(lights, reading)
+    assert out.weights == "voronoi" and out.model == "bilinear"
+    np.testing.assert_array_equal(out.directions, lights.directions)
+    np.testing.assert_allclose(out.total_power, reading.map.irradiance.sum(axis=0), rtol=1e-12)
+    d = reading.map.directions
+    labels = out.selection.labels
+    for light in range(out.count):
+        members = np.flatnonzero(labels == light)
+        if members.size:
+            dots = d[members] @ lights.directions[light]
+            rep = out.selection.representative[light]
+            assert rep in members and d[rep] @ lights.directions[light] >= dots.max() - 1e-12

@@ -42,7 +42,7 @@ from . import folder
 from .folder import ALL_CELLS, ROW_KEYS, image_key
 from .metrics import energy_ratio, max_relative, relative_l2
 
-__all__ = ["ROW_KEYS", "SweepSpec", "cached_reference", "lights_needed", "run_map", "run_pair", "run_sweep",
+__all__ = ["ROW_KEYS", "SweepSpec", "cached_reference", "lights_needed", "run_map", "run_sweep",
            "validate"]
 
 
@@ -206,7 +206,7 @@ def _no_tick(n: int = 1) -> None:
 
 def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = None, tick=None) -> list[dict]:
     """All rows of one map, BRDF by BRDF (``brdfs``, default the spec's), each BRDF's rows in the
-    order :func:`run_pair` gives them; writes the cache entries, images and light sets.
+    order they are measured in; writes the cache entries, images and light sets.
     ``tick()`` is called after each of its :func:`map_steps` steps (progress).
 
     Each light set is built once per (method, count) and measured for every BRDF (the build is
@@ -280,11 +280,6 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
             r["reference_seconds"] = pair.ref_seconds
         rows += pair.rows
     return rows
-
-
-def run_pair(map_path: str, brdf_spec: str, spec: SweepSpec, out_dir: str) -> list[dict]:
-    """All rows of one (map, BRDF) pair; writes its cache entry, images and light sets."""
-    return run_map(map_path, spec, out_dir, brdfs=(brdf_spec,))
 
 
 def _map_key(spec: SweepSpec, map_path: str) -> str:

@@ -19,7 +19,6 @@ doi:10.1145/3355089.3356565; E. Heitz 2018, JCGT 7(4) (GGX visible normals).
 
 from __future__ import annotations
 
-import threading
 import time
 from dataclasses import dataclass
 
@@ -98,26 +97,18 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
 
 
 def _serial(fn, *args) -> None:
-    """``fn(*args)`` on a thread of its own whose Numba parallel regions run on one thread.
+    """``fn(*args)`` with this thread's Numba parallel regions on one thread, the count restored after.
 
-    ``numba.set_num_threads`` is a per-thread setting, so the caller's thread count is never
-    touched. The thread is a daemon, so an interrupt (Ctrl-C) of the caller is not held up until
-    the computation ends; an exception inside ``fn`` is raised here.
+    Each BRDF kernel call is too short for a parallel region to pay off. ``numba.set_num_threads``
+    is a per-thread setting, so other threads never see the change, and the caller's count is
+    restored however ``fn`` ends (an exception or Ctrl-C included).
     """
-    failure = []
-
-    def run():
-        try:
-            numba.set_num_threads(1)
-            fn(*args)
-        except BaseException as exc:  # handed to the caller
-            failure.append(exc)
-
-    worker = threading.Thread(target=run, name="domega-mis", daemon=True)
-    worker.start()
-    worker.join()
-    if failure:
-        raise failure[0]
+    old = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        fn(*args)
+    finally:
+        numba.set_num_threads(old)
 
 
 def _accumulate(env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2) -> None:

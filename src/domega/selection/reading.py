@@ -10,6 +10,8 @@ cell, so it carries that cell's region label (box sets) or its light (Dirac sets
   centroid, spread, vMF sharpness, lobes and Eq. 18's representative are fitted to those points
   by :func:`~.lightset.region_lights`, as for a set built on the reading's own map.
   ``median_cut_unweighted`` keeps its deliberate error: each point's power is R_m 4 pi / M.
+  Dirac lights with ``--weights voronoi`` (a box selection of their Voronoi regions) take their
+  regions' power under the reading and stay points at their own directions.
 * A Dirac light samples its cell (seed Eq. 14): its power is that cell's R^Delta under the reading
   times the light's weight; its direction stays the cell's centre.
 
@@ -59,8 +61,20 @@ def _read_lights(lights, reading):
         power = None
         if lights.params.get("weighting") == "none":  # the common error, kept: R 4 pi / M (seed Eq. 3)
             power = reading.map.radiance * (4.0 * np.pi / reading.map.partition.size)
-        return region_lights(labels, lights.count, reading.map, lights.method, model=reading.model,
-                             power_irradiance=power, params=lights.params)
+        out = region_lights(labels, lights.count, reading.map, lights.method, model=reading.model,
+                            power_irradiance=power, params=lights.params)
+        if lights.weights != "voronoi":
+            return out
+        # Point lights carrying their Voronoi regions' power (--weights voronoi) stay points at their
+        # own directions; Eq. 18 samples, per region, the reading's point nearest the light.
+        near = np.einsum("kc,kc->k", reading.map.directions, lights.directions[labels])
+        order = np.lexsort((-near, labels))
+        first = np.r_[True, labels[order][1:] != labels[order][:-1]]
+        rep = np.asarray(out.selection.representative, dtype=np.int64).copy()
+        rep[labels[order][first]] = order[first]
+        return dataclasses.replace(out, directions=lights.directions, sharpness=lights.sharpness, lobes=None,
+                                   weights="voronoi", spread=lights.spread,
+                                   selection=dataclasses.replace(out.selection, representative=rep))
     w = np.ones(lights.count) if getattr(sel, "weights", None) is None else np.asarray(sel.weights, dtype=np.float64)
     power = reading.cell_irradiance[np.asarray(sel.cells, dtype=np.int64)] * w[:, None]  # seed Eq. 16 under the reading
     return dataclasses.replace(lights, power=power, model=reading.model)
