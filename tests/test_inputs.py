@@ -104,7 +104,8 @@ def test_render_refuses_too_many_lobes_before_loading(cli, tmp_path):
     (("--res", "9000"), ("--res 9000", "limit of 8192", "GiB", "pairs")),
     (("--subdivisions", "65"), ("--subdivisions 65", "limit of 64", "nodes", "GiB")),
     (("--estimator", "mis-balance", "--count", str(2 ** 21)), (f"--count {2 ** 21}", f"limit of {2 ** 20}", "BRDF evaluations")),
-    (("--estimator", "mis-balance", "--samples", "70000"), ("--samples 70000", "limit of 65536", "BRDF evaluations")),
+    # brdf-aggregate takes --samples (mis-* refuse it: their --count is the samples per point)
+    (("--estimator", "brdf-aggregate", "--samples", "70000"), ("--samples 70000", "limit of 65536", "BRDF evaluations")),
 ], ids=["res", "subdivisions", "count", "samples"])
 def test_render_counts_above_their_limit_fail_before_loading(cli, tmp_path, args, phrases):
     out = tmp_path / "out.exr"
@@ -148,7 +149,7 @@ def test_the_api_is_bounded_too(sky):
     with pytest.raises(DomegaError, match="--count .* is above the limit"):
         domega.render(env, "lambert:albedo=0.5", res=8, estimator="mis-balance", count=2 ** 21)
     with pytest.raises(DomegaError, match="--samples 70000 is above the limit"):
-        domega.render(env, "lambert:albedo=0.5", res=8, estimator="mis-balance", samples=70000)
+        domega.render(env, "lambert:albedo=0.5", res=8, estimator="brdf-aggregate", samples=70000)
     with pytest.raises(DomegaError, match="--subdivisions 100 is above the limit of 64"):
         domega.render(env, "lambert:albedo=0.5", res=8, subdivisions=100)
     with pytest.raises(DomegaError, match="--count .* is above the limit of 134217728"):

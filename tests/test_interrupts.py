@@ -192,3 +192,21 @@ def test_a_rerun_with_other_arguments_ignores_the_unfinished_rows(compare_maps, 
     assert all(r["rel_l2"] >= 0 for r in rows) and not (out / "partial").exists()
     folder.write_partial(out, _map_key(spec, compare_maps[0]), fake)  # left by this very run
     assert run_sweep(spec, out, scheduler="sync", progress=False) == fake
+
+
+def test_an_interrupt_inside_an_import_is_an_interrupt(monkeypatch, capsys):
+    # Ctrl-C while an extension module initialises reaches Python as that import's error, caused
+    # by the KeyboardInterrupt (seen with scipy.spatial under load): 130 and one line, no traceback.
+    import domega.cli as cli_module
+
+    def interrupted_import(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    import domega.cli.info
+
+    monkeypatch.setattr(domega.cli.info, "cmd_info", interrupted_import)  # read when the parser is built
+    assert cli_module.main(["info", "x.exr"]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == [INTERRUPTED]

@@ -35,6 +35,17 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
     print(prefix + str(message), file=sys.stderr)
 
 
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` was raised while handling, or because of, a KeyboardInterrupt."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     from ..files import discard_pending
 
@@ -56,5 +67,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("domega: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:
+        # Ctrl-C inside an extension module's import surfaces as that import's error, caused by the
+        # KeyboardInterrupt (scipy: "ImportError: initialization failed"): still an interrupt.
+        if _caused_by_interrupt(e):
+            print("domega: interrupted", file=sys.stderr)
+            return 130
+        raise
     finally:
         discard_pending()  # no temporary output file outlives the command, whatever ended it
