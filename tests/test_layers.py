@@ -63,3 +63,18 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     (fake / "brdf" / "bad.py").write_text("from ..estimator.reference import reference\n")
     monkeypatch.setattr(__import__(__name__), "ROOT", fake)
     assert violations() == [("brdf/bad.py", "domega.estimator.reference")]
+
+
+def test_help_and_version_import_no_healpy_matplotlib_dask_or_scipy_modules():
+    # `domega --help` and `--version` build the whole parser; HEALPix (healpy pulls in astropy and
+    # Matplotlib, 0.6 s) and SciPy's sparse and spatial modules are imported on first use only, so
+    # they stay quick (Numba itself imports SciPy's top package when it is installed).
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom domega.cli import main\n"
+            "for argv in (['--help'], ['--version'], ['render', '--help']):\n"
+            "    try:\n        main(argv)\n    except SystemExit:\n        pass\n"
+            "print(sorted(m for m in ('healpy', 'matplotlib', 'dask', 'scipy.sparse', 'scipy.spatial') if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]"

@@ -23,10 +23,20 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-import scipy.sparse as sp
+
+if TYPE_CHECKING:  # annotations only: SciPy is imported when a matrix is first built
+    import scipy.sparse as sp
+
+
+def _sparse():
+    """scipy.sparse, imported on use (the CLI's help reads this package and should not pay for it)."""
+    import scipy.sparse
+
+    return scipy.sparse
+
 
 PSEUDO_INVERSES = ("count", "solid_angle", "lighting")
 
@@ -59,7 +69,7 @@ class Selection(abc.ABC):
         """S_delta (K x L): a 1 at each light's sampled or representative cell."""
 
     def _delta_at(self, cells: np.ndarray) -> sp.csr_matrix:
-        return sp.csr_matrix((np.ones(self.count), (cells, np.arange(self.count))), shape=(self.size, self.count))
+        return _sparse().csr_matrix((np.ones(self.count), (cells, np.arange(self.count))), shape=(self.size, self.count))
 
     @abc.abstractmethod
     def pinv(self, kind: str = "count", solid_angles=None, irradiance_lum=None) -> sp.csr_matrix:
@@ -123,14 +133,14 @@ class DiracSelection(Selection):
     @property
     def matrix(self) -> sp.csr_matrix:
         w = self._column_weights()
-        return sp.csr_matrix((w, (self.cells, np.arange(self.count))), shape=(self.size, self.count))  # seed Eq. 14
+        return _sparse().csr_matrix((w, (self.cells, np.arange(self.count))), shape=(self.size, self.count))  # seed Eq. 14
 
     def delta(self) -> sp.csr_matrix:
         return self._delta_at(self.cells)
 
     def pinv(self, kind: str = "count", solid_angles=None, irradiance_lum=None) -> sp.csr_matrix:
         """S^+ = S_delta^T, the transpose (seed Sec. 3.1), whatever ``kind``."""
-        return sp.csr_matrix((np.ones(self.count), (np.arange(self.count), self.cells)), shape=(self.count, self.size))
+        return _sparse().csr_matrix((np.ones(self.count), (np.arange(self.count), self.cells)), shape=(self.count, self.size))
 
     def projector_diagonal_and_rows(self, pinv: str | None = "count", solid_angles=None,
                                     irradiance_lum=None) -> tuple[np.ndarray, np.ndarray]:
@@ -155,7 +165,7 @@ class BoxSelection(Selection):
 
     @property
     def matrix(self) -> sp.csr_matrix:
-        return sp.csr_matrix((np.ones(self.size), (np.arange(self.size), self.labels)), shape=(self.size, self.count))  # seed Eq. 17
+        return _sparse().csr_matrix((np.ones(self.size), (np.arange(self.size), self.labels)), shape=(self.size, self.count))  # seed Eq. 17
 
     def delta(self) -> sp.csr_matrix:
         return self._delta_at(self.representative)
@@ -178,7 +188,7 @@ class BoxSelection(Selection):
 
     def pinv(self, kind: str = "count", solid_angles=None, irradiance_lum=None) -> sp.csr_matrix:
         w = self.member_weights(kind, solid_angles, irradiance_lum)
-        return sp.csr_matrix((w, (self.labels, np.arange(self.size))), shape=(self.count, self.size))
+        return _sparse().csr_matrix((w, (self.labels, np.arange(self.size))), shape=(self.count, self.size))
 
     def projector(self, pinv: str | None = "count", solid_angles=None, irradiance_lum=None) -> sp.csr_matrix:
         if pinv is None:

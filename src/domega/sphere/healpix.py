@@ -12,10 +12,17 @@ p 4^m ... (p + 1) 4^m - 1.
 
 from __future__ import annotations
 
-import healpy as hp
 import numpy as np
 
 from .partition import Partition
+
+
+def _healpy():
+    """healpy, imported on first use: it pulls in astropy and Matplotlib (0.6 s), which a command
+    that never meets a HEALPix partition (``domega --help``, a lat-long map) should not pay."""
+    import healpy
+
+    return healpy
 
 
 def _to_world(hx, hy, hz) -> np.ndarray:
@@ -50,6 +57,7 @@ class HEALPix(Partition):
         return f"healpix:{self.nside}"
 
     def directions_of(self, cells: np.ndarray) -> np.ndarray:
+        hp = _healpy()
         hx, hy, hz = hp.pix2vec(self.nside, np.asarray(cells, dtype=np.int64), nest=True)
         return _to_world(hx, hy, hz)
 
@@ -60,9 +68,11 @@ class HEALPix(Partition):
     def locate(self, directions: np.ndarray) -> np.ndarray:
         d = np.asarray(directions, dtype=np.float64)
         hx, hy, hz = _from_world(d)
+        hp = _healpy()
         return np.asarray(hp.vec2pix(self.nside, hx, hy, hz, nest=True), dtype=np.int64)
 
     def boundary(self, cell: int, samples_per_edge: int = 8) -> np.ndarray:
+        hp = _healpy()
         b = hp.boundaries(self.nside, int(cell), step=samples_per_edge, nest=True)  # (3, 4 step)
         d = _to_world(b[0], b[1], b[2])
         return np.concatenate([d, d[:1]], axis=0)
