@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import ast
+import importlib
 import os
 import subprocess
 import sys
@@ -220,9 +221,9 @@ def test_the_cache_key_follows_what_a_lobes_own_emit_imports(cache, tmp_path, mo
     helper = tmp_path / "domega_test_emit_helpers.py"
     helper.write_text("from numba import njit\n\n\n@njit(inline='always')\ndef shape(c):\n    return c\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    import domega_test_emit_lobe
+    user = importlib.import_module("domega_test_emit_lobe")  # the file written above
 
-    brdf = BRDF((domega_test_emit_lobe.Emitted(),))
+    brdf = BRDF((user.Emitted(),))
     before = generated_source(brdf, "reference")
     helper.write_text("from numba import njit\n\n\n@njit(inline='always')\ndef shape(c):\n    return c * c\n")
     assert generated_source(brdf, "reference") != before

@@ -18,6 +18,7 @@ an importance sampler, an interval enclosure) and registers its spec name with t
 
 from __future__ import annotations
 
+import importlib
 import sys
 import textwrap
 
@@ -157,7 +158,7 @@ def user(tmp_path_factory):
     (root / "domega_test_full_lobe.py").write_text(USER_MODULE)
     sys.path.insert(0, str(root))
     try:
-        import domega_test_full_lobe as module
+        module = importlib.import_module("domega_test_full_lobe")  # the file written above
 
         yield module
     finally:
