@@ -32,7 +32,7 @@ from numba import njit
 
 from ..brdf import BRDF
 from ..brdf.lobes import positive
-from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, quadrature
+from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, read
 from ..errors import DomegaError
 from ..selection.tree import LightTree, quadrature_tree
 from .build import generate
@@ -80,7 +80,7 @@ def cut(source, brdf: BRDF, points, tol: float = 0.1, budget: int | None = None,
     elif isinstance(source, Quadrature):
         tree = quadrature_tree(source, split)
     elif isinstance(source, EnvironmentMap):
-        tree = quadrature_tree(quadrature(source, model), split)
+        tree = quadrature_tree(read(source, model).quadrature, split)  # one reading, one tree per map
     else:
         raise DomegaError(f"cut: expected an environment map, a quadrature or a light tree, got {type(source).__name__}")
     if not (isinstance(tol, (int, float, np.floating)) and tol >= 0.0 and math.isfinite(tol)):

@@ -7,7 +7,7 @@ runs in a multi-core Numba kernel (``templates/reference.py``, ``reference_sum``
 its tile sums accumulated in float64, so results are deterministic and independent of the thread count.
 
 The cells are summed in tiles of ``TILE`` spatially compact cells (:func:`tile_order`, a k-d
-split of their directions), each with a bounding cone; a tile wholly below a point's horizon is
+split of their directions), each with a bounding cone (kept on disk across processes, :mod:`domega.environment.cache`); a tile wholly below a point's horizon is
 skipped, exactly, since every lobe is zero there. F_r is evaluated in float64 by default (the
 ground truth, equal to a brute-force twin to 1e-12) or, with ``precision="float32"``, in float32
 at twice the SIMD width (relative difference about 3e-6, see docs/BENCHMARKS.md).
@@ -23,6 +23,7 @@ import numpy as np
 
 from ..brdf import BRDF
 from ..environment import Quadrature
+from ..environment import cache as setup_cache
 from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
 from .build import kernels
@@ -122,16 +123,25 @@ def _tiling(quad: Quadrature, tile: int):
     if tile not in per_quad and quad.size == 0:
         per_quad[tile] = (np.arange(0), quad.directions, np.zeros((0, 3)), np.zeros(0))
     if tile not in per_quad:
-        # The k-d order, unless the storage order is already more compact (HEALPix NESTED is).
-        best = None
-        for order in (tile_order(quad.directions, tile), np.arange(quad.size)):
-            dirs = quad.directions[order]
-            axis, sin = tile_cones(dirs, tile)
-            spread = float(np.arcsin(np.minimum(sin, 1.0)).mean())
-            if best is None or spread < best[0]:
-                best = (spread, order, dirs, axis, sin)
-        per_quad[tile] = best[1:]
+        a = setup_cache.cached("tiling", quad, lambda: _build_tiling(quad, tile), ("order", "axis", "sin"),
+                               tile=int(tile), rule="kd-widest-or-storage")
+        nt = -(-quad.size // tile)
+        if a["order"].shape != (quad.size,) or a["axis"].shape != (nt, 3) or a["sin"].shape != (nt,):
+            a = _build_tiling(quad, tile)  # a verified entry of the wrong shape cannot happen; never trust it
+        per_quad[tile] = (a["order"], quad.directions[a["order"]], a["axis"], a["sin"])
     return per_quad[tile]
+
+
+def _build_tiling(quad: Quadrature, tile: int) -> dict:
+    # The k-d order, unless the storage order is already more compact (HEALPix NESTED is).
+    best = None
+    for order in (tile_order(quad.directions, tile), np.arange(quad.size)):
+        dirs = quad.directions[order]
+        axis, sin = tile_cones(dirs, tile)
+        spread = float(np.arcsin(np.minimum(sin, 1.0)).mean())
+        if best is None or spread < best[0]:
+            best = (spread, order, axis, sin)
+    return {"order": np.asarray(best[1], dtype=np.int64), "axis": best[2], "sin": best[3]}
 
 
 def _chunks(n: int, size: int):

@@ -33,6 +33,7 @@ Lights with Adaptive Tree Splitting" (HPG), for bounding cones of directions.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -40,6 +41,7 @@ import numpy as np
 from numba import njit
 
 from ..environment import LUMINANCE_WEIGHTS
+from ..environment import cache as setup_cache
 from ..errors import DomegaError
 
 #: shrinks cos(beta) of every cone: covers the rounding of d.axis (a few ulp) with room to spare
@@ -149,9 +151,60 @@ def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "med
     return LightTree(**arrays, split=split, model=model, source=source)
 
 
+#: the arrays of a tree stored in the set-up cache (directions and irradiance follow from ``order``)
+_STORED = ("order", "start", "end", "left", "right", "power", "power_abs", "centroid", "axis", "cos_beta", "sin_beta",
+           "beta")
+_trees: "weakref.WeakKeyDictionary[object, dict]" = weakref.WeakKeyDictionary()  # per Quadrature object
+_by_digest: "weakref.WeakValueDictionary[tuple, LightTree]" = weakref.WeakValueDictionary()
+
+
 def quadrature_tree(quad, split: str = "median") -> LightTree:
-    """The light tree over a :class:`~domega.environment.Quadrature` (a reading of a map)."""
+    """The light tree over a :class:`~domega.environment.Quadrature` (a reading of a map).
+
+    Built once per quadrature in a process (every ``cut`` on it shares the tree, as does another
+    Quadrature object with the same content while the tree lives), and kept on disk across
+    processes by the set-up cache (:mod:`domega.environment.cache`), verified on load.
+    """
+    if split not in SPLITS:
+        raise DomegaError(f"unknown tree split {split!r}; use one of {', '.join(SPLITS)}")
+    per_quad = _trees.setdefault(quad, {})
+    tree = per_quad.get(split)
+    if tree is not None:
+        return tree
+    if not setup_cache.uses_disk(quad):
+        tree = per_quad[split] = _build_tree(quad, split)
+        return tree
+    memo = (setup_cache.quadrature_digest(quad), split)
+    tree = _by_digest.get(memo)
+    if tree is None or tree.model != quad.model or tree.source != quad.source:
+        a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split)), _STORED, split=split,
+                               margin=CONE_MARGIN)
+        tree = _from_arrays(quad, split, a)
+        _by_digest[memo] = tree
+    per_quad[split] = tree
+    return tree
+
+
+def _build_tree(quad, split: str) -> LightTree:
     return light_tree(quad.directions, quad.irradiance, split, model=quad.model, source=quad.source)
+
+
+def _tree_arrays(tree: LightTree) -> dict:
+    return {n: getattr(tree, n) for n in _STORED}
+
+
+def _from_arrays(quad, split: str, a: dict) -> LightTree:
+    k = quad.size
+    n = len(a["start"])
+    shapes = {"order": (k,), "power": (n, 3), "power_abs": (n, 3), "centroid": (n, 3), "axis": (n, 3)}
+    if n != 2 * k - 1 or any(a[name].shape != shapes.get(name, (n,)) for name in _STORED):
+        return _build_tree(quad, split)  # a verified entry of another shape cannot happen; never trust it
+    order = a["order"]
+    dt = np.ascontiguousarray(np.asarray(quad.directions, dtype=np.float64)[order])
+    et = np.ascontiguousarray(np.asarray(quad.irradiance, dtype=np.float64)[order])
+    for x in (dt, et):
+        x.setflags(write=False)
+    return LightTree(**a, directions=dt, irradiance=et, split=split, model=quad.model, source=quad.source)
 
 
 # ---- kernels ------------------------------------------------------------------------------
