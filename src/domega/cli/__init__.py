@@ -1,7 +1,8 @@
 """The ``domega`` command line. Argument parsing and printing only; the work lives elsewhere.
 
 One module per command group: :mod:`.info` (``info``), :mod:`.lights` (``lights``),
-:mod:`.render` (``render``, ``demo``), :mod:`.analysis` (``compare``, ``report``); what they
+:mod:`.render` (``render``, ``demo``), :mod:`.analysis` (``compare``, ``report``),
+:mod:`.cache` (``cache info|clear``); what they
 share (the map arguments, output checks) is in :mod:`.common`. Nothing below the CLI imports it.
 
 Every user error (a bad file, a bad argument, an output path that cannot be written) ends in one
@@ -20,12 +21,12 @@ from ..errors import DomegaError, DomegaWarning
 
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
-    from . import analysis, info, lights, render
+    from . import analysis, cache, info, lights, render
 
     parser = argparse.ArgumentParser(prog="domega", description="Image-based lighting that keeps its d(omega).")
     parser.add_argument("--version", action="version", version=f"domega {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for group in (info, lights, render, analysis):  # the order of `domega --help`
+    for group in (info, lights, render, analysis, cache):  # the order of `domega --help`
         group.add_commands(sub)
     return parser
 

@@ -7,7 +7,8 @@ runs in a multi-core Numba kernel (``templates/reference.py``, ``reference_sum``
 its tile sums accumulated in float64, so results are deterministic and independent of the thread count.
 
 The cells are summed in tiles of ``TILE`` spatially compact cells (:func:`tile_order`, a k-d
-split of their directions), each with a bounding cone (kept on disk across processes, :mod:`domega.environment.cache`); a tile wholly below a point's horizon is
+split of their directions), each with a bounding cone (kept on disk across processes,
+:mod:`domega.environment.cache`); a tile wholly below a point's horizon is
 skipped, exactly, since every lobe is zero there. F_r is evaluated in float64 by default (the
 ground truth, equal to a brute-force twin to 1e-12) or, with ``precision="float32"``, in float32
 at twice the SIMD width (relative difference about 3e-6, see docs/BENCHMARKS.md).
