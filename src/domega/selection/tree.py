@@ -151,9 +151,10 @@ def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "med
     return LightTree(**arrays, split=split, model=model, source=source)
 
 
-#: the arrays of a tree stored in the set-up cache (directions and irradiance follow from ``order``)
-_STORED = ("order", "start", "end", "left", "right", "power", "power_abs", "centroid", "axis", "cos_beta", "sin_beta",
-           "beta")
+#: the arrays of a tree stored in the set-up cache; ``right``, ``sin_beta``, ``beta``, ``directions`` and
+#: ``irradiance`` follow from them exactly, and the indices are stored as int32 (half the file)
+_STORED = ("order", "start", "end", "left", "power", "power_abs", "centroid", "axis", "cos_beta")
+_INDICES = ("order", "start", "end", "left")
 _trees: "weakref.WeakKeyDictionary[object, dict]" = weakref.WeakKeyDictionary()  # per Quadrature object
 _by_digest: "weakref.WeakValueDictionary[tuple, LightTree]" = weakref.WeakValueDictionary()
 
@@ -190,7 +191,8 @@ def _build_tree(quad, split: str) -> LightTree:
 
 
 def _tree_arrays(tree: LightTree) -> dict:
-    return {n: getattr(tree, n) for n in _STORED}
+    small = tree.size < 2**31
+    return {n: getattr(tree, n).astype(np.int32) if n in _INDICES and small else getattr(tree, n) for n in _STORED}
 
 
 def _from_arrays(quad, split: str, a: dict) -> LightTree:
@@ -199,12 +201,16 @@ def _from_arrays(quad, split: str, a: dict) -> LightTree:
     shapes = {"order": (k,), "power": (n, 3), "power_abs": (n, 3), "centroid": (n, 3), "axis": (n, 3)}
     if n != 2 * k - 1 or any(a[name].shape != shapes.get(name, (n,)) for name in _STORED):
         return _build_tree(quad, split)  # a verified entry of another shape cannot happen; never trust it
+    a = {name: a[name].astype(np.int64) if name in _INDICES else a[name] for name in _STORED}
+    left, cos_beta = a["left"], a["cos_beta"]
+    sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))  # as light_tree computes them
+    derived = dict(right=np.where(left >= 0, left + 1, -1), sin_beta=sin_beta, beta=np.arctan2(sin_beta, cos_beta))
     order = a["order"]
-    dt = np.ascontiguousarray(np.asarray(quad.directions, dtype=np.float64)[order])
-    et = np.ascontiguousarray(np.asarray(quad.irradiance, dtype=np.float64)[order])
-    for x in (dt, et):
+    derived["directions"] = np.ascontiguousarray(np.asarray(quad.directions, dtype=np.float64)[order])
+    derived["irradiance"] = np.ascontiguousarray(np.asarray(quad.irradiance, dtype=np.float64)[order])
+    for x in (*a.values(), *derived.values()):
         x.setflags(write=False)
-    return LightTree(**a, directions=dt, irradiance=et, split=split, model=quad.model, source=quad.source)
+    return LightTree(**a, **derived, split=split, model=quad.model, source=quad.source)
 
 
 # ---- kernels ------------------------------------------------------------------------------
