@@ -23,7 +23,6 @@ object (and per digest), so nothing here is re-read twice.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
 import weakref
@@ -132,14 +131,14 @@ def load(kind: str, k: str, names) -> dict[str, np.ndarray] | None:
 def store(kind: str, k: str, arrays: dict[str, np.ndarray]) -> bool:
     """Write entry ``kind``/``k`` atomically; False (and nothing raised) where it cannot be written."""
     from ..errors import DomegaError
-    from ..files import write_bytes
+    from ..files import atomic_write
 
     try:
-        buf = io.BytesIO()
         header = np.frombuffer(json.dumps(_header(kind, k, arrays)).encode(), dtype=np.uint8)
-        np.savez(buf, **{_HEADER: header}, **{n: np.ascontiguousarray(a) for n, a in arrays.items()})
+        fields = {_HEADER: header, **{n: np.ascontiguousarray(a) for n, a in arrays.items()}}
         setup_dir().mkdir(parents=True, exist_ok=True)
-        write_bytes(path_of(kind, k), buf.getvalue())
+        # straight into the temporary file (it has the .npz suffix), renamed over the entry when complete
+        atomic_write(path_of(kind, k), lambda tmp: np.savez(tmp, **fields))
     except (OSError, DomegaError, ValueError):
         return False
     return True
