@@ -54,8 +54,8 @@ def main(sizes: list[str]) -> None:
         quad = quadrature(env)
         small = setup_cache.SMALL
         setup_cache.SMALL = 0  # the disk on at every size, to measure it
-        _, hw, hc = timed(lambda: setup_cache.quadrature_digest(Quadrature(quad.directions.copy(), quad.irradiance.copy(),
-                                                                           quad.model, quad.source)))
+        fresh = Quadrature(quad.directions.copy(), quad.irradiance.copy(), quad.model, quad.source)
+        _, hw, hc = timed(lambda: setup_cache.quadrature_digest(fresh))
         print(f"| {w}x{h} | {quad.size} | content hash | {hw:.3f} | {hc:.3f} | | | | |", flush=True)
         for step, run, kind in (("tiling", lambda q: ref._tiling(q, ref.TILE), "tiling"),
                                 ("light tree", lambda q: tr.quadrature_tree(q), "tree")):
@@ -66,8 +66,8 @@ def main(sizes: list[str]) -> None:
             q2 = Quadrature(quad.directions.copy(), quad.irradiance.copy(), quad.model, quad.source)
             _, dw, dc = timed(lambda: run(q2))
             mib = sum(p.stat().st_size for p in setup_cache.setup_dir().glob(f"{kind}-*.npz")) / 2**20
-            print(f"| {w}x{h} | {quad.size} | {step} | {cw:.3f} | {cc:.3f} | {dw:.3f} | {dc:.3f} | {mw:.6f} | {mib:.1f} |",
-                  flush=True)
+            print(f"| {w}x{h} | {quad.size} | {step} | {cw:.3f} | {cc:.3f} | {dw:.3f} | {dc:.3f} | {mw:.6f} "
+                  f"| {mib:.1f} |", flush=True)
             for p in setup_cache.setup_dir().glob(f"{kind}-*.npz"):
                 p.unlink()
         setup_cache.SMALL = small

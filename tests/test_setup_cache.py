@@ -149,8 +149,9 @@ def test_a_bad_entry_is_rebuilt_and_overwritten(disk, how):
     quad = quadrature(env)
     for kind in ("tree", "tiling"):
         mine = setup_cache.path_of(kind, setup_cache.key(kind, quad, **(
-            {"split": "median", "margin": tr.CONE_MARGIN} if kind == "tree" else {"tile": ref.TILE,
-                                                                                  "rule": "kd-widest-or-storage"})))
+            {"split": "median", "margin": tr.CONE_MARGIN, "code": setup_cache.code_digest(tr.__file__)}
+            if kind == "tree"
+            else {"tile": ref.TILE, "rule": "kd-widest-or-storage", "code": setup_cache.code_digest(ref.__file__)})))
         assert mine.exists()
         theirs = next(p for p in setup_cache.setup_dir().glob(f"{kind}-*.npz") if p != mine)
         files[kind] = mine

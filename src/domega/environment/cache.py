@@ -2,26 +2,29 @@
 
 The k-d tiling of the reference (:func:`domega.estimator.reference.tile_order`) and the light tree
 of the cut (:func:`domega.selection.tree.quadrature_tree`) cost tens of seconds on a 2K map and
-depend on nothing but the quadrature's points. They are stored in ``$DOMEGA_CACHE/setup``
-(default ``~/.cache/domega/setup``; the kernels live beside it in ``kernels``), one ``.npz`` per
-entry, written atomically, named ``<kind>-<key>.npz``.
+depend on nothing but the quadrature's points. They are stored in ``$DOMEGA_CACHE/setup`` (default
+``~/.cache/domega/setup``; the kernels live beside it in ``kernels``), one ``.npz`` per entry,
+written atomically, named ``<kind>-<key>.npz``.
 
 The key (:func:`key`) is a blake2b digest of the quadrature's content, the directions and R^Delta
 arrays actually used (:func:`quadrature_digest`; they already depend on the map's pixels, its
-layout, yaw, negative/non-finite policy and reading), of the builder's parameters (tile size,
-split rule) and of :data:`FORMAT`. Each file carries a header, verified on load: format and
-domega version, kind, key, every array's name, dtype and shape, and a blake2b checksum of the
-array bytes. A file that is missing, truncated, unreadable, from another version, for another
-key, or whose bytes do not match the checksum is ignored and rebuilt (and overwritten); the cache
-never raises to the user, and a cache folder that cannot be written only means no reuse.
+layout, yaw, negative/non-finite policy and reading), of the builder's parameters (tile size, split
+rule), of its source file (:func:`code_digest`) and of :data:`FORMAT`. Each file carries a header,
+verified on load: format and domega version, kind, key, every array's name, dtype and shape, and a
+blake2b checksum of the array bytes. A file that is missing, truncated, unreadable, from another
+version, for another key, or whose bytes do not match the checksum is ignored and rebuilt (and
+overwritten); the cache never raises to the user, and a cache folder that cannot be written only
+means no reuse.
 
-Quadratures with fewer than :data:`SMALL` points skip the disk: their set-up takes milliseconds
-(bench/bench_setup_cache.py). Within a process, the caller keeps what it built per Quadrature
-object (and per digest), so nothing here is re-read twice.
+Quadratures with fewer than :data:`SMALL` points (256x256 cells) skip the disk: there the file saves
+under 50 ms a process (bench/bench_setup_cache.py: a 256x128 map's tree, 52 ms built and 17 ms read,
+is a 7 MB file), and the test suite's many small maps would fill the cache. Within a process, the
+caller keeps what it built per Quadrature object (and per digest), so nothing here is re-read twice.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -33,7 +36,7 @@ import numpy as np
 #: bump when a builder's output changes for the same input (the key includes it)
 FORMAT = 1
 #: quadratures with fewer points are not cached on disk (rebuilding is cheaper than the file)
-SMALL = 16384
+SMALL = 65536
 _HEADER = "__header__"
 
 _digests: "weakref.WeakKeyDictionary[object, str]" = weakref.WeakKeyDictionary()
@@ -73,6 +76,15 @@ def quadrature_digest(quad) -> str:
         d = h.hexdigest()
         _digests[quad] = d
     return d
+
+
+@functools.lru_cache(maxsize=None)
+def code_digest(path: str) -> str:
+    """blake2b of a builder's source file: an edited builder never reads its old entries."""
+    try:
+        return hashlib.blake2b(Path(path).read_bytes(), digest_size=8).hexdigest()
+    except OSError:
+        return "unreadable"
 
 
 def key(kind: str, quad, **params) -> str:

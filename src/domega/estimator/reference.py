@@ -125,7 +125,8 @@ def _tiling(quad: Quadrature, tile: int):
         per_quad[tile] = (np.arange(0), quad.directions, np.zeros((0, 3)), np.zeros(0))
     if tile not in per_quad:
         a = setup_cache.cached("tiling", quad, lambda: _build_tiling(quad, tile), ("order", "axis", "sin"),
-                               tile=int(tile), rule="kd-widest-or-storage")
+                               tile=int(tile), rule="kd-widest-or-storage",
+                               code=setup_cache.code_digest(__file__))
         nt = -(-quad.size // tile)
         if a["order"].shape != (quad.size,) or a["axis"].shape != (nt, 3) or a["sin"].shape != (nt,):
             a = _build_tiling(quad, tile)  # a verified entry of the wrong shape cannot happen; never trust it

@@ -179,7 +179,7 @@ def quadrature_tree(quad, split: str = "median") -> LightTree:
     tree = _by_digest.get(memo)
     if tree is None or tree.model != quad.model or tree.source != quad.source:
         a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split)), _STORED, split=split,
-                               margin=CONE_MARGIN)
+                               margin=CONE_MARGIN, code=setup_cache.code_digest(__file__))
         tree = _from_arrays(quad, split, a)
         _by_digest[memo] = tree
     per_quad[split] = tree
