@@ -65,10 +65,10 @@ def main(sizes: list[str]) -> None:
             tr._by_digest.clear()
             q2 = Quadrature(quad.directions.copy(), quad.irradiance.copy(), quad.model, quad.source)
             _, dw, dc = timed(lambda: run(q2))
-            mib = sum(p.stat().st_size for p in setup_cache.setup_dir().glob(f"{kind}-*.npz")) / 2**20
+            mib = sum(p.stat().st_size for p in setup_cache.setup_dir().glob(f"{kind}-*")) / 2**20
             print(f"| {w}x{h} | {quad.size} | {step} | {cw:.3f} | {cc:.3f} | {dw:.3f} | {dc:.3f} | {mw:.6f} "
                   f"| {mib:.1f} |", flush=True)
-            for p in setup_cache.setup_dir().glob(f"{kind}-*.npz"):
+            for p in setup_cache.setup_dir().glob(f"{kind}-*"):
                 p.unlink()
         setup_cache.SMALL = small
     print(f"load average {os.getloadavg()[0]:.2f}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -83,7 +84,7 @@ def same_tiling(a, b) -> None:
 
 
 def entry(kind: str):
-    files = sorted(setup_cache.setup_dir().glob(f"{kind}-*.npz"))
+    files = sorted(setup_cache.setup_dir().glob(f"{kind}-*"))
     assert len(files) == 1, files
     return files[0]
 
@@ -122,21 +123,26 @@ def _break(path, how: str, other) -> None:
     elif how == "truncated":
         path.write_bytes(data[: len(data) // 2])
     elif how == "garbage":
-        path.write_bytes(b"not an npz file")
+        path.write_bytes(b"not a cache entry")
     elif how == "empty":
         path.write_bytes(b"")
     elif how == "wrong-key":
         path.write_bytes(other.read_bytes())
-    elif how == "checksum":  # a valid file whose arrays do not match its header's checksum
-        with np.load(path) as z:
-            arrays = {n: z[n].copy() for n in z.files}
-        first = sorted(n for n in arrays if n != "__header__")[0]
-        arrays[first].reshape(-1)[:1] += 1
-        with open(path, "wb") as f:
-            np.savez(f, **arrays)
+    elif how == "checksum":  # a valid layout whose first array's bytes do not match the checksum
+        lead = len(setup_cache.MAGIC) + 8
+        n = int.from_bytes(data[len(setup_cache.MAGIC):lead], "little")
+        spec = json.loads(data[lead:lead + n])["arrays"]
+        b = bytearray(data)
+        b[-(-(lead + n) // 64) * 64 + spec[sorted(spec)[0]][2]] ^= 0x01
+        path.write_bytes(bytes(b))
+    elif how == "extended":
+        path.write_bytes(data + b"\0" * 64)
+    elif how == "header":  # the header's JSON broken
+        path.write_bytes(data.replace(b'"format"', b'"f\x00rmat"', 1))
 
 
-@pytest.mark.parametrize("how", ["flipped", "truncated", "garbage", "empty", "wrong-key", "checksum", "wrong-version"])
+@pytest.mark.parametrize("how", ["flipped", "truncated", "garbage", "empty", "wrong-key", "checksum", "extended",
+                                 "header", "wrong-version"])
 def test_a_bad_entry_is_rebuilt_and_overwritten(disk, how):
     env = env_of()
     brdf, points = parse_brdf("ggx:alpha=0.2"), orthographic_sphere(8)
@@ -153,18 +159,18 @@ def test_a_bad_entry_is_rebuilt_and_overwritten(disk, how):
             if kind == "tree"
             else {"tile": ref.TILE, "rule": "kd-widest-or-storage", "code": setup_cache.code_digest(ref.__file__)})))
         assert mine.exists()
-        theirs = next(p for p in setup_cache.setup_dir().glob(f"{kind}-*.npz") if p != mine)
+        theirs = next(p for p in setup_cache.setup_dir().glob(f"{kind}-*") if p != mine)
         files[kind] = mine
         if how == "wrong-version":  # the same entry, written by another domega
             version = setup_cache._version
             setup_cache._version = lambda: "0.0.0-other"
             try:
-                setup_cache.store(kind, mine.name[len(kind) + 1:-4], _arrays(kind, quad))
+                setup_cache.store(kind, mine.name[len(kind) + 1:-len(setup_cache.SUFFIX)], _arrays(kind, quad))
             finally:
                 setup_cache._version = version
         else:
             _break(mine, how, theirs)
-        assert setup_cache.load(kind, mine.name[len(kind) + 1:-4], _names(kind)) is None
+        assert setup_cache.load(kind, mine.name[len(kind) + 1:-len(setup_cache.SUFFIX)], _names(kind)) is None
     built = dict(disk)
     q2 = new_process(quad)
     same_tree(tr.quadrature_tree(q2), cold_tree)
@@ -173,7 +179,7 @@ def test_a_bad_entry_is_rebuilt_and_overwritten(disk, how):
     assert np.array_equal(cut(q2, brdf, points, tol=0.05).bound, cold_cut.bound)
     assert disk["tree"] == built["tree"] + 1 and disk["tiling"] == built["tiling"] + 1
     for kind, path in files.items():  # overwritten with a good entry
-        assert setup_cache.load(kind, path.name[len(kind) + 1:-4], _names(kind)) is not None
+        assert setup_cache.load(kind, path.name[len(kind) + 1:-len(setup_cache.SUFFIX)], _names(kind)) is not None
 
 
 def _names(kind):
@@ -258,14 +264,19 @@ def test_a_real_second_process_reads_the_file(tmp_path):
     write_exr(path, image())
     env = {**os.environ, "DOMEGA_CACHE": str(tmp_path / "cache")}
     outs = []
-    for i, mode in enumerate(("write", "read")):
+    # A first process compiles the kernels (a freshly compiled kernel and its cached machine code may
+    # differ in the last bit, whatever the set-up cache does); the entries it wrote are removed.
+    for i, mode in enumerate(("write", "write", "read")):
+        if i == 1:
+            shutil.rmtree(tmp_path / "cache" / "setup")
+            outs.clear()
         out = tmp_path / f"r{i}.npy"
         p = subprocess.run([sys.executable, "-c", CHILD, str(path), mode, str(out)], capture_output=True, text=True,
                            env=env, timeout=300)
         assert p.returncode == 0, p.stderr
         outs.append(np.load(out))
     assert np.array_equal(outs[0], outs[1])
-    assert len(list((tmp_path / "cache" / "setup").glob("*.npz"))) == 2
+    assert len(list((tmp_path / "cache" / "setup").glob("*"))) == 2
 
 
 def test_cache_info_and_clear(tmp_path, monkeypatch, cli, disk):
@@ -292,5 +303,5 @@ def test_cache_info_and_clear(tmp_path, monkeypatch, cli, disk):
     assert r.code == 0 and not (tmp_path / "c" / "kernels").exists()
     tr.quadrature_tree(new_process(quad))
     r = cli("cache", "clear", "--all")
-    assert r.code == 0 and "cleared 1 files" in r.out and not any((tmp_path / "c").rglob("*.npz"))
+    assert r.code == 0 and "cleared 1 files" in r.out and not any((tmp_path / "c").rglob("*"))
     assert json.loads(cli("cache", "info", "--json").out)["entries"] == 0

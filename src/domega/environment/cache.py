@@ -3,8 +3,10 @@
 The k-d tiling of the reference (:func:`domega.estimator.reference.tile_order`) and the light tree
 of the cut (:func:`domega.selection.tree.quadrature_tree`) cost tens of seconds on a 2K map and
 depend on nothing but the quadrature's points. They are stored in ``$DOMEGA_CACHE/setup`` (default
-``~/.cache/domega/setup``; the kernels live beside it in ``kernels``), one ``.npz`` per entry,
-written atomically, named ``<kind>-<key>.npz``.
+``~/.cache/domega/setup``; the kernels live beside it in ``kernels``), one file per entry, written
+atomically, named ``<kind>-<key>.arrays``: a magic line, the length of a JSON header, the header,
+then every array's raw bytes at 64-byte aligned offsets (read in one call and viewed in place;
+NumPy's ``.npz`` reads a zip member at a third of the speed, 1.4 s of a 2K tree's 470 MB).
 
 The key (:func:`key`) is a blake2b digest of the quadrature's content, the directions and R^Delta
 arrays actually used (:func:`quadrature_digest`; they already depend on the map's pixels, its
@@ -37,7 +39,9 @@ import numpy as np
 FORMAT = 1
 #: quadratures with fewer points are not cached on disk (rebuilding is cheaper than the file)
 SMALL = 65536
-_HEADER = "__header__"
+MAGIC = b"domega-setup-cache\n"
+SUFFIX = ".arrays"
+_ALIGN = 64
 
 _digests: "weakref.WeakKeyDictionary[object, str]" = weakref.WeakKeyDictionary()
 
@@ -99,7 +103,7 @@ def uses_disk(quad) -> bool:
 
 
 def path_of(kind: str, k: str) -> Path:
-    return setup_dir() / f"{kind}-{k}.npz"
+    return setup_dir() / f"{kind}-{k}{SUFFIX}"
 
 
 def _checksum(arrays: dict[str, np.ndarray]) -> str:
@@ -110,33 +114,64 @@ def _checksum(arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
-def _header(kind: str, k: str, arrays: dict[str, np.ndarray]) -> dict:
-    return {"format": FORMAT, "domega": _version(), "kind": kind, "key": k,
-            "arrays": {n: [np.asarray(a).dtype.str, list(np.shape(a))] for n, a in sorted(arrays.items())},
-            "checksum": _checksum(arrays)}
+def _layout(arrays: dict[str, np.ndarray]) -> tuple[dict, int]:
+    """name -> [dtype, shape, offset from the data start], and the data's length."""
+    spec, at = {}, 0
+    for n in sorted(arrays):
+        a = arrays[n]
+        spec[n] = [a.dtype.str, list(a.shape), at]
+        at += -(-a.nbytes // _ALIGN) * _ALIGN
+    return spec, at
+
+
+def _header_bytes(kind: str, k: str, arrays: dict[str, np.ndarray]) -> bytes:
+    spec, length = _layout(arrays)
+    text = json.dumps({"format": FORMAT, "domega": _version(), "kind": kind, "key": k, "arrays": spec,
+                       "data": length, "checksum": _checksum(arrays)}).encode()
+    head = MAGIC + len(text).to_bytes(8, "little") + text
+    return head + b"\0" * (-len(head) % _ALIGN)
 
 
 def load(kind: str, k: str, names) -> dict[str, np.ndarray] | None:
     """The arrays ``names`` of entry ``kind``/``k`` if its file is there and verifies; else None."""
     try:
-        with np.load(path_of(kind, k), allow_pickle=False) as z:
-            header = json.loads(bytes(z[_HEADER]).decode())
+        with open(path_of(kind, k), "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            lead = f.read(len(MAGIC) + 8)
+            if len(lead) != len(MAGIC) + 8 or lead[:len(MAGIC)] != MAGIC:
+                return None
+            n = int.from_bytes(lead[len(MAGIC):], "little")
+            if n > min(size, 1 << 24):
+                return None
+            text = f.read(n)
+            header = json.loads(text.decode())
             if not (header.get("format") == FORMAT and header.get("domega") == _version()
                     and header.get("kind") == kind and header.get("key") == k):
                 return None
             spec = header["arrays"]
-            if set(spec) != set(names) or set(z.files) != set(names) | {_HEADER}:
+            start = len(MAGIC) + 8 + n
+            start += -start % _ALIGN
+            if set(spec) != set(names) or size != start + int(header["data"]):
                 return None
-            arrays = {n: z[n] for n in names}
-        for n, a in arrays.items():
-            if [a.dtype.str, list(a.shape)] != spec[n]:
+            buf = np.empty(int(header["data"]), dtype=np.uint8)
+            f.seek(start)
+            if f.readinto(memoryview(buf)) != len(buf):
                 return None
+        arrays = {}
+        for name in names:
+            dtype, shape, at = spec[name]
+            dt = np.dtype(dtype)
+            if dt.hasobject:
+                return None
+            count = int(np.prod(shape, dtype=np.int64))
+            if at < 0 or at + count * dt.itemsize > len(buf):
+                return None
+            arrays[name] = buf[at:at + count * dt.itemsize].view(dt).reshape(shape)
         if _checksum(arrays) != header["checksum"]:
             return None
-    except Exception:  # missing, truncated, not a zip, bad JSON, bad header: rebuild
+    except Exception:  # missing, truncated, unreadable, bad JSON, bad header: rebuild
         return None
-    for a in arrays.values():
-        a.setflags(write=False)
+    buf.setflags(write=False)
     return arrays
 
 
@@ -145,13 +180,19 @@ def store(kind: str, k: str, arrays: dict[str, np.ndarray]) -> bool:
     from ..errors import DomegaError
     from ..files import atomic_write
 
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            f.write(_header_bytes(kind, k, arrays))
+            for n in sorted(arrays):
+                a = arrays[n]
+                f.write(memoryview(a).cast("B"))
+                f.write(b"\0" * (-a.nbytes % _ALIGN))
+
     try:
-        header = np.frombuffer(json.dumps(_header(kind, k, arrays)).encode(), dtype=np.uint8)
-        fields = {_HEADER: header, **{n: np.ascontiguousarray(a) for n, a in arrays.items()}}
+        arrays = {n: np.ascontiguousarray(a) for n, a in arrays.items()}
         setup_dir().mkdir(parents=True, exist_ok=True)
-        # straight into the temporary file (it has the .npz suffix), renamed over the entry when complete
-        atomic_write(path_of(kind, k), lambda tmp: np.savez(tmp, **fields))
-    except (OSError, DomegaError, ValueError):
+        atomic_write(path_of(kind, k), write)  # renamed over the entry once complete
+    except (OSError, DomegaError, ValueError, TypeError):
         return False
     return True
 
@@ -184,6 +225,6 @@ def entries() -> dict[str, list[Path]]:
         for p in sorted(sd.iterdir()):
             if not p.is_file():
                 continue
-            name = p.name.split("-", 1)[0] if p.suffix == ".npz" and "-" in p.name else "setup-other"
+            name = p.name.split("-", 1)[0] if p.suffix == SUFFIX and "-" in p.name else "setup-other"
             out.setdefault(name, []).append(p)
     return out
