@@ -1,6 +1,7 @@
 """The set-up cache (domega.environment.cache): the reference's k-d tiling and the cut's light tree,
 cold (built, then written), loaded from the disk (a new Quadrature object, as a second process
-sees it: its content hashed, the file read and verified) and from the in-process memo.
+sees it: its content hashed, the file read and verified; the best of three) and from the in-process
+memo.
 
 ``sky.exr`` box-upsampled (every pixel repeated f x f) to each size. Wall and CPU seconds
 (``time.process_time``: user + sys of every thread). The cache root is a fresh temporary folder.
@@ -62,9 +63,12 @@ def main(sizes: list[str]) -> None:
             q1 = Quadrature(quad.directions, quad.irradiance, quad.model, quad.source)
             _, cw, cc = timed(lambda: run(q1))
             _, mw, _ = timed(lambda: run(q1))
-            tr._by_digest.clear()
-            q2 = Quadrature(quad.directions.copy(), quad.irradiance.copy(), quad.model, quad.source)
-            _, dw, dc = timed(lambda: run(q2))
+            disk = []
+            for _ in range(3):  # the best of three fresh reads (a new object each: hashed, read, verified)
+                tr._by_digest.clear()
+                q2 = Quadrature(quad.directions.copy(), quad.irradiance.copy(), quad.model, quad.source)
+                disk.append(timed(lambda: run(q2))[1:])
+            dw, dc = min(disk)
             mib = sum(p.stat().st_size for p in setup_cache.setup_dir().glob(f"{kind}-*")) / 2**20
             print(f"| {w}x{h} | {quad.size} | {step} | {cw:.3f} | {cc:.3f} | {dw:.3f} | {dc:.3f} | {mw:.6f} "
                   f"| {mib:.1f} |", flush=True)

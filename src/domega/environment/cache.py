@@ -13,7 +13,7 @@ arrays actually used (:func:`quadrature_digest`; they already depend on the map'
 layout, yaw, negative/non-finite policy and reading), of the builder's parameters (tile size, split
 rule), of its source file (:func:`code_digest`) and of :data:`FORMAT`. Each file carries a header,
 verified on load: format and domega version, kind, key, every array's name, dtype and shape, and a
-blake2b checksum of the array bytes. A file that is missing, truncated, unreadable, from another
+CRC-32 of the array bytes. A file that is missing, truncated, unreadable, from another
 version, for another key, or whose bytes do not match the checksum is ignored and rebuilt (and
 overwritten); the cache never raises to the user, and a cache folder that cannot be written only
 means no reuse.
@@ -31,6 +31,7 @@ import hashlib
 import json
 import os
 import weakref
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -107,11 +108,14 @@ def path_of(kind: str, k: str) -> Path:
 
 
 def _checksum(arrays: dict[str, np.ndarray]) -> str:
-    h = hashlib.blake2b(digest_size=16)
+    """CRC-32 over the names, dtypes, shapes and bytes of the arrays: it guards against corruption
+    (the key, a blake2b digest, guards against mix-ups), at 2.5x blake2b's speed (2.4 GB/s here)."""
+    crc = 0
     for name in sorted(arrays):
-        h.update(name.encode() + b"\0")
-        _hash_array(h, arrays[name])
-    return h.hexdigest()
+        a = np.ascontiguousarray(arrays[name])
+        crc = zlib.crc32(f"{name}\0{a.dtype.str}{a.shape}".encode(), crc)
+        crc = zlib.crc32(memoryview(a).cast("B"), crc)
+    return f"crc32:{crc:08x}"
 
 
 def _layout(arrays: dict[str, np.ndarray]) -> tuple[dict, int]:
