@@ -19,8 +19,9 @@ overwritten); the cache never raises to the user, and a cache folder that cannot
 means no reuse.
 
 Quadratures with fewer than :data:`SMALL` points (256x256 cells) skip the disk: there the file saves
-under 50 ms a process (bench/bench_setup_cache.py: a 256x128 map's tree, 52 ms built and 17 ms read,
-is a 7 MB file), and the test suite's many small maps would fill the cache. Within a process, the
+under 40 ms a process (bench/bench_setup_cache.py: a 256x128 map's tree, about 40 ms built and 6 to
+17 ms read, is a 7 MB file), and the test suite's many small maps would fill the cache. At 2048x1024
+the tree is read in 0.62 s against 5.5 s built, the tiling in 0.16 s against 2.9 s. Within a process, the
 caller keeps what it built per Quadrature object (and per digest), so nothing here is re-read twice.
 """
 
