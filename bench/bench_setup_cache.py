@@ -13,6 +13,7 @@ Also the small sizes with the disk forced on (SMALL = 0), which sets ``SMALL``.
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -76,6 +77,7 @@ def main(sizes: list[str]) -> None:
                 p.unlink()
         setup_cache.SMALL = small
     print(f"load average {os.getloadavg()[0]:.2f}")
+    shutil.rmtree(os.environ["DOMEGA_CACHE"], ignore_errors=True)  # up to 2 GB of entries at 4096x2048
 
 
 if __name__ == "__main__":
