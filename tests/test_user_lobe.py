@@ -65,7 +65,7 @@ USER_MODULE = textwrap.dedent('''
     import numpy as np
     from numba import njit
 
-    from domega.brdf.lobes import positive, scaled, unit
+    from domega.brdf.lobes import positive, scaled_rgb, unit
     from domega.brdf.model import Enclosure, Lobe, as_rgb, register_lobe
     from domega.sphere.frame import around
 
@@ -82,10 +82,7 @@ USER_MODULE = textwrap.dedent('''
         # cio+ ci+ / pi: a product of non-negative factors, each non-decreasing in one variable
         a = unit(cio_lo) * unit(ci_lo) / math.pi
         b = unit(cio_hi) * unit(ci_hi) / math.pi
-        r0, r1 = scaled(a, b, p[o])
-        g0, g1 = scaled(a, b, p[o + 1])
-        b0, b1 = scaled(a, b, p[o + 2])
-        return r0, g0, b0, r1, g1, b1
+        return scaled_rgb(a, b, p, o)
 
 
     @register_lobe

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .lobes import INV_PI, scaled, unit
+from .lobes import INV_PI, scaled_rgb, unit
 from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, check_range, format_rgb, register_lobe
 from .sampling import TWO_PI, rgb_mean
 
@@ -32,10 +32,7 @@ def lambert(p, o, ci, co, cio):
 def lambert_interval(p, o, ci_lo, ci_hi):
     """rho / pi ci+: non-decreasing in ci."""
     a, b = unit(ci_lo) * INV_PI, unit(ci_hi) * INV_PI
-    r0, r1 = scaled(a, b, p[o])
-    g0, g1 = scaled(a, b, p[o + 1])
-    b0, b1 = scaled(a, b, p[o + 2])
-    return r0, g0, b0, r1, g1, b1
+    return scaled_rgb(a, b, p, o)
 
 
 @register_lobe

@@ -64,6 +64,15 @@ def scaled(lo, hi, k):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
+def scaled_rgb(lo, hi, p, o):
+    """[lo, hi] scaled by the RGB factors p[o:o+3]: (lo r, lo g, lo b, hi r, hi g, hi b)."""
+    r0, r1 = scaled(lo, hi, p[o])
+    g0, g1 = scaled(lo, hi, p[o + 1])
+    b0, b1 = scaled(lo, hi, p[o + 2])
+    return r0, g0, b0, r1, g1, b1
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def product(alo, ahi, blo, bhi):
     """[alo, ahi] x [blo, bhi], interval product."""
     p1, p2, p3, p4 = alo * blo, alo * bhi, ahi * blo, ahi * bhi

@@ -36,9 +36,21 @@ import numpy as np
 from numba import njit
 
 from ..errors import DomegaError
-from .lobes import INV_PI, positive, scaled, unit
+from .lobes import INV_PI, positive, scaled_rgb, unit
 from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, as_scalar, check_range, format_rgb, register_lobe
 from .sampling import TWO_PI, half_vector, reflect, rgb_mean
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def phong_norm(n):
+    """(n + 2) / (2 pi): the normalization of the Phong lobe (module docstring)."""
+    return (n + 2.0) * (0.5 * INV_PI)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def blinn_phong_norm(n):
+    """c(n) = (n + 2)(n + 4) / (8 pi (2^(-n/2) + n)): the Blinn-Phong normalization (module docstring)."""
+    return (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (2.0 ** (-0.5 * n) + n))
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -46,7 +58,7 @@ def phong(p, o, ci, co, cio):
     """Normalized Phong ks (n+2)/(2 pi) max(r.w_i, 0)^n ci; parameters ks_rgb, n."""
     n = p[o + 3]
     cr = positive(2.0 * co * ci - cio)  # r.w_i with r the mirror of w_o
-    s = (n + 2.0) * (0.5 * INV_PI) * cr ** n * ci
+    s = phong_norm(n) * cr ** n * ci
     s = s if (ci > 0.0 and co > 0.0) else 0.0
     return p[o] * s, p[o + 1] * s, p[o + 2] * s
 
@@ -56,7 +68,7 @@ def blinn_phong(p, o, ci, co, cio):
     """Normalized Blinn-Phong c(n) (n.h)^n ci; parameters ks_rgb, n (c(n): module docstring)."""
     n = p[o + 3]
     nh = (ci + co) / math.sqrt(positive(2.0 + 2.0 * cio) + 1e-300)
-    s = (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (2.0 ** (-0.5 * n) + n)) * positive(nh) ** n * ci
+    s = blinn_phong_norm(n) * positive(nh) ** n * ci
     s = s if (ci > 0.0 and co > 0.0) else 0.0
     return p[o] * s, p[o + 1] * s, p[o + 2] * s
 
@@ -65,26 +77,20 @@ def blinn_phong(p, o, ci, co, cio):
 def phong_interval(p, o, ci_lo, ci_hi, rw_lo, rw_hi):
     """(n+2)/(2 pi) (rw+)^n ci+: a product of non-negative non-decreasing factors (n >= 0)."""
     n = p[o + 3]
-    c = (n + 2.0) * (0.5 * INV_PI)
+    c = phong_norm(n)
     a = c * unit(rw_lo) ** n * unit(ci_lo)
     b = c * unit(rw_hi) ** n * unit(ci_hi)
-    r0, r1 = scaled(a, b, p[o])
-    g0, g1 = scaled(a, b, p[o + 1])
-    b0, b1 = scaled(a, b, p[o + 2])
-    return r0, g0, b0, r1, g1, b1
+    return scaled_rgb(a, b, p, o)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
 def blinn_phong_interval(p, o, ci_lo, ci_hi, nh_lo, nh_hi):
     """c(n) (nh+)^n ci+: a product of non-negative non-decreasing factors (n >= 0)."""
     n = p[o + 3]
-    c = (n + 2.0) * (n + 4.0) / (8.0 * math.pi * (2.0 ** (-0.5 * n) + n))
+    c = blinn_phong_norm(n)
     a = c * unit(nh_lo) ** n * unit(ci_lo)
     b = c * unit(nh_hi) ** n * unit(ci_hi)
-    r0, r1 = scaled(a, b, p[o])
-    g0, g1 = scaled(a, b, p[o + 1])
-    b0, b1 = scaled(a, b, p[o + 2])
-    return r0, g0, b0, r1, g1, b1
+    return scaled_rgb(a, b, p, o)
 
 
 def _mirror(w_o):

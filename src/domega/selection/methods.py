@@ -74,59 +74,47 @@ def _importance(env, count, seed, step=_no_step):
     return dirac_lights(cells, env, "importance", weights=w, params={"seed": seed})
 
 
-def _median_cut(env, count, seed, step=_no_step):
-    from . import regions
-    from .lightset import region_lights
+def _box(name: str, labels_of, power_of=None, params: dict | None = None):
+    """The builder of a box method whose regions are ``labels_of(env, count, seed)``; ``power_of(env)``,
+    when given, replaces the regions' R^Delta (the deliberate error of ``median_cut_unweighted``)."""
+    def build(env, count, seed, step=_no_step):
+        from .lightset import region_lights
 
-    step("cells")
-    labels = regions.split_map(env, count, "median_cut", "solid_angle")
-    step("powers")
-    return region_lights(labels, count, env, "median_cut", params={"seed": seed})
+        step("cells")
+        labels = labels_of(env, count, seed)
+        step("powers")
+        power = None if power_of is None else power_of(env)
+        return region_lights(labels, count, env, name, power_irradiance=power, params={"seed": seed, **(params or {})})
+
+    return build
 
 
-def _median_cut_unweighted(env, count, seed, step=_no_step):
+def _split(rule: str, weighting: str):
+    """Region labels by ``regions.split_map`` (median cut or variance, with or without Delta omega)."""
+    def labels(env, count, seed):
+        from .regions import split_map
+
+        return split_map(env, count, rule, weighting)
+
+    return labels
+
+
+def _kmeans_labels(env, count, seed):
+    from .clustering import kmeans_labels
+
+    return kmeans_labels(env, count, seed)
+
+
+def _equal_area_labels(env, count, seed):
+    from .clustering import equal_area_region_labels
+
+    return equal_area_region_labels(env, count)
+
+
+def _unweighted_power(env):
     import numpy as np
 
-    from . import regions
-    from .lightset import region_lights
-
-    step("cells")
-    labels = regions.split_map(env, count, "median_cut", "none")
-    step("powers")
-    power = env.radiance * (4.0 * np.pi / env.partition.size)  # the common error: seed Eq. 3 with 4 pi / K
-    return region_lights(labels, count, env, "median_cut_unweighted", power_irradiance=power,
-                         params={"seed": seed, "weighting": "none"})
-
-
-def _variance(env, count, seed, step=_no_step):
-    from . import regions
-    from .lightset import region_lights
-
-    step("cells")
-    labels = regions.split_map(env, count, "variance", "solid_angle")
-    step("powers")
-    return region_lights(labels, count, env, "variance", params={"seed": seed})
-
-
-def _kmeans(env, count, seed, step=_no_step):
-    from . import clustering
-    from .lightset import region_lights
-
-    step("cells")
-    labels = clustering.kmeans_labels(env, count, seed)
-    step("powers")
-    return region_lights(labels, count, env, "kmeans", params={"seed": seed})
-
-
-def _equal_area(env, count, seed, step=_no_step):
-    from . import clustering
-    from .lightset import region_lights
-
-    step("cells")
-    labels = clustering.equal_area_region_labels(env, count)
-    step("powers")
-    return region_lights(labels, count, env, "equal_area", params={"seed": seed})
-
+    return env.radiance * (4.0 * np.pi / env.partition.size)  # the common error: seed Eq. 3 with 4 pi / K
 
 
 #: Every light-set method, in the order the CLI, ``compare`` and the report list them.
@@ -139,14 +127,15 @@ LIGHT_METHODS: dict[str, LightMethod] = {m.name: m for m in (
                 "#ff7f0e"),
     LightMethod("fibonacci", DIRAC, _dirac("fibonacci", "fibonacci_cells"),
                 "the spherical Fibonacci point set (Marques et al. 2013)", "#ffbb78"),
-    LightMethod("median_cut", BOX, _median_cut, "median cut of the solid-angle weighted energy (Debevec 2005)",
+    LightMethod("median_cut", BOX, _box("median_cut", _split("median_cut", "solid_angle")), "median cut of the solid-angle weighted energy (Debevec 2005)",
                 "#2ca02c"),
-    LightMethod("median_cut_unweighted", BOX, _median_cut_unweighted,
+    LightMethod("median_cut_unweighted", BOX,
+                _box("median_cut_unweighted", _split("median_cut", "none"), _unweighted_power, {"weighting": "none"}),
                 "median cut of raw pixel luminance, the common error (no dOmega; powers R 4 pi / K)", "#98df8a"),
-    LightMethod("variance", BOX, _variance, "variance minimization of the weighted energy (Viriyothai & Debevec 2009)",
+    LightMethod("variance", BOX, _box("variance", _split("variance", "solid_angle")), "variance minimization of the weighted energy (Viriyothai & Debevec 2009)",
                 "#d62728"),
-    LightMethod("kmeans", BOX, _kmeans, "weighted k-means of the cells' directions (structured importance, Agarwal et al. 2003)", "#9467bd"),
-    LightMethod("equal_area", BOX, _equal_area, "cells grouped by the equal-area region (4 pi / L) holding their centre",
+    LightMethod("kmeans", BOX, _box("kmeans", _kmeans_labels), "weighted k-means of the cells' directions (structured importance, Agarwal et al. 2003)", "#9467bd"),
+    LightMethod("equal_area", BOX, _box("equal_area", _equal_area_labels), "cells grouped by the equal-area region (4 pi / L) holding their centre",
                 "#8c564b"),
 )}
 
