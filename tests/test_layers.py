@@ -13,8 +13,8 @@ import importlib.util
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1] / "src" / "domega"
-LAYERS = {"errors": 0, "files": 0, "progress": 0, "limits": 0, "sphere": 1, "environment": 2, "brdf": 2, "shading": 3, "selection": 4,
-          "estimator": 5, "analysis": 6, "report": 7, "api": 8, "cli": 9, "__init__": 10, "__main__": 10}
+LAYERS = {"errors": 0, "files": 0, "progress": 0, "limits": 0, "sphere": 1, "environment": 2, "brdf": 2, "scene": 2, "shading": 3, "selection": 4,
+          "estimator": 5, "engine": 5.5, "analysis": 6, "report": 7, "api": 8, "cli": 9, "__init__": 10, "__main__": 10}
 #: pairs of one layer that must not import each other either
 INDEPENDENT = {("brdf", "environment"), ("environment", "brdf")}
 
