@@ -1,0 +1,77 @@
+"""EXR files of a bake (read back with OpenImageIO) and the lat-long resampling of a KTX cube,
+checked against CONV-KTXCUBE's texel directions and CONV-LATLONG."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from domega.engine.cube_latlong import (cube_to_latlong, ktx_face_st, ktx_texel_directions, latlong_directions,
+                                        lookup_bilinear)
+from domega.engine.formats.exr import write_exr_file
+
+
+def _read(path):
+    import OpenImageIO as oiio
+
+    buf = oiio.ImageBuf(str(path))
+    return buf.spec(), buf.get_pixels(oiio.FLOAT)
+
+
+@pytest.mark.parametrize("fmt, oiio_type, rtol", [("rgba16f", "half", 2.0 ** -11), ("rgba32f", "float", 0.0)])
+def test_face_round_trip(tmp_path, fmt, oiio_type, rtol):
+    px = np.random.default_rng(1).random((8, 8, 3)).astype(np.float32) * 100
+    write_exr_file(str(tmp_path / "f.exr"), px, fmt)
+    spec, back = _read(tmp_path / "f.exr")
+    assert str(spec.format) == oiio_type and (spec.width, spec.height, spec.nchannels) == (8, 8, 3)
+    np.testing.assert_allclose(back, px, rtol=rtol)
+
+
+def test_lut_keeps_rgba_order(tmp_path):
+    # EXR stores channels sorted by name: the LUT's four terms are R, G, B, A, so every reader keeps their order
+    lut = np.random.default_rng(2).random((4, 4, 4)).astype(np.float32)
+    write_exr_file(str(tmp_path / "l.exr"), lut, "rgba16f")
+    spec, back = _read(tmp_path / "l.exr")
+    assert list(spec.channelnames) == ["R", "G", "B", "A"]
+    np.testing.assert_allclose(back, lut, rtol=2.0 ** -11, atol=2.0 ** -25)
+
+
+def test_issue_table_of_face_directions():
+    # The centre texel of each face looks along its axis; the top-left texel (row 0, column 0) of
+    # +Z is at s = t = -(1 - 1/N): direction (s, -t, 1), i.e. left and up.
+    d = ktx_texel_directions(4)
+    axes = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+    centre = d[:, 1:3, 1:3].mean(axis=(1, 2))
+    np.testing.assert_allclose(centre / np.linalg.norm(centre, axis=1, keepdims=True), axes, atol=1e-12)
+    c = 1 - 1 / 4
+    np.testing.assert_allclose(d[4, 0, 0], np.array([-c, c, 1]) / np.linalg.norm([-c, c, 1]), atol=1e-12)
+    np.testing.assert_allclose(d[0, 0, 0], np.array([1, c, c]) / np.linalg.norm([1, c, c]), atol=1e-12)  # +X (1, -t, -s)
+    np.testing.assert_allclose(d[2, 0, 0], np.array([-c, 1, -c]) / np.linalg.norm([-c, 1, -c]), atol=1e-12)  # +Y (s, 1, t)
+
+
+def test_lookup_inverts_the_texel_directions():
+    # Every texel centre looks itself up: face and (s, t) round trip, and a one-hot cube gives 1 there.
+    n = 6
+    d = ktx_texel_directions(n)
+    face, s, t = ktx_face_st(d)
+    np.testing.assert_array_equal(face, np.broadcast_to(np.arange(6)[:, None, None], (6, n, n)))
+    c = 2 * (np.arange(n) + 0.5) / n - 1
+    np.testing.assert_allclose(s, np.broadcast_to(c[None, None, :], (6, n, n)), atol=1e-12)
+    np.testing.assert_allclose(t, np.broadcast_to(c[None, :, None], (6, n, n)), atol=1e-12)
+    values = np.arange(6 * n * n, dtype=np.float64).reshape(6, n, n, 1)
+    np.testing.assert_allclose(lookup_bilinear(values, d), values, atol=1e-9)
+
+
+def test_latlong_of_a_direction_cube():
+    # A cube whose texels hold their own direction: the lat-long map holds the pixel's direction, to
+    # the bilinear error of a smooth field (O(1/N^2) inside a face, up to half a texel's change, ~1/N,
+    # where the clamped lookup meets a face edge)
+    n = 32
+    ll = cube_to_latlong(ktx_texel_directions(n))
+    assert ll.shape == (2 * n, 4 * n, 3)
+    want = latlong_directions(4 * n, 2 * n)
+    err = np.linalg.norm(ll - want, axis=-1)
+    assert err.max() < 1.5 / n and np.median(err) < 1e-2
+    # CONV-LATLONG: the centre column is +Z, a quarter across +X
+    np.testing.assert_allclose(ll[n, 2 * n], [0, 0, 1], atol=0.05)
+    np.testing.assert_allclose(ll[n, n], [1, 0, 0], atol=0.05)
