@@ -2,7 +2,7 @@
 
 One module per command group: :mod:`.info` (``info``), :mod:`.lights` (``lights``),
 :mod:`.render` (``render``, ``demo``), :mod:`.analysis` (``compare``, ``report``),
-:mod:`.cache` (``cache info|clear``); what they
+:mod:`.prefilter` (``prefilter``), :mod:`.cache` (``cache info|clear``); what they
 share (the map arguments, output checks) is in :mod:`.common`. Nothing below the CLI imports it.
 
 Every user error (a bad file, a bad argument, an output path that cannot be written) ends in one
@@ -21,12 +21,12 @@ from ..errors import DomegaError, DomegaWarning
 
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
-    from . import analysis, cache, info, lights, render
+    from . import analysis, cache, info, lights, prefilter, render
 
     parser = argparse.ArgumentParser(prog="domega", description="Image-based lighting that keeps its d(omega).")
     parser.add_argument("--version", action="version", version=f"domega {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for group in (info, lights, render, analysis, cache):  # the order of `domega --help`
+    for group in (info, lights, render, analysis, prefilter, cache):  # the order of `domega --help`
         group.add_commands(sub)
     return parser
 

@@ -132,11 +132,14 @@ class Export:
     def _write(self, bake, run_key, extras) -> list[Path]:
         if bake.mips != self.mips:
             raise ValueError(f"the bake has {bake.mips} mips, the export was prepared for {self.mips}")
-        if (bake.sun is not None) != self.sun:
-            raise ValueError("the bake's sun and the export's --sun disagree")
+        if bake.sun is not None and not self.sun:
+            raise ValueError("the bake has a sun, the export was prepared without one")
+        f = dict(self.files)
+        if self.sun and bake.sun is None:  # --sun auto found no compact source: no lights.json
+            self.outputs.pop(f.pop("lights_json")).discard()
         if self.pixel_format == "rgba16f":
             check_half_range(bake)
-        fmt, f = self.pixel_format, self.files
+        fmt = self.pixel_format
         tmp = {rel: str(out.tmp) for rel, out in self.outputs.items()}
 
         def put(rel: str, data: bytes) -> None:
