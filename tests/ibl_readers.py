@@ -119,7 +119,7 @@ def synthetic_bake(size: int = 16, mips: int = 3, irr: int = 8, lut: int = 8, or
     rng = np.random.default_rng(seed)
     specular = [(scale * rng.random((6, size >> k, size >> k, 3))).astype(np.float32) for k in range(mips)]
     sh = rng.normal(size=((order + 1) ** 2, 3))
-    s = Sun(direction=np.array([0.0, 0.6, 0.8]), irradiance=np.array([300.0, 280.0, 250.0]), illuminance=2.8e2 * 683 / 683,
+    s = Sun(direction=np.array([0.0, 0.6, 0.8]), irradiance=np.array([300.0, 280.0, 250.0]), illuminance=191.0,
             angular_diameter=0.53, cells=7) if sun else None
     return Bake(specular=specular, roughness=np.linspace(0.0, 1.0, mips), roughness_map="linear",
                 irradiance=(scale * rng.random((6, irr, irr, 3))).astype(np.float32), sh=sh,
