@@ -124,3 +124,31 @@ def test_a_failure_midway_keeps_the_old_files(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         Export(out, mips=2, sun=False).write(synthetic_bake(size=8, mips=2, seed=2))
     assert {p: (out / p).read_bytes() for p in _all_files(out)} == before
+
+
+def test_sun_asked_for_but_none_found(tmp_path):
+    # --sun auto on a map without a compact source: no lights.json, ibl.json says so, nothing left over
+    bake = synthetic_bake(size=8, mips=2, sun=False)
+    Export(tmp_path / "out", mips=2, sun=True).write(bake)
+    files = _all_files(tmp_path / "out")
+    assert "lights.json" not in files and "ibl.json" in files
+    ibl = json.loads((tmp_path / "out" / "ibl.json").read_text())
+    assert ibl["sun"] is None and "lights_json" not in ibl["files"]
+
+
+def test_map_folders():
+    from domega.analysis.prefilter_maps import map_folders, map_name
+
+    assert map_name("/a/b/sky_{face}.exr") == "sky" and map_name("/a/sunset.hdr") == "sunset"
+    assert map_folders(["/a/x.exr"], "out") == {"/a/x.exr": __import__("pathlib").Path("out")}
+    assert {str(v) for v in map_folders(["/a/x.exr", "/b/y.exr"], "out").values()} == {"out/x", "out/y"}
+    with pytest.raises(DomegaError, match="different file names"):
+        map_folders(["/a/x.exr", "/b/x.exr"], "out")
+
+
+def test_irradiance_coefficients_of_a_low_order_bake():
+    from domega.engine.formats.gltf import irradiance_coefficients
+
+    c = irradiance_coefficients({"threejs": np.array([[1.0, 2.0, 3.0]])})  # --sh-order 0
+    assert len(c) == 9 and c[0] == pytest.approx([math.pi, 2 * math.pi, 3 * math.pi]) and c[1:] == [[0.0] * 3] * 8
+    assert irradiance_coefficients({"gltf": np.ones((9, 3)), "threejs": np.zeros((9, 3))}) == [[1.0] * 3] * 9

@@ -36,9 +36,12 @@ def irradiance_coefficients(sh_conventions: dict) -> list[list[float]]:
     """The 9 x 3 ``irradianceCoefficients`` from a bake's SH conventions (module docstring)."""
     if "gltf" in sh_conventions:
         c = np.asarray(sh_conventions["gltf"], dtype=np.float64)[:9]
-    else:
+    elif "threejs" in sh_conventions:
         L = np.asarray(sh_conventions["threejs"], dtype=np.float64)[:9]
-        c = L * np.array([COSINE_BANDS[b] for b in _BAND_OF_INDEX])[:, None]
+        c = L * np.array([COSINE_BANDS[b] for b in _BAND_OF_INDEX[:len(L)]])[:, None]
+    else:
+        raise ValueError(f"the bake's SH conventions {sorted(sh_conventions)} have neither 'gltf' nor 'threejs'")
+    c = np.vstack([c, np.zeros((9 - len(c), 3))])  # an order below 2: the higher bands are 0
     return [[float(v) for v in row] for row in c]
 
 
