@@ -41,10 +41,22 @@ def _bake(cube_levels, lut, sh_threejs, roughness):
                 meta={"map": "synthetic"})
 
 
-def _render(folder: Path, query: str, size: int) -> tuple[np.ndarray, list]:
-    """The page's linear RGB (size, size, 3) for the bake in ``folder``, and its console errors."""
+@pytest.fixture(scope="module")
+def browser():
+    """One headless chromium (SwiftShader's WebGL 2) for the module's pages."""
     from playwright.sync_api import sync_playwright
 
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--use-angle=swiftshader",
+                                                              "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"])
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+def _render(browser, folder: Path, query: str, size: int) -> tuple[np.ndarray, list]:
+    """The page's linear RGB (size, size, 3) for the bake in ``folder``, and its console errors."""
     def serve(route):
         path = urlparse(route.request.url).path.lstrip("/")
         if path.startswith("node_modules/"):
@@ -59,21 +71,18 @@ def _render(folder: Path, query: str, size: int) -> tuple[np.ndarray, list]:
         route.fulfill(status=200, body=file.read_bytes(), content_type=kind or "application/octet-stream")
 
     problems = []
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--use-angle=swiftshader",
-                                                                    "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"])
-        try:
-            page = browser.new_page(viewport={"width": size + 16, "height": size + 64})
-            page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
-            page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
-            page.route(f"{ORIGIN}/**", serve)
-            page.goto(f"{ORIGIN}/index.html?size={size}&{query}", wait_until="load")
-            page.wait_for_function("window.domegaReady === true || window.domegaError !== undefined", timeout=60_000)
-            error = page.evaluate("window.domegaError")
-            assert error is None, error
-            rgb = np.array(page.evaluate("window.domega.readLinear()"), dtype=np.float64).reshape(size, size, 3)
-        finally:
-            browser.close()
+    page = browser.new_page(viewport={"width": size + 16, "height": size + 64})
+    try:
+        page.on("console", lambda m: problems.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
+        page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+        page.route(f"{ORIGIN}/**", serve)
+        page.goto(f"{ORIGIN}/index.html?size={size}&{query}", wait_until="load")
+        page.wait_for_function("window.domegaReady === true || window.domegaError !== undefined", timeout=60_000)
+        error = page.evaluate("window.domegaError")
+        assert error is None, error
+        rgb = np.array(page.evaluate("window.domega.readLinear()"), dtype=np.float64).reshape(size, size, 3)
+    finally:
+        page.close()
     return rgb, problems
 
 
@@ -86,7 +95,7 @@ def _disc(size):
     return pts, inside.reshape(size, size)
 
 
-def test_constant_environment_closed_form(tmp_path):
+def test_constant_environment_closed_form(browser, tmp_path):
     from domega.engine.export import Export
 
     L, albedo, size = 2.0, 0.5, 32
@@ -96,7 +105,7 @@ def test_constant_environment_closed_form(tmp_path):
     sh = np.zeros((9, 3))
     sh[0] = L * 2.0 * np.sqrt(np.pi)  # L_00 of a constant L: L * integral of Y_00 = L * 0.282095 * 4 pi
     Export(tmp_path / "bake", 3, sun=False).write(_bake(cube, lut, sh, [0.0, 0.5, 1.0]))
-    rgb, problems = _render(tmp_path / "bake", f"roughness=0.3&f0=1&albedo={albedo}", size)
+    rgb, problems = _render(browser, tmp_path / "bake", f"roughness=0.3&f0=1&albedo={albedo}", size)
     assert not problems, problems
     _, inside = _disc(size)
     # spec L (A + B) = 2, diffuse albedo/pi * pi L = 1: 3 on the sphere; three.js's SH constants
@@ -105,7 +114,7 @@ def test_constant_environment_closed_form(tmp_path):
     assert np.all(rgb[~inside] == 0.0)
 
 
-def test_mirror_sphere_pins_the_face_convention(tmp_path):
+def test_mirror_sphere_pins_the_face_convention(browser, tmp_path):
     from domega.engine.cube_latlong import ktx_texel_directions
     from domega.engine.export import Export
 
@@ -114,7 +123,7 @@ def test_mirror_sphere_pins_the_face_convention(tmp_path):
     lut = np.zeros((8, 8, 4))
     lut[..., 0] = 1.0  # A = 1, B = 0
     Export(tmp_path / "bake", 3, sun=False, pixel_format="rgba32f").write(_bake(cube, lut, np.zeros((9, 3)), [0.0, 0.5, 1.0]))
-    rgb, problems = _render(tmp_path / "bake", "roughness=0&f0=1&diffuse=0", size)
+    rgb, problems = _render(browser, tmp_path / "bake", "roughness=0&f0=1&diffuse=0", size)
     assert not problems, problems
     pts, inside = _disc(size)
     n_ = pts.normals
@@ -133,7 +142,7 @@ def test_mirror_sphere_pins_the_face_convention(tmp_path):
 @pytest.mark.skipif(not HAS_BAKE, reason="domega.engine.prefilter.bake is not in this tree yet (branch bake; "
                                          "runs after the merge)")
 @pytest.mark.parametrize("roughness", [0.25, 0.6])
-def test_page_matches_domega_split_sum(tmp_path, roughness):
+def test_page_matches_domega_split_sum(browser, tmp_path, roughness):
     """three.js against ``domega.api.render(..., estimator="split-sum")`` on the same sphere.
 
     Tolerance: both evaluate the same split sum from the same cube and LUT; they differ by the GPU's
@@ -154,7 +163,7 @@ def test_page_matches_domega_split_sum(tmp_path, roughness):
     # another mip table would make the two trilinear lookups differ by more than the filtering
     assert main(["prefilter", str(path), "-o", str(tmp_path / "bake"), "--scheduler", "sync", "--quiet"]) == 0
     size = 64
-    rgb, problems = _render(tmp_path / "bake", f"roughness={roughness}&f0=1&diffuse=0", size)
+    rgb, problems = _render(browser, tmp_path / "bake", f"roughness={roughness}&f0=1&diffuse=0", size)
     assert not problems, problems
     env = api.load_environment(str(path))
     ref = np.asarray(api.render(env, f"ggx:alpha={roughness ** 2}", res=size, estimator="split-sum").image)
