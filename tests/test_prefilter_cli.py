@@ -160,3 +160,9 @@ def test_real_bake_of_two_maps_on_dask(cli, maps, tmp_path):
     r = cli("prefilter", *maps[:2], "-o", out, "--size", "8", "--lut", "8", "--scheduler", "local")
     assert r.code == 0, r.err
     assert (out / "alpha" / "ibl.json").is_file() and (out / "beta" / "ibl.json").is_file()
+
+
+def test_a_bad_scheduler_fails_before_any_folder(cli, maps, tmp_path):
+    r = cli("prefilter", *maps[:2], "-o", tmp_path / "out", "--scheduler", "no-such-scheduler")
+    assert r.code == 2 and "--scheduler no-such-scheduler" in r.err and r.err.count("\n") == 1
+    assert not (tmp_path / "out").exists()

@@ -137,6 +137,9 @@ async function main() {
   const [ibl, specular, lut] = await Promise.all([
     fetch(base + 'ibl.json').then((r) => { if (!r.ok) throw new Error(`${base}ibl.json: HTTP ${r.status}`); return r.json(); }),
     bytes(base + (params.get('specularFile') ?? 'specular.ktx2')), bytes(base + 'dfg.ktx2')]);
+  if (!ibl.sh.conventions.threejs && material.diffuse > 0) {
+    console.warn('ibl.json has no sh.conventions.threejs: the diffuse term is 0');
+  }
   const shCoefficients = (ibl.sh.conventions.threejs ?? []).slice(0, 9);
   while (shCoefficients.length < 9) shCoefficients.push([0, 0, 0]);
   const levels = ibl.specular.levels;
