@@ -152,3 +152,22 @@ def test_irradiance_coefficients_of_a_low_order_bake():
     c = irradiance_coefficients({"threejs": np.array([[1.0, 2.0, 3.0]])})  # --sh-order 0
     assert len(c) == 9 and c[0] == pytest.approx([math.pi, 2 * math.pi, 3 * math.pi]) and c[1:] == [[0.0] * 3] * 8
     assert irradiance_coefficients({"gltf": np.ones((9, 3)), "threejs": np.zeros((9, 3))}) == [[1.0] * 3] * 9
+
+
+def test_the_sun_lights_json_renders_as_its_directional_light(cli, tmp_path):
+    # domega render --lights reads the sun back: a Lambert sphere (albedo 1) shows E = power (n.d)+ / pi
+    import OpenImageIO as oiio
+
+    from domega.environment.io import write_exr
+    from domega.shading.points import orthographic_sphere
+
+    bake = synthetic_bake(size=8, mips=2, sun=True)
+    Export(tmp_path / "b", 2, sun=True).write(bake)
+    env = write_exr(tmp_path / "m.exr", np.full((8, 16, 3), 1e-3))
+    r = cli("render", env, "--lights", tmp_path / "b" / "lights.json", "--brdf", "lambert:albedo=1", "--res", "16",
+            "-o", tmp_path / "r.exr")
+    assert r.code == 0, r.err
+    img = oiio.ImageBuf(str(tmp_path / "r.exr")).get_pixels(oiio.FLOAT)
+    p = orthographic_sphere(16)
+    want = p.to_image(np.maximum(p.normals @ bake.sun.direction, 0)[:, None] * bake.sun.irradiance / np.pi)
+    np.testing.assert_allclose(img, want, rtol=1e-6, atol=1e-5)  # a float32 EXR of values up to 95

@@ -94,7 +94,7 @@ def sun_lightset(bake):
               "cells": int(sun.cells)}
     return LightSet(np.asarray(sun.direction, dtype=np.float64)[None], np.asarray(sun.irradiance, dtype=np.float64)[None],
                     np.array([omega]), np.array([spread]), DiracSelection(0, 1, cells=np.zeros(1, dtype=np.int64)),
-                    "sun", str(meta.get("partition", "?")), str(meta.get("model", "box")), env_power, params)
+                    "sun", meta.get("partition"), str(meta.get("model", "box")), env_power, params)
 
 
 class Export:
