@@ -45,6 +45,9 @@ def fake_bake(monkeypatch):
     def bake(env, *, size=256, mips=None, roughness_map="linear", brdf="ggx", model="box", subdivisions=None,
              sun="none", sh_order=2, sh_window=None, lut=128, tol=0.005, progress=None):
         calls.append({"map": env.name, "size": size, "mips": mips, "sun": sun, "lut": lut, "progress": progress})
+        if progress is not None:  # the real bake's protocol: progress(done, total) after each stage
+            progress(1, 2)
+            progress(2, 2)
         if getattr(bake, "interrupt_at", None) == len(calls):
             raise KeyboardInterrupt
         mean = env.power / (4 * np.pi)
@@ -103,6 +106,7 @@ def test_one_map_writes_the_folder_and_resumes(cli, maps, tmp_path, fake_bake):
     r = cli("prefilter", maps[0], "-o", out, "--size", "16", "--lut", "16", "--scheduler", "sync", "--quiet")
     assert r.code == 0, r.err
     assert fake_bake.calls[0]["size"] == 16 and fake_bake.calls[0]["mips"] == 3  # default: down to 4x4
+    assert fake_bake.calls[0]["progress"] is None  # --quiet
     ktx = read_ktx2((out / "specular.ktx2").read_bytes())
     assert [lv.shape[1] for lv in ktx["levels"]] == [16, 8, 4]
     ibl = json.loads((out / "ibl.json").read_text())
@@ -113,6 +117,7 @@ def test_one_map_writes_the_folder_and_resumes(cli, maps, tmp_path, fake_bake):
     assert r.code == 0 and "already baked" in r.out and len(fake_bake.calls) == 1
     r = cli("prefilter", maps[0], "-o", out, "--size", "16", "--lut", "8", "--scheduler", "sync")
     assert r.code == 0 and len(fake_bake.calls) == 2
+    assert callable(fake_bake.calls[1]["progress"])  # a bar (drawn on a terminal only)
 
 
 def test_many_maps_one_folder_each_resumed_after_ctrl_c(cli, maps, tmp_path, fake_bake):

@@ -159,9 +159,10 @@ def test_page_matches_domega_split_sum(browser, tmp_path, roughness):
     path = write_exr(tmp_path / "sky.exr", img)
     from domega.cli import main
 
-    # the CLI's defaults (256, 7 mips, LUT 128), which the split-sum estimator is assumed to bake with too:
-    # another mip table would make the two trilinear lookups differ by more than the filtering
-    assert main(["prefilter", str(path), "-o", str(tmp_path / "bake"), "--scheduler", "sync", "--quiet"]) == 0
+    # the size the split-sum estimator bakes with (engine/split_sum.py FACE_SIZE = 128, its default mips
+    # and LUT): another mip table would make the two trilinear lookups differ by more than the filtering
+    assert main(["prefilter", str(path), "-o", str(tmp_path / "bake"), "--size", "128", "--scheduler", "sync",
+                 "--quiet"]) == 0
     size = 64
     rgb, problems = _render(browser, tmp_path / "bake", f"roughness={roughness}&f0=1&diffuse=0", size)
     assert not problems, problems

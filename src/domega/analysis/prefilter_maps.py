@@ -89,14 +89,21 @@ def bake_map(map_path: str, spec: PrefilterSpec, folder: str, key: str, progress
     from ..engine.prefilter import bake
     from ..environment.io import load_environment
 
+    from ..progress import bar as progress_bar
+
     t0 = time.perf_counter()
     export = Export(folder, spec.mips, spec.sun == "auto", spec.pixel_format)
     try:
         env = load_environment(map_path, layout=spec.layout, negative=spec.negative, nonfinite=spec.nonfinite,
                                yaw=spec.yaw)
-        result = bake(env, size=spec.size, mips=spec.mips, roughness_map=spec.roughness_map, brdf=spec.brdf,
-                      model=spec.model, subdivisions=spec.subdivisions, sun=spec.sun, sh_order=spec.sh_order,
-                      sh_window=spec.sh_window, lut=spec.lut, tol=spec.tol, progress=progress)
+        with progress_bar(None, "prefilter", unit="stage", show=progress) as bar:
+            def stage(done: int, total: int) -> None:  # the bake calls progress(done, total) after each stage
+                bar.total = total
+                bar.update(done - bar.n)
+
+            result = bake(env, size=spec.size, mips=spec.mips, roughness_map=spec.roughness_map, brdf=spec.brdf,
+                          model=spec.model, subdivisions=spec.subdivisions, sun=spec.sun, sh_order=spec.sh_order,
+                          sh_window=spec.sh_window, lut=spec.lut, tol=spec.tol, progress=stage if progress else None)
         written = export.write(result, run_key=key, extras={"yaw_deg": spec.yaw, "map": map_path})
     finally:
         export.discard()

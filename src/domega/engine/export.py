@@ -89,7 +89,7 @@ def sun_lightset(bake):
     omega = 2.0 * math.pi * (1.0 - math.cos(rho))  # the solid angle of a cap of angular radius rho
     spread = rho / math.sqrt(2.0)  # RMS angle from the centre of a small uniform disc of radius rho
     meta = bake.meta
-    env_power = np.asarray(meta.get("env_power", sun.irradiance), dtype=np.float64)
+    env_power = np.asarray(meta.get("env_power", meta.get("power", sun.irradiance)), dtype=np.float64)  # the map's sum of R^Delta
     params = {"angular_diameter_deg": float(sun.angular_diameter), "illuminance_lux": float(sun.illuminance),
               "cells": int(sun.cells)}
     return LightSet(np.asarray(sun.direction, dtype=np.float64)[None], np.asarray(sun.irradiance, dtype=np.float64)[None],
