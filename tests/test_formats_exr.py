@@ -75,3 +75,14 @@ def test_latlong_of_a_direction_cube():
     # CONV-LATLONG: the centre column is +Z, a quarter across +X
     np.testing.assert_allclose(ll[n, 2 * n], [0, 0, 1], atol=0.05)
     np.testing.assert_allclose(ll[n, n], [1, 0, 0], atol=0.05)
+
+
+def test_lookup_is_the_bakes_lookup():
+    # One convention: the lat-long resampling's lookup and domega.sphere.cubemap's (bake branch) agree
+    cubemap = pytest.importorskip("domega.sphere.cubemap")
+    if not hasattr(cubemap, "ktx_bilinear"):
+        pytest.skip("domega.sphere.cubemap.ktx_bilinear is not in this tree yet (branch bake; runs after the merge)")
+    rng = np.random.default_rng(3)
+    faces = rng.random((6, 8, 8, 3))
+    d = rng.normal(size=(2000, 3))
+    np.testing.assert_allclose(lookup_bilinear(faces, d), cubemap.ktx_bilinear(faces, d), rtol=0, atol=1e-12)

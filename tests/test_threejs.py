@@ -139,8 +139,41 @@ def test_mirror_sphere_pins_the_face_convention(browser, tmp_path):
     assert err.max() < 0.02, err.max()
 
 
-@pytest.mark.skipif(not HAS_BAKE, reason="domega.engine.prefilter.bake is not in this tree yet (branch bake; "
-                                         "runs after the merge)")
+needs_bake = pytest.mark.skipif(not HAS_BAKE, reason="domega.engine.prefilter.bake is not in this tree yet (branch "
+                                                     "bake; runs after the merge)")
+
+
+def _sky_bake(tmp_path):
+    from domega import api
+    from domega.cli import main
+    from domega.environment.io import write_exr
+
+    img = np.full((32, 64, 3), 0.3)
+    img[:16] = [0.4, 0.6, 1.0]
+    img[6:9, 20:24] = [40.0, 30.0, 20.0]
+    path = write_exr(tmp_path / "sky.exr", img)
+    # the size the split-sum estimator bakes with (engine/split_sum.py FACE_SIZE = 128, its default mips
+    # and LUT): another mip table would make the two trilinear lookups differ by more than the filtering
+    assert main(["prefilter", str(path), "-o", str(tmp_path / "bake"), "--size", "128", "--scheduler", "sync",
+                 "--quiet"]) == 0
+    return api.load_environment(str(path)), tmp_path / "bake"
+
+
+@needs_bake
+def test_page_diffuse_matches_domega_split_sum(browser, tmp_path):
+    # Both evaluate three.js's SH irradiance of the same nine coefficients (float32 in the page, with
+    # three's 6-digit constants): measured 4e-7 relative L2 on SwiftShader
+    from domega import api
+
+    env, folder = _sky_bake(tmp_path)
+    size = 64
+    rgb, problems = _render(browser, folder, "roughness=0.5&albedo=1&specular=0", size)
+    assert not problems, problems
+    ref = np.asarray(api.render(env, "lambert:albedo=1", res=size, estimator="split-sum").image)
+    assert np.linalg.norm(rgb - ref) / np.linalg.norm(ref) < 1e-4
+
+
+@needs_bake
 @pytest.mark.parametrize("roughness", [0.25, 0.6])
 def test_page_matches_domega_split_sum(browser, tmp_path, roughness):
     """three.js against ``domega.api.render(..., estimator="split-sum")`` on the same sphere.
@@ -148,25 +181,16 @@ def test_page_matches_domega_split_sum(browser, tmp_path, roughness):
     Tolerance: both evaluate the same split sum from the same cube and LUT; they differ by the GPU's
     trilinear filtering (seamless across faces, its own lod rounding) against domega's lookup, by the
     half-float texels (2^-11 relative) and by the LUT's bilinear lookup: 3% relative L2 over the
-    sphere, the rim (n.v < 0.1) left out, where a lookup's footprint varies fastest.
+    sphere, the rim (n.v < 0.1) left out, where a lookup's footprint varies fastest. Measured on
+    SwiftShader: 1.7% at roughness 0.25, 0.9% at 0.6; at 0.9 (mips of 8^2 and 4^2) 6%, since WebGL 2
+    filters across cube faces (seamless) and domega's lookup clamps within a face.
     """
     from domega import api
-    from domega.environment.io import write_exr
 
-    img = np.full((32, 64, 3), 0.3)
-    img[:16] = [0.4, 0.6, 1.0]
-    img[6:9, 20:24] = [40.0, 30.0, 20.0]
-    path = write_exr(tmp_path / "sky.exr", img)
-    from domega.cli import main
-
-    # the size the split-sum estimator bakes with (engine/split_sum.py FACE_SIZE = 128, its default mips
-    # and LUT): another mip table would make the two trilinear lookups differ by more than the filtering
-    assert main(["prefilter", str(path), "-o", str(tmp_path / "bake"), "--size", "128", "--scheduler", "sync",
-                 "--quiet"]) == 0
+    env, folder = _sky_bake(tmp_path)
     size = 64
-    rgb, problems = _render(browser, tmp_path / "bake", f"roughness={roughness}&f0=1&diffuse=0", size)
+    rgb, problems = _render(browser, folder, f"roughness={roughness}&f0=1&diffuse=0", size)
     assert not problems, problems
-    env = api.load_environment(str(path))
     ref = np.asarray(api.render(env, f"ggx:alpha={roughness ** 2}", res=size, estimator="split-sum").image)
     pts, inside = _disc(size)
     keep = np.zeros(size * size, bool)
