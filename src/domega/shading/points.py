@@ -22,12 +22,21 @@ from ..sphere import normalize
 
 @dataclass(frozen=True, eq=False)
 class ShadingPoints:
-    """P shading points; ``pixels`` places them in an image of ``image_shape`` (or None)."""
+    """P shading points; ``pixels`` places them in an image of ``image_shape`` (or None).
+
+    Points on a scene (:mod:`domega.shading.scene`) also carry their ``positions`` and
+    ``geometric_normals`` (the face's, for shadow rays), and, with ``samples`` > 1 supersamples
+    per pixel, several points share a pixel: :meth:`to_image` averages them (a sample that hit
+    nothing counts as 0).
+    """
 
     normals: np.ndarray  # (P, 3) unit
     view: np.ndarray  # (P, 3) unit w_o
     pixels: np.ndarray | None = None  # (P,) flat pixel index
     image_shape: tuple | None = None  # (H, W)
+    positions: np.ndarray | None = None  # (P, 3) world frame, or None
+    geometric_normals: np.ndarray | None = None  # (P, 3) unit, or None (then the shading normals)
+    samples: int = 1  # points per pixel the image averages over
 
     def __post_init__(self):
         n = np.ascontiguousarray(self.normals, dtype=np.float64)
@@ -38,6 +47,13 @@ class ShadingPoints:
             raise DomegaError("normals and view directions must be finite")
         object.__setattr__(self, "normals", normalize(n))
         object.__setattr__(self, "view", normalize(v))
+        for name in ("positions", "geometric_normals"):
+            a = getattr(self, name)
+            if a is not None:
+                a = np.ascontiguousarray(a, dtype=np.float64)
+                if a.shape != n.shape or not np.all(np.isfinite(a)):
+                    raise DomegaError(f"{name} must be finite and (P, 3) like the normals, got {a.shape}")
+                object.__setattr__(self, name, normalize(a) if name == "geometric_normals" else a)
 
     @property
     def size(self) -> int:
@@ -49,7 +65,11 @@ class ShadingPoints:
             raise DomegaError("these shading points have no image layout")
         h, w = self.image_shape
         img = np.zeros((h * w,) + values.shape[1:], dtype=np.float64)
-        img[self.pixels] = values
+        if self.samples == 1:
+            img[self.pixels] = values
+        else:  # supersamples: the mean over the pixel's samples, misses counting 0
+            np.add.at(img, self.pixels, values)
+            img /= self.samples
         return img.reshape((h, w) + values.shape[1:])
 
 
