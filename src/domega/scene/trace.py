@@ -140,23 +140,23 @@ class Tracer:
 
     def occluded(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """Whether each ray (origin, unit direction) hits the object or the ground (bool, (N,))."""
-        o = np.asarray(origins)
-        d = np.asarray(directions)
+        o = np.ascontiguousarray(origins, dtype=np.float32)
+        d = np.ascontiguousarray(directions, dtype=np.float32)
         n = len(o)
         self.rays_cast += n
         out = np.zeros(n, dtype=bool)
         if self.ground is not None:
             out |= (d[:, 1] < 0.0) & (o[:, 1] > self.ground.height)
         if self.mesh is None:
-            out |= np.isfinite(_sphere_hit(o, d))
-        else:
-            for sl in _blocks(n):
-                todo = np.flatnonzero(~out[sl])
-                if len(todo) == 0:
-                    continue
-                r = self._embree.run(np.ascontiguousarray(o[sl][todo], dtype=np.float32),
-                                     np.ascontiguousarray(d[sl][todo], dtype=np.float32), query="OCCLUDED")
-                out[sl.start + todo] = r != -1
+            out |= np.isfinite(_sphere_hit(o.astype(np.float64), d.astype(np.float64)))
+            return out
+        todo = np.flatnonzero(~out) if self.ground is not None else None
+        for sl in _blocks(n if todo is None else len(todo)):
+            if todo is None:
+                out[sl] = self._embree.run(o[sl], d[sl], query="OCCLUDED") != -1
+            else:
+                idx = todo[sl]
+                out[idx] = self._embree.run(o[idx], d[idx], query="OCCLUDED") != -1
         return out
 
     def contains(self, point) -> bool:
