@@ -117,18 +117,22 @@ def check_render_counts(res: int, count: int | None = None, samples: int | None 
 
 @dataclass(frozen=True, eq=False)
 class RenderResult:
-    """A rendered sphere: ``image`` (res, res, 3) linear radiance (0 off the sphere), the
-    :class:`~domega.estimator.reference.Estimate` it came from, and its shading points."""
+    """A rendered scene: ``image`` (res, res, 3) linear radiance (0 off the object), the
+    :class:`~domega.estimator.reference.Estimate` it came from, its shading points, and the
+    pixels' AOVs (``normal`` (H, W, 3), ``depth``, ``visibility``, ``mask`` (H, W); see
+    :func:`render`)."""
 
     image: np.ndarray
     estimate: object
     points: object
+    aovs: dict | None = None
 
 
-def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "box", estimator: str | None = None,
+def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str = "box", estimator: str | None = None,
            lights=None, precision: str = "float64", subdivisions: int | None = None, count: int | None = None,
-           samples: int | None = None, seed: int = 0, progress: bool | None = None) -> RenderResult:
-    """Render a sphere under ``env``: what ``domega render`` writes for the same arguments.
+           samples: int | None = None, seed: int = 0, progress: bool | None = None, scene=None, spp: int = 1,
+           visibility_samples: int = 1, ground_brdf=None) -> RenderResult:
+    """Render a scene (default: the unit sphere) under ``env``: what ``domega render`` writes.
 
     Parameters
     ----------
@@ -138,8 +142,10 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
         The sphere's BRDF, or its spec string (see :func:`parse_brdf`).
     res : int
         Image width and height in pixels (1 to 8192).
-    camera : str
-        ``ortho`` (Mitsuba's orthographic sensor on the unit sphere) or ``persp``.
+    camera : str or None
+        ``ortho`` (Mitsuba's orthographic sensor on the unit sphere) or ``persp``: the kind of the
+        default framing when ``scene.camera`` is None; None: ``ortho`` for the sphere, ``persp``
+        for a mesh.
     model : str
         Reading of the map's pixels: ``box`` or ``bilinear``. Every estimator runs on it (its
         quadrature, light tree and light set are read through it); the result's ``model`` names it.
@@ -158,11 +164,25 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
         Seed of the randomized estimators.
     progress : bool or None
         Show a progress bar (None: when the sum is large).
+    scene : Scene or None
+        What is rendered (:class:`domega.scene.Scene`: mesh, camera, ground); None is
+        :data:`domega.scene.SPHERE`, the unit sphere under the default ``camera`` framings. A
+        scene that can shadow itself (a mesh, or a ground) is rendered with visibility
+        (:mod:`domega.estimator.visibility`) by ``eq7-weighted`` (the reference), ``eq16-dirac``
+        or ``eq18-box-point``, in float64.
+    spp : int
+        Camera rays per pixel: 1 through the centre, more jittered (seeded by ``seed``) and averaged.
+    visibility_samples : int
+        Shadow rays per cell (a square number: m x m strata) or per box light (``--visibility-samples``).
+    ground_brdf : BRDF, str or None
+        The ground's BRDF (default ``brdf``).
 
     Returns
     -------
     RenderResult
-        ``.image`` (res, res, 3), ``.estimate`` (its radiance per point, estimator, timing).
+        ``.image`` (res, res, 3), ``.estimate`` (its radiance per point, estimator, timing),
+        ``.aovs`` (normal, depth, visibility: the unshadowed fraction of the cosine-weighted
+        irradiance in luminance, 1 where nothing shadows; mask: the pixel's coverage).
 
     Raises
     ------
@@ -179,6 +199,19 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
     entry = resolve_estimator(estimator, lights is not None, precision, model=model, subdivisions=subdivisions,
                               count=count, samples=samples)
     check_render_counts(res, count, samples, subdivisions)
+    from .limits import check_samples as _check_spp
+
+    _check_spp(spp, "--spp")
+    if int(spp) < 1:
+        raise DomegaError(f"--spp must be >= 1, got {spp}")
+    if camera is None:  # the sphere's framing is orthographic, a mesh's a pinhole
+        camera = "persp" if scene is not None and scene.mesh is not None else "ortho"
+    if scene is not None and (scene.mesh is not None or scene.camera is not None or scene.plane is not None) \
+            or spp != 1:
+        return _render_scene(env, brdf, entry, scene, res=res, camera=camera, model=model, lights=lights,
+                             precision=precision, subdivisions=subdivisions, count=count, samples=samples, seed=seed,
+                             progress=progress, spp=spp, visibility_samples=visibility_samples,
+                             ground_brdf=ground_brdf)
     points = shading_points(camera, res)
     if lights is not None and not entry.takes_lights:
         import warnings
@@ -201,7 +234,77 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
             count = samples
         est = _estimate(entry.name, env, brdf, points, lights, model=model, subdivisions=subdivisions,
                         samples=4 if samples is None else samples, seed=seed, count=count, progress=progress)
-    return RenderResult(est.image(points), est, points)
+    return RenderResult(est.image(points), est, points, _sphere_aovs(points, camera))
+
+
+def _sphere_aovs(points, camera: str) -> dict:
+    from .shading.scene import _sphere_aovs as aovs
+
+    import dataclasses
+
+    sp = aovs(dataclasses.replace(points, positions=points.normals, geometric_normals=points.normals), camera)
+    return {"normal": sp.normal, "depth": sp.depth, "visibility": sp.mask.copy(), "mask": sp.mask}
+
+
+def _render_scene(env, brdf, entry, scene, *, res, camera, model, lights, precision, subdivisions, count, samples,
+                  seed, progress, spp, visibility_samples, ground_brdf) -> RenderResult:
+    """:func:`render` of a scene other than the default sphere (a mesh, a camera, a ground, spp > 1)."""
+    import time
+    import warnings
+
+    from .errors import DomegaWarning
+    from .estimator.approximations import estimate as _estimate
+    from .environment import quadrature
+    from .estimator.reference import reference
+    from .estimator.visibility import VisibleEstimate, shade_surfaces
+    from .estimator.visibility import check_samples as check_visibility_samples
+    from .scene import GROUND, SPHERE, OBJECT
+    from .scene.trace import check_camera_outside
+    from .selection import check_map, load_lights
+    from .shading.scene import scene_points
+
+    scene = SPHERE if scene is None else scene
+    check_visibility_samples(visibility_samples)
+    ground = brdf if ground_brdf is None else _brdf(ground_brdf)
+    if isinstance(lights, (str, os.PathLike)):
+        lights = load_lights(lights, _lights_map(lights, env, model, subdivisions))
+    elif lights is not None:
+        check_map(lights, env)
+    tracer = scene.tracer()
+    sp = scene_points(scene, res, camera, spp=spp, seed=seed, tracer=tracer)
+    if sp.eye is not None and scene.mesh is not None and check_camera_outside(tracer, sp.eye):
+        warnings.warn(DomegaWarning(f"the camera at {','.join(f'{c:g}' for c in sp.eye)} is inside the mesh "
+                                    f"{scene.mesh.name}: it sees the inside of its faces, which are black "
+                                    "(one-sided); move --look-from outside"), stacklevel=3)
+    if scene.mesh is not None and scene.mesh.degenerate_normals:
+        warnings.warn(DomegaWarning(f"{scene.mesh.name}: {scene.mesh.degenerate_normals} vertices have degenerate "
+                                    "normals (their faces cancel or have no area); they use a face normal"),
+                      stacklevel=3)
+    points = sp.points
+    t0 = time.perf_counter()
+    spec = brdf.spec if ground is brdf else f"{brdf.spec} (ground {ground.spec})"
+    if scene.occludes:
+        if precision != "float64":
+            raise DomegaError("--precision float32 is for the sphere without a ground; a scene with visibility "
+                              "is summed in float64")
+        radiance, visibility, parts = shade_surfaces(entry.name, env, {OBJECT: brdf, GROUND: ground}, points,
+                                                     sp.surface, tracer, lights, model=model,
+                                                     subdivisions=subdivisions, samples=visibility_samples,
+                                                     progress=progress)
+        est = VisibleEstimate(radiance, parts[0].estimator if parts else entry.name,
+                              parts[0].model if parts else model, spec, time.perf_counter() - t0,
+                              sum(e.pairs for e in parts), shadow_rays=sum(e.shadow_rays for e in parts))
+    else:  # the sphere seen by another camera or with supersamples: nothing shadows it
+        if entry.reference:
+            est = reference(quadrature(env, model, subdivisions), brdf, points, progress=progress,
+                            precision=precision)
+        else:
+            est = _estimate(entry.name, env, brdf, points, lights, model=model, subdivisions=subdivisions,
+                            samples=4 if samples is None else samples, seed=seed, count=count, progress=progress)
+        radiance, visibility = est.radiance, np.ones(points.size)
+    vis_img = points.to_image(visibility[:, None])[..., 0]
+    aovs = {"normal": sp.normal, "depth": sp.depth, "visibility": vis_img, "mask": sp.mask}
+    return RenderResult(points.to_image(radiance), est, points, aovs)
 
 
 def _lights_map(path, env, model: str, subdivisions):

@@ -11,7 +11,8 @@ DEMO_BRDFS = ("lambert:albedo=0.8", "ggx:alpha=0.3", "lambert:albedo=0.5+ggx:alp
 
 def cmd_render(args) -> int:
     from ..api import check_render_counts, parse_brdf, render, resolve_estimator
-    from ..environment.io import check_exposure, write_exr, write_png
+    from ..environment.io import check_exposure, write_exr, write_exr_channels, write_png
+    from ..errors import DomegaError
     from ..shading import shading_points
 
     out = check_output(args.output, (".exr",), "-o")
@@ -20,20 +21,51 @@ def cmd_render(args) -> int:
     resolve_estimator(args.estimator, bool(args.lights), args.precision, model=args.model,
                       subdivisions=args.subdivisions, count=args.count, samples=args.samples)
     check_render_counts(args.res, args.count, args.samples, args.subdivisions)
-    shading_points(args.camera, args.res)
+    camera = args.camera or ("persp" if args.mesh else "ortho")
+    shading_points(camera, args.res)
     check_exposure(args.exposure)
+    scene = _scene(args, camera)  # reads and checks the mesh before the map
+    ground_brdf = parse_brdf(args.ground_brdf) if args.ground_brdf else None
+    if ground_brdf is not None and not args.ground:
+        raise DomegaError("--ground-brdf needs --ground (there is no ground to shade)")
     env = load_env(args)
-    r = render(env, brdf, res=args.res, camera=args.camera, model=args.model, estimator=args.estimator,
+    r = render(env, brdf, res=args.res, camera=camera, model=args.model, estimator=args.estimator,
                lights=args.lights or None, precision=args.precision, subdivisions=args.subdivisions,
-               count=args.count, samples=args.samples, seed=args.seed)
+               count=args.count, samples=args.samples, seed=args.seed, scene=scene, spp=args.spp,
+               visibility_samples=args.visibility_samples, ground_brdf=ground_brdf)
     img, est = r.image, r.estimate
-    write_exr(out, img)
+    if scene is not None:  # a scene's EXR carries its AOVs; the default sphere's stays RGB
+        write_exr_channels(out, {"R": img[..., 0], "G": img[..., 1], "B": img[..., 2],
+                                 "normal.X": r.aovs["normal"][..., 0], "normal.Y": r.aovs["normal"][..., 1],
+                                 "normal.Z": r.aovs["normal"][..., 2], "depth": r.aovs["depth"],
+                                 "visibility": r.aovs["visibility"], "mask": r.aovs["mask"]})
+    else:
+        write_exr(out, img)
+    rays = getattr(est, "shadow_rays", 0)
     print(f"wrote {out}  ({est.estimator}, model {est.model}, F_r in {est.precision}, "
-          f"{est.pairs / max(est.seconds, 1e-9) / 1e9:.2f}e9 pairs/s)")
+          f"{est.pairs / max(est.seconds, 1e-9) / 1e9:.2f}e9 pairs/s"
+          + (f", {rays:.3g} shadow rays, {rays / max(est.seconds, 1e-9) / 1e6:.2f}e6 rays/s" if rays else "") + ")")
     if png:
         write_png(png, img, args.exposure)
         print(f"wrote {png}")
     return 0
+
+
+def _scene(args, camera: str):
+    """The Scene of ``--mesh``, ``--ground`` and the camera flags (None: the default sphere)."""
+    from ..scene import Scene, load_mesh, parse_vector
+    from ..shading.scene import default_camera
+
+    mesh = load_mesh(args.mesh) if args.mesh else None
+    given = {k: parse_vector(getattr(args, k), "--" + k.replace("_", "-")) for k in ("look_from", "look_at", "up")
+             if getattr(args, k) is not None}
+    scene = Scene(mesh, None, True if args.ground else None)
+    if given or args.fov is not None:
+        scene = Scene(mesh, default_camera(scene, camera, args.fov, given.get("look_from"), given.get("look_at"),
+                                           given.get("up")), scene.ground)
+    if mesh is None and scene.camera is None and not args.ground and args.spp == 1:
+        return None
+    return scene
 
 
 def _demo_stem(spec: str) -> str:
@@ -98,7 +130,21 @@ def add_commands(sub) -> None:
     add_env_args(p)
     p.add_argument("--brdf", required=True, help="BRDF spec, e.g. lambert:albedo=0.8 or ggx:alpha=0.1,f0=0.04")
     p.add_argument("--res", type=int, default=256, help="image width and height in pixels (default 256)")
-    p.add_argument("--camera", choices=CAMERAS, default="ortho")
+    p.add_argument("--camera", choices=CAMERAS, default=None,
+                   help="the default framing's camera (default: ortho for the sphere, persp for --mesh)")
+    p.add_argument("--mesh", default=None, metavar="FILE",
+                   help="render this mesh (OBJ, PLY, glTF/GLB; its coordinates are world coordinates, +Y up) "
+                        "instead of the unit sphere, with its shadows (visibility)")
+    p.add_argument("--fov", type=float, default=None, metavar="DEG",
+                   help="horizontal field of view of --camera persp in degrees (default 40 for a mesh; the sphere keeps 30)")
+    p.add_argument("--look-from", default=None, metavar="X,Y,Z", help="camera position (default: fits the bounding sphere, from +Z)")
+    p.add_argument("--look-at", default=None, metavar="X,Y,Z", help="point the camera looks at (default: the bounding sphere's centre)")
+    p.add_argument("--up", default=None, metavar="X,Y,Z", help="camera up vector (default 0,1,0)")
+    p.add_argument("--ground", action="store_true", help="an infinite ground plane under the object that catches its shadows")
+    p.add_argument("--ground-brdf", default=None, metavar="SPEC", help="the ground's BRDF (default: --brdf)")
+    p.add_argument("--spp", type=int, default=1, help="camera rays per pixel: 1 through the centre (default), more jittered and averaged")
+    p.add_argument("--visibility-samples", type=int, default=1, metavar="S",
+                   help="shadow rays per map cell (m x m strata, S a square: 1, 4, 9, ...) or per box light (default 1: the centre ray)")
     p.add_argument("--model", choices=MODELS, default="box", help="reading of the map's pixels, for every estimator: its quadrature, light tree and light set "
                         "are read through it (default box)")
     p.add_argument("--subdivisions", type=int, default=None, help="sub-cells per cell edge of the reading (box: default 1; bilinear: even, default 2)")

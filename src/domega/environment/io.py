@@ -150,6 +150,31 @@ def write_exr(path: str | os.PathLike, pixels: np.ndarray, half: bool = False) -
     return atomic_write(path, lambda tmp: _write(tmp, arr, oiio.HALF if half else oiio.FLOAT, {"compression": "zip"}))
 
 
+def write_exr_channels(path: str | os.PathLike, channels: dict[str, np.ndarray]) -> Path:
+    """Write named float channels to one OpenEXR file (ZIP), e.g. ``{"R": .., "G": .., "B": ..,
+    "normal.X": .., "depth": ..}``, each (H, W); the names are the file's channel names, in order."""
+    names = list(channels)
+    planes = [np.asarray(channels[n], dtype=np.float32) for n in names]
+    if not planes or any(p.ndim != 2 or p.shape != planes[0].shape for p in planes):
+        raise DomegaError("write_exr_channels needs one or more (H, W) planes of one shape")
+    arr = np.ascontiguousarray(np.stack(planes, axis=-1))
+
+    def write(tmp):
+        h, w, c = arr.shape
+        spec = oiio.ImageSpec(w, h, c, oiio.FLOAT)
+        spec.channelnames = tuple(names)
+        spec.attribute("compression", "zip")
+        out = oiio.ImageOutput.create(tmp)
+        if out is None or not out.open(tmp, spec):
+            raise DomegaError(f"{path}: cannot write ({oiio.geterror().strip()})")
+        ok = out.write_image(arr)
+        out.close()
+        if not ok:
+            raise DomegaError(f"{path}: cannot write ({out.geterror().strip()})")
+
+    return atomic_write(path, write)
+
+
 def check_exposure(exposure, flag: str = "--exposure") -> float:
     """``exposure`` (stops) as a finite float, or a DomegaError naming ``flag``."""
     try:

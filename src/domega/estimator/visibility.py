@@ -277,6 +277,34 @@ def estimate_visible(name: str, env, brdf, points, tracer, lights=None, *, model
                              aov=aov)
 
 
+def shade_surfaces(name: str, env, brdfs: dict, points, surface: np.ndarray, tracer, lights=None, *,
+                   model: str = "box", subdivisions: int | None = None, samples: int = 1,
+                   progress: bool | None = None):
+    """Estimator ``name`` with visibility at points on several surfaces, each with its BRDF
+    (``brdfs``: surface id -> BRDF; ``surface`` (P,) the id of each point). Returns the radiance
+    (P, 3), the visibility AOV (P,) and the estimates of the surfaces."""
+    import dataclasses
+
+    radiance = np.zeros((points.size, 3))
+    visibility = np.ones(points.size)
+    estimates = []
+    for sid, brdf in brdfs.items():
+        idx = np.flatnonzero(surface == sid)
+        if len(idx) == 0:
+            continue
+        sub = dataclasses.replace(points, normals=points.normals[idx], view=points.view[idx],
+                                  pixels=None if points.pixels is None else points.pixels[idx],
+                                  positions=points.positions[idx],
+                                  geometric_normals=None if points.geometric_normals is None
+                                  else points.geometric_normals[idx])
+        est, vis = estimate_visible(name, env, brdf, sub, tracer, lights, model=model, subdivisions=subdivisions,
+                                    samples=samples, progress=progress, aov=True)
+        radiance[idx] = est.radiance
+        visibility[idx] = vis
+        estimates.append(est)
+    return radiance, visibility, estimates
+
+
 def cut_visible(env, brdf, points, tracer, **kw):
     """HOOK: the light-tree cut with visibility, Lightcuts-style (issue 15, item 3).
 
