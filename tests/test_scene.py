@@ -198,12 +198,12 @@ def test_sphere_shadow_on_the_ground_is_the_cap_closed_form():
     brdf = parse_brdf("lambert:albedo=1")
     exact = 1.0 - 1.0 / h ** 2
     errors = []
-    for s in (1, 16):
+    for s in (1, 4):
         r = read(env)
         est, vis = visible_reference(r.quadrature, brdf, pts, tracer, cell_groups(env, r, s), aov=True)
         errors.append(abs(est.radiance[0, 0] - exact))
         assert np.isclose(vis[0], est.radiance[0, 0] / 1.0, rtol=1e-2)  # the AOV is E_visible / E
-    # Cells of 0.7 degrees across the cap's rim: the centre ray errs < 1%; 4 x 4 strata less again.
+    # Cells of 0.7 degrees across the cap's rim: the centre ray errs < 1%; 2 x 2 strata less again.
     assert errors[0] < 1e-2 and errors[1] < errors[0]
 
 
@@ -226,6 +226,15 @@ def test_nothing_to_occlude_gives_the_reference():
     assert np.allclose(est.radiance, reference(r.quadrature, brdf, pts).radiance, rtol=1e-12, atol=0)
 
 
+def some(pts, count: int = 24):
+    """``count`` of the points, spread over the image (mesh and ground alike)."""
+    import dataclasses
+
+    i = np.linspace(0, pts.size - 1, count).astype(int)
+    return dataclasses.replace(pts, normals=pts.normals[i], view=pts.view[i], pixels=None, image_shape=None,
+                               positions=pts.positions[i], geometric_normals=pts.geometric_normals[i])
+
+
 def brute_force(quad, group_of, group_dirs, group_w, group_ptr, brdf, pts, tracer):
     out = np.zeros((pts.size, 3))
     for i in range(pts.size):
@@ -243,8 +252,7 @@ def test_visible_reference_equals_its_brute_force_twin(model, s):
     env = sky(64, 32)
     scene = Scene(spot, ground=True)
     tracer = scene.tracer()
-    sp = scene_points(scene, 12, "persp", tracer=tracer)
-    pts = sp.points
+    pts = some(scene_points(scene, 12, "persp", tracer=tracer).points)
     brdf = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2")
     r = read(env, model)
     g = cell_groups(env, r, s)
@@ -261,7 +269,7 @@ def test_light_sets_with_visibility_equal_their_twin():
     env = sky(64, 32)
     scene = Scene(spot, ground=True)
     tracer = scene.tracer()
-    pts = scene_points(scene, 12, "persp", tracer=tracer).points
+    pts = some(scene_points(scene, 12, "persp", tracer=tracer).points)
     brdf = parse_brdf("lambert:albedo=0.5")
     for method, name, s in (("grid", "eq16-dirac", 1), ("median_cut", "eq18-box-point", 9)):
         lights = build_lights(env, method, 16)

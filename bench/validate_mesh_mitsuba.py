@@ -1,0 +1,97 @@
+"""Validate domega's reference with visibility on meshes against Mitsuba 3; writes a section of
+``docs/VALIDATION.md`` (between the ``mesh-validation`` markers).
+
+The case table of issue 15 item 5: Spot and the bunny x two maps x {Lambert, GGX 0.2} x ground
+off/on, the default framing (a pinhole, 40 degrees horizontal, fitting the bounding sphere).
+domega: ``--model bilinear --negative keep``, default visibility (one ray through each map
+cell's centre). Mitsuba: ``direct``, ``hide_emitters``, the envmap alone, ``spp`` rays through
+each pixel centre, its per-pixel standard error from the samples. chi_rms over pixels whose
+3 x 3 neighbourhood is on the mesh in both images (``domega.analysis.mitsuba.compare_mesh``).
+
+Usage: ``python bench/validate_mesh_mitsuba.py [--res 64] [--spp 8192] [--maps city,apartment]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT.parent / "shared" / "data"
+DOC = ROOT / "docs" / "VALIDATION.md"
+BEGIN, END = "<!-- mesh-validation -->", "<!-- /mesh-validation -->"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--res", type=int, default=64)
+    ap.add_argument("--spp", type=int, default=8192)
+    ap.add_argument("--maps", default="city,apartment")
+    ap.add_argument("--meshes", default="spot,bunny")
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+
+    from domega.analysis.mitsuba import LIBRARY, compare_mesh, load_mitsuba
+    from domega.environment.io import load_environment
+    from domega.scene import load_mesh
+
+    mi = load_mitsuba()
+    rows = []
+    t_start = time.time()
+    cpu0 = os.times()
+    for name in args.meshes.split(","):
+        mesh = load_mesh(DATA / "meshes" / f"{name}.obj")
+        for m in args.maps.split(","):
+            path = DATA / "hdri" / f"{m}.exr"
+            env = load_environment(path, negative="keep", warn=False)
+            for material in ("diffuse", "ggx-0.2"):
+                for ground in (False, True):
+                    a = compare_mesh(mi, path, env, mesh, LIBRARY[material], ground=ground, res=args.res, spp=args.spp)
+                    ok = 0.8 <= a.chi_rms <= 1.3 and a.silhouette >= 0.99
+                    rows.append((name, m, material, ground, a, ok))
+                    print(f"{name:6s} {m:10s} {material:8s} ground={ground!s:5s} chi_rms={a.chi_rms:.3f} "
+                          f"mean_rel={100 * a.mean_rel:+.3f}% silhouette={100 * a.silhouette:.2f}% px={a.pixels} "
+                          f"domega {a.domega_seconds:.1f}s mitsuba {a.mitsuba_seconds:.1f}s {'ok' if ok else 'FAIL'}",
+                          flush=True)
+    cpu1 = os.times()
+    cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
+    load = os.getloadavg()[0]
+    lines = [BEGIN, "", "## Meshes with visibility (issue 15)", "",
+             f"`python bench/validate_mesh_mitsuba.py --res {args.res} --spp {args.spp} --maps {args.maps}` "
+             f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; Mitsuba variant `{rows[0][4].variant}`; "
+             f"{time.time() - t_start:.0f} s wall, {cpu:.0f} CPU-s, load average {load:.1f} on {os.cpu_count()} cores).",
+             "",
+             "domega's reference with visibility (`--model bilinear --negative keep`, default `--visibility-samples 1`: "
+             "one shadow ray through each map cell's centre) against Mitsuba 3's `direct` integrator "
+             f"(`hide_emitters`, the envmap alone) at {args.res}x{args.res}, {args.spp} rays through each pixel centre. "
+             "Default framing: a pinhole with a 40 degree horizontal field of view fitting the bounding sphere, from +Z. "
+             "chi_rms = RMS((domega - Mitsuba) / Mitsuba's per-pixel standard error) over pixels whose 3x3 "
+             "neighbourhood is on the mesh in both images (1 when domega is exact); silhouette: the share of pixels "
+             "where both agree on whether the mesh is hit first. Target: chi_rms in [0.8, 1.3], silhouette >= 99%.",
+             "",
+             "| mesh | map | BRDF | ground | pixels | chi_rms | mean rel. diff. | silhouette | domega s | shadow rays | Mitsuba s | pass |",
+             "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for name, m, material, ground, a, ok in rows:
+        lines.append(f"| {name} | {m} | {material} | {'on' if ground else 'off'} | {a.pixels} | {a.chi_rms:.3f} | "
+                     f"{100 * a.mean_rel:+.3f}% | {100 * a.silhouette:.2f}% | {a.domega_seconds:.1f} | "
+                     f"{a.shadow_rays:.3g} | {a.mitsuba_seconds:.1f} | {'yes' if ok else '**no**'} |")
+    passed = sum(r[5] for r in rows)
+    lines += ["", f"{passed} of {len(rows)} cases pass. The one-sided ground is a square of half-size 1000 in "
+              "Mitsuba and infinite in domega (rays within ~1e-3 rad of the horizon differ).", "", END]
+    text = "\n".join(lines) + "\n"
+    if args.no_write:
+        print(text)
+        return
+    doc = DOC.read_text()
+    if BEGIN in doc:
+        doc = doc[:doc.index(BEGIN)] + text + doc[doc.index(END) + len(END) + 1:]
+    else:
+        doc = doc.rstrip("\n") + "\n\n" + text
+    DOC.write_text(doc)
+    print(f"wrote {DOC}")
+
+
+if __name__ == "__main__":
+    main()
