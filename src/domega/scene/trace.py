@@ -150,13 +150,11 @@ class Tracer:
         if self.mesh is None:
             out |= np.isfinite(_sphere_hit(o.astype(np.float64), d.astype(np.float64)))
             return out
-        todo = np.flatnonzero(~out) if self.ground is not None else None
-        for sl in _blocks(n if todo is None else len(todo)):
-            if todo is None:
-                out[sl] = self._embree.run(o[sl], d[sl], query="OCCLUDED") != -1
-            else:
-                idx = todo[sl]
-                out[idx] = self._embree.run(o[idx], d[idx], query="OCCLUDED") != -1
+        # Only rays that meet the mesh's bounding sphere can hit it (most of a ground point's rays miss it).
+        todo = np.flatnonzero(~out & _meets_sphere(o, d, self.centre, self.radius * (1.0 + 1e-4) + self.epsilon))
+        for sl in _blocks(len(todo)):
+            idx = todo[sl]
+            out[idx] = self._embree.run(o[idx], d[idx], query="OCCLUDED") != -1
         return out
 
     def contains(self, point) -> bool:
@@ -182,6 +180,14 @@ class Tracer:
 def _blocks(n: int):
     for start in range(0, n, BLOCK):
         yield slice(start, min(n, start + BLOCK))
+
+
+def _meets_sphere(o: np.ndarray, d: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    """Whether the ray o + t d (t >= 0, |d| = 1) comes within ``radius`` of ``centre``."""
+    oc = o - centre.astype(o.dtype)
+    b = np.einsum("nc,nc->n", oc, d)
+    c = np.einsum("nc,nc->n", oc, oc) - radius * radius
+    return (c <= 0.0) | ((b < 0.0) & (b * b - c >= 0.0))
 
 
 def _sphere_hit(o: np.ndarray, d: np.ndarray) -> np.ndarray:
