@@ -366,3 +366,28 @@ def test_camera_inside_the_mesh_warns():
         warnings.simplefilter("always")
         domega.render(constant_map(1.0, 32), "lambert", res=4, scene=scene)
     assert any(issubclass(x.category, DomegaWarning) and "inside the mesh" in str(x.message) for x in w)
+
+
+@pytest.mark.slow
+def test_a_mesh_of_a_million_triangles_renders_the_sphere(tmp_path):
+    # 1.3e6 faces: an icosphere of radius 1 shades (almost) as the analytic unit sphere under the
+    # same camera, and a convex mesh shadows nothing above its horizon.
+    import trimesh
+
+    import domega
+
+    ico = trimesh.creation.icosphere(8)
+    path = tmp_path / "ico.ply"
+    ico.export(path)
+    mesh = load_mesh(path)
+    assert mesh.triangle_count > 1_000_000
+    env = sky(64, 32)
+    cam = default_camera(Scene(), "persp")
+    a = domega.render(env, "lambert:albedo=0.8", res=24, scene=Scene(mesh, cam))
+    b = domega.render(env, "lambert:albedo=0.8", res=24, camera="persp")
+    inner = (a.aovs["mask"] == 1) & (b.aovs["mask"] == 1)
+    from domega.analysis.mitsuba import interior_of
+
+    inner = interior_of(inner)
+    # Faceting (sagitta ~3e-5) and the grazing cells near the horizon: well under 1%.
+    assert np.abs(a.image[inner] / b.image[inner] - 1.0).max() < 1e-2
