@@ -31,7 +31,11 @@ def main() -> None:
     ap.add_argument("--maps", default="city,apartment")
     ap.add_argument("--meshes", default="spot,bunny")
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--from-log", default=None, help="write the section from the printed lines of an earlier run "
+                    "(its rows so far), without rendering")
     args = ap.parse_args()
+    if args.from_log:
+        return write(args, *from_log(args.from_log))
 
     from domega.analysis.mitsuba import LIBRARY, compare_mesh, load_mitsuba
     from domega.environment.io import load_environment
@@ -57,11 +61,34 @@ def main() -> None:
                           flush=True)
     cpu1 = os.times()
     cpu = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
+    write(args, rows, time.time() - t_start, cpu, rows[0][4].variant)
+
+
+def from_log(path):
+    """Rows from the lines :func:`main` prints (a run cut short, or run elsewhere)."""
+    import re
+
+    from domega.analysis.mitsuba import MeshAgreement
+
+    rows = []
+    pat = re.compile(r"(\S+)\s+(\S+)\s+(\S+)\s+ground=(\S+)\s+chi_rms=([\d.]+) mean_rel=([-+\d.]+)% "
+                     r"silhouette=([\d.]+)% px=(\d+) domega ([\d.]+)s mitsuba ([\d.]+)s (ok|FAIL)")
+    for line in Path(path).read_text().splitlines():
+        m = pat.match(line)
+        if m:
+            a = MeshAgreement(float(m[5]), float("nan"), float(m[6]) / 100, float(m[7]) / 100, int(m[8]), float(m[9]),
+                              float(m[10]), 0, "llvm_ad_rgb")
+            rows.append((m[1], m[2], m[3], m[4] == "True", a, m[11] == "ok"))
+    wall = sum(r[4].domega_seconds + r[4].mitsuba_seconds for r in rows)
+    return rows, wall, float("nan"), "llvm_ad_rgb"
+
+
+def write(args, rows, wall, cpu, variant) -> None:
     load = os.getloadavg()[0]
     lines = [BEGIN, "", "## Meshes with visibility (issue 15)", "",
              f"`python bench/validate_mesh_mitsuba.py --res {args.res} --spp {args.spp} --maps {args.maps}` "
-             f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; Mitsuba variant `{rows[0][4].variant}`; "
-             f"{time.time() - t_start:.0f} s wall, {cpu:.0f} CPU-s, load average {load:.1f} on {os.cpu_count()} cores).",
+             f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; Mitsuba variant `{variant}`; "
+             f"{wall:.0f} s wall, {cpu:.0f} CPU-s, load average {load:.1f} on {os.cpu_count()} cores).",
              "",
              "domega's reference with visibility (`--model bilinear --negative keep`, default `--visibility-samples 1`: "
              "one shadow ray through each map cell's centre) against Mitsuba 3's `direct` integrator "
