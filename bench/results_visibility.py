@@ -35,6 +35,8 @@ def main() -> None:
     ap.add_argument("--convergence-res", type=int, default=16)
     ap.add_argument("--fine", type=int, default=25, help="the fine --visibility-samples setting of the convergence table")
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--from-log", default=None, help="take the main table's rows from the printed lines of an earlier "
+                    "run and compute the convergence table only")
     args = ap.parse_args()
 
     from domega.analysis.metrics import energy_ratio, relative_l2
@@ -62,7 +64,14 @@ def main() -> None:
              (f"eq18-box-point, median_cut {L}, 1 ray per light", "mc", "eq18-box-point", 1),
              (f"eq18-box-point, median_cut {L}, 16 rays per light (soft)", "mc", "eq18-box-point", 16)]
     rows = []
-    for m in maps:
+    if args.from_log:
+        for line in Path(args.from_log).read_text().splitlines():
+            parts = line.split()
+            if len(parts) == 2 + len(paths) and all("%/" in x for x in parts[2:]):
+                errs = [(float(x.split("%/")[0]) / 100, float(x.split("%/")[1])) for x in parts[2:]]
+                rows.append((parts[0], parts[1], errs))
+        maps = sorted({r[0] for r in rows})
+    for m in ([] if args.from_log else maps):
         env = load_environment(DATA / "hdri" / f"{m}.exr", warn=False)
         sets = {"fib": build_lights(env, "fibonacci", L, weights="voronoi"), "mc": build_lights(env, "median_cut", L)}
         for spec in BRDFS:
@@ -95,8 +104,11 @@ def main() -> None:
     c1 = os.times()
     cpu = (c1.user - c0.user) + (c1.system - c0.system)
     lines = [BEGIN, "", "## Shadows: every fast path against the reference with visibility (issue 15)", "",
-             f"`python bench/results_visibility.py --res {args.res} --lights {L}` "
-             f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {time.time() - t0:.0f} s wall, {cpu:.0f} CPU-s, "
+             f"`python bench/results_visibility.py --res {args.res} --lights {L} --convergence-res "
+             f"{args.convergence_res} --fine {args.fine}` "
+             f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
+             + (f"main table from an earlier run's log ({len(rows)} rows, about 30 min wall at load ~20), convergence " if args.from_log else "")
+             + f"{time.time() - t0:.0f} s wall, {cpu:.0f} CPU-s, "
              f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores). Spot (`../shared/data/meshes/spot.obj`) on "
              f"a ground plane, default framing, {args.res}x{args.res} pixels ({pts.size} shading points on the mesh and "
              "the ground), each map's full 512x256 file on the box reading (negatives absorbed). Reference: "
