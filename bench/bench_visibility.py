@@ -57,7 +57,7 @@ def main() -> None:
     import dataclasses
 
     from domega.analysis.metrics import relative_l2
-    from domega.api import build_lights
+    from domega.selection import build_lights
     from domega.brdf import parse_brdf
     from domega.environment import EnvironmentMap, read
     from domega.environment.io import load_environment
@@ -92,8 +92,8 @@ def main() -> None:
     rays = sum(p.shadow_rays for p in parts)
     lines.append(f"| reference, s = 1 | {w:.1f} | {c:.1f} | {rays:.3g} | {rays / w:.3g} | 0 |")
     results = {}
-    sets = {"fibonacci": build_lights(env, "fibonacci", args.lights, weights="voronoi"),
-            "median_cut": build_lights(env, "median_cut", args.lights)}
+    sets = {"fibonacci": build_lights(env, "fibonacci", args.lights, 0, weights="voronoi"),
+            "median_cut": build_lights(env, "median_cut", args.lights, 0)}
     for method, name in (("fibonacci", "eq16-dirac"), ("median_cut", "eq18-box-point")):
         (img, _, parts), w, c = timed(lambda: shade_surfaces(name, env, brdfs, pts, surf, tracer, sets[method],
                                                              progress=False))

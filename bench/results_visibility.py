@@ -40,7 +40,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from domega.analysis.metrics import energy_ratio, relative_l2
-    from domega.api import build_lights
+    from domega.selection import build_lights
     from domega.environment import read
     from domega.environment.io import load_environment
     from domega.estimator.reference import reference
@@ -73,7 +73,7 @@ def main() -> None:
         maps = sorted({r[0] for r in rows})
     for m in ([] if args.from_log else maps):
         env = load_environment(DATA / "hdri" / f"{m}.exr", warn=False)
-        sets = {"fib": build_lights(env, "fibonacci", L, weights="voronoi"), "mc": build_lights(env, "median_cut", L)}
+        sets = {"fib": build_lights(env, "fibonacci", L, 0, weights="voronoi"), "mc": build_lights(env, "median_cut", L, 0)}
         for spec in BRDFS:
             brdf = parse_brdf(spec)
             brdfs = {OBJECT: brdf, GROUND: brdf}
