@@ -173,8 +173,9 @@ def main() -> None:
                 est, w, c = timed(lambda: render_mitsuba_centres(mi, ms, args.res, spp, seed=1))
                 lines.append(f"| {spp} | {w:.1f} | {c:.1f} | {100 * relative_l2(est.mean, refimg):.2f}% |")
             lines += ["", "Fast-path errors to match: " + "; ".join(f"{k}: {100 * v:.2f}%" for k, v in results.items())
-                      + ". Mitsuba reaches an error e at about (e_1 / e)^2 times the time of the spp-1 row's error e_1 "
-                      "(its error falls as 1 / sqrt(spp))."]
+                      + ". Mitsuba's error falls as 1 / sqrt(spp): from a row with error e_1 at spp_1 it needs about "
+                      "spp_1 (e_1 / e)^2 samples for an error e (its wall times at these sizes are mostly its JIT "
+                      "compilation)."]
     except ImportError as exc:
         lines += ["", f"Mitsuba not run: {exc}"]
     lines += ["", f"Load average at the end {os.getloadavg()[0]:.2f} (the machine is shared)."]
