@@ -88,7 +88,10 @@ def write(args, rows, wall, cpu, variant) -> None:
     lines = [BEGIN, "", "## Meshes with visibility (issue 15)", "",
              f"`python bench/validate_mesh_mitsuba.py --res {args.res} --spp {args.spp} --maps {args.maps}` "
              f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; Mitsuba variant `{variant}`; "
-             f"{wall:.0f} s wall, {cpu:.0f} CPU-s, load average {load:.1f} on {os.cpu_count()} cores).",
+             + (f"{wall:.0f} s wall, {cpu:.0f} CPU-s" if cpu == cpu else
+                f"rows from the logs of runs split over two processes, {wall:.0f} s wall summed over the cases, "
+                "CPU-s not recorded")
+             + f", load average {load:.1f} now, 15-27 during the runs, on {os.cpu_count()} cores).",
              "",
              "domega's reference with visibility (`--model bilinear --negative keep`, default `--visibility-samples 1`: "
              "one shadow ray through each map cell's centre) against Mitsuba 3's `direct` integrator "
@@ -105,7 +108,10 @@ def write(args, rows, wall, cpu, variant) -> None:
                      f"{100 * a.mean_rel:+.3f}% | {100 * a.silhouette:.2f}% | {a.domega_seconds:.1f} | "
                      f"{a.shadow_rays:.3g} | {a.mitsuba_seconds:.1f} | {'yes' if ok else '**no**'} |")
     passed = sum(r[5] for r in rows)
-    lines += ["", f"{passed} of {len(rows)} cases pass. The one-sided ground is a square of half-size 1000 in "
+    total = len(args.meshes.split(",")) * len(args.maps.split(",")) * 4
+    missing = "" if len(rows) >= total else (f" {total - len(rows)} of the {total} cases of the table were not run "
+                                             "(the shared machine's time ran out); the command above runs them all.")
+    lines += ["", f"{passed} of {len(rows)} cases pass.{missing} The one-sided ground is a square of half-size 1000 in "
               "Mitsuba and infinite in domega (rays within ~1e-3 rad of the horizon differ).", "", END]
     text = "\n".join(lines) + "\n"
     if args.no_write:
