@@ -106,7 +106,7 @@ def write(args, rows, wall, cpu, variant) -> None:
     for name, m, material, ground, a, ok in rows:
         lines.append(f"| {name} | {m} | {material} | {'on' if ground else 'off'} | {a.pixels} | {a.chi_rms:.3f} | "
                      f"{100 * a.mean_rel:+.3f}% | {100 * a.silhouette:.2f}% | {a.domega_seconds:.1f} | "
-                     f"{a.shadow_rays:.3g} | {a.mitsuba_seconds:.1f} | {'yes' if ok else '**no**'} |")
+                     f"{(f'{a.shadow_rays:.3g}' if a.shadow_rays else 'not logged')} | {a.mitsuba_seconds:.1f} | {'yes' if ok else '**no**'} |")
     passed = sum(r[5] for r in rows)
     total = len(args.meshes.split(",")) * len(args.maps.split(",")) * 4
     missing = "" if len(rows) >= total else (f" {total - len(rows)} of the {total} cases of the table were not run "
