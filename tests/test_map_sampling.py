@@ -80,3 +80,39 @@ def test_latlong_in_cell_draws_are_uniform_in_cos_theta_and_phi():
     np.testing.assert_allclose(phi, (i + [0.0, 0.5, 1.0]) * 2.0 * np.pi / part.width, rtol=1e-15)
     c0, c1 = np.cos(j * np.pi / part.height), np.cos((j + 1) * np.pi / part.height)
     np.testing.assert_allclose(cos, [c0[0], 0.5 * (c0[1] + c1[1]), c1[2]], rtol=1e-15, atol=1e-16)
+
+
+# ---- the jitted draws of the MIS kernel -----------------------------------------------------------
+
+def test_alias_table_reproduces_its_probabilities():
+    """P(k) from the table, sum of kept mass and aliased mass over K, equals p_k; zero cells stay zero."""
+    from domega.environment.sampling import alias_table
+
+    rng = np.random.default_rng(2)
+    p = rng.random(1000) ** 4
+    p[[3, 500, 999]] = 0.0
+    p /= p.sum()
+    prob, alias = alias_table(p)
+    got = prob.copy()
+    np.add.at(got, alias, 1.0 - prob)
+    np.testing.assert_allclose(got / p.size, p, rtol=1e-10, atol=1e-16)
+    assert np.all(prob[[3, 500, 999]] == 0.0) and not np.isin([3, 500, 999], alias[prob < 1.0]).any()
+
+
+def test_jitted_latlong_draws_match_the_partition():
+    """latlong_point lands in its cell at LatLong.cell_angles' point; latlong_cell is LatLong.locate."""
+    from domega.environment.sampling import latlong_cell, latlong_point
+    from domega.sphere.frame import direction_from_cos_angles
+
+    part = LatLong(24, 12)
+    rng = np.random.default_rng(4)
+    cells = rng.integers(0, part.size, 300)
+    u = rng.random((2, 300))
+    got = np.array([latlong_point(int(k), part.width, part.height, a, b) for k, a, b in zip(cells, *u)])
+    phi, cos = part.cell_angles(cells, u[0], u[1])
+    np.testing.assert_allclose(got, direction_from_cos_angles(cos, phi), rtol=0, atol=1e-15)
+    assert np.array_equal(part.locate(got), cells)
+    d = rng.normal(size=(2000, 3))
+    d[:4] = [[0, 1, 0], [0, -1, 0], [0, 0, -1], [1e-300, 0, -1]]  # poles and the u = 0 seam
+    want = part.locate(d)
+    assert np.array_equal([latlong_cell(x, y, z, part.width, part.height) for x, y, z in d], want)

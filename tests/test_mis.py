@@ -13,7 +13,11 @@ sum over a fine sub-cell quadrature (``quadrature(env, 'box', subdivisions=S)``)
 ``reference()`` differs from it by its own quadrature error. Against that truth the mean converges
 at 1/sqrt(N), the mean over seeds is within 3 standard errors, and the reported standard error
 matches the spread across seeds; with MIS compensation too. The test maps hold negative cells
-(the map strategy never samples them; the BRDF strategy must cover them).
+(the map strategy samples them by |R|, their sign kept in the weights); a strongly signed map
+(cells negative in one channel and positive in another, luminance near zero) checks that the
+estimator stays unbiased and converges there. On lat-long maps with built-in lobes the Numba
+kernel runs (counter-based streams per point: its numbers do not depend on the thread count);
+elsewhere the NumPy path, whose samplers are the same Numba lobe functions.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from domega.brdf.ggx import smith_g1_array
 from domega.environment import EnvironmentMap, quadrature
 from domega.environment.sampling import MapSampler, cell_probabilities
 from domega.errors import DomegaError
-from domega.estimator.mis import MISEstimate, _serial, mis_estimate
+from domega.estimator.mis import MISEstimate, _serial, mis_estimate, numba_path
 from domega.estimator.reference import evaluate_brdf, reference
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong, rotation_yaw
@@ -231,7 +235,15 @@ def test_map_sampler_chi_square(part, compensation):
     k = env.locate(w)
     np.testing.assert_allclose(sampler.pdf_sa(w), sampler.cell_pdf[k] / part.solid_angles[k], rtol=1e-15)
     assert float(sampler.cell_pdf.sum()) == pytest.approx(1.0, abs=1e-12)
-    assert np.all(sampler.cell_pdf[env.luminance <= 0.0] == 0.0)
+    # Sampled from |R| (issue 13, item 6: signed maps): only cells black in every channel get no
+    # samples; the negative cells get their share by the luminance of |R|.
+    black = np.all(env.radiance == 0.0, axis=1)
+    assert np.all(sampler.cell_pdf[black] == 0.0)
+    lum_abs = np.abs(env.radiance) @ [0.2126, 0.7152, 0.0722]
+    if not compensation:
+        assert np.all(sampler.cell_pdf[~black] > 0.0)
+        np.testing.assert_allclose(sampler.cell_pdf, lum_abs * part.solid_angles / (lum_abs @ part.solid_angles),
+                                   rtol=1e-12)
 
 
 def test_compensated_probabilities():
@@ -367,9 +379,10 @@ def test_deterministic_and_independent_of_batching(case):
 
 
 def test_leaves_numba_threads_alone_and_ignores_their_count(case):
-    """The estimate runs its kernel serially on a thread of its own: the caller's Numba thread
-    count is never changed, and the numbers do not depend on it."""
+    """The caller's Numba thread count is never changed, and the numbers do not depend on it
+    (the Numba kernel runs one point per thread on its own stream; the NumPy path serially)."""
     env, brdf, _ = case
+    assert numba_path(env, brdf) is not None  # this case runs the parallel Numba kernel
     threads = numba.get_num_threads()
     full = mis_estimate(env, brdf, POINTS, 64, seed=3)
     assert numba.get_num_threads() == threads
@@ -410,3 +423,79 @@ def test_estimate_record_and_edge_cases(case):
             mis_estimate(env, brdf, POINTS, bad)
     with pytest.raises(DomegaError, match="seed"):
         mis_estimate(env, brdf, POINTS, 8, seed=-1)
+
+
+# ---- signed maps (issue 13, item 6) -----------------------------------------------------------
+
+#: a map whose cells are negative in one channel and positive in another: luminance near zero, so
+#: sampling by the clamped luminance would leave them to the BRDF strategy alone
+SIGNED_SAMPLES = (16, 64, 256, 1024)
+#: how many standard errors (of the mean over SEEDS runs) the image mean may be from the truth
+SIGNED_K = 3.0
+
+
+def signed_map(part, seed: int = 8) -> EnvironmentMap:
+    rng = np.random.default_rng(seed)
+    radiance = rng.normal(0.0, 1.0, (part.size, 3))  # half the values negative
+    cells = rng.choice(part.size, 4, replace=False)
+    radiance[cells[0]] = (200.0, -60.0, 5.0)  # a bright signed cell: luminance ~ 0
+    radiance[cells[1]] = (-150.0, 40.0, -30.0)
+    radiance[cells[2]] = -100.0
+    radiance[cells[3]] = 0.0
+    return EnvironmentMap(part, radiance)
+
+
+@pytest.fixture(scope="module")
+def signed_case():
+    env = signed_map(LatLong(16, 8)).rotated(rotation_yaw(12.0))
+    brdf = parse_brdf("ggx:alpha=0.2")
+    # truth() checks its refinement per value; signed values cross zero, so here against the RMS
+    # (the sharp signed cells need twice TRUTH_SUB: the shift is 3.3e-3 from 16 to 32, 8e-4 from 32 to 64)
+    fine = reference(quadrature(env, "box", 2 * TRUTH_SUB), brdf, POINTS).radiance
+    finer = reference(quadrature(env, "box", 4 * TRUTH_SUB), brdf, POINTS).radiance
+    assert np.abs(finer - fine).max() <= TRUTH_TOL * np.sqrt(np.mean(finer ** 2))
+    return env, brdf, finer
+
+
+@pytest.mark.parametrize("heuristic,compensation", [("balance", False), ("power", False), ("power", True)])
+def test_signed_map_unbiased(signed_case, heuristic, compensation):
+    """On a signed map the mean over seeds is within SIGNED_K standard errors of the exact
+    integral, pixel by pixel (a few beyond, as chance allows) and over the image."""
+    env, brdf, ref = signed_case
+    means, errs = seed_runs(env, brdf, 64, heuristic=heuristic, compensation=compensation)
+    se_of_mean = means.std(axis=0, ddof=1) / np.sqrt(SEEDS)
+    z = (means.mean(axis=0) - ref) / se_of_mean
+    assert np.mean(np.abs(z) > SIGNED_K) < 0.03, f"{np.mean(np.abs(z) > SIGNED_K):.3f} of values beyond 3 se"
+    img = means.mean(axis=(1, 2))
+    zi = (img.mean() - ref.mean()) / (img.std(ddof=1) / np.sqrt(SEEDS))
+    assert abs(zi) < SIGNED_K, f"image mean {img.mean():.6g} vs {ref.mean():.6g}: z = {zi:.2f}"
+    ratio = np.sqrt(np.mean(means.std(axis=0, ddof=1) ** 2) / np.mean(errs ** 2))
+    assert ratio == pytest.approx(1.0, abs=STDERR_RTOL), f"spread / reported stderr = {ratio:.3f}"
+
+
+def test_signed_map_converges(signed_case):
+    """The error on the signed map falls like 1/sqrt(N) and is of the size the estimate reports."""
+    env, brdf, ref = signed_case
+    runs = [mis_estimate(env, brdf, POINTS, n, seed=4, heuristic="power") for n in SIGNED_SAMPLES]
+    err = np.array([np.sqrt(np.mean((r.radiance - ref) ** 2)) for r in runs])
+    se = np.array([np.sqrt(np.mean(r.stderr ** 2)) for r in runs])
+    slope = np.polyfit(np.log(SIGNED_SAMPLES), np.log(err), 1)[0]
+    assert -0.7 < slope < -0.3, f"error ~ N^{slope:.2f}; errors {err}"
+    assert np.all(err < 2.0 * se), f"errors {err}, reported {se}"
+    rel = err[-1] / np.sqrt(np.mean(ref ** 2))
+    assert rel < 0.1, f"relative RMS error {rel:.3f} at N = {SIGNED_SAMPLES[-1]}"  # measured 0.055
+
+
+def test_numba_and_numpy_paths_agree(case, monkeypatch):
+    """The two paths draw different numbers but estimate the same integral: their means over
+    seeds agree within their joint standard error, on the image."""
+    import domega.estimator.mis as M
+
+    env, brdf, ref = case
+    fast = np.stack([mis_estimate(env, brdf, POINTS, 32, seed=s).radiance for s in range(8)])
+    monkeypatch.setattr(M, "numba_path", lambda env, brdf: None)
+    slow = np.stack([mis_estimate(env, brdf, POINTS, 32, seed=s).radiance for s in range(8)])
+    a, b = fast.mean(axis=(1, 2)), slow.mean(axis=(1, 2))
+    z = (a.mean() - b.mean()) / np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+    assert abs(z) < 3.5
+    assert not np.array_equal(fast[0], slow[0])

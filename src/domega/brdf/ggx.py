@@ -37,7 +37,7 @@ from ..errors import DomegaError
 from .fresnel import FRESNEL_PARAMS, check_fresnel, conductor_minimum, fresnel_average
 from .lobes import product, scaled, unit
 from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, as_scalar, check_range, format_rgb, register_lobe
-from .sampling import TWO_PI, half_vector, reflect, rgb_mean
+from .sampling import TWO_PI, rgb_mean, run_pdf, run_sample
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -127,6 +127,67 @@ def ggx_d_array(alpha: float, nh: np.ndarray) -> np.ndarray:
 def smith_g1_array(alpha: float, c: np.ndarray) -> np.ndarray:
     """:func:`smith_g1_ggx` at every cosine of an array (any shape), 0 where it is <= 0."""
     return _each(_smith_g1_each, alpha, c)
+
+
+# ---- the visible-normal sampler (scalar Numba: the one home of the formulas) -------------------
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_sample(p, o, wx, wy, wz, u1, u2):
+    """w_i = reflect(w_o, h), h a visible normal (Heitz 2018, Listing 1, isotropic alpha = p[o])."""
+    a = p[o]
+    # The view direction in the hemisphere configuration (alpha = 1).
+    vx, vy, vz = a * wx, a * wy, wz
+    inv = 1.0 / math.sqrt(vx * vx + vy * vy + vz * vz)
+    vx, vy, vz = vx * inv, vy * inv, vz * inv
+    # Orthonormal basis (T1, T2, v), T1 = (-v.y, v.x, 0) / |.| or +x at normal incidence.
+    lensq = vx * vx + vy * vy
+    if lensq > 0.0:
+        il = 1.0 / math.sqrt(lensq)
+        t1x, t1y, t1z = -vy * il, vx * il, 0.0
+    else:
+        t1x, t1y, t1z = 1.0, 0.0, 0.0
+    t2x, t2y, t2z = vy * t1z - vz * t1y, vz * t1x - vx * t1z, vx * t1y - vy * t1x
+    # Uniform point on the disk, warped onto the visible half of the projected hemisphere.
+    r = math.sqrt(u1)
+    phi = TWO_PI * u2
+    p1 = r * math.cos(phi)
+    p2 = r * math.sin(phi)
+    s = 0.5 * (1.0 + vz)
+    p2 = (1.0 - s) * math.sqrt(max(0.0, 1.0 - p1 * p1)) + s * p2
+    # Reproject onto the hemisphere, then back to the ellipsoid configuration.
+    pz = math.sqrt(max(0.0, 1.0 - p1 * p1 - p2 * p2))
+    hx = a * (p1 * t1x + p2 * t2x + pz * vx)
+    hy = a * (p1 * t1y + p2 * t2y + pz * vy)
+    hz = max(p1 * t1z + p2 * t2z + pz * vz, 0.0)
+    inv = 1.0 / math.sqrt(hx * hx + hy * hy + hz * hz)
+    hx, hy, hz = hx * inv, hy * inv, hz * inv
+    d = 2.0 * (wx * hx + wy * hy + wz * hz)
+    return d * hx - wx, d * hy - wy, d * hz - wz
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_pdf(p, o, wx, wy, wz, ix, iy, iz):
+    """D_v(h) / (4 w_o.h) = G1(w_o) D(h) / (4 cos_o) (Heitz 2018, Eqs. 3 and 17); w_o.h >= 0 always."""
+    sx, sy, sz = wx + ix, wy + iy, wz + iz
+    norm = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if not (norm > 0.0 and wz > 0.0):
+        return 0.0
+    nh = sz / norm
+    d = ggx_d(p[o], nh) if nh > 0.0 else 0.0
+    return smith_g1_ggx(p[o], wz) * d / (4.0 * wz)
+
+
+@njit(cache=True, error_model="numpy")
+def _sample_each(p, w_o, u1, u2, out):
+    for i in range(u1.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = ggx_sample(p, 0, w_o[i, 0], w_o[i, 1], w_o[i, 2], u1[i], u2[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _pdf_each(p, w_o, w_i, out):
+    for i in range(out.shape[0]):
+        out[i] = ggx_pdf(p, 0, w_o[i, 0], w_o[i, 1], w_o[i, 2], w_i[i, 0], w_i[i, 1], w_i[i, 2])
 
 
 # ---- enclosures over a cone -------------------------------------------------------------------
@@ -257,45 +318,14 @@ class GGX(Lobe):
 
     # ---- sampling: visible normals -----------------------------------------------------------
 
+    sample_function = "ggx_sample"
+    pdf_function = "ggx_pdf"
+
     def sample(self, w_o, u1, u2):
-        # Heitz 2018, Listing 1, isotropic alpha.
-        a = self.alpha
-        shape = np.broadcast_shapes(np.shape(u1), np.shape(w_o)[:-1])
-        w_o = np.broadcast_to(w_o, shape + (3,))
-        u1 = np.broadcast_to(u1, shape)
-        u2 = np.broadcast_to(u2, shape)
-        # Transform the view direction to the hemisphere configuration (alpha = 1).
-        v = w_o * np.array([a, a, 1.0])
-        v = v / np.linalg.norm(v, axis=-1, keepdims=True)
-        # Orthonormal basis (T1, T2, v), T1 = (-v.y, v.x, 0) / |.| or +x at normal incidence.
-        lensq = v[..., 0] ** 2 + v[..., 1] ** 2
-        inv = np.where(lensq > 0.0, 1.0 / np.sqrt(np.where(lensq > 0.0, lensq, 1.0)), 0.0)
-        t1 = np.stack([-v[..., 1] * inv, v[..., 0] * inv, np.zeros(shape)], axis=-1)
-        t1[lensq <= 0.0] = (1.0, 0.0, 0.0)
-        t2 = np.cross(v, t1)
-        # Uniform point on the disk, warped onto the visible half of the projected hemisphere.
-        r = np.sqrt(u1)
-        phi = TWO_PI * u2
-        p1 = r * np.cos(phi)
-        p2 = r * np.sin(phi)
-        s = 0.5 * (1.0 + v[..., 2])
-        p2 = (1.0 - s) * np.sqrt(np.maximum(0.0, 1.0 - p1 * p1)) + s * p2
-        # Reproject onto the hemisphere, then back to the ellipsoid configuration.
-        nh = (p1[..., None] * t1 + p2[..., None] * t2
-              + np.sqrt(np.maximum(0.0, 1.0 - p1 * p1 - p2 * p2))[..., None] * v)
-        h = nh * np.array([a, a, 1.0])
-        h[..., 2] = np.maximum(h[..., 2], 0.0)
-        h = h / np.linalg.norm(h, axis=-1, keepdims=True)
-        return reflect(w_o, h)
+        return run_sample(_sample_each, self.params(), w_o, u1, u2)
 
     def pdf_sa(self, w_o, w_i):
-        co = w_o[..., 2]
-        h, norm = half_vector(w_o, w_i)
-        d = ggx_d_array(self.alpha, h[..., 2])
-        g1 = smith_g1_array(self.alpha, co)
-        # Heitz 2018, Eq. 3 and 17: D_v / (4 w_o.h) = G1(w_o) D(h) / (4 cos_o); w_o.h >= 0 always.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where((norm > 0.0) & (co > 0.0), g1 * d / (4.0 * co), 0.0)
+        return run_pdf(_pdf_each, self.params(), w_o, w_i)
 
     def weight(self):
         # Cosine-weighted hemispherical average of the Fresnel term (fresnel.fresnel_average).

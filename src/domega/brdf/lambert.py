@@ -11,6 +11,7 @@ Reference: J. H. Lambert 1760, Photometria; Pharr et al., pbrt-v4, Sec. 13.6 (Ma
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +19,7 @@ from numba import njit
 
 from .lobes import INV_PI, scaled_rgb, unit
 from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, check_range, format_rgb, register_lobe
-from .sampling import TWO_PI, rgb_mean
+from .sampling import TWO_PI, rgb_mean, run_pdf, run_sample
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -33,6 +34,32 @@ def lambert_interval(p, o, ci_lo, ci_hi):
     """rho / pi ci+: non-decreasing in ci."""
     a, b = unit(ci_lo) * INV_PI, unit(ci_hi) * INV_PI
     return scaled_rgb(a, b, p, o)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def lambert_sample(p, o, wx, wy, wz, u1, u2):
+    """Cosine-weighted hemisphere: uniform on the unit disk, lifted to the hemisphere (Malley)."""
+    r = math.sqrt(u1)
+    phi = TWO_PI * u2
+    return r * math.cos(phi), r * math.sin(phi), math.sqrt(max(0.0, 1.0 - u1))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def lambert_pdf(p, o, wx, wy, wz, ix, iy, iz):
+    """max(0, z) / pi."""
+    return iz * INV_PI if iz > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _sample_each(p, w_o, u1, u2, out):
+    for i in range(u1.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = lambert_sample(p, 0, w_o[i, 0], w_o[i, 1], w_o[i, 2], u1[i], u2[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _pdf_each(p, w_o, w_i, out):
+    for i in range(out.shape[0]):
+        out[i] = lambert_pdf(p, 0, w_o[i, 0], w_o[i, 1], w_o[i, 2], w_i[i, 0], w_i[i, 1], w_i[i, 2])
 
 
 @register_lobe
@@ -61,15 +88,14 @@ class Lambert(Lobe):
     def from_spec(cls, kw, spec):
         return cls(albedo=kw.get("albedo", 0.5))
 
+    sample_function = "lambert_sample"
+    pdf_function = "lambert_pdf"
+
     def sample(self, w_o, u1, u2):
-        # Cosine-weighted hemisphere: uniform on the unit disk, lifted to the hemisphere (Malley).
-        r = np.sqrt(u1)
-        phi = TWO_PI * u2
-        z = np.sqrt(np.maximum(0.0, 1.0 - u1))
-        return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+        return run_sample(_sample_each, self.params(), w_o, u1, u2)
 
     def pdf_sa(self, w_o, w_i):
-        return np.maximum(0.0, w_i[..., 2]) * INV_PI
+        return run_pdf(_pdf_each, self.params(), w_o, w_i)
 
     def weight(self):
         return rgb_mean(self.albedo)

@@ -38,7 +38,8 @@ from numba import njit
 from ..errors import DomegaError
 from .lobes import INV_PI, positive, scaled_rgb, unit
 from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, as_scalar, check_range, format_rgb, register_lobe
-from .sampling import TWO_PI, half_vector, reflect, rgb_mean
+from ..sphere.frame import duff_basis
+from .sampling import TWO_PI, rgb_mean, run_pdf, run_sample
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -93,9 +94,75 @@ def blinn_phong_interval(p, o, ci_lo, ci_hi, nh_lo, nh_hi):
     return scaled_rgb(a, b, p, o)
 
 
-def _mirror(w_o):
-    """Mirror direction r of w_o about n = +z."""
-    return w_o * np.array([-1.0, -1.0, 1.0])
+@njit(inline="always", cache=True, error_model="numpy")
+def _around(ax, ay, az, cos, phi):
+    """The unit vector at angle acos(cos) from unit a and azimuth phi in its Duff frame."""
+    tx, ty, tz, bx, by, bz = duff_basis(ax, ay, az)
+    sin = math.sqrt(max(0.0, 1.0 - cos * cos))
+    c, s = sin * math.cos(phi), sin * math.sin(phi)
+    return c * tx + s * bx + cos * ax, c * ty + s * by + cos * ay, c * tz + s * bz + cos * az
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def phong_sample(p, o, wx, wy, wz, u1, u2):
+    """cos^n lobe about r, the mirror of w_o: cos(angle to r) = u1^(1 / (n + 1)) has density
+    (n + 1) cos^n / (2 pi); n = p[o + 3]."""
+    cos = u1 ** (1.0 / (p[o + 3] + 1.0))
+    return _around(-wx, -wy, wz, cos, TWO_PI * u2)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def phong_pdf(p, o, wx, wy, wz, ix, iy, iz):
+    n = p[o + 3]
+    cr = -wx * ix - wy * iy + wz * iz
+    return (n + 1.0) / TWO_PI * max(0.0, cr) ** n
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def blinn_phong_sample(p, o, wx, wy, wz, u1, u2):
+    """Half vector with density (n + 1)/(2 pi) (n.h)^n about +z, then w_o reflected about it."""
+    cos = u1 ** (1.0 / (p[o + 3] + 1.0))
+    hx, hy, hz = _around(0.0, 0.0, 1.0, cos, TWO_PI * u2)
+    d = 2.0 * (wx * hx + wy * hy + wz * hz)
+    return d * hx - wx, d * hy - wy, d * hz - wz
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def blinn_phong_pdf(p, o, wx, wy, wz, ix, iy, iz):
+    """pdf_h / (4 |w_o.h|): exactly one of +-h lies in the upper hemisphere and maps to w_i."""
+    sx, sy, sz = wx + ix, wy + iy, wz + iz
+    norm = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if not norm > 0.0:
+        return 0.0
+    n = p[o + 3]
+    nh = abs(sz / norm)
+    oh = abs((wx * sx + wy * sy + wz * sz) / norm)
+    # Change of measure from the half vector to w_i: dw_h / dw_i = 1 / (4 |w_o.h|).
+    return (n + 1.0) / TWO_PI * nh ** n / (4.0 * oh)
+
+
+@njit(cache=True, error_model="numpy")
+def _phong_sample_each(p, w_o, u1, u2, out):
+    for i in range(u1.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = phong_sample(p, 0, w_o[i, 0], w_o[i, 1], w_o[i, 2], u1[i], u2[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _phong_pdf_each(p, w_o, w_i, out):
+    for i in range(out.shape[0]):
+        out[i] = phong_pdf(p, 0, w_o[i, 0], w_o[i, 1], w_o[i, 2], w_i[i, 0], w_i[i, 1], w_i[i, 2])
+
+
+@njit(cache=True, error_model="numpy")
+def _blinn_sample_each(p, w_o, u1, u2, out):
+    for i in range(u1.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = blinn_phong_sample(p, 0, w_o[i, 0], w_o[i, 1], w_o[i, 2], u1[i], u2[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _blinn_pdf_each(p, w_o, w_i, out):
+    for i in range(out.shape[0]):
+        out[i] = blinn_phong_pdf(p, 0, w_o[i, 0], w_o[i, 1], w_o[i, 2], w_i[i, 0], w_i[i, 1], w_i[i, 2])
 
 
 @register_lobe
@@ -131,17 +198,14 @@ class Phong(Lobe):
             raise DomegaError(f"{cls.spec_name} needs exponent=N in BRDF {spec!r}")
         return cls(exponent=kw["exponent"], ks=kw.get("ks", 1.0))
 
-    def sample(self, w_o, u1, u2):
-        # cos^n lobe about r: cos(angle to r) = u1^(1 / (n + 1)) has density (n + 1) cos^n / (2 pi).
-        cos = u1 ** (1.0 / (self.exponent + 1.0))
-        r = np.broadcast_to(_mirror(w_o), np.shape(cos) + (3,))
-        from ..sphere.frame import around  # on use: importing domega.brdf stays light
+    sample_function = "phong_sample"
+    pdf_function = "phong_pdf"
 
-        return around(r, cos, TWO_PI * u2)
+    def sample(self, w_o, u1, u2):
+        return run_sample(_phong_sample_each, self.params(), w_o, u1, u2)
 
     def pdf_sa(self, w_o, w_i):
-        cr = np.einsum("...k,...k->...", _mirror(w_o), w_i)
-        return (self.exponent + 1.0) / TWO_PI * np.maximum(0.0, cr) ** self.exponent
+        return run_pdf(_phong_pdf_each, self.params(), w_o, w_i)
 
     def weight(self):
         return rgb_mean(self.ks)
@@ -162,25 +226,14 @@ class BlinnPhong(Phong):
     def spec(self):
         return f"blinn:exponent={self.exponent:g},ks={format_rgb(self.ks)}"
 
-    def sample(self, w_o, u1, u2):
-        # Half vector with density (n + 1)/(2 pi) (n.h)^n about +z, then reflect w_o about it.
-        cos = u1 ** (1.0 / (self.exponent + 1.0))
-        z = np.zeros(np.shape(cos) + (3,))
-        z[..., 2] = 1.0
-        from ..sphere.frame import around
+    sample_function = "blinn_phong_sample"
+    pdf_function = "blinn_phong_pdf"
 
-        h = around(z, cos, TWO_PI * u2)
-        return reflect(np.broadcast_to(w_o, h.shape), h)
+    def sample(self, w_o, u1, u2):
+        return run_sample(_blinn_sample_each, self.params(), w_o, u1, u2)
 
     def pdf_sa(self, w_o, w_i):
-        # Exactly one of +-h lies in the upper hemisphere and maps to w_i, hence the absolute values.
-        h, norm = half_vector(w_o, w_i)
-        nh = np.abs(h[..., 2])
-        oh = np.abs(np.einsum("...k,...k->...", w_o, h))
-        pdf_h = (self.exponent + 1.0) / TWO_PI * nh ** self.exponent
-        # Change of measure from the half vector to w_i: dw_h / dw_i = 1 / (4 |w_o.h|).
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(norm > 0.0, pdf_h / (4.0 * oh), 0.0)
+        return run_pdf(_blinn_pdf_each, self.params(), w_o, w_i)
 
     def weight(self):  # the same as Phong's, declared here with this lobe's sampler
         return rgb_mean(self.ks)

@@ -9,6 +9,14 @@ and a direction-independent albedo estimate ``lobe.weight()``. The local frame h
 axis (..., 3). The densities are over the whole sphere, so each integrates to 1 there; samples
 below the horizon (where F_r = 0) count as zero, which keeps an estimator unbiased.
 
+Each built-in sampler is a pair of scalar Numba functions in its lobe's module, named by the
+lobe class's ``sample_function`` and ``pdf_function``: ``f(p, o, wx, wy, wz, u1, u2) -> (x, y, z)``
+and ``g(p, o, wx, wy, wz, ix, iy, iz) -> pdf``, the lobe's parameters at ``p[o:]`` (the layout of
+its ``params``). They are the one home of the formulas: the NumPy ``sample``/``pdf_sa`` methods
+run them over arrays (:func:`run_sample`, :func:`run_pdf`), and :func:`mixture_source` inlines them
+into the MIS kernel (:mod:`domega.estimator.mis`). A lobe that defines only NumPy methods still
+samples (through the NumPy path of the estimator).
+
 A BRDF (a sum of lobes) is sampled as a mixture: lobe i is picked with probability c_i
 proportional to ``lobe_weight`` (RGB average), and pdf_sa = sum_i c_i pdf_i (the one-sample
 mixture density, Veach 1997, Sec. 9.2.4). :func:`sample`, :func:`pdf_sa` and :func:`lobe_weight`
@@ -54,6 +62,78 @@ def _sampler(lobe):
     if not lobe.provides("sampling"):
         raise lobe.lacks("sampling")
     return lobe
+
+
+def run_sample(each, params: np.ndarray, w_o: np.ndarray, u1: np.ndarray, u2: np.ndarray) -> np.ndarray:
+    """A lobe's Numba sampler over arrays: ``each(p, w_o (n, 3), u1 (n,), u2 (n,), out (n, 3))``
+    (its module's loop over ``sample_function``), the inputs broadcast to one shape first."""
+    shape = np.broadcast_shapes(np.shape(u1), np.shape(u2), np.shape(w_o)[:-1])
+    wo = np.ascontiguousarray(np.broadcast_to(w_o, shape + (3,)), dtype=np.float64).reshape(-1, 3)
+    a = np.ascontiguousarray(np.broadcast_to(u1, shape), dtype=np.float64).ravel()
+    b = np.ascontiguousarray(np.broadcast_to(u2, shape), dtype=np.float64).ravel()
+    out = np.empty((a.size, 3))
+    each(np.ascontiguousarray(params, dtype=np.float64), wo, a, b, out)
+    return out.reshape(shape + (3,))
+
+
+def run_pdf(each, params: np.ndarray, w_o: np.ndarray, w_i: np.ndarray) -> np.ndarray:
+    """A lobe's Numba density over arrays: ``each(p, w_o (n, 3), w_i (n, 3), out (n,))``."""
+    shape = np.broadcast_shapes(np.shape(w_o)[:-1], np.shape(w_i)[:-1])
+    wo = np.ascontiguousarray(np.broadcast_to(w_o, shape + (3,)), dtype=np.float64).reshape(-1, 3)
+    wi = np.ascontiguousarray(np.broadcast_to(w_i, shape + (3,)), dtype=np.float64).reshape(-1, 3)
+    out = np.empty(wo.shape[0])
+    each(np.ascontiguousarray(params, dtype=np.float64), wo, wi, out)
+    return out.reshape(shape)
+
+
+def _owner(cls: type, name: str):
+    return next((c for c in cls.__mro__ if name in c.__dict__), None)
+
+
+def numba_sampler(lobe: Lobe) -> tuple[str, str, str] | None:
+    """(module, sample function, pdf function) of ``lobe``'s Numba sampler, or None.
+
+    Only where the class that names them is the one that defines the NumPy ``sample`` and
+    ``pdf_sa`` (so a subclass with NumPy methods of its own never inherits its base's kernel).
+    """
+    cls = type(lobe)
+    sf, pf = getattr(cls, "sample_function", ""), getattr(cls, "pdf_function", "")
+    if not (sf and pf and lobe.provides("sampling")):
+        return None
+    owners = {_owner(cls, n) for n in ("sample_function", "pdf_function", "sample", "pdf_sa")}
+    return (lobe.module, sf, pf) if len(owners) == 1 else None
+
+
+def mixture_source(brdf: BRDF) -> str | None:
+    """Numba source of ``brdf_sample(p, c, wx, wy, wz, u0, u1, u2) -> (x, y, z)`` and
+    ``brdf_pdf(p, c, wx, wy, wz, ix, iy, iz)``, the lobe mixture of :func:`sample_brdf` and
+    :func:`pdf_sa_brdf`, or None if a lobe has no Numba sampler.
+
+    ``c`` (2L,) holds the mixture weights c_i, then their running sums: lobe i is picked where
+    sum_{j<i} c_j <= u0 < sum_{j<=i} c_j (the last lobe past the end), as ``sample_brdf`` picks it.
+    """
+    found = [numba_sampler(lobe) for lobe in brdf.lobes]
+    if any(f is None for f in found):
+        return None
+    imports = sorted({f"from {m} import {a}, {b}" for m, a, b in found})
+    offsets = np.cumsum([0] + [len(lobe.params()) for lobe in brdf.lobes])
+    L = len(found)
+    deco = "@njit(inline='always', cache=True, error_model='numpy')\n"
+    lines = [deco + "def brdf_sample(p, c, wx, wy, wz, u0, u1, u2):"]
+    for i, (_, sf, _) in enumerate(found[:-1]):
+        lines.append(f"    if u0 < c[{L + i}]:\n        return {sf}(p, {offsets[i]}, wx, wy, wz, u1, u2)")
+    lines.append(f"    return {found[-1][1]}(p, {offsets[L - 1]}, wx, wy, wz, u1, u2)")
+    lines += ["", "", deco + "def brdf_pdf(p, c, wx, wy, wz, ix, iy, iz):", "    s = 0.0"]
+    for i, (_, _, pf) in enumerate(found):
+        lines.append(f"    if c[{i}] > 0.0:\n        s += c[{i}] * {pf}(p, {offsets[i]}, wx, wy, wz, ix, iy, iz)")
+    lines.append("    return s")
+    return "\n".join(["from numba import njit", *imports, "", ""] + lines) + "\n"
+
+
+def mixture_array(weights: np.ndarray) -> np.ndarray:
+    """The ``c`` argument of :func:`mixture_source`'s functions: weights, then their running sums."""
+    w = np.asarray(weights, dtype=np.float64)
+    return np.concatenate([w, np.cumsum(w)])
 
 
 # ---- public interface ---------------------------------------------------------------------

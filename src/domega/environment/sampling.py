@@ -4,8 +4,17 @@ The map strategy of :mod:`domega.estimator.mis` (docs/conventions.md, CONV-MAPSA
 k with probability p_k, then a direction uniform in solid angle inside the cell
 (``Partition.sample_in_cells``), so the density per steradian is pdf_sa(w) = p_k / Delta omega_k
 (the Delta omega Jacobian, seed Eq. 6). p_k is proportional to the luminance of
-R^Delta_k = R_k Delta omega_k (seed Eq. 12), negative cells clamped to 0; with MIS compensation
-(Karlik et al. 2019) the solid-angle mean of the luminance radiance is subtracted first.
+|R^Delta_k| = |R_k| Delta omega_k (seed Eq. 12; the absolute value per channel, so a signed map
+is sampled where it is large either way and the estimator's signed weights f / pdf stay
+bounded); with MIS compensation (Karlik et al. 2019) the solid-angle mean of that luminance is
+subtracted first.
+
+Two ways to draw, one density: ``MapSampler.sample`` inverts the CDF over cells with NumPy's
+generators (any partition; the NumPy path of the estimator), and the Numba kernel of
+:mod:`domega.estimator.mis` draws a cell from the Walker/Vose alias table of the same p_k
+(``MapSampler.alias``, O(1) per draw) and a point inside a lat-long cell in closed form
+(:func:`latlong_point`), and finds the cell of any direction with :func:`latlong_cell`, the
+inline twin of ``LatLong.locate`` for jitted callers.
 
 References: Ben-Artzi 2005 (the seed), Eqs. 6, 12; O. Karlik, M. Sik, P. Vevoda, T. Skrivan and
 J. Krivanek 2019, "MIS Compensation: Optimizing Sampling Techniques in Multiple Importance
@@ -16,9 +25,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
+import math
 
-from .envmap import EnvironmentMap
+import numpy as np
+from numba import njit
+
+from .envmap import LUMINANCE_WEIGHTS, EnvironmentMap
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -30,7 +42,8 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 def cell_probabilities(env: EnvironmentMap, compensation: bool = False) -> np.ndarray:
     """p_k (K,) of the map strategy, summing to 1 (CONV-MAPSAMPLING)."""
     solid = env.partition.solid_angles
-    lum = np.maximum(0.0, env.luminance)  # negative cells: no samples, the BRDF strategy covers them
+    # |R| per channel: a signed map is sampled from its magnitude, its sign kept in the weights
+    lum = np.abs(env.radiance) @ LUMINANCE_WEIGHTS
     if compensation:
         mean = float(lum @ solid) / (4.0 * np.pi)  # solid-angle mean of the luminance radiance
         w = np.maximum(0.0, lum - mean) * solid  # Karlik et al. 2019: flatten by the mean
@@ -76,6 +89,20 @@ class MapSampler:
         d = self.env.partition.sample_in_cells(cells, rng)
         return d @ self.env.to_world.T
 
+    @property
+    def alias(self) -> tuple[np.ndarray, np.ndarray]:
+        """The Walker/Vose alias table (prob (K,), alias (K,)) of p_k, built once (:func:`alias_table`)."""
+        table = self.__dict__.get("_alias")
+        if table is None:
+            table = alias_table(self.cell_pdf)
+            object.__setattr__(self, "_alias", table)
+        return table
+
+    @property
+    def pdf_per_sr(self) -> np.ndarray:
+        """p_k / Delta omega_k (K,)."""
+        return self._pdf_per_sr
+
     def pdf_sa_cells(self, cells: np.ndarray) -> np.ndarray:
         """Density per steradian p_k / Delta omega_k inside cells k."""
         return self._pdf_per_sr[cells]
@@ -85,4 +112,84 @@ class MapSampler:
         return self.pdf_sa_cells(self.env.locate(world_directions))
 
 
-__all__ = ["MapSampler", "cell_probabilities"]
+# ---- the jitted draws ---------------------------------------------------------------------------
+
+@njit(cache=True)
+def alias_table(p: np.ndarray):
+    """Vose's alias table of probabilities p (K,) summing to 1: (prob (K,), alias (K,) int64).
+
+    Cell i = floor(u0 K) is kept if u1 < prob[i], else alias[i] is taken: P(k) = p_k (to
+    rounding). A cell with p_k = 0 is never kept (prob 0) and is nobody's alias. O(K), fixed order.
+    """
+    n = p.shape[0]
+    q = p * n
+    prob = np.ones(n)
+    alias = np.arange(n)
+    small = np.empty(n, np.int64)
+    large = np.empty(n, np.int64)
+    ns = 0
+    nl = 0
+    for i in range(n):
+        if q[i] < 1.0:
+            small[ns] = i
+            ns += 1
+        else:
+            large[nl] = i
+            nl += 1
+    while ns > 0 and nl > 0:
+        ns -= 1
+        sm = small[ns]
+        lg = large[nl - 1]
+        prob[sm] = q[sm]
+        alias[sm] = lg
+        q[lg] = (q[lg] + q[sm]) - 1.0
+        if q[lg] < 1.0:
+            nl -= 1
+            small[ns] = lg
+            ns += 1
+    # What is left holds q = 1 up to rounding: kept with probability 1 (prob, alias preset).
+    return prob, alias
+
+
+@njit(inline="always", cache=True)
+def alias_draw(prob, alias, u0, u1):
+    """The cell of the alias table drawn by uniforms u0, u1 in [0, 1)."""
+    n = prob.shape[0]
+    i = min(int(u0 * n), n - 1)
+    return i if u1 < prob[i] else alias[i]
+
+
+@njit(inline="always", cache=True)
+def latlong_point(k, width, height, u_phi, u_cos):
+    """A point uniform in solid angle in lat-long cell k, in the map's frame (CONV-MAPSAMPLING):
+    phi and cos(theta) uniform over the cell's ranges (``LatLong.cell_angles``), then
+    CONV-FRAME's direction with sin(theta) = sqrt((1 - cos)(1 + cos))."""
+    j = k // width
+    i = k - j * width
+    phi = (i + u_phi) * (2.0 * math.pi / width)
+    c0 = math.cos(j * (math.pi / height))
+    c1 = math.cos((j + 1) * (math.pi / height))
+    cos = c0 + u_cos * (c1 - c0)
+    sin = math.sqrt(max(0.0, (1.0 - cos) * (1.0 + cos)))
+    return sin * math.sin(phi), cos, -sin * math.cos(phi)
+
+
+@njit(inline="always", cache=True)
+def latlong_cell(x, y, z, width, height):
+    """The lat-long cell of direction (x, y, z) in the map's frame: ``LatLong.locate``
+    (u = atan2(x, -z) / 2 pi wrapped to [0, 1), v = acos(y / |d|) / pi, CONV-LATLONG)."""
+    r = math.sqrt(x * x + y * y + z * z)
+    c = min(1.0, max(-1.0, y / r))
+    phi = math.atan2(x, -z)
+    if phi < 0.0:
+        phi += 2.0 * math.pi
+    u = phi / (2.0 * math.pi)
+    if u >= 1.0:
+        u = 0.0
+    v = math.acos(c) / math.pi
+    i = min(int(u * width), width - 1)
+    j = min(int(v * height), height - 1)
+    return j * width + i
+
+
+__all__ = ["MapSampler", "alias_draw", "alias_table", "cell_probabilities", "latlong_cell", "latlong_point"]

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from numba import njit
 
 from ..brdf import BRDF
 from ..brdf import sampling
@@ -49,6 +50,56 @@ class MISEstimate(Estimate):
     stderr: np.ndarray
     samples: int  # N, iterations per point
     seed: int  # the SeedSequence entropy: passing it as ``seed`` reproduces the estimate
+
+
+# ---- the random streams of the Numba path (CONV-MIS) ----------------------------------------
+
+_GAMMA = np.uint64(0x9E3779B97F4A7C15)  # SplitMix64's increment (the golden ratio in 64 bits)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_TO_UNIT = 2.0 ** -53
+
+
+@njit(inline="always", cache=True)
+def _mix64(z):
+    """SplitMix64's output function (Steele, Lea and Flood 2014; Stafford's variant 13)."""
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@njit(inline="always", cache=True)
+def point_stream(key0, key1, s):
+    """The starting state of shading point s's stream: a hash of (key0, key1, s)."""
+    return _mix64(key0 ^ _mix64(np.uint64(s) * _GAMMA + key1))
+
+
+@njit(inline="always", cache=True)
+def uniform(state):
+    """(next state, a uniform in [0, 1) with 53 random bits): one SplitMix64 step."""
+    state = state + _GAMMA
+    return state, (_mix64(state) >> _S11) * _TO_UNIT
+
+
+def stream_keys(entropy) -> tuple[np.uint64, np.uint64]:
+    """The two 64-bit keys of every point's stream, from the estimate's SeedSequence entropy."""
+    k = np.random.SeedSequence(entropy).generate_state(2, np.uint64)
+    return np.uint64(k[0]), np.uint64(k[1])
+
+
+def _mis_kernels(brdf: BRDF, source: str):
+    from .build import generate
+
+    return generate(brdf, "mis", extra_sources=(source,))
+
+
+def numba_path(env: EnvironmentMap, brdf: BRDF) -> str | None:
+    """The Numba kernel's mixture source if it can run (a lat-long map, every lobe with a Numba
+    sampler), else None (the NumPy path runs)."""
+    if env.partition.kind != "latlong":
+        return None
+    return sampling.mixture_source(brdf)
 
 
 # ---- the estimator ------------------------------------------------------------------------
@@ -80,7 +131,6 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     entropy = np.random.SeedSequence(seed).entropy  # seed None: fresh entropy, kept in the result
     t0 = time.perf_counter()
     mapper = MapSampler.build(env, compensation)
-    k = kernels(brdf)
     params = brdf.params()
     lobe_c = sampling.mixture_weights(brdf)
     mean = np.zeros((points.size, 3))
@@ -89,7 +139,20 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     # parallel region per call costs more than it saves, badly so on a loaded machine. Numba's
     # thread count is per thread, so a worker of our own runs with 1 and the caller's is left as
     # it was. The kernel's values do not depend on the thread count (no reduction across threads).
-    _serial(_accumulate, env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2)
+    source = numba_path(env, brdf)
+    if source is not None:
+        # The Numba kernel: every point on its own stream, one thread per point (CONV-MIS).
+        prob, alias = mapper.alias
+        key0, key1 = stream_keys(entropy)
+        part = env.partition
+        _mis_kernels(brdf, source).mis_latlong(
+            params, sampling.mixture_array(lobe_c), np.ascontiguousarray(points.normals, dtype=np.float64),
+            np.ascontiguousarray(points.view, dtype=np.float64), np.ascontiguousarray(env.to_world),
+            part.width, part.height, env.radiance, prob, alias, mapper.pdf_per_sr, key0, key1, samples, power,
+            mean, m2)
+    else:
+        k = kernels(brdf)
+        _serial(_accumulate, env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2)
     with np.errstate(invalid="ignore", divide="ignore"):
         stderr = np.sqrt(m2 / (samples - 1)) / np.sqrt(samples) if samples > 1 else np.full_like(mean, np.nan)
     return MISEstimate(mean, name, "box", brdf.spec, time.perf_counter() - t0, points.size * samples * 2,

@@ -102,13 +102,18 @@ def duff_frame(z: np.ndarray):
     t = np.empty_like(z)
     b = np.empty_like(z)
     for j in range(z.shape[0]):
-        x, y, w = z[j, 0], z[j, 1], z[j, 2]
-        sign = 1.0 if w >= 0.0 else -1.0
-        a = -1.0 / (sign + w)
-        c = x * y * a
-        t[j, 0], t[j, 1], t[j, 2] = 1.0 + sign * x * x * a, sign * c, -sign * x
-        b[j, 0], b[j, 1], b[j, 2] = c, sign + y * y * a, -y
+        t[j, 0], t[j, 1], t[j, 2], b[j, 0], b[j, 1], b[j, 2] = duff_basis(z[j, 0], z[j, 1], z[j, 2])
     return t, b
+
+
+@njit(inline="always", cache=True)
+def duff_basis(x, y, w):
+    """(t, b) of one unit vector (x, y, w) as six scalars (tx, ty, tz, bx, by, bz): the one
+    formula of ``duff_frame``, for scalar jitted callers (the lobes' samplers, the MIS kernel)."""
+    sign = 1.0 if w >= 0.0 else -1.0
+    a = -1.0 / (sign + w)
+    c = x * y * a
+    return 1.0 + sign * x * x * a, sign * c, -sign * x, c, sign + y * y * a, -y
 
 
 # ---- tangent frames -----------------------------------------------------------------------

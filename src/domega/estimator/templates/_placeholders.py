@@ -29,6 +29,17 @@ def brdf_interval(p, pb, co, ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, 
     _refuse("brdf_interval")
 
 
+def brdf_sample(p, c, wx, wy, wz, u0, u1, u2):
+    """A direction (x, y, z) of the lobe mixture in the local frame of n, from w_o = (wx, wy, wz)
+    and three uniforms (MIS, :func:`domega.brdf.sampling.mixture_source`)."""
+    _refuse("brdf_sample")
+
+
+def brdf_pdf(p, c, wx, wy, wz, ix, iy, iz):
+    """The mixture's density per steradian of w_i = (ix, iy, iz) given w_o (local frame)."""
+    _refuse("brdf_pdf")
+
+
 class _Flag:
     """A compile-time constant of the generated module (a bool there)."""
 
