@@ -28,8 +28,10 @@ norm ||estimate - truth|| / ||truth|| over those pixels and the three channels.
   shades only the compared ones (the table gives both counts). Dr.Jit's kernel compilation is
   excluded by an untimed render at each spp first, as Numba's is by a warm-up.
 
-Threads: Mitsuba's LLVM back end uses every core; ``mis_estimate`` runs on one thread; the
-reference and ``eq16-dirac`` sums use Numba's parallel kernels. This machine is shared: the
+Threads: Mitsuba's LLVM back end uses every core, and so do ``mis_estimate``'s Numba kernel (one
+shading point per thread), the reference and the ``eq16-dirac`` sums. Times are wall seconds and
+CPU-seconds (user + sys of the process, every thread), medians over the repeats; the ratio table
+compares domega's MIS with Mitsuba at equal spp (issue 13, item 6). This machine is shared: the
 1-minute load average is recorded around every case, and times are medians.
 """
 
@@ -37,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import sys
 import time
@@ -97,13 +100,27 @@ def load_mitsuba_or_none():
 
 # ---- one case -----------------------------------------------------------------------------------
 
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process, every thread (Numba's and Dr.Jit's) included."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+#: CPU seconds of the last ``median_time`` (median over its calls)
+LAST_CPU = [0.0]
+
+
 def median_time(fn, repeats: int):
-    """(median seconds, list of results) over ``repeats`` calls fn(r)."""
-    times, results = [], []
+    """(median wall seconds, list of results) over ``repeats`` calls fn(r); the median CPU
+    seconds (user + sys) of the calls go to LAST_CPU[0]."""
+    times, cpus, results = [], [], []
     for r in range(repeats):
+        c0 = cpu_seconds()
         t0 = time.perf_counter()
         results.append(fn(r))
         times.append(time.perf_counter() - t0)
+        cpus.append(cpu_seconds() - c0)
+    LAST_CPU[0] = statistics.median(cpus)
     return statistics.median(times), results
 
 
@@ -136,8 +153,9 @@ def run_case(name: str, material: str, args, mi) -> dict:
                                                            compensation=comp), args.repeats)
             errs = [rel_l2(e.radiance, truth) for e in runs]
             reported = statistics.median(float(np.linalg.norm(e.stderr) / np.linalg.norm(truth)) for e in runs)
-            rows.append({"method": runs[0].estimator, "budget": f"N = {n}", "seconds": sec,
-                         "error": statistics.median(errs), "reported": reported, "mc": True})
+            rows.append({"method": runs[0].estimator, "budget": f"N = {n}", "seconds": sec, "cpu": LAST_CPU[0],
+                         "error": statistics.median(errs), "reported": reported, "mc": True, "n": n,
+                         "variant": (heuristic, comp)})
 
     for count in args.counts:
         def dirac(_):
@@ -146,11 +164,12 @@ def run_case(name: str, material: str, args, mi) -> dict:
             t_build = time.perf_counter() - t
             return estimate("eq16-dirac", env, brdf, pts, lights), t_build
         sec, runs = median_time(dirac, args.repeats)
-        rows.append({"method": "eq16-dirac, median cut", "budget": f"L = {count}", "seconds": sec,
+        rows.append({"method": "eq16-dirac, median cut", "budget": f"L = {count}", "seconds": sec, "cpu": LAST_CPU[0],
                      "error": rel_l2(runs[0][0].radiance, truth), "build": statistics.median(r[1] for r in runs),
                      "mc": False})
     sec, runs = median_time(lambda _: reference(quadrature(env), brdf, pts, progress=False), args.repeats)
     rows.append({"method": "eq7-weighted (cell centres)", "budget": f"K = {env.partition.size}", "seconds": sec,
+                 "cpu": LAST_CPU[0],
                  "error": rel_l2(runs[0].radiance, truth), "mc": False})
 
     mrows, truth_bil_s = [], None
@@ -168,7 +187,7 @@ def run_case(name: str, material: str, args, mi) -> dict:
             sec, imgs = median_time(render, args.repeats)
             errs = [rel_l2(img, truth_bil) for img in imgs]
             mrows.append({"method": f"Mitsuba {mi.__version__} direct ({mi.variant()})", "budget": f"spp = {n}",
-                          "seconds": sec, "error": statistics.median(errs), "mc": True})
+                          "seconds": sec, "cpu": LAST_CPU[0], "error": statistics.median(errs), "mc": True, "n": n})
     return {"map": name, "material": material, "spec": spec, "pixels": len(pixels), "res": args.res,
             "k": env.partition.size, "rows": rows, "mitsuba": mrows, "truth_s": t_truth, "truth_shift": truth_shift,
             "truth_bil_s": truth_bil_s, "load": (load0, os.getloadavg()[0])}
@@ -183,19 +202,38 @@ def table(case: dict) -> list[str]:
            f"{TRUTH_SUB}x{TRUTH_SUB} sub-cells per cell ({case['truth_s']:.1f} s), within "
            f"{case['truth_shift']:.1e} (rel. L2) of {2 * TRUTH_SUB}x{2 * TRUTH_SUB} "
            f"(on every {CHECK_STRIDE}th pixel).", "",
-           "| method | budget | median time (s) | rel. L2 error | reported stderr (rel.) | error^2 x time |",
-           "|---|---|---:|---:|---:|---:|"]
+           "| method | budget | median wall (s) | CPU-s | rel. L2 error | reported stderr (rel.) | error^2 x CPU-s |",
+           "|---|---|---:|---:|---:|---:|---:|"]
     for r in case["rows"] + case["mitsuba"]:
         rep = f"{r['reported']:.4f}" if "reported" in r else ""
-        fom = f"{r['error'] ** 2 * r['seconds']:.2e}" if r["mc"] else ""
+        fom = f"{r['error'] ** 2 * r['cpu']:.2e}" if r["mc"] else ""
         t = f"{r['seconds']:.3f}" + (f" ({r['build']:.3f} build)" if "build" in r else "")
         err = f"{r['error']:.4f}" if r["error"] >= 1e-3 else f"{r['error']:.1e}"
-        out.append(f"| {r['method']} | {r['budget']} | {t} | {err} | {rep} | {fom} |")
+        out.append(f"| {r['method']} | {r['budget']} | {t} | {r['cpu']:.3f} | {err} | {rep} | {fom} |")
+    ratios = mitsuba_ratios(case)
+    if ratios:
+        out += ["", "domega MIS over Mitsuba at equal spp (issue 13, item 6: each within 1.5x; error against "
+                    "each one's own truth, CPU-seconds of the compared pixels for domega and of the whole film "
+                    "for Mitsuba):", "",
+                "| variant | spp | error ratio | CPU-s ratio | error^2 x CPU-s ratio |", "|---|---:|---:|---:|---:|"]
+        for v, n, er, cr in ratios:
+            out.append(f"| {v} | {n} | {er:.2f} | {cr:.2f} | {er * er * cr:.2f} |")
     if case["mitsuba"]:
         out += ["", f"Mitsuba rows: against domega's bilinear reading (Mitsuba's envmap model) averaged over "
                     f"each pixel ({FOOTPRINT_ORDER}x{FOOTPRINT_ORDER} Gauss-Legendre, {case['truth_bil_s']:.1f} s); "
                     f"times cover all {case['res'] ** 2} pixels of the film."]
     return out + [""]
+
+
+def mitsuba_ratios(case: dict) -> list[tuple[str, int, float, float]]:
+    """(variant, spp, domega error / Mitsuba error, domega CPU-s / Mitsuba CPU-s) at every spp both ran."""
+    mits = {r["n"]: r for r in case["mitsuba"]}
+    out = []
+    for r in case["rows"]:
+        m = mits.get(r.get("n"))
+        if m is not None and r["mc"]:
+            out.append((r["method"], r["n"], r["error"] / m["error"], r["cpu"] / max(m["cpu"], 1e-9)))
+    return out
 
 
 def main(argv=None) -> int:
@@ -223,9 +261,8 @@ def main(argv=None) -> int:
         "`python bench/bench_mis.py`; see its docstring for the set-up.",
         "",
         f"Medians of {args.repeats} runs (MIS and Mitsuba: different seeds). Maps loaded with `negative='keep'`. "
-        "MIS runs on one thread, Mitsuba's LLVM back end on every core, the reference and eq16 sums on Numba's "
-        "parallel kernels. The machine is shared with other jobs: compare rows of one table, not across runs. "
-        "`error^2 x time` is the Monte Carlo work-normalized variance (lower is better).",
+        "MIS (a Numba kernel), Mitsuba's LLVM back end, the reference and eq16 sums all run on every core. The machine is shared with other jobs: compare rows of one table, not across runs. "
+        "`error^2 x CPU-s` is the Monte Carlo work-normalized variance (lower is better).",
         "",
     ]
     if mi is None and not args.no_mitsuba:

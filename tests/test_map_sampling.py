@@ -101,14 +101,14 @@ def test_alias_table_reproduces_its_probabilities():
 
 def test_jitted_latlong_draws_match_the_partition():
     """latlong_point lands in its cell at LatLong.cell_angles' point; latlong_cell is LatLong.locate."""
-    from domega.environment.sampling import latlong_cell, latlong_point
+    from domega.environment.sampling import latlong_cell, latlong_point, row_cos_edges
     from domega.sphere.frame import direction_from_cos_angles
 
     part = LatLong(24, 12)
     rng = np.random.default_rng(4)
     cells = rng.integers(0, part.size, 300)
     u = rng.random((2, 300))
-    got = np.array([latlong_point(int(k), part.width, part.height, a, b) for k, a, b in zip(cells, *u)])
+    got = np.array([latlong_point(int(k), part.width, row_cos_edges(part.height), a, b) for k, a, b in zip(cells, *u)])
     phi, cos = part.cell_angles(cells, u[0], u[1])
     np.testing.assert_allclose(got, direction_from_cos_angles(cos, phi), rtol=0, atol=1e-15)
     assert np.array_equal(part.locate(got), cells)

@@ -98,6 +98,14 @@ class MapSampler:
             object.__setattr__(self, "_alias", table)
         return table
 
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(slots (K, 2) = (prob, alias), cells (K, 4) = (p_k / Delta omega_k, R_k rgb)): the
+        alias table and the per-cell values of the Numba kernel, one row per draw."""
+        prob, alias = self.alias
+        slots = np.stack([prob, alias.astype(np.float64)], axis=1)
+        cells = np.concatenate([self._pdf_per_sr[:, None], self.env.radiance], axis=1)
+        return slots, np.ascontiguousarray(cells)
+
     @property
     def pdf_per_sr(self) -> np.ndarray:
         """p_k / Delta omega_k (K,)."""
@@ -152,26 +160,33 @@ def alias_table(p: np.ndarray):
 
 
 @njit(inline="always", cache=True)
-def alias_draw(prob, alias, u0, u1):
-    """The cell of the alias table drawn by uniforms u0, u1 in [0, 1)."""
-    n = prob.shape[0]
+def alias_draw(slots, u0, u1):
+    """The cell drawn by uniforms u0, u1 in [0, 1) from an alias table packed as ``slots`` (K, 2)
+    = (prob, alias) (:meth:`MapSampler.packed`)."""
+    n = slots.shape[0]
     i = min(int(u0 * n), n - 1)
-    return i if u1 < prob[i] else alias[i]
+    return i if u1 < slots[i, 0] else int(slots[i, 1])
 
 
 @njit(inline="always", cache=True)
-def latlong_point(k, width, height, u_phi, u_cos):
+def latlong_point(k, width, cos_edges, u_phi, u_cos):
     """A point uniform in solid angle in lat-long cell k, in the map's frame (CONV-MAPSAMPLING):
     phi and cos(theta) uniform over the cell's ranges (``LatLong.cell_angles``), then
-    CONV-FRAME's direction with sin(theta) = sqrt((1 - cos)(1 + cos))."""
+    CONV-FRAME's direction with sin(theta) = sqrt((1 - cos)(1 + cos)). ``cos_edges`` (H + 1,)
+    holds cos(j pi / H) (:func:`row_cos_edges`)."""
     j = k // width
     i = k - j * width
     phi = (i + u_phi) * (2.0 * math.pi / width)
-    c0 = math.cos(j * (math.pi / height))
-    c1 = math.cos((j + 1) * (math.pi / height))
-    cos = c0 + u_cos * (c1 - c0)
+    c0 = cos_edges[j]
+    cos = c0 + u_cos * (cos_edges[j + 1] - c0)
     sin = math.sqrt(max(0.0, (1.0 - cos) * (1.0 + cos)))
     return sin * math.sin(phi), cos, -sin * math.cos(phi)
+
+
+def row_cos_edges(height: int) -> np.ndarray:
+    """cos(j pi / H) for j = 0 .. H, as ``LatLong.cell_angles`` computes them."""
+    j = np.arange(height + 1)
+    return np.cos(j * (np.pi / height))
 
 
 @njit(inline="always", cache=True)
@@ -192,4 +207,5 @@ def latlong_cell(x, y, z, width, height):
     return j * width + i
 
 
-__all__ = ["MapSampler", "alias_draw", "alias_table", "cell_probabilities", "latlong_cell", "latlong_point"]
+__all__ = ["MapSampler", "alias_draw", "alias_table", "cell_probabilities", "latlong_cell", "latlong_point",
+           "row_cos_edges"]

@@ -29,7 +29,7 @@ from numba import njit
 from ..brdf import BRDF
 from ..brdf import sampling
 from ..environment import EnvironmentMap
-from ..environment.sampling import MapSampler
+from ..environment.sampling import MapSampler, row_cos_edges
 from ..errors import DomegaError
 from ..shading import ShadingPoints
 from ..sphere.frame import from_local, tangent_frame, to_local
@@ -88,10 +88,17 @@ def stream_keys(entropy) -> tuple[np.uint64, np.uint64]:
     return np.uint64(k[0]), np.uint64(k[1])
 
 
+_KERNELS: dict = {}
+
+
 def _mis_kernels(brdf: BRDF, source: str):
+    """The generated MIS module for ``brdf`` (its lobe structure and mixture source), once per process."""
     from .build import generate
 
-    return generate(brdf, "mis", extra_sources=(source,))
+    key = (tuple((type(lobe), lobe.module) for lobe in brdf.lobes), source)
+    if key not in _KERNELS:
+        _KERNELS[key] = generate(brdf, "mis", extra_sources=(source,))
+    return _KERNELS[key]
 
 
 def numba_path(env: EnvironmentMap, brdf: BRDF) -> str | None:
@@ -142,13 +149,13 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     source = numba_path(env, brdf)
     if source is not None:
         # The Numba kernel: every point on its own stream, one thread per point (CONV-MIS).
-        prob, alias = mapper.alias
+        slots, cells = mapper.packed()
         key0, key1 = stream_keys(entropy)
         part = env.partition
         _mis_kernels(brdf, source).mis_latlong(
             params, sampling.mixture_array(lobe_c), np.ascontiguousarray(points.normals, dtype=np.float64),
             np.ascontiguousarray(points.view, dtype=np.float64), np.ascontiguousarray(env.to_world),
-            part.width, part.height, env.radiance, prob, alias, mapper.pdf_per_sr, key0, key1, samples, power,
+            part.width, part.height, row_cos_edges(part.height), slots, cells, key0, key1, samples, power,
             mean, m2)
     else:
         k = kernels(brdf)

@@ -18,16 +18,23 @@ from domega.estimator.templates._placeholders import brdf, brdf_pdf, brdf_sample
 from domega.sphere.frame import duff_basis
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
-def mis_latlong(p, c, n, wo, to_world, width, height, radiance, prob, alias, pdf_sr, key0, key1, samples, power,
+# contract (fused multiply-adds), nsz and arcp (x / y as x * (1 / y)): none changes a result by
+# more than rounding, and the order of every sum stays fixed, so results stay reproducible.
+_FASTMATH = {"contract", "nsz", "arcp", "afn"}
+
+
+@njit(parallel=True, cache=True, error_model="numpy", fastmath=_FASTMATH)
+def mis_latlong(p, c, n, wo, to_world, width, height, cos_edges, slots, cells, key0, key1, samples, power,
                 mean, m2):
     """mean[s], m2[s] (P, 3): the MIS values' mean and sum of squared deviations over N = samples.
 
     Iteration j of point s draws seven uniforms from the point's stream, in this order: the map
-    strategy's cell (two, the alias table (prob, alias) of p_k) and its point in the cell (phi,
-    then cos theta; CONV-MAPSAMPLING), then the BRDF strategy's lobe and direction (three). The
-    map is lat-long, width x height cells in its own frame, turned into the world by
-    ``to_world``; pdf_sr[k] = p_k / Delta omega_k. ``power``: the power heuristic, else balance.
+    strategy's cell (two, the alias table of p_k, ``slots`` (K, 2) = (prob, alias)) and its point
+    in the cell (phi, then cos theta; CONV-MAPSAMPLING), then the BRDF strategy's lobe and
+    direction (three). The map is lat-long, width x height cells in its own frame, turned into
+    the world by ``to_world``, cos_edges (H + 1,) the cosines of its row edges; ``cells`` (K, 4)
+    = (p_k / Delta omega_k, R_k rgb), one row per cell so a draw touches one cache line.
+    ``power``: the power heuristic, else balance.
     """
     for s in prange(n.shape[0]):
         nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
@@ -56,8 +63,8 @@ def mis_latlong(p, c, n, wo, to_world, width, height, radiance, prob, alias, pdf
             state, u1 = uniform(state)
             state, u2 = uniform(state)
             state, u3 = uniform(state)
-            k = alias_draw(prob, alias, u0, u1)
-            mx, my, mz = latlong_point(k, width, height, u2, u3)
+            k = alias_draw(slots, u0, u1)
+            mx, my, mz = latlong_point(k, width, cos_edges, u2, u3)
             wx = to_world[0, 0] * mx + to_world[0, 1] * my + to_world[0, 2] * mz
             wy = to_world[1, 0] * mx + to_world[1, 1] * my + to_world[1, 2] * mz
             wz = to_world[2, 0] * mx + to_world[2, 1] * my + to_world[2, 2] * mz
@@ -65,13 +72,13 @@ def mis_latlong(p, c, n, wo, to_world, width, height, radiance, prob, alias, pdf
             iy = wx * bx + wy * by + wz * bz
             iz = wx * nx + wy * ny + wz * nz
             if iz > 0.0:
-                pm = pdf_sr[k]
+                pm = cells[k, 0]
                 pb = brdf_pdf(p, c, ox, oy, oz, ix, iy, iz)
                 fr, fg, fb = brdf(p, iz, oz, ox * ix + oy * iy + oz * iz)
                 w = pm / (pm * pm + pb * pb) if power else 1.0 / (pm + pb)
-                vr += radiance[k, 0] * fr * w
-                vg += radiance[k, 1] * fg * w
-                vb += radiance[k, 2] * fb * w
+                vr += cells[k, 1] * fr * w
+                vg += cells[k, 2] * fg * w
+                vb += cells[k, 3] * fb * w
             # -- the BRDF strategy: a lobe, a direction in the local frame, its cell
             state, u0 = uniform(state)
             state, u1 = uniform(state)
@@ -85,14 +92,14 @@ def mis_latlong(p, c, n, wo, to_world, width, height, radiance, prob, alias, pdf
                 my = to_world[0, 1] * wx + to_world[1, 1] * wy + to_world[2, 1] * wz
                 mz = to_world[0, 2] * wx + to_world[1, 2] * wy + to_world[2, 2] * wz
                 k = latlong_cell(mx, my, mz, width, height)
-                pm = pdf_sr[k]
+                pm = cells[k, 0]
                 pb = brdf_pdf(p, c, ox, oy, oz, ix, iy, iz)
                 if pb > 0.0:
                     fr, fg, fb = brdf(p, iz, oz, ox * ix + oy * iy + oz * iz)
                     w = pb / (pm * pm + pb * pb) if power else 1.0 / (pm + pb)
-                    vr += radiance[k, 0] * fr * w
-                    vg += radiance[k, 1] * fg * w
-                    vb += radiance[k, 2] * fb * w
+                    vr += cells[k, 1] * fr * w
+                    vg += cells[k, 2] * fg * w
+                    vb += cells[k, 3] * fb * w
             # Welford's running mean and sum of squared deviations, in order.
             inv = 1.0 / (j + 1)
             d = vr - ar
