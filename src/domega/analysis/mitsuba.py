@@ -115,8 +115,9 @@ def load_mitsuba(variants: tuple[str, ...] = VARIANTS):
     raise ImportError("no usable Mitsuba variant (" + "; ".join(errors) + ")")
 
 
-def sphere_scene(mi, env_path: str, material: Material, res: int, spp: int):
-    """The Mitsuba scene of the module docstring, ``res`` x ``res`` pixels at ``spp``."""
+def sphere_scene(mi, env_path: str, material: Material, res: int, spp: int, sampler: str = "independent"):
+    """The Mitsuba scene of the module docstring, ``res`` x ``res`` pixels at ``spp`` (``sampler``:
+    Mitsuba's sampler plugin, ``independent`` or ``multijitter`` (bench/bench_vs_mitsuba.py))."""
     return mi.load_dict({
         "type": "scene",
         "integrator": {"type": "direct"},
@@ -125,7 +126,7 @@ def sphere_scene(mi, env_path: str, material: Material, res: int, spp: int):
             "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 5], target=[0, 0, 0], up=[0, 1, 0]),
             "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"},
                      "pixel_format": "rgb"},
-            "sampler": {"type": "independent", "sample_count": spp},
+            "sampler": {"type": sampler, "sample_count": spp},
         },
         "emitter": {"type": "envmap", "filename": str(env_path)},
         "sphere": {"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "bsdf": material.mitsuba},

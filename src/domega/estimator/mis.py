@@ -6,9 +6,14 @@ each cell, seed Eq. 7; under another reading, the reading's map of its points:
 against F_r (seed Eq. 2) with one map sample (:mod:`domega.environment.sampling`) and one BRDF
 sample (:mod:`domega.brdf.sampling`) per iteration, combined by the balance or the power
 heuristic, optionally with MIS compensation of the map density; the mean of N iterations and its
-standard error per point and channel. Seeded streams per block of points make a point's result
-depend on (seed, its index, N) only. The derivation, the heuristics' formulas and the stream
-layout are docs/conventions.md, CONV-MIS (the map strategy: CONV-MAPSAMPLING).
+standard error per point and channel. Signed maps are sampled from |R| with signed weights.
+
+Two paths (CONV-MIS): on a lat-long map with lobes that have Numba samplers, a generated Numba
+kernel (``templates/mis.py``, one per lobe structure, ``cache=True``) runs every point on its own
+thread-independent SplitMix64 stream keyed by (seed, point), on every core; otherwise a NumPy
+path with seeded streams per block of points, on one thread. Either way a point's result depends
+on (seed, its index, N) only. The derivation, the heuristics' formulas and the stream layouts are
+docs/conventions.md, CONV-MIS (the map strategy: CONV-MAPSAMPLING).
 
 References: E. Veach and L. Guibas 1995, "Optimally Combining Sampling Techniques for Monte
 Carlo Rendering", SIGGRAPH, doi:10.1145/218380.218498; E. Veach 1997, PhD thesis, Stanford,
@@ -142,10 +147,6 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     lobe_c = sampling.mixture_weights(brdf)
     mean = np.zeros((points.size, 3))
     m2 = np.zeros((points.size, 3))
-    # The BRDF kernel runs on one thread: each call is short (one block of pairs), and opening a
-    # parallel region per call costs more than it saves, badly so on a loaded machine. Numba's
-    # thread count is per thread, so a worker of our own runs with 1 and the caller's is left as
-    # it was. The kernel's values do not depend on the thread count (no reduction across threads).
     source = numba_path(env, brdf)
     if source is not None:
         # The Numba kernel: every point on its own stream, one thread per point (CONV-MIS).
@@ -158,6 +159,10 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
             part.width, part.height, row_cos_edges(part.height), slots, cells, key0, key1, samples, power,
             mean, m2)
     else:
+        # The NumPy path's BRDF kernel runs on one thread: each call is short (one block of pairs),
+        # and opening a parallel region per call costs more than it saves, badly so on a loaded
+        # machine. Numba's thread count is per thread, so a worker of our own runs with 1 and the
+        # caller's is left as it was. Its values do not depend on the thread count.
         k = kernels(brdf)
         _serial(_accumulate, env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -1,0 +1,301 @@
+"""Benchmark: CPU time to 1% and to 0.1% relative RMS error, domega against Mitsuba 3 (issue 13, item 8).
+
+Not a test: it times, prints a markdown section and writes it into ``docs/BENCHMARKS.md``
+between the ``vs_mitsuba`` markers (``bench/_report.py``).
+
+    python bench/bench_vs_mitsuba.py [--maps sky,studio,city,forest] [--alphas 0.1,0.3] [--res 256]
+                                     [--targets 0.01,0.001] [--spp 4,16,64,256,1024] [--tols 0.01,0.003,0.001]
+                                     [--no-write]
+
+Develop with ``--res 64`` (seconds per case); the full run is ``--res 256`` (a few minutes).
+
+Scene: ``domega.analysis.mitsuba`` (a unit sphere under Mitsuba's orthographic camera from +Z, an
+``envmap`` emitter, GGX ``roughconductor`` with F = 1), each map loaded with ``negative='keep'``
+as Mitsuba reads it. Error: relative RMS ||estimate - truth|| / ||truth|| over the three channels
+and every ``--stride``-th (default 4th) of the pixels whose whole square lies inside radius
+``INTERIOR`` (a regular subsample: the RMS over ~10^4 pixels is known to a percent of itself, and
+the truth costs a quarter).
+
+Truth: Mitsuba's own model, the bilinear reading of the map (CONV-BILINEAR), integrated exactly
+per sub-cell by domega's reference (``quadrature(env, 'bilinear')``, 2x2 sub-cells per node
+patch) and averaged over each pixel's footprint by a ``FOOTPRINT_ORDER``^2 Gauss-Legendre rule
+(Mitsuba's box filter averages its samples over the pixel). The table gives how far the truth
+moves with 4x4 sub-cells and a 3x3 footprint rule, on ``CHECK_PIXELS`` compared pixels.
+
+* Mitsuba 3 ``direct`` (one emitter and one BSDF sample per sample, power heuristic),
+  ``multijitter`` sampler, the LLVM back end on every core: one render per spp of ``--spp``
+  (Dr.Jit's compilation excluded by an untimed render at that spp first, up to ``WARM_SPP``;
+  above it the compiled kernels are reused), stopping once the
+  smallest target is met. Its time to a target is the CPU time of the first render that meets it;
+  where none of the spp does, the spp and time are extrapolated from the last two renders
+  (error ~ spp^slope fitted through them, time linear in spp) and marked "extrap.".
+* domega, on the same bilinear reading: the reference at the pixel centres (``eq7-weighted``, one
+  point per pixel; at 64^2 its error is the footprint's, 2.7% on studio at GGX 0.1), the
+  reference over the 2x2 footprint (the truth's rule: error 0 by construction, its own accuracy is
+  the check above), and ``cut`` over the 2x2 footprint at each ``--tols`` bound (the tree over the
+  reading's points is built once per map). The reference's tiling and the cut's tree are cached on
+  disk (issue 13, item 2), so their cost is given apart. domega's time to a target is that of
+  the fastest path whose measured error is at or below it.
+
+Mitsuba renders the whole film (res^2 pixels, the background included); domega shades every pixel
+whose square lies on the sphere (radius 1), a superset of the compared ones, so both produce the
+image. Times are CPU-seconds (user + sys of this process, every thread) beside wall seconds; the
+machine is shared, so the 1-minute load average is recorded per case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _report import machine_details, write_section  # noqa: E402
+
+from domega.analysis.mitsuba import (footprint_points, interior_pixels, load_mitsuba, render_domega,  # noqa: E402
+                                     sphere_scene, _ggx)
+from domega.environment import quadrature  # noqa: E402
+from domega.environment.io import load_environment  # noqa: E402
+from domega.estimator.cut import cut  # noqa: E402
+from domega.estimator.reference import reference  # noqa: E402
+from domega.selection.tree import quadrature_tree  # noqa: E402
+
+HDRI_DIR = ROOT.parent / "shared" / "data" / "hdri"
+#: compare pixels whose whole square lies within this radius of the sphere's centre on the film
+INTERIOR = 0.9
+#: Gauss-Legendre order per pixel edge of the truth's footprint average
+FOOTPRINT_ORDER = 2
+#: the truth's check: CHECK_PIXELS compared pixels spread over the sphere, finer sub-cells and rule
+CHECK_PIXELS = 96
+CHECK_SUB = 4
+CHECK_ORDER = 3
+#: Dr.Jit's kernels are compiled by an untimed render at each spp up to this; above it they are
+#: reused (the kernel does not depend on the sample count)
+WARM_SPP = 256
+
+
+def cpu_seconds() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def timed(fn):
+    """(result, CPU-seconds, wall seconds) of fn()."""
+    c0, t0 = cpu_seconds(), time.perf_counter()
+    out = fn()
+    return out, cpu_seconds() - c0, time.perf_counter() - t0
+
+
+def rel_rms(est: np.ndarray, truth: np.ndarray) -> float:
+    return float(np.linalg.norm(est - truth) / np.linalg.norm(truth))
+
+
+# ---- Mitsuba: increasing spp until the targets are met -----------------------------------------
+
+def mitsuba_runs(mi, path, material, res, pixels, truth, spps, target_min):
+    runs = []
+    for spp in spps:
+        scene = sphere_scene(mi, path, material, res, spp, sampler="multijitter")
+        if spp <= WARM_SPP:
+            mi.render(scene, seed=0, spp=spp)  # untimed: Dr.Jit compiles its kernels for this size
+        img, cpu, wall = timed(lambda: np.asarray(mi.render(scene, seed=1, spp=spp), dtype=np.float64))
+        err = rel_rms(img.reshape(res * res, -1)[pixels, :3], truth)
+        runs.append({"spp": spp, "cpu": cpu, "wall": wall, "error": err})
+        print(f"  mitsuba spp {spp}: error {err:.2e}, {cpu:.2f} CPU-s, {wall:.2f} s", flush=True)
+        if err <= target_min:
+            break
+    return runs
+
+
+def mitsuba_to(runs, target):
+    """(spp, CPU-s, extrapolated?) to reach ``target``: the first run that does, else extrapolated."""
+    for r in runs:
+        if r["error"] <= target:
+            return r["spp"], r["cpu"], False
+    if len(runs) < 2:
+        return math.nan, math.nan, True
+    a, b = runs[-2], runs[-1]
+    slope = math.log(b["error"] / a["error"]) / math.log(b["spp"] / a["spp"])
+    slope = min(slope, -0.5) if slope < 0 else -0.5  # never faster than the runs showed, at most MC's -1/2
+    spp = b["spp"] * (target / b["error"]) ** (1.0 / slope)
+    return spp, b["cpu"] * spp / b["spp"], True
+
+
+# ---- one case -----------------------------------------------------------------------------------
+
+_MAPS: dict = {}
+#: the cases whose truth was checked (``--check first``: only the first)
+CHECKED: list = []
+
+
+def map_setup(name):
+    """The map, its bilinear reading and the reading's cut tree, once per map (shared by the alphas)."""
+    if name not in _MAPS:
+        env = load_environment(HDRI_DIR / f"{name}.exr", negative="keep", warn=False)
+        quad, q_cpu, _ = timed(lambda: quadrature(env, "bilinear"))
+        _MAPS[name] = {"env": env, "quad": quad, "quad_cpu": q_cpu, "fine": None, "tree": None}
+    return _MAPS[name]
+
+
+def run_case(name, alpha, args, mi):
+    path = HDRI_DIR / f"{name}.exr"
+    material = _ggx(alpha)
+    brdf = material.brdf()
+    m = map_setup(name)
+    env, quad = m["env"], m["quad"]
+    load0 = os.getloadavg()[0]
+    interior = interior_pixels(args.res, INTERIOR)
+    pixels = interior[::args.stride]  # the compared pixels: a regular subsample of the interior
+    shaded = interior_pixels(args.res, 1.0)  # every pixel whose square lies on the sphere
+    at = np.searchsorted(shaded, pixels)  # the compared pixels among the shaded ones
+    print(f"{name}, ggx {alpha}: {len(pixels)} compared of {len(shaded)} shaded pixels, {quad.size} points",
+          flush=True)
+    # The reference's tiling of the reading (cached on disk by the set-up cache, issue 13 item 2)
+    # and the kernel's compilation are paid here, untimed but reported.
+    _, tile_cpu, _ = timed(lambda: reference(quad, brdf, footprint_points(args.res, shaded[:8], 1)[0],
+                                             progress=False))
+
+    truth = render_domega(quad, brdf, args.res, pixels, FOOTPRINT_ORDER)
+    shift = math.nan
+    if args.check == "all" or (args.check == "first" and not CHECKED):
+        CHECKED.append(name)
+        pick = np.linspace(0, len(pixels) - 1, min(CHECK_PIXELS, len(pixels))).astype(int)
+        if m["fine"] is None:
+            m["fine"] = quadrature(env, "bilinear", CHECK_SUB)
+        finer = render_domega(m["fine"], brdf, args.res, pixels[pick], CHECK_ORDER)
+        shift = rel_rms(truth[pick], finer)
+
+    paths = []
+    for order in (1, FOOTPRINT_ORDER):
+        pts, w = footprint_points(args.res, shaded, order)
+        rad, cpu, wall = timed(lambda: reference(quad, brdf, pts, progress=False).radiance)
+        img = np.einsum("psc,s->pc", rad.reshape(len(shaded), w.size, 3), w)
+        what = "pixel centres" if order == 1 else f"{order}x{order} footprint (the truth's rule)"
+        paths.append({"path": f"reference, {what}", "cpu": cpu, "wall": wall, "error": rel_rms(img[at], truth)})
+    if args.tols:
+        if m["tree"] is None:
+            m["tree"], m["tree_cpu"], _ = timed(lambda: quadrature_tree(quad, "median"))
+        cut(m["tree"], brdf, footprint_points(args.res, shaded[:8], 1)[0], tol=0.1)  # warm the kernel
+        pts, w = footprint_points(args.res, shaded, FOOTPRINT_ORDER)
+        for tol in args.tols:
+            rad, cpu, wall = timed(lambda: cut(m["tree"], brdf, pts, tol=tol).radiance)
+            img = np.einsum("psc,s->pc", rad.reshape(len(shaded), w.size, 3), w)
+            paths.append({"path": f"cut, tol {tol:g}, {FOOTPRINT_ORDER}x{FOOTPRINT_ORDER} footprint", "cpu": cpu,
+                          "wall": wall, "error": rel_rms(img[at], truth)})
+    for r in paths:
+        print(f"  domega {r['path']}: error {r['error']:.2e}, {r['cpu']:.2f} CPU-s, {r['wall']:.2f} s", flush=True)
+
+    runs = mitsuba_runs(mi, path, material, args.res, pixels, truth, args.spp, min(args.targets)) if mi else []
+    return {"map": name, "alpha": alpha, "k": env.partition.size, "points": quad.size, "pixels": len(pixels),
+            "shaded": len(shaded), "quad_cpu": m["quad_cpu"], "tile_cpu": tile_cpu, "tree_cpu": m.get("tree_cpu"),
+            "shift": shift, "paths": paths, "mitsuba": runs, "load": (load0, os.getloadavg()[0])}
+
+
+def fastest(paths, target):
+    ok = [r for r in paths if r["error"] <= target]
+    return min(ok, key=lambda r: r["cpu"]) if ok else None
+
+
+# ---- report -------------------------------------------------------------------------------------
+
+def summary(cases, targets) -> list[str]:
+    head = "| map | GGX alpha | load | " + " | ".join(
+        f"Mitsuba to {t:g} (spp, CPU-s) | domega to {t:g} (path, CPU-s) | Mitsuba / domega" for t in targets) + " |"
+    out = [head, "|---|---:|---:|" + "---|---|---:|" * len(targets)]
+    for c in cases:
+        cells = [c["map"], f"{c['alpha']:g}", f"{c['load'][0]:.1f}-{c['load'][1]:.1f}"]
+        for t in targets:
+            spp, m_cpu, extrap = mitsuba_to(c["mitsuba"], t) if c["mitsuba"] else (math.nan, math.nan, False)
+            best = fastest(c["paths"], t)
+            cells.append(f"{spp:.0f}, {m_cpu:.2f}" + (" (extrap.)" if extrap else "") if np.isfinite(m_cpu) else "-")
+            cells.append(f"{best['path']}, {best['cpu']:.2f}" if best else "none reaches it")
+            cells.append(f"{m_cpu / best['cpu']:.1f}x" if best and np.isfinite(m_cpu) else "-")
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
+def detail(c) -> list[str]:
+    out = [f"#### {c['map']}, GGX alpha {c['alpha']:g}", "",
+           f"Map {c['k']} cells, bilinear reading {c['points']} points ({c['quad_cpu']:.2f} CPU-s); {c['pixels']} "
+           f"compared of {c['shaded']} shaded pixels; "
+           + (f"truth within {c['shift']:.1e} of {CHECK_SUB}x{CHECK_SUB} sub-cells with a {CHECK_ORDER}x{CHECK_ORDER} "
+              "footprint; " if np.isfinite(c["shift"]) else "truth not checked (`--check`); ")
+           + f"reference tiling and compilation "
+           f"{c['tile_cpu']:.2f} CPU-s"
+           + (f", cut tree {c['tree_cpu']:.2f} CPU-s" if c["tree_cpu"] is not None else "")
+           + f" (apart: cached on disk); load {c['load'][0]:.1f} before, {c['load'][1]:.1f} after.", "",
+           "| renderer | path / spp | CPU-s | wall (s) | rel. RMS error |", "|---|---|---:|---:|---:|"]
+    for r in c["paths"]:
+        out.append(f"| domega | {r['path']} | {r['cpu']:.2f} | {r['wall']:.2f} | {r['error']:.2e} |")
+    for r in c["mitsuba"]:
+        out.append(f"| Mitsuba direct, multijitter | spp {r['spp']} | {r['cpu']:.2f} | {r['wall']:.2f} | "
+                   f"{r['error']:.2e} |")
+    return out + [""]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--maps", default="sky,studio,city,forest")
+    ap.add_argument("--alphas", default="0.1,0.3")
+    ap.add_argument("--res", type=int, default=256)
+    ap.add_argument("--targets", default="0.01,0.001")
+    ap.add_argument("--spp", default="4,16,64,256,1024")
+    ap.add_argument("--tols", default="0.01,0.001", help="cut bounds to try ('none': no cut rows)")
+    ap.add_argument("--stride", type=int, default=4, help="compare every stride-th interior pixel (default 4)")
+    ap.add_argument("--check", choices=("first", "all", "none"), default="first",
+                    help="check the truth against a finer one on the first case, every case or none")
+    ap.add_argument("--no-mitsuba", action="store_true")
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args(argv)
+    args.targets = [float(t) for t in args.targets.split(",")]
+    args.spp = [int(s) for s in args.spp.split(",")]
+    args.tols = [float(t) for t in args.tols.split(",") if t.strip() and t.strip() != "none"]
+    mach = machine_details()
+    mi = None
+    if not args.no_mitsuba:
+        try:
+            mi = load_mitsuba()
+        except ImportError as exc:
+            print(f"mitsuba unavailable: {exc}", file=sys.stderr)
+    c0, t0 = cpu_seconds(), time.perf_counter()
+    cases = [run_case(name, float(alpha), args, mi) for name in args.maps.split(",") for alpha in
+             args.alphas.split(",")]
+    total = (cpu_seconds() - c0, time.perf_counter() - t0)
+    lines = [
+        "CPU time to a relative RMS error, Mitsuba 3's `direct` integrator against domega's fastest path "
+        "(issue 13, item 8). Written by `python bench/bench_vs_mitsuba.py "
+        + " ".join(a for a in (argv if argv is not None else sys.argv[1:]) if a != "--no-write")
+        + "`; see its docstring for the set-up. "
+        f"{args.res}x{args.res} film; error against domega's bilinear reference (Mitsuba's own model) averaged "
+        f"over each pixel; Mitsuba with `multijitter`, spp {', '.join(map(str, args.spp))} "
+        f"{'(' + mi.variant() + ')' if mi else '(not available: its columns are empty)'}. "
+        f"The whole run: {total[0]:.0f} CPU-s, {total[1]:.0f} s wall.",
+        "",
+        *summary(cases, args.targets),
+        "",
+        "domega's path at a target is the cheapest of those measured whose error is at or below it (the "
+        "reference's tiling and `cut`'s tree are excluded: both are cached on disk; their cost is in each case's "
+        "line below). "
+        "Per case:",
+        "",
+    ]
+    for c in cases:
+        lines += detail(c)
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        write_section("vs_mitsuba", "Time to 1% and 0.1% against Mitsuba 3 (`bench/bench_vs_mitsuba.py`)", lines,
+                      mach)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
