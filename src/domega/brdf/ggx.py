@@ -6,7 +6,9 @@ ks F(h.w_i) D(h) G / (4 co), with the GGX / Trowbridge-Reitz normal distribution
 one definition of G1), either separable, G1(wi) G1(wo) as in Mitsuba 3's ``roughconductor``, or
 height-correlated, 1 / (1 + Lambda(wi) + Lambda(wo)); the Fresnel terms F are in :mod:`.fresnel`.
 
-Sampler: visible normals (Heitz 2018), w_i = reflect(w_o, h), in the local frame of n = +z:
+Sampler: visible normals (Heitz 2018), w_i = reflect(w_o, h), in the local frame of n = +z, as the
+scalar Numba functions :func:`ggx_sample` and :func:`ggx_pdf` (the MIS kernel inlines them; the
+NumPy methods run them over arrays):
 D_v(h) = G1(w_o) max(0, w_o.h) D(h) / cos_o, pdf_sa = D_v(h) / (4 |w_o.h|) = G1(w_o) D(h) /
 (4 cos_o). The density is over the whole sphere; some samples fall below the horizon (where
 F_r = 0 and an estimator counts them as zero), so over the upper hemisphere it integrates to the
