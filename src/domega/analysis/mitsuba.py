@@ -117,7 +117,7 @@ def load_mitsuba(variants: tuple[str, ...] = VARIANTS):
 
 def sphere_scene(mi, env_path: str, material: Material, res: int, spp: int, *, mesh_file: str | None = None,
                  camera=None, ground: float | None = None, ground_material: Material | None = None,
-                 ground_size: float = 1e3):
+                 ground_size: float = 1e3, sampler: str = "independent"):
     """The Mitsuba scene of the module docstring, ``res`` x ``res`` pixels at ``spp``.
 
     With ``mesh_file`` (a PLY written by :func:`write_ply`, carrying domega's vertex normals) the
@@ -127,7 +127,8 @@ def sphere_scene(mi, env_path: str, material: Material, res: int, spp: int, *, m
     square of half-size ``ground_size`` at y = ground facing +Y (domega's infinite plane: the
     difference is rays within ~1/ground_size rad of the horizon), shaded by ``ground_material``
     (default ``material``). The integrator hides the emitter (``hide_emitters``), so a miss is 0
-    as in domega.
+    as in domega. ``sampler``: Mitsuba's sampler plugin, ``independent`` or ``multijitter``
+    (bench/bench_vs_mitsuba.py).
     """
     T = mi.ScalarTransform4f
     if camera is None:
@@ -141,7 +142,7 @@ def sphere_scene(mi, env_path: str, material: Material, res: int, spp: int, *, m
                                                                    target=list(camera.look_at), up=list(camera.up))
                   @ T().scale([camera.half_width, camera.half_width, 1.0])}
     sensor["film"] = {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}, "pixel_format": "rgb"}
-    sensor["sampler"] = {"type": "independent", "sample_count": spp}
+    sensor["sampler"] = {"type": sampler, "sample_count": spp}
     scene = {
         "type": "scene",
         "integrator": {"type": "direct", "hide_emitters": mesh_file is not None or camera is not None or ground is not None},

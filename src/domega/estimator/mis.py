@@ -6,9 +6,14 @@ each cell, seed Eq. 7; under another reading, the reading's map of its points:
 against F_r (seed Eq. 2) with one map sample (:mod:`domega.environment.sampling`) and one BRDF
 sample (:mod:`domega.brdf.sampling`) per iteration, combined by the balance or the power
 heuristic, optionally with MIS compensation of the map density; the mean of N iterations and its
-standard error per point and channel. Seeded streams per block of points make a point's result
-depend on (seed, its index, N) only. The derivation, the heuristics' formulas and the stream
-layout are docs/conventions.md, CONV-MIS (the map strategy: CONV-MAPSAMPLING).
+standard error per point and channel. Signed maps are sampled from |R| with signed weights.
+
+Two paths (CONV-MIS): on a lat-long map with lobes that have Numba samplers, a generated Numba
+kernel (``templates/mis.py``, one per lobe structure, ``cache=True``) runs every point on its own
+thread-independent SplitMix64 stream keyed by (seed, point), on every core; otherwise a NumPy
+path with seeded streams per block of points, on one thread. Either way a point's result depends
+on (seed, its index, N) only. The derivation, the heuristics' formulas and the stream layouts are
+docs/conventions.md, CONV-MIS (the map strategy: CONV-MAPSAMPLING).
 
 References: E. Veach and L. Guibas 1995, "Optimally Combining Sampling Techniques for Monte
 Carlo Rendering", SIGGRAPH, doi:10.1145/218380.218498; E. Veach 1997, PhD thesis, Stanford,
@@ -24,11 +29,12 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from numba import njit
 
 from ..brdf import BRDF
 from ..brdf import sampling
 from ..environment import EnvironmentMap
-from ..environment.sampling import MapSampler
+from ..environment.sampling import MapSampler, row_cos_edges
 from ..errors import DomegaError
 from ..shading import ShadingPoints
 from ..sphere.frame import from_local, tangent_frame, to_local
@@ -49,6 +55,63 @@ class MISEstimate(Estimate):
     stderr: np.ndarray
     samples: int  # N, iterations per point
     seed: int  # the SeedSequence entropy: passing it as ``seed`` reproduces the estimate
+
+
+# ---- the random streams of the Numba path (CONV-MIS) ----------------------------------------
+
+_GAMMA = np.uint64(0x9E3779B97F4A7C15)  # SplitMix64's increment (the golden ratio in 64 bits)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+_TO_UNIT = 2.0 ** -53
+
+
+@njit(inline="always", cache=True)
+def _mix64(z):
+    """SplitMix64's output function (Steele, Lea and Flood 2014; Stafford's variant 13)."""
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+@njit(inline="always", cache=True)
+def point_stream(key0, key1, s):
+    """The starting state of shading point s's stream: a hash of (key0, key1, s)."""
+    return _mix64(key0 ^ _mix64(np.uint64(s) * _GAMMA + key1))
+
+
+@njit(inline="always", cache=True)
+def uniform(state):
+    """(next state, a uniform in [0, 1) with 53 random bits): one SplitMix64 step."""
+    state = state + _GAMMA
+    return state, (_mix64(state) >> _S11) * _TO_UNIT
+
+
+def stream_keys(entropy) -> tuple[np.uint64, np.uint64]:
+    """The two 64-bit keys of every point's stream, from the estimate's SeedSequence entropy."""
+    k = np.random.SeedSequence(entropy).generate_state(2, np.uint64)
+    return np.uint64(k[0]), np.uint64(k[1])
+
+
+_KERNELS: dict = {}
+
+
+def _mis_kernels(brdf: BRDF, source: str):
+    """The generated MIS module for ``brdf`` (its lobe structure and mixture source), once per process."""
+    from .build import generate
+
+    key = (tuple((type(lobe), lobe.module) for lobe in brdf.lobes), source)
+    if key not in _KERNELS:
+        _KERNELS[key] = generate(brdf, "mis", extra_sources=(source,))
+    return _KERNELS[key]
+
+
+def numba_path(env: EnvironmentMap, brdf: BRDF) -> str | None:
+    """The Numba kernel's mixture source if it can run (a lat-long map, every lobe with a Numba
+    sampler), else None (the NumPy path runs)."""
+    if env.partition.kind != "latlong":
+        return None
+    return sampling.mixture_source(brdf)
 
 
 # ---- the estimator ------------------------------------------------------------------------
@@ -80,16 +143,28 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     entropy = np.random.SeedSequence(seed).entropy  # seed None: fresh entropy, kept in the result
     t0 = time.perf_counter()
     mapper = MapSampler.build(env, compensation)
-    k = kernels(brdf)
     params = brdf.params()
     lobe_c = sampling.mixture_weights(brdf)
     mean = np.zeros((points.size, 3))
     m2 = np.zeros((points.size, 3))
-    # The BRDF kernel runs on one thread: each call is short (one block of pairs), and opening a
-    # parallel region per call costs more than it saves, badly so on a loaded machine. Numba's
-    # thread count is per thread, so a worker of our own runs with 1 and the caller's is left as
-    # it was. The kernel's values do not depend on the thread count (no reduction across threads).
-    _serial(_accumulate, env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2)
+    source = numba_path(env, brdf)
+    if source is not None:
+        # The Numba kernel: every point on its own stream, one thread per point (CONV-MIS).
+        slots, cells = mapper.packed()
+        key0, key1 = stream_keys(entropy)
+        part = env.partition
+        _mis_kernels(brdf, source).mis_latlong(
+            params, sampling.mixture_array(lobe_c), np.ascontiguousarray(points.normals, dtype=np.float64),
+            np.ascontiguousarray(points.view, dtype=np.float64), np.ascontiguousarray(env.to_world),
+            part.width, part.height, row_cos_edges(part.height), slots, cells, key0, key1, samples, power,
+            mean, m2)
+    else:
+        # The NumPy path's BRDF kernel runs on one thread: each call is short (one block of pairs),
+        # and opening a parallel region per call costs more than it saves, badly so on a loaded
+        # machine. Numba's thread count is per thread, so a worker of our own runs with 1 and the
+        # caller's is left as it was. Its values do not depend on the thread count.
+        k = kernels(brdf)
+        _serial(_accumulate, env, brdf, points, samples, entropy, power, mapper, k, params, lobe_c, mean, m2)
     with np.errstate(invalid="ignore", divide="ignore"):
         stderr = np.sqrt(m2 / (samples - 1)) / np.sqrt(samples) if samples > 1 else np.full_like(mean, np.nan)
     return MISEstimate(mean, name, "box", brdf.spec, time.perf_counter() - t0, points.size * samples * 2,
