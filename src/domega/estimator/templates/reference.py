@@ -8,8 +8,17 @@ cache, where Numba caches the compiled code on disk. The kernels take arrays and
 Determinism: every shading point is summed by one thread in a fixed order, so results do not
 depend on the number of threads. Each tile of cells is summed in the type F_r is evaluated in
 (float64, or float32 for the float32 kernel) and the tile sums in float64.
+
+Blocking over points (``reference_sum``): a thread takes ``BLOCK`` consecutive shading points and
+passes over the tiles once for all of them, so each tile (64 cells, 3 KB in float64) is read from
+memory once per block and reused from L1 by the block's points: the map is streamed P / BLOCK
+times, not P times, and the per-pair cost stays flat once the map outgrows the caches
+(docs/BENCHMARKS.md, reference section). Each point's sum runs over the same tiles in the same
+order with the same inner loop as point by point (``reference_sum_unblocked``, kept as its twin),
+so the two give bitwise the same results.
 """
 
+import numpy as np
 from numba import njit, prange
 
 from domega.estimator.templates._placeholders import brdf
@@ -56,8 +65,66 @@ def _point_sum(p, nx, ny, nz, ox, oy, oz, co, dx, dy, dz, er, eg, eb, tile_axis,
     return ar, ag, ab
 
 
+#: shading points per block of ``reference_sum`` (a tile is read once per block)
+BLOCK = 16
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _block_sum(p, n, wo, cos_o, s0, s1, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, zero, out):
+    """out[s] for the points s0 .. s1 - 1: one pass over the tiles, each tile summed for every point.
+
+    Per point, the tiles come in the same order and each is summed by the same loop as in
+    :func:`_point_sum`, so each point's sum is bitwise the same.
+    """
+    m = s1 - s0
+    acc = np.zeros((m, 3))
+    for t in range(tile_axis.shape[0]):
+        ax, ay, az, lim = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t]
+        b = t * tile_size
+        x, y, z = dx[b:b + tile_size], dy[b:b + tile_size], dz[b:b + tile_size]
+        r_, g_, b_ = er[b:b + tile_size], eg[b:b + tile_size], eb[b:b + tile_size]
+        for i in range(m):
+            s = s0 + i
+            co = cos_o[s]
+            nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
+            # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
+            if co <= 0.0 or nx * ax + ny * ay + nz * az < lim:
+                continue
+            ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
+            tr = zero
+            tg = zero
+            tb = zero
+            for j in range(tile_size):
+                ci = nx * x[j] + ny * y[j] + nz * z[j]
+                cio = ox * x[j] + oy * y[j] + oz * z[j]
+                fr, fg, fb = brdf(p, ci, co, cio)
+                tr += r_[j] * fr
+                tg += g_[j] * fg
+                tb += b_[j] * fb
+            acc[i, 0] += tr
+            acc[i, 1] += tg
+            acc[i, 2] += tb
+    for i in range(m):
+        out[s0 + i, 0] = acc[i, 0]
+        out[s0 + i, 1] = acc[i, 1]
+        out[s0 + i, 2] = acc[i, 2]
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def reference_sum(p, n, wo, cos_o, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, zero, out):
+    """out[s] = sum_k e[k] F_r(wo[s], d[k], n[s]), by blocks of ``BLOCK`` points (module docstring).
+
+    The arguments are those of :func:`reference_sum_unblocked`, and the results bitwise its own.
+    """
+    count = n.shape[0]
+    for blk in prange((count + BLOCK - 1) // BLOCK):
+        s0 = blk * BLOCK
+        _block_sum(p, n, wo, cos_o, s0, min(count, s0 + BLOCK), dx, dy, dz, er, eg, eb, tile_axis, tile_sin,
+                   tile_size, zero, out)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def reference_sum_unblocked(p, n, wo, cos_o, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, zero, out):
     """out[s] = sum_k e[k] F_r(wo[s], d[k], n[s])  (seed Eq. 12: R^Delta F_r^T).
 
     cos_o[s] = n[s].wo[s], computed by the caller in float64 (in float32 from rounded vectors it
