@@ -14,14 +14,28 @@ kernel actually evaluates is reported beside it. Compile time is measured in a f
 with an empty kernel cache, and again with a warm one. Writes the ``reference`` section of
 ``docs/BENCHMARKS.md``.
 
+Old against new kernel, side by side in this run: two worker processes (``--worker BITS``), one
+with Numba's default CPU features (LLVM prefers 256-bit vectors on AVX-512 CPUs;
+``DOMEGA_VECTOR_BITS=256``) and one with domega's (``-prefer-256-bit``, :mod:`domega`), each
+timing the point-by-point kernel (``reference_sum_unblocked``, the kernel before blocking) and
+the blocked one (``reference_sum``) in both precisions: on the bench's sphere against the 512x256
+map, and per pair against ``sky.exr`` box-upsampled to 512x256 .. 8192x4096 (the same lighting
+on finer cells; tiles of 8 x 8 cells of the lat-long grid, since the k-d tiling of the big maps
+is another item's) on a fixed subset of the sphere's points. Wall and CPU seconds (user + sys of
+the process, all threads) and the 1-minute load average are reported for every timing; the
+machine is shared. The roofline takes the vector width from /proc/cpuinfo's flags, the clock from
+its "cpu MHz", and measures the square-root and division throughput that bound the loop.
+
     python bench/bench_reference.py [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -29,7 +43,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from numba import njit, prange
+
+import domega  # noqa: E402  before Numba: domega sets Numba's vector width as Numba is imported
+from numba import njit, prange  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import machine_details, write_section  # noqa: E402
@@ -42,6 +58,9 @@ from domega.estimator.reference import TILE, reference, tile_cones, tiled  # noq
 from domega.shading import orthographic_sphere  # noqa: E402
 
 SPEC = "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"
+VERSION = domega.__version__
+#: flops per evaluated pair of SPEC (see main)
+FLOPS = 54
 
 
 @njit(parallel=True)
@@ -133,10 +152,265 @@ def compile_times() -> dict:
     return {"import": iw, "cold": fc, "warm": fw}
 
 
+# ---- old against new kernel, vector width, map sizes (worker processes) ---------------------------
+
+HDRI = Path(__file__).resolve().parents[2] / "shared" / "data" / "hdri"
+SIZES = ((512, 256), (2048, 1024), (4096, 2048), (8192, 4096))
+KERNELS = ("reference_sum_unblocked", "reference_sum")  # before blocking, blocked
+
+
+def cpu_vector_bits() -> tuple[int, str]:
+    """The widest SIMD registers the CPU has, from /proc/cpuinfo's flags, and the flag that says so."""
+    flags = set(re.search(r"^flags\s*:(.*)$", Path("/proc/cpuinfo").read_text(), re.M).group(1).split())
+    for bits, flag in ((512, "avx512f"), (256, "avx2"), (256, "avx"), (128, "sse2")):
+        if flag in flags:
+            return bits, flag
+    return 64, "none"
+
+
+def cpu_ghz() -> float:
+    mhz = [float(x) for x in re.findall(r"^cpu MHz\s*:\s*([\d.]+)", Path("/proc/cpuinfo").read_text(), re.M)]
+    return max(mhz) / 1000.0 if mhz else float("nan")
+
+
+def register_counts(dispatcher, *args) -> dict:
+    """zmm / ymm / xmm operands in the machine code of a kernel compiled for ``args`` (recompiled
+    uncached: Numba keeps no assembly for the code it loads from its cache)."""
+    import numba
+
+    options = {k: v for k, v in dispatcher.targetoptions.items() if k not in ("nopython", "cache")}
+    fresh = numba.njit(**options)(dispatcher.py_func)
+    fresh(*args)
+    asm = "\n".join(fresh.inspect_asm().values())
+    return {r: len(re.findall(rf"%{r}\d", asm)) for r in ("zmm", "ymm", "xmm")}
+
+
+@njit(cache=True, fastmath={"reassoc", "contract", "nsz", "arcp", "nnan", "ninf"}, error_model="numpy")
+def _divider(a, out):
+    """Two square roots and one division per element, the lobes' (bench SPEC) count per pair."""
+    s = a[0] * 0.0
+    for j in range(a.shape[0]):
+        x = a[j]
+        s += math.sqrt(x) + math.sqrt(x + 1.0) / (x + 2.0)
+    out[0] = s
+
+
+def divider_ns(dtype, repeats: int = 5) -> float:
+    """CPU ns per element of :func:`_divider` on one core (from cache-resident data)."""
+    a = np.linspace(0.5, 2.0, 4096).astype(dtype)
+    out = np.zeros(1, dtype)
+    _divider(a, out)
+    best = math.inf
+    for _ in range(repeats):
+        c = time.process_time()
+        for _ in range(500):
+            _divider(a, out)
+        best = min(best, (time.process_time() - c) / (500 * a.size))
+    return best * 1e9
+
+
+def upsampled(w: int, h: int):
+    """``sky.exr`` box-upsampled to w x h (every pixel repeated), as a box quadrature."""
+    from domega.environment import EnvironmentMap
+    from domega.environment.io import load_environment
+    from domega.sphere import LatLong
+
+    base = load_environment(HDRI / "sky.exr", warn=False)
+    img = base.image
+    f = w // img.shape[1]
+    if f > 1:
+        img = np.repeat(np.repeat(img, f, axis=0), f, axis=1)
+    return quadrature(EnvironmentMap.from_image(LatLong(w, h), img))
+
+
+def block_tiles(quad, w: int, h: int, dtype):
+    """Tiles of 8 x 8 lat-long cells (rows of the map are its storage order) in ``dtype``, and their cones."""
+    order = np.arange(w * h).reshape(h // 8, 8, w // 8, 8).transpose(0, 2, 1, 3).ravel()
+    d = [np.ascontiguousarray(quad.directions[order, c], dtype=dtype) for c in range(3)]
+    e = [np.ascontiguousarray(quad.irradiance[order, c], dtype=dtype) for c in range(3)]
+    axes, sins = [], []
+    step = TILE * 65536
+    for a in range(0, w * h, step):  # the cones a few tiles at a time (bounded memory)
+        ax, sn = tile_cones(np.stack([x[a:a + step] for x in d], axis=1).astype(np.float64))
+        axes.append(ax)
+        sins.append(sn)
+    return d, e, np.concatenate(axes), np.concatenate(sins)
+
+
+def evaluated_fraction(normals, axis, sin) -> float:
+    kept = 0
+    for a in range(0, len(axis), 65536):
+        kept += int(((normals @ axis[a:a + 65536].T) >= -sin[None, a:a + 65536]).sum())
+    return kept / (len(normals) * len(axis))
+
+
+def timed_cpu(f, repeats: int) -> dict:
+    """Median wall and CPU seconds of ``f`` (CPU: the process, all threads) and the load after."""
+    walls, cpus = [], []
+    for _ in range(repeats):
+        w, c = time.perf_counter(), time.process_time()
+        f()
+        walls.append(time.perf_counter() - w)
+        cpus.append(time.process_time() - c)
+    return {"wall": float(np.median(walls)), "cpu": float(np.median(cpus)), "load": os.getloadavg()[0]}
+
+
+def worker(quick: bool) -> dict:
+    """Every timing of one vector width (this process's Numba CPU features), as JSON."""
+    import numba
+
+    brdf = parse_brdf(SPEC)
+    out = {"features_512": "-prefer-256-bit" in (numba.config.CPU_FEATURES or ""), "threads": numba.get_num_threads()}
+    res = 64 if quick else 256
+    sphere = orthographic_sphere(res)
+    quad = quadrature(sky(512, 256), "box")
+    repeats = 1 if quick else 2
+    rows = []  # the sphere: 2 repeats; the sizes: 3, 1 from 4096x2048 up
+    for prec in ("float64", "float32"):
+        k, dt = kernels(brdf, prec), np.dtype(prec)
+        d, e, axis, sin = tiled(quad, TILE, dt)
+        n, wo = sphere.normals.astype(dt), sphere.view.astype(dt)
+        cos_o = np.einsum("pc,pc->p", sphere.normals, sphere.view).astype(dt)
+        args = (brdf.params().astype(dt), n, wo, cos_o, *d, *e, axis, sin, TILE, dt.type(0))
+        res_ = np.zeros((sphere.size, 3))
+        for name in KERNELS:
+            getattr(k, name)(*args, res_)  # compile (or load) this signature
+            r = timed_cpu(lambda: getattr(k, name)(*args, res_), repeats)
+            rows.append({"precision": prec, "kernel": name, "pairs": sphere.size * quad.size, **r})
+        c = (dt.type(0.6), dt.type(0.0), dt.type(0.8), dt.type(0.0), dt.type(0.6), dt.type(0.8), dt.type(0.64))
+        out[f"registers_{prec}"] = {
+            "reference_sum_unblocked": register_counts(k._point_sum, args[0], *c, *d, *e, axis, sin, TILE, dt.type(0)),
+            "reference_sum": register_counts(k._block_sum, *args[:4], 0, min(16, sphere.size), *args[4:], res_)}
+    out["sphere"] = rows
+    out["divider_ns"] = {prec: divider_ns(np.dtype(prec)) for prec in ("float64", "float32")}
+    subset = sphere.normals[::8 if quick else 256]
+    sub_view = sphere.view[::8 if quick else 256]
+    sizes = []
+    for w, h in SIZES[:2] if quick else SIZES:
+        q = upsampled(w, h)
+        for prec in ("float64", "float32"):
+            k, dt = kernels(brdf, prec), np.dtype(prec)
+            d, e, axis, sin = block_tiles(q, w, h, dt)
+            n, wo = subset.astype(dt), sub_view.astype(dt)
+            cos_o = np.einsum("pc,pc->p", subset, sub_view).astype(dt)
+            args = (brdf.params().astype(dt), n, wo, cos_o, *d, *e, axis, sin, TILE, dt.type(0))
+            res_ = np.zeros((len(subset), 3))
+            kept = evaluated_fraction(subset, axis, sin)
+            for name in KERNELS:
+                getattr(k, name)(*args, res_)
+                r = timed_cpu(lambda: getattr(k, name)(*args, res_), 1 if w >= 4096 or quick else 3)
+                sizes.append({"size": f"{w}x{h}", "k": w * h, "precision": prec, "kernel": name,
+                              "pairs": len(subset) * w * h, "evaluated": kept, **r})
+            d = e = None  # free the tiles before the next precision
+        del q
+    out["sizes"] = sizes
+    return out
+
+
+def run_worker(bits: int, quick: bool) -> dict:
+    """:func:`worker` in a fresh process at ``bits`` (256: Numba's default features; 512: domega's)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME")}
+    env["DOMEGA_VECTOR_BITS"] = str(bits)
+    cmd = [sys.executable, __file__, "--worker"] + (["--quick"] if quick else [])
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+
+def old_against_new(quick: bool, flops: int, mach: dict) -> list[str]:
+    """The worker processes' timings as the tables of the section (see the module docstring)."""
+    bits, flag = cpu_vector_bits()
+    ghz = cpu_ghz()
+    cores = len(os.sched_getaffinity(0))
+    runs = {256: run_worker(256, quick)}
+    if bits >= 512:
+        runs[512] = run_worker(512, quick)
+    new_bits = max(runs)
+    lanes64 = bits // 64
+    peak_core = 2 * lanes64 * 2 * ghz  # GFLOP/s: 2 FMA pipes x lanes x 2 flops x GHz
+    out = ["Old against new kernel (issue 13, item 5).", "",
+           f"CPU: `{flag}` in /proc/cpuinfo's flags, so {bits}-bit vectors ({lanes64} doubles, {2 * lanes64} floats); "
+           f"{ghz:.2f} GHz (\"cpu MHz\"); {cores} usable cores. Peak {peak_core:.1f} GFLOP/s float64 per core "
+           f"(2 FMA pipes x {lanes64} lanes x 2 flops x {ghz:.2f} GHz; the pipe count is not in /proc/cpuinfo: "
+           f"2 assumed), {2 * peak_core:.1f} float32. Numba's threads: {runs[new_bits]['threads']}.", "",
+           "Bench sphere (P = 51468 unless --quick) against the built-in sky 512x256 (k-d tiles). "
+           "Old = point by point at Numba's default width; new = blocked at domega's.", "",
+           "| F_r in | vector bits | kernel | wall s | CPU s | pairs/wall-s | pairs/CPU-s | load | zmm / ymm operands |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    rate = {}
+    for b, run in sorted(runs.items()):
+        for r in run["sphere"]:
+            regs = run[f"registers_{r['precision']}"][r["kernel"]]
+            label = "blocked (`reference_sum`)" if r["kernel"] == "reference_sum" else "point by point (old)"
+            rate[(b, r["precision"], r["kernel"])] = r
+            out.append(f"| {r['precision']} | {b} | {label} | {r['wall']:.2f} | {r['cpu']:.2f} | "
+                       f"{r['pairs'] / r['wall']:.3g} | {r['pairs'] / r['cpu']:.3g} | {r['load']:.2f} | "
+                       f"{regs['zmm']} / {regs['ymm']} |")
+    out.append("")
+    for prec, floor in (("float64", 2e9), ("float32", 4e9)):
+        old = rate[(256, prec, "reference_sum_unblocked")]
+        new = rate[(new_bits, prec, "reference_sum")]
+        per_cpu = new["pairs"] / new["cpu"]
+        idle = per_cpu * cores
+        verdict = "meets" if idle >= floor else "is below"
+        dn = runs[new_bits]["divider_ns"][prec]
+        line = (f"- {prec}: new {new['pairs'] / new['wall']:.3g} pairs/wall-s at load {new['load']:.2f}, "
+                f"{per_cpu:.3g} pairs/CPU-s ({per_cpu / (old['pairs'] / old['cpu']):.2f}x the old kernel's "
+                f"{old['pairs'] / old['cpu']:.3g}); on {cores} idle cores that is {idle:.3g} pairs/s, which "
+                f"{verdict} the issue's floor of {floor:.0e}; {per_cpu * 0.53 * flops / 1e9:.1f} GFLOP/s per core "
+                f"(47% of the pairs culled) against the FMA peak of {peak_core * (2 if prec == 'float32' else 1):.1f}.")
+        if prec == "float64":
+            line += (f" The bound is the divider, not the FMA units: two square roots and a division per "
+                     f"element (the lobes' count per pair) take {dn:.2f} ns on one core (`_divider`, cache-resident, "
+                     f"{new_bits}-bit), at most {1 / dn:.3g}e9 evaluated pairs per core-second; the kernel "
+                     f"evaluates {per_cpu * 0.53:.3g} per CPU-second, {100 * per_cpu * 0.53 * dn / 1e9:.0f}% of that "
+                     f"bound, which on {cores} idle cores caps it at {1e9 / dn * cores / 0.53:.3g} pairs/s. At 256 bits "
+                     f"`_divider` takes {runs[256]['divider_ns'][prec]:.2f} ns per element: the divider's throughput "
+                     f"per element does not grow with the vector width.")
+        else:
+            line += (f" In float32 LLVM replaces the division by a reciprocal estimate (vrcp14ps) and "
+                     f"a Newton step; `_divider` takes {dn:.2f} ns per element.")
+        out.append(line)
+    out += ["", "Per-pair cost against map size: `sky.exr` box-upsampled, tiles of 8 x 8 cells, a fixed subset of "
+            "the sphere's points (every 256th; every 8th with --quick). ns per pair = CPU-s / pairs (all threads); the evaluated fraction "
+            "is the same for both kernels.", "",
+            "| map | K | F_r in | evaluated | old ns/pair (CPU) | old wall s | new ns/pair (CPU) | new wall s | "
+            "new / old | old vs 512x256 | new vs 512x256 | load |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    old_rows = {(r["size"], r["precision"]): r for r in runs[256]["sizes"] if r["kernel"] == "reference_sum_unblocked"}
+    new_rows = {(r["size"], r["precision"]): r for r in runs[new_bits]["sizes"] if r["kernel"] == "reference_sum"}
+    base = {}
+    for key, o in old_rows.items():
+        n = new_rows[key]
+        ons, nns = 1e9 * o["cpu"] / o["pairs"], 1e9 * n["cpu"] / n["pairs"]
+        base.setdefault(key[1], (ons, nns))
+        out.append(f"| {key[0]} | {o['k']} | {key[1]} | {100 * n['evaluated']:.1f}% | {ons:.3f} | {o['wall']:.2f} | "
+                   f"{nns:.3f} | {n['wall']:.2f} | {nns / ons:.2f} | {ons / base[key[1]][0]:.2f} | "
+                   f"{nns / base[key[1]][1]:.2f} | {max(o['load'], n['load']):.2f} |")
+    out.append("")
+    largest = max(new_rows, key=lambda key: new_rows[key]["k"])[0]
+    for prec in ("float64", "float32"):
+        part = [f"{'blocked' if r['kernel'] == 'reference_sum' else 'point by point'} at {b} bits "
+                f"{1e9 * r['cpu'] / r['pairs']:.3f}" for b, run in sorted(runs.items()) for r in run["sizes"]
+                if r["size"] == largest and r["precision"] == prec]
+        out.append(f"- Each change alone, {prec} at {largest} (CPU ns per pair): " + ", ".join(part) + ".")
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller problem, fewer repeats")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)  # one vector width, JSON out
+    ap.add_argument("--kernel", action="store_true", help="only the old-against-new section (the worker processes)")
     args = ap.parse_args()
+    if args.worker:
+        print(json.dumps(worker(args.quick)))
+        return
+    if args.kernel:
+        kernel_section(args.quick)
+        return
+    load0 = os.getloadavg()[0]
+    c0 = time.process_time()
     brdf = parse_brdf(SPEC)
     env = sky(512, 256)
     quad = quadrature(env, "box")
@@ -172,7 +446,7 @@ def main() -> None:
     mach = machine_details()
     # Flops per evaluated pair of lambert + ggx (Schlick), counted from brdf/lambert.py, ggx.py and fresnel.py (FMA = 2):
     # two dot products 10, Lambert 3, GGX D/G 17, Schlick 9, combine and accumulate 15.
-    flops = 54
+    flops = FLOPS
     peak64 = mach.get("peak_fp64_gflops")
     peak32 = 2 * peak64 if peak64 else None
     lines = [
@@ -208,7 +482,22 @@ def main() -> None:
     for name, rate in (("float64", rate_ref), ("float32", rate_32)):
         verdict = "meets" if rate >= 2e9 else "is below"
         lines.append(f"- {name}: {rate:.3g} pairs/s {verdict} the issue's 2e9 pairs/s target on this run.")
+    lines.append(f"- Whole run: {time.process_time() - c0:.0f} CPU-s in this process; "
+                 f"load average {load0:.2f} at start, {os.getloadavg()[0]:.2f} at the end.")
     write_section("reference", "Reference sum throughput", lines, mach)
+    print("\n".join(lines))
+    kernel_section(args.quick)
+
+
+def kernel_section(quick: bool) -> None:
+    """The ``reference-kernel`` section: old against new kernel, vector width, map sizes, roofline."""
+    mach = machine_details()
+    load0 = os.getloadavg()[0]
+    lines = old_against_new(quick, FLOPS, mach)
+    lines.append(f"- Load average {load0:.2f} at the start of this section, {os.getloadavg()[0]:.2f} at its end. "
+                 f"Regenerate: `python bench/bench_reference.py --kernel` (or the whole bench without it).")
+    write_section("reference-kernel", "Reference kernel: vector width, blocking over points, map size "
+                  "(`bench/bench_reference.py`)", lines, mach)
     print("\n".join(lines))
 
 

@@ -339,3 +339,32 @@ def test_estimate_records_what_produced_it():
     est = reference(quad, brdf, points)
     assert (est.estimator, est.model, est.brdf, est.pairs) == ("reference", "bilinear", brdf.spec, 10 * quad.size)
     assert est.radiance.shape == (10, 3) and est.seconds >= 0
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_blocks_of_points_give_bitwise_the_point_by_point_sums(precision):
+    """reference_sum (blocks of BLOCK points per pass over the tiles) against reference_sum_unblocked.
+
+    301 points (not a whole number of blocks), views on both sides of the horizon, a map with
+    tiles culled for some points of a block and not for others: each point's sum is the same
+    sequence of operations, so the results are bitwise equal.
+    """
+    from domega.estimator.build import kernels
+    from domega.estimator.reference import TILE, tiled
+
+    brdf = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
+    env = EnvironmentMap(LatLong(64, 32), np.random.default_rng(40).random((2048, 3)))
+    quad = quadrature(env, "box")
+    points = random_points(seed=41, count=301, above=False)
+    k, dt = kernels(brdf, precision), np.dtype(precision)
+    assert 301 % k.BLOCK != 0
+    d, e, axis, sin = tiled(quad, TILE, dt)
+    n, wo = points.normals.astype(dt), points.view.astype(dt)
+    cos_o = np.einsum("pc,pc->p", points.normals, points.view).astype(dt)
+    args = (brdf.params().astype(dt), n, wo, cos_o, *d, *e, axis, sin, TILE, dt.type(0))
+    blocked, single = np.zeros((points.size, 3)), np.zeros((points.size, 3))
+    k.reference_sum(*args, blocked)
+    k.reference_sum_unblocked(*args, single)
+    assert (single != 0).any(axis=1).mean() > 0.3 and (single == 0).all(axis=1).any()  # both kinds of point
+    np.testing.assert_array_equal(blocked, single)
+    np.testing.assert_array_equal(blocked, reference(quad, brdf, points, precision=precision).radiance)
