@@ -5,12 +5,18 @@
 * ``precision="float32"`` evaluates F_r from the same lobe sources rewritten to float32: it must
   really run in single precision (differ from float64 by more than float64 rounding) and stay
   within single-precision error of float64;
-* a lobe written by a user in their own module works in both precisions, against its NumPy twin.
+* a lobe written by a user in their own module works in both precisions, against its NumPy twin;
+* on a CPU with AVX-512, importing domega before Numba makes Numba's loops use 512-bit registers
+  (LLVM's tuning would keep them at 256), unless the user says otherwise.
 """
 
 from __future__ import annotations
 
 import ast
+import os
+import re
+import subprocess
+import sys
 import textwrap
 from pathlib import Path
 
@@ -265,3 +271,55 @@ def test_user_lobe_in_a_package_with_relative_imports(tmp_path, monkeypatch):
     before = lobe_digest(brdf)
     (pkg / "helpers.py").write_text((pkg / "helpers.py").read_text().replace("0.5 *", "0.25 * 2.0 *"))
     assert lobe_digest(brdf) != before
+
+
+# ---- the vector width (domega/__init__.py, _WideVectors) --------------------------------------
+
+_PROBE = """
+import {first}, {second}, re
+import numpy as np
+import numba
+@numba.njit(fastmath=True)
+def total(a):
+    s = 0.0
+    for x in a:
+        s += x
+    return s
+total(np.ones(64))
+asm = list(total.inspect_asm().values())[0]
+print(numba.config.CPU_FEATURES or '', len(re.findall(r'%zmm', asm)))
+"""
+
+
+def _probe(first: str = "domega", second: str = "numba", **env) -> tuple[str, int]:
+    base = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME",
+                                                               "DOMEGA_VECTOR_BITS")}
+    out = subprocess.run([sys.executable, "-c", _PROBE.format(first=first, second=second)], env={**base, **env},
+                         capture_output=True, text=True, check=True).stdout.split()
+    return (out[0], int(out[1])) if len(out) == 2 else ("", int(out[0]))
+
+
+def _has_avx512() -> bool:
+    try:
+        flags = re.search(r"^flags\s*:(.*)$", Path("/proc/cpuinfo").read_text(), re.M).group(1).split()
+    except (OSError, AttributeError):
+        pytest.skip("no /proc/cpuinfo")
+    return "avx512f" in flags
+
+
+def test_domega_before_numba_gives_512_bit_vectors_where_the_cpu_has_them():
+    features, zmm = _probe()
+    if _has_avx512():
+        assert features.endswith(",-prefer-256-bit") and "+avx512f" in features
+        assert zmm > 0
+    else:
+        assert features == "" and zmm == 0
+
+
+def test_the_vector_width_is_left_alone_when_asked_or_too_late():
+    if not _has_avx512():
+        pytest.skip("the CPU has no AVX-512: nothing to leave alone")
+    assert _probe(DOMEGA_VECTOR_BITS="256") == ("", 0)  # the user's opt-out
+    assert _probe(first="numba", second="domega") == ("", 0)  # Numba imported first: its own default
+    features, _ = _probe(NUMBA_CPU_FEATURES="+avx2,+fma")  # the user's own features win
+    assert features == "+avx2,+fma"
