@@ -3,8 +3,10 @@
 Ben-Artzi 2005, Eqs. 7-12: I(x, w_o, n) = sum_k R(omega_k) F_r(w_o, omega_k, n) Delta omega_k,
 evaluated for every shading point with R^Delta taken from a :class:`~domega.environment.Quadrature`
 (the box or bilinear reading of a map). Memory is O(P + K): no P x K matrix is formed. The sum
-runs in a multi-core Numba kernel (``templates/reference.py``, ``reference_sum``), one thread per shading point,
-its tile sums accumulated in float64, so results are deterministic and independent of the thread count.
+runs in a multi-core Numba kernel (``templates/reference.py``, ``reference_sum``), one thread per block of
+16 shading points, which share each pass over the map (a tile is read once per block, so the per-pair cost
+does not grow once the map outgrows the caches); each point's sum runs in a fixed order, its tile sums
+accumulated in float64, so results are deterministic and independent of the thread count.
 
 The cells are summed in tiles of ``TILE`` spatially compact cells (:func:`tile_order`, a k-d
 split of their directions), each with a bounding cone (kept on disk across processes,
