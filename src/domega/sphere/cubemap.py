@@ -127,3 +127,112 @@ class Cubemap(Partition):
         face, rem = np.divmod(fine_cells, fn * fn)
         row, col = np.divmod(rem, fn)
         return face * self.n * self.n + (row // factor) * self.n + col // factor
+
+
+# ---- the KTX / Vulkan cube convention (CONV-KTXCUBE), used by the engine bake and its writers ----
+#
+# Faces +X, -X, +Y, -Y, +Z, -Z (index 0..5). Texel (row i, column j) of an N x N face has
+# s = 2 (j + 1/2) / N - 1, t = 2 (i + 1/2) / N - 1 (row 0 at the top) and looks along
+# F + s S + t T, with the forward axis F and the axes S, T of each face below (KTX 2.0 / Vulkan
+# cube map face selection, in domega's world frame, +Y up, no handedness flip):
+# +X (1, -t, -s), -X (-1, -t, s), +Y (s, 1, t), -Y (s, -1, -t), +Z (s, -t, 1), -Z (-s, -t, -1).
+
+KTX_FACE_NAMES = FACE_NAMES
+_KTX_F = _FORWARD.copy()
+_KTX_S = np.array([[0, 0, -1], [0, 0, 1], [1, 0, 0], [1, 0, 0], [1, 0, 0], [-1, 0, 0]], dtype=np.float64)
+_KTX_T = np.array([[0, -1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1], [0, -1, 0], [0, -1, 0]], dtype=np.float64)
+
+
+def ktx_axes() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Copies of the (6, 3) axes F, S, T of the KTX faces: a face point (s, t) looks along F + s S + t T."""
+    return _KTX_F.copy(), _KTX_S.copy(), _KTX_T.copy()
+
+
+def ktx_face_point(face, s, t) -> np.ndarray:
+    """Unit directions (..., 3) through KTX face coordinates (s, t) in [-1, 1] of ``face`` (CONV-KTXCUBE)."""
+    face = np.asarray(face, dtype=np.int64)
+    s = np.asarray(s, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    d = _KTX_F[face] + s[..., None] * _KTX_S[face] + t[..., None] * _KTX_T[face]
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def ktx_texel_centres(n: int) -> np.ndarray:
+    """(6, n, n, 3) unit directions of the texel centres of an n x n KTX cube (CONV-KTXCUBE)."""
+    c = (np.arange(n) + 0.5) * (2.0 / n) - 1.0
+    t, s = np.meshgrid(c, c, indexing="ij")  # row i -> t, column j -> s
+    face = np.arange(6)[:, None, None]
+    return ktx_face_point(np.broadcast_to(face, (6, n, n)), np.broadcast_to(s, (6, n, n)), np.broadcast_to(t, (6, n, n)))
+
+
+def ktx_solid_angles(n: int) -> np.ndarray:
+    """(6, n, n) exact solid angles of the texels of an n x n KTX cube; they sum to 4 pi.
+
+    The texel [s0, s1] x [t0, t1] subtends A(s1, t1) - A(s0, t1) - A(s1, t0) + A(s0, t0) with the
+    antiderivative A of CONV-CUBE (the area element is symmetric in s and t, so the same A serves).
+    """
+    e = np.arange(n + 1) * (2.0 / n) - 1.0
+    a = _area_antiderivative(e[:, None], e[None, :])  # a[i, j] = A(t_i, s_j)
+    sa = a[1:, 1:] - a[:-1, 1:] - a[1:, :-1] + a[:-1, :-1]
+    return np.broadcast_to(sa, (6, n, n)).copy()
+
+
+def ktx_locate(directions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(face, s, t) of directions (..., 3): the KTX face hit and the coordinates on it, in [-1, 1].
+
+    The face is that of the major axis (ties: the lower axis x < y < z, as ``argmax``), as in the
+    Vulkan / OpenGL cube map selection.
+    """
+    d = np.asarray(directions, dtype=np.float64)
+    axis = np.argmax(np.abs(d), axis=-1)
+    major = np.take_along_axis(d, axis[..., None], axis=-1)[..., 0]
+    face = 2 * axis + (major < 0)
+    depth = np.abs(major)
+    s = np.einsum("...k,...k->...", d, _KTX_S[face]) / depth
+    t = np.einsum("...k,...k->...", d, _KTX_T[face]) / depth
+    return face, s, t
+
+
+def ktx_texel_of(directions, n: int) -> np.ndarray:
+    """Flat texel index face n^2 + i n + j of the n x n KTX texel containing each direction."""
+    face, s, t = ktx_locate(directions)
+    j = np.clip(np.floor((s + 1.0) * 0.5 * n).astype(np.int64), 0, n - 1)
+    i = np.clip(np.floor((t + 1.0) * 0.5 * n).astype(np.int64), 0, n - 1)
+    return (face * n + i) * n + j
+
+
+def ktx_bilinear(faces: np.ndarray, directions) -> np.ndarray:
+    """Bilinear lookup of a KTX cube (6, n, n, C) at directions (..., 3), between texel centres.
+
+    Within the face hit, clamped to the face's outer texel centres (no filtering across edges,
+    as a sampler without seamless cube filtering does).
+    """
+    faces = np.asarray(faces)
+    n = faces.shape[1]
+    face, s, t = ktx_locate(directions)
+    x = np.clip((s + 1.0) * 0.5 * n - 0.5, 0.0, n - 1.0)
+    y = np.clip((t + 1.0) * 0.5 * n - 0.5, 0.0, n - 1.0)
+    j0 = np.minimum(np.floor(x).astype(np.int64), max(n - 2, 0))
+    i0 = np.minimum(np.floor(y).astype(np.int64), max(n - 2, 0))
+    j1, i1 = np.minimum(j0 + 1, n - 1), np.minimum(i0 + 1, n - 1)
+    fx, fy = (x - j0)[..., None], (y - i0)[..., None]
+    top = faces[face, i0, j0] * (1.0 - fx) + faces[face, i0, j1] * fx
+    bot = faces[face, i1, j0] * (1.0 - fx) + faces[face, i1, j1] * fx
+    return top * (1.0 - fy) + bot * fy
+
+
+def ktx_trilinear(mips, directions, lod) -> np.ndarray:
+    """Trilinear lookup of a KTX mip chain (list of (6, n_k, n_k, C)) at fractional level ``lod``:
+    bilinear in the two levels around it, linear between them (lod clamped to the chain)."""
+    d = np.asarray(directions, dtype=np.float64)
+    lod = np.clip(np.broadcast_to(np.asarray(lod, dtype=np.float64), d.shape[:-1]), 0.0, len(mips) - 1.0)
+    lo = np.minimum(np.floor(lod).astype(np.int64), len(mips) - 1)
+    f = (lod - lo)[..., None]
+    out = np.zeros(d.shape[:-1] + (np.asarray(mips[0]).shape[-1],))
+    for k in np.unique(lo):
+        m = lo == k
+        a = ktx_bilinear(mips[k], d[m])
+        if k + 1 < len(mips):
+            a = a * (1.0 - f[m]) + ktx_bilinear(mips[k + 1], d[m]) * f[m]
+        out[m] = a
+    return out

@@ -1,0 +1,639 @@
+"""The split-sum bake: an exact GGX-prefiltered mip chain, with a stated error bound per texel.
+
+For a texel of mip k >= 1 with centre direction r, n = v = r and GGX alpha = roughness^2, the
+prefiltered radiance is the quotient of two reflection sums over the map's quadrature points
+(docs/conventions.md, CONV-PREFILTER):
+
+    L(r) = sum_k R^Delta_k w(r.w_k) / sum_k Delta w_k w(r.w_k),   w(c) = D(sqrt((1 + c) / 2)) max(c, 0),
+
+(D(h) at n.h = sqrt((1 + c) / 2), since h = (r + w) / |r + w|), the integral that cmgen's and the
+Khronos sampler's Monte Carlo estimates converge to. ``w`` is increasing and convex in c on
+[-1, 1] (CONV-PREFILTER), so over a group of points whose directions lie in a cap with
+r.w in [lo, hi] and whose weighted mean of r.w is cbar, Jensen's inequality and the chord give
+
+    X w(cbar) <= sum_k x_k w(c_k) <= X (w(lo) + (w(hi) - w(lo)) (cbar - lo) / (hi - lo)),
+
+X = sum x_k, for any weights x_k >= 0 (R^Delta per channel, or Delta w). The sums are taken over
+an adaptive cut of a cube quadtree of the points (level m: the 6 x 4^m texels of the KTX cube of
+size 2^m, each holding the points whose directions lie in it, down to single points), refined
+where the enclosure is widest until L's enclosure is within ``tol`` of the estimate in every
+channel: each texel is within ``tol`` (relative) of the brute-force quotient, a bound that the
+tests check against the brute-force sum. The same cut with w(c) = max(c, 0) gives the exact
+Lambert irradiance E(n) = sum_k R^Delta_k max(n.w_k, 0) (the irradiance cube), bounded the same way.
+
+Mip 0 (roughness 0) is the box resample of the map into the face texels: R^Delta summed over the
+overlap of map cells and texels, divided by the texel's exact solid angle (CONV-KTXCUBE); the
+overlap is taken on s x s exact sub-cells of each map cell (:func:`resample`), which conserves
+the map's power exactly.
+
+Kernels: Numba, one texel per iteration of a parallel loop (chunks of ``CHUNK`` texels, each with
+its own heap); a texel's cut is sequential, so results do not depend on the thread count.
+
+References: B. Karis 2013, "Real Shading in Unreal Engine 4" (SIGGRAPH course: the split sum);
+J. Krivanek and M. Colbert 2008 (filtered importance sampling); B. Walter et al. 2005,
+"Lightcuts" (the cut refined by its largest bound); Ben-Artzi 2005 (the seed), Eqs. 7-12.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numba import njit, prange
+
+from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, read
+from ..errors import DomegaError
+from ..estimator.cut import cap_range, heap_pop, heap_push
+from ..sphere.cubemap import ktx_axes, ktx_solid_angles, ktx_texel_centres, ktx_texel_of
+
+#: texels per task of the parallel loop (each task owns one heap)
+CHUNK = 16
+#: heap slots per texel cut (nodes in the cut at once); a full heap stops refinement, bound kept
+HEAP = 32768
+#: kernel kinds of the cut: the GGX split-sum weight D(h) max(c, 0), and the Lambert max(c, 0)
+GGX, LAMBERT = 0, 1
+#: the roughness mappings (mip k of M -> perceptual roughness), CONV-ROUGHNESS
+ROUGHNESS_MAPS = ("linear", "filament", "unity")
+
+
+# ---- roughness per mip ------------------------------------------------------------------------
+
+
+def mip_roughness(mips: int, mapping: str = "linear") -> np.ndarray:
+    """Perceptual roughness of mips 0..mips-1 under ``mapping`` (CONV-ROUGHNESS); GGX alpha = r^2.
+
+    With x = k / (mips - 1): ``linear`` r = x (glTF EXT_lights_image_based); ``filament``
+    r = 1 - sqrt(1 - x), the inverse of Filament's lod = r (2 - r); ``unity``
+    r = (1.7 - sqrt(2.89 - 2.8 x)) / 1.4, the inverse of Unity's lod = r (1.7 - 0.7 r).
+    """
+    if mapping not in ROUGHNESS_MAPS:
+        raise DomegaError(f"unknown --roughness-map {mapping!r}; use one of {', '.join(ROUGHNESS_MAPS)}")
+    x = np.arange(mips) / max(mips - 1, 1)
+    if mapping == "linear":
+        r = x
+    elif mapping == "filament":
+        r = 1.0 - np.sqrt(np.maximum(1.0 - x, 0.0))
+    else:
+        r = (1.7 - np.sqrt(np.maximum(2.89 - 2.8 * x, 0.0))) / 1.4
+    return np.clip(r, 0.0, 1.0)
+
+
+def roughness_to_lod(roughness, mips: int, mapping: str = "linear"):
+    """The fractional mip level holding ``roughness`` (the inverse of :func:`mip_roughness`)."""
+    r = np.clip(np.asarray(roughness, dtype=np.float64), 0.0, 1.0)
+    if mapping == "linear":
+        x = r
+    elif mapping == "filament":
+        x = r * (2.0 - r)
+    elif mapping == "unity":
+        x = r * (1.7 - 0.7 * r)
+    else:
+        raise DomegaError(f"unknown --roughness-map {mapping!r}; use one of {', '.join(ROUGHNESS_MAPS)}")
+    return x * (mips - 1)
+
+
+# ---- the weight and its enclosure ---------------------------------------------------------------
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _w(kind, a2, c):
+    """w(c): GGX D(n.h) max(c, 0) with (n.h)^2 = (1 + c) / 2 (kind GGX), or max(c, 0) (LAMBERT).
+
+    Both increasing and convex in c on [-1, 1] (CONV-PREFILTER)."""
+    if c <= 0.0:
+        return 0.0
+    if kind == LAMBERT:
+        return c
+    g = 0.5 * (1.0 + c) * (a2 - 1.0) + 1.0
+    return a2 / (math.pi * g * g) * c
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _w2(kind, a2, c):
+    """w''(c) for c > 0: K (4 b g^-3 + 6 b^2 c g^-4), K = a2 / pi, b = (1 - a2) / 2, g = 1 - b (1 + c);
+    positive and increasing in c (CONV-PREFILTER). Lambert: 0."""
+    if kind == LAMBERT or c <= 0.0:
+        return 0.0
+    b = 0.5 * (1.0 - a2)
+    g = 1.0 - b * (1.0 + c)
+    return a2 / math.pi * (4.0 * b / (g * g * g) + 6.0 * b * b * c / (g * g * g * g))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, x, cbar, var):
+    """(lower, upper) of sum_k x_k w(c_k) over a group of weight x, mean cbar, variance var of c,
+    all c_k in [lo, hi]: Jensen below; above, the chord and (lo >= 0, w twice differentiable there)
+    Taylor's remainder w(cbar) + w''(hi) var / 2 (w'' increasing), whichever is lower."""
+    cbar = min(max(cbar, lo), hi)
+    low = _w(kind, a2, cbar)
+    up = low
+    if hi - lo > 1e-300:
+        up = wlo + (whi - wlo) * (cbar - lo) / (hi - lo)
+    if lo >= 0.0:
+        up = min(up, low + 0.5 * w2hi * var)
+    return x * low, x * max(low, up)
+
+
+#: node record: R^Delta (0:3), Delta w (3), centre (4:7), cap cos, sin (7, 8), then per weight
+#: (Delta w, R, G, B) its first moment sum x w (3) and second moments sum x w w^T (xx yy zz xy xz yz)
+REC = 9 + 4 * 9
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _moments(node, g, base, x, rx, ry, rz):
+    """(mean, variance) of c = r.w over a node's points weighted by the weight at ``base``."""
+    m = (rx * node[g, base] + ry * node[g, base + 1] + rz * node[g, base + 2]) / x
+    q = (rx * rx * node[g, base + 3] + ry * ry * node[g, base + 4] + rz * rz * node[g, base + 5]
+         + 2.0 * (rx * ry * node[g, base + 6] + rx * rz * node[g, base + 7] + ry * rz * node[g, base + 8])) / x
+    return m, max(q - m * m, 0.0) + 1e-15  # margin for the rounding of the raw moments
+
+
+@njit(cache=True, error_model="numpy")
+def _eval_node(kind, a2, rx, ry, rz, g, node, out):
+    """Enclosures of node g for direction r, into out[0:8]: N_lo (3), N_hi (3), D_lo, D_hi.
+    Returns False when the node lies wholly below r's horizon."""
+    lo, hi = cap_range(rx * node[g, 4] + ry * node[g, 5] + rz * node[g, 6], node[g, 7], node[g, 8])
+    if hi <= 0.0:
+        return False  # w = 0 over the whole cap: the node contributes exactly nothing
+    wlo = _w(kind, a2, lo)
+    whi = _w(kind, a2, hi)
+    w2hi = _w2(kind, a2, hi)
+    s = node[g, 3]
+    cbar, var = _moments(node, g, 9, s, rx, ry, rz)
+    out[6], out[7] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, s, cbar, var)
+    for ch in range(3):
+        e = node[g, ch]
+        if e > 0.0:
+            ce, ve = _moments(node, g, 18 + 9 * ch, e, rx, ry, rz)
+            out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, e, ce, ve)
+        else:
+            out[ch] = 0.0
+            out[3 + ch] = 0.0
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, node, leaf_start, pt_dir, pt_e,
+               pt_sa, wl, key, slot, store, free, res):
+    """The cut for one direction r; res <- (estimate rgb, bound rgb, evaluations)."""
+    ex = np.zeros(3)  # exact part (single points)
+    dex = 0.0
+    nlo = np.zeros(3)
+    nhi = np.zeros(3)
+    dlo = 0.0
+    dhi = 0.0
+    tmp = np.zeros(8)
+    nheap = 0
+    nfree = 0
+    top = 0  # slots handed out so far
+    evals = 0
+    lcur = 0.0
+    # Roots: the 6 faces of level 0.
+    for q in range(6):
+        g = offsets[0] + q
+        if node[g, 3] <= 0.0:
+            continue
+        evals += 1
+        if not _eval_node(kind, a2, rx, ry, rz, g, node, tmp):
+            continue
+        sl = top
+        top += 1
+        store[sl, 0:8] = tmp
+        store[sl, 8] = 0.0
+        store[sl, 9] = q
+        for c in range(3):
+            nlo[c] += tmp[c]
+            nhi[c] += tmp[3 + c]
+        dlo += tmp[6]
+        dhi += tmp[7]
+        k = 0.0
+        for c in range(3):
+            k += wl[c] * (tmp[3 + c] - tmp[c])
+        nheap = heap_push(key, slot, nheap, k + (tmp[7] - tmp[6]), sl)  # first keys: no estimate yet
+    cap = key.shape[0]
+    while True:
+        # Stop when L's enclosure is within tol of the estimate in every channel (CONV-PREFILTER).
+        ok = True
+        lsum = 0.0
+        for c in range(3):
+            if quotient:
+                d0 = dex + dlo
+                d1 = dex + dhi
+                est = (ex[c] + nlo[c]) / d0 if d0 > 0.0 else 0.0
+                up = (ex[c] + nhi[c]) / d0 if d0 > 0.0 else 0.0
+                low = (ex[c] + nlo[c]) / d1 if d1 > 0.0 else 0.0
+                bnd = max(up - est, est - low)
+            else:
+                est = ex[c] + nlo[c]
+                bnd = nhi[c] - nlo[c]
+            res[c] = est
+            res[3 + c] = max(bnd, 0.0)
+            lsum += wl[c] * est
+            if bnd > tol * est:
+                ok = False
+        lcur = lsum
+        if ok or nheap == 0 or evals >= budget:
+            break
+        sl, nheap = heap_pop(key, slot, nheap)
+        for c in range(3):
+            nlo[c] -= store[sl, c]
+            nhi[c] -= store[sl, 3 + c]
+        dlo -= store[sl, 6]
+        dhi -= store[sl, 7]
+        m = int(store[sl, 8])
+        q = int(store[sl, 9])
+        free[nfree] = sl
+        nfree += 1
+        if m == levels - 1:
+            # A leaf: its points, each exactly.
+            g = q
+            for p in range(leaf_start[g], leaf_start[g + 1]):
+                evals += 1
+                wv = _w(kind, a2, rx * pt_dir[p, 0] + ry * pt_dir[p, 1] + rz * pt_dir[p, 2])
+                for c in range(3):
+                    ex[c] += pt_e[p, c] * wv
+                dex += pt_sa[p] * wv
+            continue
+        n1 = 1 << (m + 1)
+        n0 = 1 << m
+        face = q // (n0 * n0)
+        rem = q - face * n0 * n0
+        i = rem // n0
+        j = rem - i * n0
+        for di in range(2):
+            for dj in range(2):
+                cq = face * n1 * n1 + (2 * i + di) * n1 + 2 * j + dj
+                g = offsets[m + 1] + cq
+                if node[g, 3] <= 0.0:
+                    continue
+                evals += 1
+                if not _eval_node(kind, a2, rx, ry, rz, g, node, tmp):
+                    continue
+                if nfree > 0:
+                    nfree -= 1
+                    s2 = free[nfree]
+                elif top < cap:
+                    s2 = top
+                    top += 1
+                else:
+                    s2 = -1
+                for c in range(3):
+                    nlo[c] += tmp[c]
+                    nhi[c] += tmp[3 + c]
+                dlo += tmp[6]
+                dhi += tmp[7]
+                if s2 < 0:
+                    continue  # heap full: the node stays in the sums unrefined, its width in the bound
+                store[s2, 0:8] = tmp
+                store[s2, 8] = m + 1
+                store[s2, 9] = cq
+                k = 0.0
+                for c in range(3):
+                    k += wl[c] * (tmp[3 + c] - tmp[c])
+                if quotient:
+                    k += lcur * (tmp[7] - tmp[6])
+                nheap = heap_push(key, slot, nheap, k, s2)
+    res[6] = evals
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _cut_all(kind, quotient, a2, tol, budget, dirs, levels, offsets, node, leaf_start, pt_dir, pt_e, pt_sa, wl,
+             out):
+    t = dirs.shape[0]
+    nchunks = (t + CHUNK - 1) // CHUNK
+    for ck in prange(nchunks):
+        key = np.empty(HEAP)
+        slot = np.empty(HEAP, dtype=np.int64)
+        store = np.empty((HEAP, 10))
+        free = np.empty(HEAP, dtype=np.int64)
+        res = np.zeros(7)
+        for idx in range(ck * CHUNK, min(t, (ck + 1) * CHUNK)):
+            _texel_cut(kind, quotient, a2, tol, budget, dirs[idx, 0], dirs[idx, 1], dirs[idx, 2], levels, offsets,
+                       node, leaf_start, pt_dir, pt_e, pt_sa, wl, key, slot, store, free, res)
+            for c in range(7):
+                out[idx, c] = res[c]
+
+
+# ---- the source: a cube quadtree over the map's points ------------------------------------------
+
+
+def texel_caps(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres (6 n^2, 3) and bounding caps (cos, sin of the half-angle) of the KTX texels of size n.
+
+    A texel is the gnomonic image of a square, a convex spherical quadrilateral: its farthest
+    point from the centre direction is a corner, so the half-angle is the largest corner angle
+    (plus 1e-9 rad for rounding).
+    """
+    fa, sa_, ta = ktx_axes()
+    centre = ktx_texel_centres(n).reshape(-1, 3)
+    e = np.arange(n + 1) * (2.0 / n) - 1.0
+    face = np.repeat(np.arange(6), n * n)
+    i = np.tile(np.repeat(np.arange(n), n), 6)
+    j = np.tile(np.arange(n), 6 * n)
+    cmin = np.ones(6 * n * n)
+    for di in (0, 1):
+        for dj in (0, 1):
+            p = fa[face] + e[j + dj][:, None] * sa_[face] + e[i + di][:, None] * ta[face]
+            p /= np.linalg.norm(p, axis=1, keepdims=True)
+            cmin = np.minimum(cmin, np.einsum("ij,ij->i", p, centre))
+    beta = np.arccos(np.clip(cmin, -1.0, 1.0)) + 1e-9
+    return centre, np.cos(beta), np.sin(beta)
+
+
+
+class SourceTree:
+    """The quadrature points (directions, R^Delta, Delta w) in a cube quadtree (module docstring).
+
+    Level m holds, per texel of the KTX cube of size 2^m, the sums of R^Delta (3), Delta w, the
+    Delta w-weighted direction sum and per channel the R^Delta-weighted direction sum (the
+    centroids of Jensen's bound); the finest level ``levels - 1`` lists its points (CSR).
+    ``irradiance`` may hold negative values only if the map's policies left them (then the
+    enclosure does not hold and :func:`prefilter_cut` refuses).
+    """
+
+    def __init__(self, directions: np.ndarray, irradiance: np.ndarray, solid_angles: np.ndarray,
+                 levels: int | None = None):
+        d = np.ascontiguousarray(directions, dtype=np.float64)
+        e = np.ascontiguousarray(irradiance, dtype=np.float64)
+        w = np.ascontiguousarray(solid_angles, dtype=np.float64)
+        if levels is None:
+            # Finest level: about two points per texel, at least 8^2 per face, at most 1024^2.
+            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 12.0)), 3, 10)) + 1
+        self.levels = int(levels)
+        nf = 1 << (self.levels - 1)
+        tex = ktx_texel_of(d, nf)
+        order = np.argsort(tex, kind="stable")
+        self.pt_dir = np.ascontiguousarray(d[order])
+        self.pt_e = np.ascontiguousarray(e[order])
+        self.pt_sa = np.ascontiguousarray(w[order])
+        tex = tex[order]
+        count = np.bincount(tex, minlength=6 * nf * nf)
+        self.leaf_start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+        self.negative = bool((e < 0).any())
+
+        def bc(x):
+            return np.bincount(tex, weights=x, minlength=6 * nf * nf)
+
+        dd = self.pt_dir
+        cols = [bc(self.pt_e[:, c]) for c in range(3)] + [bc(self.pt_sa)]
+        for x in (self.pt_sa, self.pt_e[:, 0], self.pt_e[:, 1], self.pt_e[:, 2]):
+            # First and raw second moments of the directions under weight x (xx yy zz xy xz yz).
+            cols += [bc(x * dd[:, k]) for k in range(3)]
+            cols += [bc(x * dd[:, a] * dd[:, b]) for a, b in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
+        fine = np.stack(cols, axis=1)  # (T, 40): sums, without the geometry
+        del cols
+        per = [fine]
+        n = nf
+        while n > 1:
+            h = n // 2
+            per.append(per[-1].reshape(6, h, 2, h, 2, -1).sum(axis=(2, 4)).reshape(6 * h * h, -1))
+            n = h
+        per.reverse()  # level 0 first
+        self.offsets = np.concatenate([[0], np.cumsum([6 * 4 ** m for m in range(self.levels)])]).astype(np.int64)
+        node = np.empty((int(self.offsets[-1]), REC))
+        for m, sums in enumerate(per):
+            o0, o1 = self.offsets[m], self.offsets[m + 1]
+            centre, cos_b, sin_b = texel_caps(1 << m)
+            node[o0:o1, 0:4] = sums[:, 0:4]
+            node[o0:o1, 4:7] = centre
+            node[o0:o1, 7] = cos_b
+            node[o0:o1, 8] = sin_b
+            node[o0:o1, 9:] = sums[:, 4:]
+        self.node = node
+        # Leaves are indexed by their texel within the finest level (the kernel's q at that level).
+        self.leaf_start = np.ascontiguousarray(self.leaf_start)
+
+    @classmethod
+    def of(cls, env: EnvironmentMap, model: str = "box", subdivisions: int | None = None,
+           irradiance: np.ndarray | None = None, levels: int | None = None) -> "SourceTree":
+        """The tree of ``env`` read under ``model`` (the reading's points), optionally with other
+        R^Delta on the same points (the residual after the sun is cut out)."""
+        rd = read(env, model, subdivisions)
+        e = rd.map.irradiance if irradiance is None else irradiance
+        return cls(rd.map.directions, e, rd.map.partition.solid_angles, levels)
+
+
+def prefilter_cut(tree: SourceTree, directions: np.ndarray, alpha: float | None, tol: float = 0.005,
+                  budget: int = 4_000_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(value (T, 3), bound (T, 3), evaluations (T,)) of the cut at ``directions`` (T, 3).
+
+    ``alpha`` a GGX alpha: the split-sum quotient L(r) (CONV-PREFILTER); ``alpha`` None: the
+    Lambert irradiance E(n) = sum_k R^Delta_k max(n.w_k, 0). ``bound`` bounds |value - exact|
+    per channel; it is <= tol value unless ``budget`` evaluations or the heap ran out.
+    """
+    if tree.negative:
+        raise DomegaError("prefilter: the map has negative R^Delta; load it with the default negative-pixel "
+                          "policy (absorb) so that the prefilter's error bound holds")
+    if not (tol >= 0.0 and math.isfinite(tol)):
+        raise DomegaError(f"prefilter: --tol must be a finite number >= 0, got {tol!r}")
+    d = np.ascontiguousarray(np.asarray(directions, dtype=np.float64).reshape(-1, 3))
+    kind = LAMBERT if alpha is None else GGX
+    a2 = 1.0 if alpha is None else float(alpha) ** 2
+    if alpha is not None and not 0.0 < alpha <= 1.0:
+        raise DomegaError(f"prefilter: GGX alpha must be in (0, 1], got {alpha}")
+    out = np.zeros((len(d), 7))
+    _cut_all(kind, alpha is not None, a2, float(tol), int(budget), d, tree.levels, tree.offsets, tree.node,
+             tree.leaf_start, tree.pt_dir, tree.pt_e, tree.pt_sa, LUMINANCE_WEIGHTS.copy(), out)
+    return out[:, :3], out[:, 3:6], out[:, 6].astype(np.int64)
+
+
+def brute_force(directions: np.ndarray, points: np.ndarray, irradiance: np.ndarray, solid_angles: np.ndarray,
+                alpha: float | None, chunk: int = 256) -> np.ndarray:
+    """The brute-force quotient L(r) (alpha) or Lambert sum E(n) (alpha None) at ``directions``:
+    every point, NumPy, O(T K) (the tests' and the bench's twin of :func:`prefilter_cut`)."""
+    d = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros((len(d), 3))
+    for a in range(0, len(d), chunk):
+        c = d[a:a + chunk] @ points.T
+        cp = np.maximum(c, 0.0)
+        if alpha is None:
+            out[a:a + chunk] = cp @ irradiance
+            continue
+        a2 = alpha * alpha
+        g = 0.5 * (1.0 + c) * (a2 - 1.0) + 1.0
+        w = a2 / (np.pi * g * g) * cp  # CONV-PREFILTER: D(h) max(n.w, 0)
+        out[a:a + chunk] = (w @ irradiance) / (w @ solid_angles)[:, None]
+    return out
+
+
+# ---- mip 0: the box resample ---------------------------------------------------------------------
+
+
+def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int | None = None,
+             split: int | None = None, irradiance: np.ndarray | None = None) -> np.ndarray:
+    """(6, n, n, 3) mean radiance of the map over each KTX texel: R^Delta over the overlap / Delta w.
+
+    The overlap of map cells (of the reading) and texels is taken on ``split`` x ``split`` exact
+    sub-cells of every cell (default: sub-cells at most a quarter of the smallest texel's width,
+    at most 8), each sub-cell's R^Delta given to the texel its centre lies in: every cell's power
+    lands in the texels it overlaps, and the sum over the cube is the map's power exactly.
+    """
+    rd = read(env, model, subdivisions)
+    m = rd.map
+    p = m.partition
+    e_all = m.irradiance if irradiance is None else np.asarray(irradiance, dtype=np.float64)
+    if split is None:
+        cell = math.sqrt(4.0 * math.pi / p.size)
+        texel = math.sqrt(float(ktx_solid_angles(n)[0].min()))
+        split = int(np.clip(math.ceil(2.0 * cell / texel), 1, 8))
+    split = p.valid_factor(int(split)) if split > 1 else 1
+    out = np.zeros((6 * n * n, 3))
+    if split == 1:
+        tex = ktx_texel_of(m.directions, n)
+        for c in range(3):
+            out[:, c] = np.bincount(tex, weights=e_all[:, c], minlength=6 * n * n)
+    else:
+        fine = p.refined(split)
+        # Radiance per parent cell, so each sub-cell carries its exact share of R^Delta.
+        rad = e_all / p.solid_angles[:, None]
+        step = max(1, (1 << 21))
+        for a in range(0, fine.size, step):
+            cells = np.arange(a, min(fine.size, a + step))
+            parent = p.coarse_index(cells, split)
+            dirs = fine.directions_of(cells) @ m.to_world.T
+            e = rad[parent] * fine.solid_angles_of(cells)[:, None]  # seed Eq. 12 on sub-cells
+            tex = ktx_texel_of(dirs, n)
+            for c in range(3):
+                out[:, c] += np.bincount(tex, weights=e[:, c], minlength=6 * n * n)
+        # Restore the power exactly: the sub-cells' solid angles sum to their cell's to rounding.
+    sa = ktx_solid_angles(n).reshape(-1)
+    return (out / sa[:, None]).reshape(6, n, n, 3)
+
+
+# ---- the bake ------------------------------------------------------------------------------------
+
+
+def default_mips(size: int) -> int:
+    """Mips from ``size`` down to 4^2 (1 when size < 4)."""
+    return max(1, int(math.log2(max(size, 1))) - 1)
+
+
+def specular_chain(env: EnvironmentMap, size: int, roughness: np.ndarray, *, model: str = "box",
+                   subdivisions: int | None = None, tol: float = 0.005, irradiance: np.ndarray | None = None,
+                   tree: SourceTree | None = None, progress=None) -> tuple[list, list, dict]:
+    """The mips (6, N_k, N_k, 3) float32 of the chain, their bounds and statistics (mip 0 the resample
+    when its roughness is 0; every other mip by :func:`prefilter_cut`)."""
+    if tree is None:
+        tree = SourceTree.of(env, model, subdivisions, irradiance)
+    mips, bounds, stats = [], [], {"evaluations": [], "seconds": [], "max_bound": []}
+    for k, r in enumerate(roughness):
+        n = max(1, size >> k)
+        t0 = time.perf_counter()
+        if r <= 0.0:
+            img = resample(env, n, model, subdivisions, irradiance=irradiance)
+            bnd = np.zeros_like(img)
+            ev = 0
+        else:
+            dirs = ktx_texel_centres(n).reshape(-1, 3)
+            val, b, e = prefilter_cut(tree, dirs, float(r) ** 2, tol)
+            img = val.reshape(6, n, n, 3)
+            bnd = b.reshape(6, n, n, 3)
+            ev = int(e.sum())
+        mips.append(img.astype(np.float32))
+        bounds.append(bnd)
+        rel = np.where(img > 0, bnd / np.maximum(img, 1e-300), np.where(bnd > 0, np.inf, 0.0))
+        stats["evaluations"].append(ev)
+        stats["seconds"].append(time.perf_counter() - t0)
+        stats["max_bound"].append(float(rel.max()) if rel.size else 0.0)
+        if progress is not None:
+            progress(k + 1, len(roughness))
+    return mips, bounds, stats
+
+
+def irradiance_cube(tree: SourceTree, n: int, tol: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+    """(6, n, n, 3) Lambert irradiance E(n) = sum_k R^Delta_k max(n.w_k, 0) at the texel centres,
+    and its bound (<= tol E): the exact Lambert sum to ``tol``."""
+    val, b, _ = prefilter_cut(tree, ktx_texel_centres(n).reshape(-1, 3), None, tol)
+    return val.reshape(6, n, n, 3), b.reshape(6, n, n, 3)
+
+
+def bake(env: EnvironmentMap, *, size: int = 256, mips: int | None = None, roughness_map: str = "linear",
+         brdf: str = "ggx", model: str = "box", subdivisions: int | None = None, sun: str = "none",
+         sh_order: int = 2, sh_window: float | None = None, lut: int = 128, tol: float = 0.005,
+         irradiance_size: int = 32, progress=None):
+    """Bake ``env`` for an engine (``domega prefilter``): the :class:`~domega.engine.types.Bake`.
+
+    ``env`` is loaded with its layout, yaw and pixel policies by the caller. ``size`` is mip 0's face
+    size, ``mips`` the number of levels (default down to 4^2; at most down to 1^2). ``brdf`` must
+    be ``ggx`` (alpha = roughness^2). ``sun`` ``auto`` cuts the dominant compact source out into
+    a :class:`~domega.engine.types.Sun` and prefilters the residual; ``none`` prefilters the
+    whole map. ``sh_order`` 0..4, ``sh_window`` Sloan's windowing strength (None: none), ``lut`` the
+    DFG LUT's size, ``tol`` the relative error bound of every texel of mips >= 1.
+    ``progress(done, total)`` is called after each stage.
+    """
+    from . import dfg, sh as shmod
+    from . import sun as sunmod
+    from .types import Bake
+
+    t_start = time.perf_counter()
+    c_start = time.process_time()
+    if brdf != "ggx":
+        raise DomegaError(f"prefilter: --brdf {brdf!r} is not supported; the split sum is defined for ggx")
+    size = int(size)
+    if size < 1 or size & (size - 1):
+        raise DomegaError(f"prefilter: --size must be a power of two >= 1, got {size}")
+    full = int(math.log2(size)) + 1
+    if mips is None:
+        mips = default_mips(size)
+    mips = int(mips)
+    if not 1 <= mips <= full:
+        raise DomegaError(f"prefilter: --mips must be in 1..{full} for --size {size} (down to 1^2), got {mips}")
+    if sun not in ("auto", "none"):
+        raise DomegaError(f"prefilter: --sun must be auto or none, got {sun!r}")
+    if not 0 <= int(sh_order) <= 4:
+        raise DomegaError(f"prefilter: --sh-order must be 0..4, got {sh_order}")
+    timings = {}
+
+    t0 = time.perf_counter()
+    rd = read(env, model, subdivisions)
+    e_full = rd.map.irradiance
+    cut_sun = None
+    e_res = e_full
+    if sun == "auto":
+        cut_sun, e_res = sunmod.cut_sun(rd.map)
+    tree = SourceTree.of(env, model, subdivisions, irradiance=e_res)
+    timings["tree"] = time.perf_counter() - t0
+    stages = mips + 3
+    done = [0]
+
+    def step(*_):
+        done[0] += 1
+        if progress is not None:
+            progress(done[0], stages)
+
+    t0 = time.perf_counter()
+    rough = mip_roughness(mips, roughness_map)
+    spec, bounds, stats = specular_chain(env, size, rough, model=model, subdivisions=subdivisions, tol=tol,
+                                         irradiance=None if cut_sun is None else e_res, tree=tree, progress=step)
+    timings["specular"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    irr, irr_bound = irradiance_cube(tree, irradiance_size)
+    timings["irradiance"] = time.perf_counter() - t0
+    step()
+
+    t0 = time.perf_counter()
+    coeffs = shmod.project_irradiance(rd.map.directions, e_res, int(sh_order), window=sh_window)
+    timings["sh"] = time.perf_counter() - t0
+    step()
+
+    t0 = time.perf_counter()
+    table = dfg.dfg_lut(int(lut)) if lut else np.zeros((0, 0, 4), dtype=np.float32)
+    timings["lut"] = time.perf_counter() - t0
+    step()
+
+    meta = {
+        "map": env.name, "reading": rd.model, "subdivisions": rd.subdivisions, "brdf": "ggx",
+        "alpha": "roughness^2", "roughness_map": roughness_map, "tol": tol,
+        "max_relative_bound": stats["max_bound"], "evaluations": stats["evaluations"],
+        "mip_seconds": stats["seconds"], "sh_order": int(sh_order), "sh_window": sh_window,
+        "sh_basis": shmod.BASIS_DOC, "irradiance_size": irradiance_size,
+        "irradiance_max_relative_bound": float(np.max(irr_bound / np.maximum(irr, 1e-300))) if irr.size else 0.0,
+        "units": {"specular": "W m^-2 sr^-1 (radiance)", "irradiance": "W m^-2", "sh": "W m^-2 (irradiance)",
+                  "sun": "W m^-2 and lux"},
+        "timings": timings, "seconds": time.perf_counter() - t_start,
+        "cpu_seconds": time.process_time() - c_start, "power": e_full.sum(axis=0).tolist(),
+    }
+    return Bake(specular=spec, roughness=rough, roughness_map=roughness_map, irradiance=irr.astype(np.float32),
+                sh=coeffs, sh_conventions=shmod.conventions(coeffs), lut=table, sun=cut_sun, meta=meta)
