@@ -38,14 +38,15 @@ def test_derived_names_keep_their_meaning():
 
     names = approx.ESTIMATORS
     assert names == tuple(REGISTRY)
-    assert approx.DEFAULT_ESTIMATORS == tuple(n for n in names if n != "brdf-aggregate-exact")
+    # split-sum (issue 14) bakes the map first and covers GGX + Lambert only: compare runs it when asked
+    assert approx.DEFAULT_ESTIMATORS == tuple(n for n in names if n not in ("brdf-aggregate-exact", "split-sum"))
     assert approx.NEEDS_BOX == tuple(n for n in names if n.startswith(("eq18", "sec4")))
     assert approx.MONTE_CARLO == tuple(n for n in names if n.startswith("mis-"))
     assert approx.FROM_BRDF == ("brdf-aggregate", "brdf-aggregate-exact")
     assert approx.ADAPTIVE == ("cut",)
     assert approx.NEEDS_LIGHTS == tuple(
         n for n in names if n not in ("eq3-unweighted", "eq7-weighted") + approx.FROM_BRDF + approx.MONTE_CARLO
-        + approx.ADAPTIVE)
+        + approx.ADAPTIVE + ("split-sum",))
     assert [n for n, e in REGISTRY.items() if e.reference] == ["eq7-weighted"]
     assert [n for n, e in REGISTRY.items() if e.samples_is_count] == ["sg-extent"]
 

@@ -41,6 +41,7 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("brdf-regions", "the selection built from the BRDF (seed Sec. 4); a row per --count", "#e377c2"),
     Family("monte-carlo", "multiple importance sampling; a row per --count (samples per point)", "#17becf"),
     Family("light-tree", "the adaptive cut through a light tree; a row per --count (node budget)", "#dbdb8d"),
+    Family("split-sum", "an engine's split sum: prefiltered mips x DFG LUT (+ SH diffuse)", "#393b79"),
 )}
 
 
@@ -158,6 +159,20 @@ def _run_cut(env, brdf, points, lights, *, reading, samples, seed, progress, cou
     return cut(reading.quadrature, brdf, points, tol=0.1, budget=count)
 
 
+def _dotted(path: str):
+    """A run function named by ``module:function``, imported when it runs (the registry stays
+    cheap to import and imports no layer above the estimators: the engine's split sum)."""
+    def run(env, brdf, points, lights, *, reading, samples, seed, progress, count):
+        import importlib
+
+        module, _, name = path.partition(":")
+        return getattr(importlib.import_module(module), name)(
+            env, brdf, points, lights, reading=reading, samples=samples, seed=seed, progress=progress, count=count)
+
+    run.__qualname__ = f"dotted({path})"
+    return run
+
+
 #: sg-extent's cubature nodes per lobe (``count``). On the 12 shared maps (median cut, L = 16, 64,
 #: 256; GGX alpha 0.05, 0.1, 0.2 with F = 1 or f0 = 0.04, and Lambert + GGX; 32x32 sphere) the
 #: point-light error / sg-extent error is below 2 in 8 of 324 cases with 16 nodes, in none with
@@ -210,6 +225,10 @@ def _entries():
                 per_count=True)
     yield EstimatorEntry("cut", NONE, "an adaptive cut through a light tree per point, 10% error bound (seed Sec. 4)",
                          _run_cut, count="node budget per point (default none)", family="light-tree", per_count=True)
+    yield EstimatorEntry("split-sum", NONE, "an engine's split sum: the bake's prefiltered mips (trilinear) x the DFG LUT, "
+                         "+ SH irradiance for Lambert; GGX and Lambert lobes only (docs/conventions.md CONV-SPLITSUM)",
+                         _dotted("domega.engine.split_sum:run"), count="face size of the bake's mip 0 (default 128)",
+                         family="split-sum", in_compare=False)
 
 
 #: Every estimator by name, in the order the CLI, ``compare`` and the report list them.
