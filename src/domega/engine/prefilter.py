@@ -44,6 +44,7 @@ from numba import njit, prange
 
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, read
 from ..errors import DomegaError
+from ..sphere import LatLong
 from ..estimator.cut import cap_range, heap_pop, heap_push
 from ..sphere.cubemap import ktx_axes, ktx_solid_angles, ktx_texel_centres, ktx_texel_of
 
@@ -460,14 +461,103 @@ def brute_force(directions: np.ndarray, points: np.ndarray, irradiance: np.ndarr
 # ---- mip 0: the box resample ---------------------------------------------------------------------
 
 
+def _texel_edge_planes(n: int, rot: np.ndarray) -> np.ndarray:
+    """(P, 3) normals, in a map's frame, of every plane holding a texel edge of the n x n KTX cube
+    (lines s = const and t = const of each face, great circles) and of the six face-edge planes."""
+    fa, sa_, ta = ktx_axes()
+    e = np.arange(n + 1) * (2.0 / n) - 1.0
+    planes = []
+    for f in range(6):
+        planes.append(np.cross(fa[f] + e[:, None] * sa_[f], ta[f]))  # s = const: spanned by F + s S and T
+        planes.append(np.cross(fa[f] + e[:, None] * ta[f], sa_[f]))  # t = const
+    planes.append(np.array([[1, -1, 0], [1, 1, 0], [1, 0, -1], [1, 0, 1], [0, 1, -1], [0, 1, 1]], dtype=float))
+    p = np.concatenate(planes)
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    return np.ascontiguousarray(p @ rot)  # world normals into the map's frame: n_map = R^T n_world
+
+
+@njit(cache=True, error_model="numpy")
+def _resample_latlong(rad, w, h, split, rot, n, fa, sa_, ta, planes, out):
+    """Overlap of a W x H lat-long map (CONV-LATLONG) with n x n KTX texels, exact in azimuth.
+
+    Each map row is cut into ``split`` sub-rows; along the centre parallel of a sub-row the
+    azimuths where it crosses a texel edge or a face edge are found in closed form (a plane
+    n.d = 0 meets the parallel where n_x sin(t) sin(phi) - n_z sin(t) cos(phi) = -n_y cos(t)),
+    merged with the cells' edges, and every interval between consecutive breakpoints, lying in
+    one cell and one texel, adds its exact solid angle (dphi (cos t0 - cos t1)) times the cell's
+    radiance to that texel.
+    """
+    dth = math.pi / (h * split)
+    npl = planes.shape[0]
+    bp = np.empty(2 * npl + w + 1)
+    for rj in range(h * split):
+        t0 = rj * dth
+        t1 = t0 + dth
+        band = 2.0 * math.sin(0.5 * (t0 + t1)) * math.sin(0.5 * dth)  # cos t0 - cos t1
+        st = math.sin(0.5 * (t0 + t1))
+        ct = math.cos(0.5 * (t0 + t1))
+        row = rj // split
+        m = 0
+        for i in range(w + 1):
+            bp[m] = 2.0 * math.pi * i / w
+            m += 1
+        for k in range(npl):
+            a = planes[k, 0] * st
+            b = -planes[k, 2] * st
+            c = -planes[k, 1] * ct
+            r = math.sqrt(a * a + b * b)
+            if r <= 1e-300 or abs(c) > r:
+                continue
+            p0 = math.atan2(a, b)
+            dp = math.acos(min(1.0, max(-1.0, c / r)))
+            for ph in (p0 + dp, p0 - dp):
+                ph = ph % (2.0 * math.pi)
+                bp[m] = ph
+                m += 1
+        br = np.sort(bp[:m])
+        for q in range(m - 1):
+            lo = br[q]
+            hi = br[q + 1]
+            if hi - lo <= 0.0:
+                continue
+            ph = 0.5 * (lo + hi)
+            x0, y0, z0 = st * math.sin(ph), ct, -st * math.cos(ph)  # CONV-FRAME, the map's frame
+            x = rot[0, 0] * x0 + rot[0, 1] * y0 + rot[0, 2] * z0
+            y = rot[1, 0] * x0 + rot[1, 1] * y0 + rot[1, 2] * z0
+            z = rot[2, 0] * x0 + rot[2, 1] * y0 + rot[2, 2] * z0
+            ax, ay, az = abs(x), abs(y), abs(z)
+            if ax >= ay and ax >= az:
+                face = 0 if x > 0 else 1
+                dep = ax
+            elif ay >= az:
+                face = 2 if y > 0 else 3
+                dep = ay
+            else:
+                face = 4 if z > 0 else 5
+                dep = az
+            sc = (x * sa_[face, 0] + y * sa_[face, 1] + z * sa_[face, 2]) / dep
+            tc = (x * ta[face, 0] + y * ta[face, 1] + z * ta[face, 2]) / dep
+            j = min(max(int(math.floor((sc + 1.0) * 0.5 * n)), 0), n - 1)
+            i = min(max(int(math.floor((tc + 1.0) * 0.5 * n)), 0), n - 1)
+            kk = (face * n + i) * n + j
+            col = min(int(ph * w / (2.0 * math.pi)), w - 1)
+            sa = (hi - lo) * band
+            cell = row * w + col
+            for ch in range(3):
+                out[kk, ch] += rad[cell, ch] * sa  # seed Eq. 12 on the overlap piece
+
+
 def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int | None = None,
              split: int | None = None, irradiance: np.ndarray | None = None) -> np.ndarray:
-    """(6, n, n, 3) mean radiance of the map over each KTX texel: R^Delta over the overlap / Delta w.
+    """(6, n, n, 3) mean radiance of the map over each KTX texel (the box filter; CONV-KTXCUBE).
 
-    The overlap of map cells (of the reading) and texels is taken on ``split`` x ``split`` exact
-    sub-cells of every cell (default: sub-cells at most a quarter of the smallest texel's width,
-    at most 8), each sub-cell's R^Delta given to the texel its centre lies in: every cell's power
-    lands in the texels it overlaps, and the sum over the cube is the map's power exactly.
+    A texel's radiance is the R^Delta of its overlap with the map's cells over its exact solid
+    angle. Lat-long maps (every reading is one): the overlap is exact in azimuth and taken on
+    ``split`` sub-rows per row in polar angle (:func:`_resample_latlong`; default: sub-rows at
+    most 1/16 of the smallest texel's width, at most 16); a constant map stays constant to the
+    polar-angle quadrature's error (measured in tests/test_prefilter.py) and the power, sum of
+    radiance x exact texel solid angle, is the map's to rounding. Other partitions: ``split`` x
+    ``split`` exact sub-cells per cell, each given to the texel its centre lies in.
     """
     rd = read(env, model, subdivisions)
     m = rd.map
@@ -476,29 +566,32 @@ def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int 
     if split is None:
         cell = math.sqrt(4.0 * math.pi / p.size)
         texel = math.sqrt(float(ktx_solid_angles(n)[0].min()))
-        split = int(np.clip(math.ceil(2.0 * cell / texel), 1, 8))
-    split = p.valid_factor(int(split)) if split > 1 else 1
+        split = int(np.clip(math.ceil(16.0 * cell / texel), 1, 16))
     out = np.zeros((6 * n * n, 3))
-    if split == 1:
-        tex = ktx_texel_of(m.directions, n)
-        for c in range(3):
-            out[:, c] = np.bincount(tex, weights=e_all[:, c], minlength=6 * n * n)
+    got = np.zeros(6 * n * n)
+    rad = np.ascontiguousarray(e_all / p.solid_angles[:, None])  # radiance per cell
+    if isinstance(p, LatLong):
+        fa, sa_, ta = ktx_axes()
+        rot = np.ascontiguousarray(m.to_world)
+        _resample_latlong(rad, p.width, p.height, int(split), rot, n, fa, sa_, ta, _texel_edge_planes(n, rot), out)
+        got[:] = 1.0
     else:
-        fine = p.refined(split)
-        # Radiance per parent cell, so each sub-cell carries its exact share of R^Delta.
-        rad = e_all / p.solid_angles[:, None]
-        step = max(1, (1 << 21))
+        split = p.valid_factor(int(split)) if split > 1 else 1
+        fine = p.refined(split) if split > 1 else p
+        step = 1 << 21
         for a in range(0, fine.size, step):
             cells = np.arange(a, min(fine.size, a + step))
-            parent = p.coarse_index(cells, split)
+            parent = p.coarse_index(cells, split) if split > 1 else cells
             dirs = fine.directions_of(cells) @ m.to_world.T
-            e = rad[parent] * fine.solid_angles_of(cells)[:, None]  # seed Eq. 12 on sub-cells
+            sa = fine.solid_angles_of(cells)
             tex = ktx_texel_of(dirs, n)
+            got += np.bincount(tex, weights=sa, minlength=6 * n * n)
             for c in range(3):
-                out[:, c] += np.bincount(tex, weights=e[:, c], minlength=6 * n * n)
-        # Restore the power exactly: the sub-cells' solid angles sum to their cell's to rounding.
-    sa = ktx_solid_angles(n).reshape(-1)
-    return (out / sa[:, None]).reshape(6, n, n, 3)
+                out[:, c] += np.bincount(tex, weights=rad[parent, c] * sa, minlength=6 * n * n)  # seed Eq. 12
+    if (got <= 0).any():
+        raise DomegaError(f"prefilter: the map ({p.spec}) is too coarse for a {n}^2 face: give a smaller --size "
+                          "or a finer map")
+    return (out / ktx_solid_angles(n).reshape(-1)[:, None]).reshape(6, n, n, 3)
 
 
 # ---- the bake ------------------------------------------------------------------------------------

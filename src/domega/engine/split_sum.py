@@ -93,10 +93,11 @@ def shade(bake, brdf: BRDF, normals: np.ndarray, view: np.ndarray, diffuse: str 
 
 
 def run(env, brdf, points, lights, *, reading, samples, seed, progress, count):
-    """The registry's run function (``count``: mip 0's face size, default FACE_SIZE)."""
+    """The registry's run function (``count``: mip 0's face size, rounded up to a power of two;
+    default FACE_SIZE)."""
     check_brdf(brdf)
     t0 = time.perf_counter()
-    size = FACE_SIZE if count is None else int(count)
+    size = FACE_SIZE if count is None else 1 << max(0, int(np.ceil(np.log2(max(int(count), 1)))))  # a power of two
     bake = bake_of(reading.source, reading.model, None if reading.identity else reading.subdivisions, size)
     rad = shade(bake, brdf, points.normals, points.view)
     return Estimate(rad, "split-sum", reading.model, brdf.spec, time.perf_counter() - t0, 0)

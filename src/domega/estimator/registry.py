@@ -227,7 +227,7 @@ def _entries():
                          _run_cut, count="node budget per point (default none)", family="light-tree", per_count=True)
     yield EstimatorEntry("split-sum", NONE, "an engine's split sum: the bake's prefiltered mips (trilinear) x the DFG LUT, "
                          "+ SH irradiance for Lambert; GGX and Lambert lobes only (docs/conventions.md CONV-SPLITSUM)",
-                         _dotted("domega.engine.split_sum:run"), count="face size of the bake's mip 0 (default 128)",
+                         _dotted("domega.engine.split_sum:run"), count="face size of the bake's mip 0, up to a power of two (default 128)",
                          family="split-sum", in_compare=False)
 
 
