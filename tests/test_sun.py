@@ -32,7 +32,8 @@ def test_sun_direction_diameter_and_exact_power():
     assert abs(sun.angular_diameter - 3.0) < 0.1  # the cut region's area as a cap, cells ~0.7 deg
     np.testing.assert_allclose(sun.irradiance + residual.sum(axis=0), env.power, rtol=1e-12)  # summation order
     # the residual keeps the sky level in the cut cells
-    np.testing.assert_allclose(residual[inside] / env.partition.solid_angles[inside][:, None] - [0.2, 0.3, 0.5], 0.0, atol=1e-12,
+    fill = residual[inside] / env.partition.solid_angles[inside][:, None]
+    assert np.abs(fill - [0.2, 0.3, 0.5]).max() < 1e-12
 
     assert abs(sun.illuminance - LUMENS_PER_WATT * sun.irradiance @ [0.2126, 0.7152, 0.0722]) < 1e-6
 
