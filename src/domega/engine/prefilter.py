@@ -359,8 +359,9 @@ class SourceTree:
         e = np.ascontiguousarray(irradiance, dtype=np.float64)
         w = np.ascontiguousarray(solid_angles, dtype=np.float64)
         if levels is None:
-            # Finest level: about two points per texel, at least 8^2 per face, at most 1024^2.
-            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 12.0)), 3, 10)) + 1
+            # Finest level: about two points per texel, at least 8^2 per face, at most 512^2 (memory:
+            # 45 float64 per node, 750 MB at 512^2).
+            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 12.0)), 3, 9)) + 1
         self.levels = int(levels)
         nf = 1 << (self.levels - 1)
         tex = ktx_texel_of(d, nf)
@@ -634,7 +635,7 @@ def specular_chain(env: EnvironmentMap, size: int, roughness: np.ndarray, *, mod
     return mips, bounds, stats
 
 
-def irradiance_cube(tree: SourceTree, n: int, tol: float = 1e-4) -> tuple[np.ndarray, np.ndarray]:
+def irradiance_cube(tree: SourceTree, n: int, tol: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
     """(6, n, n, 3) Lambert irradiance E(n) = sum_k R^Delta_k max(n.w_k, 0) at the texel centres,
     and its bound (<= tol E): the exact Lambert sum to ``tol``."""
     val, b, _ = prefilter_cut(tree, ktx_texel_centres(n).reshape(-1, 3), None, tol)

@@ -92,6 +92,19 @@ def shade(bake, brdf: BRDF, normals: np.ndarray, view: np.ndarray, diffuse: str 
     return out
 
 
+def sun_term(sun, brdf: BRDF, points) -> np.ndarray:
+    """(P, 3) the sun as a directional light: F_r(w_o, sun, n) E_sun (the exact reference sum over
+    one point carrying the sun's irradiance)."""
+    from ..environment import Quadrature
+    from ..estimator.reference import reference
+
+    if sun is None:
+        return np.zeros((points.size, 3))
+    q = Quadrature(sun.direction[None, :].astype(np.float64), np.asarray(sun.irradiance, dtype=np.float64)[None, :],
+                   "box", "sun")
+    return reference(q, brdf, points, progress=False).radiance
+
+
 def run(env, brdf, points, lights, *, reading, samples, seed, progress, count):
     """The registry's run function (``count``: mip 0's face size, rounded up to a power of two;
     default FACE_SIZE)."""
