@@ -1,6 +1,6 @@
 """Figures for ``docs/conventions.md``: the lat-long mapping and the cubemap crosses.
 
-    python docs/make_figures.py        # writes docs/figures/conventions.png
+    python docs/make_figures.py        # writes docs/figures/conventions.png and conventions_ktxcube.png
 
 Every label is placed by domega's own code (``uv_from_direction``, ``Cubemap.locate``,
 ``cross_from_faces``), so the figure shows what the code does, not what we meant it to do.
@@ -97,6 +97,39 @@ def draw_cross(ax, layout: str) -> None:
     ax.set_title(f"CONV-CUBE: {layout} ({shape})", fontsize=11)
 
 
+def draw_ktx(path: Path) -> Path:
+    """CONV-KTXCUBE: the six KTX/Vulkan faces in file order, each drawn as stored (row 0 at the
+    top), coloured by ``ktx_texel_centres``; labels mark where each world axis lands on the face
+    (found with ``ktx_locate``) and the corner texel (0, 0)."""
+    from domega.sphere.cubemap import ktx_locate, ktx_texel_centres
+
+    n = 32
+    faces = direction_colours(ktx_texel_centres(n))
+    fig, axes = plt.subplots(1, 6, figsize=(13, 2.9))
+    for f, ax in enumerate(axes):
+        ax.imshow(faces[f], extent=(-1, 1, 1, -1), interpolation="nearest")  # s right, t down
+        for name, vec in AXES.items():
+            v = np.array(vec, dtype=float)
+            # an axis lies on face f when it is the face's own centre; else mark the edge it points to
+            probe = ktx_texel_centres(1)[f, 0, 0] + 0.9 * v
+            pf, ps, pt = ktx_locate(probe)
+            if int(pf) == f and abs(v @ ktx_texel_centres(1)[f, 0, 0]) < 0.5:
+                ax.text(float(ps) * 0.8, float(pt) * 0.8, _axis_label(name), color="white", ha="center",
+                        va="center", fontsize=9, fontweight="bold")
+        ax.text(-0.9, -0.85, "(0,0)", color="yellow", fontsize=7, va="top")
+        ax.set_title(f"{f}: {_axis_label(FACE_NAMES[f])}", fontsize=10)
+        ax.set_xlabel("s = 2(j + ½)/N − 1 →", fontsize=7)
+        ax.set_ylabel("← t (row 0 at the top)", fontsize=7)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle("CONV-KTXCUBE: KTX2 / Vulkan face order and orientation (+X (1,−t,−s), −X (−1,−t,s), "
+                 "+Y (s,1,t), −Y (s,−1,−t), +Z (s,−t,1), −Z (−s,−t,−1))", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 1, 0.92))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main() -> Path:
     OUT.mkdir(parents=True, exist_ok=True)
     fig = plt.figure(figsize=(11, 10.5))
@@ -111,6 +144,7 @@ def main() -> Path:
     path = OUT / "conventions.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    draw_ktx(OUT / "conventions_ktxcube.png")
     return path
 
 
