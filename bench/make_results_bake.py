@@ -27,14 +27,24 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _report import replace_section  # noqa: E402
 
 from domega.analysis.metrics import relative_l2  # noqa: E402
-from domega.api import render  # noqa: E402
 from domega.brdf import parse_brdf  # noqa: E402
 from domega.engine import prefilter as P  # noqa: E402
 from domega.engine import sh, split_sum  # noqa: E402
-from domega.environment import LUMINANCE_WEIGHTS, read  # noqa: E402
+from domega.environment import LUMINANCE_WEIGHTS, quadrature, read  # noqa: E402
+from domega.estimator.approximations import estimate  # noqa: E402
+from domega.estimator.reference import reference  # noqa: E402
 from domega.environment.io import load_environment  # noqa: E402
 from domega.shading import orthographic_sphere  # noqa: E402
 from domega.sphere.cubemap import ktx_texel_centres  # noqa: E402
+
+def render(env, brdf: str, res: int, estimator: str | None = None) -> np.ndarray:
+    """What ``domega.api.render(env, brdf, res=res, estimator=...)`` returns as ``.image`` (benches
+    stay below the API, tests/test_registry.py): the reference or the estimator on the ortho sphere."""
+    pts = orthographic_sphere(res)
+    br = parse_brdf(brdf)
+    est = reference(quadrature(env), br, pts) if estimator is None else estimate(estimator, env, br, pts)
+    return pts.to_image(est.radiance)
+
 
 HDRI = Path(__file__).resolve().parents[2] / "shared" / "data" / "hdri"
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "RESULTS.md"
@@ -84,11 +94,11 @@ def main() -> None:
         errs = []
         for r in ROUGH:
             brdf = f"ggx:alpha={r * r:g},f0=0.04"
-            a = render(env, brdf, res=args.res, estimator="split-sum").image
-            b = render(env, brdf, res=args.res).image
+            a = render(env, brdf, res=args.res, estimator="split-sum")
+            b = render(env, brdf, res=args.res)
             errs.append(relative_l2(a, b))
-        a = render(env, "lambert:albedo=0.8", res=args.res, estimator="split-sum").image
-        b = render(env, "lambert:albedo=0.8", res=args.res).image
+        a = render(env, "lambert:albedo=0.8", res=args.res, estimator="split-sum")
+        b = render(env, "lambert:albedo=0.8", res=args.res)
         errs.append(relative_l2(a, b))
         ss_rows.append(f"| {name} | " + " | ".join(f"{e:.4f}" for e in errs) + f" | {time.process_time() - t0:.1f} |")
         print(sh_rows[-1], "\n", ss_rows[-1], flush=True)
@@ -102,8 +112,8 @@ def main() -> None:
             for r in ROUGH:
                 brdf = f"ggx:alpha={r * r:g},f0=0.04"
                 br = parse_brdf(brdf)
-                ref = render(env, brdf, res=args.res).image
-                whole = render(env, brdf, res=args.res, estimator="split-sum").image
+                ref = render(env, brdf, res=args.res)
+                whole = render(env, brdf, res=args.res, estimator="split-sum")
                 part = split_sum.shade(bk, br, pts.normals, pts.view) + split_sum.sun_term(sun, br, pts)
                 cells.append(f"{relative_l2(whole, ref):.4f} / {relative_l2(pts.to_image(part), ref):.4f}")
             desc = (f"{sun.irradiance @ LUMINANCE_WEIGHTS:.3g} / {sun.angular_diameter:.2f} / {sun.cells}"
