@@ -626,7 +626,8 @@ def specular_chain(env: EnvironmentMap, size: int, roughness: np.ndarray, *, mod
             ev = int(e.sum())
         mips.append(img.astype(np.float32))
         bounds.append(bnd)
-        rel = np.where(img > 0, bnd / np.maximum(img, 1e-300), np.where(bnd > 0, np.inf, 0.0))
+        # Largest bound / value over texels with a value (JSON-safe: a black texel's bound is absolute).
+        rel = np.where(img > 0, bnd / np.maximum(img, 1e-300), 0.0)
         stats["evaluations"].append(ev)
         stats["seconds"].append(time.perf_counter() - t0)
         stats["max_bound"].append(float(rel.max()) if rel.size else 0.0)
