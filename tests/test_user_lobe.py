@@ -255,9 +255,18 @@ def test_reference_matches_its_twin_in_both_precisions(case):
 
 def test_every_estimator_is_covered():
     # The tests below name every estimator; a new one must be added here with its oracle.
-    covered = ({"eq3-unweighted", "eq7-weighted", "cut"} | set(NEEDS_LIGHTS) | set(MONTE_CARLO)
+    covered = ({"eq3-unweighted", "eq7-weighted", "cut", "split-sum"} | set(NEEDS_LIGHTS) | set(MONTE_CARLO)
                | set(APPROX_REL_L2))
     assert covered == set(ESTIMATORS)
+
+
+def test_split_sum_refuses_a_user_lobe(case):
+    # The split sum exists for GGX and Lambert only (CONV-SPLITSUM): a user lobe is refused by name.
+    from domega.errors import DomegaError
+
+    env, brdf, points, _ = case
+    with pytest.raises(DomegaError, match="split-sum covers GGX and Lambert lobes only"):
+        estimate("split-sum", env, brdf, points)
 
 
 def test_eq7_and_eq3_are_exact(case, user):
