@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from domega.engine.cube_latlong import (cube_to_latlong, ktx_face_st, ktx_texel_directions, latlong_directions,
-                                        lookup_bilinear)
+from domega.engine.cube_latlong import cube_to_latlong, latlong_directions
+from ibl_readers import ktx_face_st, ktx_texel_directions, lookup_bilinear
 from domega.engine.formats.exr import write_exr_file
 
 

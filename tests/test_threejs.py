@@ -115,7 +115,7 @@ def test_constant_environment_closed_form(browser, tmp_path):
 
 
 def test_mirror_sphere_pins_the_face_convention(browser, tmp_path):
-    from domega.engine.cube_latlong import ktx_texel_directions
+    from ibl_readers import ktx_texel_directions
     from domega.engine.export import Export
 
     size, n = 64, 64
