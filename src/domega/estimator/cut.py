@@ -39,8 +39,12 @@ from .build import generate
 from .parallel import run_slabs
 from .reference import Estimate
 
-#: shading points per task of the thread pool (one scratch heap per task)
+#: shading points per task of the thread pool (one scratch queue per task)
 SLAB = 64
+#: the default relative error bound per point (``--tol``); see CONV-CUT for how it was chosen
+DEFAULT_TOL = 0.2
+#: a popped node of at most this many points is summed exactly over them instead of split
+BUCKET = 16
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,16 +52,20 @@ class CutEstimate(Estimate):
     """An :class:`Estimate` of the cut with, per shading point, its error bound and cost.
 
     ``bound`` (P, 3) bounds |radiance - reference| per channel; ``evaluated`` (P,) counts the
-    nodes evaluated (BRDF at the centroid plus its enclosure), ``cut_size`` (P,) the nodes of the
-    final cut. ``cells`` is K, the number of quadrature points of the tree.
+    nodes evaluated (BRDF at the centroid plus its enclosure, or at the point of a leaf),
+    ``cut_size`` (P,) the nodes of the final cut, ``leaves`` (P,) how many of the evaluated
+    were points of buckets, summed exactly (``evaluated - leaves`` node visits). ``cells`` is K,
+    the number of quadrature points of the tree.
     """
 
     bound: np.ndarray = None
     evaluated: np.ndarray = None
     cut_size: np.ndarray = None
+    leaves: np.ndarray = None
     tol: float = 0.0
     budget: int = 0
     cells: int = 0
+    bucket: int = 0
 
     @property
     def evaluated_fraction(self) -> np.ndarray:
@@ -65,15 +73,17 @@ class CutEstimate(Estimate):
         return self.evaluated / self.cells
 
 
-def cut(source, brdf: BRDF, points, tol: float = 0.1, budget: int | None = None, model: str = "box",
-        split: str = "median") -> CutEstimate:
+def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None = None, model: str = "box",
+        split: str = "median", bucket: int = BUCKET) -> CutEstimate:
     """The adaptive cut estimate of the reflection sum for every shading point.
 
     ``source`` is an EnvironmentMap (read with ``model``, its tree built with ``split``), a
     Quadrature, or a :class:`~domega.selection.tree.LightTree` built once and reused across BRDFs
     and views. ``tol`` >= 0 is the relative error bound (luminance) at which a point's cut stops;
     ``budget`` caps the nodes evaluated per point (default: no cap, at most 2K - 1). With
-    ``tol = 0`` and no budget the result is the reference sum to rounding.
+    ``tol = 0`` and no budget the result is the reference sum to rounding. ``bucket``: a node
+    of at most that many points, once chosen for refinement, is summed exactly over its points
+    (each counted as an evaluated leaf) instead of split; 0 or 1 always splits.
     """
     if isinstance(source, LightTree):
         tree = source
@@ -89,6 +99,9 @@ def cut(source, brdf: BRDF, points, tol: float = 0.1, budget: int | None = None,
     if cap < 1:
         raise DomegaError(f"cut: --budget must be >= 1 node, got {budget!r}")
     cap = min(cap, tree.size)
+    bucket = int(bucket)
+    if bucket < 0:
+        raise DomegaError(f"cut: bucket must be >= 0 points, got {bucket!r}")
     brdf.require("enclosure", "cut")
     k = _cut_kernels(brdf)
     p = brdf.params()
@@ -98,18 +111,21 @@ def cut(source, brdf: BRDF, points, tol: float = 0.1, budget: int | None = None,
     bnd = np.zeros((m, 3))
     evaluated = np.zeros(m, dtype=np.int64)
     size = np.zeros(m, dtype=np.int64)
+    leaves = np.zeros(m, dtype=np.int64)
     wl = LUMINANCE_WEIGHTS.copy()
     nodes = tree.packed
 
     def run(sl):
-        k.cut_sum(p, pb, points.normals[sl], points.view[sl], float(tol), cap, wl, nodes, out[sl], bnd[sl],
-                  evaluated[sl], size[sl])
+        k.cut_sum(p, pb, points.normals[sl], points.view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
+                  tree.end, tree.directions, tree.irradiance, out[sl], bnd[sl], evaluated[sl], size[sl],
+                  leaves[sl])
 
     t0 = time.perf_counter()
     run_slabs(run, m, SLAB)  # each thread fills its own slab of points: independent of the thread count
     seconds = time.perf_counter() - t0
     return CutEstimate(out, "cut", tree.model, brdf.spec, seconds, int(evaluated.sum()), bound=bnd,
-                       evaluated=evaluated, cut_size=size, tol=float(tol), budget=cap, cells=tree.cells)
+                       evaluated=evaluated, cut_size=size, leaves=leaves, tol=float(tol), budget=cap, cells=tree.cells,
+                       bucket=bucket)
 
 
 # ---- enclosures: geometry ------------------------------------------------------------------
@@ -137,10 +153,12 @@ def half_range(nx, ny, nz, ox, oy, oz, a0, a1, a2, beta, co, ci_lo, ci_hi, cio_l
     hw_min = math.sqrt(positive(0.5 + 0.5 * cio_lo))
     if ln > 1e-12 and hw_min > 0.0:
         gamma = beta / (2.0 * hw_min)
-        if gamma < math.pi:
-            lo, hi = cap_range((nx * hx + ny * hy + nz * hz) / ln, math.cos(gamma), math.sin(gamma))
+        if gamma < 2.0:
+            # A cap of half-angle >= gamma without trigonometry: cos(gamma) >= 1 - gamma^2 / 2.
+            cg = 1.0 - 0.5 * gamma * gamma
+            lo, hi = cap_range((nx * hx + ny * hy + nz * hz) / ln, cg, math.sqrt(positive(1.0 - cg * cg)))
     # Box: nh = (ci + co) / sqrt(2 + 2 cio) over ci in [ci_lo, ci_hi], cio in [cio_lo, cio_hi].
-    q_lo = math.sqrt(positive(2.0 + 2.0 * cio_lo))
+    q_lo = 2.0 * hw_min  # sqrt(2 + 2 cio_lo)
     q_hi = math.sqrt(positive(2.0 + 2.0 * cio_hi))
     num_lo, num_hi = ci_lo + co, ci_hi + co
     if q_lo > 0.0:
@@ -151,52 +169,28 @@ def half_range(nx, ny, nz, ox, oy, oz, a0, a1, a2, beta, co, ci_lo, ci_hi, cio_l
     return min(lo, hi), hi
 
 
-# ---- the max-heap of a point's cut -------------------------------------------------------------
+# ---- the queue of a point's cut ---------------------------------------------------------------
 
-
-@njit(inline="always", cache=True, error_model="numpy")
-def heap_push(key, slot, n, k, s):
-    """Push (k, s) onto the max-heap key[:n], slot[:n]; returns the new size."""
-    i = n
-    while i > 0:
-        parent = (i - 1) >> 1
-        if key[parent] >= k:
-            break
-        key[i] = key[parent]
-        slot[i] = slot[parent]
-        i = parent
-    key[i] = k
-    slot[i] = s
-    return n + 1
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def heap_pop(key, slot, n):
-    """Remove the largest entry of key[:n]; returns (its slot, the new size)."""
-    top = slot[0]
-    n -= 1
-    k, s = key[n], slot[n]
-    i = 0
-    while True:
-        c = 2 * i + 1
-        if c >= n:
-            break
-        if c + 1 < n and key[c + 1] > key[c]:
-            c += 1
-        if key[c] <= k:
-            break
-        key[i] = key[c]
-        slot[i] = slot[c]
-        i = c
-    if n > 0:
-        key[i] = k
-        slot[i] = s
-    return top, n
+#: a node's priority class: the bits of its bound (luminance, a positive float64) shifted right by
+#: this, so that the classes grow with the bound, four per octave (exponent and two mantissa bits)
+QUEUE_SHIFT = 50
+#: the number of classes (every positive float64 has one below it)
+QUEUE_CLASSES = 1 << (63 - QUEUE_SHIFT)
 
 
 # ---- per-BRDF kernel generation --------------------------------------------------------------------
 
 
+#: generated modules by (BRDF source, enclosure source): generate() hashes every helper file on
+#: each call (about 30 ms), too much for a call of the cut on a few points
+_modules: dict = {}
+
+
 def _cut_kernels(brdf: BRDF):
     """The generated module (BRDF, its enclosure, the traversal) for ``brdf``, built on first use."""
-    return generate(brdf, "cut", extra_sources=(brdf.interval_source()[0],))
+    interval = brdf.interval_source()[0]
+    memo = (brdf.source(), interval)
+    module = _modules.get(memo)
+    if module is None:
+        module = _modules[memo] = generate(brdf, "cut", extra_sources=(interval,))
+    return module

@@ -9,11 +9,11 @@ cone, from the lobes' enclosures). Each point's cut is sequential, its sums in a
 import numpy as np
 from numba import njit
 
-from domega.estimator.cut import cap_range, half_range, heap_pop, heap_push
+from domega.estimator.cut import QUEUE_CLASSES, QUEUE_SHIFT, cap_range, half_range
 from domega.estimator.templates._placeholders import _NEEDS_NH, _NEEDS_RW, brdf, brdf_interval
 
 
-@njit(cache=True, error_model="numpy")
+@njit(inline="always", cache=True, error_model="numpy")
 def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
     """(estimate rgb, bound rgb) of one node (its record ``rec``, LightTree.packed) as a point
     light at its energy centroid."""
@@ -46,45 +46,88 @@ def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
     return er, eg, eb, br, bg, bb
 
 
+@njit(inline="always", cache=True, error_model="numpy")
+def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi):
+    """The exact sum over the points lo:hi (tree order) of R^Delta_k F_r(d_k), in order."""
+    sr = 0.0
+    sg = 0.0
+    sb = 0.0
+    for j in range(lo, hi):
+        d0, d1, d2 = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+        fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
+        sr += irr[j, 0] * fr
+        sg += irr[j, 1] * fg
+        sb += irr[j, 2] * fb
+    return sr, sg, sb
+
+
 @njit(cache=True, error_model="numpy")
-def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, wl, nodes, hkey, hslot, snode, sval):
-    """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size)."""
+def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
+               head, nxt, snode, sval, kf, ki):
+    """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size, points
+    summed exactly in buckets); nodes evaluated -1 when the scratch arrays are too small.
+
+    The nodes of the cut wait in a queue of priority classes (:data:`QUEUE_SHIFT`, CONV-CUT):
+    the node refined next is one of the class of the largest bound, within a factor 2^(1/4) of
+    it. A popped node of at most ``bucket`` points is not split but summed exactly over its
+    points (each a leaf of the tree, evaluated, bound 0): the levels of the tree below that size
+    are never visited. ``head`` holds -1 on entry and on return.
+    """
     co = nx * ox + ny * oy + nz * oz
     if co <= 0.0:  # w_o below the horizon: every lobe is zero
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0
     rx, ry, rz = 2.0 * co * nx - ox, 2.0 * co * ny - oy, 2.0 * co * nz - oz  # mirror of w_o
     xr = 0.0  # exact part: leaves and nodes with a zero bound
     xg = 0.0
     xb = 0.0
     n_exact = 0
-    tr = 0.0  # running estimate and bound of the nodes in the heap
+    n_leaves = 0
+    tr = 0.0  # running estimate and bound of the nodes in the queue
     tg = 0.0
     tb = 0.0
     ur = 0.0
     ug = 0.0
     ub = 0.0
-    nheap = 0
+    nq = 0  # nodes in the queue
+    top = 0  # no class above it holds a node
+    low = head.shape[0]  # no class below it was used
     nslot = 0
     visited = 0
     node = 0
-    first = True
+    pending = 1  # the root
+    free = -1  # a free slot of the scratch arrays (that of the last popped node)
+    overflow = False
     while True:
         # Evaluate the pending nodes (the root, then the two children of the popped node).
-        for c in range(1 if first else 2):
-            child = node if first else int(nodes[node, 15]) + c  # siblings side by side
+        for c in range(pending):
+            child = node if visited == 0 else int(nodes[node, 15]) + c  # siblings side by side
             e0, e1, e2, b0, b1, b2 = _node(p, pb, nodes[child], nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
             visited += 1
             key = wl[0] * b0 + wl[1] * b1 + wl[2] * b2
             if key > 0.0:
-                snode[nslot] = child
-                sval[nslot, 0] = e0
-                sval[nslot, 1] = e1
-                sval[nslot, 2] = e2
-                sval[nslot, 3] = b0
-                sval[nslot, 4] = b1
-                sval[nslot, 5] = b2
-                nheap = heap_push(hkey, hslot, nheap, key, nslot)
-                nslot += 1
+                if free >= 0:  # the popped parent's slot
+                    slot = free
+                    free = -1
+                elif nslot == snode.shape[0]:
+                    overflow = True
+                    break
+                else:
+                    slot = nslot
+                    nslot += 1
+                snode[slot] = child
+                sval[slot, 0] = e0
+                sval[slot, 1] = e1
+                sval[slot, 2] = e2
+                sval[slot, 3] = b0
+                sval[slot, 4] = b1
+                sval[slot, 5] = b2
+                kf[0] = key  # a positive float's bits grow with it: their top bits are its class
+                q = min(ki[0] >> QUEUE_SHIFT, head.shape[0] - 1)
+                nxt[slot] = head[q]
+                head[q] = slot
+                top = max(top, q)
+                low = min(low, q)
+                nq += 1
                 tr += e0
                 tg += e1
                 tb += e2
@@ -96,51 +139,88 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, wl, nodes, hkey, hslo
                 xg += e1
                 xb += e2
                 n_exact += 1
-        first = False
-        # Stop when the bound is within tol of the estimate, or the budget is spent.
-        if nheap == 0 or visited + 2 > budget:
+        if overflow:
             break
-        est = wl[0] * (xr + tr) + wl[1] * (xg + tg) + wl[2] * (xb + tb)
-        if wl[0] * ur + wl[1] * ug + wl[2] * ub <= tol * abs(est):
+        pending = 0
+        while pending == 0:
+            # Stop when the bound is within tol of the estimate, or the budget is spent.
+            if nq == 0 or visited + 2 > budget:
+                break
+            est = wl[0] * (xr + tr) + wl[1] * (xg + tg) + wl[2] * (xb + tb)
+            if wl[0] * ur + wl[1] * ug + wl[2] * ub <= tol * abs(est):
+                break
+            while head[top] < 0:
+                top -= 1
+            s = head[top]
+            head[top] = nxt[s]
+            nq -= 1
+            free = s
+            node = snode[s]
+            tr -= sval[s, 0]
+            tg -= sval[s, 1]
+            tb -= sval[s, 2]
+            ur -= sval[s, 3]
+            ug -= sval[s, 4]
+            ub -= sval[s, 5]
+            lo, hi = start[node], end[node]
+            if hi - lo <= bucket and visited + (hi - lo) <= budget:
+                # A small node: its points exactly (cheaper than visiting its subtree).
+                e0, e1, e2 = _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi)
+                xr += e0
+                xg += e1
+                xb += e2
+                visited += hi - lo
+                n_leaves += hi - lo
+            else:
+                pending = 2
+        if pending == 0:
             break
-        s, nheap = heap_pop(hkey, hslot, nheap)
-        node = snode[s]
-        tr -= sval[s, 0]
-        tg -= sval[s, 1]
-        tb -= sval[s, 2]
-        ur -= sval[s, 3]
-        ug -= sval[s, 4]
-        ub -= sval[s, 5]
-    # Final sums over the cut in heap order (fixed), free of the running sums' cancellation.
-    for i in range(nheap):
-        s = hslot[i]
-        xr += sval[s, 0]
-        xg += sval[s, 1]
-        xb += sval[s, 2]
+    # Final sums over the cut in a fixed order (class by class, from the top), free of the
+    # running sums' cancellation; the classes are left empty for the next point.
     br = 0.0
     bg = 0.0
     bb = 0.0
-    for i in range(nheap):
-        s = hslot[i]
-        br += sval[s, 3]
-        bg += sval[s, 4]
-        bb += sval[s, 5]
-    return xr, xg, xb, br, bg, bb, visited, nheap + n_exact
+    for q in range(top, low - 1, -1):
+        s = head[q]
+        while s >= 0:
+            xr += sval[s, 0]
+            xg += sval[s, 1]
+            xb += sval[s, 2]
+            br += sval[s, 3]
+            bg += sval[s, 4]
+            bb += sval[s, 5]
+            s = nxt[s]
+        head[q] = -1
+    if overflow:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, -1, -1
+    return xr, xg, xb, br, bg, bb, visited, nq + n_exact + n_leaves, n_leaves
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def cut_sum(p, pb, n, wo, tol, budget, wl, nodes, out, bound, evaluated, cut_size):
-    """Per shading point s: the cut estimate out[s], its bound, nodes evaluated and cut size.
+def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, out, bound, evaluated, cut_size,
+            leaves):
+    """Per shading point s: the cut estimate out[s], its bound, nodes evaluated, cut size and
+    points summed exactly in buckets.
 
     Runs without the GIL; the caller gives each thread its own slab of points.
     """
-    hkey = np.empty(budget + 2)
-    hslot = np.empty(budget + 2, dtype=np.int64)
-    snode = np.empty(budget + 2, dtype=np.int64)
-    sval = np.empty((budget + 2, 6))
+    head = np.full(QUEUE_CLASSES, -1, dtype=np.int64)
+    kf = np.empty(1)
+    ki = kf.view(np.int64)
+    size = min(budget + 2, 4096)  # scratch of the queue, grown (doubled) when a point's cut outgrows it
+    nxt = np.empty(size, dtype=np.int64)
+    snode = np.empty(size, dtype=np.int64)
+    sval = np.empty((size, 6))
     for s in range(n.shape[0]):
-        r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, wl, nodes,
-                       hkey, hslot, snode, sval)
+        while True:
+            r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
+                           wl, nodes, start, end, dirs, irr, head, nxt, snode, sval, kf, ki)
+            if r[6] >= 0:
+                break
+            size = min(2 * size, budget + 2)  # the point is redone from the root: same result, same order
+            nxt = np.empty(size, dtype=np.int64)
+            snode = np.empty(size, dtype=np.int64)
+            sval = np.empty((size, 6))
         out[s, 0] = r[0]
         out[s, 1] = r[1]
         out[s, 2] = r[2]
@@ -149,3 +229,4 @@ def cut_sum(p, pb, n, wo, tol, budget, wl, nodes, out, bound, evaluated, cut_siz
         bound[s, 2] = r[5]
         evaluated[s] = r[6]
         cut_size[s] = r[7]
+        leaves[s] = r[8]
