@@ -79,7 +79,8 @@ def _brdf(brdf):
 
 
 def resolve_estimator(estimator: str | None, with_lights: bool, precision: str = "float64", *, model: str = "box",
-                      subdivisions: int | None = None, count: int | None = None, samples: int | None = None):
+                      subdivisions: int | None = None, count: int | None = None, samples: int | None = None,
+                      tol: float | None = None):
     """The registry entry ``render`` runs: ``estimator``, or its default (the reference without
     lights, point lights with them); a DomegaError if it cannot honour the inputs (an input its
     entry does not honour, given a value other than its default, is refused: never ignored)."""
@@ -94,7 +95,7 @@ def resolve_estimator(estimator: str | None, with_lights: bool, precision: str =
         if value != registry.HONOURABLE[flag] and flag not in entry.honours:
             raise DomegaError(f"--estimator {name} cannot honour --{flag} {value}; leave --{flag} out, "
                               f"or use --estimator eq7-weighted (the reference sum of that reading)")
-    for flag, value in (("count", count), ("samples", samples)):
+    for flag, value in (("count", count), ("samples", samples), ("tol", tol)):
         if value is not None and getattr(entry, flag) is None:
             users = [e.name for e in registry.REGISTRY.values() if getattr(e, flag) is not None]
             raise DomegaError(f"--estimator {name} takes no --{flag} (it would be ignored); leave it out, "
@@ -127,7 +128,8 @@ class RenderResult:
 
 def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "box", estimator: str | None = None,
            lights=None, precision: str = "float64", subdivisions: int | None = None, count: int | None = None,
-           samples: int | None = None, seed: int = 0, progress: bool | None = None) -> RenderResult:
+           samples: int | None = None, seed: int = 0, progress: bool | None = None,
+           tol: float | None = None) -> RenderResult:
     """Render a sphere under ``env``: what ``domega render`` writes for the same arguments.
 
     Parameters
@@ -158,6 +160,10 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
         Seed of the randomized estimators.
     progress : bool or None
         Show a progress bar (None: when the sum is large).
+    tol : float or None
+        The relative error bound per point of the estimators that take one (``cut``; None: its
+        default, :data:`domega.estimator.registry.CUT_TOL`, within 1% relative L2 of the
+        reference on the shared maps); refused for the others.
 
     Returns
     -------
@@ -177,7 +183,7 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
 
     brdf = _brdf(brdf)
     entry = resolve_estimator(estimator, lights is not None, precision, model=model, subdivisions=subdivisions,
-                              count=count, samples=samples)
+                              count=count, samples=samples, tol=tol)
     check_render_counts(res, count, samples, subdivisions)
     points = shading_points(camera, res)
     if lights is not None and not entry.takes_lights:
@@ -200,7 +206,8 @@ def render(env, brdf, *, res: int = 256, camera: str = "ortho", model: str = "bo
                                   "the cubature nodes per lobe; give one of them")
             count = samples
         est = _estimate(entry.name, env, brdf, points, lights, model=model, subdivisions=subdivisions,
-                        samples=4 if samples is None else samples, seed=seed, count=count, progress=progress)
+                        samples=4 if samples is None else samples, seed=seed, count=count, progress=progress,
+                        tol=tol)
     return RenderResult(est.image(points), est, points)
 
 
@@ -275,7 +282,7 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights:
 
 def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,
              seed: int | None = 0, count: int | None = None, progress: bool | None = None,
-             subdivisions: int | None = None):
+             subdivisions: int | None = None, tol: float | None = None):
     """Evaluate one estimator of the reflection sum at given shading points.
 
     Parameters
@@ -292,7 +299,7 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
         The light set, for the estimators whose entry needs one.
     model, subdivisions
         The reading of the map the estimator runs on (see :func:`render`).
-    samples, seed, count, progress
+    samples, seed, count, progress, tol
         As the estimator's registry entry declares (see :func:`render`).
 
     Returns
@@ -311,7 +318,7 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
     check_count(count, points=points.size)
     check_samples(samples, points=points.size)
     return _estimate(name, env, _brdf(brdf), points, lights, model=model, samples=samples, seed=seed,
-                     progress=progress, count=count, subdivisions=subdivisions)
+                     progress=progress, count=count, subdivisions=subdivisions, tol=tol)
 
 
 def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16, 64, 256, 1024), res: int = 64,

@@ -18,14 +18,14 @@ def cmd_render(args) -> int:
     png = check_output(args.png, (".png",), "--png") if args.png else None
     brdf = parse_brdf(args.brdf)  # fail on a bad spec, estimator, size or count before loading anything
     resolve_estimator(args.estimator, bool(args.lights), args.precision, model=args.model,
-                      subdivisions=args.subdivisions, count=args.count, samples=args.samples)
+                      subdivisions=args.subdivisions, count=args.count, samples=args.samples, tol=args.tol)
     check_render_counts(args.res, args.count, args.samples, args.subdivisions)
     shading_points(args.camera, args.res)
     check_exposure(args.exposure)
     env = load_env(args)
     r = render(env, brdf, res=args.res, camera=args.camera, model=args.model, estimator=args.estimator,
                lights=args.lights or None, precision=args.precision, subdivisions=args.subdivisions,
-               count=args.count, samples=args.samples, seed=args.seed)
+               count=args.count, samples=args.samples, seed=args.seed, tol=args.tol)
     img, est = r.image, r.estimate
     write_exr(out, img)
     print(f"wrote {out}  ({est.estimator}, model {est.model}, F_r in {est.precision}, "
@@ -111,6 +111,7 @@ def add_commands(sub) -> None:
     p.add_argument("--samples", type=int, default=None, help=registry.option_help("samples"))
     p.add_argument("--count", type=int, default=None, help=registry.option_help("count"))
     p.add_argument("--seed", type=int, default=0, help="seed for the -cheap filters")
+    p.add_argument("--tol", type=float, default=None, help=registry.option_help("tol"))
     p.add_argument("-o", "--output", required=True, help=f"output EXR ({MAKES_FOLDERS})")
     p.add_argument("--png", default=None, help=f"also write a tone-mapped PNG ({MAKES_FOLDERS})")
     p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")

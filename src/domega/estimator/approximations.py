@@ -27,7 +27,7 @@ inputs:
                        heuristic H, optionally with MIS compensation (:mod:`.mis`); seeded.
 ``cut``                the joint lighting-and-BRDF selection (Sec. 4): a per-point adaptive cut
                        through a light tree with a rigorous error bound (:mod:`.cut`); tolerance
-                       10%, budget ``count`` nodes per point.
+                       ``tol`` (default 0.2), budget ``count`` nodes per point.
 ``sg-extent``          lights that know their extent: each light's power spread over the lobes
                        fitted to its region's energy (``LightSet.lobes``: its bright cells and the
                        rest, each an anisotropic Gaussian, docs/conventions.md CONV-LOBES); the BRDF
@@ -76,14 +76,15 @@ FILTERS, SG_NODES = registry.FILTERS, registry.SG_NODES
 
 def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samples: int = 4,
              seed: int | None = 0, progress: bool | None = None, count: int | None = None,
-             subdivisions: int | None = None) -> Estimate:
+             subdivisions: int | None = None, tol: float | None = None) -> Estimate:
     """Evaluate estimator ``name`` (a name in :data:`.registry.REGISTRY`) for ``points``.
 
     The registry entry says what ``count`` and ``samples`` mean for it: the number of BRDF
     regions for brdf-aggregate (default: the light set's count, else 64), the samples per point
     of each strategy for mis-* (default 64), the node budget for cut and the cubature nodes per
-    lobe for ``sg-extent`` (default SG_NODES). An estimator that needs a (box) light set refuses
-    to run without one.
+    lobe for ``sg-extent`` (default SG_NODES). ``tol`` is the relative error bound per point of
+    the estimators whose entry takes one (cut: default :data:`.registry.CUT_TOL`); given to
+    another, it is refused. An estimator that needs a (box) light set refuses to run without one.
 
     Every estimator runs on the map read under ``model`` with ``subdivisions``
     (:func:`domega.environment.read`): it is given the reading's map, and the light set read
@@ -92,6 +93,9 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
     from ..selection.reading import read_lights
 
     e = registry.entry(name)
+    if tol is not None and e.tol is None:
+        raise DomegaError(f"--estimator {name} takes no --tol (it would be ignored); leave it out, or use "
+                          + ", ".join(n for n, x in registry.REGISTRY.items() if x.tol is not None))
     if e.needs_lights and lights is None:
         raise DomegaError(f"--estimator {name} needs a light set (--lights lights.json)")
     if e.needs == registry.BOX and lights.selection.kind != "box":
@@ -102,8 +106,9 @@ def estimate(name: str, env, brdf, points, lights=None, model: str = "box", samp
         raise DomegaError(f"--estimator {name}: the light set was built on {lights.partition}, the map is {env.partition.spec}")
     if lights is not None and e.needs_lights:
         lights = read_lights(lights, reading)
+    extra = {} if e.tol is None else {"tol": tol}
     est = e.run(reading.map, brdf, points, lights, reading=reading, samples=samples, seed=seed, progress=progress,
-                count=count)
+                count=count, **extra)
     return est if est.model == reading.model else dataclasses.replace(est, model=reading.model)
 
 

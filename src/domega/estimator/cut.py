@@ -38,13 +38,14 @@ from ..selection.tree import LightTree, quadrature_tree
 from .build import generate
 from .parallel import run_slabs
 from .reference import Estimate
+from .registry import CUT_TOL
 
 #: shading points per task of the thread pool (one scratch queue per task)
 SLAB = 64
-#: the default relative error bound per point (``--tol``); see CONV-CUT for how it was chosen
-DEFAULT_TOL = 0.2
+#: the default relative error bound per point (``--tol``), chosen in the registry (CUT_TOL)
+DEFAULT_TOL = CUT_TOL
 #: a popped node of at most this many points is summed exactly over them instead of split
-BUCKET = 16
+BUCKET = 64
 
 
 @dataclass(frozen=True, eq=False)

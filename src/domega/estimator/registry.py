@@ -62,7 +62,9 @@ class EstimatorEntry:
     other given a value besides its default is refused (:func:`domega.api.resolve_estimator`);
     ``samples_is_count``: ``--samples`` is another name for its ``--count``; ``uses_lights``: it
     reads a light set it does not need (a given set that no entry reads is warned about); ``filter``: the
-    pseudo-inverse of its box light set (for the S S^+ diagnostics; None: S_delta^T).
+    pseudo-inverse of its box light set (for the S S^+ diagnostics; None: S_delta^T). ``tol``:
+    what ``--tol`` means for it; only such an entry's run function is given ``tol=`` (None: the
+    entry's default).
     """
 
     name: str
@@ -80,6 +82,7 @@ class EstimatorEntry:
     filter: str | None = None
     honours: frozenset = READING
     uses_lights: bool = False  # reads a light set it does not need (brdf-aggregate: its count)
+    tol: str | None = None  # what ``--tol`` means for it (None: it takes none; run gets ``tol=``)
 
     @property
     def needs_lights(self) -> bool:
@@ -152,10 +155,18 @@ def _mis(heuristic: str, compensation: bool):
     return run
 
 
-def _run_cut(env, brdf, points, lights, *, reading, samples, seed, progress, count):
+def _run_cut(env, brdf, points, lights, *, reading, samples, seed, progress, count, tol=None):
     from .cut import cut
 
-    return cut(reading.quadrature, brdf, points, tol=0.1, budget=count)
+    return cut(reading.quadrature, brdf, points, tol=CUT_TOL if tol is None else tol, budget=count)
+
+
+#: the cut's default ``--tol``, the relative error bound per point (luminance). The bound is
+#: first order in a node's angle while the error of a point light at the energy centroid is second
+#: order, so the real error is far below it: on the 12 shared maps (512x256, 48x48 sphere) with GGX
+#: alpha 0.1 and 0.3 and Lambert, tol = 0.2 gives at most 0.4% relative L2 error over the image
+#: (docs/BENCHMARKS.md, section cut), within the 1% that ``domega render --estimator cut`` promises
+CUT_TOL = 0.2
 
 
 #: sg-extent's cubature nodes per lobe (``count``). On the 12 shared maps (median cut, L = 16, 64,
@@ -208,8 +219,10 @@ def _entries():
                 f"MIS of the map and the BRDF, {heuristic} heuristic" + (", MIS compensation" if compensation else ""),
                 _mis(heuristic, compensation), count=_MIS[0], default_count=_MIS[1], family="monte-carlo",
                 per_count=True)
-    yield EstimatorEntry("cut", NONE, "an adaptive cut through a light tree per point, 10% error bound (seed Sec. 4)",
-                         _run_cut, count="node budget per point (default none)", family="light-tree", per_count=True)
+    yield EstimatorEntry("cut", NONE, "an adaptive cut through a light tree per point, a bound of --tol "
+                         f"(default {CUT_TOL:.0%}) of the estimate per point (seed Sec. 4)",
+                         _run_cut, count="node budget per point (default none)", family="light-tree", per_count=True,
+                         tol=f"the relative error bound per point, luminance (default {CUT_TOL:g})")
 
 
 #: Every estimator by name, in the order the CLI, ``compare`` and the report list them.

@@ -46,9 +46,13 @@ def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
     return er, eg, eb, br, bg, bb
 
 
-@njit(inline="always", cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
 def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi):
-    """The exact sum over the points lo:hi (tree order) of R^Delta_k F_r(d_k), in order."""
+    """The exact sum over the points lo:hi (tree order) of R^Delta_k F_r(d_k).
+
+    Its own function, compiled with reassociation (and contraction) so that LLVM vectorizes the
+    sum, as the reference kernel's: deterministic for a given build, the order fixed by the code.
+    """
     sr = 0.0
     sg = 0.0
     sb = 0.0
