@@ -13,7 +13,12 @@ Oracles:
   any tolerance, the evaluated count never grows with tol and never passes the budget;
 * the tree: 2K - 1 nodes whose ranges nest, power summed exactly from the children and equal to
   the sum over its cells, cones that hold their cells' directions and their centroid;
-* the result does not depend on the thread count.
+* the result does not depend on the thread count;
+* buckets (a small node summed exactly over its points) keep the bound and tol = 0 exact, and a
+  cut larger than the first scratch arrays (grown on demand) is still the reference sum;
+* the default tolerance (``--tol``, CUT_TOL) is within 1% relative L2 error of the reference over
+  the image on shared maps (the benchmark checks all 12), through ``domega render`` and the API;
+  ``--tol`` for an estimator without one is refused.
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ from domega.brdf.model import Lobe
 from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
 from domega.errors import DomegaError
 from domega.brdf.fresnel import conductor_minimum, conductor_table, fresnel_conductor_interval, fresnel_schlick_interval
-from domega.estimator.cut import CutEstimate, _cut_kernels, cut
+from domega.estimator.cut import BUCKET, CutEstimate, _cut_kernels, cut
+from domega.estimator.registry import CUT_TOL
 from domega.estimator.reference import Estimate, evaluate_brdf, reference
 from domega.selection.tree import SPLITS, light_tree, quadrature_tree
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
@@ -93,12 +99,13 @@ def test_the_bound_holds_on_every_shading_point(case, spec):
     env, quad, tree = case
     brdf = parse_brdf(spec)
     ref = reference(quad, brdf, POINTS).radiance
-    for tol, budget in [*((t, None) for t in TOLS), (0.0, 9), (0.05, 60)]:
-        est = cut(tree, brdf, POINTS, tol=tol, budget=budget)
+    for tol, budget, bucket in [*((t, None, BUCKET) for t in TOLS), (0.0, 9, BUCKET), (0.05, 60, BUCKET),
+                                (0.05, None, 0), (0.02, None, 500)]:
+        est = cut(tree, brdf, POINTS, tol=tol, budget=budget, bucket=bucket)
         err = np.abs(est.radiance - ref)
         slack = SLACK * (np.abs(ref) + est.bound) + 1e-300
         bad = err > est.bound + slack
-        assert not bad.any(), (f"tol {tol}, budget {budget}: bound broken at {np.argwhere(bad)[:5].tolist()}, "
+        assert not bad.any(), (f"tol {tol}, budget {budget}, bucket {bucket}: bound broken at {np.argwhere(bad)[:5].tolist()}, "
                                f"err {err[bad][:5]}, bound {est.bound[bad][:5]}")
         assert np.all(est.evaluated <= est.budget)
         # Where the cut stopped on its tolerance, the bound is within tol of the estimate, so the
@@ -216,10 +223,26 @@ def test_tol_zero_is_the_reference(case, spec):
     env, quad, tree = case
     brdf = parse_brdf(spec)
     ref = reference(quad, brdf, POINTS).radiance
-    est = cut(tree, brdf, POINTS, tol=0.0)
+    for bucket in (0, BUCKET, 10**9):  # every node split; small ones summed; the root's points summed
+        est = cut(tree, brdf, POINTS, tol=0.0, bucket=bucket)
+        np.testing.assert_allclose(est.radiance, ref, rtol=1e-12, atol=1e-14 * np.abs(ref).max())
+        assert np.all(est.bound == 0.0)
+        assert np.all(est.evaluated <= tree.size) and np.all(est.leaves <= est.evaluated)
+        if bucket == 0:
+            assert np.all(est.leaves == 0)
+
+
+def test_a_cut_larger_than_the_first_scratch_arrays_is_the_reference():
+    # 8192 cells, tol = 0 and no buckets: up to 8192 nodes wait at once, beyond the 4096 slots the
+    # kernel starts with; the point is redone with larger arrays, to the same sum.
+    env = lamp_env(LatLong(128, 64), 8)
+    quad = quadrature(env)
+    brdf = parse_brdf(BRDFS[1])
+    pts = orthographic_sphere(4)
+    est = cut(quadrature_tree(quad), brdf, pts, tol=0.0, bucket=0)
+    ref = reference(quad, brdf, pts).radiance
     np.testing.assert_allclose(est.radiance, ref, rtol=1e-12, atol=1e-14 * np.abs(ref).max())
-    assert np.all(est.bound == 0.0)
-    assert np.all(est.evaluated <= tree.size)
+    assert est.cut_size.max() > 4096
 
 
 @pytest.mark.parametrize("spec", BRDFS[:2])
@@ -310,6 +333,8 @@ def test_user_errors():
     for kw in ({"tol": -0.1}, {"tol": float("nan")}, {"budget": 0}):
         with pytest.raises(DomegaError, match="cut: --"):
             cut(env, brdf, POINTS, **kw)
+    with pytest.raises(DomegaError, match="cut: bucket"):
+        cut(env, brdf, POINTS, bucket=-1)
     with pytest.raises(DomegaError, match="no enclosure of the lobe 'unbounded'"):
         cut(env, BRDF((_Unbounded(),)), POINTS)
     with pytest.raises(DomegaError, match="expected an environment map"):
@@ -368,3 +393,58 @@ def test_tree_of_one_cell_and_bad_input():
             light_tree(d, e)
     with pytest.raises(DomegaError, match="unknown tree split"):
         light_tree(np.array([[0.0, 0.0, 1.0]]), np.ones((1, 3)), split="sah")
+
+
+# ---- the default tolerance and --tol ------------------------------------------------------------
+
+#: the maps of the largest errors at the default tolerance on the 48x48 sphere (bench/bench_cut.py:
+#: sunset and dawn with GGX alpha 0.1, sky with Lambert), at a smaller sphere
+DEFAULT_TOL_MAPS = ("sunset", "dawn", "sky")
+
+
+@pytest.mark.parametrize("name", DEFAULT_TOL_MAPS)
+def test_the_default_tolerance_is_within_one_percent_of_the_reference(hdri_dir, name):
+    from domega import api
+    from domega.analysis.metrics import relative_l2
+
+    from domega.environment.io import load_environment
+
+    env = load_environment(hdri_dir / f"{name}.exr", warn=False)  # negative pixels absorbed, as the CLI does
+    for spec in ("ggx:alpha=0.1", "ggx:alpha=0.3", "lambert:albedo=0.8"):
+        ref = api.render(env, spec, res=24)
+        r = api.render(env, spec, res=24, estimator="cut")
+        assert r.estimate.tol == CUT_TOL
+        err = relative_l2(r.image, ref.image)
+        assert err <= 0.01, (name, spec, err)
+        held = np.abs(r.estimate.radiance - ref.estimate.radiance)
+        assert np.all(held <= r.estimate.bound + SLACK * (np.abs(ref.estimate.radiance) + r.estimate.bound) + 1e-300)
+
+
+def test_tol_through_the_api_and_the_cli(cli, tmp_path):
+    from domega import api
+    from domega.environment.io import save_environment
+
+    env = lamp_env(LatLong(32, 16), 9)
+    ref = api.render(env, "ggx:alpha=0.2", res=8).estimate.radiance
+    for tol in (0.0, 0.05):
+        r = api.render(env, "ggx:alpha=0.2", res=8, estimator="cut", tol=tol)
+        assert r.estimate.tol == tol
+        e = api.estimate("cut", env, "ggx:alpha=0.2", r.points, tol=tol)
+        np.testing.assert_array_equal(e.radiance, r.estimate.radiance)
+    np.testing.assert_allclose(r.estimate.radiance, cut(env, parse_brdf("ggx:alpha=0.2"), r.points, tol=0.05).radiance)
+    np.testing.assert_allclose(api.render(env, "ggx:alpha=0.2", res=8, estimator="cut", tol=0.0).estimate.radiance,
+                               ref, rtol=1e-12, atol=1e-300)
+    with pytest.raises(DomegaError, match="takes no --tol"):
+        api.render(env, "lambert", res=8, tol=0.1)  # the reference has no tolerance
+    with pytest.raises(DomegaError, match="takes no --tol"):
+        api.estimate("mis-balance", env, "lambert", r.points, tol=0.1)
+    path = save_environment(tmp_path / "lamp.exr", env)
+    out = tmp_path / "cut.exr"
+    got = cli("render", path, "--brdf", "ggx:alpha=0.2", "--res", "8", "--estimator", "cut", "--tol", "0.05",
+              "-o", out)
+    assert got.code == 0 and out.exists(), got.err
+    bad = cli("render", path, "--brdf", "ggx:alpha=0.2", "--res", "8", "--tol", "0.05", "-o", tmp_path / "x.exr")
+    assert bad.code == 2 and "--tol" in bad.err and "error:" in bad.err
+    neg = cli("render", path, "--brdf", "ggx:alpha=0.2", "--res", "8", "--estimator", "cut", "--tol", "-1",
+              "-o", tmp_path / "y.exr")
+    assert neg.code == 2 and "--tol" in neg.err
