@@ -262,10 +262,14 @@ def test_a_one_hot_map_gives_that_cells_term_at_any_tolerance(spec):
 def test_evaluated_count_decreases_with_tol(case):
     env, quad, tree = case
     brdf = parse_brdf(BRDFS[3])
-    counts = [cut(tree, brdf, POINTS, tol=t).evaluated for t in (0.0, 0.01, 0.05, 0.2, 1.0)]
-    for a, b in zip(counts, counts[1:]):
-        assert np.all(b <= a)  # the refinement order does not depend on tol: stopping is earlier
-        assert b.mean() < a.mean()
+    # Without buckets the count falls strictly on average; with them (these maps have a few hundred
+    # cells, so a bucket of 64 points can hold a sixth of one) it may stay level, never rise.
+    for bucket, strict in ((0, True), (BUCKET, False)):
+        counts = [cut(tree, brdf, POINTS, tol=t, bucket=bucket).evaluated for t in (0.0, 0.01, 0.05, 0.2, 1.0)]
+        for a, b in zip(counts, counts[1:]):
+            assert np.all(b <= a)  # the refinement order does not depend on tol: stopping is earlier
+            assert b.mean() < a.mean() or (not strict and b.mean() == a.mean())
+        assert counts[-1].mean() < counts[0].mean()
 
 
 def test_budget_caps_the_evaluations(case):

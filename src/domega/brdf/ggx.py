@@ -138,28 +138,40 @@ def ggx_separable_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
 
     D = alpha^2 / (pi (1 - nh^2 (1 - alpha^2))^2) grows with nh on [0, 1] for alpha <= 1;
     G1(c) = 2 / (1 + sqrt(alpha^2 / c^2 + 1 - alpha^2)) grows with c on (0, 1], G1(0) = 0.
+    Each end is the product at the ends of the ranges, written with one division:
+    D G1(c) G1(co) / (4 co) = alpha^2 c / (pi t^2 (c + s_c) (co + s_o)), t = 1 + nh^2 (alpha^2 - 1),
+    s_x = sqrt(alpha^2 + (1 - alpha^2) x^2).
     """
-    k = smith_g1_ggx(alpha, co) / (4.0 * co)
-    lo = ggx_d(alpha, unit(nh_lo)) * smith_g1_ggx(alpha, unit(ci_lo)) * k
-    hi = ggx_d(alpha, unit(nh_hi)) * smith_g1_ggx(alpha, unit(ci_hi)) * k
-    return lo, hi
+    a2 = alpha * alpha
+    so = co + math.sqrt(a2 + (1.0 - a2) * co * co)
+    return _ggx_end(a2, unit(ci_lo), unit(nh_lo), so), _ggx_end(a2, unit(ci_hi), unit(nh_hi), so)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _g2_over_g1o(alpha, c, lam_o):
-    # 2 c / (c (1 + 2 Lambda_o) + sqrt(c^2 + alpha^2 (1 - c^2))) = 2 / (1 + 2 Lambda_o +
-    # sqrt(1 + alpha^2 (1/c^2 - 1))): grows with c on (0, 1]; 0 at c = 0.
-    return 2.0 * c / (c * (1.0 + 2.0 * lam_o) + math.sqrt(c * c + alpha * alpha * (1.0 - c * c)))
+def _ggx_end(a2, c, nh, so):
+    # alpha^2 c / (pi t^2 (c + sqrt(alpha^2 + (1 - alpha^2) c^2)) so): D(nh) G1(c) times so's factor
+    t = nh * nh * (a2 - 1.0) + 1.0
+    return a2 * c / (math.pi * t * t * (c + math.sqrt(a2 + (1.0 - a2) * c * c)) * so)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _ggx_correlated_end(a2, c, nh, lam2, co4):
+    # D(nh) G2 / G1(wo) / (4 co) with one division: 2 alpha^2 c / (pi t^2 (c (1 + 2 Lambda_o) + s) 4 co),
+    # s = sqrt(c^2 + alpha^2 (1 - c^2)). G2 / G1(wo) = 2 c / (c (1 + 2 Lambda_o) + s) = 2 / (1 + 2 Lambda_o +
+    # sqrt(1 + alpha^2 (1/c^2 - 1))) grows with c on (0, 1] and is 0 at c = 0.
+    t = nh * nh * (a2 - 1.0) + 1.0
+    return 2.0 * a2 * c / (math.pi * t * t * (c * lam2 + math.sqrt(c * c + a2 * (1.0 - c * c))) * co4)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
 def ggx_correlated_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
-    """D(nh) G2(ci, co) / (4 co), G2 height-correlated: factors as in ``_g2_over_g1o``."""
-    lam = smith_lambda_ggx(alpha, co)
-    k = 1.0 / (4.0 * co)
-    lo = ggx_d(alpha, unit(nh_lo)) * _g2_over_g1o(alpha, unit(ci_lo), lam) * k
-    hi = ggx_d(alpha, unit(nh_hi)) * _g2_over_g1o(alpha, unit(ci_hi), lam) * k
-    return lo, hi
+    """D(nh) G2(ci, co) / (4 co), G2 height-correlated: D grows with nh, G2 / G1(wo) with ci
+    (``_ggx_correlated_end``), each end written with one division."""
+    a2 = alpha * alpha
+    lam2 = 1.0 + 2.0 * smith_lambda_ggx(alpha, co)
+    co4 = 4.0 * co
+    return (_ggx_correlated_end(a2, unit(ci_lo), unit(nh_lo), lam2, co4),
+            _ggx_correlated_end(a2, unit(ci_hi), unit(nh_hi), lam2, co4))
 
 
 @njit(inline="always", cache=True, error_model="numpy")

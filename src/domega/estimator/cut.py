@@ -145,19 +145,20 @@ def cap_range(c, cb, sb):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def half_range(nx, ny, nz, ox, oy, oz, a0, a1, a2, beta, co, ci_lo, ci_hi, cio_lo, cio_hi):
-    """Enclosure of n.h over the cap (axis a, half-angle beta), clamped to [0, 1] (CONV-CUT)."""
+def half_range(na, oa, beta, co, ci_lo, ci_hi, cio_lo, cio_hi):
+    """Enclosure of n.h over the cap (axis a, half-angle beta), clamped to [0, 1] (CONV-CUT);
+    na = n.a and oa = w_o.a."""
     lo, hi = -1.0, 1.0
-    # Lipschitz: h moves by at most beta / (2 hw_min) from the half vector of the axis.
-    hx, hy, hz = a0 + ox, a1 + oy, a2 + oz
-    ln = math.sqrt(hx * hx + hy * hy + hz * hz)
+    # Lipschitz: h moves by at most beta / (2 hw_min) from the half vector of the axis,
+    # h(a) = (a + w_o) / |a + w_o|, |a + w_o| = sqrt(2 + 2 oa), n.h(a) = (na + co) / |a + w_o|.
+    ln = math.sqrt(positive(2.0 + 2.0 * oa))
     hw_min = math.sqrt(positive(0.5 + 0.5 * cio_lo))
     if ln > 1e-12 and hw_min > 0.0:
         gamma = beta / (2.0 * hw_min)
         if gamma < 2.0:
             # A cap of half-angle >= gamma without trigonometry: cos(gamma) >= 1 - gamma^2 / 2.
             cg = 1.0 - 0.5 * gamma * gamma
-            lo, hi = cap_range((nx * hx + ny * hy + nz * hz) / ln, cg, math.sqrt(positive(1.0 - cg * cg)))
+            lo, hi = cap_range(max(-1.0, min(1.0, (na + co) / ln)), cg, math.sqrt(positive(1.0 - cg * cg)))
     # Box: nh = (ci + co) / sqrt(2 + 2 cio) over ci in [ci_lo, ci_hi], cio in [cio_lo, cio_hi].
     q_lo = 2.0 * hw_min  # sqrt(2 + 2 cio_lo)
     q_hi = math.sqrt(positive(2.0 + 2.0 * cio_hi))

@@ -27,15 +27,17 @@ def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
         # Exact ranges of ci, cio and r.w_i over the cone; an enclosure of n.h.
         sb = rec[7]
         a0, a1, a2 = rec[3], rec[4], rec[5]
-        ci_lo, ci_hi = cap_range(nx * a0 + ny * a1 + nz * a2, cb, sb)
+        na = nx * a0 + ny * a1 + nz * a2
+        ci_lo, ci_hi = cap_range(na, cb, sb)
         if ci_hi <= 0.0:  # below the horizon of n: every lobe is zero
             return er, eg, eb, 0.0, 0.0, 0.0
-        cio_lo, cio_hi = cap_range(ox * a0 + oy * a1 + oz * a2, cb, sb)
+        oa = ox * a0 + oy * a1 + oz * a2
+        cio_lo, cio_hi = cap_range(oa, cb, sb)
         rw_lo, rw_hi, nh_lo, nh_hi = -1.0, 1.0, 0.0, 1.0  # unread unless a lobe needs them
         if _NEEDS_RW:
             rw_lo, rw_hi = cap_range(rx * a0 + ry * a1 + rz * a2, cb, sb)
         if _NEEDS_NH:
-            nh_lo, nh_hi = half_range(nx, ny, nz, ox, oy, oz, a0, a1, a2, rec[8], co, ci_lo, ci_hi, cio_lo, cio_hi)
+            nh_lo, nh_hi = half_range(na, oa, rec[8], co, ci_lo, ci_hi, cio_lo, cio_hi)
     else:  # beta >= pi/2: the cone is not convex; take the whole sphere
         ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi = -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, 0.0, 1.0
     t = brdf_interval(p, pb, co, ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi)
