@@ -179,11 +179,14 @@ def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list) ->
         quad = quadrature(upsampled(path, f))
         tree, tb, cb, *l0 = timed(lambda: quadrature_tree(quad))  # from the set-up cache once built
         loads += l0
-        for spec, brdf in zip(BRDFS, brdfs):
-            if f == 8 and spec == BRDFS[1]:
-                continue  # 4K: the two extremes only (the reference takes minutes)
+        specs = [(spec, brdf) for spec, brdf in zip(BRDFS, brdfs) if not (f == 8 and spec == BRDFS[1])]  # 4K: two
+        cuts = {}
+        for spec, brdf in specs:
+            cuts[spec] = timed(lambda: cut(tree, brdf, points))
+        tree = None  # the cut's tree and the reference's tiling are not held at once (memory at 4K)
+        for spec, brdf in specs:
             ref, tr, cr, *l1 = timed(lambda: reference(quad, brdf, points).radiance)
-            est, tc, cc, *l2 = timed(lambda: cut(tree, brdf, points))
+            est, tc, cc, *l2 = cuts[spec]
             loads += l1 + l2
             ev, lv = float(est.evaluated.mean()), float(est.leaves.mean())
             rows.append(dict(map=name, w=512 * f, h=256 * f, k=quad.size, res=res, brdf=spec, tb=tb, t_ref=tr,

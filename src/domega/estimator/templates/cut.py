@@ -105,9 +105,16 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     overflow = False
     while True:
         # Evaluate the pending nodes (the root, then the two children of the popped node).
+        # Both children are bounded before either is queued: two independent chains of square
+        # roots and divisions that the processor overlaps.
+        first = node if visited == 0 else int(nodes[node, 15])  # siblings side by side
+        r0 = _node(p, pb, nodes[first], nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
+        r1 = r0
+        if pending == 2:
+            r1 = _node(p, pb, nodes[first + 1], nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
         for c in range(pending):
-            child = node if visited == 0 else int(nodes[node, 15]) + c  # siblings side by side
-            e0, e1, e2, b0, b1, b2 = _node(p, pb, nodes[child], nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
+            child = first + c
+            e0, e1, e2, b0, b1, b2 = r0 if c == 0 else r1
             visited += 1
             key = wl[0] * b0 + wl[1] * b1 + wl[2] * b2
             if key > 0.0:
