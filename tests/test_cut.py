@@ -452,3 +452,24 @@ def test_tol_through_the_api_and_the_cli(cli, tmp_path):
     neg = cli("render", path, "--brdf", "ggx:alpha=0.2", "--res", "8", "--estimator", "cut", "--tol", "-1",
               "-o", tmp_path / "y.exr")
     assert neg.code == 2 and "--tol" in neg.err
+
+
+@pytest.mark.slow  # about a minute on the shared machine (compare's set-up), though the map is tiny
+def test_tol_through_compare(tmp_path):
+    from domega import api
+    from domega.environment.io import save_environment
+
+    path = save_environment(tmp_path / "lamp.exr", lamp_env(LatLong(32, 16), 10))  # 512 cells, 1023 nodes
+    kw = dict(methods=["median_cut"], estimators=["cut"], counts=(4, 512), res=8, scheduler="sync")
+    exact = api.compare([path], ["ggx:alpha=0.2"], tmp_path / "exact", tol=0.0, **kw)
+    loose = api.compare([path], ["ggx:alpha=0.2"], tmp_path / "loose", **kw)
+    rows = {(r["count"], run): r for run, rs in (("exact", exact), ("loose", loose)) for r in rs
+            if r["estimator"] == "cut"}
+    # A budget of 512 evaluations falls 15 short of the exact cut (15 nodes, then 8 buckets of 64
+    # points), so tol = 0 is close, not exact; the default tol stops far earlier
+    assert rows[512, "exact"]["rel_l2"] < 1e-3
+    assert rows[512, "loose"]["rel_l2"] > 3 * rows[512, "exact"]["rel_l2"]
+    with pytest.raises(DomegaError, match="--tol"):
+        api.compare([path], ["ggx:alpha=0.2"], tmp_path / "bad", tol=0.1, **{**kw, "estimators": ["mis-balance"]})
+    with pytest.raises(DomegaError, match="--tol"):
+        api.compare([path], ["ggx:alpha=0.2"], tmp_path / "neg", tol=-1.0, **kw)

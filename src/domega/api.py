@@ -324,7 +324,7 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
 def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16, 64, 256, 1024), res: int = 64,
             model: str = "box", seed: int = 0, samples: int = 4, negative: str = "absorb",
             report_count: int | None = None, scheduler: str = "sync", progress: bool = False,
-            layout: str = "auto", nonfinite: str = "error", yaw: float = 0.0) -> list[dict]:
+            layout: str = "auto", nonfinite: str = "error", yaw: float = 0.0, tol: float | None = None) -> list[dict]:
     """Measure estimators and light sets against the reference into a folder (``domega compare``).
 
     Parameters
@@ -349,6 +349,8 @@ def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16
         default) or a Dask scheduler address.
     progress : bool
         Show a progress bar.
+    tol : float or None
+        The cut's relative error bound per point (None: its default, as in :func:`render`).
 
     Returns
     -------
@@ -368,5 +370,5 @@ def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16
     spec = SweepSpec(maps=tuple(str(m) for m in maps), brdfs=tuple(brdfs), methods=tuple(methods or METHODS),
                      estimators=tuple(estimators or DEFAULT_ESTIMATORS), counts=tuple(counts), res=res, model=model,
                      seed=seed, samples=samples, negative=negative, report_count=report_count, layout=layout,
-                     nonfinite=nonfinite, yaw=check_yaw(yaw))
+                     nonfinite=nonfinite, yaw=check_yaw(yaw), tol=tol)
     return run_sweep(spec, output, scheduler=scheduler, progress=progress)

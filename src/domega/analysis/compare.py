@@ -27,6 +27,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import logging
+import math
 import os
 import platform
 import time
@@ -63,6 +64,7 @@ class SweepSpec:
     layout: str = "auto"
     nonfinite: str = "error"
     yaw: float = 0.0
+    tol: float | None = None  # the cut's --tol (None: its default, registry.CUT_TOL)
 
     def load(self, path: str, warn: bool = False):
         """The map at ``path`` read as the spec's map flags say (--layout, --negative, --nonfinite, --yaw)."""
@@ -104,6 +106,13 @@ def validate(spec: SweepSpec) -> dict:
         raise DomegaError(f"--counts must be positive integers, got {list(spec.counts)}")
     check_res(spec.res, limit=MAX_COMPARE_RES)
     check_samples(spec.samples)
+    if spec.tol is not None:
+        from ..estimator.registry import REGISTRY
+
+        if not (isinstance(spec.tol, (int, float)) and math.isfinite(spec.tol) and spec.tol >= 0):
+            raise DomegaError(f"--tol must be a finite number >= 0, got {spec.tol!r}")
+        if not any(REGISTRY[e].tol is not None for e in spec.estimators):
+            raise DomegaError("--tol is the cut's error bound: add cut to --estimators or leave --tol out")
     for c in spec.counts:
         check_count(c, "--counts", points=int(0.785 * spec.res * spec.res))
     if spec.report_count is not None:
@@ -236,7 +245,7 @@ def run_map(map_path: str, spec: SweepSpec, out_dir: str, brdfs: tuple | None = 
             if e.per_count:  # regions, samples or nodes per point: a row per count
                 for count in spec.counts:
                     est = estimate(e.name, env, brdf, points, model=spec.model, samples=spec.samples, seed=spec.seed,
-                                   count=int(count))
+                                   count=int(count), tol=spec.tol if e.tol is not None else None)
                     pair.rows.append(_row(env, brdf, ref, est.radiance, e.name, e.family, count, est.seconds,
                                           est.pairs, None))
                     if int(count) == chosen:

@@ -24,7 +24,7 @@ def cmd_compare(args) -> int:
     rows = compare(args.env, args.brdf, args.output, methods=args.methods, estimators=args.estimators,
                    counts=_counts(args.counts), res=args.res, model=args.model, seed=args.seed, samples=args.samples,
                    negative=args.negative, report_count=args.report_count, scheduler=args.scheduler,
-                   progress=not args.quiet, layout=args.layout, nonfinite=args.nonfinite, yaw=args.yaw)
+                   progress=not args.quiet, layout=args.layout, nonfinite=args.nonfinite, yaw=args.yaw, tol=args.tol)
     out = Path(args.output)
     print(f"wrote {out / 'results.json'} and {out / 'results.csv'} ({len(rows)} rows)")
     return 0
@@ -54,6 +54,8 @@ def add_commands(sub) -> None:
     p.add_argument("--model", choices=MODELS, default="box", help="reading of the pixels, for the reference and every estimator (default box)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--samples", type=int, default=4, help="cells per region for the -cheap filters, lookups per region for brdf-aggregate")
+    p.add_argument("--tol", type=float, default=None, help="the cut's relative error bound per point, luminance "
+                   "(default 0.2, registry.CUT_TOL); its rows sweep --counts as node budgets")
     add_map_flags(p)
     p.add_argument("--report-count", type=int, default=None, help="count whose images are kept for the report")
     p.add_argument("--scheduler", default="local",
