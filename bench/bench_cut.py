@@ -110,8 +110,12 @@ def block_maps(maps, brdfs, res: int, loads: list) -> tuple[list[str], list[dict
                              t_ref=tr, c_ref=cr, t_cut=tc, c_cut=cc, ev=float(est.evaluated.mean()),
                              leaves=float(est.leaves.mean())))
             print(rows[-1], flush=True)
-    lines = [f"**Every shared map at 512x256** (K = {quad.size}), orthographic sphere {res}x{res} "
-             f"(P = {points.size}), default `--tol` {CUT_TOL:g}, buckets of {BUCKET} points; times are one run "
+    return table_maps(rows, quad.size, res, points.size), rows
+
+
+def table_maps(rows: list, k: int, res: int, p: int) -> list[str]:
+    lines = [f"**Every shared map at 512x256** (K = {k}), orthographic sphere {res}x{res} "
+             f"(P = {p}), default `--tol` {CUT_TOL:g}, buckets of {BUCKET} points; times are one run "
              "each (wall, 2 threads, and CPU-s = user+sys). 'evaluated' = node visits + points summed "
              "exactly in buckets, per shading point.", "",
              "| map | BRDF | rel. L2 error | bound held | evaluated / pt (of which bucket points) "
@@ -130,7 +134,7 @@ def block_maps(maps, brdfs, res: int, loads: list) -> tuple[list[str], list[dict
         lines.append(f"| `{spec}` | {100 * w['l2']:.3f}% ({w['map']}) | {100 * statistics.median(r['l2'] for r in rs):.3f}% "
                      f"| {s['c_cut'] / s['c_ref']:.2f} ({s['map']}) | "
                      f"{statistics.median(r['c_cut'] / r['c_ref'] for r in rs):.2f} |")
-    return lines, rows
+    return lines
 
 
 def block_visits(maps, brdfs, res: int, loads: list) -> list[str]:
@@ -155,6 +159,10 @@ def block_visits(maps, brdfs, res: int, loads: list) -> list[str]:
                 print(out[-1], flush=True)
     finally:
         numba.set_num_threads(threads)
+    return table_visits(out)
+
+
+def table_visits(out: list) -> list[str]:
     lines = ["", f"**Cost of a node visit** (one thread, CPU time, buckets off so that every evaluation is a node "
              f"visit: BRDF at the centroid, enclosure over the cone, queue work), same maps and sphere, against "
              f"the float64 reference's (point, cell) pair on one thread in the same run. Ceiling: "
@@ -194,6 +202,10 @@ def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list) ->
                              visits=ev - lv, leaves=lv, per_pt=cc / points.size))
             print(rows[-1], flush=True)
         tree = quad = None  # free the large map's arrays before the next is read
+    return table_scaling(rows)
+
+
+def table_scaling(rows: list) -> list[str]:
     lines = ["", "**Scaling in K**: shared maps box-upsampled (each pixel f x f: the same lighting on f^2 more "
              "cells), default `--tol`; the tree is read from the set-up cache ('tree s', not counted in the cut's "
              "time). 'growth' is the exponent e of the cut's CPU time per shading point, t ~ K^e, against the same "
@@ -222,7 +234,12 @@ def main() -> None:
     ap.add_argument("--maps4k", default="sky", help="comma-separated; empty to skip 4096x2048")
     ap.add_argument("--quick", action="store_true", help="three maps, no scaling block")
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--from-log", default=None, help="rebuild the section from the rows a run printed (its stdout), "
+                    "for a run cut short; --note says what the log does not (loads, why it stopped)")
+    ap.add_argument("--note", default="", help="with --from-log: a line added under the tables")
     args = ap.parse_args()
+    if args.from_log:
+        return from_log(args)
     maps = sorted(HDRI.glob("*.exr"))
     if not maps:
         sys.exit(f"no maps in {HDRI}")
@@ -258,6 +275,29 @@ def main() -> None:
     print("\n".join(lines))
     if not args.no_write:
         write_section("cut", "Joint lighting-and-BRDF cut (`bench/bench_cut.py`)", lines, mach)
+
+
+def from_log(args) -> None:
+    import ast
+
+    rows = [ast.literal_eval(line) for line in Path(args.from_log).read_text().splitlines() if line.startswith("{")]
+    maps = [r for r in rows if "ev" in r]
+    visits = [r for r in rows if "ns_visit" in r]
+    scaling = [r for r in rows if "w" in r]
+    lines = table_maps(maps, 131072, args.res, orthographic_sphere(args.res).size) + table_visits(visits)
+    lines += table_scaling(scaling) if scaling else []
+    worst = max(maps, key=lambda r: r["l2"])
+    lines += ["", f"- Default `--tol` {CUT_TOL:g}: worst relative L2 error over the image on the "
+              f"{len({r['map'] for r in maps})} maps x {len(BRDFS)} BRDFs: {100 * worst['l2']:.3f}% ({worst['map']}, "
+              f"`{worst['brdf']}`), target <= {100 * TARGET_ERROR:.0f}%: "
+              f"{'met' if worst['l2'] <= TARGET_ERROR else 'NOT met'}. Bound held at every point of every run: "
+              f"{'yes' if all(r['holds'] for r in maps + scaling) else 'NO'}."]
+    lines += [f"- {args.note}"] if args.note else []
+    lines += ["", "Regenerate: `python bench/bench_cut.py` (about 10 min on 2 cores at load 1; `--quick` for three "
+              "maps and no scaling block; `--from-log LOG` rebuilds this section from a run's printed rows)."]
+    print("\n".join(lines))
+    if not args.no_write:
+        write_section("cut", "Joint lighting-and-BRDF cut (`bench/bench_cut.py`)", lines, machine_details())
 
 
 if __name__ == "__main__":
