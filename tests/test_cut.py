@@ -99,9 +99,10 @@ def test_the_bound_holds_on_every_shading_point(case, spec):
     env, quad, tree = case
     brdf = parse_brdf(spec)
     ref = reference(quad, brdf, POINTS).radiance
-    for tol, budget, bucket in [*((t, None, BUCKET) for t in TOLS), (0.0, 9, BUCKET), (0.05, 60, BUCKET),
+    for tol, budget, bucket in [*((t, None, BUCKET) for t in TOLS), (0.0, 9, None), (0.05, 60, None),
                                 (0.05, None, 0), (0.02, None, 500)]:
-        est = cut(tree, brdf, POINTS, tol=tol, budget=budget, bucket=bucket)
+        est = cut(tree, brdf, POINTS, tol=tol, budget=budget, **({} if bucket is None else {"bucket": bucket}))
+        assert est.bucket == (0 if budget is not None else bucket)  # a budget turns buckets off
         err = np.abs(est.radiance - ref)
         slack = SLACK * (np.abs(ref) + est.bound) + 1e-300
         bad = err > est.bound + slack

@@ -84,7 +84,9 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     ``budget`` caps the nodes evaluated per point (default: no cap, at most 2K - 1). With
     ``tol = 0`` and no budget the result is the reference sum to rounding. ``bucket``: a node
     of at most that many points, once chosen for refinement, is summed exactly over its points
-    (each counted as an evaluated leaf) instead of split; 0 or 1 always splits.
+    (each counted as an evaluated leaf) instead of split; 0 or 1 always splits, and so does a cut
+    with a ``budget`` (which counts evaluations: buckets would spend it on points rather than on
+    the nodes of the largest bounds; ``CutEstimate.bucket`` is the value used).
     """
     if isinstance(source, LightTree):
         tree = source
@@ -103,6 +105,8 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     bucket = int(bucket)
     if bucket < 0:
         raise DomegaError(f"cut: bucket must be >= 0 points, got {bucket!r}")
+    if budget is not None:
+        bucket = 0  # a budget counts evaluations: buckets would spend it on points, not on the largest bounds
     brdf.require("enclosure", "cut")
     k = _cut_kernels(brdf)
     p = brdf.params()
