@@ -79,7 +79,8 @@ def _brdf(brdf):
 
 
 def resolve_estimator(estimator: str | None, with_lights: bool, precision: str = "float64", *, model: str = "box",
-                      subdivisions: int | None = None, count: int | None = None, samples: int | None = None):
+                      subdivisions: int | None = None, count: int | None = None, samples: int | None = None,
+                      tol: float | None = None):
     """The registry entry ``render`` runs: ``estimator``, or its default (the reference without
     lights, point lights with them); a DomegaError if it cannot honour the inputs (an input its
     entry does not honour, given a value other than its default, is refused: never ignored)."""
@@ -94,7 +95,7 @@ def resolve_estimator(estimator: str | None, with_lights: bool, precision: str =
         if value != registry.HONOURABLE[flag] and flag not in entry.honours:
             raise DomegaError(f"--estimator {name} cannot honour --{flag} {value}; leave --{flag} out, "
                               f"or use --estimator eq7-weighted (the reference sum of that reading)")
-    for flag, value in (("count", count), ("samples", samples)):
+    for flag, value in (("count", count), ("samples", samples), ("tol", tol)):
         if value is not None and getattr(entry, flag) is None:
             users = [e.name for e in registry.REGISTRY.values() if getattr(e, flag) is not None]
             raise DomegaError(f"--estimator {name} takes no --{flag} (it would be ignored); leave it out, "
@@ -131,7 +132,7 @@ class RenderResult:
 def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str = "box", estimator: str | None = None,
            lights=None, precision: str = "float64", subdivisions: int | None = None, count: int | None = None,
            samples: int | None = None, seed: int = 0, progress: bool | None = None, scene=None, spp: int = 1,
-           visibility_samples: int = 1, ground_brdf=None) -> RenderResult:
+           visibility_samples: int = 1, ground_brdf=None, tol: float | None = None) -> RenderResult:
     """Render a scene (default: the unit sphere) under ``env``: what ``domega render`` writes.
 
     Parameters
@@ -176,6 +177,10 @@ def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str =
         Shadow rays per cell (a square number: m x m strata) or per box light (``--visibility-samples``).
     ground_brdf : BRDF, str or None
         The ground's BRDF (default ``brdf``).
+    tol : float or None
+        The relative error bound per point of the estimators that take one (``cut``; None: its
+        default, :data:`domega.estimator.registry.CUT_TOL`, within 1% relative L2 of the
+        reference on the shared maps); refused for the others.
 
     Returns
     -------
@@ -197,7 +202,7 @@ def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str =
 
     brdf = _brdf(brdf)
     entry = resolve_estimator(estimator, lights is not None, precision, model=model, subdivisions=subdivisions,
-                              count=count, samples=samples)
+                              count=count, samples=samples, tol=tol)
     check_render_counts(res, count, samples, subdivisions)
     from .limits import check_samples as _check_spp
 
@@ -211,7 +216,7 @@ def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str =
         return _render_scene(env, brdf, entry, scene, res=res, camera=camera, model=model, lights=lights,
                              precision=precision, subdivisions=subdivisions, count=count, samples=samples, seed=seed,
                              progress=progress, spp=spp, visibility_samples=visibility_samples,
-                             ground_brdf=ground_brdf)
+                             ground_brdf=ground_brdf, tol=tol)
     points = shading_points(camera, res)
     if lights is not None and not entry.takes_lights:
         import warnings
@@ -233,7 +238,8 @@ def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str =
                                   "the cubature nodes per lobe; give one of them")
             count = samples
         est = _estimate(entry.name, env, brdf, points, lights, model=model, subdivisions=subdivisions,
-                        samples=4 if samples is None else samples, seed=seed, count=count, progress=progress)
+                        samples=4 if samples is None else samples, seed=seed, count=count, progress=progress,
+                        tol=tol)
     return RenderResult(est.image(points), est, points, _sphere_aovs(points, camera))
 
 
@@ -247,7 +253,7 @@ def _sphere_aovs(points, camera: str) -> dict:
 
 
 def _render_scene(env, brdf, entry, scene, *, res, camera, model, lights, precision, subdivisions, count, samples,
-                  seed, progress, spp, visibility_samples, ground_brdf) -> RenderResult:
+                  seed, progress, spp, visibility_samples, ground_brdf, tol=None) -> RenderResult:
     """:func:`render` of a scene other than the default sphere (a mesh, a camera, a ground, spp > 1)."""
     import time
     import warnings
@@ -300,7 +306,8 @@ def _render_scene(env, brdf, entry, scene, *, res, camera, model, lights, precis
                             precision=precision)
         else:
             est = _estimate(entry.name, env, brdf, points, lights, model=model, subdivisions=subdivisions,
-                            samples=4 if samples is None else samples, seed=seed, count=count, progress=progress)
+                            samples=4 if samples is None else samples, seed=seed, count=count, progress=progress,
+                            tol=tol)
         radiance, visibility = est.radiance, np.ones(points.size)
     vis_img = points.to_image(visibility[:, None])[..., 0]
     aovs = {"normal": sp.normal, "depth": sp.depth, "visibility": vis_img, "mask": sp.mask}
@@ -378,7 +385,7 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights:
 
 def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,
              seed: int | None = 0, count: int | None = None, progress: bool | None = None,
-             subdivisions: int | None = None):
+             subdivisions: int | None = None, tol: float | None = None):
     """Evaluate one estimator of the reflection sum at given shading points.
 
     Parameters
@@ -395,7 +402,7 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
         The light set, for the estimators whose entry needs one.
     model, subdivisions
         The reading of the map the estimator runs on (see :func:`render`).
-    samples, seed, count, progress
+    samples, seed, count, progress, tol
         As the estimator's registry entry declares (see :func:`render`).
 
     Returns
@@ -414,13 +421,13 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
     check_count(count, points=points.size)
     check_samples(samples, points=points.size)
     return _estimate(name, env, _brdf(brdf), points, lights, model=model, samples=samples, seed=seed,
-                     progress=progress, count=count, subdivisions=subdivisions)
+                     progress=progress, count=count, subdivisions=subdivisions, tol=tol)
 
 
 def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16, 64, 256, 1024), res: int = 64,
             model: str = "box", seed: int = 0, samples: int = 4, negative: str = "absorb",
             report_count: int | None = None, scheduler: str = "sync", progress: bool = False,
-            layout: str = "auto", nonfinite: str = "error", yaw: float = 0.0) -> list[dict]:
+            layout: str = "auto", nonfinite: str = "error", yaw: float = 0.0, tol: float | None = None) -> list[dict]:
     """Measure estimators and light sets against the reference into a folder (``domega compare``).
 
     Parameters
@@ -445,6 +452,8 @@ def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16
         default) or a Dask scheduler address.
     progress : bool
         Show a progress bar.
+    tol : float or None
+        The cut's relative error bound per point (None: its default, as in :func:`render`).
 
     Returns
     -------
@@ -464,5 +473,5 @@ def compare(maps, brdfs, output, *, methods=None, estimators=None, counts=(4, 16
     spec = SweepSpec(maps=tuple(str(m) for m in maps), brdfs=tuple(brdfs), methods=tuple(methods or METHODS),
                      estimators=tuple(estimators or DEFAULT_ESTIMATORS), counts=tuple(counts), res=res, model=model,
                      seed=seed, samples=samples, negative=negative, report_count=report_count, layout=layout,
-                     nonfinite=nonfinite, yaw=check_yaw(yaw))
+                     nonfinite=nonfinite, yaw=check_yaw(yaw), tol=tol)
     return run_sweep(spec, output, scheduler=scheduler, progress=progress)
