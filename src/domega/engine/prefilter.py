@@ -45,7 +45,8 @@ from numba import njit, prange
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, read
 from ..errors import DomegaError
 from ..sphere import LatLong
-from ..estimator.cut import cap_range, heap_pop, heap_push
+from ..estimator.cut import cap_range
+from .heap import heap_pop, heap_push
 from ..sphere.cubemap import ktx_axes, ktx_solid_angles, ktx_texel_centres, ktx_texel_of
 
 #: texels per task of the parallel loop (each task owns one heap)
