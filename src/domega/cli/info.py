@@ -44,6 +44,12 @@ def info_dict(env) -> dict:
     }
 
 
+def _power(radiance, solid_angles):
+    from ..environment.envmap import _power as power
+
+    return power(np.ascontiguousarray(radiance, dtype=np.float64), np.ascontiguousarray(solid_angles, dtype=np.float64))
+
+
 def policy_table(path: str, layout: str, nonfinite: str) -> dict:
     """Power of a map under each negative-value policy, with the absorb statistics."""
     from ..environment.io import load_environment
@@ -53,8 +59,8 @@ def policy_table(path: str, layout: str, nonfinite: str) -> dict:
     out = {}
     for policy in ("keep", "clamp", "absorb"):
         rad, rep = apply_negative(raw.radiance, raw.partition.solid_angles, policy, path, warn=False,
-                                  directions=raw.partition.directions)
-        power = (rad * raw.partition.solid_angles[:, None]).sum(axis=0)
+                                  partition=raw.partition)
+        power = _power(rad, raw.partition.solid_angles)
         entry = {"power": [float(v) for v in power], "negative_values_left": int((rad < 0).sum())}
         entry.update({k: v for k, v in rep.items() if k.startswith("absorb_")})
         out[policy] = entry

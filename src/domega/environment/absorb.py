@@ -17,58 +17,200 @@ negative, ties by index, so the result is deterministic.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+from numba import njit
 
 from ..errors import DomegaError
+from .kd import knn_positive, search_tree
+
+#: nearest positive cells asked for first; the neighbourhood grows 4x at a time until it can pay
+FIRST_NEIGHBOURS = 16
 
 
-def absorb_negative(irradiance: np.ndarray, directions: np.ndarray, source: str = "map") -> tuple[np.ndarray, dict]:
-    """Absorb negative R^Delta (K, 3) into positive neighbours; return it and statistics."""
+def absorb_negative(irradiance: np.ndarray, directions, source: str = "map") -> tuple[np.ndarray, dict]:
+    """Absorb negative R^Delta (K, 3) into positive neighbours; return it and statistics.
+
+    ``directions``: (K, 3), or a function of an array of cell indices returning theirs.
+    """
     e = np.array(irradiance, dtype=np.float64)
-    total = e.sum(axis=0)
+    return absorb_radiance(e, np.ones(len(e)), directions, source, out=e)
+
+
+def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, source: str,
+                    out: np.ndarray | None = None, grid: tuple[int, int] | None = None) -> tuple[np.ndarray, dict]:
+    """The absorbed radiance (K, 3) of a map with ``radiance`` (K, 3) on cells of ``solid_angles``,
+    and the statistics: the policy runs on R^Delta = R Delta omega (seed Eq. 12) one channel at a
+    time, and only the cells it changed get a new radiance (R^Delta / Delta omega); every other
+    value is kept bit for bit. ``out``: where to write it (default a copy of ``radiance``; it may
+    be ``radiance`` itself).
+
+    ``directions``: the cells' centre directions (K, 3), or a function of an array of cell indices
+    returning theirs. ``grid`` = (W, H) says the cells are a lat-long grid (cell j W + i at row j,
+    column i; :meth:`~domega.sphere.Partition.uv_grid`): then only the cells within an angle
+    ``radius`` of a negative cell take part (found from the grid, no direction computed for the
+    others), which gives the same result as searching every cell whenever no neighbourhood
+    reaches past ``radius``; otherwise the radius grows 4x and the policy runs again.
+    """
+    sa = np.asarray(solid_angles, dtype=np.float64)
+    total = np.zeros(3)
+    negatives = []
+    for c in range(3):
+        col = radiance[:, c] * sa  # seed Eq. 12, one channel (K,) at a time
+        total[c] = col.sum()
+        negatives.append(np.flatnonzero(col < 0.0))
+        del col
     bad = np.flatnonzero(total <= 0.0)
     if len(bad):
         ch = "RGB"[bad[0]]
         raise DomegaError(f"{source}: the total power of channel {ch} is {total[bad[0]]:.4g} <= 0, so its negative "
                           "values cannot be absorbed; the file is broken (use --negative keep or clamp to force it)")
-    k = len(e)
-    tree = None
-    max_angle = 0.0
-    moved = np.zeros(3)
-    for c in range(3):
-        col = e[:, c]
-        neg = np.flatnonzero(col < 0.0)
-        if len(neg) == 0:
-            continue
-        if tree is None:
-            tree = cKDTree(directions)
-        for i in neg[np.lexsort((neg, col[neg]))]:
-            deficit = -col[i]
-            moved[c] += deficit
-            q = 16
-            while True:
-                q = min(q, k)
-                dist, idx = tree.query(directions[i], k=q)
-                idx = np.atleast_1d(idx)
-                dist = np.atleast_1d(dist)
-                pos = np.where(col[idx] > 0.0, col[idx], 0.0)
-                avail = np.cumsum(pos)
-                if avail[-1] >= deficit or q == k:
-                    break
-                q *= 4
-            m = int(np.searchsorted(avail, deficit))  # smallest neighbourhood that can pay
-            m = min(m, len(idx) - 1)
-            hood = idx[: m + 1]
-            take = min(1.0, deficit / avail[m])
-            col[hood] = np.where(col[hood] > 0.0, col[hood] * (1.0 - take), col[hood])
-            col[i] = 0.0
-            chord = dist[m]
-            max_angle = max(max_angle, 2.0 * np.arcsin(min(1.0, chord / 2.0)))
+    if out is None:
+        out = np.array(radiance, dtype=np.float64)
+    k = len(sa)
+    if not any(len(n) for n in negatives):
+        return out, {"absorb_max_angle_deg": 0.0, "absorb_relocated_fraction": 0.0,
+                     "absorb_relocated_fraction_rgb": [0.0, 0.0, 0.0]}
+    get = directions if callable(directions) else (lambda cells: directions[cells])
+    anyneg = np.unique(np.concatenate(negatives))
+    radius = WINDOW_RADIUS if grid is not None else np.inf
+    while True:
+        if radius >= np.pi or grid is None:
+            cand = None  # every cell
+            d = directions(np.arange(k)) if callable(directions) else directions
+            radius = np.inf
+        else:
+            w, h = grid
+            mask = np.zeros(k, dtype=np.bool_)
+            _mark_window(anyneg, w, h, radius, mask)
+            cand = np.flatnonzero(mask)
+            del mask
+            d = get(cand)
+        d = np.ascontiguousarray(d, dtype=np.float64)
+        result = _absorb_on(radiance, sa, d, cand, negatives, radius)
+        if result is not None:
+            break
+        radius *= 4.0
+    changes, moved, max_chord = result
+    for c, (t, values) in enumerate(changes):
+        was = radiance[t, c] * sa[t]  # radiance[:, c] is not written before this line
+        # Cells whose R^Delta the absorption left as it was keep their radiance bit for bit.
+        out[t, c] = np.where(values == was, radiance[t, c], values / sa[t])
     from .envmap import LUMINANCE_WEIGHTS
 
+    max_angle = 2.0 * np.arcsin(min(1.0, max_chord / 2.0))
     stats = {
         "absorb_max_angle_deg": float(np.degrees(max_angle)),
         "absorb_relocated_fraction": float((moved @ LUMINANCE_WEIGHTS) / (total @ LUMINANCE_WEIGHTS)),
         "absorb_relocated_fraction_rgb": [float(v) for v in moved / total],
     }
-    return e, stats
+    return out, stats
+
+
+#: the first search radius (rad) around negative cells on a lat-long grid: 2 degrees (the shared
+#: maps move energy at most 0.7 degrees)
+WINDOW_RADIUS = float(np.radians(2.0))
+
+
+def _absorb_on(radiance, sa, d, cand, negatives, radius):
+    """Run the policy on the cells ``cand`` (None: all) with directions d; None if a
+    neighbourhood reached past ``radius`` (then cells outside ``cand`` might have been nearer)."""
+    tree = search_tree(d)
+    moved = np.zeros(3)
+    max_chord = 0.0
+    changes = []
+    chord_limit = 2.0 * np.sin(min(np.pi, radius) / 2.0) if np.isfinite(radius) else np.inf
+    for c in range(3):
+        neg = negatives[c]
+        if len(neg) == 0:
+            changes.append((np.zeros(0, dtype=np.int64), np.zeros(0)))
+            continue
+        cells = cand if cand is not None else slice(None)
+        col = radiance[cells, c] * sa[cells]  # seed Eq. 12 on the cells taking part
+        local = neg if cand is None else np.searchsorted(cand, neg)
+        local = local[np.lexsort((neg, col[local]))]  # the most negative first, ties by cell index
+        mark = np.zeros(len(col), dtype=np.bool_)
+        moved[c], chord, ok = _absorb_channel(d, *tree, col, local, mark, FIRST_NEIGHBOURS, chord_limit)
+        if not ok:
+            return None
+        max_chord = max(max_chord, chord)
+        t = np.flatnonzero(mark)
+        changes.append((t if cand is None else cand[t], col[t]))
+    return changes, moved, max_chord
+
+
+@njit(cache=True)
+def _mark_window(cells, w, h, radius, mask):
+    """Mark every cell of a W x H lat-long grid within angle ``radius`` of a cell in ``cells``
+    (a superset: one row and one column of margin)."""
+    dt = np.pi / h
+    dp = 2.0 * np.pi / w
+    s2 = np.sin(0.5 * radius)
+    rows = int(np.ceil(radius / dt)) + 1
+    for cell in cells:
+        j, i = cell // w, cell % w
+        st = np.sin((j + 0.5) * dt)
+        for jj in range(max(0, j - rows), min(h, j + rows + 1)):
+            # angle <= radius needs sin(theta) sin(theta') sin^2(dphi / 2) <= sin^2(radius / 2)
+            ss = np.sqrt(st * np.sin((jj + 0.5) * dt))
+            if ss <= s2:
+                half = w
+            else:
+                half = int(np.ceil(2.0 * np.arcsin(s2 / ss) / dp)) + 1
+            if 2 * half + 1 >= w:
+                for ii in range(w):
+                    mask[jj * w + ii] = True
+            else:
+                for o in range(-half, half + 1):
+                    mask[jj * w + (i + o) % w] = True
+
+
+@njit(cache=True)
+def _absorb_channel(d, order, start, end, left, right, box, col, neg, mark, first, chord_limit):
+    """Each negative cell (in the order given) pays its deficit out of its nearest positive cells
+    (module docstring); returns the energy moved, the largest chord to a paying cell, and False
+    as soon as a neighbourhood reaches past ``chord_limit`` or runs out of cells."""
+    k = col.shape[0]
+    moved = 0.0
+    max_chord = 0.0
+    idx = np.empty(k if k < first else first, dtype=np.int64)
+    d2 = np.empty(idx.shape[0])
+    for i in neg:
+        deficit = -col[i]
+        moved += deficit
+        x, y, z = np.float64(d[i, 0]), np.float64(d[i, 1]), np.float64(d[i, 2])
+        q = first
+        while True:
+            q = min(q, k)
+            if idx.shape[0] < q:
+                idx = np.empty(q, dtype=np.int64)
+                d2 = np.empty(q)
+            n = knn_positive(d, order, start, end, left, right, box, col, q, x, y, z, idx, d2)
+            avail = 0.0
+            for j in range(n):
+                avail += col[idx[j]]
+            if avail >= deficit or n < q or q == k:
+                break
+            q *= 4
+        if chord_limit < np.inf and (n < q or avail < deficit):
+            return moved, max_chord, False  # cells outside the window might pay
+        mark[i] = True
+        col[i] = 0.0
+        if n == 0:
+            continue
+        # The smallest neighbourhood that can pay; every positive cell in it gives the same fraction.
+        avail = 0.0
+        m = n - 1
+        for j in range(n):
+            avail += col[idx[j]]
+            if avail >= deficit:
+                m = j
+                break
+        take = min(1.0, deficit / avail) if avail > 0.0 else 1.0
+        for j in range(m + 1):
+            p = idx[j]
+            col[p] = col[p] * (1.0 - take)
+            mark[p] = True
+        chord = np.sqrt(d2[m])
+        if chord > chord_limit:
+            return moved, max_chord, False
+        max_chord = max(max_chord, chord)
+    return moved, max_chord, True

@@ -37,8 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-#: bump when a builder's output changes for the same input (the key includes it)
-FORMAT = 1
+#: bump when a builder's output changes for the same input (the key includes it); 2: the k-d splits
+#: of :mod:`.kd` (ties by index, selection instead of sorting)
+FORMAT = 2
 #: quadratures with fewer points are not cached on disk (rebuilding is cheaper than the file)
 SMALL = 65536
 MAGIC = b"domega-setup-cache\n"

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from ..sphere import Partition, check_rotation
 
@@ -37,7 +38,9 @@ class EnvironmentMap:
     report: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        r = np.array(self.radiance, dtype=np.float64, order="C")
+        r = self.radiance
+        if not (isinstance(r, np.ndarray) and r.dtype == np.float64 and r.flags.c_contiguous and not r.flags.writeable):
+            r = np.array(r, dtype=np.float64, order="C")  # our own copy; a read-only float64 array is used as it is
         if r.ndim != 2 or r.shape != (self.partition.size, 3):
             raise ValueError(f"radiance must have shape ({self.partition.size}, 3), got {r.shape}")
         r.setflags(write=False)
@@ -62,8 +65,14 @@ class EnvironmentMap:
 
     @cached_property
     def power(self) -> np.ndarray:
-        """Sum of R^Delta over the sphere, RGB (W m^-2), under the box reading; read-only."""
-        p = self.irradiance.sum(axis=0)
+        """Sum of R^Delta over the sphere, RGB (W m^-2), under the box reading; read-only.
+
+        Summed cell by cell in index order, as ``irradiance.sum(axis=0)`` does, without forming
+        ``irradiance`` (the same bits)."""
+        if "irradiance" in self.__dict__:
+            p = self.irradiance.sum(axis=0)
+        else:
+            p = _power(self.radiance, np.ascontiguousarray(self.partition.solid_angles, dtype=np.float64))
         p.setflags(write=False)
         return p
 
@@ -110,8 +119,10 @@ class EnvironmentMap:
 
     def brightest(self) -> tuple[int, np.ndarray, float]:
         """(cell, world direction, luminance radiance) of the brightest cell."""
-        k = int(np.argmax(self.luminance))
-        return k, self.directions[k].copy(), float(self.luminance[k])
+        lum = self.luminance
+        k = int(np.argmax(lum))
+        d = self.partition.directions_of(np.array([k]))[0] @ self.to_world.T  # one cell, not all K
+        return k, d, float(lum[k])
 
 
 def has_power(env: EnvironmentMap) -> bool:
@@ -124,3 +135,13 @@ def no_power_message(env: EnvironmentMap, source: str) -> str:
     what = ("is 0 in every pixel" if not np.any(env.radiance)
             else f"has no positive power (RGB {np.round(env.power, 6).tolist()})")
     return f"{source}: the map {what}, so it lights nothing"
+
+
+@njit(cache=True)
+def _power(radiance, solid_angles):
+    # seed Eq. 12 summed over the cells in index order (NumPy's order for an axis-0 sum)
+    p = np.zeros(3)
+    for k in range(radiance.shape[0]):
+        for c in range(3):
+            p[c] += radiance[k, c] * solid_angles[k]
+    return p

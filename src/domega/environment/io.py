@@ -213,6 +213,7 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
             faces.append(img)
             nonfinite_pixels += rep["nonfinite_pixels"]  # counted before --nonfinite zero clears them
         cells = np.stack(faces)
+        del faces, img
         partition, layout, report = Cubemap(cells.shape[1]), "faces", {**rep, "nonfinite_pixels": nonfinite_pixels}
     else:
         img = read_image(path)
@@ -226,13 +227,18 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
         else:
             cells = faces_from_cross(img, layout)
             partition = Cubemap(cells.shape[1])
+        del img
     try:
-        radiance = partition.from_image(cells.astype(np.float64))
+        # The one float64 copy of the pixels (the map's radiance); the float32 image goes.
+        radiance = np.empty((partition.size, 3))
+        radiance[...] = partition.from_image(cells)
+        del cells
         radiance, neg_report = apply_negative(radiance, partition.solid_angles, negative, path, warn=warn,
-                                              directions=partition.directions)
+                                              partition=partition, inplace=True)
     except MemoryError:
         raise DomegaError(f"{path}: out of memory loading a map of {partition.size} cells ({partition.spec}); "
                           f"it needs about {partition.size * LOAD_BYTES_PER_CELL / 2**30:.1f} GiB") from None
+    radiance.setflags(write=False)  # EnvironmentMap takes a read-only float64 array as it is
     report = {**report, **neg_report, "layout": layout, "file": path}
     env = EnvironmentMap(partition, radiance, name=Path(path).stem.replace("{face}", ""), report=report)
     if warn:

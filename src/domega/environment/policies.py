@@ -16,6 +16,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from numba import njit
 
 from ..errors import DomegaError, DomegaWarning
 
@@ -52,21 +53,23 @@ def percent_of_power(fraction: float | None, verb: str = "") -> str:
 
 
 def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, source: str,
-                   warn: bool = True, directions: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+                   warn: bool = True, directions=None, grid: tuple[int, int] | None = None,
+                   inplace: bool = False, partition=None) -> tuple[np.ndarray, dict]:
     """Apply a negative-value policy to per-cell radiance (K, 3); return it and a report.
 
     The report gives ``negative_pixels`` (cells with any channel < 0) and
     ``negative_power_fraction``: the luminance-weighted sum |R^Delta| of the negative values
     over the signed total, i.e. how much clamping raises the map's power; None when the signed
     total is not positive (e.g. an all-negative map), where no such fraction exists.
+
+    ``directions`` (K, 3), or a function of cell indices returning theirs, and ``grid`` (W, H) when
+    the cells are a lat-long grid, are what ``absorb`` needs (:func:`.absorb.absorb_radiance`).
+    ``partition`` gives both (its ``directions_of`` and ``uv_grid``), computed only where needed.
+    ``inplace``: ``absorb`` and ``clamp`` may write into ``radiance`` (float64, owned by the caller).
     """
     if policy not in NEGATIVE_POLICIES:
         raise DomegaError(f"unknown --negative policy {policy!r}; use one of {', '.join(NEGATIVE_POLICIES)}")
-    neg = radiance < 0.0
-    cells = int(neg.any(axis=-1).sum())
-    irr = radiance * solid_angles[:, None]  # seed Eq. 12
-    signed = irr.sum(axis=0)
-    removed = -np.where(neg, irr, 0.0).sum(axis=0)
+    cells, signed, removed, low = negative_statistics(radiance, solid_angles)
     from .envmap import LUMINANCE_WEIGHTS
 
     total_lum = float(signed @ LUMINANCE_WEIGHTS)
@@ -76,15 +79,19 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
         return radiance, report
     if policy == "error":
         raise DomegaError(
-            f"{source}: {cells} pixel(s) have negative values (min {radiance.min():.4g}); "
+            f"{source}: {cells} pixel(s) have negative values (min {low:.4g}); "
             "pass --negative absorb, clamp or keep to accept them"
         )
     if policy == "absorb":
-        from .absorb import absorb_negative
+        from .absorb import absorb_radiance
 
+        if directions is None and partition is not None:
+            directions, grid = partition_geometry(partition)
         if directions is None:
             raise ValueError("the absorb policy needs the cell directions")
-        absorbed, stats = absorb_negative(irr, directions, source)
+        owned = inplace and radiance.dtype == np.float64 and radiance.flags.writeable
+        absorbed, stats = absorb_radiance(radiance, solid_angles, directions, source,
+                                          out=radiance if owned else None, grid=grid)
         report.update(stats)
         if warn:
             warnings.warn(
@@ -92,11 +99,63 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
                 f", at most {stats['absorb_max_angle_deg']:.3g} deg; total power unchanged)",
                 DomegaWarning, stacklevel=3,
             )
-        # Cells the absorption did not touch keep their radiance bit for bit.
-        return np.where(absorbed == irr, radiance, absorbed / solid_angles[:, None]), report
+        return absorbed, report
     if warn:
         warnings.warn(
             f"{source}: clamped {cells} negative pixel(s) to 0 ({percent_of_power(frac, 'added')})",
             DomegaWarning, stacklevel=3,
         )
+    if inplace and radiance.dtype == np.float64 and radiance.flags.writeable:
+        return np.maximum(radiance, 0.0, out=radiance), report
     return np.maximum(radiance, 0.0), report
+
+
+def negative_statistics(radiance: np.ndarray, solid_angles: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, float]:
+    """(cells with a negative channel, signed sum R^Delta (3,), sum of -R^Delta over the negative
+    values (3,), the smallest value) of per-cell radiance (K, 3), in one pass and no temporary."""
+    r = np.asarray(radiance)
+    sa = np.ascontiguousarray(solid_angles, dtype=np.float64)
+    if r.ndim != 2 or r.shape[1] != 3 or r.dtype not in (np.float32, np.float64) or len(r) == 0:
+        neg = r < 0.0
+        irr = r * sa[:, None]
+        low = float(r.min()) if r.size else 0.0
+        return (int(neg.any(axis=-1).sum()), irr.sum(axis=0), -np.where(neg, irr, 0.0).sum(axis=0), low)
+    cells, signed, removed, low = _negative_statistics(r, sa)
+    return int(cells), signed, removed, float(low)
+
+
+@njit(cache=True)
+def _negative_statistics(r, sa):
+    # Per-row sums first (blocks of 4096 cells), then the blocks in order: deterministic, and the
+    # rounding of a pairwise-like sum rather than one running total over K cells.
+    k = r.shape[0]
+    signed = np.zeros(3)
+    removed = np.zeros(3)
+    cells = 0
+    low = np.inf
+    block = 4096
+    for b0 in range(0, k, block):
+        s = np.zeros(3)
+        m = np.zeros(3)
+        for j in range(b0, min(k, b0 + block)):
+            any_neg = False
+            for c in range(3):
+                v = np.float64(r[j, c])
+                e = v * sa[j]  # seed Eq. 12
+                s[c] += e
+                if v < 0.0:
+                    m[c] -= e
+                    any_neg = True
+                low = min(low, v)
+            if any_neg:
+                cells += 1
+        for c in range(3):
+            signed[c] += s[c]
+            removed[c] += m[c]
+    return cells, signed, removed, low
+
+
+def partition_geometry(partition) -> tuple:
+    """(directions function of cell indices, (W, H) or None) of a partition, as ``absorb`` takes them."""
+    grid = partition.uv_grid(np.eye(3))
+    return partition.directions_of, (None if grid is None else (int(grid[0]), int(grid[1])))

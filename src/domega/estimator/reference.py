@@ -21,10 +21,13 @@ import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from ..brdf import BRDF
 from ..environment import Quadrature
 from ..environment import cache as setup_cache
+from ..environment.kd import __file__ as kd_file
+from ..environment.kd import kd_nodes
 from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
 from .build import kernels
@@ -53,47 +56,52 @@ def tile_cones(directions: np.ndarray, tile: int = TILE) -> tuple[np.ndarray, np
 
     A tile whose half-angle reaches pi/2 gets sine 2, which never culls.
     """
-    m = len(directions)
+    d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
+    return _tile_cones(d, int(tile))
+
+
+@njit(cache=True)
+def _tile_cones(d, tile):
+    m = d.shape[0]
     nt = -(-m // tile)
-    pad = np.zeros((nt * tile, 3))
-    pad[:m] = directions
-    blocks = pad.reshape(nt, tile, 3)
-    axis = blocks.sum(axis=1)
-    norm = np.linalg.norm(axis, axis=1)
-    axis = np.where(norm[:, None] > 1e-12, axis / np.maximum(norm, 1e-300)[:, None], [1.0, 0.0, 0.0])
-    valid = (np.arange(nt * tile) < m).reshape(nt, tile)
-    cos = np.where(valid, np.einsum("tkc,tc->tk", blocks, axis), 1.0).min(axis=1)
-    # Half-angle beta of the cone; margin covers rounding in the kernel's dot products.
-    cos = np.clip(cos - 1e-9, -1.0, 1.0)
-    sin = np.where(cos > 0.0, np.sqrt(1.0 - cos * cos), 2.0)
-    return np.ascontiguousarray(axis), np.ascontiguousarray(sin)
+    axis = np.empty((nt, 3))
+    sin = np.empty(nt)
+    for t in range(nt):
+        lo, hi = t * tile, min(m, (t + 1) * tile)
+        sx = sy = sz = 0.0
+        for j in range(lo, hi):
+            sx += d[j, 0]
+            sy += d[j, 1]
+            sz += d[j, 2]
+        norm = np.sqrt(sx * sx + sy * sy + sz * sz)
+        if norm > 1e-12:
+            ax, ay, az = sx / norm, sy / norm, sz / norm
+        else:
+            ax, ay, az = 1.0, 0.0, 0.0
+        cmin = 1.0
+        for j in range(lo, hi):
+            cmin = min(cmin, d[j, 0] * ax + d[j, 1] * ay + d[j, 2] * az)
+        # Half-angle beta of the cone; margin covers rounding in the kernel's dot products.
+        c = min(1.0, max(-1.0, cmin - 1e-9))
+        axis[t, 0], axis[t, 1], axis[t, 2] = ax, ay, az
+        sin[t] = np.sqrt(1.0 - c * c) if c > 0.0 else 2.0
+    return axis, sin
 
 
 def tile_order(directions: np.ndarray, tile: int = TILE) -> np.ndarray:
     """A permutation putting unit directions into spatially compact runs of ``tile``.
 
-    A k-d split: each node is cut across its widest coordinate extent, at a whole number of
-    tiles, so every run of ``tile`` consecutive cells (except the last) is one leaf. Compact
-    tiles have narrow bounding cones, so horizon culling skips nearly half the pairs (a
-    lat-long map's rows, cut into runs of 64, skip 38% on a sphere; these 47%). Works for any
+    A k-d split (:func:`domega.environment.kd.kd_nodes`, compiled, O(K log K)): each node is cut
+    across its widest coordinate extent, at a whole number of tiles (the smallest coordinates
+    first, ties by index), so every run of ``tile`` consecutive cells (except the last) is one
+    leaf. Compact tiles have narrow bounding cones, so horizon culling skips nearly half the pairs
+    (a lat-long map's rows, cut into runs of 64, skip 38% on a sphere; these 47%). Works for any
     partition, and for the sub-cells of a bilinear reading.
     """
-    d = np.asarray(directions, dtype=np.float64)
-    order = np.arange(len(d))
-    leaves = []
-    stack = [order]
-    while stack:
-        idx = stack.pop()
-        if len(idx) <= tile:
-            leaves.append(idx)
-            continue
-        pts = d[idx]
-        axis = int(np.argmax(pts.max(axis=0) - pts.min(axis=0)))
-        left = (-(-len(idx) // tile) // 2) * tile  # a whole number of tiles; the remainder goes right
-        part = np.argpartition(pts[:, axis], left - 1)
-        stack.append(idx[part[left:]])  # popped second: the left half comes first
-        stack.append(idx[part[:left]])
-    return np.concatenate(leaves) if leaves else order
+    d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
+    if len(d) == 0:
+        return np.arange(0)
+    return kd_nodes(d, int(tile), False)[0]
 
 
 def tiled(quad: Quadrature, tile: int = TILE, dtype=np.float64):
@@ -126,7 +134,7 @@ def _tiling(quad: Quadrature, tile: int):
     if tile not in per_quad:
         a = setup_cache.cached("tiling", quad, lambda: _build_tiling(quad, tile), ("order", "axis", "sin"),
                                tile=int(tile), rule="kd-widest-or-storage",
-                               code=setup_cache.code_digest(__file__))
+                               code=setup_cache.code_digest(__file__), kd=setup_cache.code_digest(kd_file))
         nt = -(-quad.size // tile)
         if a["order"].shape != (quad.size,) or a["axis"].shape != (nt, 3) or a["sin"].shape != (nt,):
             a = _build_tiling(quad, tile)  # a verified entry of the wrong shape cannot happen; never trust it

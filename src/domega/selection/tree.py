@@ -4,7 +4,9 @@ Built once per map, read by the joint lighting-and-BRDF cut (:mod:`domega.estima
 tree is a binary space partition of the points' unit directions: a node is split along the
 longest side of the axis-aligned box of its directions, at the middle of that side (``split =
 'midpoint'``, so that siblings cover similar angular extents) or at the median point (``split =
-'median'``, a balanced tree); when a midpoint cut leaves one side empty the median is used. A
+'median'``, a balanced tree: the first child holds the floor(n/2) smallest (coordinate, point
+index) pairs, found by selection, :mod:`domega.environment.kd`); when a midpoint cut leaves one
+side empty the median is used. A
 node holding one point is a leaf, so a tree over K points has exactly 2K - 1 nodes.
 
 Points are stored in tree order (``order[j]`` is the quadrature point at position j) so that
@@ -42,6 +44,8 @@ from numba import njit
 
 from ..environment import LUMINANCE_WEIGHTS
 from ..environment import cache as setup_cache
+from ..environment.kd import __file__ as kd_file
+from ..environment.kd import kd_nodes
 from ..errors import DomegaError
 
 #: shrinks cos(beta) of every cone: covers the rounding of d.axis (a few ulp) with room to spare
@@ -179,7 +183,8 @@ def quadrature_tree(quad, split: str = "median") -> LightTree:
     tree = _by_digest.get(memo)
     if tree is None or tree.model != quad.model or tree.source != quad.source:
         a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split)), _STORED, split=split,
-                               margin=CONE_MARGIN, code=setup_cache.code_digest(__file__))
+                               margin=CONE_MARGIN, code=setup_cache.code_digest(__file__),
+                               kd=setup_cache.code_digest(kd_file))
         tree = _from_arrays(quad, split, a)
         _by_digest[memo] = tree
     per_quad[split] = tree
@@ -216,71 +221,13 @@ def _from_arrays(quad, split: str, a: dict) -> LightTree:
 # ---- kernels ------------------------------------------------------------------------------
 
 
-@njit(cache=True)
 def _build(d, median):
-    """Binary space partition of directions d (K, 3): (order, start, end, left, right)."""
-    k = d.shape[0]
-    maxn = 2 * k - 1
-    order = np.arange(k)
-    start = np.empty(maxn, dtype=np.int64)
-    end = np.empty(maxn, dtype=np.int64)
-    left = np.full(maxn, -1, dtype=np.int64)
-    right = np.full(maxn, -1, dtype=np.int64)
-    stack = np.empty(maxn, dtype=np.int64)
-    start[0], end[0] = 0, k
-    nodes = 1
-    top = 0
-    stack[0] = 0
-    top = 1
-    key = np.empty(k)
-    while top > 0:
-        top -= 1
-        node = stack[top]
-        lo, hi = start[node], end[node]
-        if hi - lo < 2:
-            continue
-        # Split along the longest side of the bounding box of the node's directions.
-        mn = np.full(3, np.inf)
-        mx = np.full(3, -np.inf)
-        for j in range(lo, hi):
-            for c in range(3):
-                v = d[order[j], c]
-                mn[c] = min(mn[c], v)
-                mx[c] = max(mx[c], v)
-        ax = 0
-        for c in range(1, 3):
-            if mx[c] - mn[c] > mx[ax] - mn[ax]:
-                ax = c
-        mid = lo
-        if not median:
-            # Midpoint of that side: two-pointer partition (deterministic).
-            cut = 0.5 * (mn[ax] + mx[ax])
-            i, j = lo, hi - 1
-            while i <= j:
-                if d[order[i], ax] < cut:
-                    i += 1
-                else:
-                    t = order[i]
-                    order[i] = order[j]
-                    order[j] = t
-                    j -= 1
-            mid = i
-        if mid <= lo or mid >= hi:
-            # Median point (also the fallback when the midpoint leaves a side empty).
-            for j in range(lo, hi):
-                key[j - lo] = d[order[j], ax]
-            perm = np.argsort(key[:hi - lo], kind="mergesort")
-            seg = order[lo:hi].copy()
-            for j in range(hi - lo):
-                order[lo + j] = seg[perm[j]]
-            mid = lo + (hi - lo) // 2
-        a, b = nodes, nodes + 1
-        nodes += 2
-        start[a], end[a], start[b], end[b] = lo, mid, mid, hi
-        left[node], right[node] = a, b
-        stack[top] = b
-        stack[top + 1] = a
-        top += 2
+    """Binary space partition of directions d (K, 3): (order, start, end, left, right).
+
+    The k-d split of :func:`domega.environment.kd.kd_nodes` with one point per leaf: the median
+    split puts the floor(n/2) smallest (coordinate, index) pairs first, found by selection
+    (O(K log K) in all)."""
+    order, start, end, left, right, _ = kd_nodes(d, 1, not median)
     return order, start, end, left, right
 
 
