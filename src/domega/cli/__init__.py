@@ -19,15 +19,47 @@ import warnings
 from ..errors import DomegaError, DomegaWarning
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: the commands in the order of ``domega --help``: (name, the module of :mod:`domega.cli` that adds it
+#: and its arguments, its one-line help, as that module gives it; tests/test_startup.py checks both)
+COMMANDS = (
+    ("info", "info", "describe an environment map: size, solid angles, power, bad pixels"),
+    ("lights", "lights", "reduce a map to L lights (Dirac or box) and write lights.json"),
+    ("render", "render", "render a sphere under an environment with the exact reference sum"),
+    ("demo", "render", "render spheres under domega's built-in sky for three BRDFs"),
+    ("compare", "analysis", "measure every estimator and light set against the reference"),
+    ("report", "analysis", "write a self-contained HTML report of a compare folder"),
+    ("cache", "cache", "show or clear the on-disk caches (kernels, map set-up) under $DOMEGA_CACHE"),
+)
+
+
+def command_of(argv: list[str]) -> str | None:
+    """The command word of a command line (its first word that is not an option), or None."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word
+    return None
+
+
+def build_parser(command: str | None = "*") -> argparse.ArgumentParser:
+    """The ``domega`` parser. Start-up is kept short by importing a command's module only where it
+    is needed: ``command`` names the one command whose arguments are added (its module's other
+    commands come with it); every other command is a stub with its help line, so ``domega --help``
+    and ``--version`` import neither NumPy nor Numba. ``"*"`` (the default) adds them all."""
+    import importlib
+
     from .. import __version__
-    from . import analysis, cache, info, lights, render
 
     parser = argparse.ArgumentParser(prog="domega", description="Image-based lighting that keeps its d(omega).")
     parser.add_argument("--version", action="version", version=f"domega {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for group in (info, lights, render, analysis, cache):  # the order of `domega --help`
-        group.add_commands(sub)
+    done = set()
+    for name, module, text in COMMANDS:  # the order of `domega --help`
+        if command == "*" or command == name or any(module == m and command == n for n, m, _ in COMMANDS):
+            if module not in done:
+                importlib.import_module(f"{__name__}.{module}").add_commands(sub)
+                done.add(module)
+        else:
+            sub.add_parser(name, help=text)
     return parser
 
 
@@ -51,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     from ..files import discard_pending
 
     try:
-        parser = build_parser()
+        argv = sys.argv[1:] if argv is None else list(argv)
+        parser = build_parser(command_of(argv))
         args = parser.parse_args(argv)
         if not hasattr(args, "negative"):
             args.negative = "absorb"
