@@ -147,3 +147,24 @@ def test_absorb_window_grows_when_a_neighbourhood_is_wide():
     got, rep = apply_negative(rad, sa, "absorb", "wide", warn=False, partition=part)
     assert np.array_equal(got, np.where(want == irr, rad, want / sa[:, None]))
     assert rep["absorb_max_angle_deg"] > 8.0
+
+
+def test_a_reading_that_does_not_fit_is_refused_with_the_memory_it_needs(monkeypatch):
+    import domega.limits as limits
+    from domega.environment import EnvironmentMap, quadrature, read
+    from domega.errors import DomegaError
+
+    part = LatLong(256, 128)
+    env = EnvironmentMap(part, np.ones((part.size, 3)))
+    monkeypatch.setattr(limits, "available_memory", lambda: 1 << 20)  # 1 MiB free
+    points = 4 * 256 * 127  # 2x2 sub-cells of the bilinear node patches
+    need = f"{points * limits.READING_BYTES_PER_POINT / 2**20:.3g} MiB"  # 11.9 MiB
+    with pytest.raises(DomegaError, match=f"{points:,} points and needs about {need}.*--model box"):
+        quadrature(env, "bilinear")
+    with pytest.raises(DomegaError, match="needs about .*--model box"):
+        read(env, "bilinear")
+    with pytest.raises(DomegaError, match=f"{4 * part.size:,} points"):
+        quadrature(env, "box", 2)
+    assert quadrature(env, "box").size == part.size  # the map's own cells are never refused
+    monkeypatch.setattr(limits, "available_memory", lambda: None)  # unknown: no refusal
+    assert quadrature(env, "bilinear").size == points

@@ -48,6 +48,13 @@ MAX_SUBDIVISIONS = 64
 MAX_MIPS = 16
 #: bytes per quadrature node (a direction and an RGB irradiance, float64)
 BYTES_PER_NODE = 48
+#: peak bytes per point while a reading's quadrature is built (its float64 directions and R^Delta,
+#: 48 bytes kept, and the temporaries of the sub-cell integrals), measured with tracemalloc on a
+#: 2048x1024 map: 92 for the bilinear reading, 96 for the box reading; :func:`check_reading_memory`
+READING_BYTES_PER_POINT = 96
+#: ... and while a :func:`~domega.environment.readings.read` of the bilinear reading is built (its
+#: quadrature, the sub-cells' map and the cell of each sub-cell): 176 measured
+READ_BYTES_PER_POINT = 176
 #: bytes per light of a light set (direction, power, sharpness, selection row and diagnostics)
 BYTES_PER_LIGHT = 160
 
@@ -164,6 +171,30 @@ def check_subdivisions(subdivisions, cells: int | None = None, flag: str = "--su
                 f"({_time(nodes * 0.785 * 256 * 256 / PAIRS_PER_SECOND)} at --res 256 and ~1e9 pairs/s)",
                 f"use {flag} {MAX_SUBDIVISIONS} or less")
     return s
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the system can give now (Linux MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_reading_memory(points: int, what: str, bytes_per_point: int = READING_BYTES_PER_POINT) -> None:
+    """Refuse, before allocating, a reading of ``points`` quadrature points that would need more
+    memory than the system has now (the bilinear reading of a 16384x8192 map: 537 M sub-cells at
+    2x2, about 46 GiB to build, 24 GiB kept). ``what`` names the reading and the map."""
+    need = int(points) * int(bytes_per_point)
+    have = available_memory()
+    if have is not None and need > have:
+        raise DomegaError(f"{what} has {points:,} points and needs about {_size(need)} to build "
+                          f"({bytes_per_point} bytes per point), and {_size(have)} is available; use --model box "
+                          "(one point per cell), fewer --subdivisions, or a smaller map (resize it)")
 
 
 def check_mips(mips, flag: str = "--mips"):

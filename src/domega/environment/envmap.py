@@ -99,6 +99,8 @@ class EnvironmentMap:
     @cached_property
     def directions(self) -> np.ndarray:
         """World-frame centre directions (K, 3) of the cells; read-only."""
+        if np.array_equal(self.to_world, np.eye(3)):
+            return self.partition.directions  # read-only already: no second (K, 3) copy
         d = self.partition.directions @ self.to_world.T
         d.setflags(write=False)
         return d

@@ -17,6 +17,7 @@ import OpenImageIO as oiio
 
 from ..errors import DomegaError, DomegaWarning
 from ..files import atomic_write
+from ..limits import available_memory  # noqa: F401  (kept importable from here)
 from ..sphere import Cubemap, LatLong
 from ..sphere.cubemap import FACE_FILE_TAGS
 from .envmap import EnvironmentMap, has_power, no_power_message
@@ -24,23 +25,13 @@ from .layout import LAYOUTS, check_layout, detect_layout, faces_from_cross
 from .policies import apply_negative, apply_nonfinite
 
 
-#: Peak bytes per map cell while a map loads (float32 read, float64 radiance, directions, solid
-#: angles and the negative policy's work), measured on a 2048x1024 map: 412 MB for 2.1 M cells.
-LOAD_BYTES_PER_CELL = 200
+#: Peak bytes per map cell while a map loads: the float32 pixels (12) and the float64 radiance (24)
+#: side by side, the solid angles (8) and the negative policy's work (``absorb`` searches only
+#: near the negative cells of a lat-long map); measured 55.8 on a 4096x2048 map (ru_maxrss of
+#: ``load_environment``; 200 before issue 13). The refusal before reading uses it.
+LOAD_BYTES_PER_CELL = 64
 #: the PNG preview's exposure range in stops (2^64 ~ 1.8e19 already maps any float32 pixel to 0 or 1)
 MAX_EXPOSURE = 64
-
-
-def available_memory() -> int | None:
-    """Bytes of memory the system can give now (Linux MemAvailable), or None if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
 
 
 def check_memory(path: str, width: int, height: int, bytes_per_cell: int = LOAD_BYTES_PER_CELL) -> None:

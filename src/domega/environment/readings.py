@@ -65,6 +65,7 @@ def quadrature(env: EnvironmentMap, model: str = "box", subdivisions: int | None
     from ..limits import check_subdivisions
 
     subdivisions = check_subdivisions(subdivisions, env.partition.size)
+    _check_memory(env, model, subdivisions)
     if model == "box":
         s = 1 if subdivisions is None else int(subdivisions)
         return _box(env, s)
@@ -120,8 +121,27 @@ def read(env: EnvironmentMap, model: str = "box", subdivisions: int | None = Non
     return per_env[key]
 
 
+def _check_memory(env: EnvironmentMap, model: str, subdivisions: int | None, read: bool = False) -> None:
+    """Refuse a reading whose points do not fit in the memory available (before allocating)."""
+    from ..limits import READ_BYTES_PER_POINT, READING_BYTES_PER_POINT, check_reading_memory
+
+    p = env.partition
+    if model == "box":
+        s = 1 if subdivisions is None else max(1, int(subdivisions))
+        if s == 1:
+            return  # the map's own cells: nothing new beyond directions and R^Delta
+        points = p.size * s * s
+    else:
+        s = 2 if subdivisions is None else max(2, int(subdivisions))
+        shape = p.image_shape
+        points = s * s * shape[-1] * max(1, shape[0] - 1) if len(shape) == 2 else p.size * s * s
+    per = READ_BYTES_PER_POINT if (read and model == "bilinear") else READING_BYTES_PER_POINT
+    check_reading_memory(points, f"the {model} reading ({s}x{s} sub-cells) of {p.spec}", per)
+
+
 def _read(env: EnvironmentMap, model: str, subdivisions: int | None) -> Reading:
     p = env.partition
+    _check_memory(env, model, subdivisions, read=True)
     if model == "box":
         s = 1 if subdivisions is None else int(subdivisions)
         if s < 1:

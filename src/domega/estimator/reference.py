@@ -113,24 +113,32 @@ def tiled(quad: Quadrature, tile: int = TILE, dtype=np.float64):
     about 1e-7 of a horizon may be culled, a term of that relative size).
     """
     m = quad.size
-    order, dirs, axis, sin = _tiling(quad, tile)
+    order, axis, sin = _tiling(quad, tile)
     pad = -(-m // tile) * tile
     d = np.zeros((3, pad), dtype=dtype)
     d[1, :] = 1.0  # padding: any unit direction; it carries no irradiance
-    d[:, :m] = dirs.T
     e = np.zeros((3, pad), dtype=dtype)
-    e[:, :m] = quad.irradiance[order].T
+    _gather_columns(quad.directions, order, d)  # no (K, 3) temporary in tile order
+    _gather_columns(quad.irradiance, order, e)
     return list(d), list(e), axis, sin
+
+
+@njit(cache=True)
+def _gather_columns(src, order, out):
+    # out[c, j] = src[order[j], c], rounded to out's type
+    for j in range(order.shape[0]):
+        for c in range(3):
+            out[c, j] = src[order[j], c]
 
 
 _tilings: "weakref.WeakKeyDictionary[Quadrature, dict]" = weakref.WeakKeyDictionary()
 
 
 def _tiling(quad: Quadrature, tile: int):
-    """(order, ordered directions, cone axes, cone sines) of ``quad``, kept while it lives."""
+    """(order, cone axes, cone sines) of ``quad``, kept while it lives."""
     per_quad = _tilings.setdefault(quad, {})
     if tile not in per_quad and quad.size == 0:
-        per_quad[tile] = (np.arange(0), quad.directions, np.zeros((0, 3)), np.zeros(0))
+        per_quad[tile] = (np.arange(0), np.zeros((0, 3)), np.zeros(0))
     if tile not in per_quad:
         a = setup_cache.cached("tiling", quad, lambda: _build_tiling(quad, tile), ("order", "axis", "sin"),
                                tile=int(tile), rule="kd-widest-or-storage",
@@ -138,7 +146,7 @@ def _tiling(quad: Quadrature, tile: int):
         nt = -(-quad.size // tile)
         if a["order"].shape != (quad.size,) or a["axis"].shape != (nt, 3) or a["sin"].shape != (nt,):
             a = _build_tiling(quad, tile)  # a verified entry of the wrong shape cannot happen; never trust it
-        per_quad[tile] = (a["order"], quad.directions[a["order"]], a["axis"], a["sin"])
+        per_quad[tile] = (a["order"], a["axis"], a["sin"])
     return per_quad[tile]
 
 

@@ -1,0 +1,342 @@
+"""Benchmark: full-size maps, 512x256 to 16384x8192 (issue 13): every set-up step and whole commands.
+
+Not a test: it times, prints a markdown table and writes it into its own section of
+``docs/BENCHMARKS.md`` (between the ``bench_scale`` markers; other sections are left alone).
+
+    python bench/bench_scale.py [--sizes 512,2048,4096,8192,16384] [--quick] [--no-write]
+
+Maps: the shared ``sky.exr`` (512x256, half float, negative ringing pixels) upsampled bilinearly
+(periodic in azimuth) to each width, written once per size as a half-float ZIP EXR in a temporary
+folder, row block by row block (the bench's own footprint stays small). Each measurement runs in
+a child process of its own, whose peak RSS comes from ``os.wait4`` and whose CPU seconds
+(user + sys, all threads) from the same rusage; the 1-minute load average is read as it starts.
+
+* step rows (one child per size, in-process timings): OpenImageIO's read alone (the yardstick of
+  the issue's ratios), ``read_image``, the non-finite policy, the negative policy (``absorb``),
+  ``load_environment`` whole, the box and bilinear quadratures, the reference's k-d tiling and the
+  cut's light tree (built, not read from the set-up cache);
+* whole processes, with a warm kernel cache and an empty set-up cache: ``domega --version``,
+  ``domega info``, ``domega lights --method median_cut --count 256``, ``domega render`` (box
+  reference) and ``domega render --estimator cut`` on a small sphere (its size per row), with the
+  cut's relative L2 error against that reference.
+
+The 16384x8192 row runs only with more than 10 GB of memory available (its map is 1.6 GB in
+float32); ``--quick`` skips the whole-process renders and the bilinear quadrature.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import machine_basics, replace_section  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SOURCE = REPO.parent / "shared" / "data" / "hdri" / "sky.exr"
+DOC = REPO / "docs" / "BENCHMARKS.md"
+BEGIN, END = "<!-- bench_scale:begin -->", "<!-- bench_scale:end -->"
+SIZES = (512, 2048, 4096, 8192, 16384)
+#: sphere resolution of the render rows per map width: small at large maps, so the 16K row takes seconds
+SPHERE = {512: 64, 2048: 32, 4096: 16, 8192: 16, 16384: 8}
+BRDF = "ggx:alpha=0.2"
+#: the 16K row needs this much available memory (its processes stay under 4 x 1.6 GB + 1 GB)
+BIG_FREE = 10e9
+
+
+def cpu_flags() -> tuple[str, str]:
+    """(CPU model, widest vector extension) from /proc/cpuinfo."""
+    model, flags = "unknown", set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name") and model == "unknown":
+                model = line.split(":", 1)[1].strip()
+            if line.startswith("flags") and not flags:
+                flags = set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    width = ("512-bit (avx512f)" if "avx512f" in flags else "256-bit (avx2)" if "avx2" in flags
+             else "128-bit (sse2)" if "sse2" in flags else "unknown")
+    return model, width
+
+
+def available() -> float:
+    for line in Path("/proc/meminfo").read_text().splitlines():
+        if line.startswith("MemAvailable:"):
+            return int(line.split()[1]) * 1024.0
+    return 0.0
+
+
+# ---- the maps -------------------------------------------------------------------------------------
+
+
+def make_map(width: int, folder: Path) -> Path:
+    """sky.exr bilinearly upsampled to width x width/2, written by row blocks (half float, ZIP)."""
+    import OpenImageIO as oiio
+
+    from domega.environment.io import read_image
+
+    path = folder / f"sky_{width}x{width // 2}.exr"
+    if path.exists():
+        return path
+    src = read_image(SOURCE).astype(np.float64)
+    h0, w0 = src.shape[:2]
+    h, w = width // 2, width
+    x = (np.arange(w) + 0.5) * (w0 / w) - 0.5
+    x0 = np.floor(x).astype(np.int64)
+    fx = (x - x0)[None, :, None]
+    xa, xb = x0 % w0, (x0 + 1) % w0
+    spec = oiio.ImageSpec(w, h, 3, oiio.HALF)
+    spec.attribute("compression", "zip")
+    tmp = str(path) + ".tmp.exr"
+    out = oiio.ImageOutput.create(tmp)
+    if out is None or not out.open(tmp, spec):
+        raise SystemExit(f"cannot write {tmp}: {oiio.geterror()}")
+    block = max(1, (1 << 22) // w)
+    for y0 in range(0, h, block):
+        y = (np.arange(y0, min(h, y0 + block)) + 0.5) * (h0 / h) - 0.5
+        ya = np.clip(np.floor(y).astype(np.int64), 0, h0 - 1)
+        yb = np.clip(ya + 1, 0, h0 - 1)
+        fy = np.clip(y - ya, 0.0, 1.0)[:, None, None]
+        rows = src[ya] * (1 - fy) + src[yb] * fy
+        px = rows[:, xa] * (1 - fx) + rows[:, xb] * fx
+        if not out.write_scanlines(y0, y0 + len(y), 0, np.ascontiguousarray(px, dtype=np.float32)):
+            raise SystemExit(f"cannot write {tmp}: {out.geterror()}")
+    out.close()
+    os.replace(tmp, path)
+    return path
+
+
+# ---- children -------------------------------------------------------------------------------------
+
+
+def _popen_wait4(argv, env):
+    """Popen + wait4 so that this child's own rusage is read (not the sum over all children)."""
+    load = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
+        p = subprocess.Popen(argv, stdout=fo, stderr=fe, env=env, text=True)
+        _, status, ru = os.wait4(p.pid, 0)
+        p.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.perf_counter() - t0
+        fo.seek(0)
+        fe.seek(0)
+        out, err = fo.read(), fe.read()
+    return {"wall": wall, "cpu": ru.ru_utime + ru.ru_stime, "rss": ru.ru_maxrss * 1024, "load": load,
+            "code": p.returncode, "out": out, "err": err}
+
+
+def child_steps(path: str, bilinear: bool) -> None:
+    """In a child: time each set-up step on ``path``; print one JSON object."""
+    import resource
+
+    import OpenImageIO as oiio
+
+    rows = {}
+
+    def timed(name, fn):
+        load = os.getloadavg()[0]
+        t0, c0 = time.perf_counter(), time.process_time()
+        value = fn()
+        rows[name] = {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "load": load}
+        return value
+
+    def oiio_read():
+        inp = oiio.ImageInput.open(path)
+        px = inp.read_image(0, 0, 0, 3, oiio.FLOAT)
+        inp.close()
+        return px
+
+    from domega.environment.absorb import search_tree
+    from domega.environment.io import load_environment, read_image
+    from domega.environment.policies import apply_negative, apply_nonfinite
+    from domega.environment.readings import quadrature
+    from domega.estimator.reference import TILE, _build_tiling
+    from domega.selection.tree import light_tree
+    from domega.sphere import LatLong
+
+    # Warm-up: compile or load every kernel on a small map, read the file once (page cache).
+    small = LatLong(64, 32)
+    search_tree(small.directions)
+    env = load_environment(str(SOURCE), warn=False)
+    q = quadrature(env)
+    _build_tiling(q, TILE)
+    light_tree(q.directions, q.irradiance)
+    del env, q
+    px = oiio_read()
+    del px
+
+    px = timed("OpenImageIO read", oiio_read)
+    del px
+    img = timed("read_image", lambda: read_image(path))
+    img, _ = timed("non-finite policy", lambda: apply_nonfinite(img, "error", path))
+    h, w = img.shape[:2]
+    part = LatLong(w, h)
+    sa = part.solid_angles
+    rad = np.empty((part.size, 3))
+    rad[...] = img.reshape(-1, 3)
+    del img
+    timed("negative policy (absorb)", lambda: apply_negative(rad, sa, "absorb", path, warn=False, partition=part,
+                                                             inplace=True))
+    del rad
+    env = timed("load_environment (all of the above)", lambda: load_environment(path, warn=False))
+    q = timed("quadrature, box", lambda: quadrature(env, "box"))
+    if bilinear:
+        from domega.errors import DomegaError
+
+        try:
+            timed("quadrature, bilinear 2x2", lambda: quadrature(env, "bilinear"))
+        except DomegaError as e:
+            rows["quadrature, bilinear 2x2"] = {"refused": str(e)}
+    timed("k-d tiling (reference)", lambda: _build_tiling(q, TILE))
+    timed("light tree (cut, median)", lambda: light_tree(q.directions, q.irradiance))
+    print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+
+
+# ---- the table ------------------------------------------------------------------------------------
+
+
+def rel_l2(a_path: Path, b_path: Path) -> float:
+    from domega.environment.io import read_image
+
+    a, b = read_image(a_path).astype(np.float64), read_image(b_path).astype(np.float64)
+    return float(np.sqrt(((a - b) ** 2).sum() / max((b ** 2).sum(), 1e-300)))
+
+
+def bench_size(width: int, folder: Path, cache: Path, quick: bool) -> list[dict]:
+    path = make_map(width, folder)
+    py = sys.executable
+    env = {**os.environ, "DOMEGA_CACHE": str(cache), "PYTHONPATH": str(REPO / "src")}
+    size = f"{width}x{width // 2}"
+    rows = []
+    r = _popen_wait4([py, __file__, "--child-steps", str(path)] + ([] if quick else ["--bilinear"]), env)
+    if r["code"] != 0:
+        raise SystemExit(f"steps at {size} failed:\n{r['err']}")
+    steps = json.loads(r["out"].strip().splitlines()[-1])
+    read = steps["rows"]["OpenImageIO read"]["wall"]
+    for name, s in steps["rows"].items():
+        if "refused" in s:
+            rows.append({"size": size, "row": name, "note": s["refused"]})
+            continue
+        rows.append({"size": size, "row": name, "cpu": s["cpu"], "wall": s["wall"], "load": s["load"],
+                     "ratio": s["wall"] / read})
+    rows.append({"size": size, "row": "(the steps' process)", "rss": steps["rss"], "wall": r["wall"], "cpu": r["cpu"],
+                 "load": r["load"]})
+
+    def whole(name, argv, clear=True, **extra):
+        if clear:
+            shutil.rmtree(cache / "setup", ignore_errors=True)
+        res = _popen_wait4([py, "-m", "domega", *map(str, argv)], env)
+        if res["code"] != 0:
+            rows.append({"size": size, "row": name, "note": "failed: " + res["err"].strip().splitlines()[-1][:200]})
+            return None
+        rows.append({"size": size, "row": name, "cpu": res["cpu"], "wall": res["wall"], "load": res["load"],
+                     "rss": res["rss"], "ratio": res["wall"] / read, **extra})
+        return res
+
+    whole("`domega --version`", ["--version"])
+    whole("`domega info`", ["info", path])
+    whole("`domega lights --method median_cut --count 256`",
+          ["lights", path, "--method", "median_cut", "--count", "256", "-o", folder / "l.json"])
+    if not quick:
+        res = SPHERE[width]
+        ref, cut = folder / f"ref_{width}.exr", folder / f"cut_{width}.exr"
+        whole(f"`domega render` box reference, {res}x{res} sphere", ["render", path, "--brdf", BRDF, "--res", res,
+                                                                      "-o", ref])
+        r = whole(f"`domega render --estimator cut`, {res}x{res} sphere",
+                  ["render", path, "--brdf", BRDF, "--res", res, "--estimator", "cut", "-o", cut])
+        if r is not None and ref.exists():
+            rows[-1]["error"] = rel_l2(cut, ref)
+    return rows
+
+
+def table(info: dict, rows: list[dict], sizes) -> str:
+    def f(v, fmt):
+        return "" if v is None else format(v, fmt)
+
+    lines = [
+        "## Full-size maps (`bench/bench_scale.py`)",
+        "",
+        f"Measured {info['date']} on {info['cpu']} ({info['vector']} vectors, from /proc/cpuinfo), {info['cores']} "
+        f"cores, {info['ram']} RAM; Python {info['python']}, NumPy {info['numpy']}, Numba {info['numba']}. "
+        f"1-minute load average at the start {info['load']:.2f} (per row in the table: the machine is shared, "
+        "so CPU seconds, user + sys of all threads, are the figure to compare). Maps: the shared `sky.exr` "
+        "bilinearly upsampled, half-float ZIP EXR. Steps are timed inside one process per size (kernels "
+        "compiled beforehand); commands are whole processes with a warm kernel cache and an empty set-up "
+        f"cache; renders use `--brdf {BRDF}` on the sphere size given. `ratio` is wall time over "
+        "OpenImageIO's read of the same file (the issue's yardstick: steps <= 1, tree and tiling <= 0.5). "
+        "Re-run with `python bench/bench_scale.py` (`--sizes 512,2048`, `--quick`).",
+        "",
+        "| map | row | CPU-s | wall s | ratio | 1-min load | peak RSS (GB) | error |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        if "note" in r:
+            lines.append(f"| {r['size']} | {r['row']} | | | | | | {r['note']} |")
+            continue
+        lines.append(f"| {r['size']} | {r['row']} | {f(r.get('cpu'), '.3f')} | {f(r.get('wall'), '.3f')} "
+                     f"| {f(r.get('ratio'), '.2f')} | {f(r.get('load'), '.2f')} "
+                     f"| {f(r['rss'] / 1e9 if 'rss' in r else None, '.2f')} | {f(r.get('error'), '.2e')} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default=",".join(map(str, SIZES)), help="map widths (default all five)")
+    ap.add_argument("--quick", action="store_true", help="no renders, no bilinear quadrature")
+    ap.add_argument("--no-write", action="store_true", help="print only; do not update docs/BENCHMARKS.md")
+    ap.add_argument("--keep", default=None, help="folder for the upsampled maps (kept; default a temporary one)")
+    ap.add_argument("--child-steps", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--bilinear", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child_steps:
+        child_steps(args.child_steps, args.bilinear)
+        return 0
+    sizes = [int(s) for s in args.sizes.split(",")]
+    model, vector = cpu_flags()
+    info = {**machine_basics(), "cpu": model, "vector": vector}
+    folder = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="domega-scale-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    cache = Path(tempfile.mkdtemp(prefix="domega-scale-cache-"))
+    rows = []
+    try:
+        # Warm the kernel cache (the reference and the cut for BRDF) on the smallest map.
+        warm = make_map(512, folder)
+        env = {**os.environ, "DOMEGA_CACHE": str(cache), "PYTHONPATH": str(REPO / "src")}
+        for extra in ([], ["--estimator", "cut"]):
+            subprocess.run([sys.executable, "-m", "domega", "render", str(warm), "--brdf", BRDF, "--res", "8",
+                            "-o", str(folder / "warm.exr"), *extra], env=env, check=True, capture_output=True)
+        for width in sizes:
+            if width >= 16384 and available() < BIG_FREE:
+                rows.append({"size": f"{width}x{width // 2}", "row": "(skipped)",
+                             "note": f"{available() / 1e9:.1f} GB available, {BIG_FREE / 1e9:.0f} GB needed"})
+                continue
+            t0 = time.perf_counter()
+            rows += bench_size(width, folder, cache, args.quick)
+            print(f"{width}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+            for map_file in folder.glob("sky_*.exr"):
+                if not args.keep and map_file.name != warm.name:
+                    map_file.unlink()
+    finally:
+        shutil.rmtree(cache, ignore_errors=True)
+        if not args.keep:
+            shutil.rmtree(folder, ignore_errors=True)
+    text = table(info, rows, sizes)
+    print(text)
+    if not args.no_write:
+        replace_section(BEGIN, END, text, DOC)
+        print(f"updated {DOC}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
