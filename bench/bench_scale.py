@@ -49,8 +49,14 @@ SIZES = (512, 2048, 4096, 8192, 16384)
 #: sphere resolution of the render rows per map width: small at large maps, so the 16K row takes seconds
 SPHERE = {512: 64, 2048: 32, 4096: 16, 8192: 16, 16384: 8}
 BRDF = "ggx:alpha=0.2"
-#: the 16K row needs this much available memory (its processes stay under 4 x 1.6 GB + 1 GB)
+#: the 16K row needs this much available memory (its map is 1.6 GB in float32)
 BIG_FREE = 10e9
+#: the bench never runs a measurement whose process would hold more than this (a shared machine)
+MAX_BYTES = 6.5e9
+#: peak bytes per map cell of each measurement, measured at 2048x1024 (peak RSS less the 0.2 GB of an
+#: idle process): what decides whether it runs at a size (``MAX_BYTES``)
+BYTES_PER_CELL = {"steps": 56, "quadrature": 80, "tiling": 140, "tree": 380, "bilinear": 32 + 4 * 92,
+                  "info": 143, "lights": 176, "render": 160, "cut": 715}
 
 
 def cpu_flags() -> tuple[str, str]:
@@ -120,19 +126,40 @@ def make_map(width: int, folder: Path) -> Path:
 
 
 def _popen_wait4(argv, env):
-    """Popen + wait4 so that this child's own rusage is read (not the sum over all children)."""
+    """Run a command: wall and CPU seconds (user + sys, all threads), peak RSS, load at the start.
+
+    Peak RSS comes from ``/usr/bin/time -v`` where it exists (``os.wait4`` of a forked child
+    reports at least the parent's own RSS at the fork), else from ``os.wait4``."""
     load = os.getloadavg()[0]
-    t0 = time.perf_counter()
-    with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
-        p = subprocess.Popen(argv, stdout=fo, stderr=fe, env=env, text=True)
+    timer = Path("/usr/bin/time").exists()
+    with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe, \
+            tempfile.NamedTemporaryFile("r", suffix=".time") as ft:
+        full = ["/usr/bin/time", "-v", "-o", ft.name, *argv] if timer else list(argv)
+        t0 = time.perf_counter()
+        p = subprocess.Popen(full, stdout=fo, stderr=fe, env=env, text=True)
         _, status, ru = os.wait4(p.pid, 0)
-        p.returncode = os.waitstatus_to_exitcode(status)
         wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
         fo.seek(0)
         fe.seek(0)
         out, err = fo.read(), fe.read()
-    return {"wall": wall, "cpu": ru.ru_utime + ru.ru_stime, "rss": ru.ru_maxrss * 1024, "load": load,
+        rss = ru.ru_maxrss * 1024
+        if timer:
+            text = Path(ft.name).read_text()
+            for line in text.splitlines():
+                if "Maximum resident set size" in line:
+                    rss = int(line.split(":")[1]) * 1024
+    return {"wall": wall, "cpu": ru.ru_utime + ru.ru_stime, "rss": rss, "load": load,
             "code": p.returncode, "out": out, "err": err}
+
+
+def fits(what: str, cells: int) -> bool:
+    return BYTES_PER_CELL[what] * cells + 0.2e9 <= MAX_BYTES
+
+
+def too_big(what: str, cells: int) -> str:
+    return (f"not run: about {(BYTES_PER_CELL[what] * cells + 0.2e9) / 1e9:.1f} GB at {BYTES_PER_CELL[what]} bytes "
+            f"per cell, over the bench's {MAX_BYTES / 1e9:.1f} GB")
 
 
 def child_steps(path: str, bilinear: bool) -> None:
@@ -184,21 +211,31 @@ def child_steps(path: str, bilinear: bool) -> None:
     sa = part.solid_angles
     rad = np.empty((part.size, 3))
     rad[...] = img.reshape(-1, 3)
-    del img
+    img = None
     timed("negative policy (absorb)", lambda: apply_negative(rad, sa, "absorb", path, warn=False, partition=part,
                                                              inplace=True))
-    del rad
+    rad = None
     env = timed("load_environment (all of the above)", lambda: load_environment(path, warn=False))
+    k = env.partition.size
+    for what, name in (("quadrature", "quadrature, box"), ("tiling", "k-d tiling (reference)"),
+                       ("tree", "light tree (cut, median)"), ("bilinear", "quadrature, bilinear 2x2")):
+        if not fits(what, k):
+            rows[name] = {"refused": too_big(what, k)}
+    if "quadrature, box" in rows:
+        print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+        return
     q = timed("quadrature, box", lambda: quadrature(env, "box"))
-    if bilinear:
+    if bilinear and "quadrature, bilinear 2x2" not in rows:
         from domega.errors import DomegaError
 
         try:
             timed("quadrature, bilinear 2x2", lambda: quadrature(env, "bilinear"))
         except DomegaError as e:
             rows["quadrature, bilinear 2x2"] = {"refused": str(e)}
-    timed("k-d tiling (reference)", lambda: _build_tiling(q, TILE))
-    timed("light tree (cut, median)", lambda: light_tree(q.directions, q.irradiance))
+    if "k-d tiling (reference)" not in rows:
+        timed("k-d tiling (reference)", lambda: _build_tiling(q, TILE))
+    if "light tree (cut, median)" not in rows:
+        timed("light tree (cut, median)", lambda: light_tree(q.directions, q.irradiance))
     print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
 
 
@@ -222,17 +259,23 @@ def bench_size(width: int, folder: Path, cache: Path, quick: bool) -> list[dict]
     if r["code"] != 0:
         raise SystemExit(f"steps at {size} failed:\n{r['err']}")
     steps = json.loads(r["out"].strip().splitlines()[-1])
-    read = steps["rows"]["OpenImageIO read"]["wall"]
+    read = steps["rows"]["OpenImageIO read"]
+    budget = 4 * 12 * width * (width // 2) + 1e9  # item 7: 4x the float32 map + 1 GB
     for name, s in steps["rows"].items():
         if "refused" in s:
             rows.append({"size": size, "row": name, "note": s["refused"]})
             continue
         rows.append({"size": size, "row": name, "cpu": s["cpu"], "wall": s["wall"], "load": s["load"],
-                     "ratio": s["wall"] / read})
+                     "ratio": s["wall"] / read["wall"], "ratio_cpu": s["cpu"] / max(read["cpu"], 1e-9)})
     rows.append({"size": size, "row": "(the steps' process)", "rss": steps["rss"], "wall": r["wall"], "cpu": r["cpu"],
                  "load": r["load"]})
 
-    def whole(name, argv, clear=True, **extra):
+    cells = width * (width // 2)
+
+    def whole(name, argv, clear=True, what=None, **extra):
+        if what is not None and not fits(what, cells):
+            rows.append({"size": size, "row": name, "note": too_big(what, cells)})
+            return None
         if clear:
             shutil.rmtree(cache / "setup", ignore_errors=True)
         res = _popen_wait4([py, "-m", "domega", *map(str, argv)], env)
@@ -240,20 +283,22 @@ def bench_size(width: int, folder: Path, cache: Path, quick: bool) -> list[dict]
             rows.append({"size": size, "row": name, "note": "failed: " + res["err"].strip().splitlines()[-1][:200]})
             return None
         rows.append({"size": size, "row": name, "cpu": res["cpu"], "wall": res["wall"], "load": res["load"],
-                     "rss": res["rss"], "ratio": res["wall"] / read, **extra})
+                     "rss": res["rss"], "budget": budget, **extra})
         return res
 
     whole("`domega --version`", ["--version"])
-    whole("`domega info`", ["info", path])
+    version = rows[-1]["wall"]
+    whole("`domega info`", ["info", path], what="info", floor=3 * read["wall"] + version + 1)
     whole("`domega lights --method median_cut --count 256`",
-          ["lights", path, "--method", "median_cut", "--count", "256", "-o", folder / "l.json"])
+          ["lights", path, "--method", "median_cut", "--count", "256", "-o", folder / "l.json"], what="lights",
+          floor=4 * read["wall"] + version + 2)
     if not quick:
         res = SPHERE[width]
         ref, cut = folder / f"ref_{width}.exr", folder / f"cut_{width}.exr"
         whole(f"`domega render` box reference, {res}x{res} sphere", ["render", path, "--brdf", BRDF, "--res", res,
-                                                                      "-o", ref])
+                                                                      "-o", ref], what="render")
         r = whole(f"`domega render --estimator cut`, {res}x{res} sphere",
-                  ["render", path, "--brdf", BRDF, "--res", res, "--estimator", "cut", "-o", cut])
+                  ["render", path, "--brdf", BRDF, "--res", res, "--estimator", "cut", "-o", cut], what="cut")
         if r is not None and ref.exists():
             rows[-1]["error"] = rel_l2(cut, ref)
     return rows
@@ -272,20 +317,27 @@ def table(info: dict, rows: list[dict], sizes) -> str:
         "so CPU seconds, user + sys of all threads, are the figure to compare). Maps: the shared `sky.exr` "
         "bilinearly upsampled, half-float ZIP EXR. Steps are timed inside one process per size (kernels "
         "compiled beforehand); commands are whole processes with a warm kernel cache and an empty set-up "
-        f"cache; renders use `--brdf {BRDF}` on the sphere size given. `ratio` is wall time over "
-        "OpenImageIO's read of the same file (the issue's yardstick: steps <= 1, tree and tiling <= 0.5). "
+        f"cache; renders use `--brdf {BRDF}` on the sphere size given. The ratios are a step's CPU and wall "
+        "time over OpenImageIO's read of the same file (the issue's yardstick: steps <= 1, tree and tiling "
+        "<= 0.5); the RSS budget is item 7's 4x the map's float32 size + 1 GB; the wall floor is item 1's "
+        "for whole processes (`info` 3x the read + start-up + 1 s, `lights` 4x the read + start-up + 2 s, "
+        "start-up being `domega --version`'s wall time). A measurement whose process would hold more than "
+        f"{MAX_BYTES / 1e9:.1f} GB (bytes per cell measured at 2048x1024) is not run on this shared machine. "
         "Re-run with `python bench/bench_scale.py` (`--sizes 512,2048`, `--quick`).",
         "",
-        "| map | row | CPU-s | wall s | ratio | 1-min load | peak RSS (GB) | error |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "| map | row | CPU-s | wall s | CPU / read CPU | wall / read wall | 1-min load | peak RSS (GB) "
+        "| RSS budget (GB) | wall floor (s) | error |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         if "note" in r:
-            lines.append(f"| {r['size']} | {r['row']} | | | | | | {r['note']} |")
+            lines.append(f"| {r['size']} | {r['row']} | | | | | | | | | {r['note']} |")
             continue
         lines.append(f"| {r['size']} | {r['row']} | {f(r.get('cpu'), '.3f')} | {f(r.get('wall'), '.3f')} "
-                     f"| {f(r.get('ratio'), '.2f')} | {f(r.get('load'), '.2f')} "
-                     f"| {f(r['rss'] / 1e9 if 'rss' in r else None, '.2f')} | {f(r.get('error'), '.2e')} |")
+                     f"| {f(r.get('ratio_cpu'), '.2f')} | {f(r.get('ratio'), '.2f')} | {f(r.get('load'), '.2f')} "
+                     f"| {f(r['rss'] / 1e9 if 'rss' in r else None, '.2f')} "
+                     f"| {f(r['budget'] / 1e9 if 'budget' in r else None, '.2f')} | {f(r.get('floor'), '.2f')} "
+                     f"| {f(r.get('error'), '.2e')} |")
     return "\n".join(lines) + "\n"
 
 
