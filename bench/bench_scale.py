@@ -375,6 +375,8 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             rows += bench_size(width, folder, cache, args.quick)
             print(f"{width}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+            if not args.no_write:  # after every size: a long run that is stopped keeps what it measured
+                replace_section(BEGIN, END, table(info, rows, sizes), DOC)
             for map_file in folder.glob("sky_*.exr"):
                 if not args.keep and map_file.name != warm.name:
                     map_file.unlink()

@@ -26,7 +26,6 @@ from numba import njit
 from ..brdf import BRDF
 from ..environment import Quadrature
 from ..environment import cache as setup_cache
-from ..environment.kd import __file__ as kd_file
 from ..environment.kd import kd_nodes
 from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
@@ -142,7 +141,7 @@ def _tiling(quad: Quadrature, tile: int):
     if tile not in per_quad:
         a = setup_cache.cached("tiling", quad, lambda: _build_tiling(quad, tile), ("order", "axis", "sin"),
                                tile=int(tile), rule="kd-widest-or-storage",
-                               code=setup_cache.code_digest(__file__), kd=setup_cache.code_digest(kd_file))
+                               code=setup_cache.code_digest(__file__))
         nt = -(-quad.size // tile)
         if a["order"].shape != (quad.size,) or a["axis"].shape != (nt, 3) or a["sin"].shape != (nt,):
             a = _build_tiling(quad, tile)  # a verified entry of the wrong shape cannot happen; never trust it

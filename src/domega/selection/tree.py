@@ -44,7 +44,6 @@ from numba import njit
 
 from ..environment import LUMINANCE_WEIGHTS
 from ..environment import cache as setup_cache
-from ..environment.kd import __file__ as kd_file
 from ..environment.kd import kd_nodes
 from ..errors import DomegaError
 
@@ -183,8 +182,7 @@ def quadrature_tree(quad, split: str = "median") -> LightTree:
     tree = _by_digest.get(memo)
     if tree is None or tree.model != quad.model or tree.source != quad.source:
         a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split)), _STORED, split=split,
-                               margin=CONE_MARGIN, code=setup_cache.code_digest(__file__),
-                               kd=setup_cache.code_digest(kd_file))
+                               margin=CONE_MARGIN, code=setup_cache.code_digest(__file__))
         tree = _from_arrays(quad, split, a)
         _by_digest[memo] = tree
     per_quad[split] = tree
