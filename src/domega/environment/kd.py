@@ -16,11 +16,11 @@ O(K log^2 K).
   (the first child holds a whole number of tiles, ceil(n/tile)//2 of them; leaves hold at most
   ``tile`` points). ``midpoint`` cuts at the middle of the side instead (the cut's other split),
   falling back to the median when one side would be empty.
-The tile order and the light tree are kept in the set-up cache (:mod:`.cache`), keyed by their own
-modules' source: a change here that changes a split must bump :data:`.cache.FORMAT`.
-
 * :func:`knn_positive` finds the nearest points with positive weight (chord distance, exact in
   float64), through a k-d tree whose leaves are runs of its order, with a bounding box per node.
+
+The tile order and the light tree are kept in the set-up cache (:mod:`.cache`), keyed by their own
+modules' source: a change here that changes a split must bump :data:`.cache.FORMAT`.
 """
 
 from __future__ import annotations
