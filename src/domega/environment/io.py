@@ -17,6 +17,7 @@ import OpenImageIO as oiio
 
 from ..errors import DomegaError, DomegaWarning
 from ..files import atomic_write
+from ..limits import available_memory  # noqa: F401  (kept importable from here)
 from ..sphere import Cubemap, LatLong
 from ..sphere.cubemap import FACE_FILE_TAGS
 from .envmap import EnvironmentMap, has_power, no_power_message
@@ -24,23 +25,13 @@ from .layout import LAYOUTS, check_layout, detect_layout, faces_from_cross
 from .policies import apply_negative, apply_nonfinite
 
 
-#: Peak bytes per map cell while a map loads (float32 read, float64 radiance, directions, solid
-#: angles and the negative policy's work), measured on a 2048x1024 map: 412 MB for 2.1 M cells.
-LOAD_BYTES_PER_CELL = 200
+#: Peak bytes per map cell while a map loads: the float32 pixels (12) and the float64 radiance (24)
+#: side by side, the solid angles (8) and the negative policy's work (``absorb`` searches only
+#: near the negative cells of a lat-long map); measured 55.8 on a 4096x2048 map (ru_maxrss of
+#: ``load_environment``; 200 before issue 13). The refusal before reading uses it.
+LOAD_BYTES_PER_CELL = 64
 #: the PNG preview's exposure range in stops (2^64 ~ 1.8e19 already maps any float32 pixel to 0 or 1)
 MAX_EXPOSURE = 64
-
-
-def available_memory() -> int | None:
-    """Bytes of memory the system can give now (Linux MemAvailable), or None if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
 
 
 def check_memory(path: str, width: int, height: int, bytes_per_cell: int = LOAD_BYTES_PER_CELL) -> None:
@@ -238,6 +229,7 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
             faces.append(img)
             nonfinite_pixels += rep["nonfinite_pixels"]  # counted before --nonfinite zero clears them
         cells = np.stack(faces)
+        del faces, img
         partition, layout, report = Cubemap(cells.shape[1]), "faces", {**rep, "nonfinite_pixels": nonfinite_pixels}
     else:
         img = read_image(path)
@@ -251,13 +243,18 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
         else:
             cells = faces_from_cross(img, layout)
             partition = Cubemap(cells.shape[1])
+        del img
     try:
-        radiance = partition.from_image(cells.astype(np.float64))
+        # The one float64 copy of the pixels (the map's radiance); the float32 image goes.
+        radiance = np.empty((partition.size, 3))
+        radiance[...] = partition.from_image(cells)
+        del cells
         radiance, neg_report = apply_negative(radiance, partition.solid_angles, negative, path, warn=warn,
-                                              directions=partition.directions)
+                                              partition=partition, inplace=True)
     except MemoryError:
         raise DomegaError(f"{path}: out of memory loading a map of {partition.size} cells ({partition.spec}); "
                           f"it needs about {partition.size * LOAD_BYTES_PER_CELL / 2**30:.1f} GiB") from None
+    radiance.setflags(write=False)  # EnvironmentMap takes a read-only float64 array as it is
     report = {**report, **neg_report, "layout": layout, "file": path}
     env = EnvironmentMap(partition, radiance, name=Path(path).stem.replace("{face}", ""), report=report)
     if warn:
