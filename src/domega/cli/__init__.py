@@ -24,7 +24,7 @@ from ..errors import DomegaError, DomegaWarning
 COMMANDS = (
     ("info", "info", "describe an environment map: size, solid angles, power, bad pixels"),
     ("lights", "lights", "reduce a map to L lights (Dirac or box) and write lights.json"),
-    ("render", "render", "render a sphere under an environment with the exact reference sum"),
+    ("render", "render", "render a sphere (or a mesh, --mesh) under an environment, by the exact reference sum or an estimator"),
     ("demo", "render", "render spheres under domega's built-in sky for three BRDFs"),
     ("compare", "analysis", "measure every estimator and light set against the reference"),
     ("report", "analysis", "write a self-contained HTML report of a compare folder"),

@@ -126,7 +126,7 @@ def add_commands(sub) -> None:
     from ..estimator.build import PRECISIONS
     from ..shading import CAMERAS
 
-    p = sub.add_parser("render", help="render a sphere under an environment with the exact reference sum")
+    p = sub.add_parser("render", help="render a sphere (or a mesh, --mesh) under an environment, by the exact reference sum or an estimator")
     add_env_args(p)
     p.add_argument("--brdf", required=True, help="BRDF spec, e.g. lambert:albedo=0.8 or ggx:alpha=0.1,f0=0.04")
     p.add_argument("--res", type=int, default=256, help="image width and height in pixels (default 256)")
