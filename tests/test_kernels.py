@@ -307,19 +307,24 @@ def _has_avx512() -> bool:
     return "avx512f" in flags
 
 
-def test_domega_before_numba_gives_512_bit_vectors_where_the_cpu_has_them():
-    features, zmm = _probe()
-    if _has_avx512():
-        assert features.endswith(",-prefer-256-bit") and "+avx512f" in features
-        assert zmm > 0
-    else:
-        assert features == "" and zmm == 0
+def test_the_cli_and_the_opt_in_give_512_bit_vectors_where_the_cpu_has_them():
+    assert _probe() == ("", 0)  # a plain import leaves every Numba library in the process alone
+    wide = _has_avx512()
+    # the CLI's main calls wide_vectors() before any command imports Numba; so may a program
+    for features, zmm in (_probe(first="domega", second="domega.cli; domega.wide_vectors(); import numba"),
+                          _probe(DOMEGA_VECTOR_BITS="512")):
+        if wide:
+            assert features.endswith(",-prefer-256-bit") and "+avx512f" in features
+            assert zmm > 0
+        else:
+            assert features == "" and zmm == 0
 
 
 def test_the_vector_width_is_left_alone_when_asked_or_too_late():
     if not _has_avx512():
         pytest.skip("the CPU has no AVX-512: nothing to leave alone")
-    assert _probe(DOMEGA_VECTOR_BITS="256") == ("", 0)  # the user's opt-out
-    assert _probe(first="numba", second="domega") == ("", 0)  # Numba imported first: its own default
-    features, _ = _probe(NUMBA_CPU_FEATURES="+avx2,+fma")  # the user's own features win
+    opt_in = "domega; domega.wide_vectors(); import numba"
+    assert _probe(second=opt_in, DOMEGA_VECTOR_BITS="256") == ("", 0)  # the user's opt-out
+    assert _probe(first="numba", second=opt_in) == ("", 0)  # Numba imported first: its own default
+    features, _ = _probe(second=opt_in, NUMBA_CPU_FEATURES="+avx2,+fma")  # the user's own features win
     assert features == "+avx2,+fma"

@@ -1,9 +1,13 @@
 """The package's imports point one way: from the CLI down to the sphere, never back up.
 
-Layers, lowest first: errors, files, progress bars and limits; the sphere and its partitions; environment maps and
-BRDFs (independent of each other); shading points; selection; estimators; analysis; report; the
-public API; the CLI. A module may import its own layer or lower ones. Kernel templates are read
-as text, never imported, and are left out.
+Layers, lowest first: errors, files, progress bars and limits; the sphere and its partitions; environment maps,
+BRDFs (independent of each other) and scenes (meshes, cameras, rays); shading points; selection;
+estimators; the engine bake; analysis; report; the public API; the CLI. A module may import its
+own layer or lower ones. Kernel templates are read as text, never imported, and are left out.
+
+One deliberate exception, checked here so it stays one: the estimator registry names a run
+function of a higher layer by a dotted string (``_dotted("module:function")``, imported when it
+runs), so that an engine's estimator is one registry entry (``split-sum``).
 """
 
 from __future__ import annotations
@@ -17,6 +21,8 @@ LAYERS = {"errors": 0, "files": 0, "progress": 0, "limits": 0, "sphere": 1, "env
           "estimator": 5, "engine": 5.5, "analysis": 6, "report": 7, "api": 8, "cli": 9, "__init__": 10, "__main__": 10}
 #: pairs of one layer that must not import each other either
 INDEPENDENT = {("brdf", "environment"), ("environment", "brdf")}
+#: run functions the registry names by dotted path, from a layer above it: (file, module)
+DOTTED = {("estimator/registry.py", "domega.engine.split_sum")}
 
 
 def imports_of(path: Path) -> set[str]:
@@ -45,6 +51,25 @@ def violations() -> list[tuple[str, str]]:
             if LAYERS[them] > LAYERS[me] or (me, them) in INDEPENDENT:
                 out.append((str(path.relative_to(ROOT)), target))
     return out
+
+
+def dotted_references() -> set[tuple[str, str]]:
+    """Every ``_dotted("module:function")`` call of the package: (file, module)."""
+    out = set()
+    for path in sorted(ROOT.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "_dotted"
+                    and node.args and isinstance(node.args[0], ast.Constant)):
+                out.add((path.relative_to(ROOT).as_posix(), node.args[0].value.partition(":")[0]))
+    return out
+
+
+def test_the_dotted_run_functions_are_the_listed_exception():
+    found = dotted_references()
+    assert found == DOTTED, found
+    for file, module in found:  # each names a real module of a layer above its caller
+        assert (ROOT.parent / Path(*module.split("."))).with_suffix(".py").exists()
+        assert LAYERS[module.split(".")[1]] > LAYERS[file.split("/")[0]]
 
 
 def test_every_package_has_a_layer():

@@ -391,3 +391,19 @@ def test_a_mesh_of_a_million_triangles_renders_the_sphere(tmp_path):
     inner = interior_of(inner)
     # Faceting (sagitta ~3e-5) and the grazing cells near the horizon: well under 1%.
     assert np.abs(a.image[inner] / b.image[inner] - 1.0).max() < 1e-2
+
+
+def test_flags_a_scene_cannot_use_are_refused_not_ignored():
+    # --fov on an orthographic camera, --visibility-samples with nothing that shadows, --ground-brdf
+    # without a ground: each would be silently ignored, so each is an error naming the flag.
+    import domega
+
+    env = sky(32, 16)
+    with pytest.raises(DomegaError, match="--fov"):
+        default_camera(Scene(None, None, None), "ortho", fov_deg=40.0)
+    with pytest.raises(DomegaError, match="--visibility-samples"):
+        domega.render(env, "lambert:albedo=0.5", res=8, visibility_samples=4)
+    with pytest.raises(DomegaError, match="--ground-brdf"):
+        domega.render(env, "lambert:albedo=0.5", res=8, ground_brdf="lambert:albedo=0.2")
+    ortho = default_camera(Scene(None, None, None), "ortho")  # no --fov: the sphere's own framing
+    assert ortho.kind == "ortho" and ortho.half_width == 1.0

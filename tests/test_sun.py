@@ -55,3 +55,18 @@ def test_bake_with_sun_prefilters_the_residual():
     assert b.sun is not None
     # the residual's mip 0 holds (almost) no sun: its brightest texel is far below the full map's
     assert b.specular[0].max() < 0.01 * full.specular[0].max()
+
+
+def test_a_region_no_brighter_than_its_surround_gives_no_sun():
+    # A plateau out to 8 degrees (its peak at the centre, 1e-10 above the rest), dark beyond: the
+    # 2-degree search region carries nothing above its ring, so there is no sun (and no division
+    # by a zero axis).
+    p = LatLong(512, 256)
+    peak = np.array([0.0, 0.6, 0.8])
+    c = p.directions @ peak
+    rad = np.where((c >= math.cos(math.radians(8.0)))[:, None], 1.0 + 1e-10 * c[:, None], 0.0) * np.ones((1, 3))
+    env = EnvironmentMap(p, rad)
+    with pytest.warns(DomegaWarning, match="no luminance above its surround"):
+        sun, residual = cut_sun(env, search_deg=2.0)
+    assert sun is None
+    np.testing.assert_array_equal(residual, env.irradiance)

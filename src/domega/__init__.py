@@ -26,6 +26,11 @@ class _WideVectors:
     ``NUMBA_CPU_NAME`` or ``NUMBA_CPU_FEATURES`` is set, with ``DOMEGA_VECTOR_BITS=256``, on a
     CPU without AVX-512, or if Numba was imported before domega. The features are part of
     Numba's cache key, so the two widths never share compiled code.
+
+    The setting is process-wide (every Numba library in the process, and child processes, see
+    it), so a library import does not make it: the ``domega`` command calls :func:`wide_vectors`
+    for its own process, and a program that imports domega opts in with ``DOMEGA_VECTOR_BITS=512``
+    or by calling :func:`wide_vectors` before Numba is imported.
     """
 
     @classmethod
@@ -51,8 +56,18 @@ class _WideVectors:
             pass
 
 
-if "numba" not in _sys.modules:
-    _sys.meta_path.insert(0, _WideVectors)
+def wide_vectors() -> bool:
+    """Let Numba use 512-bit vectors where the CPU has AVX-512 (:class:`_WideVectors`); True if the
+    hook is in place, False if Numba is already imported (too late: its default width stays)."""
+    if "numba" in _sys.modules:
+        return False
+    if _WideVectors not in _sys.meta_path:
+        _sys.meta_path.insert(0, _WideVectors)
+    return True
+
+
+if _os.environ.get("DOMEGA_VECTOR_BITS") == "512":
+    wide_vectors()
 
 #: the names resolved lazily from :mod:`domega.api`
 API = ("load_environment", "parse_brdf", "render", "build_lights", "estimate", "compare")

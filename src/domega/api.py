@@ -211,6 +211,12 @@ def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str =
         raise DomegaError(f"--spp must be >= 1, got {spp}")
     if camera is None:  # the sphere's framing is orthographic, a mesh's a pinhole
         camera = "persp" if scene is not None and scene.mesh is not None else "ortho"
+    occludes = scene is not None and scene.occludes
+    if visibility_samples != 1 and not occludes:
+        raise DomegaError(f"--visibility-samples {visibility_samples}: nothing shadows this scene (no --mesh, no "
+                          "--ground), so there is no shadow ray to sample; leave it out")
+    if ground_brdf is not None and (scene is None or scene.plane is None):
+        raise DomegaError("--ground-brdf needs --ground (there is no ground to shade)")
     if scene is not None and (scene.mesh is not None or scene.camera is not None or scene.plane is not None) \
             or spp != 1:
         return _render_scene(env, brdf, entry, scene, res=res, camera=camera, model=model, lights=lights,

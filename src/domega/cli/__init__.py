@@ -82,7 +82,10 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .. import wide_vectors
     from ..files import discard_pending
+
+    wide_vectors()  # this process's Numba kernels use the CPU's full vector width (domega/__init__.py)
 
     try:
         argv = sys.argv[1:] if argv is None else list(argv)

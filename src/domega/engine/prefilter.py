@@ -49,6 +49,10 @@ from ..estimator.cut import cap_range
 from .heap import heap_pop, heap_push
 from ..sphere.cubemap import ktx_axes, ktx_solid_angles, ktx_texel_centres, ktx_texel_of
 
+#: the Smith masking of the exported DFG LUT (CONV-DFG): height-correlated, as Filament and
+#: three.js shade; domega's own GGX lobe defaults to the separable form (``ggx:smith=...``)
+LUT_SMITH = "correlated"
+
 #: texels per task of the parallel loop (each task owns one heap)
 CHUNK = 16
 #: heap slots per texel cut (nodes in the cut at once); a full heap stops refinement, bound kept
@@ -715,7 +719,7 @@ def bake(env: EnvironmentMap, *, size: int = 256, mips: int | None = None, rough
     step()
 
     t0 = time.perf_counter()
-    table = dfg.dfg_lut(int(lut)) if lut else np.zeros((0, 0, 4), dtype=np.float32)
+    table = dfg.dfg_lut(int(lut), LUT_SMITH) if lut else np.zeros((0, 0, 4), dtype=np.float32)
     timings["lut"] = time.perf_counter() - t0
     step()
 
@@ -724,7 +728,7 @@ def bake(env: EnvironmentMap, *, size: int = 256, mips: int | None = None, rough
         "alpha": "roughness^2", "roughness_map": roughness_map, "tol": tol,
         "max_relative_bound": stats["max_bound"], "evaluations": stats["evaluations"],
         "mip_seconds": stats["seconds"], "sh_order": int(sh_order), "sh_window": sh_window,
-        "sh_basis": shmod.BASIS_DOC, "irradiance_size": irradiance_size,
+        "sh_basis": shmod.BASIS_DOC, "irradiance_size": irradiance_size, "lut_smith": LUT_SMITH,
         "irradiance_max_relative_bound": float(np.max(irr_bound / np.maximum(irr, 1e-300))) if irr.size else 0.0,
         "units": {"specular": "W m^-2 sr^-1 (radiance)", "irradiance": "W m^-2", "sh": "W m^-2 (irradiance)",
                   "sun": "W m^-2 and lux"},

@@ -32,6 +32,8 @@ SEARCH_DEG = 5.0
 THRESHOLD = 0.02
 #: largest solid angle of a compact source (sr): a cap of about 8 degrees diameter
 MAX_SOLID_ANGLE = 0.015
+#: a sun must carry more than this fraction of its region's luminance power above the surround
+SURROUND_MARGIN = 1e-6
 #: lumens per watt of the photopic luminous efficacy
 LUMENS_PER_WATT = 683.0
 
@@ -63,6 +65,11 @@ def cut_sun(env: EnvironmentMap, search_deg: float = SEARCH_DEG, threshold: floa
     e_sun = carried.sum(axis=0)
     w = carried @ LUMINANCE_WEIGHTS
     axis = (w[:, None] * d[region]).sum(axis=0)
+    if not w.sum() > SURROUND_MARGIN * float((e[region] @ LUMINANCE_WEIGHTS).sum()) or not np.linalg.norm(axis) > 0.0:
+        # the region is no brighter than its surround (to rounding): there is nothing to cut
+        warnings.warn(DomegaWarning(f"--sun auto: the brightest region of {env.name or 'the map'} carries no "
+                                    "luminance above its surround; prefiltering the whole map"), stacklevel=2)
+        return None, np.array(e)
     axis /= np.linalg.norm(axis)
     diameter = math.degrees(2.0 * math.acos(max(-1.0, 1.0 - omega / (2.0 * math.pi))))
     sun = Sun(direction=axis, irradiance=e_sun, illuminance=float(LUMENS_PER_WATT * e_sun @ LUMINANCE_WEIGHTS),

@@ -104,6 +104,9 @@ def frame_sphere(kind: str, centre, radius: float, fov_deg: float | None = None,
     """A camera of ``kind`` fitting the sphere (centre, radius): the default framing (module
     docstring), with any of fov, look-from, look-at and up replaced by the given ones."""
     centre = np.asarray(centre, dtype=np.float64)
+    if kind == "ortho" and fov_deg is not None:
+        raise DomegaError("--fov is the field of view of --camera persp; an orthographic camera has none "
+                          "(its film fits the object): leave --fov out or use --camera persp")
     fov = DEFAULT_FOV if fov_deg is None else float(fov_deg)
     if not (0.0 < fov < 180.0):
         raise DomegaError(f"--fov must be between 0 and 180 degrees (exclusive), got {fov_deg}")

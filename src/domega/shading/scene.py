@@ -79,7 +79,7 @@ def default_camera(scene: Scene, kind: str = "persp", fov_deg=None, look_from=No
     (ortho: film [-1, 1]^2 from +Z; persp: a pinhole at (0, 0, 4), 30 degrees *vertical*, so the
     same horizontally on a square image), a mesh gets its bounding sphere fitted."""
     if scene.is_sphere:
-        fov = 30.0 if fov_deg is None else fov_deg
+        fov = (30.0 if fov_deg is None else fov_deg) if kind == "persp" else fov_deg
         if kind == "persp" and look_from is None and look_at is None:
             look_from, look_at = (0.0, 0.0, 4.0), (0.0, 0.0, 0.0)
         cam = frame_sphere(kind, np.zeros(3), 1.0 / 1.05, fov, look_from, look_at, up)
