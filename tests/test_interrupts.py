@@ -112,9 +112,12 @@ def test_ctrl_c_during_render(big_map, tmp_path):
 
 def test_ctrl_c_during_lights(big_map, tmp_path):
     out = tmp_path / "out"
+    # Interrupted while it works (loading, the tree, k-means: seconds), not when its temporaries
+    # appear: those are written in the last tenth of a second, so an interrupt 0.3 s later raced the
+    # end of the process (a SIGINT during interpreter finalization kills it with -2, not 130).
     code, stdout, err = interrupt(
         ["lights", big_map, "--method", "kmeans", "--count", "256", "-o", out / "l.json", "--gltf", out / "l.gltf"],
-        lambda: bool(temporaries(out)) if out.is_dir() else False, delay=0.3)
+        lambda: True, delay=1.5)
     assert_interrupted(code, err)
     assert sorted(p.name for p in out.iterdir()) == []  # nothing written, no temporary file
 

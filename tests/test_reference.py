@@ -341,13 +341,19 @@ def test_estimate_records_what_produced_it():
     assert est.radiance.shape == (10, 3) and est.seconds >= 0
 
 
+#: blocked against point-by-point sums: a few roundings of a tile's sum in its precision
+BLOCKED_RTOL = {"float64": 1e-13, "float32": 1e-6}
+
+
 @pytest.mark.parametrize("precision", ["float64", "float32"])
-def test_blocks_of_points_give_bitwise_the_point_by_point_sums(precision):
+def test_blocks_of_points_give_the_point_by_point_sums(precision):
     """reference_sum (blocks of BLOCK points per pass over the tiles) against reference_sum_unblocked.
 
     301 points (not a whole number of blocks), views on both sides of the horizon, a map with
     tiles culled for some points of a block and not for others: each point's sum is the same
-    sequence of operations, so the results are bitwise equal.
+    sequence of tiles and terms. The inner loop is compiled with reassociation allowed
+    (``_FASTMATH``), and LLVM may vectorize it differently in the two contexts, so the two agree to
+    the rounding of a tile's sum (BLOCKED_RTOL), not always bit for bit (seen in full-suite runs).
     """
     from domega.estimator.build import kernels
     from domega.estimator.reference import TILE, tiled
@@ -366,5 +372,6 @@ def test_blocks_of_points_give_bitwise_the_point_by_point_sums(precision):
     k.reference_sum(*args, blocked)
     k.reference_sum_unblocked(*args, single)
     assert (single != 0).any(axis=1).mean() > 0.3 and (single == 0).all(axis=1).any()  # both kinds of point
-    np.testing.assert_array_equal(blocked, single)
+    rtol = BLOCKED_RTOL[precision]
+    np.testing.assert_allclose(blocked, single, rtol=rtol, atol=rtol * np.abs(single).max())
     np.testing.assert_array_equal(blocked, reference(quad, brdf, points, precision=precision).radiance)

@@ -15,7 +15,8 @@ memory once per block and reused from L1 by the block's points: the map is strea
 times, not P times, and the per-pair cost stays flat once the map outgrows the caches
 (docs/BENCHMARKS.md, reference section). Each point's sum runs over the same tiles in the same
 order with the same inner loop as point by point (``reference_sum_unblocked``, kept as its twin),
-so the two give bitwise the same results.
+so the two agree to the rounding of a tile's sum (the inner loop may reassociate, and LLVM may
+vectorize it differently in the two; tests/test_reference.py, BLOCKED_RTOL).
 """
 
 import numpy as np
@@ -74,7 +75,7 @@ def _block_sum(p, n, wo, cos_o, s0, s1, dx, dy, dz, er, eg, eb, tile_axis, tile_
     """out[s] for the points s0 .. s1 - 1: one pass over the tiles, each tile summed for every point.
 
     Per point, the tiles come in the same order and each is summed by the same loop as in
-    :func:`_point_sum`, so each point's sum is bitwise the same.
+    :func:`_point_sum`, so each point's sum is the same to the rounding of a tile's sum.
     """
     m = s1 - s0
     acc = np.zeros((m, 3))
@@ -114,7 +115,7 @@ def _block_sum(p, n, wo, cos_o, s0, s1, dx, dy, dz, er, eg, eb, tile_axis, tile_
 def reference_sum(p, n, wo, cos_o, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, zero, out):
     """out[s] = sum_k e[k] F_r(wo[s], d[k], n[s]), by blocks of ``BLOCK`` points (module docstring).
 
-    The arguments are those of :func:`reference_sum_unblocked`, and the results bitwise its own.
+    The arguments are those of :func:`reference_sum_unblocked`, and the results its own to rounding.
     """
     count = n.shape[0]
     for blk in prange((count + BLOCK - 1) // BLOCK):
