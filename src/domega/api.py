@@ -296,7 +296,7 @@ def _render_scene(env, brdf, entry, scene, *, res, camera, model, lights, precis
         radiance, visibility, parts = shade_surfaces(entry.name, env, {OBJECT: brdf, GROUND: ground}, points,
                                                      sp.surface, tracer, lights, model=model,
                                                      subdivisions=subdivisions, samples=visibility_samples,
-                                                     progress=progress)
+                                                     progress=progress, tol=tol, count=count)
         est = VisibleEstimate(radiance, parts[0].estimator if parts else entry.name,
                               parts[0].model if parts else model, spec, time.perf_counter() - t0,
                               sum(e.pairs for e in parts), shadow_rays=sum(e.shadow_rays for e in parts))

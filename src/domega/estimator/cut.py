@@ -75,7 +75,7 @@ class CutEstimate(Estimate):
 
 
 def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None = None, model: str = "box",
-        split: str = "median", bucket: int = BUCKET) -> CutEstimate:
+        split: str = "median", bucket: int = BUCKET, record: tuple | None = None) -> CutEstimate:
     """The adaptive cut estimate of the reflection sum for every shading point.
 
     ``source`` is an EnvironmentMap (read with ``model``, its tree built with ``split``), a
@@ -86,16 +86,11 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     of at most that many points, once chosen for refinement, is summed exactly over its points
     (each counted as an evaluated leaf) instead of split; 0 or 1 always splits, and so does a cut
     with a ``budget`` (which counts evaluations: buckets would spend it on points rather than on
-    the nodes of the largest bounds; ``CutEstimate.bucket`` is the value used).
+    the nodes of the largest bounds; ``CutEstimate.bucket`` is the value used). ``record``:
+    None, or the arrays (idx (P, C) int64, val (P, C, 3)) that receive each point's final cut
+    (:func:`final_cut`; the same kernel, the recording pruned at compile time when None).
     """
-    if isinstance(source, LightTree):
-        tree = source
-    elif isinstance(source, Quadrature):
-        tree = quadrature_tree(source, split)
-    elif isinstance(source, EnvironmentMap):
-        tree = quadrature_tree(read(source, model).quadrature, split)  # one reading, one tree per map
-    else:
-        raise DomegaError(f"cut: expected an environment map, a quadrature or a light tree, got {type(source).__name__}")
+    tree = cut_tree(source, model, split)
     if not (isinstance(tol, (int, float, np.floating)) and tol >= 0.0 and math.isfinite(tol)):
         raise DomegaError(f"cut: --tol must be a finite number >= 0, got {tol!r}")
     cap = tree.size if budget is None else int(budget)
@@ -119,11 +114,12 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     leaves = np.zeros(m, dtype=np.int64)
     wl = LUMINANCE_WEIGHTS.copy()
     nodes = tree.packed
+    rec_idx, rec_val = (None, None) if record is None else record
 
     def run(sl):
         k.cut_sum(p, pb, points.normals[sl], points.view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
                   tree.end, tree.directions, tree.irradiance, out[sl], bnd[sl], evaluated[sl], size[sl],
-                  leaves[sl])
+                  leaves[sl], None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl])
 
     t0 = time.perf_counter()
     run_slabs(run, m, SLAB)  # each thread fills its own slab of points: independent of the thread count
@@ -131,6 +127,51 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     return CutEstimate(out, "cut", tree.model, brdf.spec, seconds, int(evaluated.sum()), bound=bnd,
                        evaluated=evaluated, cut_size=size, leaves=leaves, tol=float(tol), budget=cap, cells=tree.cells,
                        bucket=bucket)
+
+
+def cut_tree(source, model: str = "box", split: str = "median") -> LightTree:
+    """The light tree of ``source`` (a LightTree, a Quadrature or an EnvironmentMap read with ``model``)."""
+    if isinstance(source, LightTree):
+        return source
+    if isinstance(source, Quadrature):
+        return quadrature_tree(source, split)
+    if isinstance(source, EnvironmentMap):
+        return quadrature_tree(read(source, model).quadrature, split)  # one reading, one tree per map
+    raise DomegaError(f"cut: expected an environment map, a quadrature or a light tree, got {type(source).__name__}")
+
+
+#: elements of a point's final cut recorded per pass of :func:`final_cut` (grown when exceeded)
+FINAL_CAPACITY = 256
+
+
+def final_cut(tree: LightTree, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None = None,
+              bucket: int = BUCKET, capacity: int = FINAL_CAPACITY):
+    """The cut of every point and its final cut: (CutEstimate, idx (P, C), val (P, C, 3)).
+
+    Row s holds the ``est.cut_size[s]`` elements of point s's final cut (CONV-CUT), the rest
+    zero: a node ``i >= 0`` of the class lists or of zero bound with its estimate, or ``-(j + 1)``
+    for the point j (tree order) of a bucket with its exact term; their sum is ``est.radiance``
+    to rounding. C starts at ``capacity`` and is grown to the largest cut size when a point's
+    cut outgrows it (those points are redone: the same cut, the same order).
+    """
+    m = points.size
+    c = max(1, int(capacity))
+    idx = np.zeros((m, c), dtype=np.int64)
+    val = np.zeros((m, c, 3))
+    est = cut(tree, brdf, points, tol, budget, bucket=bucket, record=(idx, val))
+    big = np.flatnonzero(est.cut_size > c)
+    if len(big):
+        from types import SimpleNamespace
+
+        c2 = int(est.cut_size.max())
+        idx = np.concatenate([idx, np.zeros((m, c2 - c), dtype=np.int64)], axis=1)
+        val = np.concatenate([val, np.zeros((m, c2 - c, 3))], axis=1)
+        sub = SimpleNamespace(normals=points.normals[big], view=points.view[big], size=len(big))  # bitwise the same
+        i2 = np.zeros((len(big), c2), dtype=np.int64)
+        v2 = np.zeros((len(big), c2, 3))
+        cut(tree, brdf, sub, tol, budget, bucket=bucket, record=(i2, v2))
+        idx[big], val[big] = i2, v2
+    return est, idx, val
 
 
 # ---- enclosures: geometry ------------------------------------------------------------------

@@ -40,7 +40,7 @@ from .reference import TILE, Estimate, _tiling, tiled
 #: shadow rays per chunk of points (memory: about 60 bytes per ray)
 RAYS_PER_CHUNK = 1 << 21
 #: the estimators that have a visibility path
-VISIBLE_ESTIMATORS = ("eq7-weighted", "eq16-dirac", "eq18-box-point")
+VISIBLE_ESTIMATORS = ("eq7-weighted", "eq16-dirac", "eq18-box-point", "cut")
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,12 +246,14 @@ def _scatter(point, group, weight, occluded, vis):
 
 def estimate_visible(name: str, env, brdf, points, tracer, lights=None, *, model: str = "box",
                      subdivisions: int | None = None, samples: int = 1, progress: bool | None = None,
-                     aov: bool = False):
-    """Estimator ``name`` with visibility (one of :data:`VISIBLE_ESTIMATORS`), on the reading."""
+                     aov: bool = False, tol: float | None = None, count: int | None = None):
+    """Estimator ``name`` with visibility (one of :data:`VISIBLE_ESTIMATORS`), on the reading;
+    ``tol`` and ``count`` (its node budget) are the cut's."""
     from ..selection.reading import read_lights
 
     if name == "cut":
-        return cut_visible(env, brdf, points, tracer, model=model, subdivisions=subdivisions)
+        return cut_visible(env, brdf, points, tracer, model=model, subdivisions=subdivisions, tol=tol, budget=count,
+                           progress=progress, aov=aov)
     if name not in VISIBLE_ESTIMATORS:
         raise DomegaError(f"--estimator {name} has no visibility path yet, and this scene shadows itself; use one of "
                           f"{', '.join(VISIBLE_ESTIMATORS)} (or the sphere without --ground)")
@@ -279,7 +281,7 @@ def estimate_visible(name: str, env, brdf, points, tracer, lights=None, *, model
 
 def shade_surfaces(name: str, env, brdfs: dict, points, surface: np.ndarray, tracer, lights=None, *,
                    model: str = "box", subdivisions: int | None = None, samples: int = 1,
-                   progress: bool | None = None):
+                   progress: bool | None = None, tol: float | None = None, count: int | None = None):
     """Estimator ``name`` with visibility at points on several surfaces, each with its BRDF
     (``brdfs``: surface id -> BRDF; ``surface`` (P,) the id of each point). Returns the radiance
     (P, 3), the visibility AOV (P,) and the estimates of the surfaces."""
@@ -298,23 +300,90 @@ def shade_surfaces(name: str, env, brdfs: dict, points, surface: np.ndarray, tra
                                   geometric_normals=None if points.geometric_normals is None
                                   else points.geometric_normals[idx])
         est, vis = estimate_visible(name, env, brdf, sub, tracer, lights, model=model, subdivisions=subdivisions,
-                                    samples=samples, progress=progress, aov=True)
+                                    samples=samples, progress=progress, aov=True, tol=tol, count=count)
         radiance[idx] = est.radiance
         visibility[idx] = vis
         estimates.append(est)
     return radiance, visibility, estimates
 
 
-def cut_visible(env, brdf, points, tracer, **kw):
-    """HOOK: the light-tree cut with visibility, Lightcuts-style (issue 15, item 3).
+def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: int | None = None,
+                tol: float | None = None, budget: int | None = None, progress: bool | None = None,
+                aov: bool = False):
+    """The light-tree cut with visibility, Lightcuts-style (CONV-VISIBILITY, CONV-CUT).
 
-    Not built here: the cut kernel is being rewritten (issue 13). The plan: the node bound
-    assumes V <= 1 (so the cut's error bound is unchanged), and once a node is accepted its
-    representative's visibility, one shadow ray per (point, accepted node) from
-    ``tracer.shadow_origins``, stands for the node's: multiply the node's term by V. That needs
-    the cut kernel to return its accepted nodes (or to call back per node), which the new
-    kernel should expose; then this function casts the rays with ``tracer.occluded`` in blocks and
-    re-sums, as :func:`visible_reference` does for cells.
+    The cut of each point is chosen as without visibility (its node bound assumes V <= 1, so
+    the bound and the cut are those of the unshadowed sum); then every element of its final cut
+    (:func:`domega.estimator.cut.final_cut`) takes one shadow ray from the point's offset origin:
+    a node toward its energy centroid (where its F_r is evaluated: the representative's
+    visibility stands for the node's), a point of a bucket toward its own direction (exact per
+    point). Each term is multiplied by its V and the terms summed per point. Elements with a
+    zero term (below the horizon) cast no ray. Points in chunks of at most
+    :data:`RAYS_PER_CHUNK` recorded elements. With nothing in the way it is the plain cut to
+    rounding. Returns the :class:`VisibleEstimate` and, with ``aov``, the visibility AOV (the
+    same cut for Lambert of albedo 1 seen along the normal: shadowed over unshadowed luminance).
     """
-    raise DomegaError("--estimator cut with visibility is not built yet (it waits for the new cut kernel); "
-                      f"use one of {', '.join(VISIBLE_ESTIMATORS)} on a mesh or with --ground")
+    from .cut import DEFAULT_TOL, cut_tree
+
+    if points.positions is None:
+        raise DomegaError("visibility needs shading points with positions (points on a scene)")
+    reading = read(env, model, subdivisions)
+    tree = cut_tree(reading.quadrature)
+    tol = DEFAULT_TOL if tol is None else tol
+    gn = points.geometric_normals if points.geometric_normals is not None else points.normals
+    origins = tracer.shadow_origins(points.positions, gn)
+    out = np.zeros((points.size, 3))
+    vis_aov = np.zeros(points.size) if aov else None
+    if aov:
+        from ..brdf import parse_brdf
+
+        lam = parse_brdf("lambert:albedo=1")
+    evaluated = 0
+    rays = 0
+    chunk = 256
+    t0 = time.perf_counter()
+    show = (points.size > 200_000) if progress is None else progress
+    with progress_bar(points.size, "cut with visibility", "pt", show=show) as bar:
+        start = 0
+        while start < points.size:
+            sl = slice(start, min(points.size, start + chunk))
+            est, n_rays, widest = _cut_visible_chunk(tree, brdf, points.normals[sl], points.view[sl], origins[sl],
+                                                     tracer, tol, budget, out[sl])
+            evaluated += int(est.evaluated.sum())
+            rays += n_rays
+            if aov:
+                c = sl.stop - sl.start
+                lit, full = np.zeros((c, 3)), np.zeros((c, 3))
+                _, n_lam, _ = _cut_visible_chunk(tree, lam, points.normals[sl], points.normals[sl], origins[sl],
+                                                 tracer, tol, budget, lit, full)
+                rays += n_lam
+                a, b = lit @ LUMINANCE_WEIGHTS, full @ LUMINANCE_WEIGHTS
+                vis_aov[sl] = np.where(b > 0.0, a / np.where(b > 0.0, b, 1.0), 1.0)
+            bar.update(sl.stop - sl.start)
+            start = sl.stop
+            chunk = int(max(16, min(4096, RAYS_PER_CHUNK // max(1, widest))))
+    seconds = time.perf_counter() - t0
+    est = VisibleEstimate(out, "cut", reading.model, brdf.spec, seconds, evaluated, shadow_rays=rays)
+    return est, vis_aov
+
+
+def _cut_visible_chunk(tree, brdf, normals, view, origins, tracer, tol, budget, out, unshadowed=None):
+    """One chunk of :func:`cut_visible`: its final cuts, their shadow rays, out = sum V x term
+    (and ``unshadowed`` = sum of the terms, if given). Returns (CutEstimate, rays, widest cut)."""
+    from types import SimpleNamespace
+
+    from .cut import final_cut
+
+    pts = SimpleNamespace(normals=normals, view=view, size=len(normals))
+    est, idx, val = final_cut(tree, brdf, pts, tol, budget)
+    dirs = np.where((idx >= 0)[..., None], tree.centroid[np.maximum(idx, 0)],
+                    tree.directions[np.maximum(-idx - 1, 0)])
+    live = np.any(val != 0.0, axis=2)
+    point, slot = np.nonzero(live)
+    occluded = tracer.occluded(origins[point].astype(np.float32), dirs[point, slot].astype(np.float32))
+    v = np.zeros(live.shape)
+    v[point, slot] = np.where(occluded, 0.0, 1.0)
+    out[:] = np.sum(val * v[..., None], axis=1)  # fixed order per point: numpy's pairwise sum
+    if unshadowed is not None:
+        unshadowed[:] = np.sum(val, axis=1)
+    return est, len(point), int(est.cut_size.max(initial=0))

@@ -4,6 +4,15 @@ Read as text by :func:`domega.estimator.cut._cut_kernels`, never imported: the g
 the import of the placeholders and defines, ahead of this text, the generated ``brdf`` (the BRDF)
 and ``brdf_interval`` with the constants ``_NEEDS_RW`` and ``_NEEDS_NH`` (its enclosure over a
 cone, from the lobes' enclosures). Each point's cut is sequential, its sums in a fixed order.
+
+The final cut per point (for the cut with visibility, CONV-CUT "the final cut"): ``cut_sum``
+with the arrays ``rec_idx`` (P, C) and ``rec_val`` (P, C, 3) writes, for each point, the
+elements of its final cut: a node of the class lists or of zero bound as its index ``i >= 0``
+with its estimate (power times F_r at the centroid), a point ``j`` (tree order) of a bucket as
+``-(j + 1)`` with its exact term R^Delta_j F_r(d_j). Their count is the cut size; only the
+first C are written (the caller reruns a point whose cut size exceeds C). With ``None`` for
+both, Numba prunes the recording at compile time (a branch on a None-typed argument): the
+plain cut is the same machine code, its results bitwise unchanged.
 """
 
 import numpy as np
@@ -69,7 +78,7 @@ def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi):
 
 @njit(cache=True, error_model="numpy")
 def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
-               head, nxt, snode, sval, kf, ki):
+               head, nxt, snode, sval, kf, ki, rec_idx, rec_val):
     """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size, points
     summed exactly in buckets); nodes evaluated -1 when the scratch arrays are too small.
 
@@ -77,8 +86,10 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     the node refined next is one of the class of the largest bound, within a factor 2^(1/4) of
     it. A popped node of at most ``bucket`` points is not split but summed exactly over its
     points (each a leaf of the tree, evaluated, bound 0): the levels of the tree below that size
-    are never visited. ``head`` holds -1 on entry and on return.
+    are never visited. ``head`` holds -1 on entry and on return. ``rec_idx`` and ``rec_val``:
+    None, or this point's rows of the final cut (module docstring).
     """
+    nrec = 0
     co = nx * ox + ny * oy + nz * oz
     if co <= 0.0:  # w_o below the horizon: every lobe is zero
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0
@@ -152,6 +163,13 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                 xg += e1
                 xb += e2
                 n_exact += 1
+                if rec_idx is not None:
+                    if nrec < rec_idx.shape[0]:
+                        rec_idx[nrec] = child
+                        rec_val[nrec, 0] = e0
+                        rec_val[nrec, 1] = e1
+                        rec_val[nrec, 2] = e2
+                    nrec += 1
         if overflow:
             break
         pending = 0
@@ -184,6 +202,16 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                 xb += e2
                 visited += hi - lo
                 n_leaves += hi - lo
+                if rec_idx is not None:
+                    for j in range(lo, hi):  # each point's term, for its own shadow ray
+                        d0, d1, d2 = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+                        fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
+                        if nrec < rec_idx.shape[0]:
+                            rec_idx[nrec] = -(j + 1)
+                            rec_val[nrec, 0] = irr[j, 0] * fr
+                            rec_val[nrec, 1] = irr[j, 1] * fg
+                            rec_val[nrec, 2] = irr[j, 2] * fb
+                        nrec += 1
             else:
                 pending = 2
         if pending == 0:
@@ -202,6 +230,13 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             br += sval[s, 3]
             bg += sval[s, 4]
             bb += sval[s, 5]
+            if rec_idx is not None:
+                if nrec < rec_idx.shape[0]:
+                    rec_idx[nrec] = snode[s]
+                    rec_val[nrec, 0] = sval[s, 0]
+                    rec_val[nrec, 1] = sval[s, 1]
+                    rec_val[nrec, 2] = sval[s, 2]
+                nrec += 1
             s = nxt[s]
         head[q] = -1
     if overflow:
@@ -211,9 +246,10 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, out, bound, evaluated, cut_size,
-            leaves):
+            leaves, rec_idx, rec_val):
     """Per shading point s: the cut estimate out[s], its bound, nodes evaluated, cut size and
-    points summed exactly in buckets.
+    points summed exactly in buckets; with ``rec_idx`` and ``rec_val`` not None, its final cut
+    (module docstring).
 
     Runs without the GIL; the caller gives each thread its own slab of points.
     """
@@ -226,8 +262,13 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
     sval = np.empty((size, 6))
     for s in range(n.shape[0]):
         while True:
-            r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
-                           wl, nodes, start, end, dirs, irr, head, nxt, snode, sval, kf, ki)
+            if rec_idx is None:
+                r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
+                               wl, nodes, start, end, dirs, irr, head, nxt, snode, sval, kf, ki, None, None)
+            else:
+                r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
+                               wl, nodes, start, end, dirs, irr, head, nxt, snode, sval, kf, ki, rec_idx[s],
+                               rec_val[s])
             if r[6] >= 0:
                 break
             size = min(2 * size, budget + 2)  # the point is redone from the root: same result, same order
