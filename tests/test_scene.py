@@ -289,12 +289,13 @@ def test_light_sets_with_visibility_equal_their_twin():
             assert ((v > 0) & (v < 1)).any()
 
 
-def test_cut_with_visibility_is_refused_for_now():
+def test_cut_with_visibility_runs_on_a_mesh():
+    # Refused until issue 15 item 3 built it; its tests are tests/test_cut_visibility.py.
     spot = shared_mesh("spot")
     scene = Scene(spot)
     pts = scene_points(scene, 8, "persp").points
-    with pytest.raises(DomegaError, match="cut with visibility"):
-        estimate_visible("cut", sky(32, 16), parse_brdf("lambert"), pts, scene.tracer())
+    est, _ = estimate_visible("cut", sky(32, 16), parse_brdf("lambert"), pts, scene.tracer())
+    assert est.estimator == "cut" and est.shadow_rays > 0 and np.isfinite(est.radiance).all()
 
 
 # ---- API and CLI -------------------------------------------------------------------------------

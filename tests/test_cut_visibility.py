@@ -1,0 +1,108 @@
+"""The light-tree cut with visibility, Lightcuts-style (issue 15 item 3; CONV-CUT, CONV-VISIBILITY).
+
+Oracles: the plain cut (nothing to occlude: the cut with visibility is it to rounding; the final
+cut's elements sum to it), the same cut recorded with a capacity too small (grown: the same
+elements), and the visibility reference ``eq7-weighted`` on Spot and a ground plane, which the
+cut approximates (each element's V is its representative's) within a measured tolerance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from domega.brdf import parse_brdf
+from domega.environment import LUMINANCE_WEIGHTS, read
+from domega.environment.procedural import sky
+from domega.estimator.cut import cut, cut_tree, final_cut
+from domega.estimator.visibility import VISIBLE_ESTIMATORS, cut_visible, estimate_visible
+from domega.scene import Scene, Tracer, mesh_from_arrays
+from domega.shading import ShadingPoints
+from domega.shading.scene import scene_points
+from test_scene import shared_mesh
+
+#: the cut with visibility on Spot + ground (sky 64x32, 12x12 pixels) against the visibility
+#: reference, relative L2 error of the luminance over the 78 points: measured 1.5% (Lambert) and
+#: 0.16% (GGX 0.2) at this size (1.6% and 1.0% at 24x24); the plain cut there errs 39% and 12%
+CUT_VIS_RTOL = 0.04
+#: the same terms summed in another order (the final cut's elements against the cut's own sums)
+ORDER_RTOL = 1e-12
+SPECS = ("lambert:albedo=0.5", "ggx:alpha=0.2")
+
+
+def open_points(n: int = 40, seed: int = 3) -> tuple[ShadingPoints, Tracer]:
+    """Points on one triangle facing +Y with nothing above it: every shadow ray escapes."""
+    tri = mesh_from_arrays([[-1.0, 0, 1], [1, 0, 1], [0, 0, -1]], [[0, 1, 2]])
+    rng = np.random.default_rng(seed)
+    pos = np.column_stack([rng.uniform(-0.2, 0.2, n), np.zeros(n), rng.uniform(-0.2, 0.2, n)])
+    view = rng.normal(size=(n, 3))
+    view[:, 1] = np.abs(view[:, 1]) + 0.2
+    up = np.tile([0.0, 1.0, 0.0], (n, 1))
+    return ShadingPoints(up, view, positions=pos, geometric_normals=up), Tracer(tri)
+
+
+def lum(x):
+    return x @ LUMINANCE_WEIGHTS
+
+
+@pytest.mark.parametrize("spec", SPECS)
+def test_nothing_to_occlude_gives_the_plain_cut(spec):
+    pts, tracer = open_points()
+    env, brdf = sky(64, 32), parse_brdf(spec)
+    est, aov = cut_visible(env, brdf, pts, tracer, aov=True)
+    plain = cut(read(env).quadrature, brdf, pts)
+    assert np.allclose(est.radiance, plain.radiance, rtol=ORDER_RTOL, atol=0)
+    assert est.shadow_rays > 0 and np.allclose(aov, 1.0, rtol=ORDER_RTOL, atol=0)
+    assert "cut" in VISIBLE_ESTIMATORS
+
+
+@pytest.mark.parametrize("spec", SPECS)
+def test_the_final_cut_sums_to_the_cut_and_recording_leaves_it_unchanged(spec):
+    pts, _ = open_points(seed=5)
+    env, brdf = sky(64, 32), parse_brdf(spec)
+    tree = cut_tree(read(env).quadrature)
+    plain = cut(tree, brdf, pts)
+    est, idx, val = final_cut(tree, brdf, pts, capacity=4)  # too small: grown, the points redone
+    assert np.array_equal(est.radiance, plain.radiance) and np.array_equal(est.evaluated, plain.evaluated)
+    assert idx.shape[1] == est.cut_size.max() > 4
+    assert np.allclose(val.sum(axis=1), plain.radiance, rtol=ORDER_RTOL, atol=0)
+    # Nodes index the tree, bucket points its positions; rows past the cut size stay empty.
+    assert (idx < tree.size).all() and (-idx - 1 < tree.cells).all()
+    width = np.arange(idx.shape[1])[None, :] >= est.cut_size[:, None]
+    assert not val[width].any()
+    est2, idx2, val2 = final_cut(tree, brdf, pts, capacity=int(est.cut_size.max()))
+    assert np.array_equal(idx, idx2) and np.array_equal(val, val2)
+
+
+@pytest.fixture(scope="module")
+def spot_points():
+    scene = Scene(shared_mesh("spot"), ground=True)
+    tracer = scene.tracer()
+    return scene_points(scene, 12, "persp", tracer=tracer).points, tracer
+
+
+@pytest.mark.parametrize("spec", SPECS)
+def test_cut_with_visibility_approximates_the_visibility_reference(spot_points, spec):
+    pts, tracer = spot_points
+    env, brdf = sky(64, 32), parse_brdf(spec)
+    ref, _ = estimate_visible("eq7-weighted", env, brdf, pts, tracer)
+    est, aov = estimate_visible("cut", env, brdf, pts, tracer, aov=True)
+    plain = cut(read(env).quadrature, brdf, pts)
+
+    def err(x):
+        return np.linalg.norm(lum(x) - lum(ref.radiance)) / np.linalg.norm(lum(ref.radiance))
+
+    assert err(est.radiance) < CUT_VIS_RTOL, err(est.radiance)
+    assert err(plain.radiance) > 5 * err(est.radiance)  # the shadows are what it gets right
+    assert (est.radiance <= plain.radiance * (1 + ORDER_RTOL) + 1e-300).all()  # V <= 1 on a positive map
+    assert aov.min() < 0.5 and aov.max() <= 1.0 + ORDER_RTOL
+
+
+def test_budget_and_tol_reach_the_cut(spot_points):
+    pts, tracer = spot_points
+    env, brdf = sky(64, 32), parse_brdf("ggx:alpha=0.2")
+    a, _ = estimate_visible("cut", env, brdf, pts, tracer, count=8)
+    assert a.pairs <= 8 * pts.size
+    b, _ = estimate_visible("cut", env, brdf, pts, tracer, tol=0.0)  # every cell: the reference's rays
+    ref, _ = estimate_visible("eq7-weighted", env, brdf, pts, tracer)
+    assert np.allclose(b.radiance, ref.radiance, rtol=1e-9, atol=1e-14)
