@@ -4,8 +4,8 @@ docs/BENCHMARKS.md.
 1. Spot on a ground plane under a 512x256 map (city), ``--res`` pixels (the issue's case is 256:
    ``--res 256``): the reference with visibility (s = 1), 256 lights (``eq16-dirac`` on a Voronoi
    Fibonacci set, ``eq18-box-point`` on median cut) with one shadow ray per light; CPU and wall
-   time, shadow rays per second, rel L2 against the reference. (The light-tree ``cut`` with
-   visibility is not built yet.)
+   time, shadow rays per second, rel L2 against the reference; and the light-tree ``cut`` with
+   visibility (default tol, one shadow ray per element of each point's final cut).
 2. The raw embreex rate on the same rays: one chunk's shadow rays, cast by
    ``EmbreeScene.run(..., query="OCCLUDED")`` directly, against domega's whole visible sum per ray.
 3. How the cost grows with the map (512x256, 2K, 4K: the same map upsampled by pixel repetition)
@@ -101,7 +101,12 @@ def main() -> None:
         results[f"{name} {method} {args.lights}"] = relative_l2(img, ref)
         lines.append(f"| {name}, {method} {args.lights}, 1 ray per light | {w:.2f} | {c:.2f} | {r:.3g} | "
                      f"{r / w:.3g} | {100 * relative_l2(img, ref):.2f}% |")
-    lines.append("| cut with visibility | not built yet (waits for the new cut kernel) | | | | |")
+    shade_surfaces("cut", env, brdfs, small, surf[:4], tracer, progress=False)  # compile or load its kernels
+    (img, _, parts), w, c = timed(lambda: shade_surfaces("cut", env, brdfs, pts, surf, tracer, progress=False))
+    r = sum(p.shadow_rays for p in parts)
+    results["cut"] = relative_l2(img, ref)
+    lines.append(f"| cut with visibility (tol 0.2), 1 ray per final-cut element | {w:.2f} | {c:.2f} | {r:.3g} | "
+                 f"{r / w:.3g} | {100 * relative_l2(img, ref):.2f}% |")
 
     # 2. Raw embreex on one chunk's rays.
     from embreex import rtcore_scene

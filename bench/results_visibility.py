@@ -8,7 +8,9 @@ reading. Errors are rel L2 = ||approx - ref|| / ||ref|| over the shading points 
 energy ratio (luminance), as in the rest of RESULTS.md. A second table shows how V over a cell
 converges with ``--visibility-samples`` s (m x m strata per cell) against a fine setting.
 
-Usage: ``python bench/results_visibility.py [--res 24] [--lights 256] [--maps all]``
+Usage: ``python bench/results_visibility.py [--res 24] [--lights 256] [--maps all]``;
+``--add-cut`` computes only the light-tree ``cut`` with visibility (and its reference) for the rows
+already in RESULTS.md and adds or replaces its column there, leaving the other columns as they are.
 """
 
 from __future__ import annotations
@@ -27,6 +29,75 @@ BEGIN, END = "<!-- visibility-results -->", "<!-- /visibility-results -->"
 BRDFS = ("lambert:albedo=0.8", "ggx:alpha=0.2")
 
 
+CUT_LABEL = "cut (tol 0.2), 1 ray per final-cut element"
+CUT_NOTE = ("`cut`: the light-tree cut with visibility, Lightcuts-style (CONV-CUT, CONV-VISIBILITY): the cut of the "
+            "unshadowed sum (its bound assumes V <= 1), one shadow ray per element of each point's final cut, toward a "
+            "node's energy centroid (its representative's V stands for the node's) or, for a bucket's cells, toward "
+            "each cell.")
+
+
+def add_cut(res, pts, surf, tracer) -> None:
+    """The cut column for the rows of the table in RESULTS.md (module docstring)."""
+    from domega.analysis.metrics import energy_ratio, relative_l2
+    from domega.brdf import parse_brdf
+    from domega.environment.io import load_environment
+    from domega.estimator.visibility import shade_surfaces
+    from domega.scene import GROUND, OBJECT
+
+    doc = DOC.read_text()
+    a, b = doc.index(BEGIN), doc.index(END)
+    lines = doc[a:b].split("\n")
+    if f"{res}x{res} pixels" not in doc[a:b]:
+        raise SystemExit(f"the table in {DOC} is not at --res {res}: rerun it whole")
+    head = next(i for i, x in enumerate(lines) if x.startswith("| map | BRDF |"))
+    cols = [c.strip() for c in lines[head].strip("|").split("|")]
+    at = cols.index(CUT_LABEL) if CUT_LABEL in cols else None
+    t0, c0 = time.time(), os.times()
+    errs = {}
+    i = head + 2
+    while i < len(lines) and lines[i].startswith("| "):
+        cells = [c.strip() for c in lines[i].strip().strip("|").split("|")]
+        m, spec = cells[0], cells[1].strip("`")
+        env = load_environment(DATA / "hdri" / f"{m}.exr", warn=False)
+        brdf = parse_brdf(spec)
+        brdfs = {OBJECT: brdf, GROUND: brdf}
+        ref, _, _ = shade_surfaces("eq7-weighted", env, brdfs, pts, surf, tracer, progress=False)
+        approx, _, _ = shade_surfaces("cut", env, brdfs, pts, surf, tracer, progress=False)
+        errs[i] = (relative_l2(approx, ref), energy_ratio(approx, ref))
+        cell = f"{100 * errs[i][0]:.2f}% / {errs[i][1]:.3f}"
+        print(m, spec, cell, flush=True)
+        if at is None:
+            cells.append(cell)
+        else:
+            cells[at] = cell
+        lines[i] = "| " + cells[0] + " | " + " | ".join(cells[1:]) + " |"
+        i += 1
+    if at is None:
+        lines[head] += f" {CUT_LABEL} |"
+        lines[head + 1] += "---:|"
+    c1 = os.times()
+    cpu = (c1.user - c0.user) + (c1.system - c0.system)
+    med = 100 * float(np.median([e for e, _ in errs.values()]))
+    stamp = (f"Column `{CUT_LABEL}` added by `python bench/results_visibility.py --res {res} --add-cut` "
+             f"({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; {time.time() - t0:.0f} s wall, {cpu:.0f} CPU-s "
+             f"for the {len(errs)} references and cuts, load average {os.getloadavg()[0]:.1f}; median rel L2 "
+             f"{med:.2f}%).")
+    for j, x in enumerate(lines):
+        if x.startswith("`python bench/results_visibility.py"):
+            for old in ("The light-tree `cut` with visibility is not built yet (it waits for the new cut kernel; "
+                        "`domega.estimator.visibility.cut_visible` is the hook).", CUT_NOTE):
+                x = x.replace(old, "").rstrip()
+            lines[j] = x + " " + CUT_NOTE
+        if x.startswith("Column `cut"):
+            lines[j] = stamp
+            stamp = None
+    if stamp is not None:
+        lines.insert(i, "")
+        lines.insert(i + 1, stamp)
+    DOC.write_text(doc[:a] + "\n".join(lines) + doc[b:])
+    print(f"wrote {DOC}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--res", type=int, default=24)
@@ -35,6 +106,7 @@ def main() -> None:
     ap.add_argument("--convergence-res", type=int, default=16)
     ap.add_argument("--fine", type=int, default=25, help="the fine --visibility-samples setting of the convergence table")
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--add-cut", action="store_true", help="add the cut column to the table in RESULTS.md only")
     ap.add_argument("--from-log", default=None, help="take the main table's rows from the printed lines of an earlier "
                     "run and compute the convergence table only")
     args = ap.parse_args()
@@ -62,13 +134,17 @@ def main() -> None:
              (f"eq16-dirac, fibonacci {L} (voronoi), 1 ray per light", "fib", "eq16-dirac", 1),
              (f"eq16-dirac, median_cut {L}, 1 ray per light", "mc", "eq16-dirac", 1),
              (f"eq18-box-point, median_cut {L}, 1 ray per light", "mc", "eq18-box-point", 1),
-             (f"eq18-box-point, median_cut {L}, 16 rays per light (soft)", "mc", "eq18-box-point", 16)]
+             (f"eq18-box-point, median_cut {L}, 16 rays per light (soft)", "mc", "eq18-box-point", 16),
+             (CUT_LABEL, None, "cut", 1)]
+    if args.add_cut:
+        return add_cut(args.res, pts, surf, tracer)
     rows = []
     if args.from_log:
         for line in Path(args.from_log).read_text().splitlines():
             parts = line.split()
-            if len(parts) == 2 + len(paths) and all("%/" in x for x in parts[2:]):
+            if len(parts) in (1 + len(paths), 2 + len(paths)) and all("%/" in x for x in parts[2:]):
                 errs = [(float(x.split("%/")[0]) / 100, float(x.split("%/")[1])) for x in parts[2:]]
+                errs += [(float("nan"), float("nan"))] * (len(paths) - len(errs))  # a log from before the cut
                 rows.append((parts[0], parts[1], errs))
         maps = sorted({r[0] for r in rows})
     for m in ([] if args.from_log else maps):
@@ -82,6 +158,8 @@ def main() -> None:
             for label, key, name, s in paths:
                 if name is None:
                     approx = reference(read(env).quadrature, brdf, pts, progress=False).radiance
+                elif name == "cut":
+                    approx, _, _ = shade_surfaces(name, env, brdfs, pts, surf, tracer, progress=False)
                 else:
                     approx, _, _ = shade_surfaces(name, env, brdfs, pts, surf, tracer, sets[key], samples=s,
                                                   progress=False)
@@ -113,13 +191,12 @@ def main() -> None:
              f"a ground plane, default framing, {args.res}x{args.res} pixels ({pts.size} shading points on the mesh and "
              "the ground), each map's full 512x256 file on the box reading (negatives absorbed). Reference: "
              "`eq7-weighted` with one shadow ray per map cell. Each cell: rel L2 / energy ratio against it. "
-             "The light-tree `cut` with visibility is not built yet (it waits for the new cut kernel; "
-             "`domega.estimator.visibility.cut_visible` is the hook).", "",
+             + CUT_NOTE, "",
              "| map | BRDF | " + " | ".join(p[0] for p in paths) + " |",
              "|---|---|" + "---:|" * len(paths)]
     for m, spec, errs in rows:
         lines.append(f"| {m} | `{spec}` | " + " | ".join(f"{100 * e:.2f}% / {r:.3f}" for e, r in errs) + " |")
-    med = np.median(np.array([[e for e, _ in errs] for _, _, errs in rows]), axis=0)
+    med = np.nanmedian(np.array([[e for e, _ in errs] for _, _, errs in rows]), axis=0)
     lines += ["", "Median rel L2 over the maps and BRDFs: " + "; ".join(f"{p[0]}: {100 * v:.2f}%" for p, v in zip(paths, med)) + ".",
               "", f"### V over a cell: convergence in `--visibility-samples` ({conv_map}, `{BRDFS[0]}`, "
               f"{args.convergence_res}x{args.convergence_res}, {csp.points.size} points)", "",

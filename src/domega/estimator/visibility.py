@@ -14,6 +14,8 @@ sub-cells) takes the V of the map cell it lies in (``Reading.cells``). A light t
 toward the direction its BRDF is evaluated at, or, for a box light with s > 1, s rays toward
 member cells of its region picked at the (i + 1/2)/s quantiles of the region's luminance
 R^Delta, each weighted 1/s: soft shadows from region lights, a hard one from a point light.
+The light-tree ``cut`` (:func:`cut_visible`) takes one ray per element of each point's final cut,
+Lightcuts-style (CONV-CUT): a node's centroid stands for the node, a bucket's cells are exact.
 
 Memory stays bounded: points are taken in chunks of C, with C x G x s (G groups: cells or
 lights) at most :data:`RAYS_PER_CHUNK` rays; the P x K visibility is never stored whole. Groups
@@ -252,6 +254,13 @@ def estimate_visible(name: str, env, brdf, points, tracer, lights=None, *, model
     from ..selection.reading import read_lights
 
     if name == "cut":
+        if samples != 1:
+            import warnings
+
+            from ..errors import DomegaWarning
+
+            warnings.warn(DomegaWarning(f"--visibility-samples {samples} is for cells and lights; the cut casts one "
+                                        "ray per element of its final cut (CONV-CUT) and ignores it"), stacklevel=3)
         return cut_visible(env, brdf, points, tracer, model=model, subdivisions=subdivisions, tol=tol, budget=count,
                            progress=progress, aov=aov)
     if name not in VISIBLE_ESTIMATORS:
