@@ -63,16 +63,20 @@ def test_the_final_cut_sums_to_the_cut_and_recording_leaves_it_unchanged(spec):
     env, brdf = sky(64, 32), parse_brdf(spec)
     tree = cut_tree(read(env).quadrature)
     plain = cut(tree, brdf, pts)
-    est, idx, val = final_cut(tree, brdf, pts, capacity=4)  # too small: grown, the points redone
+    est, ptr, idx, val = final_cut(tree, brdf, pts, capacity=4)  # too small: redone wider
     assert np.array_equal(est.radiance, plain.radiance) and np.array_equal(est.evaluated, plain.evaluated)
-    assert idx.shape[1] == est.cut_size.max() > 4
-    assert np.allclose(val.sum(axis=1), plain.radiance, rtol=ORDER_RTOL, atol=0)
-    # Nodes index the tree, bucket points its positions; rows past the cut size stay empty.
+    assert np.array_equal(np.diff(ptr), est.cut_size) and est.cut_size.max() > 4
+    sums = np.array([val[ptr[s]:ptr[s + 1]].sum(axis=0) for s in range(pts.size)])
+    assert np.allclose(sums, plain.radiance, rtol=ORDER_RTOL, atol=0)
+    # Nodes index the tree, bucket points its positions; each cell is covered once per point.
     assert (idx < tree.size).all() and (-idx - 1 < tree.cells).all()
-    width = np.arange(idx.shape[1])[None, :] >= est.cut_size[:, None]
-    assert not val[width].any()
-    est2, idx2, val2 = final_cut(tree, brdf, pts, capacity=int(est.cut_size.max()))
-    assert np.array_equal(idx, idx2) and np.array_equal(val, val2)
+    for s in range(0, pts.size, 7):
+        e = idx[ptr[s]:ptr[s + 1]]
+        covered = np.concatenate([np.arange(tree.start[i], tree.end[i]) for i in e[e >= 0]] + [-e[e < 0] - 1])
+        assert np.array_equal(np.sort(covered), np.arange(tree.cells))
+    for cap in (1, int(est.cut_size.max())):
+        _, ptr2, idx2, val2 = final_cut(tree, brdf, pts, capacity=cap)
+        assert np.array_equal(ptr, ptr2) and np.array_equal(idx, idx2) and np.array_equal(val, val2)
 
 
 @pytest.fixture(scope="module")

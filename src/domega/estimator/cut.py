@@ -140,38 +140,54 @@ def cut_tree(source, model: str = "box", split: str = "median") -> LightTree:
     raise DomegaError(f"cut: expected an environment map, a quadrature or a light tree, got {type(source).__name__}")
 
 
-#: elements of a point's final cut recorded per pass of :func:`final_cut` (grown when exceeded)
+#: elements of a point's final cut recorded per point in the first pass of :func:`final_cut`
 FINAL_CAPACITY = 256
+#: the most recorded elements :func:`final_cut` holds at once when it redoes the wider cuts
+FINAL_ELEMENTS = 1 << 21
 
 
 def final_cut(tree: LightTree, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None = None,
               bucket: int = BUCKET, capacity: int = FINAL_CAPACITY):
-    """The cut of every point and its final cut: (CutEstimate, idx (P, C), val (P, C, 3)).
+    """The cut of every point and its final cut: (CutEstimate, ptr (P + 1,), idx (N,), val (N, 3)).
 
-    Row s holds the ``est.cut_size[s]`` elements of point s's final cut (CONV-CUT), the rest
-    zero: a node ``i >= 0`` of the class lists or of zero bound with its estimate, or ``-(j + 1)``
+    Point s's elements are ``ptr[s]:ptr[s + 1]`` (its ``est.cut_size[s]``; CONV-CUT, "the final
+    cut"): a node ``i >= 0`` of the class lists or of zero bound with its estimate, or ``-(j + 1)``
     for the point j (tree order) of a bucket with its exact term; their sum is ``est.radiance``
-    to rounding. C starts at ``capacity`` and is grown to the largest cut size when a point's
-    cut outgrows it (those points are redone: the same cut, the same order).
+    to rounding. The kernel records up to ``capacity`` elements per point; the points whose cut
+    is wider are redone with rows as wide as the widest, in batches of at most
+    :data:`FINAL_ELEMENTS` elements (the same cut, the same order).
     """
+    from types import SimpleNamespace
+
     m = points.size
     c = max(1, int(capacity))
-    idx = np.zeros((m, c), dtype=np.int64)
-    val = np.zeros((m, c, 3))
-    est = cut(tree, brdf, points, tol, budget, bucket=bucket, record=(idx, val))
-    big = np.flatnonzero(est.cut_size > c)
-    if len(big):
-        from types import SimpleNamespace
+    rows_idx = np.zeros((m, c), dtype=np.int64)
+    rows_val = np.zeros((m, c, 3))
+    est = cut(tree, brdf, points, tol, budget, bucket=bucket, record=(rows_idx, rows_val))
+    size = est.cut_size
+    ptr = np.concatenate([[0], np.cumsum(size)]).astype(np.int64)
+    idx = np.zeros(ptr[-1], dtype=np.int64)
+    val = np.zeros((ptr[-1], 3))
 
-        c2 = int(est.cut_size.max())
-        idx = np.concatenate([idx, np.zeros((m, c2 - c), dtype=np.int64)], axis=1)
-        val = np.concatenate([val, np.zeros((m, c2 - c, 3))], axis=1)
-        sub = SimpleNamespace(normals=points.normals[big], view=points.view[big], size=len(big))  # bitwise the same
-        i2 = np.zeros((len(big), c2), dtype=np.int64)
-        v2 = np.zeros((len(big), c2, 3))
-        cut(tree, brdf, sub, tol, budget, bucket=bucket, record=(i2, v2))
-        idx[big], val[big] = i2, v2
-    return est, idx, val
+    def scatter(which, ri, rv):
+        s, slot = np.nonzero(np.arange(ri.shape[1])[None, :] < size[which][:, None])
+        idx[ptr[which[s]] + slot] = ri[s, slot]
+        val[ptr[which[s]] + slot] = rv[s, slot]
+
+    scatter(np.flatnonzero(size <= c), rows_idx[size <= c], rows_val[size <= c])
+    big = np.flatnonzero(size > c)
+    del rows_idx, rows_val
+    if len(big):
+        c2 = int(size[big].max())
+        step = max(1, FINAL_ELEMENTS // c2)
+        for b0 in range(0, len(big), step):
+            part = big[b0:b0 + step]
+            ri = np.zeros((len(part), c2), dtype=np.int64)
+            rv = np.zeros((len(part), c2, 3))
+            sub = SimpleNamespace(normals=points.normals[part], view=points.view[part], size=len(part))  # bitwise
+            cut(tree, brdf, sub, tol, budget, bucket=bucket, record=(ri, rv))
+            scatter(part, ri, rv)
+    return est, ptr, idx, val
 
 
 # ---- enclosures: geometry ------------------------------------------------------------------

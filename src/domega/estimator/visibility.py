@@ -327,8 +327,8 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
     a node toward its energy centroid (where its F_r is evaluated: the representative's
     visibility stands for the node's), a point of a bucket toward its own direction (exact per
     point). Each term is multiplied by its V and the terms summed per point. Elements with a
-    zero term (below the horizon) cast no ray. Points in chunks of at most
-    :data:`RAYS_PER_CHUNK` recorded elements. With nothing in the way it is the plain cut to
+    zero term (below the horizon) cast no ray. Points in chunks of about :data:`RAYS_PER_CHUNK`
+    elements (the first chunk sized for cuts of all K cells, the next from the widest cut seen). With nothing in the way it is the plain cut to
     rounding. Returns the :class:`VisibleEstimate` and, with ``aov``, the visibility AOV (the
     same cut for Lambert of albedo 1 seen along the normal: shadowed over unshadowed luminance).
     """
@@ -349,7 +349,7 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
         lam = parse_brdf("lambert:albedo=1")
     evaluated = 0
     rays = 0
-    chunk = 256
+    chunk = int(max(1, min(64, RAYS_PER_CHUNK // tree.cells)))  # a cut has at most K elements
     t0 = time.perf_counter()
     show = (points.size > 200_000) if progress is None else progress
     with progress_bar(points.size, "cut with visibility", "pt", show=show) as bar:
@@ -370,7 +370,7 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
                 vis_aov[sl] = np.where(b > 0.0, a / np.where(b > 0.0, b, 1.0), 1.0)
             bar.update(sl.stop - sl.start)
             start = sl.stop
-            chunk = int(max(16, min(4096, RAYS_PER_CHUNK // max(1, widest))))
+            chunk = int(max(1, min(4096, RAYS_PER_CHUNK // max(1, widest))))
     seconds = time.perf_counter() - t0
     est = VisibleEstimate(out, "cut", reading.model, brdf.spec, seconds, evaluated, shadow_rays=rays)
     return est, vis_aov
@@ -384,15 +384,26 @@ def _cut_visible_chunk(tree, brdf, normals, view, origins, tracer, tol, budget, 
     from .cut import final_cut
 
     pts = SimpleNamespace(normals=normals, view=view, size=len(normals))
-    est, idx, val = final_cut(tree, brdf, pts, tol, budget)
-    dirs = np.where((idx >= 0)[..., None], tree.centroid[np.maximum(idx, 0)],
-                    tree.directions[np.maximum(-idx - 1, 0)])
-    live = np.any(val != 0.0, axis=2)
-    point, slot = np.nonzero(live)
-    occluded = tracer.occluded(origins[point].astype(np.float32), dirs[point, slot].astype(np.float32))
-    v = np.zeros(live.shape)
-    v[point, slot] = np.where(occluded, 0.0, 1.0)
-    out[:] = np.sum(val * v[..., None], axis=1)  # fixed order per point: numpy's pairwise sum
+    est, ptr, idx, val = final_cut(tree, brdf, pts, tol, budget)
+    live = np.flatnonzero(np.any(val != 0.0, axis=1))  # a zero term needs no ray
+    e = idx[live]
+    dirs = np.where((e >= 0)[:, None], tree.centroid[np.maximum(e, 0)], tree.directions[np.maximum(-e - 1, 0)])
+    point = np.repeat(np.arange(len(normals)), np.diff(ptr))[live]
+    v = np.zeros(len(idx))
+    v[live] = ~tracer.occluded(origins[point], dirs)
+    _segment_sums(ptr, val, v, out)
     if unshadowed is not None:
-        unshadowed[:] = np.sum(val, axis=1)
-    return est, len(point), int(est.cut_size.max(initial=0))
+        _segment_sums(ptr, val, np.ones(len(idx)), unshadowed)
+    return est, len(live), int(est.cut_size.max(initial=0))
+
+
+@njit(cache=True)
+def _segment_sums(ptr, val, v, out):
+    """out[s] = sum of v[e] val[e] over point s's elements ptr[s]:ptr[s + 1], in order."""
+    for s in range(out.shape[0]):
+        r, g, b = 0.0, 0.0, 0.0
+        for e in range(ptr[s], ptr[s + 1]):
+            r += v[e] * val[e, 0]
+            g += v[e] * val[e, 1]
+            b += v[e] * val[e, 2]
+        out[s, 0], out[s, 1], out[s, 2] = r, g, b
