@@ -14,7 +14,7 @@ import pytest
 from domega.brdf import parse_brdf
 from domega.environment import LUMINANCE_WEIGHTS, read
 from domega.environment.procedural import sky
-from domega.errors import DomegaWarning
+from domega.errors import DomegaError
 from domega.estimator.cut import cut, cut_tree, final_cut
 from domega.estimator.visibility import VISIBLE_ESTIMATORS, cut_visible, estimate_visible
 from domega.scene import Scene, Tracer, mesh_from_arrays
@@ -111,5 +111,5 @@ def test_budget_and_tol_reach_the_cut(spot_points):
     b, _ = estimate_visible("cut", env, brdf, pts, tracer, tol=0.0)  # every cell: the reference's rays
     ref, _ = estimate_visible("eq7-weighted", env, brdf, pts, tracer)
     assert np.allclose(b.radiance, ref.radiance, rtol=1e-9, atol=1e-14)
-    with pytest.warns(DomegaWarning, match="visibility-samples"):  # one ray per element, not s
+    with pytest.raises(DomegaError, match="visibility-samples"):  # one ray per element: s cannot be honoured
         estimate_visible("cut", env, brdf, pts, tracer, samples=4)

@@ -254,13 +254,9 @@ def estimate_visible(name: str, env, brdf, points, tracer, lights=None, *, model
     from ..selection.reading import read_lights
 
     if name == "cut":
-        if samples != 1:
-            import warnings
-
-            from ..errors import DomegaWarning
-
-            warnings.warn(DomegaWarning(f"--visibility-samples {samples} is for cells and lights; the cut casts one "
-                                        "ray per element of its final cut (CONV-CUT) and ignores it"), stacklevel=3)
+        if samples != 1:  # a flag the cut cannot honour is refused, not ignored
+            raise DomegaError(f"--visibility-samples {samples} is for cells and lights; the cut casts one ray per "
+                              "element of its final cut (CONV-CUT): leave it out, or use --estimator eq7-weighted")
         return cut_visible(env, brdf, points, tracer, model=model, subdivisions=subdivisions, tol=tol, budget=count,
                            progress=progress, aov=aov)
     if name not in VISIBLE_ESTIMATORS:
