@@ -83,6 +83,10 @@ def from_log(path):
     return rows, wall, float("nan"), "llvm_ad_rgb"
 
 
+#: the 1-minute load average when the script started
+LOAD_AT_START = os.getloadavg()[0]
+
+
 def write(args, rows, wall, cpu, variant) -> None:
     load = os.getloadavg()[0]
     lines = [BEGIN, "", "## Meshes with visibility (issue 15)", "",
@@ -91,7 +95,7 @@ def write(args, rows, wall, cpu, variant) -> None:
              + (f"{wall:.0f} s wall, {cpu:.0f} CPU-s" if cpu == cpu else
                 f"rows from the logs of runs split over two processes, {wall:.0f} s wall summed over the cases, "
                 "CPU-s not recorded")
-             + f", load average {load:.1f} now, 15-27 during the runs, on {os.cpu_count()} cores).",
+             + f", 1-minute load average {LOAD_AT_START:.1f} at the start and {load:.1f} at the end, on {os.cpu_count()} cores).",
              "",
              "domega's reference with visibility (`--model bilinear --negative keep`, default `--visibility-samples 1`: "
              "one shadow ray through each map cell's centre) against Mitsuba 3's `direct` integrator "
