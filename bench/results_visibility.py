@@ -17,10 +17,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import replace_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
@@ -207,16 +211,10 @@ def main() -> None:
         img, sec, rays = conv[s]
         lines.append(f"| {s} | {100 * relative_l2(img, fine):.4f}% | {rays:.3g} | {sec:.1f} |")
     lines += ["", END]
-    text = "\n".join(lines) + "\n"
     if args.no_write:
-        print(text)
+        print("\n".join(lines))
         return
-    doc = DOC.read_text()
-    if BEGIN in doc:
-        doc = doc[:doc.index(BEGIN)] + text + doc[doc.index(END) + len(END) + 1:]
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + text
-    DOC.write_text(doc)
+    replace_section(BEGIN, END, "\n".join(lines[1:-1]), DOC)  # lines open and close with the markers
     print(f"wrote {DOC}")
 
 

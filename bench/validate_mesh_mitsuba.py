@@ -15,8 +15,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _report import replace_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
@@ -117,16 +121,10 @@ def write(args, rows, wall, cpu, variant) -> None:
                                              "(the shared machine's time ran out); the command above runs them all.")
     lines += ["", f"{passed} of {len(rows)} cases pass.{missing} The one-sided ground is a square of half-size 1000 in "
               "Mitsuba and infinite in domega (rays within ~1e-3 rad of the horizon differ).", "", END]
-    text = "\n".join(lines) + "\n"
     if args.no_write:
-        print(text)
+        print("\n".join(lines))
         return
-    doc = DOC.read_text()
-    if BEGIN in doc:
-        doc = doc[:doc.index(BEGIN)] + text + doc[doc.index(END) + len(END) + 1:]
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + text
-    DOC.write_text(doc)
+    replace_section(BEGIN, END, "\n".join(lines[1:-1]), DOC)  # lines open and close with the markers
     print(f"wrote {DOC}")
 
 
