@@ -499,3 +499,18 @@ def test_numba_and_numpy_paths_agree(case, monkeypatch):
     z = (a.mean() - b.mean()) / np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
     assert abs(z) < 3.5
     assert not np.array_equal(fast[0], slow[0])
+
+
+def test_kernels_are_keyed_by_the_emitted_source(monkeypatch):
+    """One lobe type emits different code for different options (GGX with and without Fresnel):
+    the Numba kernel of one must never serve the other, whatever ran first in the process."""
+    import domega.estimator.mis as mis
+
+    env = test_map(LatLong(16, 8), seed=2)
+    monkeypatch.setattr(mis, "_KERNELS", {})
+    plain = mis_estimate(env, parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2"), POINTS, 16, seed=3)
+    after_plain = mis_estimate(env, parse_brdf(GLOSSY), POINTS, 16, seed=3)
+    monkeypatch.setattr(mis, "_KERNELS", {})
+    alone = mis_estimate(env, parse_brdf(GLOSSY), POINTS, 16, seed=3)
+    np.testing.assert_array_equal(after_plain.radiance, alone.radiance)
+    assert not np.allclose(plain.radiance, alone.radiance, rtol=1e-3)  # the two BRDFs differ

@@ -97,10 +97,14 @@ _KERNELS: dict = {}
 
 
 def _mis_kernels(brdf: BRDF, source: str):
-    """The generated MIS module for ``brdf`` (its lobe structure and mixture source), once per process."""
+    """The generated MIS module for ``brdf`` (its emitted source and mixture source), once per process.
+
+    Keyed by the emitted source, not the lobe types: one lobe type emits different code for
+    different options (GGX's Fresnel and Smith forms), and a key by type alone handed one BRDF the
+    kernel of another (a biased MIS for ``ggx:f0=0.04`` after plain ``ggx`` had run)."""
     from .build import generate
 
-    key = (tuple((type(lobe), lobe.module) for lobe in brdf.lobes), source)
+    key = (brdf.source(), source)
     if key not in _KERNELS:
         _KERNELS[key] = generate(brdf, "mis", extra_sources=(source,))
     return _KERNELS[key]
