@@ -538,3 +538,51 @@ def test_warnings_of_the_workers_reach_the_user(cli_subprocess, tmp_path, schedu
     assert r.code == 0, r.err
     lines = [ln for ln in r.err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("domega: warning: ") and "absorbed 1 negative" in lines[0], r.err
+
+
+def test_an_interrupt_that_was_swallowed_stops_every_later_commit(tmp_path):
+    """A Ctrl-C raised inside a ctypes callback (llvmlite's object cache, during a Numba compile)
+    is dropped by Python; the CLI's SIGINT handler notes it first, and no output is committed."""
+    from domega.files import interrupt_noted, note_interrupt, prepare_output
+
+    target = tmp_path / "x.json"
+    target.write_text("old")
+    out = prepare_output(target)
+    out.tmp.write_text("new")
+    note_interrupt()
+    try:
+        assert interrupt_noted()
+        with pytest.raises(KeyboardInterrupt):
+            out.commit()
+    finally:
+        note_interrupt(False)
+    assert target.read_text() == "old" and temporaries(tmp_path) == []
+
+
+def test_the_cli_exits_130_after_a_swallowed_interrupt(small_map, tmp_path, monkeypatch, capsys):
+    """The command's work goes on after a dropped KeyboardInterrupt, but it writes nothing, prints
+    only ``domega: interrupted`` and exits 130."""
+    import signal
+
+    import domega.api as api
+    from domega.cli import main
+
+    real = api.build_lights
+
+    def swallowed(*a, **k):
+        result = real(*a, **k)
+        try:  # the CLI's handler, as a SIGINT arriving now would run it
+            signal.getsignal(signal.SIGINT)(signal.SIGINT, None)
+        except KeyboardInterrupt:
+            pass  # what a ctypes callback does with it
+        return result
+
+    monkeypatch.setattr(api, "build_lights", swallowed)
+    out = tmp_path / "l.json"
+    out.write_text("old")
+    code = main(["lights", str(small_map), "--method", "median_cut", "--count", "4", "-o", str(out)])
+    err = capsys.readouterr().err
+    assert code == 130, err
+    assert err.strip().splitlines()[-1] == "domega: interrupted"
+    assert out.read_text() == "old" and temporaries(tmp_path) == []
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # given back

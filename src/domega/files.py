@@ -35,12 +35,29 @@ from typing import Callable
 
 from .errors import DomegaError
 
-__all__ = ["OutputFile", "atomic_write", "discard_pending", "new_file_mode", "prepare_folder", "prepare_output",
-           "write_bytes", "write_text"]
+__all__ = ["OutputFile", "atomic_write", "discard_pending", "interrupt_noted", "new_file_mode", "note_interrupt",
+           "prepare_folder", "prepare_output", "write_bytes", "write_text"]
 
 TEMP_PREFIX = ".domega-"
 #: prepared outputs not yet committed or discarded (removed by :func:`discard_pending`)
 _pending: set["OutputFile"] = set()
+#: set by :func:`note_interrupt` (the CLI's SIGINT handler): no output is committed after it
+_interrupted = False
+
+
+def note_interrupt(noted: bool = True) -> None:
+    """Record that the user interrupted (Ctrl-C). A KeyboardInterrupt raised where Python cannot
+    propagate it (inside a ctypes callback, e.g. llvmlite's object cache during a Numba
+    compilation) is printed and dropped; the work then goes on, but every later
+    :meth:`OutputFile.commit` raises KeyboardInterrupt instead of writing, so nothing of the
+    interrupted command lands. ``noted=False`` clears the record (a new command in this process)."""
+    global _interrupted
+    _interrupted = noted
+
+
+def interrupt_noted() -> bool:
+    """Whether :func:`note_interrupt` was called in this process."""
+    return _interrupted
 
 
 def _umask() -> int:
@@ -128,6 +145,9 @@ class OutputFile:
     def commit(self) -> Path:
         """Give the temporary file its final mode and rename it over the target."""
         assert not self.done, f"{self.path} was already written"
+        if _interrupted:  # Ctrl-C came and was swallowed on the way (note_interrupt): write nothing
+            self.discard()
+            raise KeyboardInterrupt
         try:
             if self.owner is not None:
                 try:

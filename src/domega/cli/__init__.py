@@ -81,11 +81,42 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
     return False
 
 
+def _on_sigint(signum, frame):
+    """Ctrl-C: record it (so that an interrupt swallowed inside a ctypes callback still stops every
+    output, :func:`domega.files.note_interrupt`), then raise KeyboardInterrupt as Python does."""
+    from ..files import note_interrupt
+
+    note_interrupt()
+    raise KeyboardInterrupt
+
+
+def _quiet_unraisable(unraisable) -> None:
+    """sys.unraisablehook: a KeyboardInterrupt that Python drops (raised inside a ctypes callback)
+    is already noted by :func:`_on_sigint`, so it prints nothing; anything else as Python prints it."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        return
+    sys.__unraisablehook__(unraisable)
+
+
+def _interrupted() -> int:
+    print("domega: interrupted", file=sys.stderr)
+    return 130
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
     from .. import wide_vectors
-    from ..files import discard_pending
+    from ..files import discard_pending, interrupt_noted, note_interrupt
 
     wide_vectors()  # this process's Numba kernels use the CPU's full vector width (domega/__init__.py)
+    note_interrupt(False)
+    previous = None
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is \
+            signal.default_int_handler:
+        previous = signal.signal(signal.SIGINT, _on_sigint)
+        sys.unraisablehook = _quiet_unraisable
 
     try:
         argv = sys.argv[1:] if argv is None else list(argv)
@@ -95,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
             args.negative = "absorb"
         with warnings.catch_warnings():
             warnings.showwarning = _warning_line
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
+        # An interrupt that a callback swallowed: the command finished, but wrote nothing (files.py).
+        return _interrupted() if interrupt_noted() else code
     except DomegaError as e:
         print(f"domega: error: {e}", file=sys.stderr)
         return 2
@@ -104,14 +137,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"domega: error: {where}{e.strerror or e}; check the disk and the path", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("domega: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
     except Exception as e:
         # Ctrl-C inside an extension module's import surfaces as that import's error, caused by the
         # KeyboardInterrupt (scipy: "ImportError: initialization failed"): still an interrupt.
-        if _caused_by_interrupt(e):
-            print("domega: interrupted", file=sys.stderr)
-            return 130
+        if _caused_by_interrupt(e) or interrupt_noted():
+            return _interrupted()
         raise
     finally:
         discard_pending()  # no temporary output file outlives the command, whatever ended it
+        if previous is not None:  # a program that calls main() gets its own handler back
+            signal.signal(signal.SIGINT, previous)
+            sys.unraisablehook = sys.__unraisablehook__
