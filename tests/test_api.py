@@ -87,7 +87,7 @@ def test_render_equals_the_cli_exr(cli, small_map, tmp_path, extra):
     env = domega.load_environment(small_map, yaw=float(flags.get("--yaw", 0.0)))
     kw = {"camera": flags.get("--camera", "ortho"), "model": flags.get("--model", "box"),
           "precision": flags.get("--precision", "float64"), "estimator": flags.get("--estimator"),
-          "lights": flags.get("--lights"), "seed": int(flags.get("--seed", 0))}
+          "lights": flags.get("--lights"), "seed": int(flags["--seed"]) if "--seed" in flags else None}
     for name in ("subdivisions", "count", "samples"):
         if f"--{name}" in flags:
             kw[name] = int(flags[f"--{name}"])

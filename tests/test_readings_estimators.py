@@ -289,11 +289,11 @@ def _box_render(cli, env_path, tmp_path):
     return out
 
 
-def test_a_light_set_that_an_estimator_does_not_read_is_warned_about():
-    from domega.errors import DomegaWarning
+def test_a_light_set_that_an_estimator_does_not_read_is_refused():
+    from domega.errors import DomegaError, DomegaWarning
 
     ls = build_lights(ENV, "median_cut", 8)
-    with pytest.warns(DomegaWarning, match="--estimator cut uses no light set"):
+    with pytest.raises(DomegaError, match="--estimator cut uses no light set .*leave --lights out"):
         render(ENV, BRDF, res=4, estimator="cut", lights=ls)
     import warnings
 
@@ -349,3 +349,16 @@ def test_voronoi_point_lights_stay_points_under_another_reading():
             dots = d[members] @ lights.directions[light]
             rep = out.selection.representative[light]
             assert rep in members and d[rep] @ lights.directions[light] >= dots.max() - 1e-12
+
+
+def test_a_seed_is_refused_by_a_deterministic_estimator_and_honoured_by_a_random_one():
+    from domega.errors import DomegaError
+
+    with pytest.raises(DomegaError, match="--estimator eq7-weighted is deterministic: it takes no --seed"):
+        render(ENV, BRDF, res=4, seed=3)
+    with pytest.raises(DomegaError, match="--estimator cut is deterministic"):
+        render(ENV, BRDF, res=4, estimator="cut", seed=0)  # given, even at the default value
+    a = render(ENV, BRDF, res=4, estimator="mis-balance", count=4, seed=1).image
+    b = render(ENV, BRDF, res=4, estimator="mis-balance", count=4, seed=2).image
+    assert not np.array_equal(a, b)  # the seed reaches MIS
+    np.testing.assert_array_equal(render(ENV, BRDF, res=4).image, render(ENV, BRDF, res=4, seed=None).image)

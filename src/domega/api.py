@@ -80,10 +80,12 @@ def _brdf(brdf):
 
 def resolve_estimator(estimator: str | None, with_lights: bool, precision: str = "float64", *, model: str = "box",
                       subdivisions: int | None = None, count: int | None = None, samples: int | None = None,
-                      tol: float | None = None):
+                      tol: float | None = None, seed: int | None = None, spp: int = 1):
     """The registry entry ``render`` runs: ``estimator``, or its default (the reference without
     lights, point lights with them); a DomegaError if it cannot honour the inputs (an input its
-    entry does not honour, given a value other than its default, is refused: never ignored)."""
+    entry does not honour, given a value other than its default, is refused: never ignored). A
+    light set is refused by an entry that reads none; a ``seed`` (None: not given) by a deterministic
+    entry, unless ``spp`` > 1 (the seed jitters the camera rays)."""
     from .estimator import registry
 
     name = estimator or ("eq16-dirac" if with_lights else "eq7-weighted")
@@ -102,6 +104,14 @@ def resolve_estimator(estimator: str | None, with_lights: bool, precision: str =
                               f"or use one of {', '.join(users)}")
     if entry.needs_lights and not with_lights:
         raise DomegaError(f"--estimator {name} needs --lights lights.json (made by `domega lights`)")
+    if with_lights and not entry.takes_lights:
+        users = [e.name for e in registry.REGISTRY.values() if e.takes_lights]
+        raise DomegaError(f"--estimator {name} uses no light set (--lights would be ignored); leave --lights out, "
+                          f"or use one of {', '.join(users)}")
+    if seed is not None and not entry.seeded and int(spp) == 1:
+        users = [e.name for e in registry.REGISTRY.values() if e.seeded]
+        raise DomegaError(f"--estimator {name} is deterministic: it takes no --seed (it would be ignored); leave it "
+                          f"out, or use one of {', '.join(users)} (or --spp > 1, whose jitter it seeds)")
     return entry
 
 
@@ -131,7 +141,7 @@ class RenderResult:
 
 def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str = "box", estimator: str | None = None,
            lights=None, precision: str = "float64", subdivisions: int | None = None, count: int | None = None,
-           samples: int | None = None, seed: int = 0, progress: bool | None = None, scene=None, spp: int = 1,
+           samples: int | None = None, seed: int | None = None, progress: bool | None = None, scene=None, spp: int = 1,
            visibility_samples: int = 1, ground_brdf=None, tol: float | None = None) -> RenderResult:
     """Render a scene (default: the unit sphere) under ``env``: what ``domega render`` writes.
 
@@ -161,8 +171,9 @@ def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str =
         Sub-cells per cell edge of the reading (box: default 1; bilinear: even, default 2).
     count, samples : int or None
         What the estimator's registry entry says they mean (regions, samples per point, nodes).
-    seed : int
-        Seed of the randomized estimators.
+    seed : int or None
+        Seed of the randomized estimators (registry ``seeded``) and of the ``spp`` jitter; None: 0.
+        Given to a deterministic estimator with ``spp`` 1, it is refused.
     progress : bool or None
         Show a progress bar (None: when the sum is large).
     scene : Scene or None
@@ -202,7 +213,8 @@ def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str =
 
     brdf = _brdf(brdf)
     entry = resolve_estimator(estimator, lights is not None, precision, model=model, subdivisions=subdivisions,
-                              count=count, samples=samples, tol=tol)
+                              count=count, samples=samples, tol=tol, seed=seed, spp=spp)
+    seed = 0 if seed is None else seed
     check_render_counts(res, count, samples, subdivisions)
     from .limits import check_samples as _check_spp
 
@@ -224,12 +236,6 @@ def render(env, brdf, *, res: int = 256, camera: str | None = None, model: str =
                              progress=progress, spp=spp, visibility_samples=visibility_samples,
                              ground_brdf=ground_brdf, tol=tol)
     points = shading_points(camera, res)
-    if lights is not None and not entry.takes_lights:
-        import warnings
-
-        from .errors import DomegaWarning
-
-        warnings.warn(DomegaWarning(f"--estimator {entry.name} uses no light set: --lights is not used"), stacklevel=2)
     if isinstance(lights, (str, os.PathLike)):
         lights = load_lights(lights, _lights_map(lights, env, model, subdivisions))  # warns for another map
     elif lights is not None:

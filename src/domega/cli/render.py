@@ -19,7 +19,8 @@ def cmd_render(args) -> int:
     png = check_output(args.png, (".png",), "--png") if args.png else None
     brdf = parse_brdf(args.brdf)  # fail on a bad spec, estimator, size or count before loading anything
     resolve_estimator(args.estimator, bool(args.lights), args.precision, model=args.model,
-                      subdivisions=args.subdivisions, count=args.count, samples=args.samples, tol=args.tol)
+                      subdivisions=args.subdivisions, count=args.count, samples=args.samples, tol=args.tol,
+                      seed=args.seed, spp=args.spp)
     check_render_counts(args.res, args.count, args.samples, args.subdivisions)
     camera = args.camera or ("persp" if args.mesh else "ortho")
     shading_points(camera, args.res)
@@ -156,7 +157,9 @@ def add_commands(sub) -> None:
     p.add_argument("--estimator", default=None, metavar="ESTIMATOR", help=registry.help_text())
     p.add_argument("--samples", type=int, default=None, help=registry.option_help("samples"))
     p.add_argument("--count", type=int, default=None, help=registry.option_help("count"))
-    p.add_argument("--seed", type=int, default=0, help="seed for the -cheap filters")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the randomized estimators (the -cheap filters, brdf-aggregate, MIS) and of the "
+                        "--spp jitter (default 0); refused by a deterministic estimator")
     p.add_argument("--tol", type=float, default=None, help=registry.option_help("tol"))
     p.add_argument("-o", "--output", required=True, help=f"output EXR ({MAKES_FOLDERS})")
     p.add_argument("--png", default=None, help=f"also write a tone-mapped PNG ({MAKES_FOLDERS})")

@@ -62,7 +62,8 @@ class EstimatorEntry:
     and samples that it takes into account (a :data:`READING` of the map, ``precision``), any
     other given a value besides its default is refused (:func:`domega.api.resolve_estimator`);
     ``samples_is_count``: ``--samples`` is another name for its ``--count``; ``uses_lights``: it
-    reads a light set it does not need (a given set that no entry reads is warned about); ``filter``: the
+    reads a light set it does not need (a given set that it does not read is refused); ``seeded``: its
+    result depends on ``--seed`` (a seed given to a deterministic entry is refused); ``filter``: the
     pseudo-inverse of its box light set (for the S S^+ diagnostics; None: S_delta^T). ``tol``:
     what ``--tol`` means for it; only such an entry's run function is given ``tol=`` (None: the
     entry's default).
@@ -83,6 +84,7 @@ class EstimatorEntry:
     filter: str | None = None
     honours: frozenset = READING
     uses_lights: bool = False  # reads a light set it does not need (brdf-aggregate: its count)
+    seeded: bool = False  # draws random numbers from --seed
     tol: str | None = None  # what ``--tol`` means for it (None: it takes none; run gets ``tol=``)
 
     @property
@@ -213,7 +215,8 @@ def _entries():
     for suffix, pinv in FILTERS.items():
         yield EstimatorEntry(f"sec4-filter-{suffix}-cheap", BOX,
                              f"sec4-filter-{suffix} on m cells per region (stratified, seeded)",
-                             _filter(f"sec4-filter-{suffix}-cheap", pinv, True), samples=_CHEAP, filter=pinv)
+                             _filter(f"sec4-filter-{suffix}-cheap", pinv, True), samples=_CHEAP, filter=pinv,
+                             seeded=True)
     yield EstimatorEntry("sg-extent", LIGHTS, "lights that know their extent: each light's power spread over up to four anisotropic "
                          "Gaussian lobes fitted to its region (docs/conventions.md CONV-LOBES)",
                          _run_sg_extent, count="cubature nodes per lobe (default 64, SG_NODES)",
@@ -226,14 +229,15 @@ def _entries():
             + (": every cell summed into its region" if exact else ""),
             _brdf_aggregate(exact), count="BRDF regions (default the light set's count, else 64)",
             samples=None if exact else "filtered pyramid lookups per region (default 4)",
-            family="brdf-regions", per_count=True, in_compare=not exact, uses_lights=True)  # -exact is O(K) per point
+            family="brdf-regions", per_count=True, in_compare=not exact, uses_lights=True,  # -exact is O(K) per point
+            seeded=True)  # the regions are drawn from the BRDF, seeded, with or without -exact
     for compensation in (False, True):
         for heuristic in ("balance", "power"):
             yield EstimatorEntry(
                 f"mis-{heuristic}" + ("-compensated" if compensation else ""), NONE,
                 f"MIS of the map and the BRDF, {heuristic} heuristic" + (", MIS compensation" if compensation else ""),
                 _mis(heuristic, compensation), count=_MIS[0], default_count=_MIS[1], family="monte-carlo",
-                per_count=True)
+                per_count=True, seeded=True)
     yield EstimatorEntry("cut", NONE, "an adaptive cut through a light tree per point, a bound of --tol "
                          f"(default {CUT_TOL:.0%}) of the estimate per point (seed Sec. 4)",
                          _run_cut, count="node budget per point (default none)", family="light-tree", per_count=True,
