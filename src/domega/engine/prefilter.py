@@ -116,6 +116,19 @@ def _w(kind, a2, c):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
+def _w1(kind, a2, c):
+    """w'(c) for c > 0: K (g^-2 + 2 b c g^-3), K = a2 / pi, b = (1 - a2) / 2, g = 1 - b (1 + c); w' is
+    increasing (w convex), so w'(hi) is w's Lipschitz constant on a cap's [lo, hi]. Lambert: 1."""
+    if c <= 0.0:
+        return 0.0
+    if kind == LAMBERT:
+        return 1.0
+    b = 0.5 * (1.0 - a2)
+    g = 1.0 - b * (1.0 + c)
+    return a2 / math.pi * (1.0 / (g * g) + 2.0 * b * c / (g * g * g))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def _w2(kind, a2, c):
     """w''(c) for c > 0: K (4 b g^-3 + 6 b^2 c g^-4), K = a2 / pi, b = (1 - a2) / 2, g = 1 - b (1 + c);
     positive and increasing in c (CONV-PREFILTER). Lambert: 0."""
@@ -127,10 +140,24 @@ def _w2(kind, a2, c):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, x, cbar, var):
+def _w3(kind, a2, c):
+    """w'''(c) for c > 0: K (18 b^2 g^-4 + 24 b^3 c g^-5), positive and increasing in c
+    (CONV-PREFILTER). Lambert: 0."""
+    if kind == LAMBERT or c <= 0.0:
+        return 0.0
+    b = 0.5 * (1.0 - a2)
+    g = 1.0 - b * (1.0 + c)
+    g4 = g * g * g * g
+    return a2 / math.pi * (18.0 * b * b / g4 + 24.0 * b * b * b * c / (g4 * g))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, x, cbar, var):
     """(lower, upper) of sum_k x_k w(c_k) over a group of weight x, mean cbar, variance var of c,
-    all c_k in [lo, hi]: Jensen below; above, the chord and (lo >= 0, w twice differentiable there)
-    Taylor's remainder w(cbar) + w''(hi) var / 2 (w'' increasing), whichever is lower."""
+    all c_k in [lo, hi]: Jensen below; above, the chord and (lo >= 0, w thrice differentiable
+    there) Taylor's second-order remainder w(cbar) + w''(hi) var / 2 (w'' increasing); and, for
+    lo >= 0, the third-order expansion w(cbar) + w''(cbar) var / 2 +- w'''(hi) max|c - cbar| var / 6
+    (w''' increasing; sum x |c - cbar|^3 <= max|c - cbar| X var). The intersection holds the sum."""
     cbar = min(max(cbar, lo), hi)
     low = _w(kind, a2, cbar)
     up = low
@@ -138,12 +165,24 @@ def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, x, cbar, var):
         up = wlo + (whi - wlo) * (cbar - lo) / (hi - lo)
     if lo >= 0.0:
         up = min(up, low + 0.5 * w2hi * var)
+        if kind != LAMBERT:
+            w0 = low
+            w2c = _w2(kind, a2, cbar)
+            r3 = w3hi * max(hi - cbar, cbar - lo) * var / 6.0
+            vlo = max(var - 2e-15, 0.0)  # var carries a +1e-15 rounding margin (_moments)
+            low = max(low, w0 + 0.5 * w2c * vlo - r3)
+            up = min(up, w0 + 0.5 * w2c * var + r3)
     return x * low, x * max(low, up)
 
 
 #: node record: R^Delta (0:3), Delta w (3), centre (4:7), cap cos, sin (7, 8), then per weight
-#: (Delta w, R, G, B) its first moment sum x w (3) and second moments sum x w w^T (xx yy zz xy xz yz)
-REC = 9 + 4 * 9
+#: (Delta w, R, G, B) its first moment sum x w (3) and second moments sum x w w^T (xx yy zz xy xz yz),
+#: then per channel the smallest and largest radiance rho_k = R^Delta_k / Delta w_k of its points
+#: (45:48, 48:51) and sum Delta w_k rho_k^2 (51:54)
+REC = 9 + 4 * 9 + 9
+RMIN = 45
+RMAX = 48
+RSQ = 51
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -157,7 +196,8 @@ def _moments(node, g, base, x, rx, ry, rz):
 
 @njit(cache=True, error_model="numpy")
 def _eval_node(kind, a2, rx, ry, rz, g, node, out):
-    """Enclosures of node g for direction r, into out[0:8]: N_lo (3), N_hi (3), D_lo, D_hi.
+    """Enclosures of node g for direction r, into out[0:14]: N_lo (3), N_hi (3), D_lo, D_hi, and the
+    enclosure of the node's own quotient L_g = N_g / D_g: L_lo (3), L_hi (3) (CONV-PREFILTER).
     Returns False when the node lies wholly below r's horizon."""
     lo, hi = cap_range(rx * node[g, 4] + ry * node[g, 5] + rz * node[g, 6], node[g, 7], node[g, 8])
     if hi <= 0.0:
@@ -165,31 +205,74 @@ def _eval_node(kind, a2, rx, ry, rz, g, node, out):
     wlo = _w(kind, a2, lo)
     whi = _w(kind, a2, hi)
     w2hi = _w2(kind, a2, hi)
+    w1hi = _w1(kind, a2, hi)
+    w3hi = _w3(kind, a2, hi)
     s = node[g, 3]
     cbar, var = _moments(node, g, 9, s, rx, ry, rz)
-    out[6], out[7] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, s, cbar, var)
+    out[6], out[7] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, s, cbar, var)
     for ch in range(3):
         e = node[g, ch]
         if e > 0.0:
             ce, ve = _moments(node, g, 18 + 9 * ch, e, rx, ry, rz)
-            out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, e, ce, ve)
+            out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, e, ce, ve)
         else:
             out[ch] = 0.0
             out[3 + ch] = 0.0
+        # L_g is a mean of the points' radiances under the weights Delta w_k w(c_k) >= 0, so it lies
+        # in [rmin, rmax]; and in [N_lo / D_hi, N_hi / D_lo]; the intersection holds it.
+        llo = node[g, RMIN + ch]
+        lhi = node[g, RMAX + ch]
+        if out[6] > 0.0:
+            # And within delta of rhobar = E / A: L_g - rhobar = sum a (rho - rhobar)(w - w(cbar)) / D_g,
+            # Cauchy-Schwarz with |w - w(cbar)| <= w'(hi) |c - cbar| (CONV-PREFILTER).
+            rb = e / s
+            vr = node[g, RSQ + ch] / s - rb * rb
+            vr = max(vr, 0.0) + 1e-12 * rb * rb  # margin for the rounding of the raw sums
+            dl = math.sqrt(vr * var) * w1hi * s / out[6]
+            llo = max(llo, rb - dl)
+            lhi = min(lhi, rb + dl)
+        if out[7] > 0.0:
+            llo = max(llo, out[ch] / out[7])
+        if out[6] > 0.0:
+            lhi = min(lhi, out[3 + ch] / out[6])
+        out[8 + ch] = llo
+        out[11 + ch] = max(llo, lhi)
     return True
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _s_range(dlo, dhi, llo, lhi, lam):
+    """Range of D (L - lam) over D in [dlo, dhi], L in [llo, lhi] (a node's share of N - lam D)."""
+    a = llo - lam
+    b = lhi - lam
+    return min(dlo * a, dhi * a), max(dlo * b, dhi * b)
 
 
 @njit(cache=True, error_model="numpy")
 def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, node, leaf_start, pt_dir, pt_e,
                pt_sa, wl, key, slot, store, free, res):
-    """The cut for one direction r; res <- (estimate rgb, bound rgb, evaluations)."""
+    """The cut for one direction r; res <- (estimate rgb, bound rgb, evaluations).
+
+    Quotient (GGX): for any lam, L - lam = (N - lam D) / D and N - lam D is the sum over the cut's
+    nodes of D_g (L_g - lam) plus the exact points' (e_k - lam a_k) w_k, each node's share enclosed by
+    :func:`_s_range` (CONV-PREFILTER). The shares are summed at a reference lam per channel, moved to
+    the running estimate (one pass over the cut) when it drifts by more than tol; the bound holds at
+    any lam. Lambert: E = N, enclosed by the sum of the nodes' enclosures.
+    """
     ex = np.zeros(3)  # exact part (single points)
     dex = 0.0
     nlo = np.zeros(3)
     nhi = np.zeros(3)
+    slo = np.zeros(3)  # sum of the nodes' shares of N - lam D (quotient)
+    shi = np.zeros(3)
+    lam = np.zeros(3)
+    onlo = np.zeros(3)  # nodes left unrefined when the heap is full (enclosed without L_g)
+    onhi = np.zeros(3)
+    odlo = 0.0
+    odhi = 0.0
     dlo = 0.0
     dhi = 0.0
-    tmp = np.zeros(8)
+    tmp = np.zeros(14)
     nheap = 0
     nfree = 0
     top = 0  # slots handed out so far
@@ -205,31 +288,53 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
             continue
         sl = top
         top += 1
-        store[sl, 0:8] = tmp
-        store[sl, 8] = 0.0
-        store[sl, 9] = q
+        store[sl, 0:14] = tmp
+        store[sl, 14] = 0.0
+        store[sl, 15] = q
         for c in range(3):
             nlo[c] += tmp[c]
             nhi[c] += tmp[3 + c]
         dlo += tmp[6]
         dhi += tmp[7]
+    # The first reference lam: the roots' quotient.
+    for c in range(3):
+        lam[c] = nlo[c] / dlo if dlo > 0.0 else (nhi[c] / dhi if dhi > 0.0 else 0.0)
+        lcur += wl[c] * lam[c]
+    for sl in range(top):
         k = 0.0
         for c in range(3):
-            k += wl[c] * (tmp[3 + c] - tmp[c])
-        nheap = heap_push(key, slot, nheap, k + (tmp[7] - tmp[6]), sl)  # first keys: no estimate yet
+            if quotient:
+                a, b = _s_range(store[sl, 6], store[sl, 7], store[sl, 8 + c], store[sl, 11 + c], lam[c])
+                slo[c] += a
+                shi[c] += b
+                k += wl[c] * (b - a)
+            else:
+                k += wl[c] * (store[sl, 3 + c] - store[sl, c])
+        if not quotient:
+            k += store[sl, 7] - store[sl, 6]
+        nheap = heap_push(key, slot, nheap, k, sl)
     cap = key.shape[0]
     while True:
         # Stop when L's enclosure is within tol of the estimate in every channel (CONV-PREFILTER).
         ok = True
         lsum = 0.0
+        recentre = False
         for c in range(3):
             if quotient:
-                d0 = dex + dlo
-                d1 = dex + dhi
-                est = (ex[c] + nlo[c]) / d0 if d0 > 0.0 else 0.0
-                up = (ex[c] + nhi[c]) / d0 if d0 > 0.0 else 0.0
-                low = (ex[c] + nlo[c]) / d1 if d1 > 0.0 else 0.0
-                bnd = max(up - est, est - low)
+                d0 = dex + dlo + odlo
+                d1 = dex + dhi + odhi
+                s0 = ex[c] - lam[c] * dex + slo[c] + onlo[c] - lam[c] * odhi
+                s1 = ex[c] - lam[c] * dex + shi[c] + onhi[c] - lam[c] * odlo
+                if d0 > 0.0:
+                    low = lam[c] + (s0 / d0 if s0 < 0.0 else s0 / d1)
+                    up = lam[c] + (s1 / d1 if s1 < 0.0 else s1 / d0)
+                    est = 0.5 * (low + up)
+                    bnd = 0.5 * (up - low)
+                    if abs(est - lam[c]) > tol * abs(est) and bnd < abs(est) and math.isfinite(est):
+                        recentre = True  # only on a meaningful enclosure: not on rounding residues
+                else:
+                    est = lam[c]
+                    bnd = math.inf
             else:
                 est = ex[c] + nlo[c]
                 bnd = nhi[c] - nlo[c]
@@ -241,14 +346,30 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
         lcur = lsum
         if ok or nheap == 0 or evals >= budget:
             break
+        if recentre:
+            # Move lam to the estimate: re-sum the cut's shares (the bound holds at any lam).
+            for c in range(3):
+                lam[c] = res[c]
+                slo[c] = 0.0
+                shi[c] = 0.0
+            for h in range(nheap):
+                sl = slot[h]
+                for c in range(3):
+                    a, b = _s_range(store[sl, 6], store[sl, 7], store[sl, 8 + c], store[sl, 11 + c], lam[c])
+                    slo[c] += a
+                    shi[c] += b
         sl, nheap = heap_pop(key, slot, nheap)
         for c in range(3):
             nlo[c] -= store[sl, c]
             nhi[c] -= store[sl, 3 + c]
+            if quotient:
+                a, b = _s_range(store[sl, 6], store[sl, 7], store[sl, 8 + c], store[sl, 11 + c], lam[c])
+                slo[c] -= a
+                shi[c] -= b
         dlo -= store[sl, 6]
         dhi -= store[sl, 7]
-        m = int(store[sl, 8])
-        q = int(store[sl, 9])
+        m = int(store[sl, 14])
+        q = int(store[sl, 15])
         free[nfree] = sl
         nfree += 1
         if m == levels - 1:
@@ -284,21 +405,39 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                     top += 1
                 else:
                     s2 = -1
+                if s2 < 0:
+                    # Heap full: the node stays in the sums unrefined, its width in the bound.
+                    for c in range(3):
+                        if quotient:
+                            onlo[c] += tmp[c]
+                            onhi[c] += tmp[3 + c]
+                        else:
+                            nlo[c] += tmp[c]
+                            nhi[c] += tmp[3 + c]
+                    if quotient:
+                        odlo += tmp[6]
+                        odhi += tmp[7]
+                    else:
+                        dlo += tmp[6]
+                        dhi += tmp[7]
+                    continue
                 for c in range(3):
                     nlo[c] += tmp[c]
                     nhi[c] += tmp[3 + c]
                 dlo += tmp[6]
                 dhi += tmp[7]
-                if s2 < 0:
-                    continue  # heap full: the node stays in the sums unrefined, its width in the bound
-                store[s2, 0:8] = tmp
-                store[s2, 8] = m + 1
-                store[s2, 9] = cq
+                store[s2, 0:14] = tmp
+                store[s2, 14] = m + 1
+                store[s2, 15] = cq
                 k = 0.0
                 for c in range(3):
-                    k += wl[c] * (tmp[3 + c] - tmp[c])
-                if quotient:
-                    k += lcur * (tmp[7] - tmp[6])
+                    if quotient:
+                        a, b = _s_range(tmp[6], tmp[7], tmp[8 + c], tmp[11 + c], lam[c])
+                        slo[c] += a
+                        shi[c] += b
+                        k += wl[c] * (b - a)
+                    else:
+                        k += wl[c] * (tmp[3 + c] - tmp[c])
                 nheap = heap_push(key, slot, nheap, k, s2)
     res[6] = evals
 
@@ -311,7 +450,7 @@ def _cut_all(kind, quotient, a2, tol, budget, dirs, levels, offsets, node, leaf_
     for ck in prange(nchunks):
         key = np.empty(HEAP)
         slot = np.empty(HEAP, dtype=np.int64)
-        store = np.empty((HEAP, 10))
+        store = np.empty((HEAP, 16))
         free = np.empty(HEAP, dtype=np.int64)
         res = np.zeros(7)
         for idx in range(ck * CHUNK, min(t, (ck + 1) * CHUNK)):
@@ -364,9 +503,10 @@ class SourceTree:
         e = np.ascontiguousarray(irradiance, dtype=np.float64)
         w = np.ascontiguousarray(solid_angles, dtype=np.float64)
         if levels is None:
-            # Finest level: about two points per texel, at least 8^2 per face, at most 512^2 (memory:
-            # 45 float64 per node, 750 MB at 512^2).
-            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 12.0)), 3, 9)) + 1
+            # Finest level: about eight points per texel, at least 8^2 per face, at most 256^2
+            # (memory: 54 float64 per node, 230 MB at 256^2). A leaf's points are cheaper to sum
+            # than its children's records (measured in docs/BENCHMARKS.md, prefilter).
+            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 48.0)), 3, 8)) + 1
         self.levels = int(levels)
         nf = 1 << (self.levels - 1)
         tex = ktx_texel_of(d, nf)
@@ -390,13 +530,29 @@ class SourceTree:
             cols += [bc(x * dd[:, a] * dd[:, b]) for a, b in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
         fine = np.stack(cols, axis=1)  # (T, 40): sums, without the geometry
         del cols
+        # Per leaf and channel the smallest and largest radiance of its points (empty: +inf, -inf).
+        rad = self.pt_e / self.pt_sa[:, None]
+        nonempty = count > 0
+        starts = self.leaf_start[:-1][nonempty]
+        rmin = np.full((6 * nf * nf, 3), np.inf)
+        rmax = np.full((6 * nf * nf, 3), -np.inf)
+        if len(starts):
+            rmin[nonempty] = np.minimum.reduceat(rad, starts, axis=0)
+            rmax[nonempty] = np.maximum.reduceat(rad, starts, axis=0)
+        rsq = np.stack([bc(self.pt_e[:, c] * rad[:, c]) for c in range(3)], axis=1)
+        fine = np.concatenate([fine, rsq], axis=1)
         per = [fine]
+        lo_per, hi_per = [rmin], [rmax]
         n = nf
         while n > 1:
             h = n // 2
             per.append(per[-1].reshape(6, h, 2, h, 2, -1).sum(axis=(2, 4)).reshape(6 * h * h, -1))
+            lo_per.append(lo_per[-1].reshape(6, h, 2, h, 2, 3).min(axis=(2, 4)).reshape(6 * h * h, 3))
+            hi_per.append(hi_per[-1].reshape(6, h, 2, h, 2, 3).max(axis=(2, 4)).reshape(6 * h * h, 3))
             n = h
         per.reverse()  # level 0 first
+        lo_per.reverse()
+        hi_per.reverse()
         self.offsets = np.concatenate([[0], np.cumsum([6 * 4 ** m for m in range(self.levels)])]).astype(np.int64)
         node = np.empty((int(self.offsets[-1]), REC))
         for m, sums in enumerate(per):
@@ -406,7 +562,10 @@ class SourceTree:
             node[o0:o1, 4:7] = centre
             node[o0:o1, 7] = cos_b
             node[o0:o1, 8] = sin_b
-            node[o0:o1, 9:] = sums[:, 4:]
+            node[o0:o1, 9:RMIN] = sums[:, 4:40]
+            node[o0:o1, RSQ:REC] = sums[:, 40:43]
+            node[o0:o1, RMIN:RMAX] = lo_per[m]
+            node[o0:o1, RMAX:RSQ] = hi_per[m]
         self.node = node
         # Leaves are indexed by their texel within the finest level (the kernel's q at that level).
         self.leaf_start = np.ascontiguousarray(self.leaf_start)
