@@ -1,6 +1,7 @@
 """The engine bake's numbers: the KTX cube convention, the bounded split-sum cut against its
 brute-force twin, mip 0's resample, the bake's shape, and the split-sum estimator."""
 
+import math
 import warnings
 
 import numpy as np
@@ -109,17 +110,61 @@ def test_constant_map_prefilters_to_itself():
     np.testing.assert_allclose(v, 2.5, rtol=1e-12)  # N = 2.5 D term by term: the quotient is exact
 
 
-def test_resample_keeps_power_and_nearly_constants():
-    # power: sum of radiance x exact texel solid angle, exact; a constant map strays by the
-    # polar-angle quadrature only (sub-rows ~1/16 of a texel: measured at most 1.6%)
+def _yaw(deg):
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def test_resample_keeps_power_and_constants():
+    # Mip 0 is the exact overlap of cells and texels (CONV-PREFILTER): the power (sum of radiance x
+    # exact texel solid angle) is the map's and a constant map stays constant, both to rounding; the
+    # second is also the statement that a texel's overlaps sum to its exact solid angle. Odd sizes
+    # and a yaw put texel edges and corners anywhere in the cells (and across the phi seam).
     env = EnvironmentMap.from_image(LatLong(256, 128), sky(256, 128).image)
     for n in (4, 16):
         faces = P.resample(env, n)
         power = (faces * ktx_solid_angles(n)[..., None]).sum(axis=(0, 1, 2))
         np.testing.assert_allclose(power, env.power, rtol=1e-12)
-    const = EnvironmentMap.from_image(LatLong(256, 128), np.full((128, 256, 3), 0.7))
-    for n in (8, 32):
-        np.testing.assert_allclose(P.resample(const, n), 0.7, rtol=0.02)
+    for (w, h, n, yaw) in ((256, 128, 8, 0.0), (37, 19, 5, 0.0), (64, 32, 16, 33.3), (20, 10, 16, -71.0)):
+        const = EnvironmentMap.from_image(LatLong(w, h), np.full((h, w, 3), 0.7), to_world=_yaw(yaw))
+        np.testing.assert_allclose(P.resample(const, n), 0.7, rtol=1e-12, err_msg=f"{w}x{h} -> {n}, yaw {yaw}")
+
+
+def _fine_twin(env, n, s):
+    """Brute-force twin of :func:`resample`: each cell cut into s x s equal-area sub-cells (uniform in
+    phi and z = cos theta), each given whole to the texel its centre lies in."""
+    p = env.partition
+    w, h = p.width, p.height
+    u = (np.arange(w * s) + 0.5) / (w * s) * 2 * np.pi
+    z = 1.0 - 2.0 * (np.arange(h * s) + 0.5) / (h * s)  # equal steps in z: equal areas
+    th = np.arccos(z)
+    ph, tt = np.meshgrid(u, th)
+    d = np.stack([np.sin(tt) * np.sin(ph), np.cos(tt), -np.sin(tt) * np.cos(ph)], axis=-1).reshape(-1, 3)
+    # the sub-cell's parent: z-band rows are not theta rows, so find the row by theta
+    row = np.minimum((tt.reshape(-1) / np.pi * h).astype(int), h - 1)
+    col = np.minimum((ph.reshape(-1) / (2 * np.pi) * w).astype(int), w - 1)
+    area = 4 * np.pi / (w * s * h * s)
+    rad = env.image[row, col]
+    tex = ktx_texel_of(d @ env.to_world.T, n)
+    out = np.stack([np.bincount(tex, weights=rad[:, c] * area, minlength=6 * n * n) for c in range(3)], axis=1)
+    return out / ktx_solid_angles(n).reshape(-1, 1)
+
+
+#: the fine twin's largest texel error over the mean radiance at 64 x 64 sub-cells per cell on the
+#: 24 x 12 noise map below (measured 0.046; it halves with each doubling of s: 0.092 at 32, 0.021 at 128)
+TWIN_TOL_64 = 0.06
+
+
+def test_resample_is_the_limit_of_a_fine_subdivision_twin():
+    # The twin misplaces only sub-cells cut by a texel edge: its error shrinks like 1 / s, towards
+    # the exact overlap.
+    rng = np.random.default_rng(3)
+    env = EnvironmentMap.from_image(LatLong(24, 12), rng.gamma(0.5, 1.0, (12, 24, 3)), to_world=_yaw(20.0))
+    n = 4
+    exact = P.resample(env, n).reshape(-1, 3)
+    errs = [np.abs(_fine_twin(env, n, s) - exact).max() / exact.mean() for s in (32, 64)]
+    assert errs[1] < 0.6 * errs[0], errs  # converging to the exact overlap, like 1 / s
+    assert errs[1] < TWIN_TOL_64, errs
 
 
 def test_roughness_maps_and_their_inverse():

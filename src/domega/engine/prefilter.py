@@ -626,90 +626,237 @@ def brute_force(directions: np.ndarray, points: np.ndarray, irradiance: np.ndarr
 # ---- mip 0: the box resample ---------------------------------------------------------------------
 
 
-def _texel_edge_planes(n: int, rot: np.ndarray) -> np.ndarray:
-    """(P, 3) normals, in a map's frame, of every plane holding a texel edge of the n x n KTX cube
-    (lines s = const and t = const of each face, great circles) and of the six face-edge planes."""
+@njit(inline="always", cache=True, error_model="numpy")
+def _edge_z(nx, ny, nz, ph):
+    """z = cos(theta) where the great circle n.d = 0 crosses the meridian at azimuth ``ph``
+    (CONV-PREFILTER: rho A(phi) + n_y z = 0, A = n_x sin(phi) - n_z cos(phi), rho = sqrt(1 - z^2))."""
+    a = nx * math.sin(ph) - nz * math.cos(ph)
+    return -a * math.copysign(1.0, ny) / math.sqrt(ny * ny + a * a)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _edge_Z(nx, ny, nz, ph):
+    """An antiderivative in phi of :func:`_edge_z`: sgn(n_y) asin(v), v = n_x cos(phi) + n_z sin(phi)
+    (= R cos(phi - phi0), R = |(n_x, n_z)|, |n| = 1; CONV-PREFILTER), as atan2(v, sqrt(n_y^2 + A^2))
+    since 1 - v^2 = n_y^2 + A^2: well conditioned where v is near +-1 (edges near a meridian)."""
+    c = math.cos(ph)
+    s = math.sin(ph)
+    v = nx * c + nz * s
+    a = nx * s - nz * c
+    return math.copysign(1.0, ny) * math.atan2(v, math.sqrt(ny * ny + a * a))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _edge_dZ(nx, ny, nz, lo, hi):
+    """Z(hi) - Z(lo) of :func:`_edge_Z` without cancellation: with v = R cos(u), c = sqrt(1 - v^2),
+    u = phi - phi0, asin(v_h) - asin(v_l) = atan2(v_h c_l - v_l c_h, c_h c_l + v_h v_l) and
+    v_h c_l - v_l c_h = -R^2 sin(u_h + u_l) sin(hi - lo) / (v_h c_l + v_l c_h) (CONV-PREFILTER)."""
+    ch_, sh_ = math.cos(hi), math.sin(hi)
+    cl_, sl_ = math.cos(lo), math.sin(lo)
+    vh = nx * ch_ + nz * sh_
+    vl = nx * cl_ + nz * sl_
+    ah = nx * sh_ - nz * ch_
+    al = nx * sl_ - nz * cl_
+    c_h = math.sqrt(ny * ny + ah * ah)
+    c_l = math.sqrt(ny * ny + al * al)
+    den = vh * c_l + vl * c_h
+    if abs(den) > 0.5 * (abs(vh) * c_l + abs(vl) * c_h):
+        # sin(u_h + u_l) R^2 = R^2 sin(hi + lo - 2 phi0) = 2 (n_x n_z cos(hi + lo) + ...) written with n:
+        # R^2 sin(x - 2 phi0) = (n_x^2 - n_z^2) sin(x) - 2 n_x n_z cos(x), x = hi + lo
+        x = hi + lo
+        r2s = (nx * nx - nz * nz) * math.sin(x) - 2.0 * nx * nz * math.cos(x)
+        num = -r2s * math.sin(hi - lo) / den
+    else:
+        num = vh * c_l - vl * c_h
+    return math.copysign(1.0, ny) * math.atan2(num, c_h * c_l + vh * vl)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _texel_overlaps(w, h, rn, tcen, tcos, rad, out, got):
+    """Exact overlap of every KTX texel with the cells of a W x H lat-long map (CONV-PREFILTER, mip 0).
+
+    ``rn`` (T, 4, 3): each texel's four edge-plane normals in the map's frame, pointing inwards;
+    ``tcen`` (T, 3), ``tcos`` (T,): its bounding cap (map frame). In (phi, z = cos theta) the area
+    element is dphi dz; over the meridian at phi the texel is z_lo(phi) <= z <= z_hi(phi), z_lo the
+    largest crossing of its edges with n_y > 0, z_hi the smallest of those with n_y < 0 (edges with
+    n_y = 0 are meridians: A(phi) >= 0). Between breakpoints (column edges, crossings of edges with
+    the row's z0, z1, of edges with each other, meridians) the integrand
+    max(0, min(z0, z_hi) - max(z1, z_lo)) is one closed form, integrated with :func:`_edge_Z`.
+    out[t] += radiance x overlap (seed Eq. 12), got[t] += overlap (its exact solid angle, to rounding).
+    """
+    nt = rn.shape[0]
+    two_pi = 2.0 * math.pi
+    for t in prange(nt):
+        nrm = rn[t]
+        # texel-level breakpoints: pairwise edge crossings and meridian edges
+        tb = np.empty(16)
+        ntb = 0
+        kind = np.zeros(4, dtype=np.int64)  # 1 lower (n_y > 0), -1 upper, 0 meridian
+        for e in range(4):
+            ny = nrm[e, 1]
+            if abs(ny) > 1e-12:
+                kind[e] = 1 if ny > 0.0 else -1
+            else:
+                # meridian: A = n_x sin(phi) - n_z cos(phi) = 0 at phi0 and phi0 + pi
+                p0 = math.atan2(nrm[e, 2], nrm[e, 0])
+                tb[ntb] = p0 % two_pi
+                tb[ntb + 1] = (p0 + math.pi) % two_pi
+                ntb += 2
+        for e in range(4):
+            for f in range(e + 1, 4):
+                dx = nrm[e, 1] * nrm[f, 2] - nrm[e, 2] * nrm[f, 1]
+                dy = nrm[e, 2] * nrm[f, 0] - nrm[e, 0] * nrm[f, 2]
+                dz = nrm[e, 0] * nrm[f, 1] - nrm[e, 1] * nrm[f, 0]
+                if dx * dx + dz * dz <= 1e-300:
+                    continue
+                p0 = math.atan2(dx, -dz)  # d = (rho sin(phi), z, -rho cos(phi))
+                tb[ntb] = p0 % two_pi
+                tb[ntb + 1] = (p0 + math.pi) % two_pi
+                ntb += 2
+        # rows and columns that the bounding cap touches
+        cy = min(1.0, max(-1.0, tcen[t, 1]))
+        thc = math.acos(cy)
+        beta = math.acos(min(1.0, max(-1.0, tcos[t]))) + 1e-9
+        th_lo = max(0.0, thc - beta)
+        th_hi = min(math.pi, thc + beta)
+        r0 = min(h - 1, int(th_lo * h / math.pi))
+        r1 = min(h - 1, int(th_hi * h / math.pi))
+        if thc - beta <= 0.0 or thc + beta >= math.pi:
+            c0 = 0
+            c1 = w - 1
+        else:
+            phc = math.atan2(tcen[t, 0], -tcen[t, 2])
+            dph = math.asin(min(1.0, math.sin(beta) / math.sin(thc)))
+            c0 = int(math.floor((phc - dph) * w / two_pi))
+            c1 = int(math.floor((phc + dph) * w / two_pi))
+            if c1 - c0 >= w:
+                c0 = 0
+                c1 = w - 1
+        bp = np.empty(40)
+        acc = np.zeros(3)
+        area_t = 0.0
+        for row in range(r0, r1 + 1):
+            z0 = math.cos(math.pi * row / h)
+            z1 = math.cos(math.pi * (row + 1) / h)
+            # row-level breakpoints: each edge's crossings with z = z0 and z = z1
+            rb = np.empty(16)
+            nrb = 0
+            for e in range(4):
+                if kind[e] == 0:
+                    continue
+                nx, ny, nz = nrm[e, 0], nrm[e, 1], nrm[e, 2]
+                rr = math.sqrt(nx * nx + nz * nz)
+                p0 = math.atan2(nz, nx)
+                for zeta in (z0, z1):
+                    if abs(zeta) >= 1.0:
+                        continue
+                    sv = -ny * zeta / (math.sqrt(1.0 - zeta * zeta) * rr)  # sin(phi - phi0)
+                    if abs(sv) > 1.0:
+                        continue
+                    u = math.asin(sv)
+                    rb[nrb] = (p0 + u) % two_pi
+                    rb[nrb + 1] = (p0 + math.pi - u) % two_pi
+                    nrb += 2
+            for cc in range(c0, c1 + 1):
+                col = cc % w
+                pa = two_pi * col / w
+                pb = two_pi * (col + 1) / w
+                m = 0
+                bp[m] = pa
+                m += 1
+                for q in range(ntb):
+                    if pa < tb[q] < pb:
+                        bp[m] = tb[q]
+                        m += 1
+                for q in range(nrb):
+                    if pa < rb[q] < pb:
+                        bp[m] = rb[q]
+                        m += 1
+                bp[m] = pb
+                m += 1
+                # insertion sort of the interior breakpoints
+                for q in range(2, m - 1):
+                    v = bp[q]
+                    k = q - 1
+                    while k >= 1 and bp[k] > v:
+                        bp[k + 1] = bp[k]
+                        k -= 1
+                    bp[k + 1] = v
+                area = 0.0
+                for q in range(m - 1):
+                    lo = bp[q]
+                    hi = bp[q + 1]
+                    if hi <= lo:
+                        continue
+                    mid = 0.5 * (lo + hi)
+                    zl = -2.0
+                    zu = 2.0
+                    el = -1
+                    eu = -1
+                    inside = True
+                    for e in range(4):
+                        if kind[e] == 0:
+                            if nrm[e, 0] * math.sin(mid) - nrm[e, 2] * math.cos(mid) < 0.0:
+                                inside = False
+                            continue
+                        ze = _edge_z(nrm[e, 0], nrm[e, 1], nrm[e, 2], mid)
+                        if kind[e] > 0:
+                            if ze > zl:
+                                zl = ze
+                                el = e
+                        elif ze < zu:
+                            zu = ze
+                            eu = e
+                    if not inside:
+                        continue
+                    top = z0
+                    if eu >= 0 and zu < z0:
+                        top = zu
+                    else:
+                        eu = -1
+                    bot = z1
+                    if el >= 0 and zl > z1:
+                        bot = zl
+                    else:
+                        el = -1
+                    if top <= bot:
+                        continue
+                    if eu >= 0:
+                        ia = _edge_dZ(nrm[eu, 0], nrm[eu, 1], nrm[eu, 2], lo, hi)
+                    else:
+                        ia = z0 * (hi - lo)
+                    if el >= 0:
+                        ib = _edge_dZ(nrm[el, 0], nrm[el, 1], nrm[el, 2], lo, hi)
+                    else:
+                        ib = z1 * (hi - lo)
+                    area += ia - ib
+                if area != 0.0:
+                    cell = row * w + col
+                    for ch in range(3):
+                        acc[ch] += rad[cell, ch] * area  # seed Eq. 12 on the overlap
+                    area_t += area
+        for ch in range(3):
+            out[t, ch] = acc[ch]
+        got[t] = area_t
+
+
+def _texel_normals(n: int, rot: np.ndarray) -> np.ndarray:
+    """(6 n^2, 4, 3) inward unit normals, in a map's frame, of each KTX texel's four edge planes
+    (s = e_j, s = e_j+1, t = e_i, t = e_i+1 of its face: great circles)."""
     fa, sa_, ta = ktx_axes()
     e = np.arange(n + 1) * (2.0 / n) - 1.0
-    planes = []
-    for f in range(6):
-        planes.append(np.cross(fa[f] + e[:, None] * sa_[f], ta[f]))  # s = const: spanned by F + s S and T
-        planes.append(np.cross(fa[f] + e[:, None] * ta[f], sa_[f]))  # t = const
-    planes.append(np.array([[1, -1, 0], [1, 1, 0], [1, 0, -1], [1, 0, 1], [0, 1, -1], [0, 1, 1]], dtype=float))
-    p = np.concatenate(planes)
-    p /= np.linalg.norm(p, axis=1, keepdims=True)
-    return np.ascontiguousarray(p @ rot)  # world normals into the map's frame: n_map = R^T n_world
-
-
-@njit(cache=True, error_model="numpy")
-def _resample_latlong(rad, w, h, split, rot, n, fa, sa_, ta, planes, out):
-    """Overlap of a W x H lat-long map (CONV-LATLONG) with n x n KTX texels, exact in azimuth.
-
-    Each map row is cut into ``split`` sub-rows; along the centre parallel of a sub-row the
-    azimuths where it crosses a texel edge or a face edge are found in closed form (a plane
-    n.d = 0 meets the parallel where n_x sin(t) sin(phi) - n_z sin(t) cos(phi) = -n_y cos(t)),
-    merged with the cells' edges, and every interval between consecutive breakpoints, lying in
-    one cell and one texel, adds its exact solid angle (dphi (cos t0 - cos t1)) times the cell's
-    radiance to that texel.
-    """
-    dth = math.pi / (h * split)
-    npl = planes.shape[0]
-    bp = np.empty(2 * npl + w + 1)
-    for rj in range(h * split):
-        t0 = rj * dth
-        t1 = t0 + dth
-        band = 2.0 * math.sin(0.5 * (t0 + t1)) * math.sin(0.5 * dth)  # cos t0 - cos t1
-        st = math.sin(0.5 * (t0 + t1))
-        ct = math.cos(0.5 * (t0 + t1))
-        row = rj // split
-        m = 0
-        for i in range(w + 1):
-            bp[m] = 2.0 * math.pi * i / w
-            m += 1
-        for k in range(npl):
-            a = planes[k, 0] * st
-            b = -planes[k, 2] * st
-            c = -planes[k, 1] * ct
-            r = math.sqrt(a * a + b * b)
-            if r <= 1e-300 or abs(c) > r:
-                continue
-            p0 = math.atan2(a, b)
-            dp = math.acos(min(1.0, max(-1.0, c / r)))
-            for ph in (p0 + dp, p0 - dp):
-                ph = ph % (2.0 * math.pi)
-                bp[m] = ph
-                m += 1
-        br = np.sort(bp[:m])
-        for q in range(m - 1):
-            lo = br[q]
-            hi = br[q + 1]
-            if hi - lo <= 0.0:
-                continue
-            ph = 0.5 * (lo + hi)
-            x0, y0, z0 = st * math.sin(ph), ct, -st * math.cos(ph)  # CONV-FRAME, the map's frame
-            x = rot[0, 0] * x0 + rot[0, 1] * y0 + rot[0, 2] * z0
-            y = rot[1, 0] * x0 + rot[1, 1] * y0 + rot[1, 2] * z0
-            z = rot[2, 0] * x0 + rot[2, 1] * y0 + rot[2, 2] * z0
-            ax, ay, az = abs(x), abs(y), abs(z)
-            if ax >= ay and ax >= az:
-                face = 0 if x > 0 else 1
-                dep = ax
-            elif ay >= az:
-                face = 2 if y > 0 else 3
-                dep = ay
-            else:
-                face = 4 if z > 0 else 5
-                dep = az
-            sc = (x * sa_[face, 0] + y * sa_[face, 1] + z * sa_[face, 2]) / dep
-            tc = (x * ta[face, 0] + y * ta[face, 1] + z * ta[face, 2]) / dep
-            j = min(max(int(math.floor((sc + 1.0) * 0.5 * n)), 0), n - 1)
-            i = min(max(int(math.floor((tc + 1.0) * 0.5 * n)), 0), n - 1)
-            kk = (face * n + i) * n + j
-            col = min(int(ph * w / (2.0 * math.pi)), w - 1)
-            sa = (hi - lo) * band
-            cell = row * w + col
-            for ch in range(3):
-                out[kk, ch] += rad[cell, ch] * sa  # seed Eq. 12 on the overlap piece
+    face = np.repeat(np.arange(6), n * n)
+    i = np.tile(np.repeat(np.arange(n), n), 6)
+    j = np.tile(np.arange(n), 6 * n)
+    centre = ktx_texel_centres(n).reshape(-1, 3)
+    out = np.empty((6 * n * n, 4, 3))
+    out[:, 0] = np.cross(fa[face] + e[j][:, None] * sa_[face], ta[face])
+    out[:, 1] = np.cross(fa[face] + e[j + 1][:, None] * sa_[face], ta[face])
+    out[:, 2] = np.cross(fa[face] + e[i][:, None] * ta[face], sa_[face])
+    out[:, 3] = np.cross(fa[face] + e[i + 1][:, None] * ta[face], sa_[face])
+    out /= np.linalg.norm(out, axis=2, keepdims=True)
+    out *= np.sign(np.einsum("tek,tk->te", out, centre))[..., None]  # inwards: n . centre > 0
+    return np.ascontiguousarray(out @ rot)  # n_map = R^T n_world
 
 
 def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int | None = None,
@@ -717,12 +864,11 @@ def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int 
     """(6, n, n, 3) mean radiance of the map over each KTX texel (the box filter; CONV-KTXCUBE).
 
     A texel's radiance is the R^Delta of its overlap with the map's cells over its exact solid
-    angle. Lat-long maps (every reading is one): the overlap is exact in azimuth and taken on
-    ``split`` sub-rows per row in polar angle (:func:`_resample_latlong`; default: sub-rows at
-    most 1/16 of the smallest texel's width, at most 16); a constant map stays constant to the
-    polar-angle quadrature's error (measured in tests/test_prefilter.py) and the power, sum of
-    radiance x exact texel solid angle, is the map's to rounding. Other partitions: ``split`` x
-    ``split`` exact sub-cells per cell, each given to the texel its centre lies in.
+    angle. Lat-long maps (every reading is one): the overlap is exact in both angles, a closed-form
+    piecewise integral in (phi, cos theta) (:func:`_texel_overlaps`, CONV-PREFILTER), so a constant
+    map gives a constant face and the power is the map's, both to rounding (tests/test_prefilter.py);
+    ``split`` is unused. Other partitions: ``split`` x ``split`` exact sub-cells per cell, each given
+    to the texel its centre lies in (default 16 sub-cells per texel width, at most 16).
     """
     rd = read(env, model, subdivisions)
     m = rd.map
@@ -736,10 +882,10 @@ def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int 
     got = np.zeros(6 * n * n)
     rad = np.ascontiguousarray(e_all / p.solid_angles[:, None])  # radiance per cell
     if isinstance(p, LatLong):
-        fa, sa_, ta = ktx_axes()
         rot = np.ascontiguousarray(m.to_world)
-        _resample_latlong(rad, p.width, p.height, int(split), rot, n, fa, sa_, ta, _texel_edge_planes(n, rot), out)
-        got[:] = 1.0
+        centre, cos_b, _ = texel_caps(n)
+        _texel_overlaps(p.width, p.height, _texel_normals(n, rot), np.ascontiguousarray(centre @ rot),
+                        np.ascontiguousarray(cos_b), rad, out, got)
     else:
         split = p.valid_factor(int(split)) if split > 1 else 1
         fine = p.refined(split) if split > 1 else p
