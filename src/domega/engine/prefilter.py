@@ -266,6 +266,10 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
     slo = np.zeros(3)  # sum of the nodes' shares of N - lam D (quotient)
     shi = np.zeros(3)
     lam = np.zeros(3)
+    gmin = np.full(3, -math.inf)  # hull of the cut's L_g and the exact points' radiances (fresh sums)
+    gmax = np.full(3, math.inf)
+    xmin = np.full(3, math.inf)  # range of the exact points' radiances
+    xmax = np.full(3, -math.inf)
     onlo = np.zeros(3)  # nodes left unrefined when the heap is full (enclosed without L_g)
     onhi = np.zeros(3)
     odlo = 0.0
@@ -314,6 +318,7 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
             k += store[sl, 7] - store[sl, 6]
         nheap = heap_push(key, slot, nheap, k, sl)
     cap = key.shape[0]
+    fresh = False
     while True:
         # Stop when L's enclosure is within tol of the estimate in every channel (CONV-PREFILTER).
         ok = True
@@ -328,6 +333,10 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                 if d0 > 0.0:
                     low = lam[c] + (s0 / d0 if s0 < 0.0 else s0 / d1)
                     up = lam[c] + (s1 / d1 if s1 < 0.0 else s1 / d0)
+                    # L is a mean of the cut's L_g and the exact points' radiances (weights D_g >= 0):
+                    # within their hull (known on fresh sums only; else +-inf)
+                    low = max(low, gmin[c])
+                    up = min(up, gmax[c])
                     est = 0.5 * (low + up)
                     bnd = 0.5 * (up - low)
                     if abs(est - lam[c]) > tol * abs(est) and bnd < abs(est) and math.isfinite(est):
@@ -344,20 +353,44 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
             if bnd > tol * est:
                 ok = False
         lcur = lsum
-        if ok or nheap == 0 or evals >= budget:
-            break
-        if recentre:
-            # Move lam to the estimate: re-sum the cut's shares (the bound holds at any lam).
+        done = ok or nheap == 0 or evals >= budget
+        if not fresh and (done or recentre):
+            # Re-sum the cut from its nodes: the running sums carry the rounding residues of adding
+            # and removing shares far larger than the result, so a stop is confirmed on fresh sums
+            # (and lam moved to the estimate; the bound holds at any lam).
             for c in range(3):
-                lam[c] = res[c]
+                if quotient and math.isfinite(res[c]) and res[3 + c] < abs(res[c]):
+                    lam[c] = res[c]
                 slo[c] = 0.0
                 shi[c] = 0.0
+                nlo[c] = 0.0
+                nhi[c] = 0.0
+                gmin[c] = xmin[c] if odhi <= 0.0 else -math.inf
+                gmax[c] = xmax[c] if odhi <= 0.0 else math.inf
+            dlo = 0.0
+            dhi = 0.0
             for h in range(nheap):
                 sl = slot[h]
+                dlo += store[sl, 6]
+                dhi += store[sl, 7]
                 for c in range(3):
-                    a, b = _s_range(store[sl, 6], store[sl, 7], store[sl, 8 + c], store[sl, 11 + c], lam[c])
-                    slo[c] += a
-                    shi[c] += b
+                    nlo[c] += store[sl, c]
+                    nhi[c] += store[sl, 3 + c]
+                    if store[sl, 7] > 0.0:
+                        gmin[c] = min(gmin[c], store[sl, 8 + c])
+                        gmax[c] = max(gmax[c], store[sl, 11 + c])
+                    if quotient:
+                        a, b = _s_range(store[sl, 6], store[sl, 7], store[sl, 8 + c], store[sl, 11 + c], lam[c])
+                        slo[c] += a
+                        shi[c] += b
+            fresh = True
+            continue
+        if done:
+            break
+        fresh = False
+        for c in range(3):
+            gmin[c] = -math.inf
+            gmax[c] = math.inf
         sl, nheap = heap_pop(key, slot, nheap)
         for c in range(3):
             nlo[c] -= store[sl, c]
@@ -380,6 +413,10 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                 wv = _w(kind, a2, rx * pt_dir[p, 0] + ry * pt_dir[p, 1] + rz * pt_dir[p, 2])
                 for c in range(3):
                     ex[c] += pt_e[p, c] * wv
+                    if wv > 0.0:
+                        rho = pt_e[p, c] / pt_sa[p]
+                        xmin[c] = min(xmin[c], rho)
+                        xmax[c] = max(xmax[c], rho)
                 dex += pt_sa[p] * wv
             continue
         n1 = 1 << (m + 1)
@@ -705,7 +742,6 @@ def _texel_overlaps(w, h, rn, tcen, tcos, rad, out, got):
         for e in range(4):
             for f in range(e + 1, 4):
                 dx = nrm[e, 1] * nrm[f, 2] - nrm[e, 2] * nrm[f, 1]
-                dy = nrm[e, 2] * nrm[f, 0] - nrm[e, 0] * nrm[f, 2]
                 dz = nrm[e, 0] * nrm[f, 1] - nrm[e, 1] * nrm[f, 0]
                 if dx * dx + dz * dz <= 1e-300:
                     continue
