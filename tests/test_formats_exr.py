@@ -85,4 +85,4 @@ def test_lookup_is_the_bakes_lookup():
     rng = np.random.default_rng(3)
     faces = rng.random((6, 8, 8, 3))
     d = rng.normal(size=(2000, 3))
-    np.testing.assert_allclose(lookup_bilinear(faces, d), cubemap.ktx_bilinear(faces, d), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(lookup_bilinear(faces, d), cubemap.ktx_bilinear(faces, d, seamless=False), rtol=0, atol=1e-12)

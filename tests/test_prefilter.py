@@ -12,7 +12,7 @@ from domega.environment import EnvironmentMap, read
 from domega.environment.procedural import sky
 from domega.errors import DomegaError
 from domega.sphere import LatLong
-from domega.sphere.cubemap import (ktx_bilinear, ktx_locate, ktx_solid_angles, ktx_texel_centres, ktx_texel_of,
+from domega.sphere.cubemap import (ktx_axes, ktx_bilinear, ktx_locate, ktx_solid_angles, ktx_texel_centres, ktx_texel_of,
                                    ktx_trilinear)
 
 #: bound check slack: the kernel's sums and the twin's differ by float64 rounding only
@@ -64,6 +64,38 @@ def test_ktx_locate_round_trip_and_bilinear():
     # trilinear at an integer lod is that level's bilinear lookup
     mips = [faces, faces[:, ::2, ::2][:, :4, :4]]
     np.testing.assert_allclose(ktx_trilinear(mips, d, np.zeros(len(d))), faces.reshape(-1, 3), atol=1e-12)
+
+
+def test_seamless_bilinear_is_continuous_across_face_edges():
+    # Seamless lookup (the engines' default): approaching a face edge or corner from either side gives
+    # the same value; the clamped lookup jumps there. A cube of f(d) = a . d at its texel centres is
+    # read back to second order in the texel size everywhere, edges included.
+    n = 8
+    rng = np.random.default_rng(5)
+    a = np.array([0.3, -0.7, 0.5])
+    centres = ktx_texel_centres(n)
+    faces = (centres @ a)[..., None]
+    eps = 1e-9
+    f = rng.integers(0, 6, 400)
+    u = rng.uniform(-1, 1, 400)
+    fa, sa_, ta = ktx_axes()
+    jumps = {True: 0.0, False: 0.0}
+    for edge in (1.0, -1.0):
+        for along_s in (True, False):
+            s_, t_ = (np.full(400, edge), u) if along_s else (u, np.full(400, edge))
+            p = fa[f] + s_[:, None] * sa_[f] + t_[:, None] * ta[f]
+            out = p + (eps * (sa_[f] if along_s else ta[f]) * edge)  # just beyond the edge: the next face
+            inn = p - (eps * (sa_[f] if along_s else ta[f]) * edge)
+            for seamless in (True, False):
+                j = np.abs(ktx_bilinear(faces, out, seamless) - ktx_bilinear(faces, inn, seamless)).max()
+                jumps[seamless] = max(jumps[seamless], j)
+    assert jumps[True] < 1e-7, jumps  # continuous (to the eps step)
+    assert jumps[False] > 1e-2, jumps  # the clamped lookup is not
+    d = rng.normal(size=(4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    err = np.abs(ktx_bilinear(faces, d)[:, 0] - d @ a).max()
+    err_clamped = np.abs(ktx_bilinear(faces, d, seamless=False)[:, 0] - d @ a).max()
+    assert err < 0.5 * err_clamped and err < 0.05, (err, err_clamped)
 
 
 def _small_maps():

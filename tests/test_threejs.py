@@ -152,10 +152,12 @@ def _sky_bake(tmp_path):
     img[:16] = [0.4, 0.6, 1.0]
     img[6:9, 20:24] = [40.0, 30.0, 20.0]
     path = write_exr(tmp_path / "sky.exr", img)
-    # the size the split-sum estimator bakes with (engine/split_sum.py FACE_SIZE = 128, its default mips
-    # and LUT): another mip table would make the two trilinear lookups differ by more than the filtering
-    assert main(["prefilter", str(path), "-o", str(tmp_path / "bake"), "--size", "128", "--scheduler", "sync",
-                 "--quiet"]) == 0
+    # the size and mips the split-sum estimator bakes with (engine/split_sum.py FACE_SIZE = 128, MIPS = 8,
+    # its LUT): another mip table would make the two trilinear lookups differ by more than the filtering
+    from domega.engine.split_sum import FACE_SIZE, MIPS
+
+    assert main(["prefilter", str(path), "-o", str(tmp_path / "bake"), "--size", str(FACE_SIZE), "--mips", str(MIPS),
+                 "--scheduler", "sync", "--quiet"]) == 0
     return api.load_environment(str(path)), tmp_path / "bake"
 
 
@@ -178,12 +180,13 @@ def test_page_diffuse_matches_domega_split_sum(browser, tmp_path):
 def test_page_matches_domega_split_sum(browser, tmp_path, roughness):
     """three.js against ``domega.api.render(..., estimator="split-sum")`` on the same sphere.
 
-    Tolerance: both evaluate the same split sum from the same cube and LUT; they differ by the GPU's
-    trilinear filtering (seamless across faces, its own lod rounding) against domega's lookup, by the
-    half-float texels (2^-11 relative) and by the LUT's bilinear lookup: 3% relative L2 over the
-    sphere, the rim (n.v < 0.1) left out, where a lookup's footprint varies fastest. Measured on
-    SwiftShader: 1.7% at roughness 0.25, 0.9% at 0.6; at 0.9 (mips of 8^2 and 4^2) 6%, since WebGL 2
-    filters across cube faces (seamless) and domega's lookup clamps within a face.
+    Tolerance: both evaluate the same split sum from the same cube (8 mips, 128^2 to 1^2) and LUT,
+    both filtering seamlessly across faces; they differ by the GPU's own lod rounding and filtering
+    precision, the half-float texels (2^-11 relative) and the LUT's bilinear lookup: 1.5% relative L2
+    over the sphere, the rim (n.v < 0.1) left out, where a lookup's footprint varies fastest.
+    Measured on SwiftShader: 0.02% at roughness 0.25, 0.8% at 0.6 (3% and 1.7% / 0.9% before domega's
+    lookup was seamless). At 0.9 (lod 6.3: the 2^2 and 1^2 mips, where every tap is an edge or
+    corner tap) it is 6%: WebGL's corner rule there is not the GL average that domega's uses.
     """
     from domega import api
 
@@ -196,4 +199,6 @@ def test_page_matches_domega_split_sum(browser, tmp_path, roughness):
     keep = np.zeros(size * size, bool)
     keep[pts.pixels[pts.normals[:, 2] > 0.1]] = True
     a, b = rgb.reshape(-1, 3)[keep], ref.reshape(-1, 3)[keep]
-    assert np.linalg.norm(a - b) / np.linalg.norm(b) < 0.03
+    err = np.linalg.norm(a - b) / np.linalg.norm(b)
+    print(f"three.js vs split-sum, roughness {roughness}: {err:.4f}")
+    assert err < 0.015

@@ -30,4 +30,4 @@ def cube_to_latlong(faces: np.ndarray, width: int | None = None) -> np.ndarray:
     """A (width/2, width, C) lat-long map of the cube ``faces`` (6, N, N, C); width 4N by default."""
     faces = np.asarray(faces, dtype=np.float64)
     width = 4 * faces.shape[1] if width is None else int(width)
-    return ktx_bilinear(faces, latlong_directions(width, max(1, width // 2))).astype(np.float32)
+    return ktx_bilinear(faces, latlong_directions(width, max(1, width // 2)), seamless=False).astype(np.float32)

@@ -19,17 +19,21 @@ Its error against the exact reference, per roughness, is in RESULTS.md (bench/ma
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
 from ..brdf import GGX, BRDF, Lambert
-from ..errors import DomegaError
+from ..errors import DomegaError, DomegaWarning
 from ..estimator.reference import Estimate
 from ..sphere.cubemap import ktx_bilinear, ktx_trilinear
 from . import dfg, prefilter, sh
 
-#: the estimator's defaults: mip 0's face size, and the mips (default down to 4^2)
+#: the estimator's defaults: mip 0's face size, and the mips: the whole chain down to 1^2 (8 levels,
+#: roughness steps of 1/7 under the linear map), so that the trilinear lookup interpolates between
+#: close roughnesses and the error measured is mostly the split sum's own (RESULTS.md)
 FACE_SIZE = 128
+MIPS = 8
 
 
 def check_brdf(brdf: BRDF) -> None:
@@ -46,9 +50,12 @@ def check_brdf(brdf: BRDF) -> None:
                           f"({type(lobe).__name__}); use another --estimator for it")
 
 
-def bake_of(env, model: str, subdivisions, size: int = FACE_SIZE, mips: int | None = None, tol: float = 0.005,
+def bake_of(env, model: str, subdivisions, size: int = FACE_SIZE, mips: int | None = MIPS, tol: float = 0.005,
             roughness_map: str = "linear"):
-    """The bake of ``env`` under the reading, made once and kept with ``env``."""
+    """The bake of ``env`` under the reading, made once and kept with ``env`` (``mips`` None: the
+    bake's default; at most log2(size) + 1)."""
+    if mips is not None:
+        mips = min(int(mips), int(np.log2(max(size, 1))) + 1)
     key = ("split-sum", model, subdivisions, size, mips, tol, roughness_map)
     per_env = env.__dict__.setdefault("_bakes", {})
     if key not in per_env:
@@ -73,7 +80,7 @@ def shade(bake, brdf: BRDF, normals: np.ndarray, view: np.ndarray, diffuse: str 
         if isinstance(lobe, GGX):
             rough = np.sqrt(lobe.alpha)
             lod = prefilter.roughness_to_lod(rough, bake.mips, bake.roughness_map)
-            spec = ktx_trilinear(bake.specular, r, np.full(len(n), lod))
+            spec = ktx_trilinear(bake.specular, r, np.full(len(n), lod))  # seamless, as engines sample
             if lobe.smith not in luts:
                 luts[lobe.smith] = dfg.dfg_lut(lut_size, lobe.smith)
             ab = dfg.lut_lookup(luts[lobe.smith], mu, np.full(len(n), rough))
@@ -84,7 +91,7 @@ def shade(bake, brdf: BRDF, normals: np.ndarray, view: np.ndarray, diffuse: str 
             if diffuse == "sh":
                 e = sh.evaluate(bake.sh, n)
             elif diffuse == "cube":
-                e = ktx_bilinear(bake.irradiance.astype(np.float64), n)
+                e = ktx_bilinear(bake.irradiance.astype(np.float64), n)  # seamless
             else:
                 raise DomegaError(f"split-sum: diffuse must be sh or cube, got {diffuse!r}")
             out += np.asarray(lobe.albedo) / np.pi * e
@@ -106,11 +113,15 @@ def sun_term(sun, brdf: BRDF, points) -> np.ndarray:
 
 
 def run(env, brdf, points, lights, *, reading, samples, seed, progress, count):
-    """The registry's run function (``count``: mip 0's face size, rounded up to a power of two;
-    default FACE_SIZE)."""
+    """The registry's run function (``count``: mip 0's face size, rounded up to a power of two with a
+    DomegaWarning naming --count; default FACE_SIZE)."""
     check_brdf(brdf)
     t0 = time.perf_counter()
     size = FACE_SIZE if count is None else 1 << max(0, int(np.ceil(np.log2(max(int(count), 1)))))  # a power of two
+    if count is not None and size != int(count):
+        warnings.warn(f"estimator split-sum: --count is mip 0's face size and must be a power of two; "
+                      f"{int(count)} is rounded up to {size} (give --count {size} to silence this)", DomegaWarning,
+                      stacklevel=2)
     bake = bake_of(reading.source, reading.model, None if reading.identity else reading.subdivisions, size)
     rad = shade(bake, brdf, points.normals, points.view)
     return Estimate(rad, "split-sum", reading.model, brdf.spec, time.perf_counter() - t0, 0)

@@ -201,29 +201,69 @@ def ktx_texel_of(directions, n: int) -> np.ndarray:
     return (face * n + i) * n + j
 
 
-def ktx_bilinear(faces: np.ndarray, directions) -> np.ndarray:
+def ktx_bilinear(faces: np.ndarray, directions, seamless: bool = True) -> np.ndarray:
     """Bilinear lookup of a KTX cube (6, n, n, C) at directions (..., 3), between texel centres.
 
-    Within the face hit, clamped to the face's outer texel centres (no filtering across edges,
-    as a sampler without seamless cube filtering does).
+    ``seamless`` (default): filtered across face edges, as engines sample cubes
+    (GL_TEXTURE_CUBE_MAP_SEAMLESS, Vulkan): a tap beyond the face is the texel of the adjacent face
+    that holds the tap's texel centre continued on the face's plane (F + s S + t T with |s| or |t|
+    > 1), and a tap beyond a corner is the mean of the other three taps (the GL rule for corners).
+    ``seamless=False``: clamped to the face's outer texel centres (no filtering across edges).
     """
     faces = np.asarray(faces)
     n = faces.shape[1]
     face, s, t = ktx_locate(directions)
-    x = np.clip((s + 1.0) * 0.5 * n - 0.5, 0.0, n - 1.0)
-    y = np.clip((t + 1.0) * 0.5 * n - 0.5, 0.0, n - 1.0)
-    j0 = np.minimum(np.floor(x).astype(np.int64), max(n - 2, 0))
-    i0 = np.minimum(np.floor(y).astype(np.int64), max(n - 2, 0))
-    j1, i1 = np.minimum(j0 + 1, n - 1), np.minimum(i0 + 1, n - 1)
+    if not seamless:
+        x = np.clip((s + 1.0) * 0.5 * n - 0.5, 0.0, n - 1.0)
+        y = np.clip((t + 1.0) * 0.5 * n - 0.5, 0.0, n - 1.0)
+        j0 = np.minimum(np.floor(x).astype(np.int64), max(n - 2, 0))
+        i0 = np.minimum(np.floor(y).astype(np.int64), max(n - 2, 0))
+        j1, i1 = np.minimum(j0 + 1, n - 1), np.minimum(i0 + 1, n - 1)
+        fx, fy = (x - j0)[..., None], (y - i0)[..., None]
+        top = faces[face, i0, j0] * (1.0 - fx) + faces[face, i0, j1] * fx
+        bot = faces[face, i1, j0] * (1.0 - fx) + faces[face, i1, j1] * fx
+        return top * (1.0 - fy) + bot * fy
+    x = (s + 1.0) * 0.5 * n - 0.5
+    y = (t + 1.0) * 0.5 * n - 0.5
+    j0 = np.floor(x).astype(np.int64)
+    i0 = np.floor(y).astype(np.int64)
     fx, fy = (x - j0)[..., None], (y - i0)[..., None]
-    top = faces[face, i0, j0] * (1.0 - fx) + faces[face, i0, j1] * fx
-    bot = faces[face, i1, j0] * (1.0 - fx) + faces[face, i1, j1] * fx
+
+    def tap(i, j):
+        out_i = (i < 0) | (i > n - 1)
+        out_j = (j < 0) | (j > n - 1)
+        f2, i2, j2 = face.copy(), i.copy(), j.copy()
+        away = out_i | out_j
+        if away.any():
+            # the tap's texel centre continued on the face's plane, looked up on the cube
+            sc = 2.0 * (j[away] + 0.5) / n - 1.0
+            tc = 2.0 * (i[away] + 0.5) / n - 1.0
+            fa = face[away]
+            d = _KTX_F[fa] + sc[..., None] * _KTX_S[fa] + tc[..., None] * _KTX_T[fa]
+            g, s2, t2 = ktx_locate(d)
+            f2[away] = g
+            j2[away] = np.clip(np.floor((s2 + 1.0) * 0.5 * n).astype(np.int64), 0, n - 1)
+            i2[away] = np.clip(np.floor((t2 + 1.0) * 0.5 * n).astype(np.int64), 0, n - 1)
+        return faces[f2, i2, j2], out_i & out_j
+
+    v00, c00 = tap(i0, j0)
+    v01, c01 = tap(i0, j0 + 1)
+    v10, c10 = tap(i0 + 1, j0)
+    v11, c11 = tap(i0 + 1, j0 + 1)
+    # a corner tap (beyond both edges) is the mean of the other three
+    for v, c, others in ((v00, c00, (v01, v10, v11)), (v01, c01, (v00, v10, v11)),
+                         (v10, c10, (v00, v01, v11)), (v11, c11, (v00, v01, v10))):
+        if c.any():
+            v[c] = (others[0][c] + others[1][c] + others[2][c]) / 3.0
+    top = v00 * (1.0 - fx) + v01 * fx
+    bot = v10 * (1.0 - fx) + v11 * fx
     return top * (1.0 - fy) + bot * fy
 
 
-def ktx_trilinear(mips, directions, lod) -> np.ndarray:
+def ktx_trilinear(mips, directions, lod, seamless: bool = True) -> np.ndarray:
     """Trilinear lookup of a KTX mip chain (list of (6, n_k, n_k, C)) at fractional level ``lod``:
-    bilinear in the two levels around it, linear between them (lod clamped to the chain)."""
+    bilinear (:func:`ktx_bilinear`, seamless by default) in the two levels around it, linear
+    between them (lod clamped to the chain)."""
     d = np.asarray(directions, dtype=np.float64)
     lod = np.clip(np.broadcast_to(np.asarray(lod, dtype=np.float64), d.shape[:-1]), 0.0, len(mips) - 1.0)
     lo = np.minimum(np.floor(lod).astype(np.int64), len(mips) - 1)
@@ -231,8 +271,8 @@ def ktx_trilinear(mips, directions, lod) -> np.ndarray:
     out = np.zeros(d.shape[:-1] + (np.asarray(mips[0]).shape[-1],))
     for k in np.unique(lo):
         m = lo == k
-        a = ktx_bilinear(mips[k], d[m])
+        a = ktx_bilinear(mips[k], d[m], seamless)
         if k + 1 < len(mips):
-            a = a * (1.0 - f[m]) + ktx_bilinear(mips[k + 1], d[m]) * f[m]
+            a = a * (1.0 - f[m]) + ktx_bilinear(mips[k + 1], d[m], seamless) * f[m]
         out[m] = a
     return out
