@@ -171,3 +171,25 @@ def test_a_bad_scheduler_fails_before_any_folder(cli, maps, tmp_path):
     r = cli("prefilter", *maps[:2], "-o", tmp_path / "out", "--scheduler", "no-such-scheduler")
     assert r.code == 2 and "--scheduler no-such-scheduler" in r.err and r.err.count("\n") == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_a_rerun_with_fewer_mips_removes_only_the_old_bakes_own_stale_files(cli, maps, tmp_path, fake_bake):
+    out = tmp_path / "out"
+    r = cli("prefilter", maps[0], "-o", out, "--size", "16", "--mips", "5", "--lut", "8", "--sun", "auto",
+            "--scheduler", "sync", "--quiet")
+    assert r.code == 0, r.err
+    assert (out / "faces" / "specular_m4_px.exr").is_file() and (out / "lights.json").is_file()
+    mine = out / "faces" / "notes.txt"  # not domega's: it stays
+    mine.write_text("keep me")
+    r = cli("prefilter", maps[0], "-o", out, "--size", "16", "--mips", "2", "--lut", "8", "--scheduler", "sync",
+            "--quiet")
+    assert r.code == 0, r.err
+    ibl = json.loads((out / "ibl.json").read_text())
+    listed = set()
+    for v in ibl["files"].values():
+        for x in ([v] if isinstance(v, str) else v):
+            listed.update([x] if isinstance(x, str) else x)
+    on_disk = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert on_disk == listed | {"faces/notes.txt"}, on_disk ^ (listed | {"faces/notes.txt"})
+    assert not (out / "faces" / "specular_m2_px.exr").exists() and not (out / "lights.json").exists()
+    assert mine.read_text() == "keep me"

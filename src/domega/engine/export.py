@@ -108,6 +108,7 @@ class Export:
         self.folder = prepare_folder(folder, flag)
         self.mips, self.sun, self.pixel_format = int(mips), bool(sun), pixel_format
         self.files = output_files(self.mips, self.sun)
+        self.previous = previous_files(self.folder)
         self.outputs = {}
         try:
             for rel in _flat(self.files):
@@ -177,7 +178,36 @@ class Export:
                        "face_orientation": "KTX/Vulkan (CONV-KTXCUBE), not flipped", **extras}
         put(f["gltf"], json.dumps(gltf_document(bake, f["specular_faces"], gltf_extras, sun_gltf), indent=1).encode())
         put(f["ibl_json"], json.dumps(ibl_document(bake, f, fmt, run_key), indent=1).encode())
-        return [self.outputs[rel].commit() for rel in _flat(f)]  # ibl.json last
+        written = [self.outputs[rel].commit() for rel in _flat(f)]  # ibl.json last
+        # A rerun with fewer mips (or no sun) leaves files of the old bake: remove those that the old
+        # ibl.json lists as domega's own and this bake did not write, and only those.
+        keep = set(_flat(f))
+        for rel in self.previous:
+            if rel not in keep:
+                path = self.folder / rel
+                if path.is_file() and not path.is_symlink():
+                    path.unlink()
+        return written
+
+
+def previous_files(folder: Path) -> list[str]:
+    """The files that an earlier bake in ``folder`` wrote, as its ``ibl.json`` lists them (relative
+    paths inside the folder only; none when there is no readable domega ibl.json)."""
+    try:
+        doc = json.loads((Path(folder) / "ibl.json").read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(doc, dict) or doc.get("format") != "domega-ibl" or not isinstance(doc.get("files"), dict):
+        return []
+    out = []
+    for rel in _flat({k: v for k, v in doc["files"].items() if isinstance(v, (str, list))}):
+        if not isinstance(rel, str):
+            continue
+        p = Path(rel)
+        if p.is_absolute() or ".." in p.parts or not rel:
+            continue
+        out.append(rel)
+    return out
 
 
 def _writer() -> str:
