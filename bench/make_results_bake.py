@@ -5,7 +5,7 @@ exact reference per roughness (and, on the sun maps, sun + residual split sum ag
 * SH: E_SH(n) from the 9 irradiance coefficients (CONV-SH) against the exact Lambert sum
   E(n) = sum_k R^Delta_k max(n.w_k, 0) (brute force, every cell) at the 1536 texel centres of a 16^2
   KTX cube: RMS and max relative error (luminance), and the directions where E_SH < 0.
-* split-sum: ``domega.api.render(env, brdf, estimator="split-sum")`` (bake face 128, 6 mips,
+* split-sum: ``domega.api.render(env, brdf, estimator="split-sum")`` (bake face 128, 8 mips, seamless lookup,
   tol 0.5%) against the reference ``eq7-weighted`` on a 48^2 orthographic sphere: relative L2 over
   the pixels, for GGX alpha = r^2 (Schlick F0 = 0.04, Smith separable, domega's default) at
   r = 0.25, 0.5, 0.75, 1 and for Lambert (albedo 0.8, the SH diffuse).
@@ -106,7 +106,7 @@ def main() -> None:
         if name in SUN_MAPS:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                bk = P.bake(env, size=split_sum.FACE_SIZE, sun="auto", lut=0)
+                bk = P.bake(env, size=split_sum.FACE_SIZE, mips=split_sum.MIPS, sun="auto", lut=0)
             sun = bk.sun
             cells = []
             for r in ROUGH:
