@@ -66,6 +66,7 @@ def main() -> None:
                "|---|---|---|---|" + "---|" * len(WINDOWS)]
     ss_rows = ["| map | " + " | ".join(f"GGX r={r}" for r in ROUGH) + " | Lambert (SH) | bake CPU-s |",
                "|---|" + "---|" * (len(ROUGH) + 2)]
+    ideal_rows = ["| map | " + " | ".join(f"GGX r={r}" for r in ROUGH) + " |", "|---|" + "---|" * len(ROUGH)]
     sun_rows = ["| map | sun: irradiance (W m^-2, lum.) / diameter (deg) / cells | "
                 + " | ".join(f"r={r}: full map / sun + residual" for r in ROUGH) + " |",
                 "|---|---|" + "---|" * len(ROUGH)]
@@ -92,15 +93,23 @@ def main() -> None:
 
         pts = orthographic_sphere(args.res)
         errs = []
+        ideal = []
+        tree = P.SourceTree.of(env)
         for r in ROUGH:
             brdf = f"ggx:alpha={r * r:g},f0=0.04"
             a = render(env, brdf, res=args.res, estimator="split-sum")
             b = render(env, brdf, res=args.res)
             errs.append(relative_l2(a, b))
+            # the same split sum with the exact prefiltered quotient at each pixel's r (no mips):
+            # the split-sum approximation's own error
+            ex = split_sum.shade(None, parse_brdf(brdf), pts.normals, pts.view,
+                                 prefiltered=lambda rr, al: P.prefilter_cut(tree, rr, al, 0.001)[0])
+            ideal.append(relative_l2(pts.to_image(ex), b))
         a = render(env, "lambert:albedo=0.8", res=args.res, estimator="split-sum")
         b = render(env, "lambert:albedo=0.8", res=args.res)
         errs.append(relative_l2(a, b))
         ss_rows.append(f"| {name} | " + " | ".join(f"{e:.4f}" for e in errs) + f" | {time.process_time() - t0:.1f} |")
+        ideal_rows.append(f"| {name} | " + " | ".join(f"{e:.4f}" for e in ideal) + " |")
         print(sh_rows[-1], "\n", ss_rows[-1], flush=True)
 
         if name in SUN_MAPS:
@@ -129,7 +138,13 @@ def main() -> None:
             f"(ringing). Sloan's window lambda = {', '.join(map(str, WINDOWS))}:", ""] + sh_rows + [
             "", "**split-sum vs the exact reference** (`render(env, brdf, estimator=\"split-sum\")` against "
             f"`eq7-weighted`, relative L2 over a {args.res}^2 orthographic sphere; GGX alpha = r^2 with Schlick "
-            "F0 = 0.04 and domega's separable Smith; Lambert albedo 0.8 through SH9):", ""] + ss_rows
+            "F0 = 0.04 and domega's separable Smith; Lambert albedo 0.8 through SH9; the estimator's bake: face 128, "
+            f"{split_sum.MIPS} mips, read trilinearly and seamlessly):", ""] + ss_rows + [
+            "", "**The split sum's own error**: the same split sum with the exact prefiltered quotient L(r) at each "
+            "pixel's reflection direction and the lobe's own alpha (`prefilter_cut`, tol 0.1%; no mips, no lookup) "
+            "in place of the mip lookup, against the same reference. What is left is the n = v = r approximation "
+            "and the DFG factorization; the difference to the table above is the bake's (mip spacing, texel size):",
+            ""] + ideal_rows
     if len(sun_rows) > 2:
         text += ["", "**Sun maps, `--sun auto`**: the split sum of the whole map, and the sun as a directional light "
                  "plus the split sum of the residual, each against the exact render of the full map (relative L2):",

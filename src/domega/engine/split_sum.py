@@ -65,8 +65,12 @@ def bake_of(env, model: str, subdivisions, size: int = FACE_SIZE, mips: int | No
 
 
 def shade(bake, brdf: BRDF, normals: np.ndarray, view: np.ndarray, diffuse: str = "sh", lut_size: int = 128,
-          luts: dict | None = None) -> np.ndarray:
-    """(P, 3) outgoing radiance of ``brdf`` at (normals, view) from ``bake`` (module docstring)."""
+          luts: dict | None = None, prefiltered=None) -> np.ndarray:
+    """(P, 3) outgoing radiance of ``brdf`` at (normals, view) from ``bake`` (module docstring).
+
+    ``prefiltered(r, alpha)`` (P, 3), if given, replaces the mip lookup: e.g. the exact quotient at
+    each r (:func:`~.prefilter.prefilter_cut`), which leaves only the split sum's own approximation
+    (RESULTS.md separates the two)."""
     check_brdf(brdf)
     n = np.asarray(normals, dtype=np.float64)
     v = np.asarray(view, dtype=np.float64)
@@ -79,8 +83,11 @@ def shade(bake, brdf: BRDF, normals: np.ndarray, view: np.ndarray, diffuse: str 
     for lobe in brdf.lobes:
         if isinstance(lobe, GGX):
             rough = np.sqrt(lobe.alpha)
-            lod = prefilter.roughness_to_lod(rough, bake.mips, bake.roughness_map)
-            spec = ktx_trilinear(bake.specular, r, np.full(len(n), lod))  # seamless, as engines sample
+            if prefiltered is None:
+                lod = prefilter.roughness_to_lod(rough, bake.mips, bake.roughness_map)
+                spec = ktx_trilinear(bake.specular, r, np.full(len(n), lod))  # seamless, as engines sample
+            else:
+                spec = prefiltered(r, lobe.alpha)
             if lobe.smith not in luts:
                 luts[lobe.smith] = dfg.dfg_lut(lut_size, lobe.smith)
             ab = dfg.lut_lookup(luts[lobe.smith], mu, np.full(len(n), rough))
