@@ -246,3 +246,16 @@ def test_split_sum_refuses_other_lobes():
         render(env, "phong:exponent=10", res=4, estimator="split-sum")
     with pytest.raises(DomegaError, match="conductor"):
         render(env, "ggx:alpha=0.3,eta=0.2,k=3", res=4, estimator="split-sum")
+
+
+def test_split_sum_warns_when_count_is_not_a_power_of_two():
+    from domega.api import render
+    from domega.errors import DomegaWarning
+
+    env = sky(16, 8)
+    with pytest.warns(DomegaWarning, match=r"--count.*6 is rounded up to 8"):
+        a = render(env, "ggx:alpha=0.3", res=4, estimator="split-sum", count=6).image
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DomegaWarning)
+        b = render(env, "ggx:alpha=0.3", res=4, estimator="split-sum", count=8).image  # no warning
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
