@@ -1,6 +1,7 @@
 """The engine bake's numbers: the KTX cube convention, the bounded split-sum cut against its
 brute-force twin, mip 0's resample, the bake's shape, and the split-sum estimator."""
 
+import math
 import warnings
 
 import numpy as np
@@ -11,7 +12,7 @@ from domega.environment import EnvironmentMap, read
 from domega.environment.procedural import sky
 from domega.errors import DomegaError
 from domega.sphere import LatLong
-from domega.sphere.cubemap import (ktx_bilinear, ktx_locate, ktx_solid_angles, ktx_texel_centres, ktx_texel_of,
+from domega.sphere.cubemap import (ktx_axes, ktx_bilinear, ktx_locate, ktx_solid_angles, ktx_texel_centres, ktx_texel_of,
                                    ktx_trilinear)
 
 #: bound check slack: the kernel's sums and the twin's differ by float64 rounding only
@@ -65,6 +66,38 @@ def test_ktx_locate_round_trip_and_bilinear():
     np.testing.assert_allclose(ktx_trilinear(mips, d, np.zeros(len(d))), faces.reshape(-1, 3), atol=1e-12)
 
 
+def test_seamless_bilinear_is_continuous_across_face_edges():
+    # Seamless lookup (the engines' default): approaching a face edge or corner from either side gives
+    # the same value; the clamped lookup jumps there. A cube of f(d) = a . d at its texel centres is
+    # read back to second order in the texel size everywhere, edges included.
+    n = 8
+    rng = np.random.default_rng(5)
+    a = np.array([0.3, -0.7, 0.5])
+    centres = ktx_texel_centres(n)
+    faces = (centres @ a)[..., None]
+    eps = 1e-9
+    f = rng.integers(0, 6, 400)
+    u = rng.uniform(-1, 1, 400)
+    fa, sa_, ta = ktx_axes()
+    jumps = {True: 0.0, False: 0.0}
+    for edge in (1.0, -1.0):
+        for along_s in (True, False):
+            s_, t_ = (np.full(400, edge), u) if along_s else (u, np.full(400, edge))
+            p = fa[f] + s_[:, None] * sa_[f] + t_[:, None] * ta[f]
+            out = p + (eps * (sa_[f] if along_s else ta[f]) * edge)  # just beyond the edge: the next face
+            inn = p - (eps * (sa_[f] if along_s else ta[f]) * edge)
+            for seamless in (True, False):
+                j = np.abs(ktx_bilinear(faces, out, seamless) - ktx_bilinear(faces, inn, seamless)).max()
+                jumps[seamless] = max(jumps[seamless], j)
+    assert jumps[True] < 1e-7, jumps  # continuous (to the eps step)
+    assert jumps[False] > 1e-2, jumps  # the clamped lookup is not
+    d = rng.normal(size=(4000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    err = np.abs(ktx_bilinear(faces, d)[:, 0] - d @ a).max()
+    err_clamped = np.abs(ktx_bilinear(faces, d, seamless=False)[:, 0] - d @ a).max()
+    assert err < 0.5 * err_clamped and err < 0.05, (err, err_clamped)
+
+
 def _small_maps():
     rng = np.random.default_rng(3)
     base = sky(64, 32)
@@ -109,17 +142,61 @@ def test_constant_map_prefilters_to_itself():
     np.testing.assert_allclose(v, 2.5, rtol=1e-12)  # N = 2.5 D term by term: the quotient is exact
 
 
-def test_resample_keeps_power_and_nearly_constants():
-    # power: sum of radiance x exact texel solid angle, exact; a constant map strays by the
-    # polar-angle quadrature only (sub-rows ~1/16 of a texel: measured at most 1.6%)
+def _yaw(deg):
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def test_resample_keeps_power_and_constants():
+    # Mip 0 is the exact overlap of cells and texels (CONV-PREFILTER): the power (sum of radiance x
+    # exact texel solid angle) is the map's and a constant map stays constant, both to rounding; the
+    # second is also the statement that a texel's overlaps sum to its exact solid angle. Odd sizes
+    # and a yaw put texel edges and corners anywhere in the cells (and across the phi seam).
     env = EnvironmentMap.from_image(LatLong(256, 128), sky(256, 128).image)
     for n in (4, 16):
         faces = P.resample(env, n)
         power = (faces * ktx_solid_angles(n)[..., None]).sum(axis=(0, 1, 2))
         np.testing.assert_allclose(power, env.power, rtol=1e-12)
-    const = EnvironmentMap.from_image(LatLong(256, 128), np.full((128, 256, 3), 0.7))
-    for n in (8, 32):
-        np.testing.assert_allclose(P.resample(const, n), 0.7, rtol=0.02)
+    for (w, h, n, yaw) in ((256, 128, 8, 0.0), (37, 19, 5, 0.0), (64, 32, 16, 33.3), (20, 10, 16, -71.0)):
+        const = EnvironmentMap.from_image(LatLong(w, h), np.full((h, w, 3), 0.7), to_world=_yaw(yaw))
+        np.testing.assert_allclose(P.resample(const, n), 0.7, rtol=1e-12, err_msg=f"{w}x{h} -> {n}, yaw {yaw}")
+
+
+def _fine_twin(env, n, s):
+    """Brute-force twin of :func:`resample`: each cell cut into s x s equal-area sub-cells (uniform in
+    phi and z = cos theta), each given whole to the texel its centre lies in."""
+    p = env.partition
+    w, h = p.width, p.height
+    u = (np.arange(w * s) + 0.5) / (w * s) * 2 * np.pi
+    z = 1.0 - 2.0 * (np.arange(h * s) + 0.5) / (h * s)  # equal steps in z: equal areas
+    th = np.arccos(z)
+    ph, tt = np.meshgrid(u, th)
+    d = np.stack([np.sin(tt) * np.sin(ph), np.cos(tt), -np.sin(tt) * np.cos(ph)], axis=-1).reshape(-1, 3)
+    # the sub-cell's parent: z-band rows are not theta rows, so find the row by theta
+    row = np.minimum((tt.reshape(-1) / np.pi * h).astype(int), h - 1)
+    col = np.minimum((ph.reshape(-1) / (2 * np.pi) * w).astype(int), w - 1)
+    area = 4 * np.pi / (w * s * h * s)
+    rad = env.image[row, col]
+    tex = ktx_texel_of(d @ env.to_world.T, n)
+    out = np.stack([np.bincount(tex, weights=rad[:, c] * area, minlength=6 * n * n) for c in range(3)], axis=1)
+    return out / ktx_solid_angles(n).reshape(-1, 1)
+
+
+#: the fine twin's largest texel error over the mean radiance at 64 x 64 sub-cells per cell on the
+#: 24 x 12 noise map below (measured 0.046; it halves with each doubling of s: 0.092 at 32, 0.021 at 128)
+TWIN_TOL_64 = 0.06
+
+
+def test_resample_is_the_limit_of_a_fine_subdivision_twin():
+    # The twin misplaces only sub-cells cut by a texel edge: its error shrinks like 1 / s, towards
+    # the exact overlap.
+    rng = np.random.default_rng(3)
+    env = EnvironmentMap.from_image(LatLong(24, 12), rng.gamma(0.5, 1.0, (12, 24, 3)), to_world=_yaw(20.0))
+    n = 4
+    exact = P.resample(env, n).reshape(-1, 3)
+    errs = [np.abs(_fine_twin(env, n, s) - exact).max() / exact.mean() for s in (32, 64)]
+    assert errs[1] < 0.6 * errs[0], errs  # converging to the exact overlap, like 1 / s
+    assert errs[1] < TWIN_TOL_64, errs
 
 
 def test_roughness_maps_and_their_inverse():
@@ -169,3 +246,16 @@ def test_split_sum_refuses_other_lobes():
         render(env, "phong:exponent=10", res=4, estimator="split-sum")
     with pytest.raises(DomegaError, match="conductor"):
         render(env, "ggx:alpha=0.3,eta=0.2,k=3", res=4, estimator="split-sum")
+
+
+def test_split_sum_warns_when_count_is_not_a_power_of_two():
+    from domega.api import render
+    from domega.errors import DomegaWarning
+
+    env = sky(16, 8)
+    with pytest.warns(DomegaWarning, match=r"--count.*6 is rounded up to 8"):
+        a = render(env, "ggx:alpha=0.3", res=4, estimator="split-sum", count=6).image
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DomegaWarning)
+        b = render(env, "ggx:alpha=0.3", res=4, estimator="split-sum", count=8).image  # no warning
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

@@ -116,6 +116,19 @@ def _w(kind, a2, c):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
+def _w1(kind, a2, c):
+    """w'(c) for c > 0: K (g^-2 + 2 b c g^-3), K = a2 / pi, b = (1 - a2) / 2, g = 1 - b (1 + c); w' is
+    increasing (w convex), so w'(hi) is w's Lipschitz constant on a cap's [lo, hi]. Lambert: 1."""
+    if c <= 0.0:
+        return 0.0
+    if kind == LAMBERT:
+        return 1.0
+    b = 0.5 * (1.0 - a2)
+    g = 1.0 - b * (1.0 + c)
+    return a2 / math.pi * (1.0 / (g * g) + 2.0 * b * c / (g * g * g))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def _w2(kind, a2, c):
     """w''(c) for c > 0: K (4 b g^-3 + 6 b^2 c g^-4), K = a2 / pi, b = (1 - a2) / 2, g = 1 - b (1 + c);
     positive and increasing in c (CONV-PREFILTER). Lambert: 0."""
@@ -127,10 +140,24 @@ def _w2(kind, a2, c):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, x, cbar, var):
+def _w3(kind, a2, c):
+    """w'''(c) for c > 0: K (18 b^2 g^-4 + 24 b^3 c g^-5), positive and increasing in c
+    (CONV-PREFILTER). Lambert: 0."""
+    if kind == LAMBERT or c <= 0.0:
+        return 0.0
+    b = 0.5 * (1.0 - a2)
+    g = 1.0 - b * (1.0 + c)
+    g4 = g * g * g * g
+    return a2 / math.pi * (18.0 * b * b / g4 + 24.0 * b * b * b * c / (g4 * g))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, x, cbar, var):
     """(lower, upper) of sum_k x_k w(c_k) over a group of weight x, mean cbar, variance var of c,
-    all c_k in [lo, hi]: Jensen below; above, the chord and (lo >= 0, w twice differentiable there)
-    Taylor's remainder w(cbar) + w''(hi) var / 2 (w'' increasing), whichever is lower."""
+    all c_k in [lo, hi]: Jensen below; above, the chord and (lo >= 0, w thrice differentiable
+    there) Taylor's second-order remainder w(cbar) + w''(hi) var / 2 (w'' increasing); and, for
+    lo >= 0, the third-order expansion w(cbar) + w''(cbar) var / 2 +- w'''(hi) max|c - cbar| var / 6
+    (w''' increasing; sum x |c - cbar|^3 <= max|c - cbar| X var). The intersection holds the sum."""
     cbar = min(max(cbar, lo), hi)
     low = _w(kind, a2, cbar)
     up = low
@@ -138,12 +165,24 @@ def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, x, cbar, var):
         up = wlo + (whi - wlo) * (cbar - lo) / (hi - lo)
     if lo >= 0.0:
         up = min(up, low + 0.5 * w2hi * var)
+        if kind != LAMBERT:
+            w0 = low
+            w2c = _w2(kind, a2, cbar)
+            r3 = w3hi * max(hi - cbar, cbar - lo) * var / 6.0
+            vlo = max(var - 2e-15, 0.0)  # var carries a +1e-15 rounding margin (_moments)
+            low = max(low, w0 + 0.5 * w2c * vlo - r3)
+            up = min(up, w0 + 0.5 * w2c * var + r3)
     return x * low, x * max(low, up)
 
 
 #: node record: R^Delta (0:3), Delta w (3), centre (4:7), cap cos, sin (7, 8), then per weight
-#: (Delta w, R, G, B) its first moment sum x w (3) and second moments sum x w w^T (xx yy zz xy xz yz)
-REC = 9 + 4 * 9
+#: (Delta w, R, G, B) its first moment sum x w (3) and second moments sum x w w^T (xx yy zz xy xz yz),
+#: then per channel the smallest and largest radiance rho_k = R^Delta_k / Delta w_k of its points
+#: (45:48, 48:51) and sum Delta w_k rho_k^2 (51:54)
+REC = 9 + 4 * 9 + 9
+RMIN = 45
+RMAX = 48
+RSQ = 51
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -157,7 +196,8 @@ def _moments(node, g, base, x, rx, ry, rz):
 
 @njit(cache=True, error_model="numpy")
 def _eval_node(kind, a2, rx, ry, rz, g, node, out):
-    """Enclosures of node g for direction r, into out[0:8]: N_lo (3), N_hi (3), D_lo, D_hi.
+    """Enclosures of node g for direction r, into out[0:14]: N_lo (3), N_hi (3), D_lo, D_hi, and the
+    enclosure of the node's own quotient L_g = N_g / D_g: L_lo (3), L_hi (3) (CONV-PREFILTER).
     Returns False when the node lies wholly below r's horizon."""
     lo, hi = cap_range(rx * node[g, 4] + ry * node[g, 5] + rz * node[g, 6], node[g, 7], node[g, 8])
     if hi <= 0.0:
@@ -165,31 +205,78 @@ def _eval_node(kind, a2, rx, ry, rz, g, node, out):
     wlo = _w(kind, a2, lo)
     whi = _w(kind, a2, hi)
     w2hi = _w2(kind, a2, hi)
+    w1hi = _w1(kind, a2, hi)
+    w3hi = _w3(kind, a2, hi)
     s = node[g, 3]
     cbar, var = _moments(node, g, 9, s, rx, ry, rz)
-    out[6], out[7] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, s, cbar, var)
+    out[6], out[7] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, s, cbar, var)
     for ch in range(3):
         e = node[g, ch]
         if e > 0.0:
             ce, ve = _moments(node, g, 18 + 9 * ch, e, rx, ry, rz)
-            out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, e, ce, ve)
+            out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, e, ce, ve)
         else:
             out[ch] = 0.0
             out[3 + ch] = 0.0
+        # L_g is a mean of the points' radiances under the weights Delta w_k w(c_k) >= 0, so it lies
+        # in [rmin, rmax]; and in [N_lo / D_hi, N_hi / D_lo]; the intersection holds it.
+        llo = node[g, RMIN + ch]
+        lhi = node[g, RMAX + ch]
+        if out[6] > 0.0:
+            # And within delta of rhobar = E / A: L_g - rhobar = sum a (rho - rhobar)(w - w(cbar)) / D_g,
+            # Cauchy-Schwarz with |w - w(cbar)| <= w'(hi) |c - cbar| (CONV-PREFILTER).
+            rb = e / s
+            vr = node[g, RSQ + ch] / s - rb * rb
+            vr = max(vr, 0.0) + 1e-12 * rb * rb  # margin for the rounding of the raw sums
+            dl = math.sqrt(vr * var) * w1hi * s / out[6]
+            llo = max(llo, rb - dl)
+            lhi = min(lhi, rb + dl)
+        if out[7] > 0.0:
+            llo = max(llo, out[ch] / out[7])
+        if out[6] > 0.0:
+            lhi = min(lhi, out[3 + ch] / out[6])
+        out[8 + ch] = llo
+        out[11 + ch] = max(llo, lhi)
     return True
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _s_range(dlo, dhi, llo, lhi, lam):
+    """Range of D (L - lam) over D in [dlo, dhi], L in [llo, lhi] (a node's share of N - lam D)."""
+    a = llo - lam
+    b = lhi - lam
+    return min(dlo * a, dhi * a), max(dlo * b, dhi * b)
 
 
 @njit(cache=True, error_model="numpy")
 def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, node, leaf_start, pt_dir, pt_e,
                pt_sa, wl, key, slot, store, free, res):
-    """The cut for one direction r; res <- (estimate rgb, bound rgb, evaluations)."""
+    """The cut for one direction r; res <- (estimate rgb, bound rgb, evaluations).
+
+    Quotient (GGX): for any lam, L - lam = (N - lam D) / D and N - lam D is the sum over the cut's
+    nodes of D_g (L_g - lam) plus the exact points' (e_k - lam a_k) w_k, each node's share enclosed by
+    :func:`_s_range` (CONV-PREFILTER). The shares are summed at a reference lam per channel, moved to
+    the running estimate (one pass over the cut) when it drifts by more than tol; the bound holds at
+    any lam. Lambert: E = N, enclosed by the sum of the nodes' enclosures.
+    """
     ex = np.zeros(3)  # exact part (single points)
     dex = 0.0
     nlo = np.zeros(3)
     nhi = np.zeros(3)
+    slo = np.zeros(3)  # sum of the nodes' shares of N - lam D (quotient)
+    shi = np.zeros(3)
+    lam = np.zeros(3)
+    gmin = np.full(3, -math.inf)  # hull of the cut's L_g and the exact points' radiances (fresh sums)
+    gmax = np.full(3, math.inf)
+    xmin = np.full(3, math.inf)  # range of the exact points' radiances
+    xmax = np.full(3, -math.inf)
+    onlo = np.zeros(3)  # nodes left unrefined when the heap is full (enclosed without L_g)
+    onhi = np.zeros(3)
+    odlo = 0.0
+    odhi = 0.0
     dlo = 0.0
     dhi = 0.0
-    tmp = np.zeros(8)
+    tmp = np.zeros(14)
     nheap = 0
     nfree = 0
     top = 0  # slots handed out so far
@@ -205,31 +292,58 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
             continue
         sl = top
         top += 1
-        store[sl, 0:8] = tmp
-        store[sl, 8] = 0.0
-        store[sl, 9] = q
+        store[sl, 0:14] = tmp
+        store[sl, 14] = 0.0
+        store[sl, 15] = q
         for c in range(3):
             nlo[c] += tmp[c]
             nhi[c] += tmp[3 + c]
         dlo += tmp[6]
         dhi += tmp[7]
+    # The first reference lam: the roots' quotient.
+    for c in range(3):
+        lam[c] = nlo[c] / dlo if dlo > 0.0 else (nhi[c] / dhi if dhi > 0.0 else 0.0)
+        lcur += wl[c] * lam[c]
+    for sl in range(top):
         k = 0.0
         for c in range(3):
-            k += wl[c] * (tmp[3 + c] - tmp[c])
-        nheap = heap_push(key, slot, nheap, k + (tmp[7] - tmp[6]), sl)  # first keys: no estimate yet
+            if quotient:
+                a, b = _s_range(store[sl, 6], store[sl, 7], store[sl, 8 + c], store[sl, 11 + c], lam[c])
+                slo[c] += a
+                shi[c] += b
+                k += wl[c] * (b - a)
+            else:
+                k += wl[c] * (store[sl, 3 + c] - store[sl, c])
+        if not quotient:
+            k += store[sl, 7] - store[sl, 6]
+        nheap = heap_push(key, slot, nheap, k, sl)
     cap = key.shape[0]
+    fresh = False
     while True:
         # Stop when L's enclosure is within tol of the estimate in every channel (CONV-PREFILTER).
         ok = True
         lsum = 0.0
+        recentre = False
         for c in range(3):
             if quotient:
-                d0 = dex + dlo
-                d1 = dex + dhi
-                est = (ex[c] + nlo[c]) / d0 if d0 > 0.0 else 0.0
-                up = (ex[c] + nhi[c]) / d0 if d0 > 0.0 else 0.0
-                low = (ex[c] + nlo[c]) / d1 if d1 > 0.0 else 0.0
-                bnd = max(up - est, est - low)
+                d0 = dex + dlo + odlo
+                d1 = dex + dhi + odhi
+                s0 = ex[c] - lam[c] * dex + slo[c] + onlo[c] - lam[c] * odhi
+                s1 = ex[c] - lam[c] * dex + shi[c] + onhi[c] - lam[c] * odlo
+                if d0 > 0.0:
+                    low = lam[c] + (s0 / d0 if s0 < 0.0 else s0 / d1)
+                    up = lam[c] + (s1 / d1 if s1 < 0.0 else s1 / d0)
+                    # L is a mean of the cut's L_g and the exact points' radiances (weights D_g >= 0):
+                    # within their hull (known on fresh sums only; else +-inf)
+                    low = max(low, gmin[c])
+                    up = min(up, gmax[c])
+                    est = 0.5 * (low + up)
+                    bnd = 0.5 * (up - low)
+                    if abs(est - lam[c]) > tol * abs(est) and bnd < abs(est) and math.isfinite(est):
+                        recentre = True  # only on a meaningful enclosure: not on rounding residues
+                else:
+                    est = lam[c]
+                    bnd = math.inf
             else:
                 est = ex[c] + nlo[c]
                 bnd = nhi[c] - nlo[c]
@@ -239,16 +353,56 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
             if bnd > tol * est:
                 ok = False
         lcur = lsum
-        if ok or nheap == 0 or evals >= budget:
+        done = ok or nheap == 0 or evals >= budget
+        if not fresh and (done or recentre):
+            # Re-sum the cut from its nodes: the running sums carry the rounding residues of adding
+            # and removing shares far larger than the result, so a stop is confirmed on fresh sums
+            # (and lam moved to the estimate; the bound holds at any lam).
+            for c in range(3):
+                if quotient and math.isfinite(res[c]) and res[3 + c] < abs(res[c]):
+                    lam[c] = res[c]
+                slo[c] = 0.0
+                shi[c] = 0.0
+                nlo[c] = 0.0
+                nhi[c] = 0.0
+                gmin[c] = xmin[c] if odhi <= 0.0 else -math.inf
+                gmax[c] = xmax[c] if odhi <= 0.0 else math.inf
+            dlo = 0.0
+            dhi = 0.0
+            for h in range(nheap):
+                sl = slot[h]
+                dlo += store[sl, 6]
+                dhi += store[sl, 7]
+                for c in range(3):
+                    nlo[c] += store[sl, c]
+                    nhi[c] += store[sl, 3 + c]
+                    if store[sl, 7] > 0.0:
+                        gmin[c] = min(gmin[c], store[sl, 8 + c])
+                        gmax[c] = max(gmax[c], store[sl, 11 + c])
+                    if quotient:
+                        a, b = _s_range(store[sl, 6], store[sl, 7], store[sl, 8 + c], store[sl, 11 + c], lam[c])
+                        slo[c] += a
+                        shi[c] += b
+            fresh = True
+            continue
+        if done:
             break
+        fresh = False
+        for c in range(3):
+            gmin[c] = -math.inf
+            gmax[c] = math.inf
         sl, nheap = heap_pop(key, slot, nheap)
         for c in range(3):
             nlo[c] -= store[sl, c]
             nhi[c] -= store[sl, 3 + c]
+            if quotient:
+                a, b = _s_range(store[sl, 6], store[sl, 7], store[sl, 8 + c], store[sl, 11 + c], lam[c])
+                slo[c] -= a
+                shi[c] -= b
         dlo -= store[sl, 6]
         dhi -= store[sl, 7]
-        m = int(store[sl, 8])
-        q = int(store[sl, 9])
+        m = int(store[sl, 14])
+        q = int(store[sl, 15])
         free[nfree] = sl
         nfree += 1
         if m == levels - 1:
@@ -259,6 +413,10 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                 wv = _w(kind, a2, rx * pt_dir[p, 0] + ry * pt_dir[p, 1] + rz * pt_dir[p, 2])
                 for c in range(3):
                     ex[c] += pt_e[p, c] * wv
+                    if wv > 0.0:
+                        rho = pt_e[p, c] / pt_sa[p]
+                        xmin[c] = min(xmin[c], rho)
+                        xmax[c] = max(xmax[c], rho)
                 dex += pt_sa[p] * wv
             continue
         n1 = 1 << (m + 1)
@@ -284,21 +442,39 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                     top += 1
                 else:
                     s2 = -1
+                if s2 < 0:
+                    # Heap full: the node stays in the sums unrefined, its width in the bound.
+                    for c in range(3):
+                        if quotient:
+                            onlo[c] += tmp[c]
+                            onhi[c] += tmp[3 + c]
+                        else:
+                            nlo[c] += tmp[c]
+                            nhi[c] += tmp[3 + c]
+                    if quotient:
+                        odlo += tmp[6]
+                        odhi += tmp[7]
+                    else:
+                        dlo += tmp[6]
+                        dhi += tmp[7]
+                    continue
                 for c in range(3):
                     nlo[c] += tmp[c]
                     nhi[c] += tmp[3 + c]
                 dlo += tmp[6]
                 dhi += tmp[7]
-                if s2 < 0:
-                    continue  # heap full: the node stays in the sums unrefined, its width in the bound
-                store[s2, 0:8] = tmp
-                store[s2, 8] = m + 1
-                store[s2, 9] = cq
+                store[s2, 0:14] = tmp
+                store[s2, 14] = m + 1
+                store[s2, 15] = cq
                 k = 0.0
                 for c in range(3):
-                    k += wl[c] * (tmp[3 + c] - tmp[c])
-                if quotient:
-                    k += lcur * (tmp[7] - tmp[6])
+                    if quotient:
+                        a, b = _s_range(tmp[6], tmp[7], tmp[8 + c], tmp[11 + c], lam[c])
+                        slo[c] += a
+                        shi[c] += b
+                        k += wl[c] * (b - a)
+                    else:
+                        k += wl[c] * (tmp[3 + c] - tmp[c])
                 nheap = heap_push(key, slot, nheap, k, s2)
     res[6] = evals
 
@@ -311,7 +487,7 @@ def _cut_all(kind, quotient, a2, tol, budget, dirs, levels, offsets, node, leaf_
     for ck in prange(nchunks):
         key = np.empty(HEAP)
         slot = np.empty(HEAP, dtype=np.int64)
-        store = np.empty((HEAP, 10))
+        store = np.empty((HEAP, 16))
         free = np.empty(HEAP, dtype=np.int64)
         res = np.zeros(7)
         for idx in range(ck * CHUNK, min(t, (ck + 1) * CHUNK)):
@@ -364,9 +540,10 @@ class SourceTree:
         e = np.ascontiguousarray(irradiance, dtype=np.float64)
         w = np.ascontiguousarray(solid_angles, dtype=np.float64)
         if levels is None:
-            # Finest level: about two points per texel, at least 8^2 per face, at most 512^2 (memory:
-            # 45 float64 per node, 750 MB at 512^2).
-            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 12.0)), 3, 9)) + 1
+            # Finest level: about eight points per texel, at least 8^2 per face, at most 256^2
+            # (memory: 54 float64 per node, 230 MB at 256^2). A leaf's points are cheaper to sum
+            # than its children's records (measured in docs/BENCHMARKS.md, prefilter).
+            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 48.0)), 3, 8)) + 1
         self.levels = int(levels)
         nf = 1 << (self.levels - 1)
         tex = ktx_texel_of(d, nf)
@@ -390,13 +567,29 @@ class SourceTree:
             cols += [bc(x * dd[:, a] * dd[:, b]) for a, b in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
         fine = np.stack(cols, axis=1)  # (T, 40): sums, without the geometry
         del cols
+        # Per leaf and channel the smallest and largest radiance of its points (empty: +inf, -inf).
+        rad = self.pt_e / self.pt_sa[:, None]
+        nonempty = count > 0
+        starts = self.leaf_start[:-1][nonempty]
+        rmin = np.full((6 * nf * nf, 3), np.inf)
+        rmax = np.full((6 * nf * nf, 3), -np.inf)
+        if len(starts):
+            rmin[nonempty] = np.minimum.reduceat(rad, starts, axis=0)
+            rmax[nonempty] = np.maximum.reduceat(rad, starts, axis=0)
+        rsq = np.stack([bc(self.pt_e[:, c] * rad[:, c]) for c in range(3)], axis=1)
+        fine = np.concatenate([fine, rsq], axis=1)
         per = [fine]
+        lo_per, hi_per = [rmin], [rmax]
         n = nf
         while n > 1:
             h = n // 2
             per.append(per[-1].reshape(6, h, 2, h, 2, -1).sum(axis=(2, 4)).reshape(6 * h * h, -1))
+            lo_per.append(lo_per[-1].reshape(6, h, 2, h, 2, 3).min(axis=(2, 4)).reshape(6 * h * h, 3))
+            hi_per.append(hi_per[-1].reshape(6, h, 2, h, 2, 3).max(axis=(2, 4)).reshape(6 * h * h, 3))
             n = h
         per.reverse()  # level 0 first
+        lo_per.reverse()
+        hi_per.reverse()
         self.offsets = np.concatenate([[0], np.cumsum([6 * 4 ** m for m in range(self.levels)])]).astype(np.int64)
         node = np.empty((int(self.offsets[-1]), REC))
         for m, sums in enumerate(per):
@@ -406,7 +599,10 @@ class SourceTree:
             node[o0:o1, 4:7] = centre
             node[o0:o1, 7] = cos_b
             node[o0:o1, 8] = sin_b
-            node[o0:o1, 9:] = sums[:, 4:]
+            node[o0:o1, 9:RMIN] = sums[:, 4:40]
+            node[o0:o1, RSQ:REC] = sums[:, 40:43]
+            node[o0:o1, RMIN:RMAX] = lo_per[m]
+            node[o0:o1, RMAX:RSQ] = hi_per[m]
         self.node = node
         # Leaves are indexed by their texel within the finest level (the kernel's q at that level).
         self.leaf_start = np.ascontiguousarray(self.leaf_start)
@@ -467,90 +663,236 @@ def brute_force(directions: np.ndarray, points: np.ndarray, irradiance: np.ndarr
 # ---- mip 0: the box resample ---------------------------------------------------------------------
 
 
-def _texel_edge_planes(n: int, rot: np.ndarray) -> np.ndarray:
-    """(P, 3) normals, in a map's frame, of every plane holding a texel edge of the n x n KTX cube
-    (lines s = const and t = const of each face, great circles) and of the six face-edge planes."""
+@njit(inline="always", cache=True, error_model="numpy")
+def _edge_z(nx, ny, nz, ph):
+    """z = cos(theta) where the great circle n.d = 0 crosses the meridian at azimuth ``ph``
+    (CONV-PREFILTER: rho A(phi) + n_y z = 0, A = n_x sin(phi) - n_z cos(phi), rho = sqrt(1 - z^2))."""
+    a = nx * math.sin(ph) - nz * math.cos(ph)
+    return -a * math.copysign(1.0, ny) / math.sqrt(ny * ny + a * a)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _edge_Z(nx, ny, nz, ph):
+    """An antiderivative in phi of :func:`_edge_z`: sgn(n_y) asin(v), v = n_x cos(phi) + n_z sin(phi)
+    (= R cos(phi - phi0), R = |(n_x, n_z)|, |n| = 1; CONV-PREFILTER), as atan2(v, sqrt(n_y^2 + A^2))
+    since 1 - v^2 = n_y^2 + A^2: well conditioned where v is near +-1 (edges near a meridian)."""
+    c = math.cos(ph)
+    s = math.sin(ph)
+    v = nx * c + nz * s
+    a = nx * s - nz * c
+    return math.copysign(1.0, ny) * math.atan2(v, math.sqrt(ny * ny + a * a))
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _edge_dZ(nx, ny, nz, lo, hi):
+    """Z(hi) - Z(lo) of :func:`_edge_Z` without cancellation: with v = R cos(u), c = sqrt(1 - v^2),
+    u = phi - phi0, asin(v_h) - asin(v_l) = atan2(v_h c_l - v_l c_h, c_h c_l + v_h v_l) and
+    v_h c_l - v_l c_h = -R^2 sin(u_h + u_l) sin(hi - lo) / (v_h c_l + v_l c_h) (CONV-PREFILTER)."""
+    ch_, sh_ = math.cos(hi), math.sin(hi)
+    cl_, sl_ = math.cos(lo), math.sin(lo)
+    vh = nx * ch_ + nz * sh_
+    vl = nx * cl_ + nz * sl_
+    ah = nx * sh_ - nz * ch_
+    al = nx * sl_ - nz * cl_
+    c_h = math.sqrt(ny * ny + ah * ah)
+    c_l = math.sqrt(ny * ny + al * al)
+    den = vh * c_l + vl * c_h
+    if abs(den) > 0.5 * (abs(vh) * c_l + abs(vl) * c_h):
+        # sin(u_h + u_l) R^2 = R^2 sin(hi + lo - 2 phi0) = 2 (n_x n_z cos(hi + lo) + ...) written with n:
+        # R^2 sin(x - 2 phi0) = (n_x^2 - n_z^2) sin(x) - 2 n_x n_z cos(x), x = hi + lo
+        x = hi + lo
+        r2s = (nx * nx - nz * nz) * math.sin(x) - 2.0 * nx * nz * math.cos(x)
+        num = -r2s * math.sin(hi - lo) / den
+    else:
+        num = vh * c_l - vl * c_h
+    return math.copysign(1.0, ny) * math.atan2(num, c_h * c_l + vh * vl)
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _texel_overlaps(w, h, rn, tcen, tcos, rad, out, got):
+    """Exact overlap of every KTX texel with the cells of a W x H lat-long map (CONV-PREFILTER, mip 0).
+
+    ``rn`` (T, 4, 3): each texel's four edge-plane normals in the map's frame, pointing inwards;
+    ``tcen`` (T, 3), ``tcos`` (T,): its bounding cap (map frame). In (phi, z = cos theta) the area
+    element is dphi dz; over the meridian at phi the texel is z_lo(phi) <= z <= z_hi(phi), z_lo the
+    largest crossing of its edges with n_y > 0, z_hi the smallest of those with n_y < 0 (edges with
+    n_y = 0 are meridians: A(phi) >= 0). Between breakpoints (column edges, crossings of edges with
+    the row's z0, z1, of edges with each other, meridians) the integrand
+    max(0, min(z0, z_hi) - max(z1, z_lo)) is one closed form, integrated with :func:`_edge_Z`.
+    out[t] += radiance x overlap (seed Eq. 12), got[t] += overlap (its exact solid angle, to rounding).
+    """
+    nt = rn.shape[0]
+    two_pi = 2.0 * math.pi
+    for t in prange(nt):
+        nrm = rn[t]
+        # texel-level breakpoints: pairwise edge crossings and meridian edges
+        tb = np.empty(16)
+        ntb = 0
+        kind = np.zeros(4, dtype=np.int64)  # 1 lower (n_y > 0), -1 upper, 0 meridian
+        for e in range(4):
+            ny = nrm[e, 1]
+            if abs(ny) > 1e-12:
+                kind[e] = 1 if ny > 0.0 else -1
+            else:
+                # meridian: A = n_x sin(phi) - n_z cos(phi) = 0 at phi0 and phi0 + pi
+                p0 = math.atan2(nrm[e, 2], nrm[e, 0])
+                tb[ntb] = p0 % two_pi
+                tb[ntb + 1] = (p0 + math.pi) % two_pi
+                ntb += 2
+        for e in range(4):
+            for f in range(e + 1, 4):
+                dx = nrm[e, 1] * nrm[f, 2] - nrm[e, 2] * nrm[f, 1]
+                dz = nrm[e, 0] * nrm[f, 1] - nrm[e, 1] * nrm[f, 0]
+                if dx * dx + dz * dz <= 1e-300:
+                    continue
+                p0 = math.atan2(dx, -dz)  # d = (rho sin(phi), z, -rho cos(phi))
+                tb[ntb] = p0 % two_pi
+                tb[ntb + 1] = (p0 + math.pi) % two_pi
+                ntb += 2
+        # rows and columns that the bounding cap touches
+        cy = min(1.0, max(-1.0, tcen[t, 1]))
+        thc = math.acos(cy)
+        beta = math.acos(min(1.0, max(-1.0, tcos[t]))) + 1e-9
+        th_lo = max(0.0, thc - beta)
+        th_hi = min(math.pi, thc + beta)
+        r0 = min(h - 1, int(th_lo * h / math.pi))
+        r1 = min(h - 1, int(th_hi * h / math.pi))
+        if thc - beta <= 0.0 or thc + beta >= math.pi:
+            c0 = 0
+            c1 = w - 1
+        else:
+            phc = math.atan2(tcen[t, 0], -tcen[t, 2])
+            dph = math.asin(min(1.0, math.sin(beta) / math.sin(thc)))
+            c0 = int(math.floor((phc - dph) * w / two_pi))
+            c1 = int(math.floor((phc + dph) * w / two_pi))
+            if c1 - c0 >= w:
+                c0 = 0
+                c1 = w - 1
+        bp = np.empty(40)
+        acc = np.zeros(3)
+        area_t = 0.0
+        for row in range(r0, r1 + 1):
+            z0 = math.cos(math.pi * row / h)
+            z1 = math.cos(math.pi * (row + 1) / h)
+            # row-level breakpoints: each edge's crossings with z = z0 and z = z1
+            rb = np.empty(16)
+            nrb = 0
+            for e in range(4):
+                if kind[e] == 0:
+                    continue
+                nx, ny, nz = nrm[e, 0], nrm[e, 1], nrm[e, 2]
+                rr = math.sqrt(nx * nx + nz * nz)
+                p0 = math.atan2(nz, nx)
+                for zeta in (z0, z1):
+                    if abs(zeta) >= 1.0:
+                        continue
+                    sv = -ny * zeta / (math.sqrt(1.0 - zeta * zeta) * rr)  # sin(phi - phi0)
+                    if abs(sv) > 1.0:
+                        continue
+                    u = math.asin(sv)
+                    rb[nrb] = (p0 + u) % two_pi
+                    rb[nrb + 1] = (p0 + math.pi - u) % two_pi
+                    nrb += 2
+            for cc in range(c0, c1 + 1):
+                col = cc % w
+                pa = two_pi * col / w
+                pb = two_pi * (col + 1) / w
+                m = 0
+                bp[m] = pa
+                m += 1
+                for q in range(ntb):
+                    if pa < tb[q] < pb:
+                        bp[m] = tb[q]
+                        m += 1
+                for q in range(nrb):
+                    if pa < rb[q] < pb:
+                        bp[m] = rb[q]
+                        m += 1
+                bp[m] = pb
+                m += 1
+                # insertion sort of the interior breakpoints
+                for q in range(2, m - 1):
+                    v = bp[q]
+                    k = q - 1
+                    while k >= 1 and bp[k] > v:
+                        bp[k + 1] = bp[k]
+                        k -= 1
+                    bp[k + 1] = v
+                area = 0.0
+                for q in range(m - 1):
+                    lo = bp[q]
+                    hi = bp[q + 1]
+                    if hi <= lo:
+                        continue
+                    mid = 0.5 * (lo + hi)
+                    zl = -2.0
+                    zu = 2.0
+                    el = -1
+                    eu = -1
+                    inside = True
+                    for e in range(4):
+                        if kind[e] == 0:
+                            if nrm[e, 0] * math.sin(mid) - nrm[e, 2] * math.cos(mid) < 0.0:
+                                inside = False
+                            continue
+                        ze = _edge_z(nrm[e, 0], nrm[e, 1], nrm[e, 2], mid)
+                        if kind[e] > 0:
+                            if ze > zl:
+                                zl = ze
+                                el = e
+                        elif ze < zu:
+                            zu = ze
+                            eu = e
+                    if not inside:
+                        continue
+                    top = z0
+                    if eu >= 0 and zu < z0:
+                        top = zu
+                    else:
+                        eu = -1
+                    bot = z1
+                    if el >= 0 and zl > z1:
+                        bot = zl
+                    else:
+                        el = -1
+                    if top <= bot:
+                        continue
+                    if eu >= 0:
+                        ia = _edge_dZ(nrm[eu, 0], nrm[eu, 1], nrm[eu, 2], lo, hi)
+                    else:
+                        ia = z0 * (hi - lo)
+                    if el >= 0:
+                        ib = _edge_dZ(nrm[el, 0], nrm[el, 1], nrm[el, 2], lo, hi)
+                    else:
+                        ib = z1 * (hi - lo)
+                    area += ia - ib
+                if area != 0.0:
+                    cell = row * w + col
+                    for ch in range(3):
+                        acc[ch] += rad[cell, ch] * area  # seed Eq. 12 on the overlap
+                    area_t += area
+        for ch in range(3):
+            out[t, ch] = acc[ch]
+        got[t] = area_t
+
+
+def _texel_normals(n: int, rot: np.ndarray) -> np.ndarray:
+    """(6 n^2, 4, 3) inward unit normals, in a map's frame, of each KTX texel's four edge planes
+    (s = e_j, s = e_j+1, t = e_i, t = e_i+1 of its face: great circles)."""
     fa, sa_, ta = ktx_axes()
     e = np.arange(n + 1) * (2.0 / n) - 1.0
-    planes = []
-    for f in range(6):
-        planes.append(np.cross(fa[f] + e[:, None] * sa_[f], ta[f]))  # s = const: spanned by F + s S and T
-        planes.append(np.cross(fa[f] + e[:, None] * ta[f], sa_[f]))  # t = const
-    planes.append(np.array([[1, -1, 0], [1, 1, 0], [1, 0, -1], [1, 0, 1], [0, 1, -1], [0, 1, 1]], dtype=float))
-    p = np.concatenate(planes)
-    p /= np.linalg.norm(p, axis=1, keepdims=True)
-    return np.ascontiguousarray(p @ rot)  # world normals into the map's frame: n_map = R^T n_world
-
-
-@njit(cache=True, error_model="numpy")
-def _resample_latlong(rad, w, h, split, rot, n, fa, sa_, ta, planes, out):
-    """Overlap of a W x H lat-long map (CONV-LATLONG) with n x n KTX texels, exact in azimuth.
-
-    Each map row is cut into ``split`` sub-rows; along the centre parallel of a sub-row the
-    azimuths where it crosses a texel edge or a face edge are found in closed form (a plane
-    n.d = 0 meets the parallel where n_x sin(t) sin(phi) - n_z sin(t) cos(phi) = -n_y cos(t)),
-    merged with the cells' edges, and every interval between consecutive breakpoints, lying in
-    one cell and one texel, adds its exact solid angle (dphi (cos t0 - cos t1)) times the cell's
-    radiance to that texel.
-    """
-    dth = math.pi / (h * split)
-    npl = planes.shape[0]
-    bp = np.empty(2 * npl + w + 1)
-    for rj in range(h * split):
-        t0 = rj * dth
-        t1 = t0 + dth
-        band = 2.0 * math.sin(0.5 * (t0 + t1)) * math.sin(0.5 * dth)  # cos t0 - cos t1
-        st = math.sin(0.5 * (t0 + t1))
-        ct = math.cos(0.5 * (t0 + t1))
-        row = rj // split
-        m = 0
-        for i in range(w + 1):
-            bp[m] = 2.0 * math.pi * i / w
-            m += 1
-        for k in range(npl):
-            a = planes[k, 0] * st
-            b = -planes[k, 2] * st
-            c = -planes[k, 1] * ct
-            r = math.sqrt(a * a + b * b)
-            if r <= 1e-300 or abs(c) > r:
-                continue
-            p0 = math.atan2(a, b)
-            dp = math.acos(min(1.0, max(-1.0, c / r)))
-            for ph in (p0 + dp, p0 - dp):
-                ph = ph % (2.0 * math.pi)
-                bp[m] = ph
-                m += 1
-        br = np.sort(bp[:m])
-        for q in range(m - 1):
-            lo = br[q]
-            hi = br[q + 1]
-            if hi - lo <= 0.0:
-                continue
-            ph = 0.5 * (lo + hi)
-            x0, y0, z0 = st * math.sin(ph), ct, -st * math.cos(ph)  # CONV-FRAME, the map's frame
-            x = rot[0, 0] * x0 + rot[0, 1] * y0 + rot[0, 2] * z0
-            y = rot[1, 0] * x0 + rot[1, 1] * y0 + rot[1, 2] * z0
-            z = rot[2, 0] * x0 + rot[2, 1] * y0 + rot[2, 2] * z0
-            ax, ay, az = abs(x), abs(y), abs(z)
-            if ax >= ay and ax >= az:
-                face = 0 if x > 0 else 1
-                dep = ax
-            elif ay >= az:
-                face = 2 if y > 0 else 3
-                dep = ay
-            else:
-                face = 4 if z > 0 else 5
-                dep = az
-            sc = (x * sa_[face, 0] + y * sa_[face, 1] + z * sa_[face, 2]) / dep
-            tc = (x * ta[face, 0] + y * ta[face, 1] + z * ta[face, 2]) / dep
-            j = min(max(int(math.floor((sc + 1.0) * 0.5 * n)), 0), n - 1)
-            i = min(max(int(math.floor((tc + 1.0) * 0.5 * n)), 0), n - 1)
-            kk = (face * n + i) * n + j
-            col = min(int(ph * w / (2.0 * math.pi)), w - 1)
-            sa = (hi - lo) * band
-            cell = row * w + col
-            for ch in range(3):
-                out[kk, ch] += rad[cell, ch] * sa  # seed Eq. 12 on the overlap piece
+    face = np.repeat(np.arange(6), n * n)
+    i = np.tile(np.repeat(np.arange(n), n), 6)
+    j = np.tile(np.arange(n), 6 * n)
+    centre = ktx_texel_centres(n).reshape(-1, 3)
+    out = np.empty((6 * n * n, 4, 3))
+    out[:, 0] = np.cross(fa[face] + e[j][:, None] * sa_[face], ta[face])
+    out[:, 1] = np.cross(fa[face] + e[j + 1][:, None] * sa_[face], ta[face])
+    out[:, 2] = np.cross(fa[face] + e[i][:, None] * ta[face], sa_[face])
+    out[:, 3] = np.cross(fa[face] + e[i + 1][:, None] * ta[face], sa_[face])
+    out /= np.linalg.norm(out, axis=2, keepdims=True)
+    out *= np.sign(np.einsum("tek,tk->te", out, centre))[..., None]  # inwards: n . centre > 0
+    return np.ascontiguousarray(out @ rot)  # n_map = R^T n_world
 
 
 def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int | None = None,
@@ -558,12 +900,11 @@ def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int 
     """(6, n, n, 3) mean radiance of the map over each KTX texel (the box filter; CONV-KTXCUBE).
 
     A texel's radiance is the R^Delta of its overlap with the map's cells over its exact solid
-    angle. Lat-long maps (every reading is one): the overlap is exact in azimuth and taken on
-    ``split`` sub-rows per row in polar angle (:func:`_resample_latlong`; default: sub-rows at
-    most 1/16 of the smallest texel's width, at most 16); a constant map stays constant to the
-    polar-angle quadrature's error (measured in tests/test_prefilter.py) and the power, sum of
-    radiance x exact texel solid angle, is the map's to rounding. Other partitions: ``split`` x
-    ``split`` exact sub-cells per cell, each given to the texel its centre lies in.
+    angle. Lat-long maps (every reading is one): the overlap is exact in both angles, a closed-form
+    piecewise integral in (phi, cos theta) (:func:`_texel_overlaps`, CONV-PREFILTER), so a constant
+    map gives a constant face and the power is the map's, both to rounding (tests/test_prefilter.py);
+    ``split`` is unused. Other partitions: ``split`` x ``split`` exact sub-cells per cell, each given
+    to the texel its centre lies in (default 16 sub-cells per texel width, at most 16).
     """
     rd = read(env, model, subdivisions)
     m = rd.map
@@ -577,10 +918,10 @@ def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int 
     got = np.zeros(6 * n * n)
     rad = np.ascontiguousarray(e_all / p.solid_angles[:, None])  # radiance per cell
     if isinstance(p, LatLong):
-        fa, sa_, ta = ktx_axes()
         rot = np.ascontiguousarray(m.to_world)
-        _resample_latlong(rad, p.width, p.height, int(split), rot, n, fa, sa_, ta, _texel_edge_planes(n, rot), out)
-        got[:] = 1.0
+        centre, cos_b, _ = texel_caps(n)
+        _texel_overlaps(p.width, p.height, _texel_normals(n, rot), np.ascontiguousarray(centre @ rot),
+                        np.ascontiguousarray(cos_b), rad, out, got)
     else:
         split = p.valid_factor(int(split)) if split > 1 else 1
         fine = p.refined(split) if split > 1 else p
