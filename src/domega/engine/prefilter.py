@@ -903,14 +903,17 @@ def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int 
     angle. Lat-long maps (every reading is one): the overlap is exact in both angles, a closed-form
     piecewise integral in (phi, cos theta) (:func:`_texel_overlaps`, CONV-PREFILTER), so a constant
     map gives a constant face and the power is the map's, both to rounding (tests/test_prefilter.py);
-    ``split`` is unused. Other partitions: ``split`` x ``split`` exact sub-cells per cell, each given
-    to the texel its centre lies in (default 16 sub-cells per texel width, at most 16).
+    it takes no ``split`` (refused). Other partitions: ``split`` x ``split`` exact sub-cells per cell,
+    each given to the texel its centre lies in (default 16 sub-cells per texel width, at most 16).
     """
     rd = read(env, model, subdivisions)
     m = rd.map
     p = m.partition
     e_all = m.irradiance if irradiance is None else np.asarray(irradiance, dtype=np.float64)
-    if split is None:
+    if split is not None and isinstance(p, LatLong):
+        raise DomegaError("resample: split applies to the sub-cell resample of other partitions; a lat-long "
+                          "map's overlap is exact, leave split out")
+    if split is None and not isinstance(p, LatLong):
         cell = math.sqrt(4.0 * math.pi / p.size)
         texel = math.sqrt(float(ktx_solid_angles(n)[0].min()))
         split = int(np.clip(math.ceil(16.0 * cell / texel), 1, 16))
