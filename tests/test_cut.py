@@ -35,7 +35,7 @@ from domega.brdf.fresnel import conductor_minimum, conductor_table, fresnel_cond
 from domega.estimator.cut import BUCKET, CutEstimate, _cut_kernels, cut
 from domega.estimator.registry import CUT_TOL
 from domega.estimator.reference import Estimate, evaluate_brdf, reference
-from domega.selection.tree import SPLITS, light_tree, quadrature_tree
+from domega.selection.tree import BLOCK, SPLITS, block_tree, light_tree, quadrature_tree
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong
 
@@ -312,7 +312,8 @@ def test_environment_quadrature_and_tree_inputs_agree():
     brdf = parse_brdf(BRDFS[0])
     a = cut(env, brdf, POINTS, tol=0.1)
     b = cut(quadrature(env), brdf, POINTS, tol=0.1)
-    c = cut(quadrature_tree(quadrature(env)), brdf, POINTS, tol=0.1)
+    # A map or a quadrature gets the block tree (default bucket, no budget): the same as passing it.
+    c = cut(quadrature_tree(quadrature(env), block=BLOCK), brdf, POINTS, tol=0.1)
     np.testing.assert_array_equal(a.radiance, b.radiance)
     np.testing.assert_array_equal(a.radiance, c.radiance)
     bil = cut(env, brdf, POINTS, tol=0.0, model="bilinear")

@@ -34,7 +34,7 @@ from ..brdf import BRDF
 from ..brdf.lobes import positive
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, read
 from ..errors import DomegaError
-from ..selection.tree import LightTree, quadrature_tree
+from ..selection.tree import BLOCK, LightTree, quadrature_tree
 from .build import generate
 from .parallel import run_slabs
 from .reference import Estimate
@@ -90,13 +90,15 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     None, or the arrays (idx (P, C) int64, val (P, C, 3)) that receive each point's final cut
     (:func:`final_cut`; the same kernel, the recording pruned at compile time when None).
     """
-    tree = cut_tree(source, model, split)
+    blocks = budget is None and int(bucket) >= BLOCK and split == "median"
+    tree = cut_tree(source, model, split, BLOCK if blocks else 1)
     if not (isinstance(tol, (int, float, np.floating)) and tol >= 0.0 and math.isfinite(tol)):
         raise DomegaError(f"cut: --tol must be a finite number >= 0, got {tol!r}")
-    cap = tree.size if budget is None else int(budget)
+    most = tree.size if tree.leaf == 1 else tree.size + tree.cells  # the most a cut can evaluate
+    cap = most if budget is None else int(budget)
     if cap < 1:
         raise DomegaError(f"cut: --budget must be >= 1 node, got {budget!r}")
-    cap = min(cap, tree.size)
+    cap = min(cap, most)
     bucket = int(bucket)
     if bucket < 0:
         raise DomegaError(f"cut: bucket must be >= 0 points, got {bucket!r}")
@@ -129,14 +131,20 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
                        bucket=bucket)
 
 
-def cut_tree(source, model: str = "box", split: str = "median") -> LightTree:
-    """The light tree of ``source`` (a LightTree, a Quadrature or an EnvironmentMap read with ``model``)."""
+def cut_tree(source, model: str = "box", split: str = "median", block: int | None = None) -> LightTree:
+    """The light tree of ``source`` (a LightTree, a Quadrature or an EnvironmentMap read with ``model``).
+
+    ``block``: the most points per leaf; 1 the full tree (one point per leaf), > 1 the block tree
+    (:func:`domega.selection.tree.block_tree`); default the cut's own choice without a budget,
+    BLOCK for the median split (1 for the midpoint split, which has no block tree)."""
+    if block is None:
+        block = BLOCK if split == "median" else 1
     if isinstance(source, LightTree):
         return source
     if isinstance(source, Quadrature):
-        return quadrature_tree(source, split)
+        return quadrature_tree(source, split, block)
     if isinstance(source, EnvironmentMap):
-        return quadrature_tree(read(source, model).quadrature, split)  # one reading, one tree per map
+        return quadrature_tree(read(source, model).quadrature, split, block)  # one reading, one tree per map
     raise DomegaError(f"cut: expected an environment map, a quadrature or a light tree, got {type(source).__name__}")
 
 

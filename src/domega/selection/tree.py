@@ -52,6 +52,9 @@ CONE_MARGIN = 1e-9
 SPLITS = ("median", "midpoint")
 #: float64 fields per node in ``LightTree.packed``
 PACKED_WIDTH = 16
+#: points per leaf of the block tree (:func:`block_tree`), the cut's default: the cut sums a node of
+#: at most 64 points exactly (estimator.cut.BUCKET), so the levels below it are never visited
+BLOCK = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -75,10 +78,11 @@ class LightTree:
     split: str
     model: str = "box"  # the reading of the map the points come from
     source: str = ""  # the partition's spec
+    leaf: int = 1  # the most points a leaf holds: 1 for the full tree, BLOCK for a block tree
 
     @property
     def size(self) -> int:
-        """Number of nodes N (2K - 1)."""
+        """Number of nodes N (2K - 1; 2 ceil(K / leaf) - 1 for a block tree)."""
         return len(self.start)
 
     @property
@@ -104,7 +108,9 @@ class LightTree:
     def packed(self) -> np.ndarray:
         """(N, 16) float64, one record per node for the kernels (two cache lines): centroid 0:3,
         axis 3:6, cos_beta 6, sin_beta 7, beta 8, power 9:12, power_abs 12:15, left child 15
-        (-1 for a leaf; the right child is always left + 1). Read-only."""
+        (-1 for a leaf of one point, exact; -2 for a leaf of several, a block, bounded like any
+        node and summed exactly when the cut refines it; the right child is always left + 1).
+        Read-only."""
         rec = np.empty((self.size, PACKED_WIDTH))
         rec[:, 0:3] = self.centroid
         rec[:, 3:6] = self.axis
@@ -113,7 +119,7 @@ class LightTree:
         rec[:, 8] = self.beta
         rec[:, 9:12] = self.power
         rec[:, 12:15] = self.power_abs
-        rec[:, 15] = self.left
+        rec[:, 15] = np.where(self.left >= 0, self.left, np.where(self.count > 1, -2, -1))
         rec.setflags(write=False)
         return rec
 
@@ -131,12 +137,7 @@ def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "med
     """The light tree over points ``directions`` (K, 3, unit) carrying ``irradiance`` (K, 3)."""
     if split not in SPLITS:
         raise DomegaError(f"unknown tree split {split!r}; use one of {', '.join(SPLITS)}")
-    d = np.ascontiguousarray(directions, dtype=np.float64)
-    e = np.ascontiguousarray(irradiance, dtype=np.float64)
-    if d.ndim != 2 or d.shape[1] != 3 or e.shape != d.shape or len(d) == 0:
-        raise DomegaError(f"a light tree needs (K, 3) directions and irradiance with K >= 1, got {d.shape} and {e.shape}")
-    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(e))):
-        raise DomegaError("a light tree needs finite directions and irradiance")
+    d, e = _checked(directions, irradiance)
     order, start, end, left, right = _build(d, split == "median")
     inner = left >= 0
     assert np.array_equal(right[inner], left[inner] + 1), "siblings are stored side by side"
@@ -154,6 +155,54 @@ def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "med
     return LightTree(**arrays, split=split, model=model, source=source)
 
 
+def block_tree(directions: np.ndarray, irradiance: np.ndarray, block: int = BLOCK, model: str = "box",
+               source: str = "") -> LightTree:
+    """The block tree over points ``directions`` (K, 3, unit) carrying ``irradiance`` (K, 3).
+
+    The explicit nodes stop at leaves of at most ``block`` points (module docstring, "Block
+    tree"): the k-d split of the reference's tile order (:func:`domega.environment.kd.kd_nodes`
+    with ``tile = block``), 2 ceil(K / block) - 1 nodes. Leaves get their exact cone (one pass over
+    their points); an inner node's cone is the cone about its mean direction that holds its
+    children's cones (O(1) per node), so the statistics are one pass over the points in all.
+    """
+    d, e = _checked(directions, irradiance)
+    block = int(block)
+    if block < 1:
+        raise DomegaError(f"a block tree needs block >= 1 points, got {block}")
+    order, start, end, left, right, _ = kd_nodes(d, block, False)
+    return _assemble(d, e, order, start, end, left, right, block, model, source)
+
+
+def _checked(directions, irradiance):
+    d = np.ascontiguousarray(directions, dtype=np.float64)
+    e = np.ascontiguousarray(irradiance, dtype=np.float64)
+    if d.ndim != 2 or d.shape[1] != 3 or e.shape != d.shape or len(d) == 0:
+        raise DomegaError(f"a light tree needs (K, 3) directions and irradiance with K >= 1, got {d.shape} and {e.shape}")
+    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(e))):
+        raise DomegaError("a light tree needs finite directions and irradiance")
+    return d, e
+
+
+def _assemble(d, e, order, start, end, left, right, block, model, source, stats=None) -> LightTree:
+    """A block tree from its k-d nodes (``stats``: the node statistics when known, from the cache)."""
+    dt = np.empty_like(d)
+    et = np.empty_like(e)
+    _gather(d, e, order, dt, et)
+    if stats is None:
+        power, power_abs, centroid, axis, cos_beta = _block_statistics(dt, et, LUMINANCE_WEIGHTS.copy(), start, end,
+                                                                       left, right)
+    else:
+        power, power_abs, centroid, axis, cos_beta = stats
+    sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
+    beta = np.arctan2(sin_beta, cos_beta)
+    arrays = dict(order=order, start=start, end=end, left=left, right=right, power=power, power_abs=power_abs,
+                  centroid=centroid, axis=axis, cos_beta=cos_beta, sin_beta=sin_beta, beta=beta,
+                  directions=dt, irradiance=et)
+    for a in arrays.values():
+        a.setflags(write=False)
+    return LightTree(**arrays, split="median", model=model, source=source, leaf=block)
+
+
 #: the arrays of a tree stored in the set-up cache; ``right``, ``sin_beta``, ``beta``, ``directions`` and
 #: ``irradiance`` follow from them exactly, and the indices are stored as int32 (half the file)
 _STORED = ("order", "start", "end", "left", "power", "power_abs", "centroid", "axis", "cos_beta")
@@ -162,8 +211,9 @@ _trees: "weakref.WeakKeyDictionary[object, dict]" = weakref.WeakKeyDictionary() 
 _by_digest: "weakref.WeakValueDictionary[tuple, LightTree]" = weakref.WeakValueDictionary()
 
 
-def quadrature_tree(quad, split: str = "median") -> LightTree:
-    """The light tree over a :class:`~domega.environment.Quadrature` (a reading of a map).
+def quadrature_tree(quad, split: str = "median", block: int = 1) -> LightTree:
+    """The light tree over a :class:`~domega.environment.Quadrature` (a reading of a map);
+    ``block`` > 1: the block tree (:func:`block_tree`, the median split only).
 
     Built once per quadrature in a process (every ``cut`` on it shares the tree, as does another
     Quadrature object with the same content while the tree lives), and kept on disk across
@@ -171,25 +221,32 @@ def quadrature_tree(quad, split: str = "median") -> LightTree:
     """
     if split not in SPLITS:
         raise DomegaError(f"unknown tree split {split!r}; use one of {', '.join(SPLITS)}")
+    block = max(1, int(block))
+    if block > 1 and split != "median":
+        raise DomegaError(f"a block tree is a median tree; split {split!r} needs block = 1")
+    which = split if block == 1 else (split, block)
     per_quad = _trees.setdefault(quad, {})
-    tree = per_quad.get(split)
+    tree = per_quad.get(which)
     if tree is not None:
         return tree
     if not setup_cache.uses_disk(quad):
-        tree = per_quad[split] = _build_tree(quad, split)
+        tree = per_quad[which] = _build_tree(quad, split, block)
         return tree
-    memo = (setup_cache.quadrature_digest(quad), split)
+    memo = (setup_cache.quadrature_digest(quad), which)
     tree = _by_digest.get(memo)
     if tree is None or tree.model != quad.model or tree.source != quad.source:
-        a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split)), _STORED, split=split,
-                               margin=CONE_MARGIN, code=setup_cache.code_digest(__file__))
-        tree = _from_arrays(quad, split, a)
+        extra = {} if block == 1 else {"block": block}
+        a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split, block)), _STORED,
+                               split=split, margin=CONE_MARGIN, code=setup_cache.code_digest(__file__), **extra)
+        tree = _from_arrays(quad, split, a, block)
         _by_digest[memo] = tree
-    per_quad[split] = tree
+    per_quad[which] = tree
     return tree
 
 
-def _build_tree(quad, split: str) -> LightTree:
+def _build_tree(quad, split: str, block: int = 1) -> LightTree:
+    if block > 1:
+        return block_tree(quad.directions, quad.irradiance, block, model=quad.model, source=quad.source)
     return light_tree(quad.directions, quad.irradiance, split, model=quad.model, source=quad.source)
 
 
@@ -198,14 +255,19 @@ def _tree_arrays(tree: LightTree) -> dict:
     return {n: getattr(tree, n).astype(np.int32) if n in _INDICES and small else getattr(tree, n) for n in _STORED}
 
 
-def _from_arrays(quad, split: str, a: dict) -> LightTree:
+def _from_arrays(quad, split: str, a: dict, block: int = 1) -> LightTree:
     k = quad.size
     n = len(a["start"])
     shapes = {"order": (k,), "power": (n, 3), "power_abs": (n, 3), "centroid": (n, 3), "axis": (n, 3)}
-    if n != 2 * k - 1 or any(a[name].shape != shapes.get(name, (n,)) for name in _STORED):
-        return _build_tree(quad, split)  # a verified entry of another shape cannot happen; never trust it
+    if n != 2 * (-(-k // block)) - 1 or any(a[name].shape != shapes.get(name, (n,)) for name in _STORED):
+        return _build_tree(quad, split, block)  # a verified entry of another shape cannot happen; never trust it
     a = {name: a[name].astype(np.int64) if name in _INDICES else a[name] for name in _STORED}
     left, cos_beta = a["left"], a["cos_beta"]
+    if block > 1:
+        d, e = _checked(quad.directions, quad.irradiance)
+        return _assemble(d, e, a["order"], a["start"], a["end"], left, np.where(left >= 0, left + 1, -1), block,
+                         quad.model, quad.source,
+                         stats=(a["power"], a["power_abs"], a["centroid"], a["axis"], cos_beta))
     sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))  # as light_tree computes them
     derived = dict(right=np.where(left >= 0, left + 1, -1), sin_beta=sin_beta, beta=np.arctan2(sin_beta, cos_beta))
     order = a["order"]
@@ -274,6 +336,83 @@ def _statistics(d, e, w, start, end, left, right):
         # Energy centroid: the direction of sum_k w_k d_k.
         lm = np.sqrt(moment[node, 0] ** 2 + moment[node, 1] ** 2 + moment[node, 2] ** 2)
         if a < 0:
+            for c in range(3):
+                centroid[node, c] = d[start[node], c]
+        elif lm > 1e-12 * wsum[node] and lm > 0.0:
+            for c in range(3):
+                centroid[node, c] = moment[node, c] / lm
+        else:
+            for c in range(3):
+                centroid[node, c] = axis[node, c]
+    return power, power_abs, centroid, axis, cos_beta
+
+
+@njit(cache=True)
+def _gather(d, e, order, dt, et):
+    # dt[j] = d[order[j]], et[j] = e[order[j]]: the points in tree order, no temporaries
+    for j in range(order.shape[0]):
+        o = order[j]
+        for c in range(3):
+            dt[j, c] = d[o, c]
+            et[j, c] = e[o, c]
+
+
+@njit(cache=True)
+def _block_statistics(d, e, wl, start, end, left, right):
+    """Per node of a block tree: power, |power|, energy centroid, cone axis and cos(beta), leaves up.
+
+    A leaf: sums over its points and its exact cone (one pass over them). An inner node: sums of
+    its children's, the axis its normalized mean direction, and the half-angle that holds both
+    children's cones, max over children c of angle(axis, axis_c) + beta_c (capped at pi), less
+    CONE_MARGIN on its cosine: O(1) per node, so the whole is one pass over the points.
+    """
+    n = start.shape[0]
+    power = np.zeros((n, 3))
+    power_abs = np.zeros((n, 3))
+    moment = np.zeros((n, 3))  # sum_k w_k d_k
+    dsum = np.zeros((n, 3))  # sum_k d_k
+    wsum = np.zeros(n)
+    centroid = np.zeros((n, 3))
+    axis = np.zeros((n, 3))
+    cos_beta = np.ones(n)
+    for node in range(n - 1, -1, -1):  # children have larger indices than their parent
+        a, b = left[node], right[node]
+        if a < 0:
+            for j in range(start[node], end[node]):
+                w = wl[0] * abs(e[j, 0]) + wl[1] * abs(e[j, 1]) + wl[2] * abs(e[j, 2])
+                for c in range(3):
+                    power[node, c] += e[j, c]
+                    power_abs[node, c] += abs(e[j, c])
+                    moment[node, c] += w * d[j, c]
+                    dsum[node, c] += d[j, c]
+                wsum[node] += w
+        else:
+            for c in range(3):
+                power[node, c] = power[a, c] + power[b, c]
+                power_abs[node, c] = power_abs[a, c] + power_abs[b, c]
+                moment[node, c] = moment[a, c] + moment[b, c]
+                dsum[node, c] = dsum[a, c] + dsum[b, c]
+            wsum[node] = wsum[a] + wsum[b]
+        ln = np.sqrt(dsum[node, 0] ** 2 + dsum[node, 1] ** 2 + dsum[node, 2] ** 2)
+        if ln > 1e-12 * (end[node] - start[node]):
+            for c in range(3):
+                axis[node, c] = dsum[node, c] / ln
+        else:
+            axis[node, 0] = 1.0
+        if a < 0:
+            cmin = 1.0
+            for j in range(start[node], end[node]):
+                cd = d[j, 0] * axis[node, 0] + d[j, 1] * axis[node, 1] + d[j, 2] * axis[node, 2]
+                cmin = min(cmin, cd)
+            cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
+        else:
+            widest = 0.0
+            for ch in (a, b):
+                cd = axis[node, 0] * axis[ch, 0] + axis[node, 1] * axis[ch, 1] + axis[node, 2] * axis[ch, 2]
+                widest = max(widest, np.arccos(min(1.0, max(-1.0, cd))) + np.arccos(min(1.0, max(-1.0, cos_beta[ch]))))
+            cos_beta[node] = -1.0 if widest >= np.pi else max(-1.0, np.cos(widest) - CONE_MARGIN)
+        lm = np.sqrt(moment[node, 0] ** 2 + moment[node, 1] ** 2 + moment[node, 2] ** 2)
+        if a < 0 and end[node] - start[node] == 1:
             for c in range(3):
                 centroid[node, c] = d[start[node], c]
         elif lm > 1e-12 * wsum[node] and lm > 0.0:

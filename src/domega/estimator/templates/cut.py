@@ -29,7 +29,7 @@ def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
     x0, x1, x2 = rec[0], rec[1], rec[2]
     fr, fg, fb = brdf(p, nx * x0 + ny * x1 + nz * x2, co, ox * x0 + oy * x1 + oz * x2)
     er, eg, eb = rec[9] * fr, rec[10] * fg, rec[11] * fb
-    if rec[15] < 0.0:  # a leaf is one point: exact
+    if rec[15] == -1.0:  # a leaf of one point: exact (-2: a block of several, bounded)
         return er, eg, eb, 0.0, 0.0, 0.0
     cb = rec[6]
     if cb > 0.0:
@@ -86,7 +86,9 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     the node refined next is one of the class of the largest bound, within a factor 2^(1/4) of
     it. A popped node of at most ``bucket`` points is not split but summed exactly over its
     points (each a leaf of the tree, evaluated, bound 0): the levels of the tree below that size
-    are never visited. ``head`` holds -1 on entry and on return. ``rec_idx`` and ``rec_val``:
+    are never visited; a leaf of several points (a block tree's, LightTree.leaf > 1) is summed
+    whatever ``bucket`` (it cannot be split), and when the budget cannot pay for its points the cut
+    stops there. ``head`` holds -1 on entry and on return. ``rec_idx`` and ``rec_val``:
     None, or this point's rows of the final cut (module docstring).
     """
     nrec = 0
@@ -183,18 +185,22 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             while head[top] < 0:
                 top -= 1
             s = head[top]
+            node = snode[s]
+            lo, hi = start[node], end[node]
+            block = nodes[node, 15] < 0.0  # a leaf of several points (a block tree's): summed, never split
+            summed = (hi - lo <= bucket or block) and visited + (hi - lo) <= budget
+            if block and not summed:
+                break  # the budget cannot sum the block of the largest bound: the cut stops here
             head[top] = nxt[s]
             nq -= 1
             free = s
-            node = snode[s]
             tr -= sval[s, 0]
             tg -= sval[s, 1]
             tb -= sval[s, 2]
             ur -= sval[s, 3]
             ug -= sval[s, 4]
             ub -= sval[s, 5]
-            lo, hi = start[node], end[node]
-            if hi - lo <= bucket and visited + (hi - lo) <= budget:
+            if summed:
                 # A small node: its points exactly (cheaper than visiting its subtree).
                 e0, e1, e2 = _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi)
                 xr += e0
