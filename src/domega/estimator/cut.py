@@ -120,7 +120,8 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
 
     def run(sl):
         k.cut_sum(p, pb, points.normals[sl], points.view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
-                  tree.end, tree.directions, tree.irradiance, out[sl], bnd[sl], evaluated[sl], size[sl],
+                  tree.end, tree.point_directions, tree.point_irradiance, tree.perm, out[sl], bnd[sl], evaluated[sl],
+                  size[sl],
                   leaves[sl], None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl])
 
     t0 = time.perf_counter()

@@ -73,12 +73,30 @@ class LightTree:
     cos_beta: np.ndarray  # (N,) cosine of the cone half-angle, CONE_MARGIN included
     sin_beta: np.ndarray  # (N,)
     beta: np.ndarray  # (N,) rad
-    directions: np.ndarray  # (K, 3) the points' directions, in tree order
-    irradiance: np.ndarray  # (K, 3) their R^Delta, in tree order
+    point_directions: np.ndarray  # (K, 3) the points' directions as the kernels read them (``perm``)
+    point_irradiance: np.ndarray  # (K, 3) their R^Delta, likewise
     split: str
     model: str = "box"  # the reading of the map the points come from
     source: str = ""  # the partition's spec
     leaf: int = 1  # the most points a leaf holds: 1 for the full tree, BLOCK for a block tree
+    #: False: the point arrays are in tree order (a copy); True (a block tree): they are the
+    #: quadrature's own arrays, in its order, and tree position j holds point order[j]
+    indexed: bool = False
+
+    @property
+    def perm(self):
+        """What the kernels index the point arrays with: None (tree order) or ``order``."""
+        return self.order if self.indexed else None
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """(K, 3) the points' directions in tree order (for an indexed tree, gathered on first use)."""
+        return self.point_directions[self.order] if self.indexed else self.point_directions
+
+    @cached_property
+    def irradiance(self) -> np.ndarray:
+        """(K, 3) their R^Delta in tree order (for an indexed tree, gathered on first use)."""
+        return self.point_irradiance[self.order] if self.indexed else self.point_irradiance
 
     @property
     def size(self) -> int:
@@ -149,7 +167,7 @@ def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "med
     beta = np.arctan2(sin_beta, cos_beta)
     arrays = dict(order=order, start=start, end=end, left=left, right=right, power=power, power_abs=power_abs,
                   centroid=centroid, axis=axis, cos_beta=cos_beta, sin_beta=sin_beta, beta=beta,
-                  directions=dt, irradiance=et)
+                  point_directions=dt, point_irradiance=et)
     for a in arrays.values():
         a.setflags(write=False)
     return LightTree(**arrays, split=split, model=model, source=source)
@@ -162,8 +180,8 @@ def block_tree(directions: np.ndarray, irradiance: np.ndarray, block: int = BLOC
     The explicit nodes stop at leaves of at most ``block`` points (module docstring, "Block
     tree"): the k-d split of the reference's tile order (:func:`domega.environment.kd.kd_nodes`
     with ``tile = block``), 2 ceil(K / block) - 1 nodes. Leaves get their exact cone (one pass over
-    their points); an inner node's cone is the cone about its mean direction that holds its
-    children's cones (O(1) per node), so the statistics are one pass over the points in all.
+    their points); an inner node's cone is the cone about its mean direction that holds the
+    cones of its leaves (O(depth) per leaf), so the statistics are one pass over the points in all.
     """
     d, e = _checked(directions, irradiance)
     block = int(block)
@@ -184,23 +202,23 @@ def _checked(directions, irradiance):
 
 
 def _assemble(d, e, order, start, end, left, right, block, model, source, stats=None) -> LightTree:
-    """A block tree from its k-d nodes (``stats``: the node statistics when known, from the cache)."""
-    dt = np.empty_like(d)
-    et = np.empty_like(e)
-    _gather(d, e, order, dt, et)
+    """A block tree from its k-d nodes (``stats``: the node statistics when known, from the cache).
+
+    The points stay in the quadrature's arrays (no copy in tree order: a fresh 48 bytes per cell
+    costs more in page faults than the statistics); the kernels read them through ``order``."""
     if stats is None:
-        power, power_abs, centroid, axis, cos_beta = _block_statistics(dt, et, LUMINANCE_WEIGHTS.copy(), start, end,
-                                                                       left, right)
+        power, power_abs, centroid, axis, cos_beta = _block_statistics(d, e, order, LUMINANCE_WEIGHTS.copy(), start,
+                                                                       end, left, right)
     else:
         power, power_abs, centroid, axis, cos_beta = stats
     sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
     beta = np.arctan2(sin_beta, cos_beta)
     arrays = dict(order=order, start=start, end=end, left=left, right=right, power=power, power_abs=power_abs,
-                  centroid=centroid, axis=axis, cos_beta=cos_beta, sin_beta=sin_beta, beta=beta,
-                  directions=dt, irradiance=et)
+                  centroid=centroid, axis=axis, cos_beta=cos_beta, sin_beta=sin_beta, beta=beta)
     for a in arrays.values():
         a.setflags(write=False)
-    return LightTree(**arrays, split="median", model=model, source=source, leaf=block)
+    return LightTree(**arrays, point_directions=d, point_irradiance=e, split="median", model=model, source=source,
+                     leaf=block, indexed=True)
 
 
 #: the arrays of a tree stored in the set-up cache; ``right``, ``sin_beta``, ``beta``, ``directions`` and
@@ -271,8 +289,8 @@ def _from_arrays(quad, split: str, a: dict, block: int = 1) -> LightTree:
     sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))  # as light_tree computes them
     derived = dict(right=np.where(left >= 0, left + 1, -1), sin_beta=sin_beta, beta=np.arctan2(sin_beta, cos_beta))
     order = a["order"]
-    derived["directions"] = np.ascontiguousarray(np.asarray(quad.directions, dtype=np.float64)[order])
-    derived["irradiance"] = np.ascontiguousarray(np.asarray(quad.irradiance, dtype=np.float64)[order])
+    derived["point_directions"] = np.ascontiguousarray(np.asarray(quad.directions, dtype=np.float64)[order])
+    derived["point_irradiance"] = np.ascontiguousarray(np.asarray(quad.irradiance, dtype=np.float64)[order])
     for x in (*a.values(), *derived.values()):
         x.setflags(write=False)
     return LightTree(**a, **derived, split=split, model=quad.model, source=quad.source)
@@ -348,23 +366,13 @@ def _statistics(d, e, w, start, end, left, right):
 
 
 @njit(cache=True)
-def _gather(d, e, order, dt, et):
-    # dt[j] = d[order[j]], et[j] = e[order[j]]: the points in tree order, no temporaries
-    for j in range(order.shape[0]):
-        o = order[j]
-        for c in range(3):
-            dt[j, c] = d[o, c]
-            et[j, c] = e[o, c]
-
-
-@njit(cache=True)
-def _block_statistics(d, e, wl, start, end, left, right):
+def _block_statistics(d, e, perm, wl, start, end, left, right):
     """Per node of a block tree: power, |power|, energy centroid, cone axis and cos(beta), leaves up.
 
     A leaf: sums over its points and its exact cone (one pass over them). An inner node: sums of
-    its children's, the axis its normalized mean direction, and the half-angle that holds both
-    children's cones, max over children c of angle(axis, axis_c) + beta_c (capped at pi), less
-    CONE_MARGIN on its cosine: O(1) per node, so the whole is one pass over the points.
+    its children's, the axis its normalized mean direction, and the half-angle that holds the
+    cones of all its leaves (below), less CONE_MARGIN on its cosine: one pass over the points and
+    O(leaves x depth) = O(K depth / block) for the cones.
     """
     n = start.shape[0]
     power = np.zeros((n, 3))
@@ -378,7 +386,8 @@ def _block_statistics(d, e, wl, start, end, left, right):
     for node in range(n - 1, -1, -1):  # children have larger indices than their parent
         a, b = left[node], right[node]
         if a < 0:
-            for j in range(start[node], end[node]):
+            for i in range(start[node], end[node]):
+                j = perm[i]
                 w = wl[0] * abs(e[j, 0]) + wl[1] * abs(e[j, 1]) + wl[2] * abs(e[j, 2])
                 for c in range(3):
                     power[node, c] += e[j, c]
@@ -401,24 +410,54 @@ def _block_statistics(d, e, wl, start, end, left, right):
             axis[node, 0] = 1.0
         if a < 0:
             cmin = 1.0
-            for j in range(start[node], end[node]):
+            for i in range(start[node], end[node]):
+                j = perm[i]
                 cd = d[j, 0] * axis[node, 0] + d[j, 1] * axis[node, 1] + d[j, 2] * axis[node, 2]
                 cmin = min(cmin, cd)
             cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
-        else:
-            widest = 0.0
-            for ch in (a, b):
-                cd = axis[node, 0] * axis[ch, 0] + axis[node, 1] * axis[ch, 1] + axis[node, 2] * axis[ch, 2]
-                widest = max(widest, np.arccos(min(1.0, max(-1.0, cd))) + np.arccos(min(1.0, max(-1.0, cos_beta[ch]))))
-            cos_beta[node] = -1.0 if widest >= np.pi else max(-1.0, np.cos(widest) - CONE_MARGIN)
         lm = np.sqrt(moment[node, 0] ** 2 + moment[node, 1] ** 2 + moment[node, 2] ** 2)
         if a < 0 and end[node] - start[node] == 1:
             for c in range(3):
-                centroid[node, c] = d[start[node], c]
+                centroid[node, c] = d[perm[start[node]], c]
         elif lm > 1e-12 * wsum[node] and lm > 0.0:
             for c in range(3):
                 centroid[node, c] = moment[node, c] / lm
         else:
             for c in range(3):
                 centroid[node, c] = axis[node, c]
+    # An inner node's cone: about its axis, the half-angle that holds every leaf cone below it,
+    # max over those leaves L of angle(axis, axis_L) + beta_L (capped at pi; the leaves are a few
+    # degrees wide, so this is within a leaf's width of the exact cone), O(leaves x depth).
+    leaf_nodes = np.empty(n, dtype=np.int64)
+    nl = 0
+    for node in range(n):
+        if left[node] < 0:
+            leaf_nodes[nl] = node
+            nl += 1
+    leaf_nodes = leaf_nodes[:nl][np.argsort(start[leaf_nodes[:nl]])]  # in position order
+    first = np.empty(n, dtype=np.int64)  # per node, its first leaf's rank
+    last = np.empty(n, dtype=np.int64)
+    for r in range(nl):
+        first[leaf_nodes[r]] = r
+        last[leaf_nodes[r]] = r
+    for node in range(n - 1, -1, -1):
+        a, b = left[node], right[node]
+        if a >= 0:
+            first[node] = first[a]
+            last[node] = last[b]
+    sin_leaf = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
+    for node in range(n):
+        if left[node] < 0:
+            continue
+        cmin = 1.0
+        for r in range(first[node], last[node] + 1):
+            lf = leaf_nodes[r]
+            ct = axis[node, 0] * axis[lf, 0] + axis[node, 1] * axis[lf, 1] + axis[node, 2] * axis[lf, 2]
+            ct = min(1.0, max(-1.0, ct))
+            cb = cos_beta[lf]
+            if ct <= -cb:  # angle + beta_L >= pi
+                cmin = -1.0
+                break
+            cmin = min(cmin, ct * cb - np.sqrt(1.0 - ct * ct) * sin_leaf[lf])
+        cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
     return power, power_abs, centroid, axis, cos_beta

@@ -58,8 +58,9 @@ def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
-def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi):
-    """The exact sum over the points lo:hi (tree order) of R^Delta_k F_r(d_k).
+def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, perm, lo, hi):
+    """The exact sum over the points lo:hi (tree order) of R^Delta_k F_r(d_k); ``perm`` None (the
+    point arrays are in tree order) or the tree's order (position j holds point perm[j]).
 
     Its own function, compiled with reassociation (and contraction) so that LLVM vectorizes the
     sum, as the reference kernel's: deterministic for a given build, the order fixed by the code.
@@ -67,7 +68,8 @@ def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi):
     sr = 0.0
     sg = 0.0
     sb = 0.0
-    for j in range(lo, hi):
+    for i in range(lo, hi):
+        j = i if perm is None else perm[i]
         d0, d1, d2 = dirs[j, 0], dirs[j, 1], dirs[j, 2]
         fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
         sr += irr[j, 0] * fr
@@ -78,7 +80,7 @@ def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi):
 
 @njit(cache=True, error_model="numpy")
 def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
-               head, nxt, snode, sval, kf, ki, rec_idx, rec_val):
+               perm, head, nxt, snode, sval, kf, ki, rec_idx, rec_val):
     """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size, points
     summed exactly in buckets); nodes evaluated -1 when the scratch arrays are too small.
 
@@ -202,18 +204,19 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             ub -= sval[s, 5]
             if summed:
                 # A small node: its points exactly (cheaper than visiting its subtree).
-                e0, e1, e2 = _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi)
+                e0, e1, e2 = _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, perm, lo, hi)
                 xr += e0
                 xg += e1
                 xb += e2
                 visited += hi - lo
                 n_leaves += hi - lo
                 if rec_idx is not None:
-                    for j in range(lo, hi):  # each point's term, for its own shadow ray
+                    for i in range(lo, hi):  # each point's term, for its own shadow ray
+                        j = i if perm is None else perm[i]
                         d0, d1, d2 = dirs[j, 0], dirs[j, 1], dirs[j, 2]
                         fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
                         if nrec < rec_idx.shape[0]:
-                            rec_idx[nrec] = -(j + 1)
+                            rec_idx[nrec] = -(i + 1)
                             rec_val[nrec, 0] = irr[j, 0] * fr
                             rec_val[nrec, 1] = irr[j, 1] * fg
                             rec_val[nrec, 2] = irr[j, 2] * fb
@@ -251,8 +254,8 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, out, bound, evaluated, cut_size,
-            leaves, rec_idx, rec_val):
+def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, perm, out, bound, evaluated,
+            cut_size, leaves, rec_idx, rec_val):
     """Per shading point s: the cut estimate out[s], its bound, nodes evaluated, cut size and
     points summed exactly in buckets; with ``rec_idx`` and ``rec_val`` not None, its final cut
     (module docstring).
@@ -270,10 +273,10 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
         while True:
             if rec_idx is None:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
-                               wl, nodes, start, end, dirs, irr, head, nxt, snode, sval, kf, ki, None, None)
+                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, kf, ki, None, None)
             else:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
-                               wl, nodes, start, end, dirs, irr, head, nxt, snode, sval, kf, ki, rec_idx[s],
+                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, kf, ki, rec_idx[s],
                                rec_val[s])
             if r[6] >= 0:
                 break
