@@ -44,10 +44,10 @@ from domega.analysis.metrics import relative_l2  # noqa: E402
 from domega.brdf import parse_brdf  # noqa: E402
 from domega.environment import EnvironmentMap, quadrature  # noqa: E402
 from domega.environment.io import load_environment  # noqa: E402
-from domega.estimator.cut import BUCKET, cut  # noqa: E402
+from domega.estimator.cut import BUCKET, cut, cut_tree  # noqa: E402
 from domega.estimator.reference import reference  # noqa: E402
 from domega.estimator.registry import CUT_TOL  # noqa: E402
-from domega.selection.tree import quadrature_tree  # noqa: E402
+from domega.selection.tree import BLOCK, block_tree, quadrature_tree  # noqa: E402
 from domega.shading import orthographic_sphere  # noqa: E402
 from domega.sphere import LatLong  # noqa: E402
 
@@ -88,11 +88,14 @@ def warm(brdfs):
     env = upsampled(sorted(HDRI.glob("*.exr"))[0], 1)
     q = quadrature(env)
     t = quadrature_tree(q)
+    bt = cut_tree(q)
+    block_tree(q.directions[:1000], q.irradiance[:1000])
     pts = orthographic_sphere(4)
     for b in brdfs:
         reference(q, b, pts)
         cut(t, b, pts)
         cut(t, b, pts, bucket=0)
+        cut(bt, b, pts)
 
 
 def block_maps(maps, brdfs, res: int, loads: list) -> tuple[list[str], list[dict]]:
@@ -101,7 +104,7 @@ def block_maps(maps, brdfs, res: int, loads: list) -> tuple[list[str], list[dict
     for path in maps:
         env = upsampled(path, 1)
         quad = quadrature(env)
-        tree = quadrature_tree(quad)
+        tree = cut_tree(quad)  # the cut's own: the block tree
         for spec, brdf in zip(BRDFS, brdfs):
             ref, tr, cr, *l1 = timed(lambda: reference(quad, brdf, points).radiance)
             est, tc, cc, *l2 = timed(lambda: cut(tree, brdf, points))
@@ -115,7 +118,8 @@ def block_maps(maps, brdfs, res: int, loads: list) -> tuple[list[str], list[dict
 
 def table_maps(rows: list, k: int, res: int, p: int) -> list[str]:
     lines = [f"**Every shared map at 512x256** (K = {k}), orthographic sphere {res}x{res} "
-             f"(P = {p}), default `--tol` {CUT_TOL:g}, buckets of {BUCKET} points; times are one run "
+             f"(P = {p}), default `--tol` {CUT_TOL:g}, the block tree (leaves of {BLOCK} points, summed "
+             f"exactly when refined, as are nodes of at most {BUCKET}); times are one run "
              "each (wall, 2 threads, and CPU-s = user+sys). 'evaluated' = node visits + points summed "
              "exactly in buckets, per shading point.", "",
              "| map | BRDF | rel. L2 error | bound held | evaluated / pt (of which bucket points) "
@@ -138,7 +142,13 @@ def table_maps(rows: list, k: int, res: int, p: int) -> list[str]:
 
 
 def block_visits(maps, brdfs, res: int, loads: list) -> list[str]:
-    """One thread: ns per node visit (buckets off) against ns per reference pair."""
+    """One thread: ns per node visit against ns per reference pair, two ways.
+
+    'full tree': the full tree (one point per leaf) with buckets off, every evaluation a visit (as
+    last session measured it). 'block tree': the cut's default path (block tree, buckets), its time
+    less its bucket points at the cost of a point summed in a bucket (the same kernel summing all K
+    points of the root: ``bucket`` = K), per node visit.
+    """
     points = orthographic_sphere(res)
     threads = numba.get_num_threads()
     numba.set_num_threads(1)
@@ -147,15 +157,21 @@ def block_visits(maps, brdfs, res: int, loads: list) -> list[str]:
         for path in maps:
             quad = quadrature(upsampled(path, 1))
             tree = quadrature_tree(quad)
+            btree = cut_tree(quad)
             for spec, brdf in zip(BRDFS, brdfs):
                 _, _, cr, *l1 = timed(lambda: reference(quad, brdf, points))
                 est, _, cc, *l2 = timed(lambda: cut(tree, brdf, points, bucket=0))
-                loads += l1 + l2
+                allp, _, ca, *l3 = timed(lambda: cut(btree, brdf, points, tol=0.0, bucket=quad.size))
+                dflt, _, cd, *l4 = timed(lambda: cut(btree, brdf, points))
+                loads += l1 + l2 + l3 + l4
                 visits = int(est.evaluated.sum())
                 ns_visit = 1e9 * cc / visits
                 ns_pair = 1e9 * cr / (quad.size * points.size)
+                ns_point = 1e9 * ca / int(allp.leaves.sum())
+                bv = int((dflt.evaluated - dflt.leaves).sum())
+                ns_block = 1e9 * (cd - ns_point * 1e-9 * int(dflt.leaves.sum())) / bv
                 out.append(dict(map=path.stem, brdf=spec, visits=visits / points.size, ns_visit=ns_visit,
-                                ns_pair=ns_pair))
+                                ns_pair=ns_pair, bvisits=bv / points.size, ns_block=ns_block, ns_point=ns_point))
                 print(out[-1], flush=True)
     finally:
         numba.set_num_threads(threads)
@@ -163,31 +179,40 @@ def block_visits(maps, brdfs, res: int, loads: list) -> list[str]:
 
 
 def table_visits(out: list) -> list[str]:
-    lines = ["", f"**Cost of a node visit** (one thread, CPU time, buckets off so that every evaluation is a node "
-             f"visit: BRDF at the centroid, enclosure over the cone, queue work), same maps and sphere, against "
-             f"the float64 reference's (point, cell) pair on one thread in the same run. Ceiling: "
-             f"{VISIT_CEILING}x.", "",
-             "| map | BRDF | visits / pt | ns per visit | visits/s (1 thread) | ns per reference pair | ratio |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["", f"**Cost of a node visit** (one thread, CPU time; a visit is the BRDF at the centroid, the enclosure "
+             f"over the cone and the queue work), same maps and sphere, against the float64 reference's (point, "
+             f"cell) pair on one thread in the same run. Ceiling: {VISIT_CEILING}x. 'full tree': one point per "
+             f"leaf, buckets off, every evaluation a visit. 'block tree' (the default path): the cut's CPU time "
+             f"less its bucket points at 'ns per bucket point' (measured by the same kernel summing the root's "
+             f"K points), per visit.", "",
+             "| map | BRDF | full tree: visits / pt | ns per visit | block tree: visits / pt | ns per visit | "
+             "ns per bucket point | ns per reference pair | ratio full | ratio block |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in out:
         lines.append(f"| {r['map']} | `{r['brdf']}` | {r['visits']:.0f} | {r['ns_visit']:.1f} | "
-                     f"{1e9 / r['ns_visit']:.2e} | {r['ns_pair']:.2f} | {r['ns_visit'] / r['ns_pair']:.0f}x |")
+                     f"{r.get('bvisits', float('nan')):.0f} | {r.get('ns_block', float('nan')):.1f} | "
+                     f"{r.get('ns_point', float('nan')):.2f} | {r['ns_pair']:.2f} | {r['ns_visit'] / r['ns_pair']:.0f}x | "
+                     f"{r.get('ns_block', float('nan')) / r['ns_pair']:.0f}x |")
     for spec in BRDFS:
         rs = [r["ns_visit"] / r["ns_pair"] for r in out if r["brdf"] == spec]
-        lines.append(f"| all | `{spec}` | | | | median ratio | {statistics.median(rs):.0f}x (max {max(rs):.0f}x) |")
+        bs = [r["ns_block"] / r["ns_pair"] for r in out if r["brdf"] == spec and "ns_block" in r]
+        lines.append(f"| all | `{spec}` | | | | | | median ratio | {statistics.median(rs):.0f}x (max {max(rs):.0f}x) | "
+                     + (f"{statistics.median(bs):.0f}x (max {max(bs):.0f}x) |" if bs else " |"))
     return lines
 
 
-def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list) -> list[str]:
+def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list, maps8k=(), res8k: int = 32) -> list[str]:
     rows = []
     plan = [(m, f, res2k) for m in maps2k for f in (1, 4)] + [(m, f, res4k) for m in maps4k for f in (1, 8)]
+    plan += [(m, f, res8k) for m in maps8k for f in (1, 16)]
     for name, f, res in plan:
         path = HDRI / f"{name}.exr"
         points = orthographic_sphere(res)
         quad = quadrature(upsampled(path, f))
-        tree, tb, cb, *l0 = timed(lambda: quadrature_tree(quad))  # from the set-up cache once built
-        loads += l0
-        specs = [(spec, brdf) for spec, brdf in zip(BRDFS, brdfs) if not (f == 8 and spec == BRDFS[1])]  # 4K: two
+        _, _, cbuild, *l0 = timed(lambda: block_tree(quad.directions, quad.irradiance, BLOCK))  # no cache
+        tree, tb, cb, *l00 = timed(lambda: cut_tree(quad))  # the cut's tree, from the set-up cache once built
+        loads += l0 + l00
+        specs = [(spec, brdf) for spec, brdf in zip(BRDFS, brdfs) if not (f >= 8 and spec == BRDFS[1])]  # 4K+: two
         cuts = {}
         for spec, brdf in specs:
             cuts[spec] = timed(lambda: cut(tree, brdf, points))
@@ -197,7 +222,7 @@ def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list) ->
             est, tc, cc, *l2 = cuts[spec]
             loads += l1 + l2
             ev, lv = float(est.evaluated.mean()), float(est.leaves.mean())
-            rows.append(dict(map=name, w=512 * f, h=256 * f, k=quad.size, res=res, brdf=spec, tb=tb, t_ref=tr,
+            rows.append(dict(map=name, w=512 * f, h=256 * f, k=quad.size, res=res, brdf=spec, tb=cb, build=cbuild, t_ref=tr,
                              c_ref=cr, t_cut=tc, c_cut=cc, l2=relative_l2(est.radiance, ref), holds=holds(est, ref),
                              visits=ev - lv, leaves=lv, per_pt=cc / points.size))
             print(rows[-1], flush=True)
@@ -207,18 +232,19 @@ def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list) ->
 
 def table_scaling(rows: list) -> list[str]:
     lines = ["", "**Scaling in K**: shared maps box-upsampled (each pixel f x f: the same lighting on f^2 more "
-             "cells), default `--tol`; the tree is read from the set-up cache ('tree s', not counted in the cut's "
-             "time). 'growth' is the exponent e of the cut's CPU time per shading point, t ~ K^e, against the same "
+             "cells), default `--tol`; the cut's block tree is read from the set-up cache ('tree CPU s', not counted "
+             "in the cut's time; 'built CPU s': the same tree built without the cache). 'growth' is the exponent e of the cut's CPU time per shading point, t ~ K^e, against the same "
              f"map at 512x256 on the same sphere (ceiling {GROWTH_CEILING}).", "",
-             "| map | size | K | sphere | BRDF | tree s | ref wall / CPU s | cut wall / CPU s | ref/cut CPU | "
+             "| map | size | K | sphere | BRDF | tree CPU s | built CPU s | ref wall / CPU s | cut wall / CPU s | ref/cut CPU | "
              "rel. L2 | bound held | node visits / pt | bucket points / pt | growth |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         base = next((b for b in rows if b["map"] == r["map"] and b["brdf"] == r["brdf"] and b["res"] == r["res"]
                      and b["w"] == 512), None)
         growth = "" if base is None or base is r else \
             f"{math.log(r['per_pt'] / base['per_pt']) / math.log(r['k'] / base['k']):.2f}"
         lines.append(f"| {r['map']} | {r['w']}x{r['h']} | {r['k']} | {r['res']}^2 | `{r['brdf']}` | {r['tb']:.2f} | "
+                     f"{r.get('build', float('nan')):.2f} | "
                      f"{r['t_ref']:.2f} / {r['c_ref']:.2f} | {r['t_cut']:.3f} / {r['c_cut']:.3f} | "
                      f"{r['c_ref'] / r['c_cut']:.1f} | {100 * r['l2']:.3f}% | {'yes' if r['holds'] else 'NO'} | "
                      f"{r['visits']:.0f} | {r['leaves']:.0f} | {growth} |")
@@ -232,6 +258,8 @@ def main() -> None:
     ap.add_argument("--res4k", type=int, default=48, help="sphere of the 4096x2048 block")
     ap.add_argument("--maps2k", default="sky,studio,sunset")
     ap.add_argument("--maps4k", default="sky", help="comma-separated; empty to skip 4096x2048")
+    ap.add_argument("--maps8k", default="", help="comma-separated maps at 8192x4096 (about 4 GB); empty to skip")
+    ap.add_argument("--res8k", type=int, default=32, help="sphere of the 8192x4096 block")
     ap.add_argument("--quick", action="store_true", help="three maps, no scaling block")
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--from-log", default=None, help="rebuild the section from the rows a run printed (its stdout), "
@@ -255,7 +283,8 @@ def main() -> None:
     lines += block_visits(maps[:3] if not args.quick else maps[:1], brdfs, args.res, loads)
     if not args.quick:
         lines += block_scaling([m for m in args.maps2k.split(",") if m], [m for m in args.maps4k.split(",") if m],
-                               brdfs, args.res2k, args.res4k, loads)
+                               brdfs, args.res2k, args.res4k, loads, [m for m in args.maps8k.split(",") if m],
+                               args.res8k)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     worst = max(rows, key=lambda r: r["l2"])
     lines += [

@@ -14,7 +14,8 @@ a child process of its own, whose peak RSS comes from ``os.wait4`` and whose CPU
 * step rows (one child per size, in-process timings): OpenImageIO's read alone (the yardstick of
   the issue's ratios), ``read_image``, the non-finite policy, the negative policy (``absorb``),
   ``load_environment`` whole, the box and bilinear quadratures, the reference's k-d tiling and the
-  cut's light tree (built, not read from the set-up cache);
+  cut's light tree (built, not read from the set-up cache: the block tree the cut uses, and the
+  full median tree, one point per leaf, that a ``--count`` budget uses);
 * whole processes, with a warm kernel cache and an empty set-up cache: ``domega --version``,
   ``domega info``, ``domega lights --method median_cut --count 256``, ``domega render`` (box
   reference) and ``domega render --estimator cut`` on a small sphere (its size per row), with the
@@ -55,8 +56,8 @@ BIG_FREE = 10e9
 MAX_BYTES = 6.5e9
 #: peak bytes per map cell of each measurement, measured at 2048x1024 (peak RSS less the 0.2 GB of an
 #: idle process): what decides whether it runs at a size (``MAX_BYTES``)
-BYTES_PER_CELL = {"steps": 56, "quadrature": 80, "tiling": 140, "tree": 380, "bilinear": 32 + 4 * 92,
-                  "info": 143, "lights": 176, "render": 160, "cut": 715}
+BYTES_PER_CELL = {"steps": 56, "quadrature": 80, "tiling": 140, "tree": 380, "block": 130, "bilinear": 32 + 4 * 92,
+                  "info": 143, "lights": 176, "render": 160, "cut": 160}
 
 
 def cpu_flags() -> tuple[str, str]:
@@ -188,7 +189,7 @@ def child_steps(path: str, bilinear: bool) -> None:
     from domega.environment.policies import apply_negative, apply_nonfinite
     from domega.environment.readings import quadrature
     from domega.estimator.reference import TILE, _build_tiling
-    from domega.selection.tree import light_tree
+    from domega.selection.tree import BLOCK, block_tree, light_tree
     from domega.sphere import LatLong
 
     # Warm-up: compile or load every kernel on a small map, read the file once (page cache).
@@ -198,6 +199,7 @@ def child_steps(path: str, bilinear: bool) -> None:
     q = quadrature(env)
     _build_tiling(q, TILE)
     light_tree(q.directions, q.irradiance)
+    block_tree(q.directions, q.irradiance, BLOCK)
     del env, q
     px = oiio_read()
     del px
@@ -218,7 +220,8 @@ def child_steps(path: str, bilinear: bool) -> None:
     env = timed("load_environment (all of the above)", lambda: load_environment(path, warn=False))
     k = env.partition.size
     for what, name in (("quadrature", "quadrature, box"), ("tiling", "k-d tiling (reference)"),
-                       ("tree", "light tree (cut, median)"), ("bilinear", "quadrature, bilinear 2x2")):
+                       ("block", f"light tree (cut, block {BLOCK}; the cut's)"), ("tree", "light tree (cut, median)"),
+                       ("bilinear", "quadrature, bilinear 2x2")):
         if not fits(what, k):
             rows[name] = {"refused": too_big(what, k)}
     if "quadrature, box" in rows:
@@ -234,6 +237,8 @@ def child_steps(path: str, bilinear: bool) -> None:
             rows["quadrature, bilinear 2x2"] = {"refused": str(e)}
     if "k-d tiling (reference)" not in rows:
         timed("k-d tiling (reference)", lambda: _build_tiling(q, TILE))
+    if f"light tree (cut, block {BLOCK}; the cut's)" not in rows:
+        timed(f"light tree (cut, block {BLOCK}; the cut's)", lambda: block_tree(q.directions, q.irradiance, BLOCK))
     if "light tree (cut, median)" not in rows:
         timed("light tree (cut, median)", lambda: light_tree(q.directions, q.irradiance))
     print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
