@@ -47,6 +47,7 @@ from domega.environment.io import load_environment  # noqa: E402
 from domega.estimator.cut import BUCKET, cut, cut_tree  # noqa: E402
 from domega.estimator.reference import reference  # noqa: E402
 from domega.estimator.registry import CUT_TOL  # noqa: E402
+from domega.selection import tree as tree_module  # noqa: E402
 from domega.selection.tree import BLOCK, block_tree, quadrature_tree  # noqa: E402
 from domega.shading import orthographic_sphere  # noqa: E402
 from domega.sphere import LatLong  # noqa: E402
@@ -57,6 +58,11 @@ TARGET_ERROR = 0.01
 #: the issue's ceilings: a node visit at most this many reference pairs, time growing at most K^this
 VISIT_CEILING = 50
 GROWTH_CEILING = 0.35
+#: the issue's floor: at 2048x1024 with a 96x96 sphere the reference takes at least this many times the cut
+SPEEDUP_FLOOR = 10
+#: rows of the visit and scaling blocks, for the floors' summary
+_VISITS: list = []
+_SCALING: list = []
 
 
 def cpu() -> float:
@@ -175,6 +181,7 @@ def block_visits(maps, brdfs, res: int, loads: list) -> list[str]:
                 print(out[-1], flush=True)
     finally:
         numba.set_num_threads(threads)
+    _VISITS.extend(out)
     return table_visits(out)
 
 
@@ -201,7 +208,8 @@ def table_visits(out: list) -> list[str]:
     return lines
 
 
-def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list, maps8k=(), res8k: int = 32) -> list[str]:
+def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list, maps8k=(), res8k: int = 32,
+                  ref8k: bool = True) -> list[str]:
     rows = []
     plan = [(m, f, res2k) for m in maps2k for f in (1, 4)] + [(m, f, res4k) for m in maps4k for f in (1, 8)]
     plan += [(m, f, res8k) for m in maps8k for f in (1, 16)]
@@ -210,7 +218,10 @@ def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list, ma
         points = orthographic_sphere(res)
         quad = quadrature(upsampled(path, f))
         _, _, cbuild, *l0 = timed(lambda: block_tree(quad.directions, quad.irradiance, BLOCK))  # no cache
-        tree, tb, cb, *l00 = timed(lambda: cut_tree(quad))  # the cut's tree, from the set-up cache once built
+        cut_tree(quad)  # built and stored in the set-up cache if it is not there
+        tree_module._trees.clear()  # as a new process: nothing in memory
+        tree_module._by_digest.clear()
+        tree, tb, cb, *l00 = timed(lambda: cut_tree(quad))  # the cut's tree, read from the set-up cache
         loads += l0 + l00
         specs = [(spec, brdf) for spec, brdf in zip(BRDFS, brdfs) if not (f >= 8 and spec == BRDFS[1])]  # 4K+: two
         cuts = {}
@@ -218,36 +229,79 @@ def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list, ma
             cuts[spec] = timed(lambda: cut(tree, brdf, points))
         tree = None  # the cut's tree and the reference's tiling are not held at once (memory at 4K)
         for spec, brdf in specs:
-            ref, tr, cr, *l1 = timed(lambda: reference(quad, brdf, points).radiance)
+            if f == 16 and not ref8k:  # the cut's time only (its growth); no reference at 8192x4096
+                ref, tr, cr, l1 = None, math.nan, math.nan, []
+            else:
+                ref, tr, cr, *l1 = timed(lambda: reference(quad, brdf, points).radiance)
             est, tc, cc, *l2 = cuts[spec]
             loads += l1 + l2
             ev, lv = float(est.evaluated.mean()), float(est.leaves.mean())
             rows.append(dict(map=name, w=512 * f, h=256 * f, k=quad.size, res=res, brdf=spec, tb=cb, build=cbuild, t_ref=tr,
-                             c_ref=cr, t_cut=tc, c_cut=cc, l2=relative_l2(est.radiance, ref), holds=holds(est, ref),
-                             visits=ev - lv, leaves=lv, per_pt=cc / points.size))
+                             c_ref=cr, t_cut=tc, c_cut=cc, l2=math.nan if ref is None else relative_l2(est.radiance, ref),
+                             holds=None if ref is None else holds(est, ref), visits=ev - lv, leaves=lv,
+                             per_pt=cc / points.size))
             print(rows[-1], flush=True)
         tree = quad = None  # free the large map's arrays before the next is read
+    _SCALING.extend(rows)
     return table_scaling(rows)
+
+
+def growth(r: dict, rows: list):
+    """The exponent of the cut's per-point CPU time in K against the same map, BRDF and sphere at 512x256."""
+    base = next((b for b in rows if b["map"] == r["map"] and b["brdf"] == r["brdf"] and b["res"] == r["res"]
+                 and b["w"] == 512), None)
+    if base is None or base is r:
+        return None
+    return math.log(r["per_pt"] / base["per_pt"]) / math.log(r["k"] / base["k"])
+
+
+def floors(maps: list, visits: list, scaling: list) -> list[str]:
+    """One line per floor of issue 13 item 4: met or not, from the rows of this run."""
+    out = []
+    if visits:
+        worst = max(visits, key=lambda r: r["ns_block"] / r["ns_pair"])
+        out.append(f"- Node visit <= {VISIT_CEILING}x a float64 reference pair (block tree, the default path): "
+                   f"worst {worst['ns_block'] / worst['ns_pair']:.0f}x ({worst['map']}, `{worst['brdf']}`): "
+                   f"{'met' if worst['ns_block'] / worst['ns_pair'] <= VISIT_CEILING else 'NOT met'}.")
+    small = [r for r in maps] + [r for r in scaling if r["w"] == 512]
+    if small:
+        key = (lambda r: r["c_cut"] / r["c_ref"])
+        w = max(small, key=key)
+        out.append(f"- Cut never slower than the reference at 512x256 (CPU-s): worst cut/ref {key(w):.2f} "
+                   f"({w['map']}, `{w['brdf']}`): {'met' if key(w) <= 1.0 else 'NOT met'}.")
+    big = [r for r in scaling if r["w"] == 2048 and r["res"] == 96]
+    if big:
+        w = min(big, key=lambda r: r["c_ref"] / r["c_cut"])
+        out.append(f"- At 2048x1024, 96x96 sphere, the reference >= {SPEEDUP_FLOOR}x the cut (CPU-s): worst "
+                   f"{w['c_ref'] / w['c_cut']:.1f}x ({w['map']}, `{w['brdf']}`): "
+                   f"{'met' if w['c_ref'] / w['c_cut'] >= SPEEDUP_FLOOR else 'NOT met'}.")
+    gs = [(growth(r, scaling), r) for r in scaling]
+    gs = [(g, r) for g, r in gs if g is not None]
+    if gs:
+        g, w = max(gs, key=lambda x: x[0])
+        out.append(f"- Cut time per point grows at most like K^{GROWTH_CEILING}: worst K^{g:.2f} ({w['map']} "
+                   f"{w['w']}x{w['h']}, `{w['brdf']}`): {'met' if g <= GROWTH_CEILING else 'NOT met'}.")
+    return out
 
 
 def table_scaling(rows: list) -> list[str]:
     lines = ["", "**Scaling in K**: shared maps box-upsampled (each pixel f x f: the same lighting on f^2 more "
              "cells), default `--tol`; the cut's block tree is read from the set-up cache ('tree CPU s', not counted "
-             "in the cut's time; 'built CPU s': the same tree built without the cache). 'growth' is the exponent e of the cut's CPU time per shading point, t ~ K^e, against the same "
+             "in the cut's time: its digest of the quadrature's arrays, the file's read and check; 'built CPU s': the same "
+             "tree built without the cache). 'growth' is the exponent e of the cut's CPU time per shading point, t ~ K^e, against the same "
              f"map at 512x256 on the same sphere (ceiling {GROWTH_CEILING}).", "",
              "| map | size | K | sphere | BRDF | tree CPU s | built CPU s | ref wall / CPU s | cut wall / CPU s | ref/cut CPU | "
              "rel. L2 | bound held | node visits / pt | bucket points / pt | growth |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        base = next((b for b in rows if b["map"] == r["map"] and b["brdf"] == r["brdf"] and b["res"] == r["res"]
-                     and b["w"] == 512), None)
-        growth = "" if base is None or base is r else \
-            f"{math.log(r['per_pt'] / base['per_pt']) / math.log(r['k'] / base['k']):.2f}"
+        g = growth(r, rows)
+        g = "" if g is None else f"{g:.2f}"
         lines.append(f"| {r['map']} | {r['w']}x{r['h']} | {r['k']} | {r['res']}^2 | `{r['brdf']}` | {r['tb']:.2f} | "
                      f"{r.get('build', float('nan')):.2f} | "
                      f"{r['t_ref']:.2f} / {r['c_ref']:.2f} | {r['t_cut']:.3f} / {r['c_cut']:.3f} | "
-                     f"{r['c_ref'] / r['c_cut']:.1f} | {100 * r['l2']:.3f}% | {'yes' if r['holds'] else 'NO'} | "
-                     f"{r['visits']:.0f} | {r['leaves']:.0f} | {growth} |")
+                     f"{r['c_ref'] / r['c_cut']:.1f} | {100 * r['l2']:.3f}% | "
+                     f"{'not checked' if r['holds'] is None else 'yes' if r['holds'] else 'NO'} | "
+                     f"{r['visits']:.0f} | {r['leaves']:.0f} | {g} |")
     return lines
 
 
@@ -260,11 +314,12 @@ def main() -> None:
     ap.add_argument("--maps4k", default="sky", help="comma-separated; empty to skip 4096x2048")
     ap.add_argument("--maps8k", default="", help="comma-separated maps at 8192x4096 (about 4 GB); empty to skip")
     ap.add_argument("--res8k", type=int, default=32, help="sphere of the 8192x4096 block")
+    ap.add_argument("--no-ref8k", action="store_true", help="8192x4096: the cut's time only, no reference")
     ap.add_argument("--quick", action="store_true", help="three maps, no scaling block")
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--from-log", default=None, help="rebuild the section from the rows a run printed (its stdout), "
                     "for a run cut short; --note says what the log does not (loads, why it stopped)")
-    ap.add_argument("--note", default="", help="with --from-log: a line added under the tables")
+    ap.add_argument("--note", default="", help="a line added under the tables (measured causes, the load)")
     args = ap.parse_args()
     if args.from_log:
         return from_log(args)
@@ -284,7 +339,7 @@ def main() -> None:
     if not args.quick:
         lines += block_scaling([m for m in args.maps2k.split(",") if m], [m for m in args.maps4k.split(",") if m],
                                brdfs, args.res2k, args.res4k, loads, [m for m in args.maps8k.split(",") if m],
-                               args.res8k)
+                               args.res8k, not args.no_ref8k)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     worst = max(rows, key=lambda r: r["l2"])
     lines += [
@@ -292,7 +347,9 @@ def main() -> None:
         f"- Default `--tol` {CUT_TOL:g}: worst relative L2 error over the image on the {len(maps)} maps x "
         f"{len(BRDFS)} BRDFs: {100 * worst['l2']:.3f}% ({worst['map']}, `{worst['brdf']}`), target <= "
         f"{100 * TARGET_ERROR:.0f}%: {'met' if worst['l2'] <= TARGET_ERROR else 'NOT met'}. Bound held at every "
-        f"point of every run: {'yes' if all(r['holds'] for r in rows) else 'NO'}.",
+        f"point of every run: {'yes' if all(r['holds'] is not False for r in rows + _SCALING) else 'NO'}.",
+        *floors(rows, _VISITS, _SCALING),
+        *([f"- {args.note}"] if args.note else []),
         f"- Warm-up (kernel compilation or cache load) {compile_s:.1f} s, not in the timings; whole run "
         f"{time.perf_counter() - t0:.0f} s wall, {cpu() - c0:.0f} CPU-s, peak RSS {peak:.2f} GiB.",
         f"- Load average (1 min) during the timed blocks: median {statistics.median(loads):.1f}, max "
@@ -320,7 +377,8 @@ def from_log(args) -> None:
               f"{len({r['map'] for r in maps})} maps x {len(BRDFS)} BRDFs: {100 * worst['l2']:.3f}% ({worst['map']}, "
               f"`{worst['brdf']}`), target <= {100 * TARGET_ERROR:.0f}%: "
               f"{'met' if worst['l2'] <= TARGET_ERROR else 'NOT met'}. Bound held at every point of every run: "
-              f"{'yes' if all(r['holds'] for r in maps + scaling) else 'NO'}."]
+              f"{'yes' if all(r['holds'] is not False for r in maps + scaling) else 'NO'}."]
+    lines += floors(maps, [r for r in visits if "ns_block" in r], scaling)
     lines += [f"- {args.note}"] if args.note else []
     lines += ["", "Regenerate: `python bench/bench_cut.py` (about 10 min on 2 cores at load 1; `--quick` for three "
               "maps and no scaling block; `--from-log LOG` rebuilds this section from a run's printed rows)."]

@@ -80,7 +80,10 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
 
     ``source`` is an EnvironmentMap (read with ``model``, its tree built with ``split``), a
     Quadrature, or a :class:`~domega.selection.tree.LightTree` built once and reused across BRDFs
-    and views. ``tol`` >= 0 is the relative error bound (luminance) at which a point's cut stops;
+    and views. A map or a quadrature gets the block tree (leaves of BLOCK points; CONV-CUT, "the
+    block tree") when the cut has no budget and ``bucket`` >= BLOCK, and the full tree otherwise;
+    a block tree's leaves are summed exactly when refined whatever ``bucket``, and under a budget
+    that cannot pay for the points of the leaf of the largest bound the cut stops there. ``tol`` >= 0 is the relative error bound (luminance) at which a point's cut stops;
     ``budget`` caps the nodes evaluated per point (default: no cap, at most 2K - 1). With
     ``tol = 0`` and no budget the result is the reference sum to rounding. ``bucket``: a node
     of at most that many points, once chosen for refinement, is summed exactly over its points

@@ -28,6 +28,22 @@ every node is a contiguous range ``start:end`` of positions. Each node carries:
 
 Construction is O(K log K) for the median split and O(K depth) in general (each level touches
 every point once), in a Numba kernel; statistics are bottom-up in float64 and deterministic.
+
+**Block tree** (:func:`block_tree`, ``leaf = BLOCK``, what the cut uses without a budget): the
+cut sums a node of at most 64 points exactly instead of splitting it (estimator.cut.BUCKET), so
+the levels below 64 points are never visited. The block tree stops its explicit nodes there: the
+k-d split of the reference's tile order (:func:`domega.environment.kd.kd_nodes` with ``tile =
+64``: whole tiles to the first child, leaves of 64 points but the last), 2 ceil(K / 64) - 1 nodes,
+so its nodes fit in the processor's cache (4095 at 512x256, 128 bytes each) and it takes about
+17 bytes per cell in all (``order`` and the nodes), against about 380 for the full tree. Its
+points stay in the quadrature's own arrays (``indexed``: position j holds point ``order[j]``; no
+copy in tree order, whose first-touch page faults cost more than the statistics). Leaves get
+their exact cone; an inner node's cone is about its mean direction and holds the cones of its
+leaves (within a leaf's width of the exact cone, O(K / 64 x depth)), so the statistics are one
+pass over the points. Within a leaf the points are in storage order (a bucket reads the
+quadrature's arrays in runs). Its leaves are bounded like any node (``packed`` marks them -2) and summed
+exactly when the cut refines them. The full tree (``leaf = 1``) stays for a cut with a budget,
+with buckets off, and for the midpoint split.
 References: Walter et al. 2005, "Lightcuts: a scalable approach to illumination" (SIGGRAPH), for
 the tree of lights with bounded error; Conty Estevez & Kulla 2018, "Importance Sampling of Many
 Lights with Adaptive Tree Splitting" (HPG), for bounding cones of directions.
@@ -188,6 +204,7 @@ def block_tree(directions: np.ndarray, irradiance: np.ndarray, block: int = BLOC
     if block < 1:
         raise DomegaError(f"a block tree needs block >= 1 points, got {block}")
     order, start, end, left, right, _ = kd_nodes(d, block, False)
+    _sort_leaves(order, start, end, left)
     return _assemble(d, e, order, start, end, left, right, block, model, source)
 
 
@@ -363,6 +380,15 @@ def _statistics(d, e, w, start, end, left, right):
             for c in range(3):
                 centroid[node, c] = axis[node, c]
     return power, power_abs, centroid, axis, cos_beta
+
+
+@njit(cache=True)
+def _sort_leaves(order, start, end, left):
+    # Each leaf's points by storage index: a bucket then reads the quadrature's arrays in runs
+    # (a lat-long leaf is a few row segments), not in the selection's scattered order.
+    for node in range(start.shape[0]):
+        if left[node] < 0:
+            order[start[node]:end[node]] = np.sort(order[start[node]:end[node]])
 
 
 @njit(cache=True)
