@@ -287,7 +287,8 @@ def floors(maps: list, visits: list, scaling: list) -> list[str]:
 def table_scaling(rows: list) -> list[str]:
     lines = ["", "**Scaling in K**: shared maps box-upsampled (each pixel f x f: the same lighting on f^2 more "
              "cells), default `--tol`; the cut's block tree is read from the set-up cache ('tree CPU s', not counted "
-             "in the cut's time: its digest of the quadrature's arrays, the file's read and check; 'built CPU s': the same "
+             "in the cut's time: the file's read and check, the memory cleared as in a new process, the quadrature's "
+             "digest, kept per quadrature and shared with the reference's tiling, excluded; 'built CPU s': the same "
              "tree built without the cache). 'growth' is the exponent e of the cut's CPU time per shading point, t ~ K^e, against the same "
              f"map at 512x256 on the same sphere (ceiling {GROWTH_CEILING}).", "",
              "| map | size | K | sphere | BRDF | tree CPU s | built CPU s | ref wall / CPU s | cut wall / CPU s | ref/cut CPU | "
@@ -355,8 +356,8 @@ def main() -> None:
         f"- Load average (1 min) during the timed blocks: median {statistics.median(loads):.1f}, max "
         f"{max(loads):.1f} on {os.cpu_count()} cores (a shared machine; CPU-s are the steadier measure).",
         "",
-        "Regenerate: `python bench/bench_cut.py` (about 10 min on 2 cores; `--quick` for three maps and no "
-        "scaling block).",
+        "Regenerate: `python bench/bench_cut.py --maps8k sky --no-ref8k --note \"...\"` (about 8 min on 2 cores at "
+        "load 6; `--quick` for three maps and no scaling block).",
     ]
     print("\n".join(lines))
     if not args.no_write:
