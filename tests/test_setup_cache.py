@@ -47,17 +47,22 @@ def disk(tmp_path, monkeypatch):
     monkeypatch.setenv("DOMEGA_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(setup_cache, "SMALL", 0)
     calls = {"tree": 0, "tiling": 0}
-    light_tree, tile_order = tr.light_tree, ref.tile_order
+    light_tree, block_tree, tile_order = tr.light_tree, tr.block_tree, ref.tile_order
 
     def counted_tree(*a, **k):
         calls["tree"] += 1
         return light_tree(*a, **k)
+
+    def counted_block_tree(*a, **k):  # the cut's tree without a budget
+        calls["tree"] += 1
+        return block_tree(*a, **k)
 
     def counted_order(*a, **k):
         calls["tiling"] += 1
         return tile_order(*a, **k)
 
     monkeypatch.setattr(tr, "light_tree", counted_tree)
+    monkeypatch.setattr(tr, "block_tree", counted_block_tree)
     monkeypatch.setattr(ref, "tile_order", counted_order)
     tr._by_digest.clear()
     yield calls
@@ -109,7 +114,8 @@ def test_repeated_cuts_in_one_process_build_one_tree(disk, monkeypatch):
     quad = read(env).quadrature
     cut(quad, brdf, points)
     cut(quad, brdf, points, budget=5)
-    assert disk["tree"] == 1
+    cut(quad, brdf, points, budget=7)
+    assert disk["tree"] == 2  # one block tree for the cuts without a budget, one full tree for those with one
     assert np.array_equal(a.radiance, cut(env, brdf, points).radiance) and b.cells == quad.size
     assert not setup_cache.setup_dir().exists()
 
@@ -249,6 +255,7 @@ def refuse(*a, **k):
     raise SystemExit("built, not read: " + sys.argv[2])
 if sys.argv[2] == "read":
     tr.light_tree = refuse
+    tr.block_tree = refuse
     ref.tile_order = refuse
 quad = quadrature(load_environment(sys.argv[1], warn=False))
 brdf, points = parse_brdf("ggx:alpha=0.2"), orthographic_sphere(8)
