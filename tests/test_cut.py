@@ -35,7 +35,7 @@ from domega.brdf.fresnel import conductor_minimum, conductor_table, fresnel_cond
 from domega.estimator.cut import BUCKET, CutEstimate, _cut_kernels, cut
 from domega.estimator.registry import CUT_TOL
 from domega.estimator.reference import Estimate, evaluate_brdf, reference
-from domega.selection.tree import BLOCK, SPLITS, block_tree, light_tree, quadrature_tree
+from domega.selection.tree import BLOCK, SPLITS, light_tree, quadrature_tree
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong
 
