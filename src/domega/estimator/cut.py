@@ -34,7 +34,7 @@ from ..brdf import BRDF
 from ..brdf.lobes import positive
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, read
 from ..errors import DomegaError
-from ..selection.tree import LightTree, quadrature_tree
+from ..selection.tree import BLOCK, LightTree, quadrature_tree
 from .build import generate
 from .parallel import run_slabs
 from .reference import Estimate
@@ -80,7 +80,10 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
 
     ``source`` is an EnvironmentMap (read with ``model``, its tree built with ``split``), a
     Quadrature, or a :class:`~domega.selection.tree.LightTree` built once and reused across BRDFs
-    and views. ``tol`` >= 0 is the relative error bound (luminance) at which a point's cut stops;
+    and views. A map or a quadrature gets the block tree (leaves of BLOCK points; CONV-CUT, "the
+    block tree") when the cut has no budget and ``bucket`` >= BLOCK, and the full tree otherwise;
+    a block tree's leaves are summed exactly when refined whatever ``bucket``, and under a budget
+    that cannot pay for the points of the leaf of the largest bound the cut stops there. ``tol`` >= 0 is the relative error bound (luminance) at which a point's cut stops;
     ``budget`` caps the nodes evaluated per point (default: no cap, at most 2K - 1). With
     ``tol = 0`` and no budget the result is the reference sum to rounding. ``bucket``: a node
     of at most that many points, once chosen for refinement, is summed exactly over its points
@@ -90,13 +93,15 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     None, or the arrays (idx (P, C) int64, val (P, C, 3)) that receive each point's final cut
     (:func:`final_cut`; the same kernel, the recording pruned at compile time when None).
     """
-    tree = cut_tree(source, model, split)
+    blocks = budget is None and int(bucket) >= BLOCK and split == "median"
+    tree = cut_tree(source, model, split, BLOCK if blocks else 1)
     if not (isinstance(tol, (int, float, np.floating)) and tol >= 0.0 and math.isfinite(tol)):
         raise DomegaError(f"cut: --tol must be a finite number >= 0, got {tol!r}")
-    cap = tree.size if budget is None else int(budget)
+    most = tree.size if tree.leaf == 1 else tree.size + tree.cells  # the most a cut can evaluate
+    cap = most if budget is None else int(budget)
     if cap < 1:
         raise DomegaError(f"cut: --budget must be >= 1 node, got {budget!r}")
-    cap = min(cap, tree.size)
+    cap = min(cap, most)
     bucket = int(bucket)
     if bucket < 0:
         raise DomegaError(f"cut: bucket must be >= 0 points, got {bucket!r}")
@@ -118,7 +123,8 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
 
     def run(sl):
         k.cut_sum(p, pb, points.normals[sl], points.view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
-                  tree.end, tree.directions, tree.irradiance, out[sl], bnd[sl], evaluated[sl], size[sl],
+                  tree.end, tree.point_directions, tree.point_irradiance, tree.perm, out[sl], bnd[sl], evaluated[sl],
+                  size[sl],
                   leaves[sl], None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl])
 
     t0 = time.perf_counter()
@@ -129,14 +135,20 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
                        bucket=bucket)
 
 
-def cut_tree(source, model: str = "box", split: str = "median") -> LightTree:
-    """The light tree of ``source`` (a LightTree, a Quadrature or an EnvironmentMap read with ``model``)."""
+def cut_tree(source, model: str = "box", split: str = "median", block: int | None = None) -> LightTree:
+    """The light tree of ``source`` (a LightTree, a Quadrature or an EnvironmentMap read with ``model``).
+
+    ``block``: the most points per leaf; 1 the full tree (one point per leaf), > 1 the block tree
+    (:func:`domega.selection.tree.block_tree`); default the cut's own choice without a budget,
+    BLOCK for the median split (1 for the midpoint split, which has no block tree)."""
+    if block is None:
+        block = BLOCK if split == "median" else 1
     if isinstance(source, LightTree):
         return source
     if isinstance(source, Quadrature):
-        return quadrature_tree(source, split)
+        return quadrature_tree(source, split, block)
     if isinstance(source, EnvironmentMap):
-        return quadrature_tree(read(source, model).quadrature, split)  # one reading, one tree per map
+        return quadrature_tree(read(source, model).quadrature, split, block)  # one reading, one tree per map
     raise DomegaError(f"cut: expected an environment map, a quadrature or a light tree, got {type(source).__name__}")
 
 

@@ -28,6 +28,22 @@ every node is a contiguous range ``start:end`` of positions. Each node carries:
 
 Construction is O(K log K) for the median split and O(K depth) in general (each level touches
 every point once), in a Numba kernel; statistics are bottom-up in float64 and deterministic.
+
+**Block tree** (:func:`block_tree`, ``leaf = BLOCK``, what the cut uses without a budget): the
+cut sums a node of at most 64 points exactly instead of splitting it (estimator.cut.BUCKET), so
+the levels below 64 points are never visited. The block tree stops its explicit nodes there: the
+k-d split of the reference's tile order (:func:`domega.environment.kd.kd_nodes` with ``tile =
+64``: whole tiles to the first child, leaves of 64 points but the last), 2 ceil(K / 64) - 1 nodes,
+so its nodes fit in the processor's cache (4095 at 512x256, 128 bytes each) and it takes about
+17 bytes per cell in all (``order`` and the nodes), against about 380 for the full tree. Its
+points stay in the quadrature's own arrays (``indexed``: position j holds point ``order[j]``; no
+copy in tree order, whose first-touch page faults cost more than the statistics). Leaves get
+their exact cone; an inner node's cone is about its mean direction and holds the cones of its
+leaves (within a leaf's width of the exact cone, O(K / 64 x depth)), so the statistics are one
+pass over the points. Within a leaf the points are in storage order (a bucket reads the
+quadrature's arrays in runs). Its leaves are bounded like any node (``packed`` marks them -2) and summed
+exactly when the cut refines them. The full tree (``leaf = 1``) stays for a cut with a budget,
+with buckets off, and for the midpoint split.
 References: Walter et al. 2005, "Lightcuts: a scalable approach to illumination" (SIGGRAPH), for
 the tree of lights with bounded error; Conty Estevez & Kulla 2018, "Importance Sampling of Many
 Lights with Adaptive Tree Splitting" (HPG), for bounding cones of directions.
@@ -52,6 +68,9 @@ CONE_MARGIN = 1e-9
 SPLITS = ("median", "midpoint")
 #: float64 fields per node in ``LightTree.packed``
 PACKED_WIDTH = 16
+#: points per leaf of the block tree (:func:`block_tree`), the cut's default: the cut sums a node of
+#: at most 64 points exactly (estimator.cut.BUCKET), so the levels below it are never visited
+BLOCK = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,15 +89,34 @@ class LightTree:
     cos_beta: np.ndarray  # (N,) cosine of the cone half-angle, CONE_MARGIN included
     sin_beta: np.ndarray  # (N,)
     beta: np.ndarray  # (N,) rad
-    directions: np.ndarray  # (K, 3) the points' directions, in tree order
-    irradiance: np.ndarray  # (K, 3) their R^Delta, in tree order
+    point_directions: np.ndarray  # (K, 3) the points' directions as the kernels read them (``perm``)
+    point_irradiance: np.ndarray  # (K, 3) their R^Delta, likewise
     split: str
     model: str = "box"  # the reading of the map the points come from
     source: str = ""  # the partition's spec
+    leaf: int = 1  # the most points a leaf holds: 1 for the full tree, BLOCK for a block tree
+    #: False: the point arrays are in tree order (a copy); True (a block tree): they are the
+    #: quadrature's own arrays, in its order, and tree position j holds point order[j]
+    indexed: bool = False
+
+    @property
+    def perm(self):
+        """What the kernels index the point arrays with: None (tree order) or ``order``."""
+        return self.order if self.indexed else None
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """(K, 3) the points' directions in tree order (for an indexed tree, gathered on first use)."""
+        return self.point_directions[self.order] if self.indexed else self.point_directions
+
+    @cached_property
+    def irradiance(self) -> np.ndarray:
+        """(K, 3) their R^Delta in tree order (for an indexed tree, gathered on first use)."""
+        return self.point_irradiance[self.order] if self.indexed else self.point_irradiance
 
     @property
     def size(self) -> int:
-        """Number of nodes N (2K - 1)."""
+        """Number of nodes N (2K - 1; 2 ceil(K / leaf) - 1 for a block tree)."""
         return len(self.start)
 
     @property
@@ -104,7 +142,9 @@ class LightTree:
     def packed(self) -> np.ndarray:
         """(N, 16) float64, one record per node for the kernels (two cache lines): centroid 0:3,
         axis 3:6, cos_beta 6, sin_beta 7, beta 8, power 9:12, power_abs 12:15, left child 15
-        (-1 for a leaf; the right child is always left + 1). Read-only."""
+        (-1 for a leaf of one point, exact; -2 for a leaf of several, a block, bounded like any
+        node and summed exactly when the cut refines it; the right child is always left + 1).
+        Read-only."""
         rec = np.empty((self.size, PACKED_WIDTH))
         rec[:, 0:3] = self.centroid
         rec[:, 3:6] = self.axis
@@ -113,7 +153,7 @@ class LightTree:
         rec[:, 8] = self.beta
         rec[:, 9:12] = self.power
         rec[:, 12:15] = self.power_abs
-        rec[:, 15] = self.left
+        rec[:, 15] = np.where(self.left >= 0, self.left, np.where(self.count > 1, -2, -1))
         rec.setflags(write=False)
         return rec
 
@@ -131,12 +171,7 @@ def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "med
     """The light tree over points ``directions`` (K, 3, unit) carrying ``irradiance`` (K, 3)."""
     if split not in SPLITS:
         raise DomegaError(f"unknown tree split {split!r}; use one of {', '.join(SPLITS)}")
-    d = np.ascontiguousarray(directions, dtype=np.float64)
-    e = np.ascontiguousarray(irradiance, dtype=np.float64)
-    if d.ndim != 2 or d.shape[1] != 3 or e.shape != d.shape or len(d) == 0:
-        raise DomegaError(f"a light tree needs (K, 3) directions and irradiance with K >= 1, got {d.shape} and {e.shape}")
-    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(e))):
-        raise DomegaError("a light tree needs finite directions and irradiance")
+    d, e = _checked(directions, irradiance)
     order, start, end, left, right = _build(d, split == "median")
     inner = left >= 0
     assert np.array_equal(right[inner], left[inner] + 1), "siblings are stored side by side"
@@ -148,10 +183,59 @@ def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "med
     beta = np.arctan2(sin_beta, cos_beta)
     arrays = dict(order=order, start=start, end=end, left=left, right=right, power=power, power_abs=power_abs,
                   centroid=centroid, axis=axis, cos_beta=cos_beta, sin_beta=sin_beta, beta=beta,
-                  directions=dt, irradiance=et)
+                  point_directions=dt, point_irradiance=et)
     for a in arrays.values():
         a.setflags(write=False)
     return LightTree(**arrays, split=split, model=model, source=source)
+
+
+def block_tree(directions: np.ndarray, irradiance: np.ndarray, block: int = BLOCK, model: str = "box",
+               source: str = "") -> LightTree:
+    """The block tree over points ``directions`` (K, 3, unit) carrying ``irradiance`` (K, 3).
+
+    The explicit nodes stop at leaves of at most ``block`` points (module docstring, "Block
+    tree"): the k-d split of the reference's tile order (:func:`domega.environment.kd.kd_nodes`
+    with ``tile = block``), 2 ceil(K / block) - 1 nodes. Leaves get their exact cone (one pass over
+    their points); an inner node's cone is the cone about its mean direction that holds the
+    cones of its leaves (O(depth) per leaf), so the statistics are one pass over the points in all.
+    """
+    d, e = _checked(directions, irradiance)
+    block = int(block)
+    if block < 1:
+        raise DomegaError(f"a block tree needs block >= 1 points, got {block}")
+    order, start, end, left, right, _ = kd_nodes(d, block, False)
+    _sort_leaves(order, start, end, left)
+    return _assemble(d, e, order, start, end, left, right, block, model, source)
+
+
+def _checked(directions, irradiance):
+    d = np.ascontiguousarray(directions, dtype=np.float64)
+    e = np.ascontiguousarray(irradiance, dtype=np.float64)
+    if d.ndim != 2 or d.shape[1] != 3 or e.shape != d.shape or len(d) == 0:
+        raise DomegaError(f"a light tree needs (K, 3) directions and irradiance with K >= 1, got {d.shape} and {e.shape}")
+    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(e))):
+        raise DomegaError("a light tree needs finite directions and irradiance")
+    return d, e
+
+
+def _assemble(d, e, order, start, end, left, right, block, model, source, stats=None) -> LightTree:
+    """A block tree from its k-d nodes (``stats``: the node statistics when known, from the cache).
+
+    The points stay in the quadrature's arrays (no copy in tree order: a fresh 48 bytes per cell
+    costs more in page faults than the statistics); the kernels read them through ``order``."""
+    if stats is None:
+        power, power_abs, centroid, axis, cos_beta = _block_statistics(d, e, order, LUMINANCE_WEIGHTS.copy(), start,
+                                                                       end, left, right)
+    else:
+        power, power_abs, centroid, axis, cos_beta = stats
+    sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
+    beta = np.arctan2(sin_beta, cos_beta)
+    arrays = dict(order=order, start=start, end=end, left=left, right=right, power=power, power_abs=power_abs,
+                  centroid=centroid, axis=axis, cos_beta=cos_beta, sin_beta=sin_beta, beta=beta)
+    for a in arrays.values():
+        a.setflags(write=False)
+    return LightTree(**arrays, point_directions=d, point_irradiance=e, split="median", model=model, source=source,
+                     leaf=block, indexed=True)
 
 
 #: the arrays of a tree stored in the set-up cache; ``right``, ``sin_beta``, ``beta``, ``directions`` and
@@ -162,8 +246,9 @@ _trees: "weakref.WeakKeyDictionary[object, dict]" = weakref.WeakKeyDictionary() 
 _by_digest: "weakref.WeakValueDictionary[tuple, LightTree]" = weakref.WeakValueDictionary()
 
 
-def quadrature_tree(quad, split: str = "median") -> LightTree:
-    """The light tree over a :class:`~domega.environment.Quadrature` (a reading of a map).
+def quadrature_tree(quad, split: str = "median", block: int = 1) -> LightTree:
+    """The light tree over a :class:`~domega.environment.Quadrature` (a reading of a map);
+    ``block`` > 1: the block tree (:func:`block_tree`, the median split only).
 
     Built once per quadrature in a process (every ``cut`` on it shares the tree, as does another
     Quadrature object with the same content while the tree lives), and kept on disk across
@@ -171,25 +256,32 @@ def quadrature_tree(quad, split: str = "median") -> LightTree:
     """
     if split not in SPLITS:
         raise DomegaError(f"unknown tree split {split!r}; use one of {', '.join(SPLITS)}")
+    block = max(1, int(block))
+    if block > 1 and split != "median":
+        raise DomegaError(f"a block tree is a median tree; split {split!r} needs block = 1")
+    which = split if block == 1 else (split, block)
     per_quad = _trees.setdefault(quad, {})
-    tree = per_quad.get(split)
+    tree = per_quad.get(which)
     if tree is not None:
         return tree
     if not setup_cache.uses_disk(quad):
-        tree = per_quad[split] = _build_tree(quad, split)
+        tree = per_quad[which] = _build_tree(quad, split, block)
         return tree
-    memo = (setup_cache.quadrature_digest(quad), split)
+    memo = (setup_cache.quadrature_digest(quad), which)
     tree = _by_digest.get(memo)
     if tree is None or tree.model != quad.model or tree.source != quad.source:
-        a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split)), _STORED, split=split,
-                               margin=CONE_MARGIN, code=setup_cache.code_digest(__file__))
-        tree = _from_arrays(quad, split, a)
+        extra = {} if block == 1 else {"block": block}
+        a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split, block)), _STORED,
+                               split=split, margin=CONE_MARGIN, code=setup_cache.code_digest(__file__), **extra)
+        tree = _from_arrays(quad, split, a, block)
         _by_digest[memo] = tree
-    per_quad[split] = tree
+    per_quad[which] = tree
     return tree
 
 
-def _build_tree(quad, split: str) -> LightTree:
+def _build_tree(quad, split: str, block: int = 1) -> LightTree:
+    if block > 1:
+        return block_tree(quad.directions, quad.irradiance, block, model=quad.model, source=quad.source)
     return light_tree(quad.directions, quad.irradiance, split, model=quad.model, source=quad.source)
 
 
@@ -198,19 +290,24 @@ def _tree_arrays(tree: LightTree) -> dict:
     return {n: getattr(tree, n).astype(np.int32) if n in _INDICES and small else getattr(tree, n) for n in _STORED}
 
 
-def _from_arrays(quad, split: str, a: dict) -> LightTree:
+def _from_arrays(quad, split: str, a: dict, block: int = 1) -> LightTree:
     k = quad.size
     n = len(a["start"])
     shapes = {"order": (k,), "power": (n, 3), "power_abs": (n, 3), "centroid": (n, 3), "axis": (n, 3)}
-    if n != 2 * k - 1 or any(a[name].shape != shapes.get(name, (n,)) for name in _STORED):
-        return _build_tree(quad, split)  # a verified entry of another shape cannot happen; never trust it
+    if n != 2 * (-(-k // block)) - 1 or any(a[name].shape != shapes.get(name, (n,)) for name in _STORED):
+        return _build_tree(quad, split, block)  # a verified entry of another shape cannot happen; never trust it
     a = {name: a[name].astype(np.int64) if name in _INDICES else a[name] for name in _STORED}
     left, cos_beta = a["left"], a["cos_beta"]
+    if block > 1:
+        d, e = _checked(quad.directions, quad.irradiance)
+        return _assemble(d, e, a["order"], a["start"], a["end"], left, np.where(left >= 0, left + 1, -1), block,
+                         quad.model, quad.source,
+                         stats=(a["power"], a["power_abs"], a["centroid"], a["axis"], cos_beta))
     sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))  # as light_tree computes them
     derived = dict(right=np.where(left >= 0, left + 1, -1), sin_beta=sin_beta, beta=np.arctan2(sin_beta, cos_beta))
     order = a["order"]
-    derived["directions"] = np.ascontiguousarray(np.asarray(quad.directions, dtype=np.float64)[order])
-    derived["irradiance"] = np.ascontiguousarray(np.asarray(quad.irradiance, dtype=np.float64)[order])
+    derived["point_directions"] = np.ascontiguousarray(np.asarray(quad.directions, dtype=np.float64)[order])
+    derived["point_irradiance"] = np.ascontiguousarray(np.asarray(quad.irradiance, dtype=np.float64)[order])
     for x in (*a.values(), *derived.values()):
         x.setflags(write=False)
     return LightTree(**a, **derived, split=split, model=quad.model, source=quad.source)
@@ -282,4 +379,111 @@ def _statistics(d, e, w, start, end, left, right):
         else:
             for c in range(3):
                 centroid[node, c] = axis[node, c]
+    return power, power_abs, centroid, axis, cos_beta
+
+
+@njit(cache=True)
+def _sort_leaves(order, start, end, left):
+    # Each leaf's points by storage index: a bucket then reads the quadrature's arrays in runs
+    # (a lat-long leaf is a few row segments), not in the selection's scattered order.
+    for node in range(start.shape[0]):
+        if left[node] < 0:
+            order[start[node]:end[node]] = np.sort(order[start[node]:end[node]])
+
+
+@njit(cache=True)
+def _block_statistics(d, e, perm, wl, start, end, left, right):
+    """Per node of a block tree: power, |power|, energy centroid, cone axis and cos(beta), leaves up.
+
+    A leaf: sums over its points and its exact cone (one pass over them). An inner node: sums of
+    its children's, the axis its normalized mean direction, and the half-angle that holds the
+    cones of all its leaves (below), less CONE_MARGIN on its cosine: one pass over the points and
+    O(leaves x depth) = O(K depth / block) for the cones.
+    """
+    n = start.shape[0]
+    power = np.zeros((n, 3))
+    power_abs = np.zeros((n, 3))
+    moment = np.zeros((n, 3))  # sum_k w_k d_k
+    dsum = np.zeros((n, 3))  # sum_k d_k
+    wsum = np.zeros(n)
+    centroid = np.zeros((n, 3))
+    axis = np.zeros((n, 3))
+    cos_beta = np.ones(n)
+    for node in range(n - 1, -1, -1):  # children have larger indices than their parent
+        a, b = left[node], right[node]
+        if a < 0:
+            for i in range(start[node], end[node]):
+                j = perm[i]
+                w = wl[0] * abs(e[j, 0]) + wl[1] * abs(e[j, 1]) + wl[2] * abs(e[j, 2])
+                for c in range(3):
+                    power[node, c] += e[j, c]
+                    power_abs[node, c] += abs(e[j, c])
+                    moment[node, c] += w * d[j, c]
+                    dsum[node, c] += d[j, c]
+                wsum[node] += w
+        else:
+            for c in range(3):
+                power[node, c] = power[a, c] + power[b, c]
+                power_abs[node, c] = power_abs[a, c] + power_abs[b, c]
+                moment[node, c] = moment[a, c] + moment[b, c]
+                dsum[node, c] = dsum[a, c] + dsum[b, c]
+            wsum[node] = wsum[a] + wsum[b]
+        ln = np.sqrt(dsum[node, 0] ** 2 + dsum[node, 1] ** 2 + dsum[node, 2] ** 2)
+        if ln > 1e-12 * (end[node] - start[node]):
+            for c in range(3):
+                axis[node, c] = dsum[node, c] / ln
+        else:
+            axis[node, 0] = 1.0
+        if a < 0:
+            cmin = 1.0
+            for i in range(start[node], end[node]):
+                j = perm[i]
+                cd = d[j, 0] * axis[node, 0] + d[j, 1] * axis[node, 1] + d[j, 2] * axis[node, 2]
+                cmin = min(cmin, cd)
+            cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
+        lm = np.sqrt(moment[node, 0] ** 2 + moment[node, 1] ** 2 + moment[node, 2] ** 2)
+        if a < 0 and end[node] - start[node] == 1:
+            for c in range(3):
+                centroid[node, c] = d[perm[start[node]], c]
+        elif lm > 1e-12 * wsum[node] and lm > 0.0:
+            for c in range(3):
+                centroid[node, c] = moment[node, c] / lm
+        else:
+            for c in range(3):
+                centroid[node, c] = axis[node, c]
+    # An inner node's cone: about its axis, the half-angle that holds every leaf cone below it,
+    # max over those leaves L of angle(axis, axis_L) + beta_L (capped at pi; the leaves are a few
+    # degrees wide, so this is within a leaf's width of the exact cone), O(leaves x depth).
+    leaf_nodes = np.empty(n, dtype=np.int64)
+    nl = 0
+    for node in range(n):
+        if left[node] < 0:
+            leaf_nodes[nl] = node
+            nl += 1
+    leaf_nodes = leaf_nodes[:nl][np.argsort(start[leaf_nodes[:nl]])]  # in position order
+    first = np.empty(n, dtype=np.int64)  # per node, its first leaf's rank
+    last = np.empty(n, dtype=np.int64)
+    for r in range(nl):
+        first[leaf_nodes[r]] = r
+        last[leaf_nodes[r]] = r
+    for node in range(n - 1, -1, -1):
+        a, b = left[node], right[node]
+        if a >= 0:
+            first[node] = first[a]
+            last[node] = last[b]
+    sin_leaf = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
+    for node in range(n):
+        if left[node] < 0:
+            continue
+        cmin = 1.0
+        for r in range(first[node], last[node] + 1):
+            lf = leaf_nodes[r]
+            ct = axis[node, 0] * axis[lf, 0] + axis[node, 1] * axis[lf, 1] + axis[node, 2] * axis[lf, 2]
+            ct = min(1.0, max(-1.0, ct))
+            cb = cos_beta[lf]
+            if ct <= -cb:  # angle + beta_L >= pi
+                cmin = -1.0
+                break
+            cmin = min(cmin, ct * cb - np.sqrt(1.0 - ct * ct) * sin_leaf[lf])
+        cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
     return power, power_abs, centroid, axis, cos_beta

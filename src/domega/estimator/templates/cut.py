@@ -29,7 +29,7 @@ def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
     x0, x1, x2 = rec[0], rec[1], rec[2]
     fr, fg, fb = brdf(p, nx * x0 + ny * x1 + nz * x2, co, ox * x0 + oy * x1 + oz * x2)
     er, eg, eb = rec[9] * fr, rec[10] * fg, rec[11] * fb
-    if rec[15] < 0.0:  # a leaf is one point: exact
+    if rec[15] == -1.0:  # a leaf of one point: exact (-2: a block of several, bounded)
         return er, eg, eb, 0.0, 0.0, 0.0
     cb = rec[6]
     if cb > 0.0:
@@ -58,8 +58,9 @@ def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
 
 
 @njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
-def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi):
-    """The exact sum over the points lo:hi (tree order) of R^Delta_k F_r(d_k).
+def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, perm, lo, hi):
+    """The exact sum over the points lo:hi (tree order) of R^Delta_k F_r(d_k); ``perm`` None (the
+    point arrays are in tree order) or the tree's order (position j holds point perm[j]).
 
     Its own function, compiled with reassociation (and contraction) so that LLVM vectorizes the
     sum, as the reference kernel's: deterministic for a given build, the order fixed by the code.
@@ -67,7 +68,8 @@ def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi):
     sr = 0.0
     sg = 0.0
     sb = 0.0
-    for j in range(lo, hi):
+    for i in range(lo, hi):
+        j = i if perm is None else perm[i]
         d0, d1, d2 = dirs[j, 0], dirs[j, 1], dirs[j, 2]
         fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
         sr += irr[j, 0] * fr
@@ -78,7 +80,7 @@ def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi):
 
 @njit(cache=True, error_model="numpy")
 def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
-               head, nxt, snode, sval, kf, ki, rec_idx, rec_val):
+               perm, head, nxt, snode, sval, kf, ki, rec_idx, rec_val):
     """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size, points
     summed exactly in buckets); nodes evaluated -1 when the scratch arrays are too small.
 
@@ -86,7 +88,9 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     the node refined next is one of the class of the largest bound, within a factor 2^(1/4) of
     it. A popped node of at most ``bucket`` points is not split but summed exactly over its
     points (each a leaf of the tree, evaluated, bound 0): the levels of the tree below that size
-    are never visited. ``head`` holds -1 on entry and on return. ``rec_idx`` and ``rec_val``:
+    are never visited; a leaf of several points (a block tree's, LightTree.leaf > 1) is summed
+    whatever ``bucket`` (it cannot be split), and when the budget cannot pay for its points the cut
+    stops there. ``head`` holds -1 on entry and on return. ``rec_idx`` and ``rec_val``:
     None, or this point's rows of the final cut (module docstring).
     """
     nrec = 0
@@ -183,31 +187,36 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             while head[top] < 0:
                 top -= 1
             s = head[top]
+            node = snode[s]
+            lo, hi = start[node], end[node]
+            block = nodes[node, 15] < 0.0  # a leaf of several points (a block tree's): summed, never split
+            summed = (hi - lo <= bucket or block) and visited + (hi - lo) <= budget
+            if block and not summed:
+                break  # the budget cannot sum the block of the largest bound: the cut stops here
             head[top] = nxt[s]
             nq -= 1
             free = s
-            node = snode[s]
             tr -= sval[s, 0]
             tg -= sval[s, 1]
             tb -= sval[s, 2]
             ur -= sval[s, 3]
             ug -= sval[s, 4]
             ub -= sval[s, 5]
-            lo, hi = start[node], end[node]
-            if hi - lo <= bucket and visited + (hi - lo) <= budget:
+            if summed:
                 # A small node: its points exactly (cheaper than visiting its subtree).
-                e0, e1, e2 = _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, lo, hi)
+                e0, e1, e2 = _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, perm, lo, hi)
                 xr += e0
                 xg += e1
                 xb += e2
                 visited += hi - lo
                 n_leaves += hi - lo
                 if rec_idx is not None:
-                    for j in range(lo, hi):  # each point's term, for its own shadow ray
+                    for i in range(lo, hi):  # each point's term, for its own shadow ray
+                        j = i if perm is None else perm[i]
                         d0, d1, d2 = dirs[j, 0], dirs[j, 1], dirs[j, 2]
                         fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
                         if nrec < rec_idx.shape[0]:
-                            rec_idx[nrec] = -(j + 1)
+                            rec_idx[nrec] = -(i + 1)
                             rec_val[nrec, 0] = irr[j, 0] * fr
                             rec_val[nrec, 1] = irr[j, 1] * fg
                             rec_val[nrec, 2] = irr[j, 2] * fb
@@ -245,8 +254,8 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
-def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, out, bound, evaluated, cut_size,
-            leaves, rec_idx, rec_val):
+def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, perm, out, bound, evaluated,
+            cut_size, leaves, rec_idx, rec_val):
     """Per shading point s: the cut estimate out[s], its bound, nodes evaluated, cut size and
     points summed exactly in buckets; with ``rec_idx`` and ``rec_val`` not None, its final cut
     (module docstring).
@@ -264,10 +273,10 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
         while True:
             if rec_idx is None:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
-                               wl, nodes, start, end, dirs, irr, head, nxt, snode, sval, kf, ki, None, None)
+                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, kf, ki, None, None)
             else:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
-                               wl, nodes, start, end, dirs, irr, head, nxt, snode, sval, kf, ki, rec_idx[s],
+                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, kf, ki, rec_idx[s],
                                rec_val[s])
             if r[6] >= 0:
                 break
