@@ -402,3 +402,25 @@ def test_the_estimators_on_the_runner_are_bitwise_independent_of_the_thread_coun
     for one, two in zip(results[1], results[2]):
         assert np.count_nonzero(one) > 0
         np.testing.assert_array_equal(one, two)
+
+
+def test_an_unusable_kernel_cache_falls_back_to_a_temporary_folder(tmp_path):
+    """$DOMEGA_CACHE that cannot hold the kernels (a file in the way) costs a compile, not a crash:
+    one warning naming it, the right result, nothing left behind."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    code = ("import numpy as np, domega.estimator.build as b\n"
+            "from domega.brdf import parse_brdf\n"
+            "from domega.environment import quadrature\n"
+            "from domega.environment.procedural import sky\n"
+            "from domega.estimator.reference import reference\n"
+            "from domega.shading import orthographic_sphere\n"
+            "r = reference(quadrature(sky(16, 8)), parse_brdf('ggx:alpha=0.3'), orthographic_sphere(4)).radiance\n"
+            "assert np.isfinite(r).all() and r.max() > 0\n"
+            "print(b._fallback[0])\n")
+    p = subprocess.run([sys.executable, "-W", "always", "-c", code], capture_output=True, text=True,
+                       env={**os.environ, "DOMEGA_CACHE": str(blocker)}, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert f"the kernel cache {blocker / 'kernels'} cannot be written" in p.stderr
+    assert not Path(p.stdout.strip()).exists()  # the temporary folder went with the process
+    assert blocker.read_text() == "not a folder"

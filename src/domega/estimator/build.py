@@ -45,11 +45,39 @@ PLACEHOLDERS = "domega.estimator.templates._placeholders"
 _loaded: dict[str, object] = {}
 
 
+_fallback: list[Path] = []  # this process's temporary kernel folder, once $DOMEGA_CACHE failed
+
+
 def cache_dir() -> Path:
+    """``$DOMEGA_CACHE/kernels`` (default ``~/.cache/domega/kernels``), created if missing; if it
+    cannot be (a file in the way, a read-only disk), a temporary folder of this process's, with one
+    warning: kernels then compile again in every process, nothing fails."""
+    if _fallback:
+        return _fallback[0]
     root = Path(os.environ.get("DOMEGA_CACHE", Path.home() / ".cache" / "domega"))
     d = root / "kernels"
-    d.mkdir(parents=True, exist_ok=True)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        return _use_fallback(d, e)
     return d
+
+
+def _use_fallback(d: Path, e: Exception) -> Path:
+    import atexit
+    import shutil
+    import tempfile
+    import warnings
+
+    from ..errors import DomegaWarning
+
+    tmp = Path(tempfile.mkdtemp(prefix="domega-kernels-"))
+    atexit.register(shutil.rmtree, tmp, ignore_errors=True)
+    _fallback.append(tmp)
+    why = getattr(e, "strerror", None) or str(e)
+    warnings.warn(DomegaWarning(f"the kernel cache {d} cannot be written ({why}): kernels compile in a temporary "
+                                f"folder for this process only; set DOMEGA_CACHE to a writable folder"), stacklevel=3)
+    return tmp
 
 
 def lobe_sources(brdf: BRDF) -> dict[str, tuple[str, str | None, set[str]]]:
@@ -413,7 +441,11 @@ def load_generated(source: str, tag: str):
         return _loaded[key]
     path = cache_dir() / f"{tag}_{key}.py"
     if not path.exists() or path.read_text() != source:
-        write_text(path, source)  # whole or not at all, no temporary file left on Ctrl-C
+        try:
+            write_text(path, source)  # whole or not at all, no temporary file left on Ctrl-C
+        except (OSError, DomegaError) as e:  # a folder that exists but refuses the file
+            path = _use_fallback(path.parent, e) / path.name
+            write_text(path, source)
     name = f"domega_{tag}_{key}"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
