@@ -27,8 +27,11 @@ LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
 class EnvironmentMap:
     """Per-cell RGB radiance on ``partition``, rotated into the world by ``to_world``.
 
-    ``radiance`` has shape (K, 3), float64, read-only; ``image`` gives it in the partition's
-    image layout. ``report`` records what the load policies changed (see ``policies``).
+    ``radiance`` has shape (K, 3), read-only: float64, or float32 when given a read-only,
+    C-contiguous float32 array (a map loaded from a file keeps its float32 pixels, half the memory
+    of a float64 copy, issue 13 item 7; every sum over it is taken in float64). ``image`` gives it
+    in the partition's image layout. ``report`` records what the load policies changed (see
+    ``policies``).
     """
 
     partition: Partition
@@ -39,8 +42,9 @@ class EnvironmentMap:
 
     def __post_init__(self):
         r = self.radiance
-        if not (isinstance(r, np.ndarray) and r.dtype == np.float64 and r.flags.c_contiguous and not r.flags.writeable):
-            r = np.array(r, dtype=np.float64, order="C")  # our own copy; a read-only float64 array is used as it is
+        if not (isinstance(r, np.ndarray) and r.dtype in (np.float64, np.float32) and r.flags.c_contiguous
+                and not r.flags.writeable):
+            r = np.array(r, dtype=np.float64, order="C")  # our own copy; a read-only float64/32 array is used as it is
         if r.ndim != 2 or r.shape != (self.partition.size, 3):
             raise ValueError(f"radiance must have shape ({self.partition.size}, 3), got {r.shape}")
         r.setflags(write=False)
@@ -82,7 +86,14 @@ class EnvironmentMap:
         independent of ``to_world`` (a lights.json records it to recognise its map)."""
         import hashlib
 
-        return hashlib.blake2b(memoryview(self.radiance).cast("B"), digest_size=16).hexdigest()
+        h = hashlib.blake2b(digest_size=16)
+        r = self.radiance
+        if r.dtype == np.float64:
+            h.update(memoryview(r).cast("B"))
+        else:  # float32 storage: the float64 bytes of the same values, block by block (the same hash)
+            for b0 in range(0, len(r), BLOCK):
+                h.update(memoryview(np.ascontiguousarray(r[b0:b0 + BLOCK], dtype=np.float64)).cast("B"))
+        return h.hexdigest()
 
     @property
     def luminance_power(self) -> float:
@@ -91,8 +102,8 @@ class EnvironmentMap:
 
     @property
     def luminance(self) -> np.ndarray:
-        """Luminance radiance (K,) per cell."""
-        return self.radiance @ LUMINANCE_WEIGHTS
+        """Luminance radiance (K,) per cell (``radiance @ LUMINANCE_WEIGHTS``, block by block)."""
+        return luminance(self.radiance)
 
     # ---- geometry -------------------------------------------------------------------------
 
@@ -125,6 +136,35 @@ class EnvironmentMap:
         k = int(np.argmax(lum))
         d = self.partition.directions_of(np.array([k]))[0] @ self.to_world.T  # one cell, not all K
         return k, d, float(lum[k])
+
+
+#: rows per block of the blocked per-cell reductions (a float64 (BLOCK, 3) temporary is 24 MB)
+BLOCK = 1 << 20
+
+
+def luminance(values: np.ndarray, solid_angles: np.ndarray | None = None, positive: bool = False) -> np.ndarray:
+    """(K,) float64 luminance of per-cell RGB ``values`` (K, 3), times ``solid_angles`` (K,) first
+    when given (seed Eq. 12: of R^Delta), clipped at 0 if ``positive``. Block by block, with the
+    bits of ``np.maximum((values * solid_angles[:, None]) @ LUMINANCE_WEIGHTS, 0)`` on the whole
+    array (the product is NumPy's, row for row) and no (K, 3) float64 temporary."""
+    v = np.asarray(values)
+    if v.ndim == 1:  # one channel already
+        out = np.asarray(v, dtype=np.float64) * (1.0 if solid_angles is None else solid_angles)
+        return np.maximum(out, 0.0) if positive else out
+    out = np.empty(len(v))
+    for b0 in range(0, len(v), BLOCK):
+        blk = np.asarray(v[b0:b0 + BLOCK], dtype=np.float64)
+        if solid_angles is not None:
+            blk = blk * solid_angles[b0:b0 + BLOCK, None]
+        lum = blk @ LUMINANCE_WEIGHTS
+        out[b0:b0 + len(blk)] = np.maximum(lum, 0.0) if positive else lum
+    return out
+
+
+def positive_luminance(values: np.ndarray, solid_angles: np.ndarray | None = None) -> np.ndarray:
+    """max(0, luminance of ``values`` Delta omega), the energy a box light set splits
+    (:func:`luminance` with ``positive``)."""
+    return luminance(values, solid_angles, positive=True)
 
 
 def has_power(env: EnvironmentMap) -> bool:

@@ -2,6 +2,11 @@
 
 Sums run over cells in index order, the order ``np.bincount`` uses, so results equal the
 NumPy definitions in ``lightset.region_lights`` to rounding.
+
+The kernels read a cell's direction through ``geo`` and its R^Delta through ``ev`` (see
+:func:`cell_geometry`, :func:`cell_irradiance`), so that a lat-long map's directions come from
+per-row and per-column tables and its R^Delta from radiance times solid angle, cell by cell, with
+the same bits as the (K, 3) arrays and none of their memory (issue 13, item 7).
 """
 
 from __future__ import annotations
@@ -14,8 +19,44 @@ from numba import njit
 from ..sphere.frame import duff_frame
 
 
+def cell_geometry(d=None, partition=None, to_world=None):
+    """The ``geo`` argument of the kernels: explicit directions ``d`` (K, 3), or a lat-long
+    partition in its own frame (``to_world`` the identity), whose cell directions are computed
+    from per-row and per-column tables (``LatLong.direction_tables``: the same bits)."""
+    none = np.zeros(0)
+    if d is None:
+        st, ct, sp, cp = partition.direction_tables()
+        return (np.zeros((0, 3)), np.int64(partition.width), st, ct, sp, cp)
+    return (np.ascontiguousarray(d, dtype=np.float64), np.int64(0), none, none, none, none)
+
+
+def cell_irradiance(values, solid_angles=None):
+    """The ``ev`` argument of the kernels: R^Delta (K, 3) itself, or radiance (K, 3) with the
+    solid angles (K,) it is multiplied by, cell by cell (seed Eq. 12, the bits of ``R * dw``)."""
+    sa = np.zeros(0) if solid_angles is None else np.ascontiguousarray(solid_angles, dtype=np.float64)
+    return (np.ascontiguousarray(values), sa)
+
+
+@njit(inline="always")
+def _dir(geo, i):
+    d, w, st, ct, sp, cp = geo
+    if w > 0:
+        j = i // w
+        c = i - j * w
+        return st[j] * sp[c], ct[j], -st[j] * cp[c]  # frame.direction_from_angles, the same products
+    return d[i, 0], d[i, 1], d[i, 2]
+
+
+@njit(inline="always")
+def _irr(ev, i, c):
+    e, sa = ev
+    if sa.shape[0] > 0:
+        return np.float64(e[i, c]) * sa[i]  # seed Eq. 12
+    return np.float64(e[i, c])
+
+
 @njit(cache=True)
-def region_stats(labels, d, e, lum, sa, count):
+def region_stats(labels, geo, ev, lum, sa, count):
     """(n, power, omega, centroid sums, weight sums, first cell) per region; w = lum, or sa
     for a region without energy."""
     k = labels.shape[0]
@@ -27,9 +68,9 @@ def region_stats(labels, d, e, lum, sa, count):
     for i in range(k):
         r = labels[i]
         n[r] += 1
-        power[r, 0] += e[i, 0]
-        power[r, 1] += e[i, 1]
-        power[r, 2] += e[i, 2]
+        power[r, 0] += _irr(ev, i, 0)
+        power[r, 1] += _irr(ev, i, 1)
+        power[r, 2] += _irr(ev, i, 2)
         omega[r] += sa[i]
         lum_sum[r] += lum[i]
         if first[r] < 0:
@@ -40,14 +81,15 @@ def region_stats(labels, d, e, lum, sa, count):
         r = labels[i]
         w = lum[i] if lum_sum[r] > 0.0 else sa[i]
         wsum[r] += w
-        c[r, 0] += w * d[i, 0]
-        c[r, 1] += w * d[i, 1]
-        c[r, 2] += w * d[i, 2]
+        x, y, z = _dir(geo, i)
+        c[r, 0] += w * x
+        c[r, 1] += w * y
+        c[r, 2] += w * z
     return n, power, omega, c, wsum, lum_sum, first
 
 
 @njit(cache=True)
-def region_spread(labels, d, lum, sa, lum_sum, axis, count):
+def region_spread(labels, geo, lum, sa, lum_sum, axis, count):
     """(sum w angle^2 per region, representative cell: the region's cell nearest its axis)."""
     k = labels.shape[0]
     s2 = np.zeros(count)
@@ -56,10 +98,11 @@ def region_spread(labels, d, lum, sa, lum_sum, axis, count):
     for i in range(k):
         r = labels[i]
         w = lum[i] if lum_sum[r] > 0.0 else sa[i]
-        cx = d[i, 1] * axis[r, 2] - d[i, 2] * axis[r, 1]
-        cy = d[i, 2] * axis[r, 0] - d[i, 0] * axis[r, 2]
-        cz = d[i, 0] * axis[r, 1] - d[i, 1] * axis[r, 0]
-        cos = d[i, 0] * axis[r, 0] + d[i, 1] * axis[r, 1] + d[i, 2] * axis[r, 2]
+        d0, d1, d2 = _dir(geo, i)
+        cx = d1 * axis[r, 2] - d2 * axis[r, 1]
+        cy = d2 * axis[r, 0] - d0 * axis[r, 2]
+        cz = d0 * axis[r, 1] - d1 * axis[r, 0]
+        cos = d0 * axis[r, 0] + d1 * axis[r, 1] + d2 * axis[r, 2]
         ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), cos)  # exact near 0
         s2[r] += w * ang * ang
         if cos > best[r]:
@@ -69,7 +112,7 @@ def region_spread(labels, d, lum, sa, lum_sum, axis, count):
 
 
 @njit(cache=True)
-def _lobe_fit(comp, m, d, e, lum, fallback):
+def _lobe_fit(comp, m, geo, ev, lum, fallback):
     """Per lobe j (cells i with comp[i] = j): (cells, power, luminance sum, unit energy centroid z,
     tangent frame (t, b) of z, energy-weighted second moments (aa, ab, bb) of the log map about z,
     rad^2). A lobe without energy takes the direction ``fallback[j]``."""
@@ -81,9 +124,12 @@ def _lobe_fit(comp, m, d, e, lum, fallback):
     for i in range(comp.shape[0]):
         j = comp[i]
         n[j] += 1
+        x, y, zz = _dir(geo, i)
         for ch in range(3):
-            power[j, ch] += e[i, ch]
-            c[j, ch] += lum[i] * d[i, ch]
+            power[j, ch] += _irr(ev, i, ch)
+        c[j, 0] += lum[i] * x
+        c[j, 1] += lum[i] * y
+        c[j, 2] += lum[i] * zz
         wsum[j] += lum[i]
     # Unit axis per lobe and a tangent frame about it (Duff et al. 2017).
     z = np.zeros((m, 3))
@@ -96,10 +142,11 @@ def _lobe_fit(comp, m, d, e, lum, fallback):
     mom = np.zeros((m, 3))
     for i in range(comp.shape[0]):
         j = comp[i]
-        cos = d[i, 0] * z[j, 0] + d[i, 1] * z[j, 1] + d[i, 2] * z[j, 2]
-        px = d[i, 0] - cos * z[j, 0]
-        py = d[i, 1] - cos * z[j, 1]
-        pz = d[i, 2] - cos * z[j, 2]
+        d0, d1, d2 = _dir(geo, i)
+        cos = d0 * z[j, 0] + d1 * z[j, 1] + d2 * z[j, 2]
+        px = d0 - cos * z[j, 0]
+        py = d1 - cos * z[j, 1]
+        pz = d2 - cos * z[j, 2]
         s = math.sqrt(px * px + py * py + pz * pz)
         if s <= 0.0:
             continue
@@ -139,7 +186,7 @@ def principal_axes(mom, t, b):
 
 
 @njit(cache=True)
-def lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, split):
+def lobe_moments(labels, geo, ev, lum, sa, lum_sum, omega, light_dir, count, split):
     """Four energy lobes per region (docs/conventions.md, CONV-LOBES), lobe 4 r + 2 h + s of region
     r: h = 1 for the cells whose radiance (luminance) exceeds ``split`` times the region's mean
     radiance, h = 0 for the rest; each of those two parts then cut in two (s) by the great circle
@@ -155,17 +202,18 @@ def lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, split)
     fallback = np.empty((2 * count, 3))
     for j in range(2 * count):
         fallback[j] = light_dir[j // 2]
-    n, power, wsum, z, t, b, mom = _lobe_fit(comp, 2 * count, d, e, lum, fallback)
+    n, power, wsum, z, t, b, mom = _lobe_fit(comp, 2 * count, geo, ev, lum, fallback)
     # Cut each part across the major axis of its covariance.
     axis, _ = principal_axes(mom, t, b)
     for i in range(k):
         j = comp[i]
-        side = d[i, 0] * axis[j, 0] + d[i, 1] * axis[j, 1] + d[i, 2] * axis[j, 2] > 0.0
+        d0, d1, d2 = _dir(geo, i)
+        side = d0 * axis[j, 0] + d1 * axis[j, 1] + d2 * axis[j, 2] > 0.0
         comp[i] = 2 * j + 1 if side else 2 * j
     fallback = np.empty((4 * count, 3))
     for j in range(4 * count):
         fallback[j] = z[j // 2]
-    n, power, wsum, z, t, b, mom = _lobe_fit(comp, 4 * count, d, e, lum, fallback)
+    n, power, wsum, z, t, b, mom = _lobe_fit(comp, 4 * count, geo, ev, lum, fallback)
     tangent, sigma = principal_axes(mom, t, b)
     return n, power, z, tangent, sigma
 
@@ -193,4 +241,17 @@ def summed_area_tables(cnt, e, uc, vc):
             s[3, j + 1, i + 1] = s[3, j, i + 1] + r3
             s[4, j + 1, i + 1] = s[4, j, i + 1] + r4
             s[5, j + 1, i + 1] = s[5, j, i + 1] + r5
+    return s
+
+
+@njit(cache=True)
+def summed_area_energy(e):
+    """(nv+1, nu+1) summed-area table of e alone: ``summed_area_tables``' second table, the same bits."""
+    nv, nu = e.shape
+    s = np.zeros((nv + 1, nu + 1))
+    for j in range(nv):
+        r1 = 0.0
+        for i in range(nu):
+            r1 += e[j, i]
+            s[j + 1, i + 1] = s[j, i + 1] + r1
     return s

@@ -270,17 +270,30 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     centroid if it has no energy; power = sum R^Delta (or ``power_irradiance`` when a method
     deliberately uses other weights); spread = energy-weighted RMS angle to the direction.
     """
-    from ._stats import region_spread, region_stats
+    from ..environment.envmap import positive_luminance
+    from ._stats import cell_geometry, cell_irradiance, region_spread, region_stats
 
     labels = np.ascontiguousarray(labels, dtype=np.int64)
     k = env.partition.size
     if labels.shape != (k,) or (k and (labels.min() < 0 or labels.max() >= count)):
         raise DomegaError(f"{method}: region labels must be {k} integers in [0, {count})")
-    d = np.ascontiguousarray(env.directions)
     sa = np.ascontiguousarray(env.partition.solid_angles)
-    e = np.ascontiguousarray(env.irradiance if power_irradiance is None else power_irradiance)
-    lum = np.maximum(e @ LUMINANCE_WEIGHTS, 0.0)
-    n, power, omega, c, wsum, lum_sum, first = region_stats(labels, d, e, lum, sa, count)
+    # Directions and R^Delta cell by cell where the map allows (a lat-long grid in its own frame:
+    # per-row/column tables, radiance x dw), with the bits of env.directions and env.irradiance.
+    if env.partition.grid_shape(env.to_world) is not None and "directions" not in env.__dict__:
+        geo = cell_geometry(partition=env.partition)
+    else:
+        geo = cell_geometry(env.directions)
+    if power_irradiance is not None:
+        ev = cell_irradiance(power_irradiance)
+        lum = positive_luminance(power_irradiance)
+    elif "irradiance" in env.__dict__:
+        ev = cell_irradiance(env.irradiance)
+        lum = positive_luminance(env.irradiance)
+    else:
+        ev = cell_irradiance(env.radiance, sa)
+        lum = positive_luminance(env.radiance, sa)
+    n, power, omega, c, wsum, lum_sum, first = region_stats(labels, geo, ev, lum, sa, count)
     if np.any(n == 0):
         raise DomegaError(f"{method}: produced {int(np.count_nonzero(n))} non-empty regions, {count} were asked")
     norm = np.linalg.norm(c, axis=1)
@@ -290,22 +303,23 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     with np.errstate(divide="ignore"):
         kappa = np.where(rbar < 1.0 - 1e-13, rbar * (3.0 - rbar * rbar) / (1.0 - rbar * rbar), np.inf)
     # A region symmetric about the origin has no centroid direction: use its first cell's.
-    c = np.where(norm[:, None] > 1e-12, c / np.maximum(norm, 1e-300)[:, None], d[first])
-    s2, rep = region_spread(labels, d, lum, sa, lum_sum, np.ascontiguousarray(c), count)
+    first_dir = env.partition.directions_of(first) if geo[1] > 0 else geo[0][first]  # geo[1] > 0: the map's own frame
+    c = np.where(norm[:, None] > 1e-12, c / np.maximum(norm, 1e-300)[:, None], first_dir)
+    s2, rep = region_spread(labels, geo, lum, sa, lum_sum, np.ascontiguousarray(c), count)
     spread = np.sqrt(s2 / wsum)
     spread[n == 1] = 0.0  # a single cell is a point: no rounding noise
     # rep: the region's cell nearest the light direction, for Eq. 18's S_delta.
     sel = BoxSelection(k, count, labels=labels, representative=rep)
-    lobes = _region_lobes(labels, d, e, lum, sa, lum_sum, omega, np.ascontiguousarray(c), count)
+    lobes = _region_lobes(labels, geo, ev, lum, sa, lum_sum, omega, np.ascontiguousarray(c), count)
     return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {},
                     sharpness=kappa, lobes=lobes, weights="region")
 
 
-def _region_lobes(labels, d, e, lum, sa, lum_sum, omega, light_dir, count) -> Lobes:
+def _region_lobes(labels, geo, ev, lum, sa, lum_sum, omega, light_dir, count) -> Lobes:
     """Each region's energy as up to four Gaussian lobes fitted by moments (CONV-LOBES)."""
     from ._stats import lobe_moments
 
-    n, power, z, tangent, sigma = lobe_moments(labels, d, e, lum, sa, lum_sum, omega, light_dir, count, LOBE_SPLIT)
+    n, power, z, tangent, sigma = lobe_moments(labels, geo, ev, lum, sa, lum_sum, omega, light_dir, count, LOBE_SPLIT)
     keep = n > 0
     return Lobes(np.flatnonzero(keep) // 4, z[keep], tangent[keep], sigma[keep], power[keep])
 
@@ -334,7 +348,7 @@ def voronoi_lights(cells: np.ndarray, env, method: str, params: dict | None = No
     others zero power. The lights stay points: spread is the energy-weighted RMS angle of the
     region about the light (reported), sharpness inf, no lobes.
     """
-    from ._stats import region_spread, region_stats
+    from ._stats import cell_geometry, cell_irradiance, region_spread, region_stats
     from .dirac import voronoi_labels
 
     cells = np.ascontiguousarray(cells, dtype=np.int64)
@@ -344,8 +358,9 @@ def voronoi_lights(cells: np.ndarray, env, method: str, params: dict | None = No
     sa = np.ascontiguousarray(env.partition.solid_angles)
     e = np.ascontiguousarray(env.irradiance)
     lum = np.maximum(e @ LUMINANCE_WEIGHTS, 0.0)
-    _, power, omega, _, wsum, lum_sum, _ = region_stats(labels, d, e, lum, sa, count)  # seed Eq. 17: R^Delta S_box
-    s2, _ = region_spread(labels, d, lum, sa, lum_sum, np.ascontiguousarray(d[cells]), count)
+    geo = cell_geometry(d)
+    _, power, omega, _, wsum, lum_sum, _ = region_stats(labels, geo, cell_irradiance(e), lum, sa, count)  # seed Eq. 17: R^Delta S_box
+    s2, _ = region_spread(labels, geo, lum, sa, lum_sum, np.ascontiguousarray(d[cells]), count)
     spread = np.sqrt(np.divide(s2, wsum, out=np.zeros(count), where=wsum > 0))
     sel = BoxSelection(k, count, labels=labels, representative=cells.copy())
     return LightSet(d[cells].copy(), power, omega, spread, sel, method, env.partition.spec, "box", env.power.copy(),

@@ -29,26 +29,33 @@ class _Grid:
     """Summed-area tables over a (nv, nu) bin grid of cell count and energy moments."""
 
     def __init__(self, u: np.ndarray, v: np.ndarray, energy: np.ndarray, nu: int, nv: int,
-                 bins: np.ndarray | None = None):
+                 bins: np.ndarray | None = None, moments: bool = True):
         self.nu, self.nv = nu, nv
-        if bins is None:
+        if bins is None and u is not None:
             iu = np.minimum((u * nu).astype(np.int64), nu - 1)
             iv = np.minimum((v * nv).astype(np.int64), nv - 1)
             bins = iv * nu + iu
-        self.bins = bins
+        self.bins = bins  # None: the cells are the bins, one each, in order (a lat-long map)
         uc = (np.arange(nu) + 0.5) / nu * 2.0 * np.pi  # bin centres: phi
         vc = (np.arange(nv) + 0.5) / nv * np.pi  # theta
         self.phi, self.theta = uc, vc
         nb = nu * nv
-        if len(bins) == nb and bins[0] == 0 and bins[-1] == nb - 1 and np.all(np.diff(bins) == 1):
-            cnt = np.ones((nv, nu))  # one cell per bin (a lat-long partition is its own grid)
+        identity = bins is None or (len(bins) == nb and bins[0] == 0 and bins[-1] == nb - 1
+                                    and np.all(np.diff(bins) == 1))
+        if identity:
+            cnt = None  # one cell per bin (a lat-long partition is its own grid)
             e = np.asarray(energy, dtype=np.float64).reshape(nv, nu)
         else:
             cnt = np.bincount(bins, minlength=nb).reshape(nv, nu).astype(np.float64)
             e = np.bincount(bins, weights=energy, minlength=nb).reshape(nv, nu)
-        from ._stats import summed_area_tables
+        from ._stats import summed_area_energy, summed_area_tables
 
-        self.tables = list(summed_area_tables(np.ascontiguousarray(cnt), np.ascontiguousarray(e), uc, vc))
+        if moments:
+            ones = np.ones((nv, nu)) if cnt is None else cnt
+            self.tables = list(summed_area_tables(np.ascontiguousarray(ones), np.ascontiguousarray(e), uc, vc))
+        else:  # median cut reads the count and energy tables only
+            self.tables = [_CountTable() if cnt is None else summed_area_energy(np.ascontiguousarray(cnt)),
+                           summed_area_energy(np.ascontiguousarray(e))]
 
     def rect(self, i: int, r) -> float:
         s = self.tables[i]
@@ -64,6 +71,15 @@ class _Grid:
             return s[v1, c] - s[v0, c] - s[v1, u0] + s[v0, u0]
         c = np.arange(v0 + 1, v1)
         return s[c, u1] - s[c, u0] - s[v0, u1] + s[v0, u0]
+
+
+class _CountTable:
+    """The summed-area table of one cell per bin in closed form: s[v, u] = v u (exact in float64,
+    the bits of summing ones), without its (nv+1, nu+1) array."""
+
+    def __getitem__(self, index):
+        v, u = index
+        return np.multiply(v, u, dtype=np.float64)
 
 
 def _stats(g: _Grid, r):
@@ -137,7 +153,8 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
                   spec: str = "the") -> np.ndarray:
     """Per-cell region labels (K,) with exactly ``count`` non-empty regions.
 
-    The cells are given by their world ``directions`` (K, 3) and ``solid_angles`` (K,) in sr;
+    The cells are given by their world ``directions`` (K, 3) (or a function returning them,
+    called only when ``grid`` is None) and ``solid_angles`` (K,) in sr;
     ``weights`` is what each cell holds per steradian: RGB radiance (K, 3), reduced to luminance,
     or one channel (K,). The split balances the energy max(0, weights Delta omega) (luminance of
     R^Delta for a map), or max(0, weights) with ``weighting='none'`` (the common error of
@@ -145,26 +162,27 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     form a lat-long grid (None: cells are binned by their centres); ``spec`` names the partition
     in errors.
     """
-    from ..environment import LUMINANCE_WEIGHTS
+    from ..environment.envmap import positive_luminance
 
     k = len(solid_angles)
     if not 1 <= count <= k:
         raise DomegaError(f"{method}: --count must be between 1 and the number of cells K = {k}, got {count}")
-    weights = np.asarray(weights, dtype=np.float64)
-    if weighting == "solid_angle":
-        weights = weights * (solid_angles[:, None] if weights.ndim == 2 else solid_angles)  # seed Eq. 12
-    elif weighting != "none":
+    if weighting not in ("solid_angle", "none"):
         raise DomegaError(f"unknown weighting {weighting!r}; use solid_angle or none")
-    energy = np.maximum(weights @ LUMINANCE_WEIGHTS if weights.ndim == 2 else weights, 0.0)
+    # max(0, luminance of weights Delta omega) (seed Eq. 12), block by block: no (K, 3) float64 copy
+    energy = positive_luminance(weights, solid_angles if weighting == "solid_angle" else None)
+    moments = method != "median_cut"
     if grid is None:
         from ..sphere import uv_from_direction
 
         nv = max(1, int(np.sqrt(k / 2.0)))
-        u, v = uv_from_direction(directions)
-        g = _Grid(u, v, energy, 2 * nv, nv)
+        u, v = uv_from_direction(directions() if callable(directions) else directions)
+        g = _Grid(u, v, energy, 2 * nv, nv, moments=moments)
+        del u, v
     else:
         nu, nv, bins = grid
-        g = _Grid(None, None, energy, nu, nv, bins=bins)
+        g = _Grid(None, None, energy, nu, nv, bins=bins, moments=moments)
+    del energy
     split = _split_median if method == "median_cut" else _split_variance
     root = (0, g.nu, 0, g.nv)
 
@@ -192,11 +210,16 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     lab2d = bin_label.reshape(g.nv, g.nu)
     for i, (u0, u1, v0, v1) in enumerate(regions):
         lab2d[v0:v1, u0:u1] = i
-    return bin_label[g.bins]
+    return bin_label if g.bins is None else bin_label[g.bins]
 
 
 def split_map(env, count: int, method: str = "median_cut", weighting: str = "solid_angle") -> np.ndarray:
-    """``split_regions`` of an environment map's cells by their radiance (the box light sets)."""
+    """``split_regions`` of an environment map's cells by their radiance (the box light sets).
+
+    A lat-long map in its own frame is its own grid, one cell per bin in order: no directions and no
+    bin array are formed for it."""
     part = env.partition
-    return split_regions(env.directions, part.solid_angles, env.radiance, count, method, weighting,
-                         grid=part.uv_grid(env.to_world), spec=part.spec)
+    shape = part.grid_shape(env.to_world)
+    grid = (shape[0], shape[1], None) if shape is not None else part.uv_grid(env.to_world)
+    return split_regions(lambda: env.directions, part.solid_angles, env.radiance, count, method, weighting,
+                         grid=grid, spec=part.spec)

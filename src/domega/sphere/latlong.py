@@ -13,6 +13,7 @@ the second form being free of cancellation near the poles. Cell index k = j W + 
 from __future__ import annotations
 
 import re
+from functools import cached_property
 
 import numpy as np
 
@@ -59,6 +60,36 @@ class LatLong(Partition):
         theta = (j + 0.5) * (np.pi / self.height)
         phi = (i + 0.5) * (2.0 * np.pi / self.width)
         return direction_from_angles(theta, phi)
+
+    def direction_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(sin theta (H,), cos theta (H,), sin phi (W,), cos phi (W,)) of the cell centres: cell
+        (i, j)'s direction is (st[j] sp[i], ct[j], -st[j] cp[i]), the products ``directions_of``
+        forms (CONV-LATLONG), so the same bits from H + W sines instead of 4 K."""
+        theta = (np.arange(self.height) + 0.5) * (np.pi / self.height)
+        phi = (np.arange(self.width) + 0.5) * (2.0 * np.pi / self.width)
+        return np.sin(theta), np.cos(theta), np.sin(phi), np.cos(phi)
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """Centre directions (K, 3) of all cells, from :meth:`direction_tables`; read-only."""
+        st, ct, sp, cp = self.direction_tables()
+        d = np.empty((self.height, self.width, 3))
+        np.multiply(st[:, None], sp[None, :], out=d[..., 0])
+        d[..., 1] = ct[:, None]
+        np.multiply(-st[:, None], cp[None, :], out=d[..., 2])
+        d = d.reshape(-1, 3)
+        d.setflags(write=False)
+        return d
+
+    @cached_property
+    def solid_angles(self) -> np.ndarray:
+        """Exact solid angles (K,) of all cells, row by row (``row_solid_angles``); read-only."""
+        sa = np.repeat(self.row_solid_angles(), self.width)
+        sa.setflags(write=False)
+        return sa
+
+    def grid_shape(self, to_world: np.ndarray):
+        return (self.width, self.height) if np.array_equal(to_world, np.eye(3)) else None
 
     def row_solid_angles(self) -> np.ndarray:
         """Solid angle (H,) of one cell in each row."""

@@ -152,6 +152,11 @@ class Partition(abc.ABC):
         """
         return None
 
+    def grid_shape(self, to_world: np.ndarray) -> tuple[int, int] | None:
+        """(nu, nv) if the cells, turned by ``to_world``, are that lat-long grid's bins one each in
+        index order (``uv_grid``'s bins would be 0..K-1), else None."""
+        return None
+
     def default_refinement(self, target: "Partition", oversample: float = 2.0) -> int:
         """A sub-cell factor small enough that sub-cells of self are finer than target's cells."""
         ratio = float(self.solid_angles.max() / target.solid_angles.min())
