@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from ..errors import DomegaError
-from .common import add_env_args, load_env
+from .common import add_env_args
 
 
 def _fraction(value):
@@ -47,11 +47,12 @@ def info_dict(env) -> dict:
 def _power(radiance, solid_angles):
     from ..environment.envmap import _power as power
 
-    return power(np.ascontiguousarray(radiance, dtype=np.float64), np.ascontiguousarray(solid_angles, dtype=np.float64))
+    return power(np.ascontiguousarray(radiance), np.ascontiguousarray(solid_angles, dtype=np.float64))
 
 
 def policy_table(path: str, layout: str, nonfinite: str) -> dict:
-    """Power of a map under each negative-value policy, with the absorb statistics."""
+    """Power of a map under each negative-value policy, with the absorb statistics (reads the file;
+    ``domega info`` computes the same table from its one read, :func:`load_with_policies`)."""
     from ..environment.io import load_environment
     from ..environment.policies import apply_negative
 
@@ -67,16 +68,60 @@ def policy_table(path: str, layout: str, nonfinite: str) -> dict:
     return out
 
 
+def load_with_policies(path: str, layout: str = "auto", negative: str = "absorb", nonfinite: str = "error",
+                       yaw: float = 0.0, table: bool | None = None):
+    """(the map as ``load_environment`` gives it, the per-policy table of :func:`policy_table` or
+    None) from one read of the file: keep's and clamp's powers are summed from the pixels as read
+    (clamp's as max(R, 0), the bits of clamping first), then the chosen policy runs in place, and
+    absorb's entry is that result when the policy is absorb (else absorb runs on one float32 copy).
+    ``table``: compute it (None: when the map has negative pixels or the policy is keep, as
+    ``domega info`` shows it). An absorb that fails inside the table gives ``{"error": message}``."""
+    from ..environment.io import check_yaw, finish_environment, read_cells
+    from ..environment.policies import apply_negative, negative_statistics
+
+    yaw = check_yaw(yaw)
+    raw = read_cells(path, layout, nonfinite)
+    r, part = raw.radiance, raw.partition
+    sa = part.solid_angles
+    if table is None:
+        table = negative == "keep" or negative_statistics(r, sa)[0] > 0
+    if not table:
+        return finish_environment(raw, negative, True, yaw), None
+    out = {"keep": {"power": [float(v) for v in _power(r, sa)], "negative_values_left": int(np.count_nonzero(r < 0))},
+           "clamp": {"power": [float(v) for v in _power_clamped(r, sa)], "negative_values_left": 0}}
+    if negative == "absorb":
+        rad, rep = apply_negative(r, sa, "absorb", path, warn=True, partition=part, inplace=True)
+        applied = (rad, rep)
+    else:
+        if negative == "error":
+            apply_negative(r, sa, "error", path)  # raises when there are negative pixels
+        try:
+            rad, rep = apply_negative(r, sa, "absorb", path, warn=False, partition=part)  # a float32 copy
+        except DomegaError as e:
+            out = {"error": str(e)}
+        applied = None
+    if "error" not in out:
+        entry = {"power": [float(v) for v in _power(rad, sa)], "negative_values_left": int(np.count_nonzero(rad < 0))}
+        entry.update({k: v for k, v in rep.items() if k.startswith("absorb_")})
+        out["absorb"] = entry
+        del rad
+    return finish_environment(raw, negative, True, yaw, applied=applied), out
+
+
+def _power_clamped(radiance, solid_angles):
+    from ..environment.envmap import _power_clamped as power
+
+    return power(np.ascontiguousarray(radiance), np.ascontiguousarray(solid_angles, dtype=np.float64))
+
+
 def cmd_info(args) -> int:
     from ..environment.policies import percent_of_power
 
-    env = load_env(args)
+    # One read: the per-policy table comes from the same pixels as the map (no second load).
+    env, table = load_with_policies(args.env, args.layout, args.negative, args.nonfinite, args.yaw)
     d = info_dict(env)
-    if d["negative_pixels"] or args.negative == "keep":
-        try:
-            d["policies"] = policy_table(args.env, args.layout, args.nonfinite)
-        except DomegaError as e:  # e.g. a channel whose total is negative cannot be absorbed
-            d["policies"] = {"error": str(e)}
+    if table is not None:
+        d["policies"] = table  # {"error": ...} when absorb cannot run (a channel whose total is negative)
     if args.json:
         print(json.dumps(d))
         return 0

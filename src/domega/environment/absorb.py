@@ -63,8 +63,8 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
         ch = "RGB"[bad[0]]
         raise DomegaError(f"{source}: the total power of channel {ch} is {total[bad[0]]:.4g} <= 0, so its negative "
                           "values cannot be absorbed; the file is broken (use --negative keep or clamp to force it)")
-    if out is None:
-        out = np.array(radiance, dtype=np.float64)
+    if out is None:  # a copy, float32 kept as float32
+        out = np.array(radiance, dtype=np.float32 if radiance.dtype == np.float32 else np.float64)
     k = len(sa)
     if not any(len(n) for n in negatives):
         return out, {"absorb_max_angle_deg": 0.0, "absorb_relocated_fraction": 0.0,

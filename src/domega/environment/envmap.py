@@ -187,3 +187,16 @@ def _power(radiance, solid_angles):
         for c in range(3):
             p[c] += radiance[k, c] * solid_angles[k]
     return p
+
+
+@njit(cache=True)
+def _power_clamped(radiance, solid_angles):
+    # _power of max(R, 0), in the same order: the clamp policy's power without its copy of the map
+    p = np.zeros(3)
+    for k in range(radiance.shape[0]):
+        for c in range(3):
+            v = np.float64(radiance[k, c])
+            if v < 0.0:
+                v = 0.0
+            p[c] += v * solid_angles[k]
+    return p

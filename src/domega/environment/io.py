@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -210,10 +211,30 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
     ``layout`` is one of ``auto``, ``latlong``, ``cross-h``, ``cross-v``, ``faces``; the
     negative and non-finite policies are those of :mod:`domega.environment.policies`; ``yaw``
     turns the map about +Y by that many degrees (``--yaw``). A map with no power (every pixel 0
-    after the policies) loads, with a warning (``warn``).
+    after the policies) loads, with a warning (``warn``). The map keeps the file's float32 pixels
+    as its radiance (no float64 copy; the policies work in place).
     """
     path = str(path)
     yaw = check_yaw(yaw)  # before the file is read
+    raw = read_cells(path, layout, nonfinite)
+    return finish_environment(raw, negative, warn, yaw)
+
+
+@dataclass
+class RawCells:
+    """A map as read, before the negative policy: its partition, its float32 radiance (K, 3),
+    writeable and owned, and the report so far (:func:`read_cells`)."""
+
+    path: str
+    partition: object
+    radiance: np.ndarray
+    layout: str
+    report: dict
+
+
+def read_cells(path: str, layout: str = "auto", nonfinite: str = "error") -> RawCells:
+    """Read a map's pixels into per-cell float32 radiance, with the non-finite policy applied."""
+    path = str(path)
     if layout not in LAYOUTS:
         raise DomegaError(f"unknown --layout {layout!r}; use one of {', '.join(LAYOUTS)}")
     if layout == "faces" or (layout == "auto" and "{face}" in path):
@@ -244,18 +265,30 @@ def load_environment(path: str | os.PathLike, layout: str = "auto", negative: st
             cells = faces_from_cross(img, layout)
             partition = Cubemap(cells.shape[1])
         del img
+    # The file's float32 pixels are the map's radiance: a view of them when they are laid out in
+    # cell order already (lat-long), else one float32 copy.
+    radiance = np.ascontiguousarray(partition.from_image(cells), dtype=np.float32)
+    if not radiance.flags.writeable or not radiance.flags.owndata and radiance.base is not cells:
+        radiance = radiance.copy()
+    del cells
+    return RawCells(path, partition, radiance, layout, report)
+
+
+def finish_environment(raw: RawCells, negative: str = "absorb", warn: bool = True, yaw: float = 0.0,
+                       applied: tuple[np.ndarray, dict] | None = None) -> EnvironmentMap:
+    """The map of ``raw`` under the ``negative`` policy (applied in place: ``raw.radiance`` becomes
+    the map's read-only radiance, so ``raw`` is used up), turned by ``yaw`` degrees. ``applied``:
+    (radiance, report) of that policy when the caller has applied it already (``domega info``)."""
+    path, partition = raw.path, raw.partition
     try:
-        # The one float64 copy of the pixels (the map's radiance); the float32 image goes.
-        radiance = np.empty((partition.size, 3))
-        radiance[...] = partition.from_image(cells)
-        del cells
-        radiance, neg_report = apply_negative(radiance, partition.solid_angles, negative, path, warn=warn,
-                                              partition=partition, inplace=True)
+        radiance, neg_report = applied if applied is not None else apply_negative(
+            raw.radiance, partition.solid_angles, negative, path, warn=warn, partition=partition, inplace=True)
     except MemoryError:
         raise DomegaError(f"{path}: out of memory loading a map of {partition.size} cells ({partition.spec}); "
                           f"it needs about {partition.size * LOAD_BYTES_PER_CELL / 2**30:.1f} GiB") from None
-    radiance.setflags(write=False)  # EnvironmentMap takes a read-only float64 array as it is
-    report = {**report, **neg_report, "layout": layout, "file": path}
+    raw.radiance = None
+    radiance.setflags(write=False)  # EnvironmentMap takes a read-only float32 or float64 array as it is
+    report = {**raw.report, **neg_report, "layout": raw.layout, "file": path}
     env = EnvironmentMap(partition, radiance, name=Path(path).stem.replace("{face}", ""), report=report)
     if warn:
         warn_no_power(env, path)

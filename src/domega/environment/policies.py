@@ -65,7 +65,8 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
     ``directions`` (K, 3), or a function of cell indices returning theirs, and ``grid`` (W, H) when
     the cells are a lat-long grid, are what ``absorb`` needs (:func:`.absorb.absorb_radiance`).
     ``partition`` gives both (its ``directions_of`` and ``uv_grid``), computed only where needed.
-    ``inplace``: ``absorb`` and ``clamp`` may write into ``radiance`` (float64, owned by the caller).
+    ``inplace``: ``absorb`` and ``clamp`` may write into ``radiance`` (float64 or float32, owned by the
+    caller; in float32 the values ``absorb`` changes are rounded to float32).
     """
     if policy not in NEGATIVE_POLICIES:
         raise DomegaError(f"unknown --negative policy {policy!r}; use one of {', '.join(NEGATIVE_POLICIES)}")
@@ -89,7 +90,7 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
             directions, grid = partition_geometry(partition)
         if directions is None:
             raise ValueError("the absorb policy needs the cell directions")
-        owned = inplace and radiance.dtype == np.float64 and radiance.flags.writeable
+        owned = inplace and radiance.dtype in (np.float64, np.float32) and radiance.flags.writeable
         absorbed, stats = absorb_radiance(radiance, solid_angles, directions, source,
                                           out=radiance if owned else None, grid=grid)
         report.update(stats)
@@ -105,8 +106,8 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
             f"{source}: clamped {cells} negative pixel(s) to 0 ({percent_of_power(frac, 'added')})",
             DomegaWarning, stacklevel=3,
         )
-    if inplace and radiance.dtype == np.float64 and radiance.flags.writeable:
-        return np.maximum(radiance, 0.0, out=radiance), report
+    if inplace and radiance.dtype in (np.float64, np.float32) and radiance.flags.writeable:
+        return np.maximum(radiance, radiance.dtype.type(0.0), out=radiance), report
     return np.maximum(radiance, 0.0), report
 
 
