@@ -93,7 +93,10 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
     for c, (t, values) in enumerate(changes):
         was = radiance[t, c] * sa[t]  # radiance[:, c] is not written before this line
         # Cells whose R^Delta the absorption left as it was keep their radiance bit for bit.
-        out[t, c] = np.where(values == was, radiance[t, c], values / sa[t])
+        new = np.where(values == was, radiance[t, c], values / sa[t])
+        if out.dtype == np.float32:  # float32 storage: round so that the channel's sum is kept
+            new = _round_keeping_sum(new, values, sa[t], values != was)
+        out[t, c] = new
     from .envmap import LUMINANCE_WEIGHTS
 
     max_angle = 2.0 * np.arcsin(min(1.0, max_chord / 2.0))
@@ -103,6 +106,29 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
         "absorb_relocated_fraction_rgb": [float(v) for v in moved / total],
     }
     return out, stats
+
+
+def _round_keeping_sum(new, values, sa, changed):
+    """Float32 radiance of the changed cells whose R^Delta (radiance x sa) sums to that of
+    ``values`` to float64 rounding: each cell's float32 rounding error is carried into the next
+    changed cell, the largest R^Delta first, so what is left is below the rounding of the smallest
+    (a map stored in float32 keeps absorb's 'total power unchanged'). No value turns negative;
+    zeros stay zero."""
+    idx = np.flatnonzero(changed & (values > 0.0))
+    idx = idx[np.argsort(-values[idx], kind="stable")]
+    out = new.astype(np.float32)
+    _carry_rounding(idx, values, sa, out)
+    return out
+
+
+@njit(cache=True)
+def _carry_rounding(idx, values, sa, out):
+    carry = 0.0
+    for i in idx:
+        target = values[i] + carry
+        x = np.float32(target / sa[i]) if target > 0.0 else np.float32(0.0)
+        carry = target - np.float64(x) * sa[i]
+        out[i] = x
 
 
 #: the first search radius (rad) around negative cells on a lat-long grid: 2 degrees (the shared
