@@ -50,14 +50,11 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
     others), which gives the same result as searching every cell whenever no neighbourhood
     reaches past ``radius``; otherwise the radius grows 4x and the policy runs again.
     """
-    sa = np.asarray(solid_angles, dtype=np.float64)
-    total = np.zeros(3)
-    negatives = []
-    for c in range(3):
-        col = radiance[:, c] * sa  # seed Eq. 12, one channel (K,) at a time
-        total[c] = col.sum()
-        negatives.append(np.flatnonzero(col < 0.0))
-        del col
+    sa = np.ascontiguousarray(solid_angles, dtype=np.float64)
+    # Per channel: the total R^Delta (seed Eq. 12; blocked sums) and the cells where it is negative,
+    # in one compiled pass over the map, no (K,) temporary.
+    total, counts = _channel_totals(np.ascontiguousarray(radiance), sa)
+    negatives = list(_negative_cells(np.ascontiguousarray(radiance), sa, counts))
     bad = np.flatnonzero(total <= 0.0)
     if len(bad):
         ch = "RGB"[bad[0]]
@@ -106,6 +103,39 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
         "absorb_relocated_fraction_rgb": [float(v) for v in moved / total],
     }
     return out, stats
+
+
+@njit(cache=True)
+def _channel_totals(r, sa):
+    """(sum of R^Delta per channel, cells with a negative R^Delta per channel): blocks of 4096
+    cells summed first, then the blocks in order (as ``policies._negative_statistics``)."""
+    total = np.zeros(3)
+    counts = np.zeros(3, dtype=np.int64)
+    k = r.shape[0]
+    for b0 in range(0, k, 4096):
+        s = np.zeros(3)
+        for j in range(b0, min(k, b0 + 4096)):
+            for c in range(3):
+                e = np.float64(r[j, c]) * sa[j]
+                s[c] += e
+                if e < 0.0:
+                    counts[c] += 1
+        for c in range(3):
+            total[c] += s[c]
+    return total, counts
+
+
+@njit(cache=True)
+def _negative_cells(r, sa, counts):
+    out = (np.empty(counts[0], dtype=np.int64), np.empty(counts[1], dtype=np.int64),
+           np.empty(counts[2], dtype=np.int64))
+    n = np.zeros(3, dtype=np.int64)
+    for j in range(r.shape[0]):
+        for c in range(3):
+            if np.float64(r[j, c]) * sa[j] < 0.0:
+                out[c][n[c]] = j
+                n[c] += 1
+    return out
 
 
 def _round_keeping_sum(new, values, sa, changed):
