@@ -83,20 +83,22 @@ def load_with_policies(path: str, layout: str = "auto", negative: str = "absorb"
     raw = read_cells(path, layout, nonfinite)
     r, part = raw.radiance, raw.partition
     sa = part.solid_angles
+    stats = negative_statistics(r, sa)  # one pass, handed to the policy
     if table is None:
-        table = negative == "keep" or negative_statistics(r, sa)[0] > 0
+        table = negative == "keep" or stats[0] > 0
     if not table:
-        return finish_environment(raw, negative, True, yaw), None
+        rad, rep = apply_negative(r, sa, negative, path, warn=True, partition=part, inplace=True, statistics=stats)
+        return finish_environment(raw, negative, True, yaw, applied=(rad, rep)), None
     out = {"keep": {"power": [float(v) for v in _power(r, sa)], "negative_values_left": int(np.count_nonzero(r < 0))},
            "clamp": {"power": [float(v) for v in _power_clamped(r, sa)], "negative_values_left": 0}}
     if negative == "absorb":
-        rad, rep = apply_negative(r, sa, "absorb", path, warn=True, partition=part, inplace=True)
+        rad, rep = apply_negative(r, sa, "absorb", path, warn=True, partition=part, inplace=True, statistics=stats)
         applied = (rad, rep)
     else:
         if negative == "error":
-            apply_negative(r, sa, "error", path)  # raises when there are negative pixels
+            apply_negative(r, sa, "error", path, statistics=stats)  # raises when there are negative pixels
         try:
-            rad, rep = apply_negative(r, sa, "absorb", path, warn=False, partition=part)  # a float32 copy
+            rad, rep = apply_negative(r, sa, "absorb", path, warn=False, partition=part, statistics=stats)  # a copy
         except DomegaError as e:
             out = {"error": str(e)}
         applied = None

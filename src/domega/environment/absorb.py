@@ -36,7 +36,8 @@ def absorb_negative(irradiance: np.ndarray, directions, source: str = "map") -> 
 
 
 def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, source: str,
-                    out: np.ndarray | None = None, grid: tuple[int, int] | None = None) -> tuple[np.ndarray, dict]:
+                    out: np.ndarray | None = None, grid: tuple[int, int] | None = None,
+                    totals: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """The absorbed radiance (K, 3) of a map with ``radiance`` (K, 3) on cells of ``solid_angles``,
     and the statistics: the policy runs on R^Delta = R Delta omega (seed Eq. 12) one channel at a
     time, and only the cells it changed get a new radiance (R^Delta / Delta omega); every other
@@ -53,8 +54,11 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
     sa = np.ascontiguousarray(solid_angles, dtype=np.float64)
     # Per channel: the total R^Delta (seed Eq. 12; blocked sums) and the cells where it is negative,
     # in one compiled pass over the map, no (K,) temporary.
-    total, counts = _channel_totals(np.ascontiguousarray(radiance), sa)
-    negatives = list(_negative_cells(np.ascontiguousarray(radiance), sa, counts))
+    r = np.ascontiguousarray(radiance)
+    # ``totals``: the same blocked sums, from ``policies.negative_statistics`` (the caller's pass)
+    total = np.array(totals, dtype=np.float64) if totals is not None else _channel_totals(r, sa)
+    negatives = list(_negative_cells(r, sa))
+    del r
     bad = np.flatnonzero(total <= 0.0)
     if len(bad):
         ch = "RGB"[bad[0]]
@@ -107,26 +111,28 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
 
 @njit(cache=True)
 def _channel_totals(r, sa):
-    """(sum of R^Delta per channel, cells with a negative R^Delta per channel): blocks of 4096
-    cells summed first, then the blocks in order (as ``policies._negative_statistics``)."""
+    """Sum of R^Delta per channel: blocks of 4096 cells summed first, then the blocks in order
+    (the bits of ``policies.negative_statistics``' signed sum)."""
     total = np.zeros(3)
-    counts = np.zeros(3, dtype=np.int64)
     k = r.shape[0]
     for b0 in range(0, k, 4096):
         s = np.zeros(3)
         for j in range(b0, min(k, b0 + 4096)):
             for c in range(3):
-                e = np.float64(r[j, c]) * sa[j]
-                s[c] += e
-                if e < 0.0:
-                    counts[c] += 1
+                s[c] += np.float64(r[j, c]) * sa[j]
         for c in range(3):
             total[c] += s[c]
-    return total, counts
+    return total
 
 
 @njit(cache=True)
-def _negative_cells(r, sa, counts):
+def _negative_cells(r, sa):
+    """The cells with a negative R^Delta, per channel, in index order (counted, then listed)."""
+    counts = np.zeros(3, dtype=np.int64)
+    for j in range(r.shape[0]):
+        for c in range(3):
+            if np.float64(r[j, c]) * sa[j] < 0.0:
+                counts[c] += 1
     out = (np.empty(counts[0], dtype=np.int64), np.empty(counts[1], dtype=np.int64),
            np.empty(counts[2], dtype=np.int64))
     n = np.zeros(3, dtype=np.int64)

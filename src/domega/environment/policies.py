@@ -54,7 +54,7 @@ def percent_of_power(fraction: float | None, verb: str = "") -> str:
 
 def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, source: str,
                    warn: bool = True, directions=None, grid: tuple[int, int] | None = None,
-                   inplace: bool = False, partition=None) -> tuple[np.ndarray, dict]:
+                   inplace: bool = False, partition=None, statistics=None) -> tuple[np.ndarray, dict]:
     """Apply a negative-value policy to per-cell radiance (K, 3); return it and a report.
 
     The report gives ``negative_pixels`` (cells with any channel < 0) and
@@ -65,12 +65,13 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
     ``directions`` (K, 3), or a function of cell indices returning theirs, and ``grid`` (W, H) when
     the cells are a lat-long grid, are what ``absorb`` needs (:func:`.absorb.absorb_radiance`).
     ``partition`` gives both (its ``directions_of`` and ``uv_grid``), computed only where needed.
+    ``statistics``: :func:`negative_statistics` of ``radiance`` when the caller has them already.
     ``inplace``: ``absorb`` and ``clamp`` may write into ``radiance`` (float64 or float32, owned by the
     caller; in float32 the values ``absorb`` changes are rounded to float32).
     """
     if policy not in NEGATIVE_POLICIES:
         raise DomegaError(f"unknown --negative policy {policy!r}; use one of {', '.join(NEGATIVE_POLICIES)}")
-    cells, signed, removed, low = negative_statistics(radiance, solid_angles)
+    cells, signed, removed, low = statistics if statistics is not None else negative_statistics(radiance, solid_angles)
     from .envmap import LUMINANCE_WEIGHTS
 
     total_lum = float(signed @ LUMINANCE_WEIGHTS)
@@ -92,7 +93,8 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
             raise ValueError("the absorb policy needs the cell directions")
         owned = inplace and radiance.dtype in (np.float64, np.float32) and radiance.flags.writeable
         absorbed, stats = absorb_radiance(radiance, solid_angles, directions, source,
-                                          out=radiance if owned else None, grid=grid)
+                                          out=radiance if owned else None, grid=grid,
+                                          totals=signed if len(radiance) and radiance.ndim == 2 else None)
         report.update(stats)
         if warn:
             warnings.warn(
