@@ -52,11 +52,12 @@ BRDF = "ggx:alpha=0.2"
 #: the 16K row needs this much available memory (its map is 1.6 GB in float32)
 BIG_FREE = 10e9
 #: the bench never runs a measurement whose process would hold more than this (a shared machine)
-MAX_BYTES = 6.5e9
-#: peak bytes per map cell of each measurement, measured at 2048x1024 (peak RSS less the 0.2 GB of an
-#: idle process): what decides whether it runs at a size (``MAX_BYTES``)
-BYTES_PER_CELL = {"steps": 56, "quadrature": 80, "tiling": 140, "tree": 380, "bilinear": 32 + 4 * 92,
-                  "info": 143, "lights": 176, "render": 160, "cut": 715}
+MAX_BYTES = 7.5e9
+#: peak bytes per map cell of each measurement (peak RSS less the 0.2 GB of an idle process; info and
+#: lights measured at 4096x2048 and 8192x4096 after issue 13's float32 storage, the rest at 2048x1024
+#: before it): what decides whether it runs at a size (``MAX_BYTES``)
+BYTES_PER_CELL = {"steps": 40, "quadrature": 80, "tiling": 140, "tree": 380, "bilinear": 32 + 4 * 92,
+                  "info": 40, "lights": 50, "render": 160, "cut": 715}
 
 
 def cpu_flags() -> tuple[str, str]:
@@ -209,8 +210,7 @@ def child_steps(path: str, bilinear: bool) -> None:
     h, w = img.shape[:2]
     part = LatLong(w, h)
     sa = part.solid_angles
-    rad = np.empty((part.size, 3))
-    rad[...] = img.reshape(-1, 3)
+    rad = img.reshape(-1, 3)  # the map's radiance is the file's float32 pixels, as load_environment keeps them
     img = None
     timed("negative policy (absorb)", lambda: apply_negative(rad, sa, "absorb", path, warn=False, partition=part,
                                                              inplace=True))

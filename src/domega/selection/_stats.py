@@ -193,7 +193,7 @@ def lobe_moments(labels, geo, ev, lum, sa, lum_sum, omega, light_dir, count, spl
     through its energy centroid across its major axis. Returns (cells, power, unit energy centroid,
     major axis, sigma) of the four lobes (``_lobe_fit``, ``principal_axes``)."""
     k = labels.shape[0]
-    comp = np.empty(k, dtype=np.int64)
+    comp = np.empty(k, dtype=np.int32)  # 4 count lobes fit in int32: half the memory of int64
     # Split each region into its bright cells and the rest.
     for i in range(k):
         r = labels[i]
