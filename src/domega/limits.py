@@ -204,3 +204,21 @@ def check_mips(mips, flag: str = "--mips"):
         raise DomegaError(f"{flag} must be between 1 and {MAX_MIPS} levels, got {mips} (level {MAX_MIPS} of a map "
                           f"is 2^{MAX_MIPS} = {2 ** MAX_MIPS} times smaller per side than the map)")
     return mips
+
+
+def prefer_small_pages() -> None:
+    """Stop NumPy from asking the kernel for transparent huge pages for this process's arrays.
+
+    Where THP's ``defrag`` is ``madvise`` (this project's machines), each first touch of a large
+    NumPy array can stall in direct compaction: measured on a 4096x2048 map, ``domega info`` spent
+    0.7 to 1.4 s of system time with huge pages and 0.38 s without (a 200 MB float64 array: 0.45 s
+    against 0.07 s). The commands that read a map once and leave (``info``, ``lights``) call this;
+    the kernels that stream over arrays many times keep NumPy's default."""
+    try:
+        from numpy._core.multiarray import _set_madvise_hugepage
+    except ImportError:  # NumPy < 2
+        try:
+            from numpy.core.multiarray import _set_madvise_hugepage
+        except ImportError:
+            return
+    _set_madvise_hugepage(False)

@@ -118,6 +118,9 @@ def _power_clamped(radiance, solid_angles):
 
 def cmd_info(args) -> int:
     from ..environment.policies import percent_of_power
+    from ..limits import prefer_small_pages
+
+    prefer_small_pages()  # one read, no reuse: huge pages cost more than they save here
 
     # One read: the per-policy table comes from the same pixels as the map (no second load).
     env, table = load_with_policies(args.env, args.layout, args.negative, args.nonfinite, args.yaw)

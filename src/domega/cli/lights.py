@@ -14,6 +14,9 @@ def cmd_lights(args) -> int:
     from ..limits import check_lights
 
     check_lights(args.count)  # before the map is loaded
+    from ..limits import prefer_small_pages
+
+    prefer_small_pages()  # one read, no reuse: huge pages cost more than they save here
     out = check_output(args.output, (".json",), "-o")
     gltf = check_output(args.gltf, (".gltf",), "--gltf") if args.gltf else None
     mts = check_output(args.mitsuba, (".json",), "--mitsuba") if args.mitsuba else None
