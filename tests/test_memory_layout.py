@@ -118,3 +118,14 @@ class _nothing:
 
     def __exit__(self, *exc):
         return False
+
+
+def test_blocked_luminance_has_numpy_bits(hdri_dir):
+    from domega.environment.envmap import LUMINANCE_WEIGHTS, luminance
+
+    env = load_environment(hdri_dir / "sky.exr", negative="keep", warn=False)  # signed values
+    sa = env.partition.solid_angles
+    r64 = env.radiance.astype(np.float64)
+    want = np.maximum((r64 * sa[:, None]) @ LUMINANCE_WEIGHTS, 0.0)
+    assert np.array_equal(luminance(env.radiance, sa, positive=True).view(np.int64), want.view(np.int64))
+    assert np.array_equal(luminance(env.radiance).view(np.int64), (r64 @ LUMINANCE_WEIGHTS).view(np.int64))

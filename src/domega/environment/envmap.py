@@ -151,6 +151,10 @@ def luminance(values: np.ndarray, solid_angles: np.ndarray | None = None, positi
     if v.ndim == 1:  # one channel already
         out = np.asarray(v, dtype=np.float64) * (1.0 if solid_angles is None else solid_angles)
         return np.maximum(out, 0.0) if positive else out
+    if v.ndim == 2 and v.shape[1] == 3 and v.dtype in (np.float32, np.float64):
+        sa = np.zeros(0) if solid_angles is None else np.ascontiguousarray(solid_angles, dtype=np.float64)
+        return _luminance(np.ascontiguousarray(v), sa, solid_angles is not None, positive,
+                          np.ascontiguousarray(LUMINANCE_WEIGHTS))
     out = np.empty(len(v))
     for b0 in range(0, len(v), BLOCK):
         blk = np.asarray(v[b0:b0 + BLOCK], dtype=np.float64)
@@ -159,6 +163,29 @@ def luminance(values: np.ndarray, solid_angles: np.ndarray | None = None, positi
         lum = blk @ LUMINANCE_WEIGHTS
         out[b0:b0 + len(blk)] = np.maximum(lum, 0.0) if positive else lum
     return out
+
+
+@njit(cache=True, fastmath={"contract"})
+def _luminance(v, sa, scaled, positive, w):
+    # NumPy's (K, 3) @ (3,) is w0 x0 + w1 x1 + w2 x2 with the two additions fused into FMAs (the
+    # 'contract' flag lets LLVM do the same): tests/test_memory_layout.py pins the bits against it.
+    out = np.empty(v.shape[0])
+    for k in range(v.shape[0]):
+        x0, x1, x2 = np.float64(v[k, 0]), np.float64(v[k, 1]), np.float64(v[k, 2])
+        if scaled:
+            x0 = _no_fma(x0 * sa[k])  # seed Eq. 12, rounded like NumPy's product
+            x1 = _no_fma(x1 * sa[k])
+            x2 = _no_fma(x2 * sa[k])
+        y = x0 * w[0] + x1 * w[1] + x2 * w[2]
+        if positive and y < 0.0:  # np.maximum(y, 0): -0.0 and NaN stay as they are
+            y = 0.0
+        out[k] = y
+    return out
+
+
+@njit(inline="never")
+def _no_fma(x):
+    return x  # a call boundary, so the product before it is rounded, never fused into an FMA
 
 
 def positive_luminance(values: np.ndarray, solid_angles: np.ndarray | None = None) -> np.ndarray:

@@ -26,11 +26,12 @@ from .layout import LAYOUTS, check_layout, detect_layout, faces_from_cross
 from .policies import apply_negative, apply_nonfinite
 
 
-#: Peak bytes per map cell while a map loads: the float32 pixels (12) and the float64 radiance (24)
-#: side by side, the solid angles (8) and the negative policy's work (``absorb`` searches only
-#: near the negative cells of a lat-long map); measured 55.8 on a 4096x2048 map (ru_maxrss of
-#: ``load_environment``; 200 before issue 13). The refusal before reading uses it.
-LOAD_BYTES_PER_CELL = 64
+#: Peak bytes per map cell while a map loads: the float32 pixels (12), which are the map's radiance,
+#: the solid angles (8) and the policies' work (the non-finite check's masks; ``absorb`` searches
+#: only near the negative cells of a lat-long map); measured 27.5 on a 4096x2048 map (peak RSS of
+#: ``load_environment`` less an idle process's; 56 with the float64 radiance of before, 200 before
+#: issue 13). The refusal before reading uses it.
+LOAD_BYTES_PER_CELL = 32
 #: the PNG preview's exposure range in stops (2^64 ~ 1.8e19 already maps any float32 pixel to 0 or 1)
 MAX_EXPOSURE = 64
 

@@ -159,6 +159,7 @@ class LightSet:
     def to_dict(self) -> dict:
         sel = self.selection
         lights = []
+        cells_per_light = None  # a box set's cells per light, counted on first use
         for i in range(self.count):
             d = {
                 "direction": [float(v) for v in self.directions[i]],
@@ -173,7 +174,9 @@ class LightSet:
                 if self.weights == "voronoi":  # a Dirac light: its cell, as for transpose weights
                     d["cell"] = int(sel.representative[i])
                 d["representative_cell"] = int(sel.representative[i])
-                d["cells"] = int(np.count_nonzero(sel.labels == i)) if self.count <= 4096 else None
+                if cells_per_light is None:  # one pass over the labels for every light, not one per light
+                    cells_per_light = np.bincount(sel.labels, minlength=self.count) if self.count <= 4096 else ()
+                d["cells"] = int(cells_per_light[i]) if self.count <= 4096 else None
             if self.lobes is not None:
                 lb, j = self.lobes, self.lobes.of(i)
                 d["lobes"] = [{"direction": lb.direction[q].tolist(), "tangent": lb.tangent[q].tolist(),
