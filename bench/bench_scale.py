@@ -322,7 +322,7 @@ def table(info: dict, rows: list[dict], sizes) -> str:
         "<= 0.5); the RSS budget is item 7's 4x the map's float32 size + 1 GB; the wall floor is item 1's "
         "for whole processes (`info` 3x the read + start-up + 1 s, `lights` 4x the read + start-up + 2 s, "
         "start-up being `domega --version`'s wall time). A measurement whose process would hold more than "
-        f"{MAX_BYTES / 1e9:.1f} GB (bytes per cell measured at 2048x1024) is not run on this shared machine. "
+        f"{MAX_BYTES / 1e9:.1f} GB (bytes per cell as measured, `BYTES_PER_CELL` in the bench) is not run on this shared machine. "
         "Re-run with `python bench/bench_scale.py` (`--sizes 512,2048`, `--quick`).",
         "",
         "| map | row | CPU-s | wall s | CPU / read CPU | wall / read wall | 1-min load | peak RSS (GB) "
