@@ -28,9 +28,10 @@ from .policies import apply_negative, apply_nonfinite
 
 #: Peak bytes per map cell while a map loads: the float32 pixels (12), which are the map's radiance,
 #: the solid angles (8) and the policies' work (the non-finite check's masks; ``absorb`` searches
-#: only near the negative cells of a lat-long map); measured 27.5 on a 4096x2048 map (peak RSS of
-#: ``load_environment`` less an idle process's; 56 with the float64 radiance of before, 200 before
-#: issue 13). The refusal before reading uses it.
+#: only near the negative cells of a lat-long map); measured 20 on a 4096x2048 lat-long map (peak RSS
+#: of ``load_environment`` less an idle process's; 56 with the float64 radiance of before, 200 before
+#: issue 13); a cross-layout cube map adds its float32 copy of the faces (12). The refusal before
+#: reading uses it.
 LOAD_BYTES_PER_CELL = 32
 #: the PNG preview's exposure range in stops (2^64 ~ 1.8e19 already maps any float32 pixel to 0 or 1)
 MAX_EXPOSURE = 64

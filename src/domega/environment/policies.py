@@ -160,5 +160,8 @@ def _negative_statistics(r, sa):
 
 def partition_geometry(partition) -> tuple:
     """(directions function of cell indices, (W, H) or None) of a partition, as ``absorb`` takes them."""
-    grid = partition.uv_grid(np.eye(3))
-    return partition.directions_of, (None if grid is None else (int(grid[0]), int(grid[1])))
+    shape = partition.grid_shape(np.eye(3))  # (W, H) without uv_grid's (K,) bin array
+    if shape is None:
+        grid = partition.uv_grid(np.eye(3))
+        shape = None if grid is None else grid[:2]
+    return partition.directions_of, (None if shape is None else (int(shape[0]), int(shape[1])))
