@@ -36,7 +36,8 @@ def absorb_negative(irradiance: np.ndarray, directions, source: str = "map") -> 
 
 
 def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, source: str,
-                    out: np.ndarray | None = None, grid: tuple[int, int] | None = None) -> tuple[np.ndarray, dict]:
+                    out: np.ndarray | None = None, grid: tuple[int, int] | None = None,
+                    totals: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """The absorbed radiance (K, 3) of a map with ``radiance`` (K, 3) on cells of ``solid_angles``,
     and the statistics: the policy runs on R^Delta = R Delta omega (seed Eq. 12) one channel at a
     time, and only the cells it changed get a new radiance (R^Delta / Delta omega); every other
@@ -50,21 +51,21 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
     others), which gives the same result as searching every cell whenever no neighbourhood
     reaches past ``radius``; otherwise the radius grows 4x and the policy runs again.
     """
-    sa = np.asarray(solid_angles, dtype=np.float64)
-    total = np.zeros(3)
-    negatives = []
-    for c in range(3):
-        col = radiance[:, c] * sa  # seed Eq. 12, one channel (K,) at a time
-        total[c] = col.sum()
-        negatives.append(np.flatnonzero(col < 0.0))
-        del col
+    sa = np.ascontiguousarray(solid_angles, dtype=np.float64)
+    # Per channel: the total R^Delta (seed Eq. 12; blocked sums) and the cells where it is negative,
+    # in one compiled pass over the map, no (K,) temporary.
+    r = np.ascontiguousarray(radiance)
+    # ``totals``: the same blocked sums, from ``policies.negative_statistics`` (the caller's pass)
+    total = np.array(totals, dtype=np.float64) if totals is not None else _channel_totals(r, sa)
+    negatives = list(_negative_cells(r, sa))
+    del r
     bad = np.flatnonzero(total <= 0.0)
     if len(bad):
         ch = "RGB"[bad[0]]
         raise DomegaError(f"{source}: the total power of channel {ch} is {total[bad[0]]:.4g} <= 0, so its negative "
                           "values cannot be absorbed; the file is broken (use --negative keep or clamp to force it)")
-    if out is None:
-        out = np.array(radiance, dtype=np.float64)
+    if out is None:  # a copy, float32 kept as float32
+        out = np.array(radiance, dtype=np.float32 if radiance.dtype == np.float32 else np.float64)
     k = len(sa)
     if not any(len(n) for n in negatives):
         return out, {"absorb_max_angle_deg": 0.0, "absorb_relocated_fraction": 0.0,
@@ -93,7 +94,10 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
     for c, (t, values) in enumerate(changes):
         was = radiance[t, c] * sa[t]  # radiance[:, c] is not written before this line
         # Cells whose R^Delta the absorption left as it was keep their radiance bit for bit.
-        out[t, c] = np.where(values == was, radiance[t, c], values / sa[t])
+        new = np.where(values == was, radiance[t, c], values / sa[t])
+        if out.dtype == np.float32:  # float32 storage: round so that the channel's sum is kept
+            new = _round_keeping_sum(new, values, sa[t], values != was)
+        out[t, c] = new
     from .envmap import LUMINANCE_WEIGHTS
 
     max_angle = 2.0 * np.arcsin(min(1.0, max_chord / 2.0))
@@ -103,6 +107,64 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
         "absorb_relocated_fraction_rgb": [float(v) for v in moved / total],
     }
     return out, stats
+
+
+@njit(cache=True)
+def _channel_totals(r, sa):
+    """Sum of R^Delta per channel: blocks of 4096 cells summed first, then the blocks in order
+    (the bits of ``policies.negative_statistics``' signed sum)."""
+    total = np.zeros(3)
+    k = r.shape[0]
+    for b0 in range(0, k, 4096):
+        s = np.zeros(3)
+        for j in range(b0, min(k, b0 + 4096)):
+            for c in range(3):
+                s[c] += np.float64(r[j, c]) * sa[j]
+        for c in range(3):
+            total[c] += s[c]
+    return total
+
+
+@njit(cache=True)
+def _negative_cells(r, sa):
+    """The cells with a negative R^Delta, per channel, in index order (counted, then listed)."""
+    counts = np.zeros(3, dtype=np.int64)
+    for j in range(r.shape[0]):
+        for c in range(3):
+            if np.float64(r[j, c]) * sa[j] < 0.0:
+                counts[c] += 1
+    out = (np.empty(counts[0], dtype=np.int64), np.empty(counts[1], dtype=np.int64),
+           np.empty(counts[2], dtype=np.int64))
+    n = np.zeros(3, dtype=np.int64)
+    for j in range(r.shape[0]):
+        for c in range(3):
+            if np.float64(r[j, c]) * sa[j] < 0.0:
+                out[c][n[c]] = j
+                n[c] += 1
+    return out
+
+
+def _round_keeping_sum(new, values, sa, changed):
+    """Float32 radiance of the changed cells whose R^Delta (radiance x sa) sums to that of
+    ``values`` to float64 rounding: each cell's float32 rounding error is carried into the next
+    changed cell, the largest R^Delta first, so what is left is below the rounding of the smallest
+    (a map stored in float32 keeps absorb's 'total power unchanged'). No value turns negative;
+    zeros stay zero."""
+    idx = np.flatnonzero(changed & (values > 0.0))
+    idx = idx[np.argsort(-values[idx], kind="stable")]
+    out = new.astype(np.float32)
+    _carry_rounding(idx, values, sa, out)
+    return out
+
+
+@njit(cache=True)
+def _carry_rounding(idx, values, sa, out):
+    carry = 0.0
+    for i in idx:
+        target = values[i] + carry
+        x = np.float32(target / sa[i]) if target > 0.0 else np.float32(0.0)
+        carry = target - np.float64(x) * sa[i]
+        out[i] = x
 
 
 #: the first search radius (rad) around negative cells on a lat-long grid: 2 degrees (the shared

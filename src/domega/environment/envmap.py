@@ -27,8 +27,11 @@ LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
 class EnvironmentMap:
     """Per-cell RGB radiance on ``partition``, rotated into the world by ``to_world``.
 
-    ``radiance`` has shape (K, 3), float64, read-only; ``image`` gives it in the partition's
-    image layout. ``report`` records what the load policies changed (see ``policies``).
+    ``radiance`` has shape (K, 3), read-only: float64, or float32 when given a read-only,
+    C-contiguous float32 array (a map loaded from a file keeps its float32 pixels, half the memory
+    of a float64 copy, issue 13 item 7; every sum over it is taken in float64). ``image`` gives it
+    in the partition's image layout. ``report`` records what the load policies changed (see
+    ``policies``).
     """
 
     partition: Partition
@@ -39,8 +42,9 @@ class EnvironmentMap:
 
     def __post_init__(self):
         r = self.radiance
-        if not (isinstance(r, np.ndarray) and r.dtype == np.float64 and r.flags.c_contiguous and not r.flags.writeable):
-            r = np.array(r, dtype=np.float64, order="C")  # our own copy; a read-only float64 array is used as it is
+        if not (isinstance(r, np.ndarray) and r.dtype in (np.float64, np.float32) and r.flags.c_contiguous
+                and not r.flags.writeable):
+            r = np.array(r, dtype=np.float64, order="C")  # our own copy; a read-only float64/32 array is used as it is
         if r.ndim != 2 or r.shape != (self.partition.size, 3):
             raise ValueError(f"radiance must have shape ({self.partition.size}, 3), got {r.shape}")
         r.setflags(write=False)
@@ -82,7 +86,14 @@ class EnvironmentMap:
         independent of ``to_world`` (a lights.json records it to recognise its map)."""
         import hashlib
 
-        return hashlib.blake2b(memoryview(self.radiance).cast("B"), digest_size=16).hexdigest()
+        h = hashlib.blake2b(digest_size=16)
+        r = self.radiance
+        if r.dtype == np.float64:
+            h.update(memoryview(r).cast("B"))
+        else:  # float32 storage: the float64 bytes of the same values, block by block (the same hash)
+            for b0 in range(0, len(r), BLOCK):
+                h.update(memoryview(np.ascontiguousarray(r[b0:b0 + BLOCK], dtype=np.float64)).cast("B"))
+        return h.hexdigest()
 
     @property
     def luminance_power(self) -> float:
@@ -91,8 +102,8 @@ class EnvironmentMap:
 
     @property
     def luminance(self) -> np.ndarray:
-        """Luminance radiance (K,) per cell."""
-        return self.radiance @ LUMINANCE_WEIGHTS
+        """Luminance radiance (K,) per cell (``radiance @ LUMINANCE_WEIGHTS``, block by block)."""
+        return luminance(self.radiance)
 
     # ---- geometry -------------------------------------------------------------------------
 
@@ -127,6 +138,62 @@ class EnvironmentMap:
         return k, d, float(lum[k])
 
 
+#: rows per block of the blocked per-cell reductions (a float64 (BLOCK, 3) temporary is 24 MB)
+BLOCK = 1 << 20
+
+
+def luminance(values: np.ndarray, solid_angles: np.ndarray | None = None, positive: bool = False) -> np.ndarray:
+    """(K,) float64 luminance of per-cell RGB ``values`` (K, 3), times ``solid_angles`` (K,) first
+    when given (seed Eq. 12: of R^Delta), clipped at 0 if ``positive``. Block by block, with the
+    bits of ``np.maximum((values * solid_angles[:, None]) @ LUMINANCE_WEIGHTS, 0)`` on the whole
+    array (the product is NumPy's, row for row) and no (K, 3) float64 temporary."""
+    v = np.asarray(values)
+    if v.ndim == 1:  # one channel already
+        out = np.asarray(v, dtype=np.float64) * (1.0 if solid_angles is None else solid_angles)
+        return np.maximum(out, 0.0) if positive else out
+    if v.ndim == 2 and v.shape[1] == 3 and v.dtype in (np.float32, np.float64):
+        sa = np.zeros(0) if solid_angles is None else np.ascontiguousarray(solid_angles, dtype=np.float64)
+        return _luminance(np.ascontiguousarray(v), sa, solid_angles is not None, positive,
+                          np.ascontiguousarray(LUMINANCE_WEIGHTS))
+    out = np.empty(len(v))
+    for b0 in range(0, len(v), BLOCK):
+        blk = np.asarray(v[b0:b0 + BLOCK], dtype=np.float64)
+        if solid_angles is not None:
+            blk = blk * solid_angles[b0:b0 + BLOCK, None]
+        lum = blk @ LUMINANCE_WEIGHTS
+        out[b0:b0 + len(blk)] = np.maximum(lum, 0.0) if positive else lum
+    return out
+
+
+@njit(cache=True, fastmath={"contract"})
+def _luminance(v, sa, scaled, positive, w):
+    # NumPy's (K, 3) @ (3,) is w0 x0 + w1 x1 + w2 x2 with the two additions fused into FMAs (the
+    # 'contract' flag lets LLVM do the same): tests/test_memory_layout.py pins the bits against it.
+    out = np.empty(v.shape[0])
+    for k in range(v.shape[0]):
+        x0, x1, x2 = np.float64(v[k, 0]), np.float64(v[k, 1]), np.float64(v[k, 2])
+        if scaled:
+            x0 = _no_fma(x0 * sa[k])  # seed Eq. 12, rounded like NumPy's product
+            x1 = _no_fma(x1 * sa[k])
+            x2 = _no_fma(x2 * sa[k])
+        y = x0 * w[0] + x1 * w[1] + x2 * w[2]
+        if positive and y < 0.0:  # np.maximum(y, 0): -0.0 and NaN stay as they are
+            y = 0.0
+        out[k] = y
+    return out
+
+
+@njit(inline="never")
+def _no_fma(x):
+    return x  # a call boundary, so the product before it is rounded, never fused into an FMA
+
+
+def positive_luminance(values: np.ndarray, solid_angles: np.ndarray | None = None) -> np.ndarray:
+    """max(0, luminance of ``values`` Delta omega), the energy a box light set splits
+    (:func:`luminance` with ``positive``)."""
+    return luminance(values, solid_angles, positive=True)
+
+
 def has_power(env: EnvironmentMap) -> bool:
     """Whether the map's luminance power sum R^Delta is positive (an all-zero map has none)."""
     return bool(float(env.power @ LUMINANCE_WEIGHTS) > 0.0)
@@ -146,4 +213,17 @@ def _power(radiance, solid_angles):
     for k in range(radiance.shape[0]):
         for c in range(3):
             p[c] += radiance[k, c] * solid_angles[k]
+    return p
+
+
+@njit(cache=True)
+def _power_clamped(radiance, solid_angles):
+    # _power of max(R, 0), in the same order: the clamp policy's power without its copy of the map
+    p = np.zeros(3)
+    for k in range(radiance.shape[0]):
+        for c in range(3):
+            v = np.float64(radiance[k, c])
+            if v < 0.0:
+                v = 0.0
+            p[c] += v * solid_angles[k]
     return p
