@@ -31,9 +31,62 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic, overload
 
 INV_PI = 1.0 / math.pi
+
+
+# ---- square roots on the FMA units ----------------------------------------------------------
+# A vector square root (vsqrtpd/vsqrtps) runs on the divider, one instruction per 12-20 cycles,
+# while the FMA units issue two instructions a cycle; GGX with Fresnel needs two roots and a
+# division per pair, which made the reference kernel divider-bound (docs/BENCHMARKS.md,
+# "Reference kernel"). :func:`sqrt_nr` computes sqrt(x) = x / sqrt(x) from the bit-level guess
+# of 1/sqrt(x) (the exponent halved by an integer shift, relative error below 3.5%) refined by
+# Newton's step y <- y (3/2 - x y^2 / 2), which squares the relative error (times 3/2): 3 steps
+# reach 3e-11, 4 reach 1e-20 (float64's is 1.1e-16), so the result
+# is within a few units in the last place of math.sqrt. Plain multiplications and integer
+# operations only, so LLVM vectorizes it at full width; the roots stay off the divider.
+
+_RSQRT_MAGIC = {types.float64: (64, 0x5FE6EB50C7B537A9), types.float32: (32, 0x5F3759DF)}
+
+
+@intrinsic
+def _rsqrt_seed(typingctx, x):
+    """A guess of 1/sqrt(x), x > 0 (float32 or float64): magic - (bits(x) >> 1), as a float."""
+    if x not in _RSQRT_MAGIC:
+        return None
+    bits, magic = _RSQRT_MAGIC[x]
+
+    def codegen(context, builder, signature, args):
+        ity = ir.IntType(bits)
+        i = builder.bitcast(args[0], ity)
+        i = builder.sub(ir.Constant(ity, magic), builder.lshr(i, ir.Constant(ity, 1)))
+        return builder.bitcast(i, args[0].type)
+
+    return x(x), codegen
+
+
+def sqrt_nr(x):
+    """sqrt(x) for x >= 0, 0 at 0: in float64 without the divider (block comment above); in float32
+    the divider's vsqrtps, which is cheaper there than the Newton steps (measured)."""
+
+
+@overload(sqrt_nr, inline="always")
+def _sqrt_nr_impl(x):
+    if x == types.float32:
+        return lambda x: math.sqrt(x)
+
+    def newton(x):
+        h = 0.5 * x
+        y = _rsqrt_seed(x)
+        y = y * (1.5 - h * y * y)
+        y = y * (1.5 - h * y * y)
+        y = y * (1.5 - h * y * y)
+        return x * (y * (1.5 - h * y * y))
+
+    return newton
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -45,7 +98,7 @@ def positive(x):
 @njit(inline="always", cache=True, error_model="numpy")
 def half_cos(cio):
     """h.w_i = sqrt((1 + w_o.w_i)/2)."""
-    return math.sqrt(positive(0.5 + 0.5 * cio))
+    return sqrt_nr(positive(0.5 + 0.5 * cio))
 
 
 # ---- interval arithmetic of the enclosures ---------------------------------------------------
