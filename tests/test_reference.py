@@ -375,3 +375,28 @@ def test_blocks_of_points_give_the_point_by_point_sums(precision):
     rtol = BLOCKED_RTOL[precision]
     np.testing.assert_allclose(blocked, single, rtol=rtol, atol=rtol * np.abs(single).max())
     np.testing.assert_array_equal(blocked, reference(quad, brdf, points, precision=precision).radiance)
+
+
+@pytest.mark.parametrize("spec", TWIN_SPECS[:1] + TWIN_SPECS[3:4])
+def test_float32_quadrature_gives_the_sums_of_its_values(spec):
+    """A quadrature held in float32 (directions and R^Delta): the float64 kernel stores its tile copies
+    in float32 (half the bytes) and widens each value exactly as it reads it, so its sums are those of
+    the same values held in float64, bit for bit. (Rounding a float64 quadrature to float32 instead
+    moves the GGX 0.2 sums here by 3.9e-6 relative, far outside the kernel's 1e-12: the float64
+    kernel never does that, see reference.storage_dtype.)"""
+    from domega.environment import Quadrature
+    from domega.estimator.reference import TILE, tiled
+
+    env = EnvironmentMap(HEALPix(4), np.random.default_rng(34).random((192, 3)), to_world=random_rotation(35))
+    q64 = quadrature(env, "box")
+    q32 = Quadrature(q64.directions.astype(np.float32), q64.irradiance.astype(np.float32), q64.model, q64.source)
+    widened = Quadrature(q32.directions.astype(np.float64), q32.irradiance.astype(np.float64), q64.model, q64.source)
+    d, e, _, _ = tiled(q32, TILE, np.float64)
+    assert {x.dtype for x in d + e} == {np.dtype(np.float32)}
+    assert {x.dtype for x in tiled(q64, TILE, np.float64)[0]} == {np.dtype(np.float64)}
+    points = random_points(seed=36, count=50, above=False)
+    got = reference(q32, parse_brdf(spec), points).radiance
+    assert np.count_nonzero(got[:, 0]) >= 15
+    want = reference(widened, parse_brdf(spec), points).radiance
+    rtol = BLOCKED_RTOL["float64"]
+    np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * np.abs(want).max())

@@ -99,26 +99,45 @@ def tile_order(directions: np.ndarray, tile: int = TILE) -> np.ndarray:
     (a lat-long map's rows, cut into runs of 64, skip 38% on a sphere; these 47%). Works for any
     partition, and for the sub-cells of a bilinear reading.
     """
-    d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
+    d = np.asarray(directions)
+    d = np.ascontiguousarray(d, dtype=d.dtype if d.dtype == np.float32 else np.float64).reshape(-1, 3)
     if len(d) == 0:
         return np.arange(0)
     return kd_nodes(d, int(tile), False)[0]
 
 
+def storage_dtype(array: np.ndarray, dtype) -> np.dtype:
+    """The type the tile-ordered copy of ``array`` is stored in, for F_r evaluated in ``dtype``.
+
+    ``dtype`` itself, except that a float32 input stays float32 for the float64 kernel: the kernel
+    widens each element exactly as it reads it, so the sums are those of the float64 values and
+    the copy takes half the memory (12 bytes per cell per array, not 24). A float64 input is
+    not rounded to float32 for the float64 kernel: that moves the directions by up to 6e-8 and the
+    sums by about 1e-7 relative, against the 1e-12 the float64 kernel is held to (its brute-force
+    twins, tests/test_reference.py).
+    """
+    dtype = np.dtype(dtype)
+    if dtype == np.float64 and np.asarray(array).dtype == np.float32:
+        return np.dtype(np.float32)
+    return dtype
+
+
 def tiled(quad: Quadrature, tile: int = TILE, dtype=np.float64):
     """Quadrature in tile order as 1-D arrays padded to whole tiles (zero R^Delta), and tile cones.
 
-    Directions and R^Delta come in ``dtype`` (the precision F_r is evaluated in); the cones stay
-    float64 (the kernel tests them against the normals as given to it, rounded to ``dtype``;
-    the margin in :func:`tile_cones` covers float64 rounding only, so in float32 a cell within
-    about 1e-7 of a horizon may be culled, a term of that relative size).
+    Directions and R^Delta come in ``dtype`` (the precision F_r is evaluated in), or float32 where
+    the quadrature's own arrays are float32 (:func:`storage_dtype`); the cones stay float64 (the
+    kernel tests them against the normals as given to it, rounded to ``dtype``; the margin in
+    :func:`tile_cones` covers float64 rounding only, so in float32 a cell within about 1e-7 of a
+    horizon may be culled, a term of that relative size). One copy of each, written column by
+    column from the quadrature's arrays (no (K, 3) temporary).
     """
     m = quad.size
     order, axis, sin = _tiling(quad, tile)
     pad = -(-m // tile) * tile
-    d = np.zeros((3, pad), dtype=dtype)
+    d = np.zeros((3, pad), dtype=storage_dtype(quad.directions, dtype))
     d[1, :] = 1.0  # padding: any unit direction; it carries no irradiance
-    e = np.zeros((3, pad), dtype=dtype)
+    e = np.zeros((3, pad), dtype=storage_dtype(quad.irradiance, dtype))
     _gather_columns(quad.directions, order, d)  # no (K, 3) temporary in tile order
     _gather_columns(quad.irradiance, order, e)
     return list(d), list(e), axis, sin
@@ -152,15 +171,49 @@ def _tiling(quad: Quadrature, tile: int):
 
 
 def _build_tiling(quad: Quadrature, tile: int) -> dict:
-    # The k-d order, unless the storage order is already more compact (HEALPix NESTED is).
+    # The k-d order, unless the storage order is already more compact (HEALPix NESTED is). The
+    # cones are taken through the order (no permuted (K, 3) copy of the directions); the order is
+    # stored as int32 where the cells fit (half the bytes per cell of int64).
     best = None
-    for order in (tile_order(quad.directions, tile), np.arange(quad.size)):
-        dirs = quad.directions[order]
-        axis, sin = tile_cones(dirs, tile)
+    index = np.int32 if quad.size < 2**31 else np.int64
+    for order in (tile_order(quad.directions, tile), None):
+        order = np.arange(quad.size, dtype=index) if order is None else order.astype(index, copy=False)
+        axis, sin = _tile_cones_ordered(quad.directions, order, int(tile))
         spread = float(np.arcsin(np.minimum(sin, 1.0)).mean())
         if best is None or spread < best[0]:
             best = (spread, order, axis, sin)
-    return {"order": np.asarray(best[1], dtype=np.int64), "axis": best[2], "sin": best[3]}
+    return {"order": best[1], "axis": best[2], "sin": best[3]}
+
+
+@njit(cache=True)
+def _tile_cones_ordered(d, order, tile):
+    # tile_cones(d[order]) without the copy: the same sums in the same order, in float64
+    m = order.shape[0]
+    nt = -(-m // tile)
+    axis = np.empty((nt, 3))
+    sin = np.empty(nt)
+    for t in range(nt):
+        lo, hi = t * tile, min(m, (t + 1) * tile)
+        sx = sy = sz = 0.0
+        for j in range(lo, hi):
+            k = order[j]
+            sx += np.float64(d[k, 0])
+            sy += np.float64(d[k, 1])
+            sz += np.float64(d[k, 2])
+        norm = np.sqrt(sx * sx + sy * sy + sz * sz)
+        if norm > 1e-12:
+            ax, ay, az = sx / norm, sy / norm, sz / norm
+        else:
+            ax, ay, az = 1.0, 0.0, 0.0
+        cmin = 1.0
+        for j in range(lo, hi):
+            k = order[j]
+            cmin = min(cmin, np.float64(d[k, 0]) * ax + np.float64(d[k, 1]) * ay + np.float64(d[k, 2]) * az)
+        # Half-angle beta of the cone; margin covers rounding in the kernel's dot products.
+        c = min(1.0, max(-1.0, cmin - 1e-9))
+        axis[t, 0], axis[t, 1], axis[t, 2] = ax, ay, az
+        sin[t] = np.sqrt(1.0 - c * c) if c > 0.0 else 2.0
+    return axis, sin
 
 
 def _chunks(n: int, size: int):
