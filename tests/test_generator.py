@@ -99,7 +99,9 @@ def test_a_template_assembles_whatever_the_form_of_its_placeholder_import(cache,
     ci, co, cio = dot_products(1)
     got, want = np.zeros((ci.size, 3)), np.zeros((ci.size, 3))
     module.evaluate_one(brdf.params(), ci, co, cio, got)
-    kernels(brdf).evaluate(brdf.params(), ci, co, cio, want)
+    # generate()'s defaults, as for the template above: kernels(brdf) also rewrites the lobes' square
+    # roots (vector_sqrt, equal to within an ulp or so), so it is not the bitwise twin here.
+    generate(brdf, "reference").evaluate(brdf.params(), ci, co, cio, want)
     np.testing.assert_array_equal(got, want)
     assert np.count_nonzero(want) > ci.size  # not trivially zero
 

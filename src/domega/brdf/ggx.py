@@ -37,9 +37,9 @@ from numba import njit
 
 from ..errors import DomegaError
 from .fresnel import FRESNEL_PARAMS, check_fresnel, conductor_minimum, fresnel_average
-from .lobes import product, scaled, sqrt_nr, unit
+from .lobes import product, scaled, sincos_turns, unit
 from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, as_scalar, check_range, format_rgb, register_lobe
-from .sampling import TWO_PI, rgb_mean, run_pdf, run_sample
+from .sampling import rgb_mean, run_pdf, run_sample
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -68,7 +68,7 @@ def smith_lambda_ggx(alpha, c):
 def ggx_separable(alpha, ci, co, cio):
     """D G1(wi) G1(wo) / (4 co): GGX reflection with F = 1, cosine folded in, Mitsuba's G.
 
-    Written with one square root (:func:`.lobes.sqrt_nr`, off the divider) and one division per pair: with q = 2 + 2 cio = |wi + wo|^2,
+    Written with one square root and one division per pair: with q = 2 + 2 cio = |wi + wo|^2,
     (n.h)^2 = (ci + co)^2 / q, so D = alpha^2 q^2 / (pi u^2) with u = (ci + co)^2 (alpha^2 - 1) + q,
     and G1(ci) = 2 ci / (ci + sqrt(alpha^2 + (1 - alpha^2) ci^2)). Equal to
     ggx_d(alpha, n.h) * smith_g1_ggx(alpha, ci) * smith_g1_ggx(alpha, co) / (4 co).
@@ -77,7 +77,7 @@ def ggx_separable(alpha, ci, co, cio):
     q = 2.0 + 2.0 * cio
     u = (ci + co) * (ci + co) * (a2 - 1.0) + q
     g1o = smith_g1_ggx(alpha, co)  # loop-invariant per shading point
-    den = math.pi * u * u * (ci + sqrt_nr(a2 + (1.0 - a2) * ci * ci)) * (4.0 * co)
+    den = math.pi * u * u * (ci + math.sqrt(a2 + (1.0 - a2) * ci * ci)) * (4.0 * co)
     s = a2 * q * q * 2.0 * ci * g1o / den
     return s if (ci > 0.0 and co > 0.0) else 0.0
 
@@ -93,7 +93,7 @@ def ggx_correlated(alpha, ci, co, cio):
     q = 2.0 + 2.0 * cio
     u = (ci + co) * (ci + co) * (a2 - 1.0) + q
     lo = smith_lambda_ggx(alpha, co)  # loop-invariant per shading point
-    den = math.pi * u * u * (ci * (1.0 + 2.0 * lo) + sqrt_nr(ci * ci + a2 * (1.0 - ci * ci))) * (4.0 * co)
+    den = math.pi * u * u * (ci * (1.0 + 2.0 * lo) + math.sqrt(ci * ci + a2 * (1.0 - ci * ci))) * (4.0 * co)
     s = a2 * q * q * 2.0 * ci / den
     return s if (ci > 0.0 and co > 0.0) else 0.0
 
@@ -152,9 +152,9 @@ def ggx_sample(p, o, wx, wy, wz, u1, u2):
     t2x, t2y, t2z = vy * t1z - vz * t1y, vz * t1x - vx * t1z, vx * t1y - vy * t1x
     # Uniform point on the disk, warped onto the visible half of the projected hemisphere.
     r = math.sqrt(u1)
-    phi = TWO_PI * u2
-    p1 = r * math.cos(phi)
-    p2 = r * math.sin(phi)
+    c, s_ = sincos_turns(u2)  # cos and sin of phi = 2 pi u2
+    p1 = r * c
+    p2 = r * s_
     s = 0.5 * (1.0 + vz)
     p2 = (1.0 - s) * math.sqrt(max(0.0, 1.0 - p1 * p1)) + s * p2
     # Reproject onto the hemisphere, then back to the ellipsoid configuration.

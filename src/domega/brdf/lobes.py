@@ -47,7 +47,11 @@ INV_PI = 1.0 / math.pi
 # Newton's step y <- y (3/2 - x y^2 / 2), which squares the relative error (times 3/2): 3 steps
 # reach 3e-11, 4 reach 1e-20 (float64's is 1.1e-16), so the result
 # is within a few units in the last place of math.sqrt. Plain multiplications and integer
-# operations only, so LLVM vectorizes it at full width; the roots stay off the divider.
+# operations only, so LLVM vectorizes it at full width; the roots stay off the divider. In scalar
+# code (the MIS kernel) its chain of dependent steps is slower than the hardware root (206 ->
+# 278 ns per MIS iteration, measured), so the lobes call math.sqrt and the kernel generator
+# rewrites those calls into sqrt_nr for the vectorized reference kernels only
+# (domega.estimator.build, ``vector_sqrt``).
 
 _RSQRT_MAGIC = {types.float64: (64, 0x5FE6EB50C7B537A9), types.float32: (32, 0x5F3759DF)}
 
@@ -90,6 +94,37 @@ def _sqrt_nr_impl(x):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
+def sincos_turns(t):
+    """(cos 2 pi t, sin 2 pi t) for t in [0, 1), to about an ulp, without libm's two calls.
+
+    The samplers' azimuth: t = 4 q + s turns into a quarter turn q and theta = (s or s - 1) pi / 2
+    in [-pi/4, pi/4], where the Taylor series to theta^16 errs by under 1e-17; the quarter turn
+    is applied by a swap of signs. About 4x faster than math.cos and math.sin (measured).
+    """
+    x = 4.0 * t
+    q = int(x)
+    f = x - q
+    if f > 0.5:
+        f -= 1.0
+        q += 1
+    a = f * (0.5 * math.pi)
+    a2 = a * a
+    sn = a * (1.0 + a2 * (-1.0 / 6.0 + a2 * (1.0 / 120.0 + a2 * (-1.0 / 5040.0 + a2 * (
+        1.0 / 362880.0 + a2 * (-1.0 / 39916800.0 + a2 * (1.0 / 6227020800.0 + a2 * (-1.0 / 1307674368000.0))))))))
+    cs = 1.0 + a2 * (-0.5 + a2 * (1.0 / 24.0 + a2 * (-1.0 / 720.0 + a2 * (1.0 / 40320.0 + a2 * (
+        -1.0 / 3628800.0 + a2 * (1.0 / 479001600.0 + a2 * (-1.0 / 87178291200.0 + a2 * (
+            1.0 / 20922789888000.0))))))))
+    q = q & 3
+    if q == 0:
+        return cs, sn
+    if q == 1:
+        return -sn, cs
+    if q == 2:
+        return -cs, -sn
+    return sn, -cs
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def positive(x):
     """max(x, 0) as a select (Numba's ``max`` blocks LLVM's vectorizer)."""
     return x if x > 0.0 else 0.0
@@ -98,7 +133,7 @@ def positive(x):
 @njit(inline="always", cache=True, error_model="numpy")
 def half_cos(cio):
     """h.w_i = sqrt((1 + w_o.w_i)/2)."""
-    return sqrt_nr(positive(0.5 + 0.5 * cio))
+    return math.sqrt(positive(0.5 + 0.5 * cio))
 
 
 # ---- interval arithmetic of the enclosures ---------------------------------------------------

@@ -19,6 +19,13 @@ modules are rewritten (:func:`single_precision`) with every float literal and ``
 cast to ``numpy.float32``, and the generated BRDF imports the rewritten copies. The template is
 not rewritten: a tile's 64 terms are summed in the evaluation precision (so float32 keeps its
 twice the lanes per vector) and the tile sums in float64, in both precisions.
+
+Square roots. The float64 reference kernels are bound by the divider, where vsqrtpd runs (two
+roots and a division per GGX pair), not by the FMA units. For them (``kernels(brdf)``,
+``vector_sqrt``) the lobe modules are rewritten the same way (:func:`vector_sqrt_source`): every
+``math.sqrt`` call becomes :func:`domega.brdf.lobes.sqrt_nr`, Newton's iteration from a bit-level
+guess on the FMA units, within a few units in the last place. Scalar kernels (MIS, the cut) keep
+the hardware root, which is faster there; float32 keeps vsqrtps (cheaper than the steps).
 """
 
 from __future__ import annotations
@@ -171,25 +178,78 @@ def single_precision(source: str, renamed: dict[str, str] | None = None, package
     return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
 
 
+_SQRT_NR = "_sqrt_nr"  # the name the rewritten modules import lobes.sqrt_nr under
+
+
+class _VectorSqrt(ast.NodeTransformer):
+    """``math.sqrt(x)`` -> ``sqrt_nr(x)``; imports of rewritten modules retargeted to their copies."""
+
+    def __init__(self, renamed: dict[str, str], package: str | None):
+        self.renamed = renamed
+        self.package = package
+
+    def visit_Call(self, node: ast.Call):
+        self.generic_visit(node)
+        f = node.func
+        if isinstance(f, ast.Attribute) and f.attr == "sqrt" and isinstance(f.value, ast.Name) \
+                and f.value.id == "math":
+            node.func = ast.copy_location(ast.Name(_SQRT_NR, ast.Load()), f)
+        return node
+
+    def visit_ImportFrom(self, node: ast.ImportFrom):
+        module = _absolute(node, self.package)
+        node.module, node.level = self.renamed.get(module, module), 0
+        return node
+
+
+def vector_sqrt_source(source: str, renamed: dict[str, str] | None = None, package: str | None = None) -> str:
+    """``source`` with every ``math.sqrt(...)`` call replaced by :func:`domega.brdf.lobes.sqrt_nr`.
+
+    (The lobes write ``math.sqrt``; the vectorized float64 kernels want the root off the divider,
+    module docstring.) ``renamed`` and ``package`` as for :func:`single_precision`.
+    """
+    tree = _VectorSqrt(renamed or {}, package).visit(ast.parse(source))
+    body = tree.body
+    at = 0
+    while at < len(body) and (
+        (isinstance(body[at], ast.Expr) and isinstance(body[at].value, ast.Constant))
+        or (isinstance(body[at], ast.ImportFrom) and body[at].module == "__future__")
+    ):
+        at += 1
+    # the original lobes.sqrt_nr (never a rewritten copy, whose float32 branch calls math.sqrt)
+    body.insert(at, ast.ImportFrom("domega.brdf.lobes", [ast.alias("sqrt_nr", _SQRT_NR)], 0))
+    return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
+
+
+def _vector_sqrt_modules(brdf: BRDF) -> dict[str, str]:
+    """Rewrite (and import) the lobes' modules with :func:`vector_sqrt_source`; original -> copy."""
+    return _rewritten_modules(brdf, vector_sqrt_source, "vsqrt")
+
+
 def _single_precision_modules(brdf: BRDF) -> dict[str, str]:
     """Rewrite (and import) the lobes' modules in float32; returns original -> rewritten name.
 
     Every module of :func:`lobe_sources` is rewritten after the modules it imports from, so its
     ``from ... import`` lines can be retargeted to their float32 copies.
     """
+    return _rewritten_modules(brdf, single_precision, "f32")
+
+
+def _rewritten_modules(brdf: BRDF, rewrite, tag: str) -> dict[str, str]:
+    what = "float32" if tag == "f32" else "vectorized"
     sources = lobe_sources(brdf)
     renamed: dict[str, str] = {}
     while len(renamed) < len(sources):
         ready = sorted(n for n in sources if n not in renamed and sources[n][2] <= set(renamed))
         if not ready:
-            raise DomegaError("cannot build a float32 kernel: the lobes' modules import each other in a cycle: "
+            raise DomegaError(f"cannot build a {what} kernel: the lobes' modules import each other in a cycle: "
                               + ", ".join(sorted(set(sources) - set(renamed))))
         for name in ready:
             text, package, _ = sources[name]
             try:
-                renamed[name] = load_generated(single_precision(text, renamed, package), "f32").__name__
+                renamed[name] = load_generated(rewrite(text, renamed, package), tag).__name__
             except ImportError as exc:
-                raise DomegaError(f"cannot build a float32 kernel: the float32 copy of {name!r} fails to import: {exc}")
+                raise DomegaError(f"cannot build a {what} kernel: the {what} copy of {name!r} fails to import: {exc}")
     return renamed
 
 
@@ -216,13 +276,14 @@ def kernels(brdf: BRDF, precision: str = "float64"):
 
     ``precision`` is the type F_r is evaluated in (``"float64"`` or ``"float32"``); sums are
     accumulated in float64 across tiles either way. The kernels are those of
-    :mod:`domega.estimator.templates.reference`.
+    :mod:`domega.estimator.templates.reference`, vectorized: in float64 their square roots are
+    :func:`domega.brdf.lobes.sqrt_nr` (``vector_sqrt``, module docstring).
     """
-    return generate(brdf, "reference", precision=precision)
+    return generate(brdf, "reference", precision=precision, vector_sqrt=True)
 
 
 def generate(brdf: BRDF, template: str | os.PathLike, *, precision: str = "float64",
-             extra_sources: tuple[str, ...] = (), tag: str | None = None):
+             extra_sources: tuple[str, ...] = (), tag: str | None = None, vector_sqrt: bool = False):
     """The kernel module built from ``template`` for ``brdf`` (generated and imported on first use).
 
     ``template`` is the name of a file of :data:`TEMPLATES` (``"reference"``, ``"cut"``,
@@ -230,10 +291,13 @@ def generate(brdf: BRDF, template: str | os.PathLike, *, precision: str = "float
     evaluated in (the float32 BRDF is checked to compute in float32). ``extra_sources`` are
     further generated sources placed between the BRDF and the template (the cut's
     ``brdf_interval``), each carrying its own import lines. ``tag`` names the cache file and the
-    module (default: the template's name). See :func:`generated_source`.
+    module (default: the template's name). ``vector_sqrt``: the lobes' float64 square roots by
+    :func:`domega.brdf.lobes.sqrt_nr` (for vectorized kernels; module docstring). See
+    :func:`generated_source`.
     """
     path = template_path(template)
-    source = generated_source(brdf, path, precision=precision, extra_sources=extra_sources)
+    source = generated_source(brdf, path, precision=precision, extra_sources=extra_sources,
+                              vector_sqrt=vector_sqrt)
     module = load_generated(source, tag or path.stem)
     if precision == "float32" and not getattr(module, "CHECKED_FLOAT32", False):
         _check_single_precision(module, brdf)
@@ -250,7 +314,7 @@ def template_path(template: str | os.PathLike) -> Path:
 
 
 def generated_source(brdf: BRDF, template: str | os.PathLike, *, precision: str = "float64",
-                     extra_sources: tuple[str, ...] = ()) -> str:
+                     extra_sources: tuple[str, ...] = (), vector_sqrt: bool = False) -> str:
     """The text of the module :func:`generate` builds; its hash is the module's cache key.
 
     The header names the lobes, not their parameters (which the kernels read from an array), so
@@ -267,6 +331,8 @@ def generated_source(brdf: BRDF, template: str | os.PathLike, *, precision: str 
     head = brdf.source()
     if precision == "float32":
         head = single_precision(head, _single_precision_modules(brdf))
+    elif vector_sqrt:
+        head = vector_sqrt_source(head, _vector_sqrt_modules(brdf))
     parts = [head, *extra_sources]
     missing = sorted(set(needed) - set().union(*(_defined_names(part) for part in parts)))
     if missing:
@@ -278,7 +344,7 @@ def generated_source(brdf: BRDF, template: str | os.PathLike, *, precision: str 
     emitted = brdf.source()
     tops = {"domega"} | {lobe.module.split(".")[0] for lobe in brdf.lobes} | _imported_tops(emitted)
     header = (f"# generated by domega.estimator.build from the template {path.name} for the lobes {lobes} "
-              f"in {precision}\n"
+              f"in {precision}{', vector square roots' if vector_sqrt and precision == 'float64' else ''}\n"
               f"# lobe sources: {lobe_digest(brdf)}\n"
               f"# template helpers: {helper_digest([emitted, body, *extra_sources], tops)}\n")
     return header + "\n\n".join(parts) + "\n\n" + body
