@@ -174,13 +174,28 @@ def latlong_point(k, width, cos_edges, u_phi, u_cos):
     phi and cos(theta) uniform over the cell's ranges (``LatLong.cell_angles``), then
     CONV-FRAME's direction with sin(theta) = sqrt((1 - cos)(1 + cos)). ``cos_edges`` (H + 1,)
     holds cos(j pi / H) (:func:`row_cos_edges`)."""
+    phi = latlong_azimuth(k, width, u_phi) * (2.0 * math.pi)
+    return latlong_point_at(k, width, cos_edges, math.cos(phi), math.sin(phi), u_cos)
+
+
+@njit(inline="always", cache=True)
+def latlong_azimuth(k, width, u_phi):
+    """phi / (2 pi) of :func:`latlong_point` (in turns, in [0, 1]): (i + u_phi) / W, i the cell's column.
+    A kernel with a cheaper sine and cosine of turns (the MIS kernel) takes them itself and calls
+    :func:`latlong_point_at`."""
     j = k // width
     i = k - j * width
-    phi = (i + u_phi) * (2.0 * math.pi / width)
+    return (i + u_phi) / width
+
+
+@njit(inline="always", cache=True)
+def latlong_point_at(k, width, cos_edges, cos_phi, sin_phi, u_cos):
+    """:func:`latlong_point` given cos and sin of its azimuth (:func:`latlong_azimuth`)."""
+    j = k // width
     c0 = cos_edges[j]
     cos = c0 + u_cos * (cos_edges[j + 1] - c0)
     sin = math.sqrt(max(0.0, (1.0 - cos) * (1.0 + cos)))
-    return sin * math.sin(phi), cos, -sin * math.cos(phi)
+    return sin * sin_phi, cos, -sin * cos_phi
 
 
 def row_cos_edges(height: int) -> np.ndarray:
@@ -207,5 +222,5 @@ def latlong_cell(x, y, z, width, height):
     return j * width + i
 
 
-__all__ = ["MapSampler", "alias_draw", "alias_table", "cell_probabilities", "latlong_cell", "latlong_point",
-           "row_cos_edges"]
+__all__ = ["MapSampler", "alias_draw", "alias_table", "cell_probabilities", "latlong_azimuth", "latlong_cell",
+           "latlong_point", "latlong_point_at", "row_cos_edges"]

@@ -12,7 +12,8 @@ update: results do not depend on the number of threads or on which thread runs a
 
 from numba import njit, prange
 
-from domega.environment.sampling import alias_draw, latlong_cell, latlong_point
+from domega.brdf.lobes import sincos_turns
+from domega.environment.sampling import alias_draw, latlong_azimuth, latlong_cell, latlong_point_at
 from domega.estimator.mis import point_stream, uniform
 from domega.estimator.templates._placeholders import brdf, brdf_pdf, brdf_sample
 from domega.sphere.frame import duff_basis
@@ -64,7 +65,8 @@ def mis_latlong(p, c, n, wo, to_world, width, height, cos_edges, slots, cells, k
             state, u2 = uniform(state)
             state, u3 = uniform(state)
             k = alias_draw(slots, u0, u1)
-            mx, my, mz = latlong_point(k, width, cos_edges, u2, u3)
+            cp, sp = sincos_turns(latlong_azimuth(k, width, u2))  # latlong_point, its sin and cos cheaper
+            mx, my, mz = latlong_point_at(k, width, cos_edges, cp, sp, u3)
             wx = to_world[0, 0] * mx + to_world[0, 1] * my + to_world[0, 2] * mz
             wy = to_world[1, 0] * mx + to_world[1, 1] * my + to_world[1, 2] * mz
             wz = to_world[2, 0] * mx + to_world[2, 1] * my + to_world[2, 2] * mz
