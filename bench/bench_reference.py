@@ -182,7 +182,10 @@ def register_counts(dispatcher, *args) -> dict:
     fresh = numba.njit(**options)(dispatcher.py_func)
     fresh(*args)
     asm = "\n".join(fresh.inspect_asm().values())
-    return {r: len(re.findall(rf"%{r}\d", asm)) for r in ("zmm", "ymm", "xmm")}
+    counts = {r: len(re.findall(rf"%{r}\d", asm)) for r in ("zmm", "ymm", "xmm")}
+    # square roots and divisions that run on the divider, in vector form (the inner loop's)
+    counts.update({op: len(re.findall(rf"\bv{op}p[sd]\s+%zmm|\bv{op}p[sd]\s+%ymm", asm)) for op in ("sqrt", "div")})
+    return counts
 
 
 @njit(cache=True, fastmath={"reassoc", "contract", "nsz", "arcp", "nnan", "ninf"}, error_model="numpy")
@@ -359,17 +362,21 @@ def old_against_new(quick: bool, flops: int, mach: dict) -> list[str]:
                 f"{old['pairs'] / old['cpu']:.3g}); on {cores} idle cores that is {idle:.3g} pairs/s, which "
                 f"{verdict} the issue's floor of {floor:.0e}; {per_cpu * 0.53 * flops / 1e9:.1f} GFLOP/s per core "
                 f"(47% of the pairs culled) against the FMA peak of {peak_core * (2 if prec == 'float32' else 1):.1f}.")
+        regs = runs[new_bits][f"registers_{prec}"]["reference_sum"]
         if prec == "float64":
-            line += (f" The bound is the divider, not the FMA units: two square roots and a division per "
-                     f"element (the lobes' count per pair) take {dn:.2f} ns on one core (`_divider`, cache-resident, "
-                     f"{new_bits}-bit), at most {1 / dn:.3g}e9 evaluated pairs per core-second; the kernel "
-                     f"evaluates {per_cpu * 0.53:.3g} per CPU-second, {100 * per_cpu * 0.53 * dn / 1e9:.0f}% of that "
-                     f"bound, which on {cores} idle cores caps it at {1e9 / dn * cores / 0.53:.3g} pairs/s. At 256 bits "
-                     f"`_divider` takes {runs[256]['divider_ns'][prec]:.2f} ns per element: the divider's throughput "
-                     f"per element does not grow with the vector width.")
+            line += (f" Two square roots and a division per element (the lobes' count per pair) on the hardware "
+                     f"divider take {dn:.2f} ns on one core (`_divider`, cache-resident, {new_bits}-bit), which would "
+                     f"cap the kernel at {1 / dn:.3g}e9 evaluated pairs per core-second; it evaluates "
+                     f"{per_cpu * 0.53:.3g} per CPU-second ({100 * per_cpu * 0.53 * dn / 1e9:.0f}% of that cap), "
+                     f"because its roots are Newton steps on the FMA units (`lobes.sqrt_nr`, build.py's "
+                     f"`vector_sqrt`): its machine code has {regs.get('sqrt', '?')} vector square roots and "
+                     f"{regs.get('div', '?')} vector divisions (the division of the GGX term). What bounds it now "
+                     f"is the FMA ports: about 80 vector instructions per 8 pairs in the inner loop at 2 per cycle.")
         else:
             line += (f" In float32 LLVM replaces the division by a reciprocal estimate (vrcp14ps) and "
-                     f"a Newton step; `_divider` takes {dn:.2f} ns per element.")
+                     f"a Newton step and the roots stay on vsqrtps (Newton steps measured slower there); "
+                     f"`_divider` takes {dn:.2f} ns per element; the machine code has {regs.get('sqrt', '?')} "
+                     f"vector square roots and {regs.get('div', '?')} vector divisions.")
         out.append(line)
     out += ["", "Per-pair cost against map size: `sky.exr` box-upsampled, tiles of 8 x 8 cells, a fixed subset of "
             "the sphere's points (every 256th; every 8th with --quick). ns per pair = CPU-s / pairs (all threads); the evaluated fraction "
