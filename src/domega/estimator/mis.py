@@ -25,6 +25,7 @@ doi:10.1145/3355089.3356565; E. Heitz 2018, JCGT 7(4) (GGX visible normals).
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass
 
 import numba
@@ -120,6 +121,24 @@ def numba_path(env: EnvironmentMap, brdf: BRDF) -> str | None:
 
 # ---- the estimator ------------------------------------------------------------------------
 
+_samplers: "weakref.WeakKeyDictionary[EnvironmentMap, dict]" = weakref.WeakKeyDictionary()
+
+
+def _map_sampler(env: EnvironmentMap, compensation: bool):
+    """(MapSampler, its packed tables or None) of ``env``, built once per map while it lives.
+
+    The map's arrays are read-only, so the tables (O(K), 10-20 ms at 512x256) stay valid; repeated
+    estimates on one map (a renderer's frames, the bench's spp) pay for them once, as Mitsuba
+    builds its emitter's tables once per scene."""
+    per_env = _samplers.setdefault(env, {})
+    key = bool(compensation)
+    if key not in per_env:
+        mapper = MapSampler.build(env, compensation)
+        per_env[key] = (mapper, mapper.packed() if env.partition.kind == "latlong" else None)
+    return per_env[key]
+
+
+
 def _rng(entropy: int, block: int) -> np.random.Generator:
     """The stream of one block of points: the block-th child of SeedSequence(entropy)."""
     return np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(block,)))
@@ -146,7 +165,7 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     power = heuristic == "power"
     entropy = np.random.SeedSequence(seed).entropy  # seed None: fresh entropy, kept in the result
     t0 = time.perf_counter()
-    mapper = MapSampler.build(env, compensation)
+    mapper, packed = _map_sampler(env, compensation)
     params = brdf.params()
     lobe_c = sampling.mixture_weights(brdf)
     mean = np.zeros((points.size, 3))
@@ -154,7 +173,7 @@ def mis_estimate(env: EnvironmentMap, brdf: BRDF, points: ShadingPoints, samples
     source = numba_path(env, brdf)
     if source is not None:
         # The Numba kernel: every point on its own stream, one thread per point (CONV-MIS).
-        slots, cells = mapper.packed()
+        slots, cells = packed
         key0, key1 = stream_keys(entropy)
         part = env.partition
         _mis_kernels(brdf, source).mis_latlong(
