@@ -37,9 +37,9 @@ from numba import njit
 
 from ..errors import DomegaError
 from .fresnel import FRESNEL_PARAMS, check_fresnel, conductor_minimum, fresnel_average
-from .lobes import product, scaled, unit
+from .lobes import product, scaled, sincos_turns, unit
 from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, as_scalar, check_range, format_rgb, register_lobe
-from .sampling import TWO_PI, rgb_mean, run_pdf, run_sample
+from .sampling import rgb_mean, run_pdf, run_sample
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -152,9 +152,9 @@ def ggx_sample(p, o, wx, wy, wz, u1, u2):
     t2x, t2y, t2z = vy * t1z - vz * t1y, vz * t1x - vx * t1z, vx * t1y - vy * t1x
     # Uniform point on the disk, warped onto the visible half of the projected hemisphere.
     r = math.sqrt(u1)
-    phi = TWO_PI * u2
-    p1 = r * math.cos(phi)
-    p2 = r * math.sin(phi)
+    c, s_ = sincos_turns(u2)  # cos and sin of phi = 2 pi u2
+    p1 = r * c
+    p2 = r * s_
     s = 0.5 * (1.0 + vz)
     p2 = (1.0 - s) * math.sqrt(max(0.0, 1.0 - p1 * p1)) + s * p2
     # Reproject onto the hemisphere, then back to the ellipsoid configuration.
