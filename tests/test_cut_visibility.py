@@ -113,3 +113,14 @@ def test_budget_and_tol_reach_the_cut(spot_points):
     assert np.allclose(b.radiance, ref.radiance, rtol=1e-9, atol=1e-14)
     with pytest.raises(DomegaError, match="visibility-samples"):  # one ray per element: s cannot be honoured
         estimate_visible("cut", env, brdf, pts, tracer, samples=4)
+
+
+@pytest.mark.parametrize("budget", [None, 40])
+def test_with_nothing_to_occlude_a_budget_gives_the_plain_cut_too(budget):
+    """The cut with visibility runs on the tree the plain cut picks (tree_block): with a budget the
+    full tree, whose cut spends the budget on nodes, not on a block's points."""
+    pts, tracer = open_points()
+    env, brdf = sky(64, 32), parse_brdf("ggx:alpha=0.2")
+    plain = cut(env, brdf, pts, budget=budget)
+    seen, _ = cut_visible(env, brdf, pts, tracer, budget=budget)
+    np.testing.assert_allclose(seen.radiance, plain.radiance, rtol=1e-12, atol=1e-300)

@@ -514,3 +514,17 @@ def test_kernels_are_keyed_by_the_emitted_source(monkeypatch):
     alone = mis_estimate(env, parse_brdf(GLOSSY), POINTS, 16, seed=3)
     np.testing.assert_array_equal(after_plain.radiance, alone.radiance)
     assert not np.allclose(plain.radiance, alone.radiance, rtol=1e-3)  # the two BRDFs differ
+
+
+def test_a_map_is_freed_with_its_sampler_tables():
+    """The per-map sampler tables live on the map: dropping the map frees it (a cache beside the
+    map kept every map of a compare alive, since a MapSampler holds its map)."""
+    import gc
+    import weakref
+
+    env = test_map(LatLong(16, 8), seed=4)
+    mis_estimate(env, parse_brdf("ggx:alpha=0.3"), POINTS, 4, seed=0)
+    gone = weakref.ref(env)
+    del env
+    gc.collect()
+    assert gone() is None

@@ -586,3 +586,9 @@ def test_the_cli_exits_130_after_a_swallowed_interrupt(small_map, tmp_path, monk
     assert err.strip().splitlines()[-1] == "domega: interrupted"
     assert out.read_text() == "old" and temporaries(tmp_path) == []
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # given back
+    from domega.files import interrupt_noted
+
+    assert not interrupt_noted()  # and the process's next write is not refused
+    monkeypatch.undo()
+    assert main(["lights", str(small_map), "--method", "median_cut", "--count", "4", "-o", str(out)]) == 0
+    assert json.loads(out.read_text())["lights"]

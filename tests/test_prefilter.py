@@ -259,3 +259,28 @@ def test_split_sum_warns_when_count_is_not_a_power_of_two():
         warnings.simplefilter("error", DomegaWarning)
         b = render(env, "ggx:alpha=0.3", res=4, estimator="split-sum", count=8).image  # no warning
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+@pytest.mark.parametrize("kind", ["lambert", "ggx"])
+def test_a_full_heap_keeps_its_nodes_in_the_estimate_and_the_bound(kind):
+    """A node that finds the cut's heap full stays in the sums unrefined, its width in the bound;
+    the re-sum that confirms a stop must not drop it (the irradiance cube once lost them)."""
+    from domega.environment import LUMINANCE_WEIGHTS
+    from domega.engine import prefilter as pf
+
+    part = LatLong(64, 32)
+    env = EnvironmentMap(part, np.random.default_rng(1).random((part.size, 3)) + 0.1)
+    tree = pf.SourceTree.of(env)
+    r = np.array([0.3, 0.5, -0.81])
+    r /= np.linalg.norm(r)
+    alpha = None if kind == "lambert" else 0.3
+    exact = pf.brute_force(r[None], env.directions, env.irradiance, part.solid_angles, alpha)[0]
+    kind_id, quotient, a2 = (pf.LAMBERT, False, 1.0) if alpha is None else (pf.GGX, True, alpha * alpha)
+    heap = 12  # far too small: most children overflow
+    key, slot, store = np.empty(heap), np.empty(heap, dtype=np.int64), np.empty((heap, 16))
+    free, res = np.empty(heap, dtype=np.int64), np.zeros(7)
+    pf._texel_cut(kind_id, quotient, a2, 1e-3, 4_000_000, r[0], r[1], r[2], tree.levels, tree.offsets, tree.node,
+                  tree.leaf_start, tree.pt_dir, tree.pt_e, tree.pt_sa, LUMINANCE_WEIGHTS.copy(), key, slot, store,
+                  free, res)
+    assert np.all(np.abs(res[:3] - exact) <= res[3:6] * (1 + 1e-9) + 1e-12)
+    assert np.all(np.abs(res[:3] - exact) < 0.1 * exact)  # an estimate, not the overflow's loss

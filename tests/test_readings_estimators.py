@@ -54,7 +54,17 @@ def ref(model, subdivisions) -> np.ndarray:
     return _REFS[key]
 
 
+def seeded(name: str, seed: int) -> int | None:
+    """``seed`` for an estimator that draws from it, None (not given) for a deterministic one, which
+    refuses a seed (it would ignore it)."""
+    from domega.estimator.registry import REGISTRY
+
+    return seed if REGISTRY[name].seeded else None
+
+
 def run(name, model, subdivisions, lights=None, **kw):
+    if "seed" in kw:
+        kw["seed"] = seeded(name, kw["seed"])
     est = estimate(name, ENV, BRDF, POINTS, lights, model=model, subdivisions=subdivisions, **kw)
     assert est.model == model, f"{name} says model {est.model}, was given {model}"
     return est.radiance
@@ -144,8 +154,8 @@ def test_estimators_without_lights_converge_to_their_readings_reference(names, c
                                                                         subdivisions):
     own, other = target(kind, model, subdivisions, brdf), target(kind, *OTHER[model], brdf)
     for name in names:
-        runs = [estimate(name, ENV, brdf, POINTS, model=model, subdivisions=subdivisions, count=c, seed=1)
-                for c in counts]
+        runs = [estimate(name, ENV, brdf, POINTS, model=model, subdivisions=subdivisions, count=c,
+                         seed=seeded(name, 1)) for c in counts]
         assert all(r.model == model for r in runs)
         assert_converges([rel(r.radiance, own) for r in runs], rel(runs[-1].radiance, other), f"{name} under {model}")
 
@@ -362,3 +372,10 @@ def test_a_seed_is_refused_by_a_deterministic_estimator_and_honoured_by_a_random
     b = render(ENV, BRDF, res=4, estimator="mis-balance", count=4, seed=2).image
     assert not np.array_equal(a, b)  # the seed reaches MIS
     np.testing.assert_array_equal(render(ENV, BRDF, res=4).image, render(ENV, BRDF, res=4, seed=None).image)
+    pts = orthographic_sphere(4)
+    with pytest.raises(DomegaError, match="--estimator eq7-weighted is deterministic"):  # estimate() as render()
+        estimate("eq7-weighted", ENV, BRDF, pts, seed=123)
+    with pytest.raises(DomegaError, match="--estimator eq7-weighted uses no light set"):
+        estimate("eq7-weighted", ENV, BRDF, pts, build_lights(ENV, "median_cut", 8))
+    assert not np.array_equal(estimate("mis-balance", ENV, BRDF, pts, count=4, seed=1).radiance,
+                              estimate("mis-balance", ENV, BRDF, pts, count=4, seed=2).radiance)

@@ -104,15 +104,23 @@ def resolve_estimator(estimator: str | None, with_lights: bool, precision: str =
                               f"or use one of {', '.join(users)}")
     if entry.needs_lights and not with_lights:
         raise DomegaError(f"--estimator {name} needs --lights lights.json (made by `domega lights`)")
+    _refuse_unread(entry, with_lights, seed, spp)
+    return entry
+
+
+def _refuse_unread(entry, with_lights: bool, seed: int | None, spp: int = 1) -> None:
+    """Refuse a light set given to an entry that reads none, and a seed (None: not given) given to
+    a deterministic entry (unless ``spp`` > 1, whose jitter it seeds): both would be ignored."""
+    from .estimator import registry
+
     if with_lights and not entry.takes_lights:
         users = [e.name for e in registry.REGISTRY.values() if e.takes_lights]
-        raise DomegaError(f"--estimator {name} uses no light set (--lights would be ignored); leave --lights out, "
-                          f"or use one of {', '.join(users)}")
+        raise DomegaError(f"--estimator {entry.name} uses no light set (--lights would be ignored); leave --lights "
+                          f"out, or use one of {', '.join(users)}")
     if seed is not None and not entry.seeded and int(spp) == 1:
         users = [e.name for e in registry.REGISTRY.values() if e.seeded]
-        raise DomegaError(f"--estimator {name} is deterministic: it takes no --seed (it would be ignored); leave it "
-                          f"out, or use one of {', '.join(users)} (or --spp > 1, whose jitter it seeds)")
-    return entry
+        raise DomegaError(f"--estimator {entry.name} is deterministic: it takes no --seed (it would be ignored); "
+                          f"leave it out, or use one of {', '.join(users)} (or --spp > 1, whose jitter it seeds)")
 
 
 def check_render_counts(res: int, count: int | None = None, samples: int | None = None,
@@ -396,7 +404,7 @@ def build_lights(env, method: str, count: int, *, seed: int | None = 0, weights:
 
 
 def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", samples: int = 4,
-             seed: int | None = 0, count: int | None = None, progress: bool | None = None,
+             seed: int | None = None, count: int | None = None, progress: bool | None = None,
              subdivisions: int | None = None, tol: float | None = None):
     """Evaluate one estimator of the reflection sum at given shading points.
 
@@ -425,13 +433,17 @@ def estimate(name: str, env, brdf, points, lights=None, *, model: str = "box", s
     Raises
     ------
     DomegaError
-        An unknown estimator, or a light set missing or of the wrong kind.
+        An unknown estimator, a light set missing or of the wrong kind, or a light set or a
+        ``seed`` that the estimator would ignore (as :func:`render` refuses them).
     """
+    from .estimator import registry
     from .estimator.approximations import estimate as _estimate
     from .limits import check_count, check_samples
 
     check_count(count, points=points.size)
     check_samples(samples, points=points.size)
+    _refuse_unread(registry.entry(name), lights is not None, seed)
+    seed = 0 if seed is None else seed
     return _estimate(name, env, _brdf(brdf), points, lights, model=model, samples=samples, seed=seed,
                      progress=progress, count=count, subdivisions=subdivisions, tol=tol)
 

@@ -399,6 +399,13 @@ def _connect(scheduler: str, n_tasks: int):
         finally:
             if main:
                 signal.signal(signal.SIGINT, old)
+    import re
+
+    if not re.fullmatch(r"(tcp|tls|ws|wss|ucx|inproc)://\S+|[^\s/:]+:\d+", scheduler):
+        # Refused before a Client is made: a half-made one is closed by the garbage collector,
+        # 20 s later and wherever it runs (in a forked child, a timeout on stderr).
+        raise DomegaError(f"--scheduler {scheduler}: not 'local', 'sync' or a Dask scheduler address such as "
+                          f"tcp://host:8786")
     try:
         return Client(scheduler, timeout=10), None
     except (OSError, TimeoutError) as e:

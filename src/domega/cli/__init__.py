@@ -146,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         raise
     finally:
         discard_pending()  # no temporary output file outlives the command, whatever ended it
+        note_interrupt(False)  # the next command in this process (a program calling main) starts clean
         if previous is not None:  # a program that calls main() gets its own handler back
             signal.signal(signal.SIGINT, previous)
             sys.unraisablehook = sys.__unraisablehook__

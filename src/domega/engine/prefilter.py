@@ -345,8 +345,8 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                     est = lam[c]
                     bnd = math.inf
             else:
-                est = ex[c] + nlo[c]
-                bnd = nhi[c] - nlo[c]
+                est = ex[c] + nlo[c] + onlo[c]
+                bnd = (nhi[c] + onhi[c]) - (nlo[c] + onlo[c])
             res[c] = est
             res[3 + c] = max(bnd, 0.0)
             lsum += wl[c] * est
@@ -443,20 +443,14 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                 else:
                     s2 = -1
                 if s2 < 0:
-                    # Heap full: the node stays in the sums unrefined, its width in the bound.
+                    # Heap full: the node stays in the sums unrefined, its width in the bound. Its
+                    # share is kept apart (onlo.., odlo..) for both kinds: the re-sum from the heap's
+                    # nodes would drop it from nlo/nhi.
                     for c in range(3):
-                        if quotient:
-                            onlo[c] += tmp[c]
-                            onhi[c] += tmp[3 + c]
-                        else:
-                            nlo[c] += tmp[c]
-                            nhi[c] += tmp[3 + c]
-                    if quotient:
-                        odlo += tmp[6]
-                        odhi += tmp[7]
-                    else:
-                        dlo += tmp[6]
-                        dhi += tmp[7]
+                        onlo[c] += tmp[c]
+                        onhi[c] += tmp[3 + c]
+                    odlo += tmp[6]
+                    odhi += tmp[7]
                     continue
                 for c in range(3):
                     nlo[c] += tmp[c]

@@ -93,8 +93,7 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     None, or the arrays (idx (P, C) int64, val (P, C, 3)) that receive each point's final cut
     (:func:`final_cut`; the same kernel, the recording pruned at compile time when None).
     """
-    blocks = budget is None and int(bucket) >= BLOCK and split == "median"
-    tree = cut_tree(source, model, split, BLOCK if blocks else 1)
+    tree = cut_tree(source, model, split, tree_block(budget, bucket, split))
     if not (isinstance(tol, (int, float, np.floating)) and tol >= 0.0 and math.isfinite(tol)):
         raise DomegaError(f"cut: --tol must be a finite number >= 0, got {tol!r}")
     most = tree.size if tree.leaf == 1 else tree.size + tree.cells  # the most a cut can evaluate
@@ -133,6 +132,13 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     return CutEstimate(out, "cut", tree.model, brdf.spec, seconds, int(evaluated.sum()), bound=bnd,
                        evaluated=evaluated, cut_size=size, leaves=leaves, tol=float(tol), budget=cap, cells=tree.cells,
                        bucket=bucket)
+
+
+def tree_block(budget: int | None, bucket: int = BUCKET, split: str = "median") -> int:
+    """The most points per leaf of the tree a cut runs on (one home for every caller): BLOCK (the
+    block tree) without a budget, with buckets of at least BLOCK points and the median split; else 1
+    (the full tree: a budget is spent on the nodes of the largest bounds, never on a leaf's points)."""
+    return BLOCK if budget is None and int(bucket) >= BLOCK and split == "median" else 1
 
 
 def cut_tree(source, model: str = "box", split: str = "median", block: int | None = None) -> LightTree:

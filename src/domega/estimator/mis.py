@@ -25,7 +25,6 @@ doi:10.1145/3355089.3356565; E. Heitz 2018, JCGT 7(4) (GGX visible normals).
 from __future__ import annotations
 
 import time
-import weakref
 from dataclasses import dataclass
 
 import numba
@@ -121,22 +120,20 @@ def numba_path(env: EnvironmentMap, brdf: BRDF) -> str | None:
 
 # ---- the estimator ------------------------------------------------------------------------
 
-_samplers: "weakref.WeakKeyDictionary[EnvironmentMap, dict]" = weakref.WeakKeyDictionary()
-
-
 def _map_sampler(env: EnvironmentMap, compensation: bool):
     """(MapSampler, its packed tables or None) of ``env``, built once per map while it lives.
 
     The map's arrays are read-only, so the tables (O(K), 10-20 ms at 512x256) stay valid; repeated
     estimates on one map (a renderer's frames, the bench's spp) pay for them once, as Mitsuba
-    builds its emitter's tables once per scene."""
-    per_env = _samplers.setdefault(env, {})
+    builds its emitter's tables once per scene. They are kept on the map itself (as the split
+    sum keeps its bakes), so they go with it: a cache beside the map would keep every map alive,
+    since a MapSampler holds its map."""
+    per_env = env.__dict__.setdefault("_mis_samplers", {})
     key = bool(compensation)
     if key not in per_env:
         mapper = MapSampler.build(env, compensation)
         per_env[key] = (mapper, mapper.packed() if env.partition.kind == "latlong" else None)
     return per_env[key]
-
 
 
 def _rng(entropy: int, block: int) -> np.random.Generator:

@@ -328,12 +328,12 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
     rounding. Returns the :class:`VisibleEstimate` and, with ``aov``, the visibility AOV (the
     same cut for Lambert of albedo 1 seen along the normal: shadowed over unshadowed luminance).
     """
-    from .cut import DEFAULT_TOL, cut_tree
+    from .cut import DEFAULT_TOL, cut_tree, tree_block
 
     if points.positions is None:
         raise DomegaError("visibility needs shading points with positions (points on a scene)")
     reading = read(env, model, subdivisions)
-    tree = cut_tree(reading.quadrature)
+    tree = cut_tree(reading.quadrature, block=tree_block(budget))  # the plain cut's tree, budget or not
     tol = DEFAULT_TOL if tol is None else tol
     gn = points.geometric_normals if points.geometric_normals is not None else points.normals
     origins = tracer.shadow_origins(points.positions, gn)
