@@ -143,7 +143,7 @@ def main() -> None:
             "", "**The split sum's own error**: the same split sum with the exact prefiltered quotient L(r) at each "
             "pixel's reflection direction and the lobe's own alpha (`prefilter_cut`, tol 0.1%; no mips, no lookup) "
             "in place of the mip lookup, against the same reference. What is left is the n = v = r approximation "
-            "and the DFG factorization; the difference to the table above is the bake's (mip spacing, texel size):",
+            "and the DFG factorization; the difference to the table above is the bake's (mip spacing, texel size), and it is signed: at r = 1.0 the baked estimator is nearer the reference on 11 of the 12 maps, its lookup error partly cancelling the approximation's:",
             ""] + ideal_rows
     if len(sun_rows) > 2:
         text += ["", "**Sun maps, `--sun auto`**: the split sum of the whole map, and the sun as a directional light "

@@ -216,8 +216,9 @@ LOBE_NAMES = ("lambert", "phong", "blinn", "ggx")
     ("lambert:albedo", ("albedo",)),  # key without '='
     ("ggx:f0=0.04", ("alpha=",)),  # missing alpha
     ("phong:ks=0.5", ("exponent=",)),
-    ("ggx:alpha=0", ("(0, 1]",)),
-    ("ggx:alpha=1.5", ("(0, 1]",)),
+    ("ggx:alpha=0", ("[0.0001, 1]",)),
+    ("ggx:alpha=1e-5", ("[0.0001, 1]", "narrower than a cell")),
+    ("ggx:alpha=1.5", ("[0.0001, 1]",)),
     ("ggx:alpha=0.3,smith=uncorrelated", ("separable", "correlated")),
     ("ggx:alpha=0.3,f0=0.04,eta=1/1/1", ("f0", "eta,k")),
     ("lambert:albedo=0.1/0.2", ("r/g/b",)),
@@ -360,3 +361,49 @@ def test_known_albedos():
     # and away from it, correlated G2 >= G1 G1, so it reflects strictly more
     for t in THETA_O[1:]:
         assert albedo(parse_brdf("ggx:alpha=0.4,smith=correlated"), t)[0] > albedo(parse_brdf("ggx:alpha=0.4"), t)[0]
+
+
+#: sqrt_nr against math.sqrt, in ulp of the result (its docstring's promise)
+SQRT_NR_ULP = 2
+#: sincos_turns against cos/sin of 2 pi t (absolute: the values are in [-1, 1])
+SINCOS_ATOL = 2e-15
+
+
+def test_sqrt_nr_is_within_two_ulp_of_the_square_root_everywhere():
+    """The reference kernels' Newton square root on normal numbers and 0 (ggx.ALPHA_MIN keeps its
+    arguments there; subnormals are outside its domain)."""
+    from numba import njit
+
+    from domega.brdf.lobes import sqrt_nr
+
+    @njit
+    def roots(x):
+        out = np.empty_like(x)
+        for i in range(x.size):
+            out[i] = sqrt_nr(x[i])
+        return out
+
+    rng = np.random.default_rng(7)
+    x = np.concatenate([rng.random(20000), 10.0 ** rng.uniform(-300, 300, 20000), [2.3e-308, 1e-290, 1.0, 4.0,
+                        1.7e308]])
+    got, want = roots(x), np.sqrt(x)
+    assert np.all(np.abs(got - want) <= SQRT_NR_ULP * np.spacing(want)), np.max(np.abs(got - want) / np.spacing(want))
+    assert roots(np.array([0.0]))[0] == 0.0
+
+
+def test_sincos_turns_is_cos_and_sin_of_the_turn():
+    from numba import njit
+
+    from domega.brdf.lobes import sincos_turns
+
+    @njit
+    def both(t):
+        c, s = np.empty_like(t), np.empty_like(t)
+        for i in range(t.size):
+            c[i], s[i] = sincos_turns(t[i])
+        return c, s
+
+    t = np.concatenate([np.random.default_rng(8).random(20000), np.arange(64) / 64, [np.nextafter(1.0, 0.0)]])
+    c, s = both(t)
+    np.testing.assert_allclose(c, np.cos(2 * np.pi * t), rtol=0, atol=SINCOS_ATOL)
+    np.testing.assert_allclose(s, np.sin(2 * np.pi * t), rtol=0, atol=SINCOS_ATOL)

@@ -592,3 +592,19 @@ def test_the_cli_exits_130_after_a_swallowed_interrupt(small_map, tmp_path, monk
     monkeypatch.undo()
     assert main(["lights", str(small_map), "--method", "median_cut", "--count", "4", "-o", str(out)]) == 0
     assert json.loads(out.read_text())["lights"]
+
+
+def test_running_out_of_memory_anywhere_is_one_line(small_map, tmp_path, monkeypatch, capsys):
+    import domega.api as api
+    from domega.cli import main
+
+    def no_memory(*a, **k):
+        raise MemoryError
+
+    monkeypatch.setattr(api, "build_lights", no_memory)
+    out = tmp_path / "l.json"
+    assert main(["lights", str(small_map), "--method", "median_cut", "--count", "4", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == ["domega: error: out of memory; close other programs, or give a smaller map, "
+                                        "--res or --count"]
+    assert not out.exists() and temporaries(tmp_path) == []

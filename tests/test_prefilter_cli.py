@@ -193,3 +193,21 @@ def test_a_rerun_with_fewer_mips_removes_only_the_old_bakes_own_stale_files(cli,
     assert on_disk == listed | {"faces/notes.txt"}, on_disk ^ (listed | {"faces/notes.txt"})
     assert not (out / "faces" / "specular_m2_px.exr").exists() and not (out / "lights.json").exists()
     assert mine.read_text() == "keep me"
+
+
+def test_the_stale_file_cleanup_never_follows_a_linked_folder(cli, maps, tmp_path, fake_bake):
+    """faces/ turned into a link to a folder elsewhere: the rerun writes through it, but removes
+    nothing there (the old bake's files are not known to be domega's any more)."""
+    import shutil
+
+    out = tmp_path / "out"
+    args = ["--size", "16", "--lut", "8", "--scheduler", "sync", "--quiet"]
+    assert cli("prefilter", maps[0], "-o", out, "--mips", "5", *args).code == 0
+    elsewhere = tmp_path / "elsewhere"
+    shutil.move(out / "faces", elsewhere)
+    (out / "faces").symlink_to(elsewhere, target_is_directory=True)
+    old = elsewhere / "specular_m4_px.exr"
+    assert old.is_file()
+    r = cli("prefilter", maps[0], "-o", out, "--mips", "2", *args)
+    assert r.code == 0, r.err
+    assert old.is_file()  # not removed through the link

@@ -254,6 +254,12 @@ def ggx_combine(s, ks_r, ks_g, ks_b, f):
 _SMITH = {"separable": "ggx_separable", "correlated": "ggx_correlated"}
 
 
+#: the narrowest GGX lobe: its width (about alpha rad, 0.006 deg) is under a 16384x8192 map's cell
+#: (0.011 deg), and every square root the kernels take stays a normal number (the reference's
+#: Newton root, ``lobes.sqrt_nr``, is exact to 2 ulp on normal numbers only)
+ALPHA_MIN = 1e-4
+
+
 @register_lobe
 @dataclass(frozen=True)
 class GGX(Lobe):
@@ -275,8 +281,9 @@ class GGX(Lobe):
 
     def __post_init__(self):
         object.__setattr__(self, "alpha", as_scalar(self.alpha, "ggx alpha"))
-        if not 0.0 < self.alpha <= 1.0:
-            raise DomegaError(f"ggx alpha must be in (0, 1], got {self.alpha}")
+        if not ALPHA_MIN <= self.alpha <= 1.0:
+            raise DomegaError(f"ggx alpha must be in [{ALPHA_MIN:g}, 1], got {self.alpha} (below {ALPHA_MIN:g} the "
+                              "lobe is narrower than a cell of a 16384x8192 map: use a mirror)")
         if self.fresnel not in FRESNEL_PARAMS:
             raise DomegaError(f"ggx fresnel must be none, schlick or conductor, got {self.fresnel!r}")
         if self.smith not in _SMITH:

@@ -73,7 +73,8 @@ def _rsqrt_seed(typingctx, x):
 
 
 def sqrt_nr(x):
-    """sqrt(x) for x >= 0, 0 at 0: in float64 without the divider (block comment above); in float32
+    """sqrt(x) for x = 0 or a normal x > 0 (2 ulp; subnormals are outside its domain, which ggx.ALPHA_MIN
+    keeps the lobes in): in float64 without the divider (block comment above); in float32
     the divider's vsqrtps, which is cheaper there than the Newton steps (measured)."""
 
 

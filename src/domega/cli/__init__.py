@@ -138,6 +138,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return _interrupted()
+    except MemoryError:  # where no check before the work could name the size (they do where they can)
+        print("domega: error: out of memory; close other programs, or give a smaller map, --res or --count",
+              file=sys.stderr)
+        return 2
     except Exception as e:
         # Ctrl-C inside an extension module's import surfaces as that import's error, caused by the
         # KeyboardInterrupt (scipy: "ImportError: initialization failed"): still an interrupt.

@@ -182,10 +182,12 @@ class Export:
         # A rerun with fewer mips (or no sun) leaves files of the old bake: remove those that the old
         # ibl.json lists as domega's own and this bake did not write, and only those.
         keep = set(_flat(f))
+        root = self.folder.resolve()
         for rel in self.previous:
             if rel not in keep:
                 path = self.folder / rel
-                if path.is_file() and not path.is_symlink():
+                # Never through a link: not the file's, nor a folder's on its way (faces/ -> elsewhere).
+                if path.is_file() and not path.is_symlink() and path.resolve().parent == (root / rel).parent:
                     path.unlink()
         return written
 

@@ -118,7 +118,7 @@ def all_cells(env, brdf, points, reading, progress, weighted: bool) -> Estimate:
     if weighted:
         return _renamed(reference(reading.quadrature, brdf, points, progress), "eq7-weighted")
     k = env.partition.size
-    q = Quadrature(env.directions, env.radiance * (4.0 * np.pi / k), reading.model, env.partition.spec)  # seed Eq. 3
+    q = Quadrature(env.directions, np.multiply(env.radiance, 4.0 * np.pi / k, dtype=np.float64), reading.model, env.partition.spec)  # seed Eq. 3
     return _renamed(reference(q, brdf, points, progress), "eq3-unweighted")
 
 

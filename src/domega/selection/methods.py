@@ -114,7 +114,7 @@ def _equal_area_labels(env, count, seed):
 def _unweighted_power(env):
     import numpy as np
 
-    return env.radiance * (4.0 * np.pi / env.partition.size)  # the common error: seed Eq. 3 with 4 pi / K
+    return np.multiply(env.radiance, 4.0 * np.pi / env.partition.size, dtype=np.float64)  # the common error: seed Eq. 3 with 4 pi / K
 
 
 #: Every light-set method, in the order the CLI, ``compare`` and the report list them.

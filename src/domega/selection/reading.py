@@ -60,7 +60,7 @@ def _read_lights(lights, reading):
         labels = np.asarray(sel.labels, dtype=np.int64)[reading.cells]
         power = None
         if lights.params.get("weighting") == "none":  # the common error, kept: R 4 pi / M (seed Eq. 3)
-            power = reading.map.radiance * (4.0 * np.pi / reading.map.partition.size)
+            power = np.multiply(reading.map.radiance, 4.0 * np.pi / reading.map.partition.size, dtype=np.float64)
         out = region_lights(labels, lights.count, reading.map, lights.method, model=reading.model,
                             power_irradiance=power, params=lights.params)
         if lights.weights != "voronoi":
