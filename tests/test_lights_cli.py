@@ -251,10 +251,18 @@ def light_files(tmp_path_factory, env_file):
 
 @pytest.mark.parametrize("name", ESTIMATORS)
 def test_render_with_every_estimator(cli, tmp_path, env_file, light_files, name):
+    from domega.estimator.registry import REGISTRY
+
     box, _ = light_files
     out = tmp_path / "out.exr"
     spec = "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"
-    r = cli("render", env_file, "--brdf", spec, "--lights", box, "--estimator", name, "--res", 16, "-o", out)
+    takes = REGISTRY[name].takes_lights
+    lights = ["--lights", box]
+    if not takes:  # a light set it would not read is refused, and the render runs without one
+        r = cli("render", env_file, "--brdf", spec, *lights, "--estimator", name, "--res", 16, "-o", out)
+        assert r.code == 2 and f"--estimator {name} uses no light set" in r.err and not out.exists(), r.err
+        lights = []
+    r = cli("render", env_file, "--brdf", spec, *lights, "--estimator", name, "--res", 16, "-o", out)
     assert r.code == 0, r.err
     img = read_image(out)
     assert img.shape == (16, 16, 3)
@@ -263,7 +271,7 @@ def test_render_with_every_estimator(cli, tmp_path, env_file, light_files, name)
 
     file_env = load_environment(env_file)
     pts = orthographic_sphere(16)
-    want = estimate(name, file_env, parse_brdf(spec), pts, load_lights(box, file_env)).image(pts)
+    want = estimate(name, file_env, parse_brdf(spec), pts, load_lights(box, file_env) if takes else None).image(pts)
     np.testing.assert_allclose(img, want, rtol=EXR_RTOL, atol=EXR_RTOL * want.max())
 
 
