@@ -4,7 +4,7 @@ Not a test: it times, prints a markdown section and writes it into ``docs/BENCHM
 between the ``vs_mitsuba`` markers (``bench/_report.py``).
 
     python bench/bench_vs_mitsuba.py [--maps sky,studio,city,forest] [--alphas 0.1,0.3] [--res 256]
-                                     [--targets 0.01,0.001] [--spp 4,16,64,256,1024] [--tols 0.01,0.003,0.001]
+                                     [--targets 0.01,0.001] [--spp 4,16,64,256,1024] [--tols 0.2,0.05,0.01]
                                      [--no-write]
 
 Develop with ``--res 64`` (seconds per case); the full run is ``--res 256`` (a few minutes).
@@ -32,7 +32,7 @@ moves with 4x4 sub-cells and a 3x3 footprint rule, on ``CHECK_PIXELS`` compared 
 * domega, on the same bilinear reading: the reference at the pixel centres (``eq7-weighted``, one
   point per pixel; at 64^2 its error is the footprint's, 2.7% on studio at GGX 0.1), the
   reference over the 2x2 footprint (the truth's rule: error 0 by construction, its own accuracy is
-  the check above), and ``cut`` over the 2x2 footprint at each ``--tols`` bound (the tree over the
+  the check above), and ``cut`` at the pixel centres and over the 2x2 footprint at each ``--tols`` bound (the block tree over the
   reading's points is built once per map). The reference's tiling and the cut's tree are cached on
   disk (issue 13, item 2), so their cost is given apart. domega's time to a target is that of
   the fastest path whose measured error is at or below it.
@@ -64,9 +64,8 @@ from domega.analysis.mitsuba import (footprint_points, interior_pixels, load_mit
                                      sphere_scene, _ggx)
 from domega.environment import quadrature  # noqa: E402
 from domega.environment.io import load_environment  # noqa: E402
-from domega.estimator.cut import cut  # noqa: E402
+from domega.estimator.cut import cut, cut_tree  # noqa: E402
 from domega.estimator.reference import reference  # noqa: E402
-from domega.selection.tree import quadrature_tree  # noqa: E402
 
 HDRI_DIR = ROOT.parent / "shared" / "data" / "hdri"
 #: compare pixels whose whole square lies within this radius of the sphere's centre on the film
@@ -181,15 +180,17 @@ def run_case(name, alpha, args, mi):
         what = "pixel centres" if order == 1 else f"{order}x{order} footprint (the truth's rule)"
         paths.append({"path": f"reference, {what}", "cpu": cpu, "wall": wall, "error": rel_rms(img[at], truth)})
     if args.tols:
-        if m["tree"] is None:
-            m["tree"], m["tree_cpu"], _ = timed(lambda: quadrature_tree(quad, "median"))
+        if m["tree"] is None:  # the tree `cut` itself builds without a budget: the block tree (CONV-CUT)
+            m["tree"], m["tree_cpu"], _ = timed(lambda: cut_tree(quad))
         cut(m["tree"], brdf, footprint_points(args.res, shaded[:8], 1)[0], tol=0.1)  # warm the kernel
-        pts, w = footprint_points(args.res, shaded, FOOTPRINT_ORDER)
-        for tol in args.tols:
-            rad, cpu, wall = timed(lambda: cut(m["tree"], brdf, pts, tol=tol).radiance)
-            img = np.einsum("psc,s->pc", rad.reshape(len(shaded), w.size, 3), w)
-            paths.append({"path": f"cut, tol {tol:g}, {FOOTPRINT_ORDER}x{FOOTPRINT_ORDER} footprint", "cpu": cpu,
-                          "wall": wall, "error": rel_rms(img[at], truth)})
+        for order in (1, FOOTPRINT_ORDER):
+            pts, w = footprint_points(args.res, shaded, order)
+            what = "pixel centres" if order == 1 else f"{order}x{order} footprint"
+            for tol in args.tols:
+                rad, cpu, wall = timed(lambda: cut(m["tree"], brdf, pts, tol=tol).radiance)
+                img = np.einsum("psc,s->pc", rad.reshape(len(shaded), w.size, 3), w)
+                paths.append({"path": f"cut, tol {tol:g}, {what}", "cpu": cpu, "wall": wall,
+                              "error": rel_rms(img[at], truth)})
     for r in paths:
         print(f"  domega {r['path']}: error {r['error']:.2e}, {r['cpu']:.2f} CPU-s, {r['wall']:.2f} s", flush=True)
 
@@ -248,7 +249,8 @@ def main(argv=None) -> int:
     ap.add_argument("--res", type=int, default=256)
     ap.add_argument("--targets", default="0.01,0.001")
     ap.add_argument("--spp", default="4,16,64,256,1024")
-    ap.add_argument("--tols", default="0.01,0.001", help="cut bounds to try ('none': no cut rows)")
+    ap.add_argument("--tols", default="0.2,0.05,0.01", help="cut bounds to try, at the pixel centres and over the "
+                    "footprint ('none': no cut rows)")
     ap.add_argument("--stride", type=int, default=4, help="compare every stride-th interior pixel (default 4)")
     ap.add_argument("--check", choices=("first", "all", "none"), default="first",
                     help="check the truth against a finer one on the first case, every case or none")
