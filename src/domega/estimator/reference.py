@@ -58,35 +58,7 @@ def tile_cones(directions: np.ndarray, tile: int = TILE) -> tuple[np.ndarray, np
     A tile whose half-angle reaches pi/2 gets sine 2, which never culls.
     """
     d = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
-    return _tile_cones(d, int(tile))
-
-
-@njit(cache=True)
-def _tile_cones(d, tile):
-    m = d.shape[0]
-    nt = -(-m // tile)
-    axis = np.empty((nt, 3))
-    sin = np.empty(nt)
-    for t in range(nt):
-        lo, hi = t * tile, min(m, (t + 1) * tile)
-        sx = sy = sz = 0.0
-        for j in range(lo, hi):
-            sx += d[j, 0]
-            sy += d[j, 1]
-            sz += d[j, 2]
-        norm = np.sqrt(sx * sx + sy * sy + sz * sz)
-        if norm > 1e-12:
-            ax, ay, az = sx / norm, sy / norm, sz / norm
-        else:
-            ax, ay, az = 1.0, 0.0, 0.0
-        cmin = 1.0
-        for j in range(lo, hi):
-            cmin = min(cmin, d[j, 0] * ax + d[j, 1] * ay + d[j, 2] * az)
-        # Half-angle beta of the cone; margin covers rounding in the kernel's dot products.
-        c = min(1.0, max(-1.0, cmin - 1e-9))
-        axis[t, 0], axis[t, 1], axis[t, 2] = ax, ay, az
-        sin[t] = np.sqrt(1.0 - c * c) if c > 0.0 else 2.0
-    return axis, sin
+    return _tile_cones_ordered(d, np.arange(d.shape[0], dtype=np.int64), int(tile))  # in storage order
 
 
 def tile_order(directions: np.ndarray, tile: int = TILE) -> np.ndarray:
