@@ -194,15 +194,20 @@ def single_precision(source: str, renamed: dict[str, str] | None = None, package
     relative imports.
     """
     tree = _Float32Literals(renamed or {}, package).visit(ast.parse(source))
+    return _with_import(tree, ast.Import([ast.alias("numpy", _F32)]))
+
+
+def _with_import(tree: ast.Module, node: ast.stmt) -> str:
+    """The source of ``tree`` with the import ``node`` put after its docstring and any
+    ``__future__`` import (which must come first)."""
     body = tree.body
     at = 0
-    # after the docstring and any __future__ import, which must come first
     while at < len(body) and (
         (isinstance(body[at], ast.Expr) and isinstance(body[at].value, ast.Constant))
         or (isinstance(body[at], ast.ImportFrom) and body[at].module == "__future__")
     ):
         at += 1
-    body.insert(at, ast.Import([ast.alias("numpy", _F32)]))
+    body.insert(at, node)
     return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
 
 
@@ -237,16 +242,8 @@ def vector_sqrt_source(source: str, renamed: dict[str, str] | None = None, packa
     module docstring.) ``renamed`` and ``package`` as for :func:`single_precision`.
     """
     tree = _VectorSqrt(renamed or {}, package).visit(ast.parse(source))
-    body = tree.body
-    at = 0
-    while at < len(body) and (
-        (isinstance(body[at], ast.Expr) and isinstance(body[at].value, ast.Constant))
-        or (isinstance(body[at], ast.ImportFrom) and body[at].module == "__future__")
-    ):
-        at += 1
     # the original lobes.sqrt_nr (never a rewritten copy, whose float32 branch calls math.sqrt)
-    body.insert(at, ast.ImportFrom("domega.brdf.lobes", [ast.alias("sqrt_nr", _SQRT_NR)], 0))
-    return ast.unparse(ast.fix_missing_locations(tree)) + "\n"
+    return _with_import(tree, ast.ImportFrom("domega.brdf.lobes", [ast.alias("sqrt_nr", _SQRT_NR)], 0))
 
 
 def _vector_sqrt_modules(brdf: BRDF) -> dict[str, str]:
