@@ -55,8 +55,12 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
     # Per channel: the total R^Delta (seed Eq. 12; blocked sums) and the cells where it is negative,
     # in one compiled pass over the map, no (K,) temporary.
     r = np.ascontiguousarray(radiance)
-    # ``totals``: the same blocked sums, from ``policies.negative_statistics`` (the caller's pass)
-    total = np.array(totals, dtype=np.float64) if totals is not None else _channel_totals(r, sa)
+    # ``totals``: the caller's pass of ``policies.negative_statistics`` (its signed sums), or that pass now
+    if totals is None:
+        from .policies import negative_statistics  # policies imports this module
+
+        totals = negative_statistics(r, sa)[1]
+    total = np.array(totals, dtype=np.float64)
     negatives = list(_negative_cells(r, sa))
     del r
     bad = np.flatnonzero(total <= 0.0)
@@ -107,22 +111,6 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
         "absorb_relocated_fraction_rgb": [float(v) for v in moved / total],
     }
     return out, stats
-
-
-@njit(cache=True)
-def _channel_totals(r, sa):
-    """Sum of R^Delta per channel: blocks of 4096 cells summed first, then the blocks in order
-    (the bits of ``policies.negative_statistics``' signed sum)."""
-    total = np.zeros(3)
-    k = r.shape[0]
-    for b0 in range(0, k, 4096):
-        s = np.zeros(3)
-        for j in range(b0, min(k, b0 + 4096)):
-            for c in range(3):
-                s[c] += np.float64(r[j, c]) * sa[j]
-        for c in range(3):
-            total[c] += s[c]
-    return total
 
 
 @njit(cache=True)
