@@ -189,12 +189,13 @@ def test_ten_thousand_mutated_files(seeds, tmp_path):
 def test_map_larger_than_memory_is_refused_before_reading(seeds, tmp_path, monkeypatch):
     # A map whose load needs more than the system's available memory is refused up front, with
     # the size and the memory it would need, instead of dying in an allocation.
-    import domega.environment.io as dio
+    import domega.limits as limits
 
     path = tmp_path / "map.exr"
     path.write_bytes(seeds["exr-zip"])
-    monkeypatch.setattr(dio, "available_memory", lambda: 1 << 10)
-    with pytest.raises(DomegaError, match=r"map\.exr: a \d+x\d+ map needs about .* GiB to load and 0\.0 GiB"):
+    monkeypatch.setattr(limits, "available_memory", lambda: 1 << 10)
+    with pytest.raises(DomegaError, match=r"map\.exr: a \d+x\d+ map needs about .* to load, and 1 KiB is available; "
+                                          "use a smaller map"):
         load_environment(path, warn=False)
-    monkeypatch.setattr(dio, "available_memory", lambda: None)  # unknown: no refusal
+    monkeypatch.setattr(limits, "available_memory", lambda: None)  # unknown: no refusal
     assert load_environment(path, warn=False).partition.size > 0

@@ -185,16 +185,21 @@ def available_memory() -> int | None:
     return None
 
 
+def refuse_over_memory(need: int, what: str, purpose: str, advice: str) -> None:
+    """Raise, before allocating, when ``need`` bytes exceed what the system can give now: the one
+    rule of every memory refusal ("``what`` needs about N ``purpose``, and M is available; ``advice``")."""
+    have = available_memory()
+    if have is not None and need > have:
+        raise DomegaError(f"{what} needs about {_size(need)}{purpose}, and {_size(have)} is available; {advice}")
+
+
 def check_reading_memory(points: int, what: str, bytes_per_point: int = READING_BYTES_PER_POINT) -> None:
     """Refuse, before allocating, a reading of ``points`` quadrature points that would need more
     memory than the system has now (the bilinear reading of a 16384x8192 map: 537 M sub-cells at
     2x2, about 46 GiB to build, 24 GiB kept). ``what`` names the reading and the map."""
-    need = int(points) * int(bytes_per_point)
-    have = available_memory()
-    if have is not None and need > have:
-        raise DomegaError(f"{what} has {points:,} points and needs about {_size(need)} to build "
-                          f"({bytes_per_point} bytes per point), and {_size(have)} is available; use --model box "
-                          "(one point per cell), fewer --subdivisions, or a smaller map (resize it)")
+    refuse_over_memory(int(points) * int(bytes_per_point), f"{what} has {points:,} points and",
+                       f" to build ({bytes_per_point} bytes per point)",
+                       "use --model box (one point per cell), fewer --subdivisions, or a smaller map (resize it)")
 
 
 def check_mips(mips, flag: str = "--mips"):

@@ -18,7 +18,7 @@ import OpenImageIO as oiio
 
 from ..errors import DomegaError, DomegaWarning
 from ..files import atomic_write
-from ..limits import available_memory  # noqa: F401  (kept importable from here)
+from ..limits import refuse_over_memory
 from ..sphere import Cubemap, LatLong
 from ..sphere.cubemap import FACE_FILE_TAGS
 from .envmap import EnvironmentMap, has_power, no_power_message
@@ -39,12 +39,8 @@ MAX_EXPOSURE = 64
 
 def check_memory(path: str, width: int, height: int, bytes_per_cell: int = LOAD_BYTES_PER_CELL) -> None:
     """Refuse, before allocating, a map whose load would need more memory than the system has."""
-    need = int(width) * int(height) * bytes_per_cell
-    have = available_memory()
-    if have is not None and need > have:
-        raise DomegaError(f"{path}: a {width}x{height} map needs about {need / 2**30:.1f} GiB to load "
-                          f"and {have / 2**30:.1f} GiB is available; use a smaller map (resize it) or a "
-                          "machine with more memory")
+    refuse_over_memory(int(width) * int(height) * bytes_per_cell, f"{path}: a {width}x{height} map", " to load",
+                       "use a smaller map (resize it) or a machine with more memory")
 
 
 def _oiio_error(getter) -> str:
