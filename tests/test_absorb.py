@@ -98,3 +98,38 @@ def test_absorb_on_a_map_with_nothing_negative_changes_nothing():
     out, rep = apply_negative(rad, part.solid_angles, "absorb", "x", warn=False, directions=part.directions)
     assert np.array_equal(out, rad) and rep["negative_pixels"] == 0
     assert isinstance(EnvironmentMap(part, out), EnvironmentMap)
+
+
+def _window_twin(cells, w, h, radius):
+    """Every cell within angle ``radius`` of each cell, marked cell by cell (the rule of
+    ``absorb._mark_window``, written plainly): the rows within reach, and in each the run of columns."""
+    mask = np.zeros(w * h, dtype=bool)
+    dt, dp, s2 = np.pi / h, 2 * np.pi / w, np.sin(0.5 * radius)
+    rows = int(np.ceil(radius / dt)) + 1
+    for cell in cells:
+        j, i = cell // w, cell % w
+        for jj in range(max(0, j - rows), min(h, j + rows + 1)):
+            ss = np.sqrt(np.sin((j + 0.5) * dt) * np.sin((jj + 0.5) * dt))
+            half = w if ss <= s2 else int(np.ceil(2 * np.arcsin(s2 / ss) / dp)) + 1
+            if 2 * half + 1 >= w:
+                mask[jj * w:(jj + 1) * w] = True
+            else:
+                mask[jj * w + (i + np.arange(-half, half + 1)) % w] = True
+    return mask
+
+
+def test_the_search_window_marks_the_union_of_every_cells_window():
+    # The row-by-row union (difference arrays) marks exactly the cells the per-cell rule marks:
+    # random grids, radii up to whole rows, cells at the seam (column 0 and W-1) and the poles.
+    from domega.environment.absorb import _mark_window
+
+    rng = np.random.default_rng(1)
+    for trial in range(30):
+        w, h, radius = int(rng.integers(8, 300)), int(rng.integers(4, 150)), float(rng.uniform(0.01, 1.5))
+        cells = rng.integers(0, w * h, size=int(rng.integers(0, 30)))
+        if trial % 5 == 0:
+            cells = np.concatenate([cells, [0, w - 1, w * h - 1, w * (h // 2)]])
+        cells = np.unique(cells).astype(np.int64)
+        mask = np.zeros(w * h, dtype=np.bool_)
+        _mark_window(cells, w, h, radius, mask)
+        assert np.array_equal(mask, _window_twin(cells, w, h, radius)), (w, h, radius)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from domega.environment.kd import kd_nodes, knn_positive, search_tree
+from domega.environment.kd import drop_positive, kd_nodes, nearest_positive, positive_counts, search_tree
 from domega.environment.policies import apply_negative
 from domega.sphere import Cubemap, HEALPix, LatLong
 
@@ -76,21 +76,36 @@ def test_kd_split_does_not_depend_on_the_arrival_order():
 
 
 def test_nearest_positive_neighbours_match_a_full_sort():
+    # The best-first search takes the positive points in the order of a full sort by (squared
+    # chord, index), exact ties included, and stops at the first prefix whose weights reach the need;
+    # the positive counts it prunes by stay true when points drop out.
     rng = np.random.default_rng(4)
     d = rng.normal(size=(5000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     d[100:200] = d[7]  # exact ties: decided by index
     weight = rng.uniform(-1, 1, size=len(d))
     tree = search_tree(d)
-    for i in (0, 7, 150, 4999):
-        for q in (1, 16, 300):
-            idx, d2 = np.empty(q, dtype=np.int64), np.empty(q)
-            n = knn_positive(d, *tree, weight, q, *d[i], idx, d2)
-            dist = ((d - d[i]) ** 2).sum(axis=1)
-            pos = np.flatnonzero(weight > 0)
-            want = pos[np.lexsort((pos, dist[pos]))][:q]
-            assert n == len(want) and np.array_equal(idx[:n], want)
-            assert np.array_equal(d2[:n], dist[want])
+    count, parent, leaf_of = positive_counts(*tree[:5], weight)
+    assert count[0] == (weight > 0).sum()
+    for step, i in enumerate((0, 7, 150, 4999)):
+        dist = ((d - d[i]) ** 2).sum(axis=1)
+        pos = np.flatnonzero(weight > 0)
+        want = pos[np.lexsort((pos, dist[pos]))]
+        cum = np.cumsum(weight[want])
+        for need in (1e-9, 0.5, 8.0, 150.0, 1e9):
+            m = min(int(np.searchsorted(cum, need)) + 1, len(want))  # the first prefix reaching it
+            n, avail, *_, idx, d2 = nearest_positive(d, *tree, count, weight, *d[i], need, np.empty(2),
+                                                     np.empty(2, dtype=np.int64), np.empty(1, dtype=np.int64),
+                                                     np.empty(1))
+            assert n == m and np.array_equal(idx[:n], want[:m])
+            assert np.array_equal(d2[:n], dist[want[:m]])
+            assert avail == cum[m - 1]  # summed in the same order
+        # points drop out (as drained cells do): the counts follow, and the search skips them
+        for p in want[:40 * (step + 1):3]:
+            if weight[p] > 0:
+                weight[p] = 0.0
+                drop_positive(count, parent, leaf_of, p)
+        assert count[0] == (weight > 0).sum()
 
 
 def _absorb_twin(irradiance: np.ndarray, directions: np.ndarray) -> np.ndarray:

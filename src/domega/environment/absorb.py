@@ -20,9 +20,9 @@ import numpy as np
 from numba import njit
 
 from ..errors import DomegaError
-from .kd import knn_positive, search_tree
+from .kd import drop_positive, nearest_positive, positive_counts, search_tree
 
-#: nearest positive cells asked for first; the neighbourhood grows 4x at a time until it can pay
+#: room for this many neighbours first (the search's arrays grow as a neighbourhood needs)
 FIRST_NEIGHBOURS = 16
 
 
@@ -190,76 +190,96 @@ def _absorb_on(radiance, sa, d, cand, negatives, radius):
 @njit(cache=True)
 def _mark_window(cells, w, h, radius, mask):
     """Mark every cell of a W x H lat-long grid within angle ``radius`` of a cell in ``cells``
-    (a superset: one row and one column of margin)."""
+    (sorted; a superset: one row and one column of margin). Row by row: each nearby cell adds its
+    run of columns to a difference array, and one pass over the row marks their union."""
     dt = np.pi / h
     dp = 2.0 * np.pi / w
     s2 = np.sin(0.5 * radius)
     rows = int(np.ceil(radius / dt)) + 1
-    for cell in cells:
-        j, i = cell // w, cell % w
-        st = np.sin((j + 0.5) * dt)
-        for jj in range(max(0, j - rows), min(h, j + rows + 1)):
-            # angle <= radius needs sin(theta) sin(theta') sin^2(dphi / 2) <= sin^2(radius / 2)
-            ss = np.sqrt(st * np.sin((jj + 0.5) * dt))
-            if ss <= s2:
-                half = w
-            else:
-                half = int(np.ceil(2.0 * np.arcsin(s2 / ss) / dp)) + 1
+    n = cells.shape[0]
+    if n == 0:
+        return
+    diff = np.zeros(w + 1, dtype=np.int64)
+    lo = 0
+    hi = 0
+    for jj in range(max(0, cells[0] // w - rows), min(h, cells[n - 1] // w + rows + 1)):
+        while hi < n and cells[hi] // w <= jj + rows:
+            hi += 1
+        while lo < hi and cells[lo] // w < jj - rows:
+            lo += 1
+        if lo == hi:
+            continue
+        stt = np.sin((jj + 0.5) * dt)
+        full = False
+        last_row = -1
+        half = 0
+        for t in range(lo, hi):
+            j, i = cells[t] // w, cells[t] % w
+            if j != last_row:  # the run's half-width depends on the two rows only
+                last_row = j
+                # angle <= radius needs sin(theta) sin(theta') sin^2(dphi / 2) <= sin^2(radius / 2)
+                ss = np.sqrt(np.sin((j + 0.5) * dt) * stt)
+                half = w if ss <= s2 else int(np.ceil(2.0 * np.arcsin(s2 / ss) / dp)) + 1
             if 2 * half + 1 >= w:
-                for ii in range(w):
-                    mask[jj * w + ii] = True
+                full = True
+                break
+            a, b = i - half, i + half  # columns a..b, modulo w
+            if a < 0:
+                diff[a + w] += 1
+                diff[w] -= 1
+                diff[0] += 1
+                diff[b + 1] -= 1
+            elif b >= w:
+                diff[a] += 1
+                diff[w] -= 1
+                diff[0] += 1
+                diff[b - w + 1] -= 1
             else:
-                for o in range(-half, half + 1):
-                    mask[jj * w + (i + o) % w] = True
+                diff[a] += 1
+                diff[b + 1] -= 1
+        run = 0
+        for ii in range(w):
+            run += diff[ii]
+            diff[ii] = 0
+            if full or run > 0:
+                mask[jj * w + ii] = True
+        diff[w] = 0
 
 
 @njit(cache=True)
 def _absorb_channel(d, order, start, end, left, right, box, col, neg, mark, first, chord_limit):
     """Each negative cell (in the order given) pays its deficit out of its nearest positive cells
-    (module docstring); returns the energy moved, the largest chord to a paying cell, and False
-    as soon as a neighbourhood reaches past ``chord_limit`` or runs out of cells."""
-    k = col.shape[0]
+    (module docstring), taken nearest first until they can pay; returns the energy moved, the
+    largest chord to a paying cell, and False as soon as a neighbourhood reaches past
+    ``chord_limit`` or runs out of cells."""
+    count, parent, leaf_of = positive_counts(order, start, end, left, right, col)
     moved = 0.0
     max_chord = 0.0
-    idx = np.empty(k if k < first else first, dtype=np.int64)
-    d2 = np.empty(idx.shape[0])
+    hk = np.empty(4 * first)
+    hs = np.empty(4 * first, dtype=np.int64)
+    idx = np.empty(first, dtype=np.int64)
+    d2 = np.empty(first)
     for i in neg:
         deficit = -col[i]
         moved += deficit
         x, y, z = np.float64(d[i, 0]), np.float64(d[i, 1]), np.float64(d[i, 2])
-        q = first
-        while True:
-            q = min(q, k)
-            if idx.shape[0] < q:
-                idx = np.empty(q, dtype=np.int64)
-                d2 = np.empty(q)
-            n = knn_positive(d, order, start, end, left, right, box, col, q, x, y, z, idx, d2)
-            avail = 0.0
-            for j in range(n):
-                avail += col[idx[j]]
-            if avail >= deficit or n < q or q == k:
-                break
-            q *= 4
-        if chord_limit < np.inf and (n < q or avail < deficit):
+        n, avail, hk, hs, idx, d2 = nearest_positive(d, order, start, end, left, right, box, count, col,
+                                                     x, y, z, deficit, hk, hs, idx, d2)
+        if chord_limit < np.inf and avail < deficit:
             return moved, max_chord, False  # cells outside the window might pay
         mark[i] = True
         col[i] = 0.0
         if n == 0:
             continue
         # The smallest neighbourhood that can pay; every positive cell in it gives the same fraction.
-        avail = 0.0
-        m = n - 1
-        for j in range(n):
-            avail += col[idx[j]]
-            if avail >= deficit:
-                m = j
-                break
         take = min(1.0, deficit / avail) if avail > 0.0 else 1.0
-        for j in range(m + 1):
+        for j in range(n):
             p = idx[j]
             col[p] = col[p] * (1.0 - take)
             mark[p] = True
-        chord = np.sqrt(d2[m])
+            if not col[p] > 0.0:
+                drop_positive(count, parent, leaf_of, p)
+        chord = np.sqrt(d2[n - 1])
         if chord > chord_limit:
             return moved, max_chord, False
         max_chord = max(max_chord, chord)

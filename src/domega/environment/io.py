@@ -265,8 +265,11 @@ def read_cells(path: str, layout: str = "auto", nonfinite: str = "error") -> Raw
         del img
     # The file's float32 pixels are the map's radiance: a view of them when they are laid out in
     # cell order already (lat-long), else one float32 copy.
+    # ``cells`` is this function's own buffer (or a view of the reader's, which nothing else holds).
+    owner = cells if cells.base is None else cells.base
     radiance = np.ascontiguousarray(partition.from_image(cells), dtype=np.float32)
-    if not radiance.flags.writeable or not radiance.flags.owndata and radiance.base is not cells:
+    if not radiance.flags.writeable or not radiance.flags.owndata and radiance.base is not owner \
+            and radiance.base is not cells:
         radiance = radiance.copy()
     del cells
     return RawCells(path, partition, radiance, layout, report)

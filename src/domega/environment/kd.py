@@ -16,8 +16,10 @@ O(K log^2 K).
   (the first child holds a whole number of tiles, ceil(n/tile)//2 of them; leaves hold at most
   ``tile`` points). ``midpoint`` cuts at the middle of the side instead (the cut's other split),
   falling back to the median when one side would be empty.
-* :func:`knn_positive` finds the nearest points with positive weight (chord distance, exact in
-  float64), through a k-d tree whose leaves are runs of its order, with a bounding box per node.
+* :func:`nearest_positive` takes the nearest points with positive weight one by one (chord
+  distance, exact in float64, ties by index) until their weights reach a need, best first through a
+  k-d tree whose leaves are runs of its order, with a bounding box and a count of positive points
+  per node.
 
 The tile order and the light tree are kept in the set-up cache (:mod:`.cache`), keyed by their own
 modules' source: a change here that changes a split must bump :data:`.cache.FORMAT`.
@@ -175,7 +177,7 @@ KNN_LEAF = 8
 
 @njit(cache=True)
 def search_tree(d):
-    """A k-d tree for :func:`knn_positive`: (order, start, end, left, right, box (N, 6))."""
+    """A k-d tree for :func:`nearest_positive`: (order, start, end, left, right, box (N, 6))."""
     order, start, end, left, right, n = kd_nodes(d, KNN_LEAF, False)
     box = np.empty((n, 6))
     for node in range(n - 1, -1, -1):  # children come after their parent
@@ -211,79 +213,121 @@ def _box_dist2(box, node, x, y, z):
 
 
 @njit(cache=True)
-def _heap_sift_down(hd, hi, n, i):
-    # max-heap on (distance, index)
-    while True:
-        l = 2 * i + 1
-        if l >= n:
-            return
-        m = l
-        r = l + 1
-        if r < n and _less(hd[l], hi[l], hd[r], hi[r]):
-            m = r
-        if _less(hd[i], hi[i], hd[m], hi[m]):
-            hd[i], hd[m] = hd[m], hd[i]
-            hi[i], hi[m] = hi[m], hi[i]
-            i = m
-        else:
-            return
-
-
-@njit(cache=True)
-def knn_positive(d, tree_order, start, end, left, right, box, weight, q, x, y, z, out_idx, out_d2):
-    """The ``q`` points p nearest (x, y, z) with weight[p] > 0, by (squared chord distance, index),
-    nearest first, into out_idx / out_d2; returns how many were found (fewer than q when fewer
-    points are positive)."""
-    n_found = 0
-    hd = out_d2  # used as the max-heap while searching
-    hi = out_idx
-    stack = np.empty(128, dtype=np.int64)
-    stack[0] = 0
-    top = 1
-    while top > 0:
-        top -= 1
-        node = stack[top]
-        bd = _box_dist2(box, node, x, y, z)
-        if n_found == q and bd > hd[0]:
-            continue
+def positive_counts(order, start, end, left, right, weight):
+    """Per node of a search tree, how many of its points have weight > 0; with each node's parent
+    (-1 at the root) and each point's leaf, so :func:`drop_positive` can keep the counts true."""
+    n = start.shape[0]
+    count = np.zeros(n, dtype=np.int64)
+    parent = np.full(n, -1, dtype=np.int64)
+    leaf_of = np.empty(order.shape[0], dtype=np.int64)
+    for node in range(n - 1, -1, -1):  # children come after their parent
         a = left[node]
         if a < 0:
             for j in range(start[node], end[node]):
-                p = tree_order[j]
-                if not weight[p] > 0.0:
-                    continue
-                dd = (d[p, 0] - x) ** 2 + (d[p, 1] - y) ** 2 + (d[p, 2] - z) ** 2
-                if n_found < q:
-                    # push, then sift up
-                    i = n_found
-                    hd[i], hi[i] = dd, p
-                    n_found += 1
-                    while i > 0:
-                        par = (i - 1) // 2
-                        if _less(hd[par], hi[par], hd[i], hi[i]):
-                            hd[par], hd[i] = hd[i], hd[par]
-                            hi[par], hi[i] = hi[i], hi[par]
-                            i = par
-                        else:
-                            break
-                elif _less(dd, p, hd[0], hi[0]):
-                    hd[0], hi[0] = dd, p
-                    _heap_sift_down(hd, hi, q, 0)
+                p = order[j]
+                leaf_of[p] = node
+                if weight[p] > 0.0:
+                    count[node] += 1
         else:
             b = right[node]
-            # nearer child popped first
-            if _box_dist2(box, a, x, y, z) <= _box_dist2(box, b, x, y, z):
-                stack[top] = b
-                stack[top + 1] = a
+            parent[a] = node
+            parent[b] = node
+            count[node] = count[a] + count[b]
+    return count, parent, leaf_of
+
+
+@njit(cache=True)
+def drop_positive(count, parent, leaf_of, p):
+    """Point p's weight has fallen to <= 0: take it out of its nodes' counts."""
+    node = leaf_of[p]
+    while node >= 0:
+        count[node] -= 1
+        node = parent[node]
+
+
+@njit(cache=True)
+def nearest_positive(d, tree_order, start, end, left, right, box, count, weight, x, y, z, need,
+                     hk, hs, out_idx, out_d2):
+    """The points p with weight[p] > 0 nearest (x, y, z), in order of (squared chord distance,
+    index), taken one by one until their weights sum to at least ``need`` (or none is left).
+
+    A best-first search (nodes keyed by their box's distance, which bounds their points'; at an
+    equal key a node is opened before a point is taken, so the order is exactly the sorted one),
+    skipping nodes whose ``count`` (:func:`positive_counts`) is 0. Returns (n, the weight sum of
+    the n points, and the arrays, which grow as needed: heap keys ``hk``, heap ids ``hs``, the
+    points ``out_idx`` and their squared chords ``out_d2``)."""
+    n_out = 0
+    avail = 0.0
+    hn = 0
+    if count[0] > 0:
+        hk[0] = _box_dist2(box, 0, x, y, z)
+        hs[0] = -1  # a node is -1 - node, a point its index: at an equal key nodes come first
+        hn = 1
+    while hn > 0 and avail < need:
+        key, sec = hk[0], hs[0]
+        hn -= 1  # pop the root: the last entry moves up and sinks
+        if hn > 0:
+            lk, ls = hk[hn], hs[hn]
+            i = 0
+            while True:
+                c = 2 * i + 1
+                if c >= hn:
+                    break
+                if c + 1 < hn and _less(hk[c + 1], hs[c + 1], hk[c], hs[c]):
+                    c += 1
+                if _less(hk[c], hs[c], lk, ls):
+                    hk[i], hs[i] = hk[c], hs[c]
+                    i = c
+                else:
+                    break
+            hk[i], hs[i] = lk, ls
+        if sec >= 0:  # a point: the next nearest
+            if n_out == out_idx.shape[0]:
+                grown_i = np.empty(2 * n_out, dtype=np.int64)
+                grown_d = np.empty(2 * n_out)
+                grown_i[:n_out] = out_idx
+                grown_d[:n_out] = out_d2
+                out_idx, out_d2 = grown_i, grown_d
+            out_idx[n_out] = sec
+            out_d2[n_out] = key
+            n_out += 1
+            avail += weight[sec]
+            continue
+        node = -1 - sec
+        a = left[node]
+        if a < 0:
+            first, last = start[node], end[node]
+        else:
+            first, last = 0, 0
+        # push the node's children, or its positive points
+        m = 2 if a >= 0 else last - first
+        if hn + m > hk.shape[0]:
+            cap = 2 * (hn + m)
+            grown_k = np.empty(cap)
+            grown_s = np.empty(cap, dtype=np.int64)
+            grown_k[:hn] = hk[:hn]
+            grown_s[:hn] = hs[:hn]
+            hk, hs = grown_k, grown_s
+        for t in range(m):
+            if a >= 0:
+                child = a if t == 0 else right[node]
+                if count[child] == 0:
+                    continue
+                k2, s2 = _box_dist2(box, child, x, y, z), -1 - child
             else:
-                stack[top] = a
-                stack[top + 1] = b
-            top += 2
-    # heap sort: nearest first
-    n = n_found
-    while n > 1:
-        n -= 1
-        hd[0], hd[n] = hd[n], hd[0]
-        hi[0], hi[n] = hi[n], hi[0]
-        _heap_sift_down(hd, hi, n, 0)
-    return n_found
+                p = tree_order[first + t]
+                if not weight[p] > 0.0:
+                    continue
+                k2 = (d[p, 0] - x) ** 2 + (d[p, 1] - y) ** 2 + (d[p, 2] - z) ** 2
+                s2 = p
+            i = hn
+            hn += 1
+            while i > 0:
+                par = (i - 1) // 2
+                if _less(k2, s2, hk[par], hs[par]):
+                    hk[i], hs[i] = hk[par], hs[par]
+                    i = par
+                else:
+                    break
+            hk[i], hs[i] = k2, s2
+    return n_out, avail, hk, hs, out_idx, out_d2

@@ -28,11 +28,15 @@ def apply_nonfinite(pixels: np.ndarray, policy: str, source: str) -> tuple[np.nd
     """Check an image (H, W, C) for NaN/Inf; return it (zeroed where asked) and a report."""
     if policy not in NONFINITE_POLICIES:
         raise DomegaError(f"unknown --nonfinite policy {policy!r}; use one of {', '.join(NONFINITE_POLICIES)}")
-    bad = ~np.isfinite(pixels).all(axis=-1)
-    count = int(bad.sum())
+    flat = pixels.reshape(-1, pixels.shape[-1]) if pixels.ndim >= 2 and pixels.flags.c_contiguous else None
+    if flat is not None and flat.dtype in (np.float32, np.float64) and flat.size:
+        count = int(_nonfinite_pixels(flat))  # one compiled pass, no (H, W, C) mask
+    else:
+        count = int((~np.isfinite(pixels).all(axis=-1)).sum())
     report = {"nonfinite_pixels": count, "nonfinite_policy": policy}
     if count == 0:
         return pixels, report
+    bad = ~np.isfinite(pixels).all(axis=-1)  # only for a map that has them
     y, x = (int(v[0]) for v in np.nonzero(bad))
     if policy == "error":
         raise DomegaError(
@@ -42,6 +46,18 @@ def apply_nonfinite(pixels: np.ndarray, policy: str, source: str) -> tuple[np.nd
     out = pixels.copy()
     out[bad] = 0.0
     return out, report
+
+
+@njit(cache=True)
+def _nonfinite_pixels(flat):
+    """How many pixels (rows of ``flat``) have a NaN or Inf channel."""
+    count = 0
+    for j in range(flat.shape[0]):
+        bad = False
+        for c in range(flat.shape[1]):
+            bad |= not np.isfinite(flat[j, c])
+        count += bad
+    return count
 
 
 def percent_of_power(fraction: float | None, verb: str = "") -> str:
