@@ -37,7 +37,7 @@ def absorb_negative(irradiance: np.ndarray, directions, source: str = "map") -> 
 
 def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, source: str,
                     out: np.ndarray | None = None, grid: tuple[int, int] | None = None,
-                    totals: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+                    totals: np.ndarray | None = None, negatives: tuple | None = None) -> tuple[np.ndarray, dict]:
     """The absorbed radiance (K, 3) of a map with ``radiance`` (K, 3) on cells of ``solid_angles``,
     and the statistics: the policy runs on R^Delta = R Delta omega (seed Eq. 12) one channel at a
     time, and only the cells it changed get a new radiance (R^Delta / Delta omega); every other
@@ -50,18 +50,21 @@ def absorb_radiance(radiance: np.ndarray, solid_angles: np.ndarray, directions, 
     ``radius`` of a negative cell take part (found from the grid, no direction computed for the
     others), which gives the same result as searching every cell whenever no neighbourhood
     reaches past ``radius``; otherwise the radius grows 4x and the policy runs again.
+
+    ``totals`` and ``negatives``: the signed channel sums and the per-channel negative cells from
+    the caller's pass of ``policies.negative_statistics`` (else they are found here).
     """
     sa = np.ascontiguousarray(solid_angles, dtype=np.float64)
     # Per channel: the total R^Delta (seed Eq. 12; blocked sums) and the cells where it is negative,
     # in one compiled pass over the map, no (K,) temporary.
     r = np.ascontiguousarray(radiance)
-    # ``totals``: the caller's pass of ``policies.negative_statistics`` (its signed sums), or that pass now
     if totals is None:
         from .policies import negative_statistics  # policies imports this module
 
-        totals = negative_statistics(r, sa)[1]
+        stats = negative_statistics(r, sa)
+        totals, negatives = stats.signed, stats.negatives
     total = np.array(totals, dtype=np.float64)
-    negatives = list(_negative_cells(r, sa))
+    negatives = list(negatives if negatives is not None else _negative_cells(r, sa))
     del r
     bad = np.flatnonzero(total <= 0.0)
     if len(bad):

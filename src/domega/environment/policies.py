@@ -14,6 +14,7 @@ changed.
 from __future__ import annotations
 
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -87,7 +88,8 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
     """
     if policy not in NEGATIVE_POLICIES:
         raise DomegaError(f"unknown --negative policy {policy!r}; use one of {', '.join(NEGATIVE_POLICIES)}")
-    cells, signed, removed, low = statistics if statistics is not None else negative_statistics(radiance, solid_angles)
+    stats = statistics if statistics is not None else negative_statistics(radiance, solid_angles)
+    cells, signed, removed, low = stats.cells, stats.signed, stats.removed, stats.low
     from .envmap import LUMINANCE_WEIGHTS
 
     total_lum = float(signed @ LUMINANCE_WEIGHTS)
@@ -110,7 +112,8 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
         owned = inplace and radiance.dtype in (np.float64, np.float32) and radiance.flags.writeable
         absorbed, stats = absorb_radiance(radiance, solid_angles, directions, source,
                                           out=radiance if owned else None, grid=grid,
-                                          totals=signed if len(radiance) and radiance.ndim == 2 else None)
+                                          totals=signed if len(radiance) and radiance.ndim == 2 else None,
+                                          negatives=stats.negatives)
         report.update(stats)
         if warn:
             warnings.warn(
@@ -129,30 +132,50 @@ def apply_negative(radiance: np.ndarray, solid_angles: np.ndarray, policy: str, 
     return np.maximum(radiance, 0.0), report
 
 
-def negative_statistics(radiance: np.ndarray, solid_angles: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, float]:
-    """(cells with a negative channel, signed sum R^Delta (3,), sum of -R^Delta over the negative
-    values (3,), the smallest value) of per-cell radiance (K, 3), in one pass and no temporary."""
+class NegativeStatistics(NamedTuple):
+    """What one pass over a map's radiance says of its negative values (:func:`negative_statistics`)."""
+
+    cells: int  # cells with a negative channel
+    signed: np.ndarray  # the signed sum of R^Delta per channel (3,)
+    removed: np.ndarray  # the sum of -R^Delta over the negative values, per channel (3,)
+    low: float  # the smallest value
+    negatives: tuple | None = None  # per channel, the cells with R^Delta < 0 in index order (None: not listed)
+
+
+#: the negative cells a statistics pass lists per channel before it leaves the listing to ``absorb``
+LISTED_NEGATIVES = 1 << 20
+
+
+def negative_statistics(radiance: np.ndarray, solid_angles: np.ndarray) -> NegativeStatistics:
+    """The negative values' statistics of per-cell radiance (K, 3), in one pass and no temporary;
+    that pass also lists each channel's negative cells, for ``absorb``, when there are at most
+    :data:`LISTED_NEGATIVES` of them."""
     r = np.asarray(radiance)
     sa = np.ascontiguousarray(solid_angles, dtype=np.float64)
     if r.ndim != 2 or r.shape[1] != 3 or r.dtype not in (np.float32, np.float64) or len(r) == 0:
         neg = r < 0.0
         irr = r * sa[:, None]
         low = float(r.min()) if r.size else 0.0
-        return (int(neg.any(axis=-1).sum()), irr.sum(axis=0), -np.where(neg, irr, 0.0).sum(axis=0), low)
-    cells, signed, removed, low = _negative_statistics(r, sa)
-    return int(cells), signed, removed, float(low)
+        return NegativeStatistics(int(neg.any(axis=-1).sum()), irr.sum(axis=0), -np.where(neg, irr, 0.0).sum(axis=0),
+                                  low)
+    cells, signed, removed, low, listed, n = _negative_statistics(r, sa, min(len(r), LISTED_NEGATIVES))
+    negatives = None if n.max() > listed.shape[1] else tuple(listed[c, :n[c]].copy() for c in range(3))
+    return NegativeStatistics(int(cells), signed, removed, float(low), negatives)
 
 
 @njit(cache=True)
-def _negative_statistics(r, sa):
+def _negative_statistics(r, sa, cap):
     # Per-row sums first (blocks of 4096 cells), then the blocks in order: deterministic, and the
-    # rounding of a pairwise-like sum rather than one running total over K cells.
+    # rounding of a pairwise-like sum rather than one running total over K cells. The first ``cap``
+    # negative cells of each channel are listed (``n`` counts them all).
     k = r.shape[0]
     signed = np.zeros(3)
     removed = np.zeros(3)
     cells = 0
     low = np.inf
     block = 4096
+    listed = np.empty((3, cap), dtype=np.int64)
+    n = np.zeros(3, dtype=np.int64)
     for b0 in range(0, k, block):
         s = np.zeros(3)
         m = np.zeros(3)
@@ -165,13 +188,17 @@ def _negative_statistics(r, sa):
                 if v < 0.0:
                     m[c] -= e
                     any_neg = True
+                if e < 0.0:  # absorb's negative cells
+                    if n[c] < cap:
+                        listed[c, n[c]] = j
+                    n[c] += 1
                 low = min(low, v)
             if any_neg:
                 cells += 1
         for c in range(3):
             signed[c] += s[c]
             removed[c] += m[c]
-    return cells, signed, removed, low
+    return cells, signed, removed, low, listed, n
 
 
 def partition_geometry(partition) -> tuple:
