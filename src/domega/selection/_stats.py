@@ -255,3 +255,21 @@ def summed_area_energy(e):
             r1 += e[j, i]
             s[j + 1, i + 1] = s[j, i + 1] + r1
     return s
+
+
+@njit(cache=True)
+def label_runs(labels):
+    """(runs, 2) int64 [value, length] of a label array, in one pass (no (K,) temporaries)."""
+    n = 1
+    for i in range(1, labels.shape[0]):
+        n += labels[i] != labels[i - 1]
+    out = np.empty((n, 2), dtype=np.int64)
+    r = 0
+    start = 0
+    for i in range(1, labels.shape[0] + 1):
+        if i == labels.shape[0] or labels[i] != labels[i - 1]:
+            out[r, 0] = labels[start]
+            out[r, 1] = i - start
+            r += 1
+            start = i
+    return out

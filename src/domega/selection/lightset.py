@@ -256,13 +256,12 @@ def _quat_from_to(a, b) -> list[float]:
 
 def _rle(labels: np.ndarray) -> list[int]:
     """Run-length encoding [value, length, value, length, ...] of per-cell region labels."""
-    labels = np.asarray(labels)
+    from ._stats import label_runs
+
+    labels = np.ascontiguousarray(labels, dtype=np.int64)
     if labels.size == 0:
         return []
-    change = np.flatnonzero(np.diff(labels)) + 1
-    starts = np.concatenate([[0], change])
-    lengths = np.diff(np.concatenate([starts, [labels.size]]))
-    return np.stack([labels[starts], lengths], axis=1).ravel().astype(int).tolist()
+    return label_runs(labels).ravel().tolist()
 
 
 def region_lights(labels: np.ndarray, count: int, env, method: str, model: str = "box",
