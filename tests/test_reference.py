@@ -360,7 +360,7 @@ def test_blocks_of_points_give_the_point_by_point_sums(precision):
 
     brdf = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
     env = EnvironmentMap(LatLong(64, 32), np.random.default_rng(40).random((2048, 3)))
-    quad = quadrature(env, "box")
+    quad = quadrature(env, "box").as_arrays()  # the k-d tiled path (a lat-long map itself is streamed)
     points = random_points(seed=41, count=301, above=False)
     k, dt = kernels(brdf, precision), np.dtype(precision)
     assert 301 % k.BLOCK != 0

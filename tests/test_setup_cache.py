@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from domega.brdf import parse_brdf
-from domega.environment import EnvironmentMap, Quadrature, quadrature, read
+from domega.environment import EnvironmentMap, Quadrature, read
+from domega.environment import quadrature as _quadrature
 from domega.environment import cache as setup_cache
 from domega.environment.io import load_environment, write_exr
 from domega.estimator import reference as ref
@@ -28,6 +29,12 @@ from domega.sphere import LatLong
 
 NAMES = ("order", "start", "end", "left", "right", "power", "power_abs", "centroid", "axis", "cos_beta", "sin_beta",
          "beta", "directions", "irradiance")
+
+
+def quadrature(env: EnvironmentMap, model: str = "box") -> Quadrature:
+    """The reading's quadrature held as arrays: the reference tiles it (k-d, cached on disk); a
+    lat-long map's own box quadrature is streamed by the reference with no tiling (CONV-STREAM)."""
+    return _quadrature(env, model).as_arrays()
 
 
 def image(seed: int = 3, w: int = 64, h: int = 32) -> np.ndarray:
@@ -257,7 +264,7 @@ if sys.argv[2] == "read":
     tr.light_tree = refuse
     tr.block_tree = refuse
     ref.tile_order = refuse
-quad = quadrature(load_environment(sys.argv[1], warn=False))
+quad = quadrature(load_environment(sys.argv[1], warn=False)).as_arrays()  # the k-d tiled path
 brdf, points = parse_brdf("ggx:alpha=0.2"), orthographic_sphere(8)
 r = ref.reference(quad, brdf, points).radiance
 c = cut(quad, brdf, points, tol=0.05).radiance

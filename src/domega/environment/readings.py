@@ -59,6 +59,53 @@ class Quadrature:
     def power(self) -> np.ndarray:
         return self.irradiance.sum(axis=0)
 
+    def as_arrays(self) -> "Quadrature":
+        """This quadrature as a plain one of arrays (itself)."""
+        return self
+
+
+class MapQuadrature(Quadrature):
+    """The box reading of a lat-long map, one point per cell, held as the map itself (CONV-STREAM).
+
+    The same quadrature as :func:`quadrature` gave before as arrays: its ``directions`` and
+    ``irradiance`` are the map's ``env.directions`` and ``env.irradiance``, formed only when asked
+    for (and then kept). The reference never asks: it reads ``env`` in place, a tile of cells at a
+    time, the directions from the partition's per-row and per-column tables turned by
+    ``env.to_world`` and R^Delta = R Delta omega cell by cell (:mod:`domega.estimator.reference`), so
+    this reading costs no per-cell array (issue 13, item 7).
+    """
+
+    def __init__(self, env: EnvironmentMap):
+        if not isinstance(env.partition, LatLong):
+            raise ValueError(f"a MapQuadrature reads a lat-long map, not {env.partition.spec}")
+        object.__setattr__(self, "env", env)  # frozen like its base
+        object.__setattr__(self, "model", "box")
+        object.__setattr__(self, "source", env.partition.spec)
+
+    def __repr__(self) -> str:
+        return f"MapQuadrature({self.source}, model='box')"
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        return np.ascontiguousarray(self.env.directions)
+
+    @cached_property
+    def irradiance(self) -> np.ndarray:
+        return np.ascontiguousarray(self.env.irradiance)
+
+    @property
+    def size(self) -> int:
+        return self.env.partition.size
+
+    @property
+    def power(self) -> np.ndarray:
+        return self.env.power  # the bits of irradiance.sum(axis=0), without forming it
+
+    def as_arrays(self) -> Quadrature:
+        """The same quadrature as a plain :class:`Quadrature` of arrays (which the reference sums in
+        its k-d tiles)."""
+        return Quadrature(self.directions, self.irradiance, self.model, self.source)
+
 
 def quadrature(env: EnvironmentMap, model: str = "box", subdivisions: int | None = None) -> Quadrature:
     """The quadrature of ``env`` under reading ``model`` ('box' or 'bilinear')."""
@@ -170,6 +217,8 @@ def _box(env: EnvironmentMap, s: int) -> Quadrature:
     if s < 1:
         raise DomegaError(f"--subdivisions must be >= 1 for the box reading, got {s}")
     p = env.partition
+    if s == 1 and isinstance(p, LatLong):
+        return MapQuadrature(env)  # no per-cell array until one is asked for
     if s == 1:
         d, e = env.directions, env.irradiance
     else:

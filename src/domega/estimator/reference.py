@@ -28,6 +28,7 @@ from numba import njit
 from ..brdf import BRDF
 from ..environment import Quadrature
 from ..environment import cache as setup_cache
+from ..environment.readings import MapQuadrature
 from ..environment.kd import kd_nodes
 from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
@@ -188,6 +189,103 @@ def _tile_cones_ordered(d, order, tile):
     return axis, sin
 
 
+# ---- the streamed reading of a lat-long map (CONV-STREAM) -----------------------------------------
+
+def grid_tiles(width: int, height: int, tile: int = TILE) -> np.ndarray:
+    """Rectangles of a W x H lat-long grid, (first row, rows, first column, columns) (T, 4) int64,
+    that cover every cell once, in the order the streamed reference sums them.
+
+    Bands of ``rows`` rows from the north pole down, each cut into runs of ``tile // rows``
+    columns (the last run of a band, and the last band, may be short). ``rows`` is the smallest
+    divisor of ``tile`` (up to sqrt(tile)) whose tile is no wider than it is high on the sphere,
+    (tile / rows) sin(theta) 2 pi / W <= rows pi / H at the band's widest row: square tiles of
+    sqrt(tile)^2 cells at the equator of a 2:1 map, and toward the poles fewer rows and longer
+    runs, so the tiles stay compact, with narrow cones, across the map (at most ``tile`` cells each).
+    """
+    width, height, tile = int(width), int(height), int(tile)
+    divisors = [r for r in range(1, tile + 1) if tile % r == 0 and r * r <= tile]
+    st = np.sin((np.arange(height) + 0.5) * (np.pi / height))
+    bands = []  # (first row, rows, run)
+    j = 0
+    while j < height:
+        rows = divisors[-1]
+        for r in divisors:  # the fewest rows whose tile is no wider than high, at its widest row
+            s = max(st[j], st[min(height, j + r) - 1])
+            if (tile // r) * s * 2.0 * height <= r * width * (1.0 + 1e-12):
+                rows = r
+                break
+        bands.append((j, min(rows, height - j), min(tile // rows, width)))
+        j += bands[-1][1]
+    parts = []
+    for j, nr, run in bands:  # O(H) bands, each cut into runs by NumPy
+        i0 = np.arange(0, width, run, dtype=np.int64)
+        part = np.empty((len(i0), 4), dtype=np.int64)
+        part[:, 0], part[:, 1], part[:, 2], part[:, 3] = j, nr, i0, np.minimum(run, width - i0)
+        parts.append(part)
+    return np.concatenate(parts) if parts else np.zeros((0, 4), dtype=np.int64)
+
+
+def grid_cones(width: int, height: int, tiles: np.ndarray, to_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding cones (world axis (T, 3), sine of half-angle (T,), 2 for "never cull") of the cell
+    centres of lat-long tiles (:func:`grid_tiles`), in closed form (CONV-STREAM).
+
+    For centres at polar angles [ta, tb] and azimuths [pa, pb], the axis is the direction at their
+    mid-angles (tm, pm) and, with D = (pb - pa) / 2, a centre's cosine to it is
+    sin(tm) sin(t) cos(p - pm) + cos(tm) cos(t) >= g(t) = sin(tm) cos(D) sin(t) + cos(tm) cos(t), a
+    sinusoid in t whose minimum over [ta, tb] is at an end, or -|g| where it dips inside. The
+    margin (1e-9 on the cosine) covers the rounding of the kernel's directions and dot products,
+    as :func:`tile_cones`'s does.
+    """
+    tiles = np.asarray(tiles, dtype=np.int64).reshape(-1, 4)
+    dt, dp = np.pi / height, 2.0 * np.pi / width
+    ta = (tiles[:, 0] + 0.5) * dt
+    tb = (tiles[:, 0] + tiles[:, 1] - 0.5) * dt
+    pa = (tiles[:, 2] + 0.5) * dp
+    pb = (tiles[:, 2] + tiles[:, 3] - 0.5) * dp
+    tm, pm, half = 0.5 * (ta + tb), 0.5 * (pa + pb), 0.5 * (pb - pa)
+    a, b = np.sin(tm) * np.cos(half), np.cos(tm)
+    cmin = np.minimum(a * np.sin(ta) + b * np.cos(ta), a * np.sin(tb) + b * np.cos(tb))
+    psi = np.arctan2(a, b)  # g(t) = R cos(t - psi); its minimum -R at t = psi +- pi
+    dips = ((psi + np.pi >= ta) & (psi + np.pi <= tb)) | ((psi - np.pi >= ta) & (psi - np.pi <= tb))
+    cmin = np.where(dips, -np.hypot(a, b), cmin)
+    local = np.stack([np.sin(tm) * np.sin(pm), np.cos(tm), -np.sin(tm) * np.cos(pm)], axis=1)
+    axis = local @ np.asarray(to_world, dtype=np.float64).T
+    axis /= np.linalg.norm(axis, axis=1)[:, None]
+    c = np.clip(cmin - 1e-9, -1.0, 1.0)
+    sin = np.where(c > 0.0, np.sqrt(np.maximum(0.0, 1.0 - c * c)), 2.0)
+    return np.ascontiguousarray(axis), np.ascontiguousarray(sin)
+
+
+_grids: "weakref.WeakKeyDictionary[MapQuadrature, dict]" = weakref.WeakKeyDictionary()
+
+
+def streamed(quad: MapQuadrature, tile: int = TILE) -> tuple:
+    """The arguments of the kernels' ``stream_sum`` that describe the map of ``quad``, from
+    ``radiance`` to ``tile_sin``: its pixels as they are, O(H + W) direction and solid-angle tables,
+    and the O(K / tile) tiles and cones, kept while ``quad`` lives."""
+    per = _grids.setdefault(quad, {})
+    if tile not in per:
+        env = quad.env
+        part = env.partition
+        st, ct, sp, cp = part.direction_tables()
+        rot = np.ascontiguousarray(env.to_world, dtype=np.float64)
+        turned = not np.array_equal(rot, np.eye(3))
+        tiles = grid_tiles(part.width, part.height, tile)
+        axis, sin = grid_cones(part.width, part.height, tiles, rot)
+        per[tile] = (env.radiance, np.int64(part.width), st, ct, sp, cp,
+                     np.ascontiguousarray(part.row_solid_angles()), rot, turned, tiles, axis, sin)
+    return per[tile]
+
+
+def stream_block(points: int, most: int = 256) -> int:
+    """Points per block of the streamed sum: ``most`` (the kernels' ``STREAM_BLOCK``), or fewer so
+    that each of Numba's threads gets about four blocks, but no fewer than 16. A tile is staged once
+    per block; the sums do not depend on the block size."""
+    import numba
+
+    return int(max(16, min(most, -(-int(points) // (4 * numba.get_num_threads())))))
+
+
 def _chunks(n: int, size: int):
     for start in range(0, n, size):
         yield slice(start, min(n, start + size))
@@ -204,7 +302,17 @@ def reference(quad: Quadrature, brdf: BRDF, points: ShadingPoints, progress: boo
     k = kernels(brdf, precision)  # checks precision
     dtype = np.dtype(precision)
     p = brdf.params().astype(dtype)
-    d, e, axis, sin = tiled(quad, TILE, dtype)
+    if isinstance(quad, MapQuadrature):  # a lat-long map under the box reading: read in place
+        grid = streamed(quad, TILE)
+        block = stream_block(min(chunk, points.size), k.STREAM_BLOCK)
+
+        def run(sl):
+            k.stream_sum(p, normals[sl], view[sl], cos_o[sl], *grid, TILE, dtype.type(0), block, out[sl])
+    else:
+        d, e, axis, sin = tiled(quad, TILE, dtype)
+
+        def run(sl):
+            k.reference_sum(p, normals[sl], view[sl], cos_o[sl], *d, *e, axis, sin, TILE, dtype.type(0), out[sl])
     normals = points.normals.astype(dtype, copy=False)
     view = points.view.astype(dtype, copy=False)
     cos_o = np.einsum("pc,pc->p", points.normals, points.view).astype(dtype)  # in float64, then rounded
@@ -214,7 +322,7 @@ def reference(quad: Quadrature, brdf: BRDF, points: ShadingPoints, progress: boo
     t0 = time.perf_counter()
     with progress_bar(points.size, f"reference sum ({quad.size} cells)", "pt", show=show) as bar:  # terminal only
         for sl in _chunks(points.size, chunk):
-            k.reference_sum(p, normals[sl], view[sl], cos_o[sl], *d, *e, axis, sin, TILE, dtype.type(0), out[sl])
+            run(sl)
             bar.update(sl.stop - sl.start)
     return Estimate(out, "reference", quad.model, brdf.spec, time.perf_counter() - t0, pairs,
                     precision=precision)

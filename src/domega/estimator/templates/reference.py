@@ -144,6 +144,138 @@ def reference_sum_unblocked(p, n, wo, cos_o, dx, dy, dz, er, eg, eb, tile_axis, 
         out[s, 2] = b
 
 
+# ---- the streamed reference: a lat-long map read in place (CONV-STREAM) -------------------------
+
+#: the most shading points per block of ``stream_sum``: each tile is staged once per block, so the
+#: staging (a few ns a cell) is spread over the block's pairs (the caller picks the block size,
+#: smaller for few points so that every thread has blocks; results do not depend on it)
+STREAM_BLOCK = 256
+
+
+@njit(cache=True, error_model="numpy")
+def _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, j0, nr, i0, nc, x, y, z, er, eg, eb):
+    """Write the directions and R^Delta of the cells (j0 .. j0+nr-1) x (i0 .. i0+nc-1) into the tile
+    buffers (in their type, rounded from float64), the rest of the buffers as padding.
+
+    Cell (i, j)'s direction is (st[j] sp[i], ct[j], -st[j] cp[i]) in the map's frame (the products
+    ``LatLong.directions`` forms), turned into the world by ``rot`` when ``turned``; its R^Delta is
+    R[k] times the row's solid angle in float64 (seed Eq. 12, the product ``EnvironmentMap.irradiance``
+    forms). Compiled without fast-math: each value is what the (K, 3) arrays would hold.
+    """
+    r00, r01, r02 = rot[0, 0], rot[0, 1], rot[0, 2]
+    r10, r11, r12 = rot[1, 0], rot[1, 1], rot[1, 2]
+    r20, r21, r22 = rot[2, 0], rot[2, 1], rot[2, 2]
+    q = 0
+    for a in range(nr):  # row by row: each loop runs along a row of the grid (vectorizable)
+        j = j0 + a
+        sj = st[j]
+        cj = ct[j]
+        wj = row_sa[j]
+        base = j * width + i0
+        if turned:
+            for b in range(nc):
+                dx = sj * sp[i0 + b]
+                dz = -sj * cp[i0 + b]
+                x[q + b] = r00 * dx + r01 * cj + r02 * dz
+                y[q + b] = r10 * dx + r11 * cj + r12 * dz
+                z[q + b] = r20 * dx + r21 * cj + r22 * dz
+        else:
+            for b in range(nc):
+                x[q + b] = sj * sp[i0 + b]
+                y[q + b] = cj
+                z[q + b] = -sj * cp[i0 + b]
+        for b in range(nc):
+            er[q + b] = np.float64(radiance[base + b, 0]) * wj
+            eg[q + b] = np.float64(radiance[base + b, 1]) * wj
+            eb[q + b] = np.float64(radiance[base + b, 2]) * wj
+        q += nc
+    for r in range(q, x.shape[0]):  # padding: any unit direction, no irradiance
+        x[r] = 0.0
+        y[r] = 1.0
+        z[r] = 0.0
+        er[r] = 0.0
+        eg[r] = 0.0
+        eb[r] = 0.0
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles,
+                  tile_axis, tile_sin, tile_size, zero, out):
+    """out[s] for the points s0 .. s1 - 1 over the map's tiles, each tile staged once for the block.
+
+    Per point: the tiles in index order, a tile skipped when wholly below its horizon (as in
+    :func:`_block_sum`), each tile's terms summed by the same loop over ``tile_size`` staged cells
+    (from ``zero``), the tile sums accumulated in float64.
+    """
+    m = s1 - s0
+    acc = np.zeros((m, 3))
+    sees = np.zeros(m, dtype=np.bool_)
+    x = np.empty(tile_size, dtype=p.dtype)
+    y = np.empty(tile_size, dtype=p.dtype)
+    z = np.empty(tile_size, dtype=p.dtype)
+    r_ = np.empty(tile_size, dtype=p.dtype)
+    g_ = np.empty(tile_size, dtype=p.dtype)
+    b_ = np.empty(tile_size, dtype=p.dtype)
+    for t in range(tile_axis.shape[0]):
+        ax, ay, az, lim = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t]
+        seen = False
+        for i in range(m):
+            s = s0 + i
+            # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
+            v = not (cos_o[s] <= 0.0 or n[s, 0] * ax + n[s, 1] * ay + n[s, 2] * az < lim)
+            sees[i] = v
+            seen = seen or v
+        if not seen:
+            continue
+        _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t, 0], tiles[t, 1], tiles[t, 2],
+               tiles[t, 3], x, y, z, r_, g_, b_)
+        for i in range(m):
+            if not sees[i]:
+                continue
+            s = s0 + i
+            co = cos_o[s]
+            nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
+            ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
+            tr = zero
+            tg = zero
+            tb = zero
+            for j in range(tile_size):
+                ci = nx * x[j] + ny * y[j] + nz * z[j]
+                cio = ox * x[j] + oy * y[j] + oz * z[j]
+                fr, fg, fb = brdf(p, ci, co, cio)
+                tr += r_[j] * fr
+                tg += g_[j] * fg
+                tb += b_[j] * fb
+            acc[i, 0] += tr
+            acc[i, 1] += tg
+            acc[i, 2] += tb
+    for i in range(m):
+        out[s0 + i, 0] = acc[i, 0]
+        out[s0 + i, 1] = acc[i, 1]
+        out[s0 + i, 2] = acc[i, 2]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def stream_sum(p, n, wo, cos_o, radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, tile_axis, tile_sin,
+               tile_size, zero, block, out):
+    """out[s] = sum_k R^Delta_k F_r(wo[s], d_k, n[s]) over the cells of a lat-long map, read in place.
+
+    ``radiance`` (K, 3) is the map's (float32 or float64), cell k = j W + i with W = ``width``;
+    (st, ct) the sine and cosine of each row's centre polar angle, (sp, cp) of each column's
+    azimuth, ``row_sa`` each row's cell solid angle, ``rot`` the map's ``to_world`` (applied when
+    ``turned``). ``tiles`` (T, 4) are rectangles of the grid, (first row, rows, first column,
+    columns), at most ``tile_size`` cells each, with bounding cones as in :func:`reference_sum`.
+    The other arguments are those of :func:`reference_sum`; the buffers a tile is staged in have
+    the type of ``p``. Blocks of ``block`` points, each point summed by one thread in a fixed order
+    whatever the block it is in: deterministic whatever the thread count and the block size.
+    """
+    count = n.shape[0]
+    for blk in prange((count + block - 1) // block):
+        s0 = blk * block
+        _stream_block(p, n, wo, cos_o, s0, min(count, s0 + block), radiance, width, st, ct, sp, cp, row_sa,
+                      rot, turned, tiles, tile_axis, tile_sin, tile_size, zero, out)
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def grouped_sum(p, n, wo, qd, qw, qe, group_ptr, out):
     """out[s] = sum_g qe[:, g] sum_{k in g} qw[k] F_r(wo[s], qd[:, k], n[s]).
