@@ -192,7 +192,7 @@ def _tile_cones_ordered(d, order, tile):
 # ---- the streamed reading of a lat-long map (CONV-STREAM) -----------------------------------------
 
 def grid_tiles(width: int, height: int, tile: int = TILE) -> np.ndarray:
-    """Rectangles of a W x H lat-long grid, (first row, rows, first column, columns) (T, 4) int64,
+    """Rectangles of a W x H lat-long grid, (first row, rows, first column, columns) (T, 4) int32,
     that cover every cell once, in the order the streamed reference sums them.
 
     Bands of ``rows`` rows from the north pole down, each cut into runs of ``tile // rows``
@@ -219,10 +219,10 @@ def grid_tiles(width: int, height: int, tile: int = TILE) -> np.ndarray:
     parts = []
     for j, nr, run in bands:  # O(H) bands, each cut into runs by NumPy
         i0 = np.arange(0, width, run, dtype=np.int64)
-        part = np.empty((len(i0), 4), dtype=np.int64)
+        part = np.empty((len(i0), 4), dtype=np.int32)
         part[:, 0], part[:, 1], part[:, 2], part[:, 3] = j, nr, i0, np.minimum(run, width - i0)
         parts.append(part)
-    return np.concatenate(parts) if parts else np.zeros((0, 4), dtype=np.int64)
+    return np.concatenate(parts) if parts else np.zeros((0, 4), dtype=np.int32)
 
 
 def grid_cones(width: int, height: int, tiles: np.ndarray, to_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -236,24 +236,37 @@ def grid_cones(width: int, height: int, tiles: np.ndarray, to_world: np.ndarray)
     margin (1e-9 on the cosine) covers the rounding of the kernel's directions and dot products,
     as :func:`tile_cones`'s does.
     """
-    tiles = np.asarray(tiles, dtype=np.int64).reshape(-1, 4)
+    tiles = np.ascontiguousarray(np.asarray(tiles).reshape(-1, 4), dtype=np.int32)
+    return _grid_cones(int(width), int(height), tiles, np.ascontiguousarray(to_world, dtype=np.float64))
+
+
+@njit(cache=True)
+def _grid_cones(width, height, tiles, rot):
+    # grid_cones tile by tile (no (T,) temporaries)
+    nt = tiles.shape[0]
+    axis = np.empty((nt, 3))
+    sin = np.empty(nt)
     dt, dp = np.pi / height, 2.0 * np.pi / width
-    ta = (tiles[:, 0] + 0.5) * dt
-    tb = (tiles[:, 0] + tiles[:, 1] - 0.5) * dt
-    pa = (tiles[:, 2] + 0.5) * dp
-    pb = (tiles[:, 2] + tiles[:, 3] - 0.5) * dp
-    tm, pm, half = 0.5 * (ta + tb), 0.5 * (pa + pb), 0.5 * (pb - pa)
-    a, b = np.sin(tm) * np.cos(half), np.cos(tm)
-    cmin = np.minimum(a * np.sin(ta) + b * np.cos(ta), a * np.sin(tb) + b * np.cos(tb))
-    psi = np.arctan2(a, b)  # g(t) = R cos(t - psi); its minimum -R at t = psi +- pi
-    dips = ((psi + np.pi >= ta) & (psi + np.pi <= tb)) | ((psi - np.pi >= ta) & (psi - np.pi <= tb))
-    cmin = np.where(dips, -np.hypot(a, b), cmin)
-    local = np.stack([np.sin(tm) * np.sin(pm), np.cos(tm), -np.sin(tm) * np.cos(pm)], axis=1)
-    axis = local @ np.asarray(to_world, dtype=np.float64).T
-    axis /= np.linalg.norm(axis, axis=1)[:, None]
-    c = np.clip(cmin - 1e-9, -1.0, 1.0)
-    sin = np.where(c > 0.0, np.sqrt(np.maximum(0.0, 1.0 - c * c)), 2.0)
-    return np.ascontiguousarray(axis), np.ascontiguousarray(sin)
+    for t in range(nt):
+        ta = (tiles[t, 0] + 0.5) * dt
+        tb = (tiles[t, 0] + tiles[t, 1] - 0.5) * dt
+        pa = (tiles[t, 2] + 0.5) * dp
+        pb = (tiles[t, 2] + tiles[t, 3] - 0.5) * dp
+        tm, pm, half = 0.5 * (ta + tb), 0.5 * (pa + pb), 0.5 * (pb - pa)
+        a, b = np.sin(tm) * np.cos(half), np.cos(tm)
+        cmin = min(a * np.sin(ta) + b * np.cos(ta), a * np.sin(tb) + b * np.cos(tb))
+        psi = np.arctan2(a, b)  # g(t) = R cos(t - psi): its minimum -R at t = psi +- pi
+        if ta <= psi + np.pi <= tb or ta <= psi - np.pi <= tb:
+            cmin = -np.sqrt(a * a + b * b)
+        lx, ly, lz = np.sin(tm) * np.sin(pm), np.cos(tm), -np.sin(tm) * np.cos(pm)
+        wx = rot[0, 0] * lx + rot[0, 1] * ly + rot[0, 2] * lz
+        wy = rot[1, 0] * lx + rot[1, 1] * ly + rot[1, 2] * lz
+        wz = rot[2, 0] * lx + rot[2, 1] * ly + rot[2, 2] * lz
+        norm = np.sqrt(wx * wx + wy * wy + wz * wz)
+        axis[t, 0], axis[t, 1], axis[t, 2] = wx / norm, wy / norm, wz / norm
+        c = min(1.0, max(-1.0, cmin - 1e-9))
+        sin[t] = np.sqrt(max(0.0, 1.0 - c * c)) if c > 0.0 else 2.0
+    return axis, sin
 
 
 _grids: "weakref.WeakKeyDictionary[MapQuadrature, dict]" = weakref.WeakKeyDictionary()
