@@ -54,7 +54,7 @@ from domega.brdf import parse_brdf  # noqa: E402
 from domega.environment import quadrature  # noqa: E402
 from domega.estimator.build import kernels  # noqa: E402
 from domega.environment.procedural import sky  # noqa: E402
-from domega.estimator.reference import TILE, reference, tile_cones, tiled  # noqa: E402
+from domega.estimator.reference import TILE, reference, stream_block, streamed, tile_cones, tiled  # noqa: E402
 from domega.shading import orthographic_sphere  # noqa: E402
 
 SPEC = "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"
@@ -157,6 +157,7 @@ def compile_times() -> dict:
 HDRI = Path(__file__).resolve().parents[2] / "shared" / "data" / "hdri"
 SIZES = ((512, 256), (2048, 1024), (4096, 2048), (8192, 4096))
 KERNELS = ("reference_sum_unblocked", "reference_sum")  # before blocking, blocked
+STREAM = "stream_sum"  # the lat-long map read in place, its own tiles (CONV-STREAM)
 
 
 def cpu_vector_bits() -> tuple[int, str]:
@@ -240,11 +241,13 @@ def block_tiles(quad, w: int, h: int, dtype):
     return d, e, np.concatenate(axes), np.concatenate(sins)
 
 
-def evaluated_fraction(normals, axis, sin) -> float:
-    kept = 0
+def evaluated_fraction(normals, axis, sin, cells=None) -> float:
+    """Fraction of (point, cell) pairs in tiles not culled; ``cells``: the tiles' cell counts (64 each if None)."""
+    cells = np.ones(len(axis)) if cells is None else np.asarray(cells, dtype=np.float64)
+    kept = 0.0
     for a in range(0, len(axis), 65536):
-        kept += int(((normals @ axis[a:a + 65536].T) >= -sin[None, a:a + 65536]).sum())
-    return kept / (len(normals) * len(axis))
+        kept += float((((normals @ axis[a:a + 65536].T) >= -sin[None, a:a + 65536]) * cells[None, a:a + 65536]).sum())
+    return kept / (len(normals) * cells.sum())
 
 
 def timed_cpu(f, repeats: int) -> dict:
@@ -276,14 +279,19 @@ def worker(quick: bool) -> dict:
         cos_o = np.einsum("pc,pc->p", sphere.normals, sphere.view).astype(dt)
         args = (brdf.params().astype(dt), n, wo, cos_o, *d, *e, axis, sin, TILE, dt.type(0))
         res_ = np.zeros((sphere.size, 3))
-        for name in KERNELS:
-            getattr(k, name)(*args, res_)  # compile (or load) this signature
-            r = timed_cpu(lambda: getattr(k, name)(*args, res_), repeats)
+        grid = streamed(quad, TILE)  # the map read in place (CONV-STREAM)
+        sargs = (*args[:4], *grid, TILE, dt.type(0), stream_block(sphere.size, k.STREAM_BLOCK))
+        for name in KERNELS + (STREAM,):
+            a = sargs if name == STREAM else args
+            getattr(k, name)(*a, res_)  # compile (or load) this signature
+            r = timed_cpu(lambda: getattr(k, name)(*a, res_), repeats)
             rows.append({"precision": prec, "kernel": name, "pairs": sphere.size * quad.size, **r})
         c = (dt.type(0.6), dt.type(0.0), dt.type(0.8), dt.type(0.0), dt.type(0.6), dt.type(0.8), dt.type(0.64))
         out[f"registers_{prec}"] = {
             "reference_sum_unblocked": register_counts(k._point_sum, args[0], *c, *d, *e, axis, sin, TILE, dt.type(0)),
-            "reference_sum": register_counts(k._block_sum, *args[:4], 0, min(16, sphere.size), *args[4:], res_)}
+            "reference_sum": register_counts(k._block_sum, *args[:4], 0, min(16, sphere.size), *args[4:], res_),
+            STREAM: register_counts(k._stream_block, *args[:4], 0, min(k.STREAM_BLOCK, sphere.size), *grid, TILE,
+                                    dt.type(0), res_)}
     out["sphere"] = rows
     out["divider_ns"] = {prec: divider_ns(np.dtype(prec)) for prec in ("float64", "float32")}
     subset = sphere.normals[::8 if quick else 256]
@@ -299,11 +307,15 @@ def worker(quick: bool) -> dict:
             args = (brdf.params().astype(dt), n, wo, cos_o, *d, *e, axis, sin, TILE, dt.type(0))
             res_ = np.zeros((len(subset), 3))
             kept = evaluated_fraction(subset, axis, sin)
-            for name in KERNELS:
-                getattr(k, name)(*args, res_)
-                r = timed_cpu(lambda: getattr(k, name)(*args, res_), 1 if w >= 4096 or quick else 3)
+            grid = streamed(q, TILE)
+            sargs = (*args[:4], *grid, TILE, dt.type(0), stream_block(len(subset), k.STREAM_BLOCK))
+            for name in KERNELS + (STREAM,):
+                a = sargs if name == STREAM else args
+                getattr(k, name)(*a, res_)
+                r = timed_cpu(lambda: getattr(k, name)(*a, res_), 1 if w >= 4096 or quick else 3)
                 sizes.append({"size": f"{w}x{h}", "k": w * h, "precision": prec, "kernel": name,
-                              "pairs": len(subset) * w * h, "evaluated": kept, **r})
+                              "pairs": len(subset) * w * h, "evaluated": kept if name != STREAM else
+                              evaluated_fraction(subset, grid[-2], grid[-1], grid[-3][:, 1] * grid[-3][:, 3]), **r})
             d = e = None  # free the tiles before the next precision
         del q
     out["sizes"] = sizes
@@ -344,7 +356,8 @@ def old_against_new(quick: bool, flops: int, mach: dict) -> list[str]:
     for b, run in sorted(runs.items()):
         for r in run["sphere"]:
             regs = run[f"registers_{r['precision']}"][r["kernel"]]
-            label = "blocked (`reference_sum`)" if r["kernel"] == "reference_sum" else "point by point (old)"
+            label = {"reference_sum": "blocked (`reference_sum`, k-d tile copies)",
+                     STREAM: "streamed (`stream_sum`, the map in place)"}.get(r["kernel"], "point by point (old)")
             rate[(b, r["precision"], r["kernel"])] = r
             out.append(f"| {r['precision']} | {b} | {label} | {r['wall']:.2f} | {r['cpu']:.2f} | "
                        f"{r['pairs'] / r['wall']:.3g} | {r['pairs'] / r['cpu']:.3g} | {r['load']:.2f} | "
@@ -378,30 +391,144 @@ def old_against_new(quick: bool, flops: int, mach: dict) -> list[str]:
                      f"`_divider` takes {dn:.2f} ns per element; the machine code has {regs.get('sqrt', '?')} "
                      f"vector square roots and {regs.get('div', '?')} vector divisions.")
         out.append(line)
+        st = rate.get((new_bits, prec, STREAM))
+        if st is not None:
+            out.append(f"- {prec}, streamed (a lat-long map under the box reading, read in place: grid tiles staged "
+                       f"per block of points, CONV-STREAM): {st['pairs'] / st['cpu']:.3g} pairs/CPU-s, "
+                       f"{(st['pairs'] / st['cpu']) / per_cpu:.3f}x the blocked kernel over the k-d tile copies "
+                       f"({st['pairs'] / st['wall']:.3g} pairs/wall-s at load {st['load']:.2f}).")
     out += ["", "Per-pair cost against map size: `sky.exr` box-upsampled, tiles of 8 x 8 cells, a fixed subset of "
             "the sphere's points (every 256th; every 8th with --quick). ns per pair = CPU-s / pairs (all threads); the evaluated fraction "
             "is the same for both kernels.", "",
             "| map | K | F_r in | evaluated | old ns/pair (CPU) | old wall s | new ns/pair (CPU) | new wall s | "
-            "new / old | old vs 512x256 | new vs 512x256 | load |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "new / old | old vs 512x256 | new vs 512x256 | streamed ns/pair (CPU) | streamed evaluated | "
+            "streamed / new | load |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     old_rows = {(r["size"], r["precision"]): r for r in runs[256]["sizes"] if r["kernel"] == "reference_sum_unblocked"}
     new_rows = {(r["size"], r["precision"]): r for r in runs[new_bits]["sizes"] if r["kernel"] == "reference_sum"}
+    st_rows = {(r["size"], r["precision"]): r for r in runs[new_bits]["sizes"] if r["kernel"] == STREAM}
     base = {}
     for key, o in old_rows.items():
-        n = new_rows[key]
-        ons, nns = 1e9 * o["cpu"] / o["pairs"], 1e9 * n["cpu"] / n["pairs"]
+        n, st = new_rows[key], st_rows[key]
+        ons, nns, sns = (1e9 * x["cpu"] / x["pairs"] for x in (o, n, st))
         base.setdefault(key[1], (ons, nns))
         out.append(f"| {key[0]} | {o['k']} | {key[1]} | {100 * n['evaluated']:.1f}% | {ons:.3f} | {o['wall']:.2f} | "
                    f"{nns:.3f} | {n['wall']:.2f} | {nns / ons:.2f} | {ons / base[key[1]][0]:.2f} | "
-                   f"{nns / base[key[1]][1]:.2f} | {max(o['load'], n['load']):.2f} |")
+                   f"{nns / base[key[1]][1]:.2f} | {sns:.3f} | {100 * st['evaluated']:.1f}% | {sns / nns:.2f} | "
+                   f"{max(o['load'], n['load'], st['load']):.2f} |")
     out.append("")
     largest = max(new_rows, key=lambda key: new_rows[key]["k"])[0]
     for prec in ("float64", "float32"):
-        part = [f"{'blocked' if r['kernel'] == 'reference_sum' else 'point by point'} at {b} bits "
+        part = [f"{ {'reference_sum': 'blocked', STREAM: 'streamed'}.get(r['kernel'], 'point by point')} at {b} bits "
                 f"{1e9 * r['cpu'] / r['pairs']:.3f}" for b, run in sorted(runs.items()) for r in run["sizes"]
                 if r["size"] == largest and r["precision"] == prec]
         out.append(f"- Each change alone, {prec} at {largest} (CPU ns per pair): " + ", ".join(part) + ".")
     return out
+
+
+# ---- the streamed reading against the k-d tile copies (--stream) ----------------------------------
+
+STREAM_SIZES = ((512, 256), (2048, 1024), (4096, 2048), (8192, 4096))
+
+
+def upsampled_map(w: int, h: int):
+    """``sky.exr`` box-upsampled to w x h as a map with float32 pixels (as a file loads), read-only."""
+    from domega.environment import EnvironmentMap
+    from domega.environment.io import load_environment
+    from domega.sphere import LatLong
+
+    base = load_environment(HDRI / "sky.exr", warn=False)
+    img = np.asarray(base.image, dtype=np.float32)
+    f = w // img.shape[1]
+    r = np.ascontiguousarray(np.repeat(np.repeat(img, f, axis=0), f, axis=1).reshape(-1, 3))
+    r.setflags(write=False)
+    return EnvironmentMap(LatLong(w, h), r)
+
+
+def stream_section(quick: bool) -> None:
+    """The ``reference-stream`` section: the streamed kernel (a lat-long map under the box reading,
+    read in place) against the blocked kernel over the k-d tile copies of the same quadrature, on the
+    bench's sphere against the built-in sky 512x256, in one process, alternating; then the streamed
+    kernel's per-pair cost against map size (``sky.exr`` box-upsampled, float32 pixels)."""
+    import numba
+
+    mach = machine_details()
+    load0 = os.getloadavg()[0]
+    brdf = parse_brdf(SPEC)
+    sphere = orthographic_sphere(64 if quick else 256)
+    quad = quadrature(sky(512, 256), "box")
+    repeats = 2 if quick else 4
+    lines = [f"BRDF `{SPEC}`, built-in sky 512x256 (K = {quad.size}), orthographic sphere (P = {sphere.size}); "
+             f"{numba.get_num_threads()} Numba threads. Both kernels in this process, timed alternately "
+             f"({repeats} runs each, medians); CPU seconds are user + sys of the process, all threads.", "",
+             "| F_r in | kernel | tiles | evaluated pairs | wall s | CPU s | pairs/wall-s | pairs/CPU-s | streamed / k-d (CPU) | load |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for prec in ("float64", "float32"):
+        k, dt = kernels(brdf, prec), np.dtype(prec)
+        d, e, axis, sin = tiled(quad.as_arrays(), TILE, dt)
+        grid = streamed(quad, TILE)
+        n, wo = sphere.normals.astype(dt), sphere.view.astype(dt)
+        cos_o = np.einsum("pc,pc->p", sphere.normals, sphere.view).astype(dt)
+        p = brdf.params().astype(dt)
+        out_kd, out_st = np.zeros((sphere.size, 3)), np.zeros((sphere.size, 3))
+        block = stream_block(sphere.size, k.STREAM_BLOCK)
+        runs = {"kd": lambda: k.reference_sum(p, n, wo, cos_o, *d, *e, axis, sin, TILE, dt.type(0), out_kd),
+                "stream": lambda: k.stream_sum(p, n, wo, cos_o, *grid, TILE, dt.type(0), block, out_st)}
+        for f in runs.values():
+            f()  # compiled or loaded
+        t = {name: [] for name in runs}
+        for _ in range(repeats):
+            for name, f in runs.items():
+                t[name].append(timed_cpu(f, 1))
+        med = {name: {key: float(np.median([x[key] for x in v])) for key in ("wall", "cpu", "load")}
+               for name, v in t.items()}
+        pairs = sphere.size * quad.size
+        ev = {"kd": evaluated_fraction(sphere.normals, axis, sin),
+              "stream": evaluated_fraction(sphere.normals, grid[-2], grid[-1], grid[-3][:, 1] * grid[-3][:, 3])}
+        ratio = med["stream"]["cpu"] / med["kd"]["cpu"]
+        agree = float(np.abs(out_st - out_kd).max() / np.abs(out_kd).max())
+        for name, label, tiles in (("kd", "blocked `reference_sum`, k-d tile copies", "k-d, 64 cells"),
+                                   ("stream", f"streamed `stream_sum`, the map in place (blocks of {block})",
+                                    "grid rectangles, <= 64 cells")):
+            m = med[name]
+            lines.append(f"| {prec} | {label} | {tiles} | {100 * ev[name]:.1f}% | {m['wall']:.3f} | {m['cpu']:.3f} | "
+                         f"{pairs / m['wall']:.3g} | {pairs / m['cpu']:.3g} | {ratio if name == 'stream' else 1.0:.3f} | "
+                         f"{m['load']:.2f} |")
+        lines.append(f"| {prec} | (streamed against k-d: max abs difference / max value {agree:.1e}) | | | | | | | | |")
+    lines += ["", "Streamed per-pair cost against map size: `sky.exr` box-upsampled with float32 pixels, a fixed "
+              "subset of the sphere's points (every 256th; every 8th with --quick), one run each.", "",
+              "| map | K | F_r in | evaluated | CPU ns/pair | wall s | vs 512x256 | peak RSS of the process (GB) | load |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    import resource
+
+    subset = sphere.normals[::8 if quick else 256]
+    sub_view = sphere.view[::8 if quick else 256]
+    base = {}
+    for w, h in STREAM_SIZES[:2] if quick else STREAM_SIZES:
+        env = upsampled_map(w, h)
+        q = quadrature(env, "box")
+        grid = streamed(q, TILE)
+        for prec in ("float64", "float32"):
+            k, dt = kernels(brdf, prec), np.dtype(prec)
+            n, wo = subset.astype(dt), sub_view.astype(dt)
+            cos_o = np.einsum("pc,pc->p", subset, sub_view).astype(dt)
+            res_ = np.zeros((len(subset), 3))
+            args = (brdf.params().astype(dt), n, wo, cos_o, *grid, TILE, dt.type(0),
+                    stream_block(len(subset), k.STREAM_BLOCK), res_)
+            k.stream_sum(*args)
+            r = timed_cpu(lambda: k.stream_sum(*args), 1)
+            ns = 1e9 * r["cpu"] / (len(subset) * w * h)
+            base.setdefault(prec, ns)
+            ev = evaluated_fraction(subset, grid[-2], grid[-1], grid[-3][:, 1] * grid[-3][:, 3])
+            rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e9
+            lines.append(f"| {w}x{h} | {w * h} | {prec} | {100 * ev:.1f}% | {ns:.3f} | {r['wall']:.2f} | "
+                         f"{ns / base[prec]:.2f} | {rss:.2f} | {r['load']:.2f} |")
+        env = q = grid = None  # the map freed before the next size
+    lines += ["", f"- Load average {load0:.2f} at the start of this section, {os.getloadavg()[0]:.2f} at its end. "
+              "Regenerate: `python bench/bench_reference.py --stream` (`--quick` for a small run)."]
+    write_section("reference-stream", "Reference kernel: the streamed lat-long reading (`bench/bench_reference.py "
+                  "--stream`)", lines, mach)
+    print("\n".join(lines))
 
 
 def main() -> None:
@@ -409,7 +536,11 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="smaller problem, fewer repeats")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)  # one vector width, JSON out
     ap.add_argument("--kernel", action="store_true", help="only the old-against-new section (the worker processes)")
+    ap.add_argument("--stream", action="store_true", help="only the streamed-against-k-d section (one process)")
     args = ap.parse_args()
+    if args.stream:
+        stream_section(args.quick)
+        return
     if args.worker:
         print(json.dumps(worker(args.quick)))
         return

@@ -3,7 +3,7 @@
 Not a test: it times, prints a markdown table and writes it into its own section of
 ``docs/BENCHMARKS.md`` (between the ``bench_scale`` markers; other sections are left alone).
 
-    python bench/bench_scale.py [--sizes 512,2048,4096,8192,16384] [--quick] [--no-write]
+    python bench/bench_scale.py [--sizes 512,2048,4096,8192,16384] [--quick] [--no-write] [--rows render]
 
 Maps: the shared ``sky.exr`` (512x256, half float, negative ringing pixels) upsampled bilinearly
 (periodic in azimuth) to each width, written once per size as a half-float ZIP EXR in a temporary
@@ -22,7 +22,9 @@ a child process of its own, whose peak RSS comes from ``os.wait4`` and whose CPU
   cut's relative L2 error against that reference.
 
 The 16384x8192 row runs only with more than 10 GB of memory available (its map is 1.6 GB in
-float32); ``--quick`` skips the whole-process renders and the bilinear quadrature.
+float32); ``--quick`` skips the whole-process renders and the bilinear quadrature. ``--rows render``
+runs only the box reference's whole-process renders and merges those rows into the table already
+in docs/BENCHMARKS.md, keeping the others.
 """
 
 from __future__ import annotations
@@ -56,10 +58,11 @@ BIG_FREE = 10e9
 MAX_BYTES = 7.5e9
 #: peak bytes per map cell of each measurement (peak RSS less the 0.2 GB of an idle process; info and
 #: lights measured at 4096x2048 and 8192x4096 after issue 13's float32 storage, the block tree and
-#: the cut at 4096x2048 with it, the rest at 2048x1024 before it): what decides whether it runs at a
+#: the cut at 4096x2048 with it, the box reference's render (the map read in place, CONV-STREAM) at
+#: 4096x2048 and 8192x4096, the rest at 2048x1024 before it): what decides whether it runs at a
 #: size (``MAX_BYTES``)
 BYTES_PER_CELL = {"steps": 40, "quadrature": 80, "tiling": 140, "tree": 380, "block": 130, "bilinear": 32 + 4 * 92,
-                  "info": 40, "lights": 50, "render": 160, "cut": 160}
+                  "info": 40, "lights": 50, "render": 30, "cut": 160}
 
 
 def cpu_flags() -> tuple[str, str]:
@@ -255,12 +258,14 @@ def rel_l2(a_path: Path, b_path: Path) -> float:
     return float(np.sqrt(((a - b) ** 2).sum() / max((b ** 2).sum(), 1e-300)))
 
 
-def bench_size(width: int, folder: Path, cache: Path, quick: bool) -> list[dict]:
+def bench_size(width: int, folder: Path, cache: Path, quick: bool, only: str = "all") -> list[dict]:
     path = make_map(width, folder)
     py = sys.executable
     env = {**os.environ, "DOMEGA_CACHE": str(cache), "PYTHONPATH": str(REPO / "src")}
     size = f"{width}x{width // 2}"
     rows = []
+    if only == "render":
+        return _render_rows(width, path, folder, env, rows)
     r = _popen_wait4([py, __file__, "--child-steps", str(path)] + ([] if quick else ["--bilinear"]), env)
     if r["code"] != 0:
         raise SystemExit(f"steps at {size} failed:\n{r['err']}")
@@ -301,13 +306,49 @@ def bench_size(width: int, folder: Path, cache: Path, quick: bool) -> list[dict]
     if not quick:
         res = SPHERE[width]
         ref, cut = folder / f"ref_{width}.exr", folder / f"cut_{width}.exr"
-        whole(f"`domega render` box reference, {res}x{res} sphere", ["render", path, "--brdf", BRDF, "--res", res,
-                                                                      "-o", ref], what="render")
+        whole(render_row(width), ["render", path, "--brdf", BRDF, "--res", res, "-o", ref], what="render")
         r = whole(f"`domega render --estimator cut`, {res}x{res} sphere",
                   ["render", path, "--brdf", BRDF, "--res", res, "--estimator", "cut", "-o", cut], what="cut")
         if r is not None and ref.exists():
             rows[-1]["error"] = rel_l2(cut, ref)
     return rows
+
+
+def render_row(width: int) -> str:
+    res = SPHERE[width]
+    return f"`domega render` box reference, {res}x{res} sphere"
+
+
+def _render_rows(width: int, path: Path, folder: Path, env: dict, rows: list[dict]) -> list[dict]:
+    """``--rows render``: the box reference's whole-process render alone (the map read in place)."""
+    size, cells = f"{width}x{width // 2}", width * (width // 2)
+    name = render_row(width)
+    if not fits("render", cells):
+        rows.append({"size": size, "row": name, "note": too_big("render", cells)})
+        return rows
+    res = _popen_wait4([sys.executable, "-m", "domega", "render", str(path), "--brdf", BRDF, "--res", str(SPHERE[width]),
+                        "-o", str(folder / f"ref_{width}.exr")], env)
+    if res["code"] != 0:
+        rows.append({"size": size, "row": name, "note": "failed: " + res["err"].strip().splitlines()[-1][:200]})
+        return rows
+    rows.append({"size": size, "row": name, "cpu": res["cpu"], "wall": res["wall"], "load": res["load"],
+                 "rss": res["rss"], "budget": 4 * 12 * cells + 1e9})
+    return rows
+
+
+def merge_rows(text: str, new_lines: list[str]) -> str:
+    """``text`` (the section) with each of ``new_lines`` in place of the table line of the same map and
+    row, or after that map's last line when it has none (``--rows``: the other rows are kept)."""
+    lines = text.splitlines()
+    for line in new_lines:
+        key = line.split("|")[1:3]
+        at = [i for i, old in enumerate(lines) if old.startswith("|") and old.split("|")[1:3] == key]
+        if at:
+            lines[at[0]] = line
+            continue
+        same_map = [i for i, old in enumerate(lines) if old.startswith("|") and old.split("|")[1:2] == key[:1]]
+        lines.insert(same_map[-1] + 1 if same_map else len(lines), line)
+    return "\n".join(lines) + "\n"
 
 
 def table(info: dict, rows: list[dict], sizes) -> str:
@@ -353,6 +394,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="no renders, no bilinear quadrature")
     ap.add_argument("--no-write", action="store_true", help="print only; do not update docs/BENCHMARKS.md")
     ap.add_argument("--keep", default=None, help="folder for the upsampled maps (kept; default a temporary one)")
+    ap.add_argument("--rows", choices=("all", "render"), default="all",
+                    help="render: only the box reference's whole-process render rows, merged into the table in place")
     ap.add_argument("--child-steps", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--bilinear", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -370,7 +413,7 @@ def main(argv: list[str] | None = None) -> int:
         # Warm the kernel cache (the reference and the cut for BRDF) on the smallest map.
         warm = make_map(512, folder)
         env = {**os.environ, "DOMEGA_CACHE": str(cache), "PYTHONPATH": str(REPO / "src")}
-        for extra in ([], ["--estimator", "cut"]):
+        for extra in ([], ["--estimator", "cut"])[:1 if args.rows == "render" else 2]:
             subprocess.run([sys.executable, "-m", "domega", "render", str(warm), "--brdf", BRDF, "--res", "8",
                             "-o", str(folder / "warm.exr"), *extra], env=env, check=True, capture_output=True)
         for width in sizes:
@@ -379,10 +422,10 @@ def main(argv: list[str] | None = None) -> int:
                              "note": f"{available() / 1e9:.1f} GB available, {BIG_FREE / 1e9:.0f} GB needed"})
                 continue
             t0 = time.perf_counter()
-            rows += bench_size(width, folder, cache, args.quick)
+            rows += bench_size(width, folder, cache, args.quick, args.rows)
             print(f"{width}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
             if not args.no_write:  # after every size: a long run that is stopped keeps what it measured
-                replace_section(BEGIN, END, table(info, rows, sizes), DOC)
+                write(info, rows, sizes, args.rows)
             for map_file in folder.glob("sky_*.exr"):
                 if not args.keep and map_file.name != warm.name:
                     map_file.unlink()
@@ -393,9 +436,21 @@ def main(argv: list[str] | None = None) -> int:
     text = table(info, rows, sizes)
     print(text)
     if not args.no_write:
-        replace_section(BEGIN, END, text, DOC)
+        write(info, rows, sizes, args.rows)
         print(f"updated {DOC}", file=sys.stderr)
     return 0
+
+
+def write(info: dict, rows: list[dict], sizes, only: str) -> None:
+    """The section: the whole table, or (``--rows render``) the existing one with these rows merged in."""
+    text = table(info, rows, sizes)
+    if only != "all":
+        doc = DOC.read_text()
+        if BEGIN in doc and END in doc:
+            old = doc[doc.index(BEGIN) + len(BEGIN):doc.index(END)].strip("\n") + "\n"
+            text = merge_rows(old, [line for line in text.splitlines()[text.splitlines().index(
+                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|") + 1:] if line.startswith("|")])
+    replace_section(BEGIN, END, text, DOC)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,13 @@ accumulated in float64, so results are deterministic and independent of the thre
 The cells are summed in tiles of ``TILE`` spatially compact cells (:func:`tile_order`, a k-d
 split of their directions), each with a bounding cone (kept on disk across processes,
 :mod:`domega.environment.cache`); a tile wholly below a point's horizon is
-skipped, exactly, since every lobe is zero there. F_r is evaluated in float64 by default (the
+skipped, exactly, since every lobe is zero there.
+
+A lat-long map under the box reading (a :class:`~domega.environment.readings.MapQuadrature`) is
+summed in place instead (docs/conventions.md, CONV-STREAM): its tiles are rectangles of the grid
+(:func:`grid_tiles`) with closed-form cones (:func:`grid_cones`), and the kernel (``stream_sum``)
+stages each tile's directions and R^Delta from the map's pixels and O(H + W) tables once per block of
+points, so the reading costs no per-cell array, no tiling and no set-up cache entry. F_r is evaluated in float64 by default (the
 ground truth, equal to a brute-force twin to 1e-12) or, with ``precision="float32"``, in float32
 at twice the SIMD width (relative difference about 3e-6, see docs/BENCHMARKS.md).
 """
