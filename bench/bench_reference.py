@@ -457,7 +457,7 @@ def stream_section(quick: bool) -> None:
     brdf = parse_brdf(SPEC)
     sphere = orthographic_sphere(64 if quick else 256)
     quad = quadrature(sky(512, 256), "box")
-    repeats = 2 if quick else 4
+    repeats = 2 if quick else 3
     lines = [f"BRDF `{SPEC}`, built-in sky 512x256 (K = {quad.size}), orthographic sphere (P = {sphere.size}); "
              f"{numba.get_num_threads()} Numba threads. Both kernels in this process, timed alternately "
              f"({repeats} runs each, medians); CPU seconds are user + sys of the process, all threads.", "",

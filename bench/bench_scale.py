@@ -62,7 +62,7 @@ MAX_BYTES = 7.5e9
 #: 4096x2048 and 8192x4096, the rest at 2048x1024 before it): what decides whether it runs at a
 #: size (``MAX_BYTES``)
 BYTES_PER_CELL = {"steps": 40, "quadrature": 80, "tiling": 140, "tree": 380, "block": 130, "bilinear": 32 + 4 * 92,
-                  "info": 40, "lights": 50, "render": 30, "cut": 160}
+                  "info": 40, "lights": 50, "render": 24, "cut": 160}
 
 
 def cpu_flags() -> tuple[str, str]:
