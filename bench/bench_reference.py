@@ -497,7 +497,7 @@ def stream_section(quick: bool) -> None:
         lines.append(f"| {prec} | (streamed against k-d: max abs difference / max value {agree:.1e}) | | | | | | | | |")
     lines += ["", "Streamed per-pair cost against map size: `sky.exr` box-upsampled with float32 pixels, a fixed "
               "subset of the sphere's points (every 256th; every 8th with --quick), one run each.", "",
-              "| map | K | F_r in | evaluated | CPU ns/pair | wall s | vs 512x256 | peak RSS of the process (GB) | load |",
+              "| map | K | F_r in | evaluated | CPU ns/pair | wall s | vs 512x256 | peak RSS of the process so far (GB) | load |",
               "|---|---|---|---|---|---|---|---|---|"]
     import resource
 
