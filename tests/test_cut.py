@@ -179,13 +179,13 @@ def test_the_enclosure_of_a_cone_holds_at_every_direction_in_it(spec):
     for t, (nt, wt, dt, rec) in enumerate(cones):
         co = float(nt @ wt)
         r = 2.0 * co * nt - wt
-        bound[t] = k._node(p, pb, rec, *nt, *wt, *r, co)[3:]
+        bound[t] = k._node(p, pb, rec[None], 0, *nt, *wt, *r, co)[3:]  # a record is read by its index
         # Leaves of unit power at x and at every direction: their estimates are F_r there.
         leaves = np.zeros((len(dt) + 1, 16))
         leaves[0, 0:3], leaves[1:, 0:3] = rec[0:3], dt
         leaves[:, 9:12], leaves[:, 15] = 1.0, -1.0
         leaves.setflags(write=False)  # the kernel's records are read-only: one compiled signature
-        f = np.array([k._node(p, pb, leaf, *nt, *wt, *r, co)[:3] for leaf in leaves])
+        f = np.array([k._node(p, pb, leaves, j, *nt, *wt, *r, co)[:3] for j in range(len(leaves))])
         dev[t] = np.abs(f[1:] - f[0]).max(axis=0)
     bad = dev > bound * (1 + SLACK) + 1e-300
     assert not bad.any(), (np.argwhere(bad)[:5].tolist(), dev[bad][:5], bound[bad][:5])

@@ -201,40 +201,45 @@ def ggx_separable_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
 
     D = alpha^2 / (pi (1 - nh^2 (1 - alpha^2))^2) grows with nh on [0, 1] for alpha <= 1;
     G1(c) = 2 / (1 + sqrt(alpha^2 / c^2 + 1 - alpha^2)) grows with c on (0, 1], G1(0) = 0.
-    Each end is the product at the ends of the ranges, written with one division:
+    Each end is the product at the ends of the ranges:
     D G1(c) G1(co) / (4 co) = alpha^2 c / (pi t^2 (c + s_c) (co + s_o)), t = 1 + nh^2 (alpha^2 - 1),
-    s_x = sqrt(alpha^2 + (1 - alpha^2) x^2).
+    s_x = sqrt(alpha^2 + (1 - alpha^2) x^2); both ends share one division (:func:`_ggx_ends`).
     """
     a2 = alpha * alpha
     so = co + math.sqrt(a2 + (1.0 - a2) * co * co)
-    return _ggx_end(a2, unit(ci_lo), unit(nh_lo), so), _ggx_end(a2, unit(ci_hi), unit(nh_hi), so)
+    c0, c1 = unit(ci_lo), unit(ci_hi)
+    return _ggx_ends(a2 * c0, a2 * c1, _ggx_den(a2, c0, unit(nh_lo), c0), _ggx_den(a2, c1, unit(nh_hi), c1), so)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _ggx_end(a2, c, nh, so):
-    # alpha^2 c / (pi t^2 (c + sqrt(alpha^2 + (1 - alpha^2) c^2)) so): D(nh) G1(c) times so's factor
+def _ggx_den(a2, c, nh, cw):
+    # pi t^2 (cw + sqrt(alpha^2 + (1 - alpha^2) c^2)), t = 1 + nh^2 (alpha^2 - 1) >= alpha^2 > 0: D(nh) G1(c)'s
+    # denominator (cw = c), or that of the height-correlated G2 / G1(wo) (cw = c (1 + 2 Lambda_o))
     t = nh * nh * (a2 - 1.0) + 1.0
-    return a2 * c / (math.pi * t * t * (c + math.sqrt(a2 + (1.0 - a2) * c * c)) * so)
+    return math.pi * t * t * (cw + math.sqrt(a2 + (1.0 - a2) * c * c))
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _ggx_correlated_end(a2, c, nh, lam2, co4):
-    # D(nh) G2 / G1(wo) / (4 co) with one division: 2 alpha^2 c / (pi t^2 (c (1 + 2 Lambda_o) + s) 4 co),
-    # s = sqrt(c^2 + alpha^2 (1 - c^2)). G2 / G1(wo) = 2 c / (c (1 + 2 Lambda_o) + s) = 2 / (1 + 2 Lambda_o +
-    # sqrt(1 + alpha^2 (1/c^2 - 1))) grows with c on (0, 1] and is 0 at c = 0.
-    t = nh * nh * (a2 - 1.0) + 1.0
-    return 2.0 * a2 * c / (math.pi * t * t * (c * lam2 + math.sqrt(c * c + a2 * (1.0 - c * c))) * co4)
+def _ggx_ends(n0, n1, d0, d1, k):
+    # (n0 / (d0 k), n1 / (d1 k)) with one division; every d and k is positive (alpha >= ALPHA_MIN:
+    # d0 d1 k >= (pi alpha^5)^2 alpha, no underflow)
+    r = 1.0 / (d0 * d1 * k)
+    return n0 * d1 * r, n1 * d0 * r
 
 
 @njit(inline="always", cache=True, error_model="numpy")
 def ggx_correlated_interval(alpha, co, ci_lo, ci_hi, nh_lo, nh_hi):
-    """D(nh) G2(ci, co) / (4 co), G2 height-correlated: D grows with nh, G2 / G1(wo) with ci
-    (``_ggx_correlated_end``), each end written with one division."""
+    """D(nh) G2(ci, co) / (4 co), G2 height-correlated: D grows with nh, G2 / G1(wo) with ci.
+
+    D(nh) G2 / G1(wo) / (4 co) = 2 alpha^2 c / (pi t^2 (c (1 + 2 Lambda_o) + s) 4 co), s = sqrt(c^2 +
+    alpha^2 (1 - c^2)); G2 / G1(wo) = 2 c / (c (1 + 2 Lambda_o) + s) = 2 / (1 + 2 Lambda_o + sqrt(1 +
+    alpha^2 (1/c^2 - 1))) grows with c on (0, 1] and is 0 at c = 0. Both ends share one division.
+    """
     a2 = alpha * alpha
     lam2 = 1.0 + 2.0 * smith_lambda_ggx(alpha, co)
-    co4 = 4.0 * co
-    return (_ggx_correlated_end(a2, unit(ci_lo), unit(nh_lo), lam2, co4),
-            _ggx_correlated_end(a2, unit(ci_hi), unit(nh_hi), lam2, co4))
+    c0, c1 = unit(ci_lo), unit(ci_hi)
+    return _ggx_ends(2.0 * a2 * c0, 2.0 * a2 * c1, _ggx_den(a2, c0, unit(nh_lo), c0 * lam2),
+                     _ggx_den(a2, c1, unit(nh_hi), c1 * lam2), 4.0 * co)
 
 
 @njit(inline="always", cache=True, error_model="numpy")

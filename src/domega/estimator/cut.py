@@ -28,7 +28,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from ..brdf import BRDF
 from ..brdf.lobes import positive
@@ -227,30 +230,76 @@ def cap_range(c, cb, sb):
 def half_range(na, oa, beta, co, ci_lo, ci_hi, cio_lo, cio_hi):
     """Enclosure of n.h over the cap (axis a, half-angle beta), clamped to [0, 1] (CONV-CUT);
     na = n.a and oa = w_o.a."""
-    lo, hi = -1.0, 1.0
-    # Lipschitz: h moves by at most beta / (2 hw_min) from the half vector of the axis,
-    # h(a) = (a + w_o) / |a + w_o|, |a + w_o| = sqrt(2 + 2 oa), n.h(a) = (na + co) / |a + w_o|.
-    ln = math.sqrt(positive(2.0 + 2.0 * oa))
-    hw_min = math.sqrt(positive(0.5 + 0.5 * cio_lo))
-    if ln > 1e-12 and hw_min > 0.0:
-        gamma = beta / (2.0 * hw_min)
-        if gamma < 2.0:
-            # A cap of half-angle >= gamma without trigonometry: cos(gamma) >= 1 - gamma^2 / 2.
-            cg = 1.0 - 0.5 * gamma * gamma
-            lo, hi = cap_range(max(-1.0, min(1.0, (na + co) / ln)), cg, math.sqrt(positive(1.0 - cg * cg)))
-    # Box: nh = (ci + co) / sqrt(2 + 2 cio) over ci in [ci_lo, ci_hi], cio in [cio_lo, cio_hi].
-    q_lo = 2.0 * hw_min  # sqrt(2 + 2 cio_lo)
-    q_hi = math.sqrt(positive(2.0 + 2.0 * cio_hi))
-    num_lo, num_hi = ci_lo + co, ci_hi + co
-    if q_lo > 0.0:
-        hi = min(hi, num_hi / q_lo if num_hi >= 0.0 else num_hi / q_hi)
-        lo = max(lo, num_lo / q_hi if num_lo >= 0.0 else num_lo / q_lo)
+    # Lipschitz: h moves by at most gamma = beta / (2 hw_min) from the half vector of the axis,
+    # h(a) = (a + w_o) / |a + w_o|, |a + w_o|^2 = q_a = 2 + 2 oa, n.h(a) = (na + co) / sqrt(q_a); with
+    # hw_min^2 = (1 + cio_lo) / 2, gamma^2 = beta^2 / q_i, q_i = 2 + 2 cio_lo. The cap of half-angle
+    # arccos(cg) >= gamma, cg = 1 - gamma^2 / 2, has sin^2 = gamma^2 (1 - gamma^2 / 4), so its cap range
+    # (cap_range's formula) takes two roots: sqrt(q_a), and that of the product sin(t)^2 sin^2.
+    q_a = 2.0 + 2.0 * oa
+    q_i = 2.0 + 2.0 * cio_lo
+    g2 = beta * beta / q_i if q_i > 0.0 else 4.0
+    if q_a > 1e-24 and g2 < 4.0:
+        cg = 1.0 - 0.5 * g2
+        c = max(-1.0, min(1.0, (na + co) / math.sqrt(q_a)))
+        ss = math.sqrt(positive(1.0 - c * c) * (g2 * (1.0 - 0.25 * g2)))
+        hi = 1.0 if c >= cg else c * cg + ss
+        lo = -1.0 if c <= -cg else c * cg - ss
+    else:
+        # Box (where the Lipschitz cap is the whole sphere: wide cones, w_i near -w_o): nh = (ci + co) /
+        # sqrt(2 + 2 cio) over ci in [ci_lo, ci_hi], cio in [cio_lo, cio_hi]. Where both apply the cap
+        # is the tighter by far (0.1% more node visits without the box on sky and sunset, measured).
+        lo, hi = -1.0, 1.0
+        if q_i > 0.0:
+            q_lo = math.sqrt(q_i)
+            q_hi = math.sqrt(positive(2.0 + 2.0 * cio_hi))
+            num_lo, num_hi = ci_lo + co, ci_hi + co
+            hi = num_hi / q_lo if num_hi >= 0.0 else num_hi / q_hi
+            lo = num_lo / q_hi if num_lo >= 0.0 else num_lo / q_lo
     lo = min(max(lo, 0.0), 1.0)
     hi = min(max(hi, 0.0), 1.0)
     return min(lo, hi), hi
 
 
 # ---- the queue of a point's cut ---------------------------------------------------------------
+
+
+@intrinsic
+def float_bits(typingctx, x):
+    """The bits of a float64 as an int64 (a register move: no store and reload through memory)."""
+    if x != types.float64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.int64(x), codegen
+
+
+@intrinsic
+def prefetch(typingctx, arr, i, j):
+    """Ask the processor to fetch the cache line of ``arr[i, j]`` (``arr[i]`` for 1-D, j unused) into
+    every cache level: the hint ``llvm.prefetch`` (read, high locality), no load, no fault, no result.
+    The cut prefetches the records of the node it will most likely refine next (CONV-CUT, "Prefetch")."""
+    if not (isinstance(arr, types.Array) and arr.ndim in (1, 2) and isinstance(i, types.Integer)
+            and isinstance(j, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        inds = [context.cast(builder, args[1], signature.args[1], types.intp)]
+        if aryty.ndim == 2:
+            inds.append(context.cast(builder, args[2], signature.args[2], types.intp))
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, inds)
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+                                            "llvm.prefetch.p0")
+        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return types.none(arr, i, j), codegen
+
 
 #: a node's priority class: the bits of its bound (luminance, a positive float64) shifted right by
 #: this, so that the classes grow with the bound, four per octave (exponent and two mantissa bits)

@@ -18,24 +18,27 @@ plain cut is the same machine code, its results bitwise unchanged.
 import numpy as np
 from numba import njit
 
-from domega.estimator.cut import QUEUE_CLASSES, QUEUE_SHIFT, cap_range, half_range
+from domega.estimator.cut import QUEUE_CLASSES, QUEUE_SHIFT, cap_range, float_bits, half_range, prefetch
 from domega.estimator.templates._placeholders import _NEEDS_NH, _NEEDS_RW, brdf, brdf_interval
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
-    """(estimate rgb, bound rgb) of one node (its record ``rec``, LightTree.packed) as a point
-    light at its energy centroid."""
-    x0, x1, x2 = rec[0], rec[1], rec[2]
+def _node(p, pb, nodes, i, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
+    """(estimate rgb, bound rgb) of node i (its record ``nodes[i]``, LightTree.packed) as a point
+    light at its energy centroid.
+
+    The record is read by index, not as a row view: a view costs a reference-count increment and
+    decrement (two calls and atomic operations) per node."""
+    x0, x1, x2 = nodes[i, 0], nodes[i, 1], nodes[i, 2]
     fr, fg, fb = brdf(p, nx * x0 + ny * x1 + nz * x2, co, ox * x0 + oy * x1 + oz * x2)
-    er, eg, eb = rec[9] * fr, rec[10] * fg, rec[11] * fb
-    if rec[15] == -1.0:  # a leaf of one point: exact (-2: a block of several, bounded)
+    er, eg, eb = nodes[i, 9] * fr, nodes[i, 10] * fg, nodes[i, 11] * fb
+    if nodes[i, 15] == -1.0:  # a leaf of one point: exact (-2: a block of several, bounded)
         return er, eg, eb, 0.0, 0.0, 0.0
-    cb = rec[6]
+    cb = nodes[i, 6]
     if cb > 0.0:
         # Exact ranges of ci, cio and r.w_i over the cone; an enclosure of n.h.
-        sb = rec[7]
-        a0, a1, a2 = rec[3], rec[4], rec[5]
+        sb = nodes[i, 7]
+        a0, a1, a2 = nodes[i, 3], nodes[i, 4], nodes[i, 5]
         na = nx * a0 + ny * a1 + nz * a2
         ci_lo, ci_hi = cap_range(na, cb, sb)
         if ci_hi <= 0.0:  # below the horizon of n: every lobe is zero
@@ -46,14 +49,14 @@ def _node(p, pb, rec, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
         if _NEEDS_RW:
             rw_lo, rw_hi = cap_range(rx * a0 + ry * a1 + rz * a2, cb, sb)
         if _NEEDS_NH:
-            nh_lo, nh_hi = half_range(na, oa, rec[8], co, ci_lo, ci_hi, cio_lo, cio_hi)
+            nh_lo, nh_hi = half_range(na, oa, nodes[i, 8], co, ci_lo, ci_hi, cio_lo, cio_hi)
     else:  # beta >= pi/2: the cone is not convex; take the whole sphere
         ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi = -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, 0.0, 1.0
     t = brdf_interval(p, pb, co, ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi)
     # |sum_k e_k F(d_k) - P F(x)| <= |P| max(F_hi - F(x), F(x) - F_lo); min/max absorb rounding.
-    br = rec[12] * max(max(t[3], fr) - fr, fr - min(t[0], fr))
-    bg = rec[13] * max(max(t[4], fg) - fg, fg - min(t[1], fg))
-    bb = rec[14] * max(max(t[5], fb) - fb, fb - min(t[2], fb))
+    br = nodes[i, 12] * max(max(t[3], fr) - fr, fr - min(t[0], fr))
+    bg = nodes[i, 13] * max(max(t[4], fg) - fg, fg - min(t[1], fg))
+    bb = nodes[i, 14] * max(max(t[5], fb) - fb, fb - min(t[2], fb))
     return er, eg, eb, br, bg, bb
 
 
@@ -80,7 +83,7 @@ def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, perm, lo, hi):
 
 @njit(cache=True, error_model="numpy")
 def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
-               perm, head, nxt, snode, sval, kf, ki, rec_idx, rec_val):
+               perm, head, nxt, snode, sval, rec_idx, rec_val):
     """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size, points
     summed exactly in buckets); nodes evaluated -1 when the scratch arrays are too small.
 
@@ -115,6 +118,7 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     nslot = 0
     visited = 0
     node = 0
+    kid = 0  # the first child of the popped node
     pending = 1  # the root
     free = -1  # a free slot of the scratch arrays (that of the last popped node)
     overflow = False
@@ -122,11 +126,11 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
         # Evaluate the pending nodes (the root, then the two children of the popped node).
         # Both children are bounded before either is queued: two independent chains of square
         # roots and divisions that the processor overlaps.
-        first = node if visited == 0 else int(nodes[node, 15])  # siblings side by side
-        r0 = _node(p, pb, nodes[first], nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
+        first = node if visited == 0 else kid  # siblings side by side
+        r0 = _node(p, pb, nodes, first, nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
         r1 = r0
         if pending == 2:
-            r1 = _node(p, pb, nodes[first + 1], nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
+            r1 = _node(p, pb, nodes, first + 1, nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
         for c in range(pending):
             child = first + c
             e0, e1, e2, b0, b1, b2 = r0 if c == 0 else r1
@@ -142,15 +146,15 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                 else:
                     slot = nslot
                     nslot += 1
-                snode[slot] = child
+                snode[slot, 0] = child
+                snode[slot, 1] = int(nodes[child, 15])  # its first child (< 0: a leaf), read at its pop
                 sval[slot, 0] = e0
                 sval[slot, 1] = e1
                 sval[slot, 2] = e2
                 sval[slot, 3] = b0
                 sval[slot, 4] = b1
                 sval[slot, 5] = b2
-                kf[0] = key  # a positive float's bits grow with it: their top bits are its class
-                q = min(ki[0] >> QUEUE_SHIFT, head.shape[0] - 1)
+                q = min(float_bits(key) >> QUEUE_SHIFT, head.shape[0] - 1)  # a positive float's bits grow with it
                 nxt[slot] = head[q]
                 head[q] = slot
                 top = max(top, q)
@@ -187,14 +191,29 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             while head[top] < 0:
                 top -= 1
             s = head[top]
-            node = snode[s]
+            node = snode[s, 0]
+            kid = snode[s, 1]
             lo, hi = start[node], end[node]
-            block = nodes[node, 15] < 0.0  # a leaf of several points (a block tree's): summed, never split
+            block = kid < 0  # a leaf of several points (a block tree's): summed, never split
             summed = (hi - lo <= bucket or block) and visited + (hi - lo) <= budget
             if block and not summed:
                 break  # the budget cannot sum the block of the largest bound: the cut stops here
             head[top] = nxt[s]
             nq -= 1
+            t = head[top]
+            if t >= 0:
+                # The node most likely refined next (the next of this class, unless a child of this one
+                # outranks it): fetch its children's records (two cache lines each) while this one is
+                # worked, or the ends of its points (CONV-CUT, "Prefetch").
+                g = snode[t, 1]
+                if g >= 0:
+                    prefetch(nodes, g, 0)
+                    prefetch(nodes, g, 8)
+                    prefetch(nodes, g + 1, 0)
+                    prefetch(nodes, g + 1, 8)
+                else:
+                    prefetch(start, snode[t, 0], 0)
+                    prefetch(end, snode[t, 0], 0)
             free = s
             tr -= sval[s, 0]
             tg -= sval[s, 1]
@@ -241,7 +260,7 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             bb += sval[s, 5]
             if rec_idx is not None:
                 if nrec < rec_idx.shape[0]:
-                    rec_idx[nrec] = snode[s]
+                    rec_idx[nrec] = snode[s, 0]
                     rec_val[nrec, 0] = sval[s, 0]
                     rec_val[nrec, 1] = sval[s, 1]
                     rec_val[nrec, 2] = sval[s, 2]
@@ -263,26 +282,24 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
     Runs without the GIL; the caller gives each thread its own slab of points.
     """
     head = np.full(QUEUE_CLASSES, -1, dtype=np.int64)
-    kf = np.empty(1)
-    ki = kf.view(np.int64)
     size = min(budget + 2, 4096)  # scratch of the queue, grown (doubled) when a point's cut outgrows it
     nxt = np.empty(size, dtype=np.int64)
-    snode = np.empty(size, dtype=np.int64)
+    snode = np.empty((size, 2), dtype=np.int64)  # per slot: the node, its first child (< 0: a leaf)
     sval = np.empty((size, 6))
     for s in range(n.shape[0]):
         while True:
             if rec_idx is None:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
-                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, kf, ki, None, None)
+                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, None, None)
             else:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
-                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, kf, ki, rec_idx[s],
+                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, rec_idx[s],
                                rec_val[s])
             if r[6] >= 0:
                 break
             size = min(2 * size, budget + 2)  # the point is redone from the root: same result, same order
             nxt = np.empty(size, dtype=np.int64)
-            snode = np.empty(size, dtype=np.int64)
+            snode = np.empty((size, 2), dtype=np.int64)
             sval = np.empty((size, 6))
         out[s, 0] = r[0]
         out[s, 1] = r[1]
