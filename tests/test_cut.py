@@ -32,7 +32,7 @@ from domega.brdf.model import Lobe
 from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
 from domega.errors import DomegaError
 from domega.brdf.fresnel import conductor_minimum, conductor_table, fresnel_conductor_interval, fresnel_schlick_interval
-from domega.estimator.cut import BUCKET, CutEstimate, _cut_kernels, cut
+from domega.estimator.cut import BUCKET, CutEstimate, _cut_kernels, cap_range, cut, half_range
 from domega.estimator.registry import CUT_TOL
 from domega.estimator.reference import Estimate, evaluate_brdf, reference
 from domega.selection.tree import BLOCK, SPLITS, light_tree, quadrature_tree
@@ -190,6 +190,50 @@ def test_the_enclosure_of_a_cone_holds_at_every_direction_in_it(spec):
     bad = dev > bound * (1 + SLACK) + 1e-300
     assert not bad.any(), (np.argwhere(bad)[:5].tolist(), dev[bad][:5], bound[bad][:5])
     assert np.count_nonzero(dev.max(axis=1) > 0) > 100  # most cones are not trivially dark
+
+
+def test_the_half_vector_enclosure_holds_and_is_tight():
+    # half_range (CONV-CUT): n.h over a cap from the Lipschitz cap about h(a), written in squared
+    # quantities, and the (ci, cio) box where that cap is the whole sphere. Brute force: n.h at 600
+    # directions of each cone (a quarter on the rim) lies in the enclosure, on cones from 1e-3 rad to
+    # just under pi/2 (half_range's domain; wider cones take [0, 1]) with w_o at random, near the
+    # cone (n.h's peak inside) and near -a (w_i + w_o small: the box branch).
+    rng = np.random.default_rng(23)
+    widths, box = [], 0
+    for trial in range(600):
+        beta = [1e-3, 0.01, 0.05, 0.2, 0.6, 1.2, 1.55][trial % 7]
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        wo = rng.normal(size=3)
+        if trial % 4 == 1:  # w_o at the mirror of the axis: the peak of n.h in the cone
+            wo = 2.0 * (n @ axis) * n - axis + rng.normal(0.0, 0.05, 3)
+        elif trial % 4 == 2:  # w_o near -a: |w_i + w_o| small over the cone
+            wo = -axis + rng.normal(0.0, 0.3 * beta + 1e-3, 3)
+        wo /= np.linalg.norm(wo)
+        co = float(n @ wo)
+        if co <= 0.0:
+            n = n - 2.0 * co * wo  # keep w_o above the horizon (the kernel's only caller's case)
+            co = -co
+        d = cap_directions(axis, np.cos(beta), 600, rng)
+        cb = max(-1.0, float((d @ axis).min()) - 1e-9)
+        sb = np.sqrt(1.0 - cb * cb)
+        na, oa = float(n @ axis), float(wo @ axis)
+        ci = cap_range(na, cb, sb)
+        cio = cap_range(oa, cb, sb)
+        lo, hi = half_range(na, oa, float(np.arccos(cb)), co, ci[0], ci[1], cio[0], cio[1])
+        q = 2.0 + 2.0 * (d @ wo)
+        nh = np.clip((d @ n + co) / np.sqrt(np.maximum(q, 1e-300)), 0.0, 1.0)
+        nh = nh[q > 1e-12]  # w_i = -w_o has no half vector
+        box += (2.0 + 2.0 * oa <= 1e-24) or beta**2 / max(2.0 + 2.0 * cio[0], 1e-300) >= 4.0
+        assert lo <= hi and np.all(nh >= lo - 1e-12) and np.all(nh <= hi + 1e-12), (trial, lo, hi, nh.min(), nh.max())
+        if beta <= 0.05 and nh.max() - nh.min() > 1e-6:
+            widths.append((hi - lo) / (nh.max() - nh.min()))
+    assert box >= 20  # the box branch was exercised
+    # Tight on narrow cones: twice the brute-force range at most in the median (1.0-1.3 measured;
+    # a cone's rim is sampled, not its whole boundary, so the ratio is >= 1 only about).
+    assert np.median(widths) <= 2.0, np.median(widths)
 
 
 def test_fresnel_enclosures_hold_on_every_interval():
