@@ -204,7 +204,8 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             if t >= 0:
                 # The node most likely refined next (the next of this class, unless a child of this one
                 # outranks it): fetch its children's records (two cache lines each) while this one is
-                # worked, or the ends of its points (CONV-CUT, "Prefetch").
+                # worked, or, for a leaf, its points' rows (every fourth: 96 bytes of each array)
+                # (CONV-CUT, "Prefetch").
                 g = snode[t, 1]
                 if g >= 0:
                     prefetch(nodes, g, 0)
@@ -212,8 +213,11 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                     prefetch(nodes, g + 1, 0)
                     prefetch(nodes, g + 1, 8)
                 else:
-                    prefetch(start, snode[t, 0], 0)
-                    prefetch(end, snode[t, 0], 0)
+                    u = snode[t, 0]
+                    for i in range(start[u], end[u], 4):
+                        j = i if perm is None else perm[i]
+                        prefetch(dirs, j, 0)
+                        prefetch(irr, j, 0)
             free = s
             tr -= sval[s, 0]
             tg -= sval[s, 1]
