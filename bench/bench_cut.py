@@ -284,6 +284,37 @@ def floors(maps: list, visits: list, scaling: list) -> list[str]:
     return out
 
 
+def log_rows(path) -> tuple[list, list, list]:
+    """(maps, visits, scaling) rows printed by a run of this bench (its stdout)."""
+    rows = [eval(line, {"nan": float("nan")}) for line in Path(path).read_text().splitlines() if line.startswith("{")]
+    return ([r for r in rows if "ev" in r], [r for r in rows if "ns_visit" in r], [r for r in rows if "w" in r])
+
+
+def table_before(before: str, visits: list, scaling: list) -> list[str]:
+    """The floors' figures of a previous run (``--before LOG``, e.g. the code before a change) beside this run's."""
+    _, v0, s0 = log_rows(before)
+    lines = ["", f"**Before and after** (`--before`: the rows of an earlier run of this bench, `{Path(before).name}`, "
+             "beside this run's; each run's ratios are taken within that run). Visit: ns per node visit on the "
+             "block tree over ns per float64 reference pair; speed-up: reference CPU-s over cut CPU-s; growth: "
+             "as above.", "",
+             "| case | visit ratio before | after | speed-up before | after | growth before | after | "
+             "node visits / pt before | after |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in visits:
+        b = next((x for x in v0 if x["map"] == r["map"] and x["brdf"] == r["brdf"]), None)
+        if b is not None and "ns_block" in b and "ns_block" in r:
+            lines.append(f"| {r['map']} 512x256 `{r['brdf']}` (visit block) | {b['ns_block'] / b['ns_pair']:.0f}x | "
+                         f"{r['ns_block'] / r['ns_pair']:.0f}x | | | | | {b['bvisits']:.0f} | {r['bvisits']:.0f} |")
+    for r in scaling:
+        b = next((x for x in s0 if all(x[k] == r[k] for k in ("map", "w", "res", "brdf"))), None)
+        if b is None:
+            continue
+        g0, g1 = growth(b, s0), growth(r, scaling)
+        fmt = (lambda g: "" if g is None else f"{g:.2f}")
+        lines.append(f"| {r['map']} {r['w']}x{r['h']} {r['res']}^2 `{r['brdf']}` | | | {b['c_ref'] / b['c_cut']:.1f}x | "
+                     f"{r['c_ref'] / r['c_cut']:.1f}x | {fmt(g0)} | {fmt(g1)} | {b['visits']:.0f} | {r['visits']:.0f} |")
+    return lines
+
+
 def table_scaling(rows: list) -> list[str]:
     lines = ["", "**Scaling in K**: shared maps box-upsampled (each pixel f x f: the same lighting on f^2 more "
              "cells), default `--tol`; the cut's block tree is read from the set-up cache ('tree CPU s', not counted "
@@ -320,6 +351,8 @@ def main() -> None:
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--from-log", default=None, help="rebuild the section from the rows a run printed (its stdout), "
                     "for a run cut short; --note says what the log does not (loads, why it stopped)")
+    ap.add_argument("--before", default=None, help="the stdout of an earlier run (the code before a change): its "
+                    "visit ratio, speed-up and growth beside this run's")
     ap.add_argument("--note", default="", help="a line added under the tables (measured causes, the load)")
     args = ap.parse_args()
     if args.from_log:
@@ -351,6 +384,7 @@ def main() -> None:
         f"point of every run: {'yes' if all(r['holds'] is not False for r in rows + _SCALING) else 'NO'}.",
         *floors(rows, _VISITS, _SCALING),
         *([f"- {args.note}"] if args.note else []),
+        *(table_before(args.before, _VISITS, _SCALING) if args.before else []),
         f"- Warm-up (kernel compilation or cache load) {compile_s:.1f} s, not in the timings; whole run "
         f"{time.perf_counter() - t0:.0f} s wall, {cpu() - c0:.0f} CPU-s, peak RSS {peak:.2f} GiB.",
         f"- Load average (1 min) during the timed blocks: median {statistics.median(loads):.1f}, max "
@@ -365,12 +399,7 @@ def main() -> None:
 
 
 def from_log(args) -> None:
-    import ast
-
-    rows = [ast.literal_eval(line) for line in Path(args.from_log).read_text().splitlines() if line.startswith("{")]
-    maps = [r for r in rows if "ev" in r]
-    visits = [r for r in rows if "ns_visit" in r]
-    scaling = [r for r in rows if "w" in r]
+    maps, visits, scaling = log_rows(args.from_log)
     lines = table_maps(maps, 131072, args.res, orthographic_sphere(args.res).size) + table_visits(visits)
     lines += table_scaling(scaling) if scaling else []
     worst = max(maps, key=lambda r: r["l2"])
@@ -381,6 +410,7 @@ def from_log(args) -> None:
               f"{'yes' if all(r['holds'] is not False for r in maps + scaling) else 'NO'}."]
     lines += floors(maps, [r for r in visits if "ns_block" in r], scaling)
     lines += [f"- {args.note}"] if args.note else []
+    lines += table_before(args.before, visits, scaling) if args.before else []
     lines += ["", "Regenerate: `python bench/bench_cut.py` (about 10 min on 2 cores at load 1; `--quick` for three "
               "maps and no scaling block; `--from-log LOG` rebuilds this section from a run's printed rows)."]
     print("\n".join(lines))
