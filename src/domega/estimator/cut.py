@@ -275,6 +275,14 @@ def float_bits(typingctx, x):
     return types.int64(x), codegen
 
 
+def _prefetch_name() -> str:
+    """The intrinsic's name as this LLVM mangles its pointer argument: ``p0`` (opaque pointers,
+    LLVM >= 17) or ``p0i8`` (typed i8*, older LLVMs that numba >= 0.59 may bring)."""
+    from llvmlite import binding
+
+    return "llvm.prefetch.p0" if binding.llvm_version_info[0] >= 17 else "llvm.prefetch.p0i8"
+
+
 @intrinsic
 def prefetch(typingctx, arr, i, j):
     """Ask the processor to fetch the cache line of ``arr[i, j]`` (``arr[i]`` for 1-D, j unused) into
@@ -294,7 +302,7 @@ def prefetch(typingctx, arr, i, j):
         i8p = ir.IntType(8).as_pointer()
         i32 = ir.IntType(32)
         fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
-                                            "llvm.prefetch.p0")
+                                            _prefetch_name())
         builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
         return context.get_dummy_value()
 
