@@ -8,7 +8,8 @@ Oracles:
   height-correlated with a conductor Fresnel; and where the cut stopped on its tolerance the
   bound is within ``tol`` of the estimate, so the relative error (luminance) is at most tol;
 * the enclosure of F_r over a cone, checked directly against F_r at many directions of random
-  cones (narrow, wide, grazing, wider than a hemisphere);
+  cones (narrow, wide, grazing, wider than a hemisphere), and that of n.h (``half_range``) against
+  brute-force n.h, tight on narrow cones;
 * tol = 0 gives the reference sum (every leaf exact), a one-hot map gives that cell's term at
   any tolerance, the evaluated count never grows with tol and never passes the budget;
 * the tree: 2K - 1 nodes whose ranges nest, power summed exactly from the children and equal to
