@@ -310,8 +310,9 @@ def table_before(before: str, visits: list, scaling: list) -> list[str]:
             continue
         g0, g1 = growth(b, s0), growth(r, scaling)
         fmt = (lambda g: "" if g is None else f"{g:.2f}")
-        lines.append(f"| {r['map']} {r['w']}x{r['h']} {r['res']}^2 `{r['brdf']}` | | | {b['c_ref'] / b['c_cut']:.1f}x | "
-                     f"{r['c_ref'] / r['c_cut']:.1f}x | {fmt(g0)} | {fmt(g1)} | {b['visits']:.0f} | {r['visits']:.0f} |")
+        speed = (lambda x: "" if math.isnan(x["c_ref"]) else f"{x['c_ref'] / x['c_cut']:.1f}x")  # no reference at 8K
+        lines.append(f"| {r['map']} {r['w']}x{r['h']} {r['res']}^2 `{r['brdf']}` | | | {speed(b)} | {speed(r)} | "
+                     f"{fmt(g0)} | {fmt(g1)} | {b['visits']:.0f} | {r['visits']:.0f} |")
     return lines
 
 
@@ -411,8 +412,9 @@ def from_log(args) -> None:
     lines += floors(maps, [r for r in visits if "ns_block" in r], scaling)
     lines += [f"- {args.note}"] if args.note else []
     lines += table_before(args.before, visits, scaling) if args.before else []
-    lines += ["", "Regenerate: `python bench/bench_cut.py` (about 10 min on 2 cores at load 1; `--quick` for three "
-              "maps and no scaling block; `--from-log LOG` rebuilds this section from a run's printed rows)."]
+    lines += ["", "Regenerate: `python bench/bench_cut.py --maps8k sky --no-ref8k [--before OLD.log] --note \"...\"` "
+              "(10-15 min on 2 cores at load 9; `--quick` for three maps and no scaling block); `--no-write` and then "
+              "`--from-log LOG [--before OLD.log]` rebuild this section from a run's printed rows, as here."]
     print("\n".join(lines))
     if not args.no_write:
         write_section("cut", "Joint lighting-and-BRDF cut (`bench/bench_cut.py`)", lines, machine_details())
