@@ -64,8 +64,8 @@ def test_lookup_inverts_the_texel_directions():
 
 def test_latlong_of_a_direction_cube():
     # A cube whose texels hold their own direction: the lat-long map holds the pixel's direction, to
-    # the bilinear error of a smooth field (O(1/N^2) inside a face, up to half a texel's change, ~1/N,
-    # where the clamped lookup meets a face edge)
+    # the bilinear error of a smooth field (O(1/N^2) inside a face; O(1/N) at the cube's corners,
+    # where the seamless lookup's GL corner rule averages three taps)
     n = 32
     ll = cube_to_latlong(ktx_texel_directions(n))
     assert ll.shape == (2 * n, 4 * n, 3)
@@ -75,6 +75,33 @@ def test_latlong_of_a_direction_cube():
     # CONV-LATLONG: the centre column is +Z, a quarter across +X
     np.testing.assert_allclose(ll[n, 2 * n], [0, 0, 1], atol=0.05)
     np.testing.assert_allclose(ll[n, n], [1, 0, 0], atol=0.05)
+
+
+def test_latlong_of_a_cube_has_no_seams():
+    # cube_to_latlong reads the cube with the one seamless lookup (ktx_bilinear's default): a constant
+    # cube gives the constant to float32 rounding, and a cube of f(d) = a . d at its texel centres gives
+    # a lat-long map within 0.15 / N of a . d at every pixel, with no jump between neighbouring pixels
+    # beyond 0.15 / N of the exact field's step (the clamped lookup jumps by about 0.6 / N at face edges).
+    from domega.sphere.cubemap import ktx_bilinear
+
+    n = 32
+    np.testing.assert_allclose(cube_to_latlong(np.full((6, n, n, 3), 2.5)), 2.5, rtol=1e-7, atol=0)
+    a = np.array([0.3, -0.7, 0.5])
+    faces = (ktx_texel_directions(n) @ a)[..., None]
+    d = latlong_directions(4 * n, 2 * n)
+    want = d @ a
+    ll = cube_to_latlong(faces)[..., 0].astype(np.float64)
+    clamped = ktx_bilinear(faces, d, seamless=False)[..., 0]
+    tol = 0.15 / n
+
+    def jump(img):
+        return max(np.abs(np.diff(img, axis=1) - np.diff(want, axis=1)).max(),
+                   np.abs(np.diff(img, axis=0) - np.diff(want, axis=0)).max(),
+                   np.abs((img[:, 0] - img[:, -1]) - (want[:, 0] - want[:, -1])).max())  # the phi wrap
+
+    assert np.abs(ll - want).max() < tol
+    assert jump(ll) < tol, jump(ll)
+    assert jump(clamped) > 0.5 / n  # the test can fail: the clamped lookup has seams
 
 
 def test_lookup_is_the_bakes_lookup():
