@@ -517,6 +517,45 @@ def texel_caps(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return centre, np.cos(beta), np.sin(beta)
 
 
+@njit(parallel=True, cache=True, error_model="numpy")
+def _leaf_sums(pt_dir, pt_e, pt_sa, leaf_start, fine, rmin, rmax):
+    """Per leaf (points leaf_start[g]:leaf_start[g + 1], in order): fine[g] = sums of R^Delta (3),
+    Delta w, then for each weight x in (Delta w, R, G, B) the first (3) and raw second (xx yy zz xy
+    xz yz) moments of the directions, then per channel sum R^Delta_k rho_k (rho = R^Delta / Delta w);
+    rmin/rmax the radiance range per channel (empty: +inf, -inf). One leaf per iteration."""
+    for g in prange(fine.shape[0]):
+        acc = np.zeros(43)
+        lo = np.full(3, np.inf)
+        hi = np.full(3, -np.inf)
+        for p in range(leaf_start[g], leaf_start[g + 1]):
+            dx, dy, dz = pt_dir[p, 0], pt_dir[p, 1], pt_dir[p, 2]
+            sa = pt_sa[p]
+            for c in range(3):
+                acc[c] += pt_e[p, c]
+            acc[3] += sa
+            for k in range(4):
+                x = sa if k == 0 else pt_e[p, k - 1]
+                b = 4 + 9 * k
+                acc[b] += x * dx
+                acc[b + 1] += x * dy
+                acc[b + 2] += x * dz
+                acc[b + 3] += x * dx * dx
+                acc[b + 4] += x * dy * dy
+                acc[b + 5] += x * dz * dz
+                acc[b + 6] += x * dx * dy
+                acc[b + 7] += x * dx * dz
+                acc[b + 8] += x * dy * dz
+            for c in range(3):
+                rho = pt_e[p, c] / sa
+                acc[40 + c] += pt_e[p, c] * rho
+                lo[c] = min(lo[c], rho)
+                hi[c] = max(hi[c], rho)
+        for k in range(43):
+            fine[g, k] = acc[k]
+        for c in range(3):
+            rmin[g, c] = lo[c]
+            rmax[g, c] = hi[c]
+
 
 class SourceTree:
     """The quadrature points (directions, R^Delta, Delta w) in a cube quadtree (module docstring).
@@ -550,28 +589,13 @@ class SourceTree:
         self.leaf_start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
         self.negative = bool((e < 0).any())
 
-        def bc(x):
-            return np.bincount(tex, weights=x, minlength=6 * nf * nf)
-
-        dd = self.pt_dir
-        cols = [bc(self.pt_e[:, c]) for c in range(3)] + [bc(self.pt_sa)]
-        for x in (self.pt_sa, self.pt_e[:, 0], self.pt_e[:, 1], self.pt_e[:, 2]):
-            # First and raw second moments of the directions under weight x (xx yy zz xy xz yz).
-            cols += [bc(x * dd[:, k]) for k in range(3)]
-            cols += [bc(x * dd[:, a] * dd[:, b]) for a, b in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
-        fine = np.stack(cols, axis=1)  # (T, 40): sums, without the geometry
-        del cols
-        # Per leaf and channel the smallest and largest radiance of its points (empty: +inf, -inf).
-        rad = self.pt_e / self.pt_sa[:, None]
-        nonempty = count > 0
-        starts = self.leaf_start[:-1][nonempty]
-        rmin = np.full((6 * nf * nf, 3), np.inf)
-        rmax = np.full((6 * nf * nf, 3), -np.inf)
-        if len(starts):
-            rmin[nonempty] = np.minimum.reduceat(rad, starts, axis=0)
-            rmax[nonempty] = np.maximum.reduceat(rad, starts, axis=0)
-        rsq = np.stack([bc(self.pt_e[:, c] * rad[:, c]) for c in range(3)], axis=1)
-        fine = np.concatenate([fine, rsq], axis=1)
+        # Per leaf: the 43 sums (R^Delta, Delta w, the four weights' moments, sum Delta w rho^2) and
+        # the radiance range, in one parallel pass over the leaves (:func:`_leaf_sums`).
+        nleaf = 6 * nf * nf
+        fine = np.empty((nleaf, 43))
+        rmin = np.empty((nleaf, 3))
+        rmax = np.empty((nleaf, 3))
+        _leaf_sums(self.pt_dir, self.pt_e, self.pt_sa, self.leaf_start, fine, rmin, rmax)
         per = [fine]
         lo_per, hi_per = [rmin], [rmax]
         n = nf
