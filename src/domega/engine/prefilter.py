@@ -57,6 +57,9 @@ LUT_SMITH = "correlated"
 CHUNK = 16
 #: heap slots per texel cut (nodes in the cut at once); a full heap stops refinement, bound kept
 HEAP = 32768
+#: a drifted reference lam is moved (a re-sum of the whole cut) only once the cut has grown by this
+#: factor since the last re-sum: the re-sums cost at most 1 / (1 - 1 / REGROW) cut sizes in all
+REGROW = 2.0
 #: kernel kinds of the cut: the GGX split-sum weight D(h) max(c, 0), and the Lambert max(c, 0)
 GGX, LAMBERT = 0, 1
 #: the roughness mappings (mip k of M -> perceptual roughness), CONV-ROUGHNESS
@@ -116,62 +119,48 @@ def _w(kind, a2, c):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _w1(kind, a2, c):
-    """w'(c) for c > 0: K (g^-2 + 2 b c g^-3), K = a2 / pi, b = (1 - a2) / 2, g = 1 - b (1 + c); w' is
-    increasing (w convex), so w'(hi) is w's Lipschitz constant on a cap's [lo, hi]. Lambert: 1."""
+def _wd(kind, a2, c):
+    """(w, w', w'', w''') at c > 0 (:func:`_w`) with one division: with K = a2 / pi,
+    b = (1 - a2) / 2, g = 1 - b (1 + c), u = 1 / g: w = K c u^2, w' = K (u^2 + 2 b c u^3),
+    w'' = K (4 b u^3 + 6 b^2 c u^4), w''' = K (18 b^2 u^4 + 24 b^3 c u^5). Each is positive and
+    increasing in c (CONV-PREFILTER), so w'(hi) is w's Lipschitz constant on a cap's [lo, hi] and
+    w''(hi), w'''(hi) bound the remainders. Zeros for c <= 0; Lambert (c, 1, 0, 0)."""
     if c <= 0.0:
-        return 0.0
+        return 0.0, 0.0, 0.0, 0.0
     if kind == LAMBERT:
-        return 1.0
+        return c, 1.0, 0.0, 0.0
     b = 0.5 * (1.0 - a2)
-    g = 1.0 - b * (1.0 + c)
-    return a2 / math.pi * (1.0 / (g * g) + 2.0 * b * c / (g * g * g))
+    u = 1.0 / (1.0 - b * (1.0 + c))
+    k = a2 / math.pi
+    u2 = u * u
+    u3 = u2 * u
+    u4 = u2 * u2
+    return (k * c * u2, k * (u2 + 2.0 * b * c * u3), k * (4.0 * b * u3 + 6.0 * b * b * c * u4),
+            k * (18.0 * b * b * u4 + 24.0 * b * b * b * c * u4 * u))
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _w2(kind, a2, c):
-    """w''(c) for c > 0: K (4 b g^-3 + 6 b^2 c g^-4), K = a2 / pi, b = (1 - a2) / 2, g = 1 - b (1 + c);
-    positive and increasing in c (CONV-PREFILTER). Lambert: 0."""
-    if kind == LAMBERT or c <= 0.0:
-        return 0.0
-    b = 0.5 * (1.0 - a2)
-    g = 1.0 - b * (1.0 + c)
-    return a2 / math.pi * (4.0 * b / (g * g * g) + 6.0 * b * b * c / (g * g * g * g))
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def _w3(kind, a2, c):
-    """w'''(c) for c > 0: K (18 b^2 g^-4 + 24 b^3 c g^-5), positive and increasing in c
-    (CONV-PREFILTER). Lambert: 0."""
-    if kind == LAMBERT or c <= 0.0:
-        return 0.0
-    b = 0.5 * (1.0 - a2)
-    g = 1.0 - b * (1.0 + c)
-    g4 = g * g * g * g
-    return a2 / math.pi * (18.0 * b * b / g4 + 24.0 * b * b * b * c / (g4 * g))
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, x, cbar, var):
+def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, inv_span, x, cbar, var):
     """(lower, upper) of sum_k x_k w(c_k) over a group of weight x, mean cbar, variance var of c,
-    all c_k in [lo, hi]: Jensen below; above, the chord and (lo >= 0, w thrice differentiable
-    there) Taylor's second-order remainder w(cbar) + w''(hi) var / 2 (w'' increasing); and, for
-    lo >= 0, the third-order expansion w(cbar) + w''(cbar) var / 2 +- w'''(hi) max|c - cbar| var / 6
-    (w''' increasing; sum x |c - cbar|^3 <= max|c - cbar| X var). The intersection holds the sum."""
+    all c_k in [lo, hi] (``inv_span`` = 1 / (hi - lo), 0 for a point-like cap): Jensen below;
+    above, the chord and (lo >= 0, w thrice differentiable there) Taylor's second-order remainder
+    w(cbar) + w''(hi) var / 2 (w'' increasing); and, for lo >= 0, the third-order expansion
+    w(cbar) + w''(cbar) var / 2 + R, where a point's remainder w'''(xi) (c - cbar)^3 / 6 lies in
+    [w'''(cbar) (c - cbar)^3 / 6, 0] below cbar and in [0, w'''(hi) (c - cbar)^3 / 6] above it
+    (w''' >= 0 and increasing), so -w'''(cbar) (cbar - lo) var / 6 <= R <= w'''(hi) (hi - cbar) var / 6
+    (CONV-PREFILTER). The intersection holds the sum."""
     cbar = min(max(cbar, lo), hi)
-    low = _w(kind, a2, cbar)
+    w0, _, w2c, w3c = _wd(kind, a2, cbar)
+    low = w0
     up = low
-    if hi - lo > 1e-300:
-        up = wlo + (whi - wlo) * (cbar - lo) / (hi - lo)
+    if inv_span > 0.0:
+        up = wlo + (whi - wlo) * (cbar - lo) * inv_span
     if lo >= 0.0:
         up = min(up, low + 0.5 * w2hi * var)
         if kind != LAMBERT:
-            w0 = low
-            w2c = _w2(kind, a2, cbar)
-            r3 = w3hi * max(hi - cbar, cbar - lo) * var / 6.0
             vlo = max(var - 2e-15, 0.0)  # var carries a +1e-15 rounding margin (_moments)
-            low = max(low, w0 + 0.5 * w2c * vlo - r3)
-            up = min(up, w0 + 0.5 * w2c * var + r3)
+            low = max(low, w0 + 0.5 * w2c * vlo - w3c * (cbar - lo) * var / 6.0)
+            up = min(up, w0 + 0.5 * w2c * var + w3hi * (hi - cbar) * var / 6.0)
     return x * low, x * max(low, up)
 
 
@@ -188,9 +177,10 @@ RSQ = 51
 @njit(inline="always", cache=True, error_model="numpy")
 def _moments(node, g, base, x, rx, ry, rz):
     """(mean, variance) of c = r.w over a node's points weighted by the weight at ``base``."""
-    m = (rx * node[g, base] + ry * node[g, base + 1] + rz * node[g, base + 2]) / x
+    ix = 1.0 / x
+    m = (rx * node[g, base] + ry * node[g, base + 1] + rz * node[g, base + 2]) * ix
     q = (rx * rx * node[g, base + 3] + ry * ry * node[g, base + 4] + rz * rz * node[g, base + 5]
-         + 2.0 * (rx * ry * node[g, base + 6] + rx * rz * node[g, base + 7] + ry * rz * node[g, base + 8])) / x
+         + 2.0 * (rx * ry * node[g, base + 6] + rx * rz * node[g, base + 7] + ry * rz * node[g, base + 8])) * ix
     return m, max(q - m * m, 0.0) + 1e-15  # margin for the rounding of the raw moments
 
 
@@ -203,18 +193,19 @@ def _eval_node(kind, a2, rx, ry, rz, g, node, out):
     if hi <= 0.0:
         return False  # w = 0 over the whole cap: the node contributes exactly nothing
     wlo = _w(kind, a2, lo)
-    whi = _w(kind, a2, hi)
-    w2hi = _w2(kind, a2, hi)
-    w1hi = _w1(kind, a2, hi)
-    w3hi = _w3(kind, a2, hi)
+    whi, w1hi, w2hi, w3hi = _wd(kind, a2, hi)
+    inv_span = 1.0 / (hi - lo) if hi - lo > 1e-300 else 0.0
     s = node[g, 3]
     cbar, var = _moments(node, g, 9, s, rx, ry, rz)
-    out[6], out[7] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, s, cbar, var)
+    out[6], out[7] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, inv_span, s, cbar, var)
+    inv_s = 1.0 / s
+    inv_dlo = 1.0 / out[6] if out[6] > 0.0 else 0.0
+    inv_dhi = 1.0 / out[7] if out[7] > 0.0 else 0.0
     for ch in range(3):
         e = node[g, ch]
         if e > 0.0:
             ce, ve = _moments(node, g, 18 + 9 * ch, e, rx, ry, rz)
-            out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, e, ce, ve)
+            out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, inv_span, e, ce, ve)
         else:
             out[ch] = 0.0
             out[3 + ch] = 0.0
@@ -225,16 +216,16 @@ def _eval_node(kind, a2, rx, ry, rz, g, node, out):
         if out[6] > 0.0:
             # And within delta of rhobar = E / A: L_g - rhobar = sum a (rho - rhobar)(w - w(cbar)) / D_g,
             # Cauchy-Schwarz with |w - w(cbar)| <= w'(hi) |c - cbar| (CONV-PREFILTER).
-            rb = e / s
-            vr = node[g, RSQ + ch] / s - rb * rb
+            rb = e * inv_s
+            vr = node[g, RSQ + ch] * inv_s - rb * rb
             vr = max(vr, 0.0) + 1e-12 * rb * rb  # margin for the rounding of the raw sums
-            dl = math.sqrt(vr * var) * w1hi * s / out[6]
+            dl = math.sqrt(vr * var) * w1hi * s * inv_dlo
             llo = max(llo, rb - dl)
             lhi = min(lhi, rb + dl)
         if out[7] > 0.0:
-            llo = max(llo, out[ch] / out[7])
+            llo = max(llo, out[ch] * inv_dhi)
         if out[6] > 0.0:
-            lhi = min(lhi, out[3 + ch] / out[6])
+            lhi = min(lhi, out[3 + ch] * inv_dlo)
         out[8 + ch] = llo
         out[11 + ch] = max(llo, lhi)
     return True
@@ -282,6 +273,7 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
     top = 0  # slots handed out so far
     evals = 0
     lcur = 0.0
+    last = 0  # the cut's size at the last re-sum
     # Roots: the 6 faces of level 0.
     for q in range(6):
         g = offsets[0] + q
@@ -354,7 +346,10 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                 ok = False
         lcur = lsum
         done = ok or nheap == 0 or evals >= budget
+        if recentre and nheap < REGROW * last:
+            recentre = False  # re-sums (O(cut) each) only as the cut grows geometrically
         if not fresh and (done or recentre):
+            last = nheap
             # Re-sum the cut from its nodes: the running sums carry the rounding residues of adding
             # and removing shares far larger than the result, so a stop is confirmed on fresh sums
             # (and lam moved to the estimate; the bound holds at any lam).
