@@ -277,10 +277,104 @@ def test_a_full_heap_keeps_its_nodes_in_the_estimate_and_the_bound(kind):
     exact = pf.brute_force(r[None], env.directions, env.irradiance, part.solid_angles, alpha)[0]
     kind_id, quotient, a2 = (pf.LAMBERT, False, 1.0) if alpha is None else (pf.GGX, True, alpha * alpha)
     heap = 12  # far too small: most children overflow
-    key, slot, store = np.empty(heap), np.empty(heap, dtype=np.int64), np.empty((heap, 16))
+    (qi, slot), store = pf.bucket_workspace(heap), np.empty((heap, 16))
     free, res = np.empty(heap, dtype=np.int64), np.zeros(7)
     pf._texel_cut(kind_id, quotient, a2, 1e-3, 4_000_000, r[0], r[1], r[2], tree.levels, tree.offsets, tree.node,
-                  tree.leaf_start, tree.pt_dir, tree.pt_e, tree.pt_sa, LUMINANCE_WEIGHTS.copy(), key, slot, store,
+                  tree.leaf_start, tree.pt_dir, tree.pt_e, tree.pt_sa, LUMINANCE_WEIGHTS.copy(), qi, slot, store,
                   free, res)
     assert np.all(np.abs(res[:3] - exact) <= res[3:6] * (1 + 1e-9) + 1e-12)
     assert np.all(np.abs(res[:3] - exact) < 0.1 * exact)  # an estimate, not the overflow's loss
+
+
+def test_weight_derivatives_are_those_of_the_weight():
+    # _wd's closed forms (one division) against central differences of _w, for GGX and Lambert;
+    # each derivative positive and increasing in c (what the enclosures rely on)
+    from domega.engine import prefilter as pf
+
+    for kind, a2 in ((pf.GGX, 0.02 ** 2), (pf.GGX, 0.1 ** 2), (pf.GGX, 0.6 ** 2), (pf.LAMBERT, 1.0)):
+        c = np.linspace(0.05, 0.95, 37)
+        d = np.array([pf._wd(kind, a2, x) for x in c])
+        w = np.array([pf._w(kind, a2, x) for x in c])
+        np.testing.assert_allclose(d[:, 0], w, rtol=1e-14)
+        h = 1e-4
+        for order in (1, 2, 3):
+            f = pf._w if order == 1 else (lambda k, a, x, o=order: pf._wd(k, a, x)[o - 1])
+            num = np.array([(f(kind, a2, x + h) - f(kind, a2, x - h)) / (2 * h) for x in c])
+            np.testing.assert_allclose(d[:, order], num, rtol=2e-5, atol=1e-9 * np.abs(d[:, order]).max())
+            if kind == pf.GGX:
+                assert (d[:, order] > 0).all() and (np.diff(d[:, order]) > 0).all()
+        assert pf._wd(kind, a2, -0.1) == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_bucket_queue_pops_about_the_largest_key():
+    # Every pushed slot comes back once; each pop is within a factor 5/4 of the largest key left; the
+    # unordered live list holds exactly the slots in the queue; a reset empties it.
+    from numba import njit
+
+    from domega.engine.heap import bucket_pop, bucket_push, bucket_reset, bucket_workspace
+
+    @njit
+    def run(keys, qi, slot, out_slot, live_ok):
+        fb = np.empty(1)
+        ib = fb.view(np.int64)
+        top = bucket_reset(qi)
+        n = 0
+        for s in range(keys.shape[0] // 2):
+            n, top = bucket_push(qi, fb, ib, slot, n, top, keys[s], s)
+        m = 0
+        for s in range(keys.shape[0] // 2, keys.shape[0]):  # interleave pushes and pops
+            n, top = bucket_push(qi, fb, ib, slot, n, top, keys[s], s)
+            out_slot[m], n, top = bucket_pop(qi, slot, n, top)
+            live_ok[m] = n
+            m += 1
+        while n > 0:
+            out_slot[m], n, top = bucket_pop(qi, slot, n, top)
+            live_ok[m] = n
+            m += 1
+        return m
+
+    rng = np.random.default_rng(2)
+    keys = np.concatenate([10 ** rng.uniform(-30, 10, 400), [0.0, np.inf, 1.0, 1.0]])
+    qi, slot = bucket_workspace(len(keys))
+    for _ in range(2):  # the second pass checks the reset
+        out = np.full(len(keys), -1, dtype=np.int64)
+        left = np.zeros(len(keys), dtype=np.int64)
+        assert run(keys, qi, slot, out, left) == len(keys)
+        assert sorted(out) == list(range(len(keys)))
+        # replay: at each pop, the popped key against the largest key in the queue then
+        live = set(range(len(keys) // 2))
+        m = 0
+        for s in list(range(len(keys) // 2, len(keys))) + [None] * (len(keys) // 2):
+            if s is not None:
+                live.add(s)
+            big = max(keys[list(live)])
+            assert keys[out[m]] > big / 1.25 or keys[out[m]] == big or (big == np.inf and keys[out[m]] == np.inf)
+            live.remove(out[m])
+            assert left[m] == len(live)
+            m += 1
+
+
+def test_source_tree_leaf_sums_are_the_bincount_sums():
+    # _leaf_sums (one parallel pass) against NumPy bincounts of the same points (its twin)
+    from domega.engine import prefilter as pf
+    from domega.sphere.cubemap import ktx_texel_of
+
+    env = _small_maps()[0]
+    rd = read(env)
+    tree = pf.SourceTree.of(env)
+    nf = 1 << (tree.levels - 1)
+    d, e, a = tree.pt_dir, tree.pt_e, tree.pt_sa
+    tex = ktx_texel_of(d, nf)
+    assert (np.diff(tex) >= 0).all()
+    leaf = tree.node[tree.offsets[-2]:tree.offsets[-1]]
+
+    def bc(x):
+        return np.bincount(tex, weights=x, minlength=6 * nf * nf)
+
+    np.testing.assert_allclose(leaf[:, 3], bc(a), rtol=1e-13, atol=1e-300)
+    for c in range(3):
+        np.testing.assert_allclose(leaf[:, c], bc(e[:, c]), rtol=1e-13, atol=1e-300)
+        np.testing.assert_allclose(leaf[:, 18 + 9 * c + 3], bc(e[:, c] * d[:, 0] * d[:, 0]), rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(leaf[:, pf.RSQ + c], bc(e[:, c] * e[:, c] / a), rtol=1e-12, atol=1e-300)
+    np.testing.assert_allclose(leaf[:, 9 + 8], bc(a * d[:, 1] * d[:, 2]), rtol=1e-12, atol=1e-15)
+    assert np.isclose(tree.node[:6, 3].sum(), rd.map.partition.solid_angles.sum(), rtol=1e-12)

@@ -46,7 +46,7 @@ from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, read
 from ..errors import DomegaError
 from ..sphere import LatLong
 from ..estimator.cut import cap_range
-from .heap import heap_pop, heap_push
+from .heap import bucket_pop, bucket_push, bucket_reset, bucket_workspace
 from ..sphere.cubemap import ktx_axes, ktx_solid_angles, ktx_texel_centres, ktx_texel_of
 
 #: the Smith masking of the exported DFG LUT (CONV-DFG): height-correlated, as Filament and
@@ -201,8 +201,21 @@ def _eval_node(kind, a2, rx, ry, rz, g, node, out):
     inv_s = 1.0 / s
     inv_dlo = 1.0 / out[6] if out[6] > 0.0 else 0.0
     inv_dhi = 1.0 / out[7] if out[7] > 0.0 else 0.0
+    second = kind != LAMBERT and lo >= 0.0 and out[6] > 0.0
+    sv = math.sqrt(var)
+    sv0 = 0.0
+    w1c = 0.0
+    var0 = 0.0
+    d0 = 0.0
+    if second:
+        c0 = min(max(cbar, lo), hi)  # the expansion point; var0 = the mean of (c - c0)^2
+        _, w1c, _, _ = _wd(kind, a2, c0)
+        var0 = var + (cbar - c0) * (cbar - c0)
+        d0 = max(hi - c0, c0 - lo)
+        sv0 = math.sqrt(var0)
     for ch in range(3):
         e = node[g, ch]
+        ce = cbar
         if e > 0.0:
             ce, ve = _moments(node, g, 18 + 9 * ch, e, rx, ry, rz)
             out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, inv_span, e, ce, ve)
@@ -219,9 +232,20 @@ def _eval_node(kind, a2, rx, ry, rz, g, node, out):
             rb = e * inv_s
             vr = node[g, RSQ + ch] * inv_s - rb * rb
             vr = max(vr, 0.0) + 1e-12 * rb * rb  # margin for the rounding of the raw sums
-            dl = math.sqrt(vr * var) * w1hi * s * inv_dlo
+            svr = math.sqrt(vr)
+            dl = svr * sv * w1hi * s * inv_dlo
             llo = max(llo, rb - dl)
             lhi = min(lhi, rb + dl)
+            if second and e > 0.0:
+                # Second order (CONV-PREFILTER): w(c) - w(c0) = w'(c0) (c - c0) + R2, 0 <= R2 <= w''(hi)
+                # (c - c0)^2 / 2, and sum a (rho - rhobar)(c - c0) = E (cbar_e - cbar) exactly, so
+                # L_g - rhobar = T / D_g with |T - w'(c0) E (cbar_e - cbar)| <= A sqrt(vr var0) w''(hi) d0 / 2.
+                tl = w1c * e * (ce - cbar)
+                tb = s * svr * sv0 * w2hi * d0 * 0.5 + 1e-13 * e * w1c  # + rounding margin
+                t0 = tl - tb
+                t1 = tl + tb
+                llo = max(llo, rb + (t0 * inv_dlo if t0 < 0.0 else t0 * inv_dhi))
+                lhi = min(lhi, rb + (t1 * inv_dhi if t1 < 0.0 else t1 * inv_dlo))
         if out[7] > 0.0:
             llo = max(llo, out[ch] * inv_dhi)
         if out[6] > 0.0:
@@ -241,7 +265,7 @@ def _s_range(dlo, dhi, llo, lhi, lam):
 
 @njit(cache=True, error_model="numpy")
 def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, node, leaf_start, pt_dir, pt_e,
-               pt_sa, wl, key, slot, store, free, res):
+               pt_sa, wl, qi, slot, store, free, res):
     """The cut for one direction r; res <- (estimate rgb, bound rgb, evaluations).
 
     Quotient (GGX): for any lam, L - lam = (N - lam D) / D and N - lam D is the sum over the cut's
@@ -269,6 +293,9 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
     dhi = 0.0
     tmp = np.zeros(14)
     nheap = 0
+    fb = np.empty(1)
+    ib = fb.view(np.int64)
+    qtop = bucket_reset(qi)
     nfree = 0
     top = 0  # slots handed out so far
     evals = 0
@@ -308,23 +335,25 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                 k += wl[c] * (store[sl, 3 + c] - store[sl, c])
         if not quotient:
             k += store[sl, 7] - store[sl, 6]
-        nheap = heap_push(key, slot, nheap, k, sl)
-    cap = key.shape[0]
+        nheap, qtop = bucket_push(qi, fb, ib, slot, nheap, qtop, k, sl)
+    cap = slot.shape[0]
     fresh = False
     while True:
         # Stop when L's enclosure is within tol of the estimate in every channel (CONV-PREFILTER).
         ok = True
         lsum = 0.0
         recentre = False
+        d0 = dex + dlo + odlo  # the enclosure of D (quotient)
+        d1 = dex + dhi + odhi
+        i0 = 1.0 / d0 if d0 > 0.0 else 0.0
+        i1 = 1.0 / d1 if d1 > 0.0 else 0.0
         for c in range(3):
             if quotient:
-                d0 = dex + dlo + odlo
-                d1 = dex + dhi + odhi
                 s0 = ex[c] - lam[c] * dex + slo[c] + onlo[c] - lam[c] * odhi
                 s1 = ex[c] - lam[c] * dex + shi[c] + onhi[c] - lam[c] * odlo
                 if d0 > 0.0:
-                    low = lam[c] + (s0 / d0 if s0 < 0.0 else s0 / d1)
-                    up = lam[c] + (s1 / d1 if s1 < 0.0 else s1 / d0)
+                    low = lam[c] + s0 * (i0 if s0 < 0.0 else i1)
+                    up = lam[c] + s1 * (i1 if s1 < 0.0 else i0)
                     # L is a mean of the cut's L_g and the exact points' radiances (weights D_g >= 0):
                     # within their hull (known on fresh sums only; else +-inf)
                     low = max(low, gmin[c])
@@ -386,7 +415,7 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
         for c in range(3):
             gmin[c] = -math.inf
             gmax[c] = math.inf
-        sl, nheap = heap_pop(key, slot, nheap)
+        sl, nheap, qtop = bucket_pop(qi, slot, nheap, qtop)
         for c in range(3):
             nlo[c] -= store[sl, c]
             nhi[c] -= store[sl, 3 + c]
@@ -464,7 +493,7 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                         k += wl[c] * (b - a)
                     else:
                         k += wl[c] * (tmp[3 + c] - tmp[c])
-                nheap = heap_push(key, slot, nheap, k, s2)
+                nheap, qtop = bucket_push(qi, fb, ib, slot, nheap, qtop, k, s2)
     res[6] = evals
 
 
@@ -474,14 +503,13 @@ def _cut_all(kind, quotient, a2, tol, budget, dirs, levels, offsets, node, leaf_
     t = dirs.shape[0]
     nchunks = (t + CHUNK - 1) // CHUNK
     for ck in prange(nchunks):
-        key = np.empty(HEAP)
-        slot = np.empty(HEAP, dtype=np.int64)
+        qi, slot = bucket_workspace(HEAP)
         store = np.empty((HEAP, 16))
         free = np.empty(HEAP, dtype=np.int64)
         res = np.zeros(7)
         for idx in range(ck * CHUNK, min(t, (ck + 1) * CHUNK)):
             _texel_cut(kind, quotient, a2, tol, budget, dirs[idx, 0], dirs[idx, 1], dirs[idx, 2], levels, offsets,
-                       node, leaf_start, pt_dir, pt_e, pt_sa, wl, key, slot, store, free, res)
+                       node, leaf_start, pt_dir, pt_e, pt_sa, wl, qi, slot, store, free, res)
             for c in range(7):
                 out[idx, c] = res[c]
 
