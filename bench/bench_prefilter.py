@@ -156,14 +156,17 @@ def main() -> None:
     lines += [f"Exact bake of `{env.name}` ({w}x{h}, K = {env.partition.size}) -> {size}^2 x {mips} mips + SH9 + "
               f"128^2 LUT + 32^2 irradiance cube, tol 0.5%: **{wall:.1f} s wall, {cpu:.1f} CPU-s** (load "
               f"{load0:.1f} -> {load1:.1f}; Numba compile {compile_s:.1f} s apart). Goal: <= 20 s.", "",
-              "| stage | seconds |", "|---|---|"]
+              "| stage | wall s | CPU s | CPU / wall |", "|---|---|---|---|"]
     for k, v in bake.meta["timings"].items():
-        lines.append(f"| {k} | {v:.2f} |")
-    lines += ["", "| mip | roughness | face | evaluations / texel | largest bound / value | seconds |", "|---|---|---|---|---|---|"]
+        c = bake.meta["cpu_timings"][k]
+        lines.append(f"| {k} | {v:.2f} | {c:.2f} | {c / max(v, 1e-9):.2f} |")
+    lines += ["", "| mip | roughness | face | evaluations / texel | largest bound / value | wall s | CPU s |",
+              "|---|---|---|---|---|---|---|"]
     for k in range(mips):
         n = max(1, size >> k)
         lines.append(f"| {k} | {bake.roughness[k]:.3f} | {n} | {bake.meta['evaluations'][k] / (6 * n * n):.0f} | "
-                     f"{bake.meta['max_relative_bound'][k]:.4f} | {bake.meta['mip_seconds'][k]:.2f} |")
+                     f"{bake.meta['max_relative_bound'][k]:.4f} | {bake.meta['mip_seconds'][k]:.2f} | "
+                     f"{bake.meta['mip_cpu_seconds'][k]:.2f} |")
     print("\n".join(lines), flush=True)
 
     # Baseline on random texels of each mip >= 1, against the exact chain.
@@ -180,7 +183,7 @@ def main() -> None:
         dirs = ktx_texel_centres(n).reshape(-1, 3)[tex]
         exact = bake.specular[k].reshape(-1, 3)[tex].astype(np.float64)
         alpha = float(bake.roughness[k]) ** 2
-        ex_ms = bake.meta["mip_seconds"][k] * (cpu / wall) / (6 * n * n) * 1e3  # CPU share of the mip's wall time
+        ex_ms = bake.meta["mip_cpu_seconds"][k] / (6 * n * n) * 1e3  # the mip's own CPU time
         c0 = time.process_time()
         mu = mc_prefilter(chain, dirs, alpha, 1024, exact_omega=False)
         mc_ms = (time.process_time() - c0) / len(dirs) * 1e3

@@ -432,16 +432,26 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
         if m == levels - 1:
             # A leaf: its points, each exactly.
             g = q
+            e0 = 0.0
+            e1 = 0.0
+            e2 = 0.0
+            da = 0.0
             for p in range(leaf_start[g], leaf_start[g + 1]):
-                evals += 1
                 wv = _w(kind, a2, rx * pt_dir[p, 0] + ry * pt_dir[p, 1] + rz * pt_dir[p, 2])
-                for c in range(3):
-                    ex[c] += pt_e[p, c] * wv
-                    if wv > 0.0:
-                        rho = pt_e[p, c] / pt_sa[p]
-                        xmin[c] = min(xmin[c], rho)
-                        xmax[c] = max(xmax[c], rho)
-                dex += pt_sa[p] * wv
+                e0 += pt_e[p, 0] * wv
+                e1 += pt_e[p, 1] * wv
+                e2 += pt_e[p, 2] * wv
+                da += pt_sa[p] * wv
+            evals += leaf_start[g + 1] - leaf_start[g]
+            ex[0] += e0
+            ex[1] += e1
+            ex[2] += e2
+            dex += da
+            # The exact points' radiances lie in the leaf's range (a hull of those with w > 0).
+            gl = offsets[levels - 1] + g
+            for c in range(3):
+                xmin[c] = min(xmin[c], node[gl, RMIN + c])
+                xmax[c] = max(xmax[c], node[gl, RMAX + c])
             continue
         n1 = 1 << (m + 1)
         n0 = 1 << m
@@ -596,10 +606,12 @@ class SourceTree:
         e = np.ascontiguousarray(irradiance, dtype=np.float64)
         w = np.ascontiguousarray(solid_angles, dtype=np.float64)
         if levels is None:
-            # Finest level: about eight points per texel, at least 8^2 per face, at most 256^2
-            # (memory: 54 float64 per node, 230 MB at 256^2). A leaf's points are cheaper to sum
-            # than its children's records (measured in docs/BENCHMARKS.md, prefilter).
-            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 48.0)), 3, 8)) + 1
+            # Finest level: at most 128 points per leaf (64 to 128 on a lat-long map), at least 8^2
+            # texels per face, at most 256^2 (memory: 54 float64 per node). A leaf's points are
+            # summed exactly, at about 5 ns a point against about 150 ns a node visit, so coarse
+            # leaves are cheaper: at 2048x1024 the 64^2 leaves (85 points each) take mip 1 in about
+            # half the time of 256^2 leaves (5 points), at the same bound (docs/BENCHMARKS.md, prefilter).
+            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 768.0)), 3, 8)) + 1
         self.levels = int(levels)
         nf = 1 << (self.levels - 1)
         tex = ktx_texel_of(d, nf)
@@ -1000,10 +1012,11 @@ def specular_chain(env: EnvironmentMap, size: int, roughness: np.ndarray, *, mod
     when its roughness is 0; every other mip by :func:`prefilter_cut`)."""
     if tree is None:
         tree = SourceTree.of(env, model, subdivisions, irradiance)
-    mips, bounds, stats = [], [], {"evaluations": [], "seconds": [], "max_bound": []}
+    mips, bounds, stats = [], [], {"evaluations": [], "seconds": [], "cpu_seconds": [], "max_bound": []}
     for k, r in enumerate(roughness):
         n = max(1, size >> k)
         t0 = time.perf_counter()
+        c0 = time.process_time()
         if r <= 0.0:
             img = resample(env, n, model, subdivisions, irradiance=irradiance)
             bnd = np.zeros_like(img)
@@ -1020,6 +1033,7 @@ def specular_chain(env: EnvironmentMap, size: int, roughness: np.ndarray, *, mod
         rel = np.where(img > 0, bnd / np.maximum(img, 1e-300), 0.0)
         stats["evaluations"].append(ev)
         stats["seconds"].append(time.perf_counter() - t0)
+        stats["cpu_seconds"].append(time.process_time() - c0)
         stats["max_bound"].append(float(rel.max()) if rel.size else 0.0)
         if progress is not None:
             progress(k + 1, len(roughness))
@@ -1069,8 +1083,9 @@ def bake(env: EnvironmentMap, *, size: int = 256, mips: int | None = None, rough
     if not 0 <= int(sh_order) <= 4:
         raise DomegaError(f"prefilter: --sh-order must be 0..4, got {sh_order}")
     timings = {}
+    cpu = {}  # CPU seconds (user + sys, all threads) per stage
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rd = read(env, model, subdivisions)
     e_full = rd.map.irradiance
     cut_sun = None
@@ -1079,6 +1094,7 @@ def bake(env: EnvironmentMap, *, size: int = 256, mips: int | None = None, rough
         cut_sun, e_res = sunmod.cut_sun(rd.map)
     tree = SourceTree.of(env, model, subdivisions, irradiance=e_res)
     timings["tree"] = time.perf_counter() - t0
+    cpu["tree"] = time.process_time() - c0
     stages = mips + 3
     done = [0]
 
@@ -1087,32 +1103,37 @@ def bake(env: EnvironmentMap, *, size: int = 256, mips: int | None = None, rough
         if progress is not None:
             progress(done[0], stages)
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rough = mip_roughness(mips, roughness_map)
     spec, bounds, stats = specular_chain(env, size, rough, model=model, subdivisions=subdivisions, tol=tol,
                                          irradiance=None if cut_sun is None else e_res, tree=tree, progress=step)
     timings["specular"] = time.perf_counter() - t0
+    cpu["specular"] = time.process_time() - c0
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     irr, irr_bound = irradiance_cube(tree, irradiance_size)
     timings["irradiance"] = time.perf_counter() - t0
+    cpu["irradiance"] = time.process_time() - c0
     step()
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     coeffs = shmod.project_irradiance(rd.map.directions, e_res, int(sh_order), window=sh_window)
     timings["sh"] = time.perf_counter() - t0
+    cpu["sh"] = time.process_time() - c0
     step()
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     table = dfg.dfg_lut(int(lut), LUT_SMITH) if lut else np.zeros((0, 0, 4), dtype=np.float32)
     timings["lut"] = time.perf_counter() - t0
+    cpu["lut"] = time.process_time() - c0
     step()
 
     meta = {
         "map": env.name, "reading": rd.model, "subdivisions": rd.subdivisions, "brdf": "ggx",
         "alpha": "roughness^2", "roughness_map": roughness_map, "tol": tol,
         "max_relative_bound": stats["max_bound"], "evaluations": stats["evaluations"],
-        "mip_seconds": stats["seconds"], "sh_order": int(sh_order), "sh_window": sh_window,
+        "mip_seconds": stats["seconds"], "mip_cpu_seconds": stats["cpu_seconds"], "cpu_timings": cpu,
+        "sh_order": int(sh_order), "sh_window": sh_window,
         "sh_basis": shmod.BASIS_DOC, "irradiance_size": irradiance_size, "lut_smith": LUT_SMITH,
         "irradiance_max_relative_bound": float(np.max(irr_bound / np.maximum(irr, 1e-300))) if irr.size else 0.0,
         "units": {"specular": "W m^-2 sr^-1 (radiance)", "irradiance": "W m^-2", "sh": "W m^-2 (irradiance)",
