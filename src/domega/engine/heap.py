@@ -73,7 +73,8 @@ NBUCKET = 8192
 @njit(cache=True)
 def bucket_workspace(cap):
     """(qi, slot) for a queue of ``cap`` slots, empty."""
-    qi = np.full(NBUCKET + 2 * cap + 2, -1, dtype=np.int64)
+    qi = np.empty(NBUCKET + 2 * cap + 2, dtype=np.int64)
+    qi[:NBUCKET] = -1  # the heads; nxt and pos are written before they are read
     qi[-2] = NBUCKET  # lowest bucket touched
     qi[-1] = -1  # highest bucket touched
     return qi, np.empty(cap, dtype=np.int64)

@@ -46,6 +46,7 @@ from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, read
 from ..errors import DomegaError
 from ..sphere import LatLong
 from ..estimator.cut import cap_range
+from .parallel import chunk_map
 from .heap import bucket_pop, bucket_push, bucket_reset, bucket_workspace
 from ..sphere.cubemap import ktx_axes, ktx_solid_angles, ktx_texel_centres, ktx_texel_of
 
@@ -54,7 +55,7 @@ from ..sphere.cubemap import ktx_axes, ktx_solid_angles, ktx_texel_centres, ktx_
 LUT_SMITH = "correlated"
 
 #: texels per task of the parallel loop (each task owns one heap)
-CHUNK = 16
+CHUNK = 64
 #: heap slots per texel cut (nodes in the cut at once); a full heap stops refinement, bound kept
 HEAP = 32768
 #: a drifted reference lam is moved (a re-sum of the whole cut) only once the cut has grown by this
@@ -537,17 +538,21 @@ def texel_caps(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     fa, sa_, ta = ktx_axes()
     centre = ktx_texel_centres(n).reshape(-1, 3)
     e = np.arange(n + 1) * (2.0 / n) - 1.0
-    face = np.repeat(np.arange(6), n * n)
-    i = np.tile(np.repeat(np.arange(n), n), 6)
-    j = np.tile(np.arange(n), 6 * n)
-    cmin = np.ones(6 * n * n)
-    for di in (0, 1):
-        for dj in (0, 1):
-            p = fa[face] + e[j + dj][:, None] * sa_[face] + e[i + di][:, None] * ta[face]
-            p /= np.linalg.norm(p, axis=1, keepdims=True)
-            cmin = np.minimum(cmin, np.einsum("ij,ij->i", p, centre))
-    beta = np.arccos(np.clip(cmin, -1.0, 1.0)) + 1e-9
-    return centre, np.cos(beta), np.sin(beta)
+
+    def part(a, b):  # texels a..b-1 (chunks on threads, elementwise: the same bits)
+        t = np.arange(a, b)
+        face, i, j = t // (n * n), (t // n) % n, t % n
+        cmin = np.ones(b - a)
+        for di in (0, 1):
+            for dj in (0, 1):
+                p = fa[face] + e[j + dj][:, None] * sa_[face] + e[i + di][:, None] * ta[face]
+                p /= np.linalg.norm(p, axis=1, keepdims=True)
+                cmin = np.minimum(cmin, np.einsum("ij,ij->i", p, centre[a:b]))
+        beta = np.arccos(np.clip(cmin, -1.0, 1.0)) + 1e-9
+        return np.cos(beta), np.sin(beta)
+
+    parts = chunk_map(part, 6 * n * n, 1 << 16)
+    return centre, np.concatenate([c for c, _ in parts]), np.concatenate([s for _, s in parts])
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -614,7 +619,8 @@ class SourceTree:
             levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 768.0)), 3, 8)) + 1
         self.levels = int(levels)
         nf = 1 << (self.levels - 1)
-        tex = ktx_texel_of(d, nf)
+        tex = np.concatenate(chunk_map(lambda a, b: ktx_texel_of(d[a:b], nf), len(d))) if len(d) else \
+            np.zeros(0, dtype=np.int64)
         order = np.argsort(tex, kind="stable")
         self.pt_dir = np.ascontiguousarray(d[order])
         self.pt_e = np.ascontiguousarray(e[order])
@@ -934,18 +940,21 @@ def _texel_normals(n: int, rot: np.ndarray) -> np.ndarray:
     (s = e_j, s = e_j+1, t = e_i, t = e_i+1 of its face: great circles)."""
     fa, sa_, ta = ktx_axes()
     e = np.arange(n + 1) * (2.0 / n) - 1.0
-    face = np.repeat(np.arange(6), n * n)
-    i = np.tile(np.repeat(np.arange(n), n), 6)
-    j = np.tile(np.arange(n), 6 * n)
     centre = ktx_texel_centres(n).reshape(-1, 3)
-    out = np.empty((6 * n * n, 4, 3))
-    out[:, 0] = np.cross(fa[face] + e[j][:, None] * sa_[face], ta[face])
-    out[:, 1] = np.cross(fa[face] + e[j + 1][:, None] * sa_[face], ta[face])
-    out[:, 2] = np.cross(fa[face] + e[i][:, None] * ta[face], sa_[face])
-    out[:, 3] = np.cross(fa[face] + e[i + 1][:, None] * ta[face], sa_[face])
-    out /= np.linalg.norm(out, axis=2, keepdims=True)
-    out *= np.sign(np.einsum("tek,tk->te", out, centre))[..., None]  # inwards: n . centre > 0
-    return np.ascontiguousarray(out @ rot)  # n_map = R^T n_world
+
+    def part(a, b):  # texels a..b-1 (chunks on threads, elementwise: the same bits)
+        t = np.arange(a, b)
+        face, i, j = t // (n * n), (t // n) % n, t % n
+        out = np.empty((b - a, 4, 3))
+        out[:, 0] = np.cross(fa[face] + e[j][:, None] * sa_[face], ta[face])
+        out[:, 1] = np.cross(fa[face] + e[j + 1][:, None] * sa_[face], ta[face])
+        out[:, 2] = np.cross(fa[face] + e[i][:, None] * ta[face], sa_[face])
+        out[:, 3] = np.cross(fa[face] + e[i + 1][:, None] * ta[face], sa_[face])
+        out /= np.linalg.norm(out, axis=2, keepdims=True)
+        out *= np.sign(np.einsum("tek,tk->te", out, centre[a:b]))[..., None]  # inwards: n . centre > 0
+        return out @ rot  # n_map = R^T n_world
+
+    return np.ascontiguousarray(np.concatenate(chunk_map(part, 6 * n * n, 1 << 16)))
 
 
 def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int | None = None,

@@ -39,6 +39,7 @@ import math
 import numpy as np
 
 from ..errors import DomegaError
+from .parallel import chunk_map
 
 #: A_l: the clamped cosine's SH band factors (Ramamoorthi and Hanrahan 2001, Eq. 8)
 BAND_FACTORS = (math.pi, 2.0 * math.pi / 3.0, math.pi / 4.0, 0.0, -math.pi / 24.0)
@@ -102,8 +103,9 @@ def project_radiance(directions: np.ndarray, irradiance: np.ndarray, order: int,
     d = np.asarray(directions, dtype=np.float64)
     e = np.asarray(irradiance, dtype=np.float64)
     out = np.zeros(((order + 1) ** 2, 3))
-    for a in range(0, len(d), chunk):
-        out += basis(d[a:a + chunk], order).T @ e[a:a + chunk]  # seed Eq. 12: R^Delta carries Delta omega
+    # seed Eq. 12: R^Delta carries Delta omega; chunks on threads, summed in chunk order (same bits)
+    for part in chunk_map(lambda a, b: basis(d[a:b], order).T @ e[a:b], len(d), chunk):
+        out += part
     return out
 
 
