@@ -13,18 +13,20 @@ r.w in [lo, hi] and whose weighted mean of r.w is cbar, Jensen's inequality and 
 
     X w(cbar) <= sum_k x_k w(c_k) <= X (w(lo) + (w(hi) - w(lo)) (cbar - lo) / (hi - lo)),
 
-X = sum x_k, for any weights x_k >= 0 (R^Delta per channel, or Delta w). The sums are taken over
-an adaptive cut of a cube quadtree of the points (level m: the 6 x 4^m texels of the KTX cube of
-size 2^m, each holding the points whose directions lie in it, down to single points), refined
-where the enclosure is widest until L's enclosure is within ``tol`` of the estimate in every
+X = sum x_k, for any weights x_k >= 0 (R^Delta per channel, or Delta w), tightened by Taylor
+expansions and, for each node's own quotient, by its radiance range and two Cauchy-Schwarz terms
+(CONV-PREFILTER). The sums are taken over an adaptive cut of a cube quadtree of the points (level m:
+the 6 x 4^m texels of the KTX cube of size 2^m, each holding the points whose directions lie in it,
+down to leaves of at most 128 points, summed exactly), refined about where the enclosure is widest
+(a bucket queue) until L's enclosure is within ``tol`` of the estimate in every
 channel: each texel is within ``tol`` (relative) of the brute-force quotient, a bound that the
 tests check against the brute-force sum. The same cut with w(c) = max(c, 0) gives the exact
 Lambert irradiance E(n) = sum_k R^Delta_k max(n.w_k, 0) (the irradiance cube), bounded the same way.
 
 Mip 0 (roughness 0) is the box resample of the map into the face texels: R^Delta summed over the
-overlap of map cells and texels, divided by the texel's exact solid angle (CONV-KTXCUBE); the
-overlap is taken on s x s exact sub-cells of each map cell (:func:`resample`), which conserves
-the map's power exactly.
+overlap of map cells and texels, divided by the texel's exact solid angle (CONV-KTXCUBE); for a
+lat-long map the overlap is a closed-form integral in (phi, cos theta) (:func:`resample`), which
+conserves the map's power to rounding.
 
 Kernels: Numba, one texel per iteration of a parallel loop (chunks of ``CHUNK`` texels, each with
 its own heap); a texel's cut is sequential, so results do not depend on the thread count.
