@@ -222,8 +222,8 @@ def main() -> None:
                   f"**{wall4:.1f} s wall, {cpu4:.1f} CPU-s** (load {load0:.1f} -> {os.getloadavg()[0]:.1f}); "
                   f"largest bound / value {max(b4.meta['max_relative_bound']):.4f}."]
         del b4, env4
-    lines += ["", "Regenerate: `python bench/bench_prefilter.py --4k` (about 15 min on this machine under load; "
-              "`--quick` for a 512x256 smoke run)."]
+    lines += ["", "Regenerate: `python bench/bench_prefilter.py` (about 1.5 min wall on this machine at load 9; "
+              "`--4k` adds the 4096x2048 bake; `--quick` for a 512x256 smoke run)."]
     print("\n".join(lines))
     if not args.no_write and not args.quick:
         write_section("prefilter", "prefilter: the exact split-sum bake vs Monte Carlo (issue 14)", lines, mach)
