@@ -378,3 +378,24 @@ def test_source_tree_leaf_sums_are_the_bincount_sums():
         np.testing.assert_allclose(leaf[:, pf.RSQ + c], bc(e[:, c] * e[:, c] / a), rtol=1e-12, atol=1e-300)
     np.testing.assert_allclose(leaf[:, 9 + 8], bc(a * d[:, 1] * d[:, 2]), rtol=1e-12, atol=1e-15)
     assert np.isclose(tree.node[:6, 3].sum(), rd.map.partition.solid_angles.sum(), rtol=1e-12)
+
+
+@pytest.mark.parametrize("alpha", [0.02, 0.1, 0.5])
+def test_cut_on_coarse_leaves_within_its_bound(alpha):
+    # A 256x128 map with a sun gets the default tree's coarse leaves (8^2 per face, about 85 points
+    # each, summed exactly when split): every direction within its bound of the brute-force quotient,
+    # and the bound within tol
+    base = sky(256, 128)
+    img = base.image.copy()
+    img[20, 160:163] = 3e4  # a sun of three cells
+    env = EnvironmentMap.from_image(LatLong(256, 128), img, name="sun256")
+    tree = P.SourceTree.of(env)
+    assert tree.levels == 4 and (np.diff(tree.leaf_start).mean() > 64)
+    rng = np.random.default_rng(4)
+    d = rng.normal(size=(120, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    v, b, _ = P.prefilter_cut(tree, d, alpha, 0.005)
+    rd = read(env)
+    bf = P.brute_force(d, rd.map.directions, rd.map.irradiance, rd.map.partition.solid_angles, alpha)
+    assert (np.abs(v - bf) <= b + ROUND * np.abs(bf)).all(), (np.abs(v - bf) - b).max()
+    assert (b <= 0.005 * v + ROUND).all()
