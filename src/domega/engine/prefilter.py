@@ -13,18 +13,20 @@ r.w in [lo, hi] and whose weighted mean of r.w is cbar, Jensen's inequality and 
 
     X w(cbar) <= sum_k x_k w(c_k) <= X (w(lo) + (w(hi) - w(lo)) (cbar - lo) / (hi - lo)),
 
-X = sum x_k, for any weights x_k >= 0 (R^Delta per channel, or Delta w). The sums are taken over
-an adaptive cut of a cube quadtree of the points (level m: the 6 x 4^m texels of the KTX cube of
-size 2^m, each holding the points whose directions lie in it, down to single points), refined
-where the enclosure is widest until L's enclosure is within ``tol`` of the estimate in every
+X = sum x_k, for any weights x_k >= 0 (R^Delta per channel, or Delta w), tightened by Taylor
+expansions and, for each node's own quotient, by its radiance range and two Cauchy-Schwarz terms
+(CONV-PREFILTER). The sums are taken over an adaptive cut of a cube quadtree of the points (level m:
+the 6 x 4^m texels of the KTX cube of size 2^m, each holding the points whose directions lie in it,
+down to leaves of at most 128 points, summed exactly), refined about where the enclosure is widest
+(a bucket queue) until L's enclosure is within ``tol`` of the estimate in every
 channel: each texel is within ``tol`` (relative) of the brute-force quotient, a bound that the
 tests check against the brute-force sum. The same cut with w(c) = max(c, 0) gives the exact
 Lambert irradiance E(n) = sum_k R^Delta_k max(n.w_k, 0) (the irradiance cube), bounded the same way.
 
 Mip 0 (roughness 0) is the box resample of the map into the face texels: R^Delta summed over the
-overlap of map cells and texels, divided by the texel's exact solid angle (CONV-KTXCUBE); the
-overlap is taken on s x s exact sub-cells of each map cell (:func:`resample`), which conserves
-the map's power exactly.
+overlap of map cells and texels, divided by the texel's exact solid angle (CONV-KTXCUBE); for a
+lat-long map the overlap is a closed-form integral in (phi, cos theta) (:func:`resample`), which
+conserves the map's power to rounding.
 
 Kernels: Numba, one texel per iteration of a parallel loop (chunks of ``CHUNK`` texels, each with
 its own heap); a texel's cut is sequential, so results do not depend on the thread count.
@@ -46,7 +48,8 @@ from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, read
 from ..errors import DomegaError
 from ..sphere import LatLong
 from ..estimator.cut import cap_range
-from .heap import heap_pop, heap_push
+from .parallel import chunk_map
+from .heap import bucket_pop, bucket_push, bucket_reset, bucket_workspace
 from ..sphere.cubemap import ktx_axes, ktx_solid_angles, ktx_texel_centres, ktx_texel_of
 
 #: the Smith masking of the exported DFG LUT (CONV-DFG): height-correlated, as Filament and
@@ -54,9 +57,12 @@ from ..sphere.cubemap import ktx_axes, ktx_solid_angles, ktx_texel_centres, ktx_
 LUT_SMITH = "correlated"
 
 #: texels per task of the parallel loop (each task owns one heap)
-CHUNK = 16
+CHUNK = 64
 #: heap slots per texel cut (nodes in the cut at once); a full heap stops refinement, bound kept
 HEAP = 32768
+#: a drifted reference lam is moved (a re-sum of the whole cut) only once the cut has grown by this
+#: factor since the last re-sum: the re-sums cost at most 1 / (1 - 1 / REGROW) cut sizes in all
+REGROW = 2.0
 #: kernel kinds of the cut: the GGX split-sum weight D(h) max(c, 0), and the Lambert max(c, 0)
 GGX, LAMBERT = 0, 1
 #: the roughness mappings (mip k of M -> perceptual roughness), CONV-ROUGHNESS
@@ -116,62 +122,48 @@ def _w(kind, a2, c):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _w1(kind, a2, c):
-    """w'(c) for c > 0: K (g^-2 + 2 b c g^-3), K = a2 / pi, b = (1 - a2) / 2, g = 1 - b (1 + c); w' is
-    increasing (w convex), so w'(hi) is w's Lipschitz constant on a cap's [lo, hi]. Lambert: 1."""
+def _wd(kind, a2, c):
+    """(w, w', w'', w''') at c > 0 (:func:`_w`) with one division: with K = a2 / pi,
+    b = (1 - a2) / 2, g = 1 - b (1 + c), u = 1 / g: w = K c u^2, w' = K (u^2 + 2 b c u^3),
+    w'' = K (4 b u^3 + 6 b^2 c u^4), w''' = K (18 b^2 u^4 + 24 b^3 c u^5). Each is positive and
+    increasing in c (CONV-PREFILTER), so w'(hi) is w's Lipschitz constant on a cap's [lo, hi] and
+    w''(hi), w'''(hi) bound the remainders. Zeros for c <= 0; Lambert (c, 1, 0, 0)."""
     if c <= 0.0:
-        return 0.0
+        return 0.0, 0.0, 0.0, 0.0
     if kind == LAMBERT:
-        return 1.0
+        return c, 1.0, 0.0, 0.0
     b = 0.5 * (1.0 - a2)
-    g = 1.0 - b * (1.0 + c)
-    return a2 / math.pi * (1.0 / (g * g) + 2.0 * b * c / (g * g * g))
+    u = 1.0 / (1.0 - b * (1.0 + c))
+    k = a2 / math.pi
+    u2 = u * u
+    u3 = u2 * u
+    u4 = u2 * u2
+    return (k * c * u2, k * (u2 + 2.0 * b * c * u3), k * (4.0 * b * u3 + 6.0 * b * b * c * u4),
+            k * (18.0 * b * b * u4 + 24.0 * b * b * b * c * u4 * u))
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _w2(kind, a2, c):
-    """w''(c) for c > 0: K (4 b g^-3 + 6 b^2 c g^-4), K = a2 / pi, b = (1 - a2) / 2, g = 1 - b (1 + c);
-    positive and increasing in c (CONV-PREFILTER). Lambert: 0."""
-    if kind == LAMBERT or c <= 0.0:
-        return 0.0
-    b = 0.5 * (1.0 - a2)
-    g = 1.0 - b * (1.0 + c)
-    return a2 / math.pi * (4.0 * b / (g * g * g) + 6.0 * b * b * c / (g * g * g * g))
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def _w3(kind, a2, c):
-    """w'''(c) for c > 0: K (18 b^2 g^-4 + 24 b^3 c g^-5), positive and increasing in c
-    (CONV-PREFILTER). Lambert: 0."""
-    if kind == LAMBERT or c <= 0.0:
-        return 0.0
-    b = 0.5 * (1.0 - a2)
-    g = 1.0 - b * (1.0 + c)
-    g4 = g * g * g * g
-    return a2 / math.pi * (18.0 * b * b / g4 + 24.0 * b * b * b * c / (g4 * g))
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, x, cbar, var):
+def _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, inv_span, x, cbar, var):
     """(lower, upper) of sum_k x_k w(c_k) over a group of weight x, mean cbar, variance var of c,
-    all c_k in [lo, hi]: Jensen below; above, the chord and (lo >= 0, w thrice differentiable
-    there) Taylor's second-order remainder w(cbar) + w''(hi) var / 2 (w'' increasing); and, for
-    lo >= 0, the third-order expansion w(cbar) + w''(cbar) var / 2 +- w'''(hi) max|c - cbar| var / 6
-    (w''' increasing; sum x |c - cbar|^3 <= max|c - cbar| X var). The intersection holds the sum."""
+    all c_k in [lo, hi] (``inv_span`` = 1 / (hi - lo), 0 for a point-like cap): Jensen below;
+    above, the chord and (lo >= 0, w thrice differentiable there) Taylor's second-order remainder
+    w(cbar) + w''(hi) var / 2 (w'' increasing); and, for lo >= 0, the third-order expansion
+    w(cbar) + w''(cbar) var / 2 + R, where a point's remainder w'''(xi) (c - cbar)^3 / 6 lies in
+    [w'''(cbar) (c - cbar)^3 / 6, 0] below cbar and in [0, w'''(hi) (c - cbar)^3 / 6] above it
+    (w''' >= 0 and increasing), so -w'''(cbar) (cbar - lo) var / 6 <= R <= w'''(hi) (hi - cbar) var / 6
+    (CONV-PREFILTER). The intersection holds the sum."""
     cbar = min(max(cbar, lo), hi)
-    low = _w(kind, a2, cbar)
+    w0, _, w2c, w3c = _wd(kind, a2, cbar)
+    low = w0
     up = low
-    if hi - lo > 1e-300:
-        up = wlo + (whi - wlo) * (cbar - lo) / (hi - lo)
+    if inv_span > 0.0:
+        up = wlo + (whi - wlo) * (cbar - lo) * inv_span
     if lo >= 0.0:
         up = min(up, low + 0.5 * w2hi * var)
         if kind != LAMBERT:
-            w0 = low
-            w2c = _w2(kind, a2, cbar)
-            r3 = w3hi * max(hi - cbar, cbar - lo) * var / 6.0
             vlo = max(var - 2e-15, 0.0)  # var carries a +1e-15 rounding margin (_moments)
-            low = max(low, w0 + 0.5 * w2c * vlo - r3)
-            up = min(up, w0 + 0.5 * w2c * var + r3)
+            low = max(low, w0 + 0.5 * w2c * vlo - w3c * (cbar - lo) * var / 6.0)
+            up = min(up, w0 + 0.5 * w2c * var + w3hi * (hi - cbar) * var / 6.0)
     return x * low, x * max(low, up)
 
 
@@ -188,9 +180,10 @@ RSQ = 51
 @njit(inline="always", cache=True, error_model="numpy")
 def _moments(node, g, base, x, rx, ry, rz):
     """(mean, variance) of c = r.w over a node's points weighted by the weight at ``base``."""
-    m = (rx * node[g, base] + ry * node[g, base + 1] + rz * node[g, base + 2]) / x
+    ix = 1.0 / x
+    m = (rx * node[g, base] + ry * node[g, base + 1] + rz * node[g, base + 2]) * ix
     q = (rx * rx * node[g, base + 3] + ry * ry * node[g, base + 4] + rz * rz * node[g, base + 5]
-         + 2.0 * (rx * ry * node[g, base + 6] + rx * rz * node[g, base + 7] + ry * rz * node[g, base + 8])) / x
+         + 2.0 * (rx * ry * node[g, base + 6] + rx * rz * node[g, base + 7] + ry * rz * node[g, base + 8])) * ix
     return m, max(q - m * m, 0.0) + 1e-15  # margin for the rounding of the raw moments
 
 
@@ -203,18 +196,32 @@ def _eval_node(kind, a2, rx, ry, rz, g, node, out):
     if hi <= 0.0:
         return False  # w = 0 over the whole cap: the node contributes exactly nothing
     wlo = _w(kind, a2, lo)
-    whi = _w(kind, a2, hi)
-    w2hi = _w2(kind, a2, hi)
-    w1hi = _w1(kind, a2, hi)
-    w3hi = _w3(kind, a2, hi)
+    whi, w1hi, w2hi, w3hi = _wd(kind, a2, hi)
+    inv_span = 1.0 / (hi - lo) if hi - lo > 1e-300 else 0.0
     s = node[g, 3]
     cbar, var = _moments(node, g, 9, s, rx, ry, rz)
-    out[6], out[7] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, s, cbar, var)
+    out[6], out[7] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, inv_span, s, cbar, var)
+    inv_s = 1.0 / s
+    inv_dlo = 1.0 / out[6] if out[6] > 0.0 else 0.0
+    inv_dhi = 1.0 / out[7] if out[7] > 0.0 else 0.0
+    second = kind != LAMBERT and lo >= 0.0 and out[6] > 0.0
+    sv = math.sqrt(var)
+    sv0 = 0.0
+    w1c = 0.0
+    var0 = 0.0
+    d0 = 0.0
+    if second:
+        c0 = min(max(cbar, lo), hi)  # the expansion point; var0 = the mean of (c - c0)^2
+        _, w1c, _, _ = _wd(kind, a2, c0)
+        var0 = var + (cbar - c0) * (cbar - c0)
+        d0 = max(hi - c0, c0 - lo)
+        sv0 = math.sqrt(var0)
     for ch in range(3):
         e = node[g, ch]
+        ce = cbar
         if e > 0.0:
             ce, ve = _moments(node, g, 18 + 9 * ch, e, rx, ry, rz)
-            out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, e, ce, ve)
+            out[ch], out[3 + ch] = _enclose(kind, a2, lo, hi, wlo, whi, w2hi, w3hi, inv_span, e, ce, ve)
         else:
             out[ch] = 0.0
             out[3 + ch] = 0.0
@@ -225,16 +232,27 @@ def _eval_node(kind, a2, rx, ry, rz, g, node, out):
         if out[6] > 0.0:
             # And within delta of rhobar = E / A: L_g - rhobar = sum a (rho - rhobar)(w - w(cbar)) / D_g,
             # Cauchy-Schwarz with |w - w(cbar)| <= w'(hi) |c - cbar| (CONV-PREFILTER).
-            rb = e / s
-            vr = node[g, RSQ + ch] / s - rb * rb
+            rb = e * inv_s
+            vr = node[g, RSQ + ch] * inv_s - rb * rb
             vr = max(vr, 0.0) + 1e-12 * rb * rb  # margin for the rounding of the raw sums
-            dl = math.sqrt(vr * var) * w1hi * s / out[6]
+            svr = math.sqrt(vr)
+            dl = svr * sv * w1hi * s * inv_dlo
             llo = max(llo, rb - dl)
             lhi = min(lhi, rb + dl)
+            if second and e > 0.0:
+                # Second order (CONV-PREFILTER): w(c) - w(c0) = w'(c0) (c - c0) + R2, 0 <= R2 <= w''(hi)
+                # (c - c0)^2 / 2, and sum a (rho - rhobar)(c - c0) = E (cbar_e - cbar) exactly, so
+                # L_g - rhobar = T / D_g with |T - w'(c0) E (cbar_e - cbar)| <= A sqrt(vr var0) w''(hi) d0 / 2.
+                tl = w1c * e * (ce - cbar)
+                tb = s * svr * sv0 * w2hi * d0 * 0.5 + 1e-13 * e * w1c  # + rounding margin
+                t0 = tl - tb
+                t1 = tl + tb
+                llo = max(llo, rb + (t0 * inv_dlo if t0 < 0.0 else t0 * inv_dhi))
+                lhi = min(lhi, rb + (t1 * inv_dhi if t1 < 0.0 else t1 * inv_dlo))
         if out[7] > 0.0:
-            llo = max(llo, out[ch] / out[7])
+            llo = max(llo, out[ch] * inv_dhi)
         if out[6] > 0.0:
-            lhi = min(lhi, out[3 + ch] / out[6])
+            lhi = min(lhi, out[3 + ch] * inv_dlo)
         out[8 + ch] = llo
         out[11 + ch] = max(llo, lhi)
     return True
@@ -250,7 +268,7 @@ def _s_range(dlo, dhi, llo, lhi, lam):
 
 @njit(cache=True, error_model="numpy")
 def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, node, leaf_start, pt_dir, pt_e,
-               pt_sa, wl, key, slot, store, free, res):
+               pt_sa, wl, qi, slot, store, free, res):
     """The cut for one direction r; res <- (estimate rgb, bound rgb, evaluations).
 
     Quotient (GGX): for any lam, L - lam = (N - lam D) / D and N - lam D is the sum over the cut's
@@ -278,10 +296,14 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
     dhi = 0.0
     tmp = np.zeros(14)
     nheap = 0
+    fb = np.empty(1)
+    ib = fb.view(np.int64)
+    qtop = bucket_reset(qi)
     nfree = 0
     top = 0  # slots handed out so far
     evals = 0
     lcur = 0.0
+    last = 0  # the cut's size at the last re-sum
     # Roots: the 6 faces of level 0.
     for q in range(6):
         g = offsets[0] + q
@@ -316,23 +338,25 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                 k += wl[c] * (store[sl, 3 + c] - store[sl, c])
         if not quotient:
             k += store[sl, 7] - store[sl, 6]
-        nheap = heap_push(key, slot, nheap, k, sl)
-    cap = key.shape[0]
+        nheap, qtop = bucket_push(qi, fb, ib, slot, nheap, qtop, k, sl)
+    cap = slot.shape[0]
     fresh = False
     while True:
         # Stop when L's enclosure is within tol of the estimate in every channel (CONV-PREFILTER).
         ok = True
         lsum = 0.0
         recentre = False
+        d0 = dex + dlo + odlo  # the enclosure of D (quotient)
+        d1 = dex + dhi + odhi
+        i0 = 1.0 / d0 if d0 > 0.0 else 0.0
+        i1 = 1.0 / d1 if d1 > 0.0 else 0.0
         for c in range(3):
             if quotient:
-                d0 = dex + dlo + odlo
-                d1 = dex + dhi + odhi
                 s0 = ex[c] - lam[c] * dex + slo[c] + onlo[c] - lam[c] * odhi
                 s1 = ex[c] - lam[c] * dex + shi[c] + onhi[c] - lam[c] * odlo
                 if d0 > 0.0:
-                    low = lam[c] + (s0 / d0 if s0 < 0.0 else s0 / d1)
-                    up = lam[c] + (s1 / d1 if s1 < 0.0 else s1 / d0)
+                    low = lam[c] + s0 * (i0 if s0 < 0.0 else i1)
+                    up = lam[c] + s1 * (i1 if s1 < 0.0 else i0)
                     # L is a mean of the cut's L_g and the exact points' radiances (weights D_g >= 0):
                     # within their hull (known on fresh sums only; else +-inf)
                     low = max(low, gmin[c])
@@ -354,7 +378,10 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                 ok = False
         lcur = lsum
         done = ok or nheap == 0 or evals >= budget
+        if recentre and nheap < REGROW * last:
+            recentre = False  # re-sums (O(cut) each) only as the cut grows geometrically
         if not fresh and (done or recentre):
+            last = nheap
             # Re-sum the cut from its nodes: the running sums carry the rounding residues of adding
             # and removing shares far larger than the result, so a stop is confirmed on fresh sums
             # (and lam moved to the estimate; the bound holds at any lam).
@@ -391,7 +418,7 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
         for c in range(3):
             gmin[c] = -math.inf
             gmax[c] = math.inf
-        sl, nheap = heap_pop(key, slot, nheap)
+        sl, nheap, qtop = bucket_pop(qi, slot, nheap, qtop)
         for c in range(3):
             nlo[c] -= store[sl, c]
             nhi[c] -= store[sl, 3 + c]
@@ -408,16 +435,26 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
         if m == levels - 1:
             # A leaf: its points, each exactly.
             g = q
+            e0 = 0.0
+            e1 = 0.0
+            e2 = 0.0
+            da = 0.0
             for p in range(leaf_start[g], leaf_start[g + 1]):
-                evals += 1
                 wv = _w(kind, a2, rx * pt_dir[p, 0] + ry * pt_dir[p, 1] + rz * pt_dir[p, 2])
-                for c in range(3):
-                    ex[c] += pt_e[p, c] * wv
-                    if wv > 0.0:
-                        rho = pt_e[p, c] / pt_sa[p]
-                        xmin[c] = min(xmin[c], rho)
-                        xmax[c] = max(xmax[c], rho)
-                dex += pt_sa[p] * wv
+                e0 += pt_e[p, 0] * wv
+                e1 += pt_e[p, 1] * wv
+                e2 += pt_e[p, 2] * wv
+                da += pt_sa[p] * wv
+            evals += leaf_start[g + 1] - leaf_start[g]
+            ex[0] += e0
+            ex[1] += e1
+            ex[2] += e2
+            dex += da
+            # The exact points' radiances lie in the leaf's range (a hull of those with w > 0).
+            gl = offsets[levels - 1] + g
+            for c in range(3):
+                xmin[c] = min(xmin[c], node[gl, RMIN + c])
+                xmax[c] = max(xmax[c], node[gl, RMAX + c])
             continue
         n1 = 1 << (m + 1)
         n0 = 1 << m
@@ -469,7 +506,7 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                         k += wl[c] * (b - a)
                     else:
                         k += wl[c] * (tmp[3 + c] - tmp[c])
-                nheap = heap_push(key, slot, nheap, k, s2)
+                nheap, qtop = bucket_push(qi, fb, ib, slot, nheap, qtop, k, s2)
     res[6] = evals
 
 
@@ -479,14 +516,13 @@ def _cut_all(kind, quotient, a2, tol, budget, dirs, levels, offsets, node, leaf_
     t = dirs.shape[0]
     nchunks = (t + CHUNK - 1) // CHUNK
     for ck in prange(nchunks):
-        key = np.empty(HEAP)
-        slot = np.empty(HEAP, dtype=np.int64)
+        qi, slot = bucket_workspace(HEAP)
         store = np.empty((HEAP, 16))
         free = np.empty(HEAP, dtype=np.int64)
         res = np.zeros(7)
         for idx in range(ck * CHUNK, min(t, (ck + 1) * CHUNK)):
             _texel_cut(kind, quotient, a2, tol, budget, dirs[idx, 0], dirs[idx, 1], dirs[idx, 2], levels, offsets,
-                       node, leaf_start, pt_dir, pt_e, pt_sa, wl, key, slot, store, free, res)
+                       node, leaf_start, pt_dir, pt_e, pt_sa, wl, qi, slot, store, free, res)
             for c in range(7):
                 out[idx, c] = res[c]
 
@@ -504,18 +540,61 @@ def texel_caps(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     fa, sa_, ta = ktx_axes()
     centre = ktx_texel_centres(n).reshape(-1, 3)
     e = np.arange(n + 1) * (2.0 / n) - 1.0
-    face = np.repeat(np.arange(6), n * n)
-    i = np.tile(np.repeat(np.arange(n), n), 6)
-    j = np.tile(np.arange(n), 6 * n)
-    cmin = np.ones(6 * n * n)
-    for di in (0, 1):
-        for dj in (0, 1):
-            p = fa[face] + e[j + dj][:, None] * sa_[face] + e[i + di][:, None] * ta[face]
-            p /= np.linalg.norm(p, axis=1, keepdims=True)
-            cmin = np.minimum(cmin, np.einsum("ij,ij->i", p, centre))
-    beta = np.arccos(np.clip(cmin, -1.0, 1.0)) + 1e-9
-    return centre, np.cos(beta), np.sin(beta)
 
+    def part(a, b):  # texels a..b-1 (chunks on threads, elementwise: the same bits)
+        t = np.arange(a, b)
+        face, i, j = t // (n * n), (t // n) % n, t % n
+        cmin = np.ones(b - a)
+        for di in (0, 1):
+            for dj in (0, 1):
+                p = fa[face] + e[j + dj][:, None] * sa_[face] + e[i + di][:, None] * ta[face]
+                p /= np.linalg.norm(p, axis=1, keepdims=True)
+                cmin = np.minimum(cmin, np.einsum("ij,ij->i", p, centre[a:b]))
+        beta = np.arccos(np.clip(cmin, -1.0, 1.0)) + 1e-9
+        return np.cos(beta), np.sin(beta)
+
+    parts = chunk_map(part, 6 * n * n, 1 << 16)
+    return centre, np.concatenate([c for c, _ in parts]), np.concatenate([s for _, s in parts])
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _leaf_sums(pt_dir, pt_e, pt_sa, leaf_start, fine, rmin, rmax):
+    """Per leaf (points leaf_start[g]:leaf_start[g + 1], in order): fine[g] = sums of R^Delta (3),
+    Delta w, then for each weight x in (Delta w, R, G, B) the first (3) and raw second (xx yy zz xy
+    xz yz) moments of the directions, then per channel sum R^Delta_k rho_k (rho = R^Delta / Delta w);
+    rmin/rmax the radiance range per channel (empty: +inf, -inf). One leaf per iteration."""
+    for g in prange(fine.shape[0]):
+        acc = np.zeros(43)
+        lo = np.full(3, np.inf)
+        hi = np.full(3, -np.inf)
+        for p in range(leaf_start[g], leaf_start[g + 1]):
+            dx, dy, dz = pt_dir[p, 0], pt_dir[p, 1], pt_dir[p, 2]
+            sa = pt_sa[p]
+            for c in range(3):
+                acc[c] += pt_e[p, c]
+            acc[3] += sa
+            for k in range(4):
+                x = sa if k == 0 else pt_e[p, k - 1]
+                b = 4 + 9 * k
+                acc[b] += x * dx
+                acc[b + 1] += x * dy
+                acc[b + 2] += x * dz
+                acc[b + 3] += x * dx * dx
+                acc[b + 4] += x * dy * dy
+                acc[b + 5] += x * dz * dz
+                acc[b + 6] += x * dx * dy
+                acc[b + 7] += x * dx * dz
+                acc[b + 8] += x * dy * dz
+            for c in range(3):
+                rho = pt_e[p, c] / sa
+                acc[40 + c] += pt_e[p, c] * rho
+                lo[c] = min(lo[c], rho)
+                hi[c] = max(hi[c], rho)
+        for k in range(43):
+            fine[g, k] = acc[k]
+        for c in range(3):
+            rmin[g, c] = lo[c]
+            rmax[g, c] = hi[c]
 
 
 class SourceTree:
@@ -534,13 +613,16 @@ class SourceTree:
         e = np.ascontiguousarray(irradiance, dtype=np.float64)
         w = np.ascontiguousarray(solid_angles, dtype=np.float64)
         if levels is None:
-            # Finest level: about eight points per texel, at least 8^2 per face, at most 256^2
-            # (memory: 54 float64 per node, 230 MB at 256^2). A leaf's points are cheaper to sum
-            # than its children's records (measured in docs/BENCHMARKS.md, prefilter).
-            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 48.0)), 3, 8)) + 1
+            # Finest level: at most 128 points per leaf (64 to 128 on a lat-long map), at least 8^2
+            # texels per face, at most 256^2 (memory: 54 float64 per node). A leaf's points are
+            # summed exactly, at about 5 ns a point against about 150 ns a node visit, so coarse
+            # leaves are cheaper: at 2048x1024 the 64^2 leaves (85 points each) take mip 1 in about
+            # half the time of 256^2 leaves (5 points), at the same bound (docs/BENCHMARKS.md, prefilter).
+            levels = int(np.clip(np.ceil(0.5 * np.log2(max(len(d), 1) / 768.0)), 3, 8)) + 1
         self.levels = int(levels)
         nf = 1 << (self.levels - 1)
-        tex = ktx_texel_of(d, nf)
+        tex = np.concatenate(chunk_map(lambda a, b: ktx_texel_of(d[a:b], nf), len(d))) if len(d) else \
+            np.zeros(0, dtype=np.int64)
         order = np.argsort(tex, kind="stable")
         self.pt_dir = np.ascontiguousarray(d[order])
         self.pt_e = np.ascontiguousarray(e[order])
@@ -550,28 +632,13 @@ class SourceTree:
         self.leaf_start = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
         self.negative = bool((e < 0).any())
 
-        def bc(x):
-            return np.bincount(tex, weights=x, minlength=6 * nf * nf)
-
-        dd = self.pt_dir
-        cols = [bc(self.pt_e[:, c]) for c in range(3)] + [bc(self.pt_sa)]
-        for x in (self.pt_sa, self.pt_e[:, 0], self.pt_e[:, 1], self.pt_e[:, 2]):
-            # First and raw second moments of the directions under weight x (xx yy zz xy xz yz).
-            cols += [bc(x * dd[:, k]) for k in range(3)]
-            cols += [bc(x * dd[:, a] * dd[:, b]) for a, b in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
-        fine = np.stack(cols, axis=1)  # (T, 40): sums, without the geometry
-        del cols
-        # Per leaf and channel the smallest and largest radiance of its points (empty: +inf, -inf).
-        rad = self.pt_e / self.pt_sa[:, None]
-        nonempty = count > 0
-        starts = self.leaf_start[:-1][nonempty]
-        rmin = np.full((6 * nf * nf, 3), np.inf)
-        rmax = np.full((6 * nf * nf, 3), -np.inf)
-        if len(starts):
-            rmin[nonempty] = np.minimum.reduceat(rad, starts, axis=0)
-            rmax[nonempty] = np.maximum.reduceat(rad, starts, axis=0)
-        rsq = np.stack([bc(self.pt_e[:, c] * rad[:, c]) for c in range(3)], axis=1)
-        fine = np.concatenate([fine, rsq], axis=1)
+        # Per leaf: the 43 sums (R^Delta, Delta w, the four weights' moments, sum Delta w rho^2) and
+        # the radiance range, in one parallel pass over the leaves (:func:`_leaf_sums`).
+        nleaf = 6 * nf * nf
+        fine = np.empty((nleaf, 43))
+        rmin = np.empty((nleaf, 3))
+        rmax = np.empty((nleaf, 3))
+        _leaf_sums(self.pt_dir, self.pt_e, self.pt_sa, self.leaf_start, fine, rmin, rmax)
         per = [fine]
         lo_per, hi_per = [rmin], [rmax]
         n = nf
@@ -875,18 +942,21 @@ def _texel_normals(n: int, rot: np.ndarray) -> np.ndarray:
     (s = e_j, s = e_j+1, t = e_i, t = e_i+1 of its face: great circles)."""
     fa, sa_, ta = ktx_axes()
     e = np.arange(n + 1) * (2.0 / n) - 1.0
-    face = np.repeat(np.arange(6), n * n)
-    i = np.tile(np.repeat(np.arange(n), n), 6)
-    j = np.tile(np.arange(n), 6 * n)
     centre = ktx_texel_centres(n).reshape(-1, 3)
-    out = np.empty((6 * n * n, 4, 3))
-    out[:, 0] = np.cross(fa[face] + e[j][:, None] * sa_[face], ta[face])
-    out[:, 1] = np.cross(fa[face] + e[j + 1][:, None] * sa_[face], ta[face])
-    out[:, 2] = np.cross(fa[face] + e[i][:, None] * ta[face], sa_[face])
-    out[:, 3] = np.cross(fa[face] + e[i + 1][:, None] * ta[face], sa_[face])
-    out /= np.linalg.norm(out, axis=2, keepdims=True)
-    out *= np.sign(np.einsum("tek,tk->te", out, centre))[..., None]  # inwards: n . centre > 0
-    return np.ascontiguousarray(out @ rot)  # n_map = R^T n_world
+
+    def part(a, b):  # texels a..b-1 (chunks on threads, elementwise: the same bits)
+        t = np.arange(a, b)
+        face, i, j = t // (n * n), (t // n) % n, t % n
+        out = np.empty((b - a, 4, 3))
+        out[:, 0] = np.cross(fa[face] + e[j][:, None] * sa_[face], ta[face])
+        out[:, 1] = np.cross(fa[face] + e[j + 1][:, None] * sa_[face], ta[face])
+        out[:, 2] = np.cross(fa[face] + e[i][:, None] * ta[face], sa_[face])
+        out[:, 3] = np.cross(fa[face] + e[i + 1][:, None] * ta[face], sa_[face])
+        out /= np.linalg.norm(out, axis=2, keepdims=True)
+        out *= np.sign(np.einsum("tek,tk->te", out, centre[a:b]))[..., None]  # inwards: n . centre > 0
+        return out @ rot  # n_map = R^T n_world
+
+    return np.ascontiguousarray(np.concatenate(chunk_map(part, 6 * n * n, 1 << 16)))
 
 
 def resample(env: EnvironmentMap, n: int, model: str = "box", subdivisions: int | None = None,
@@ -953,10 +1023,11 @@ def specular_chain(env: EnvironmentMap, size: int, roughness: np.ndarray, *, mod
     when its roughness is 0; every other mip by :func:`prefilter_cut`)."""
     if tree is None:
         tree = SourceTree.of(env, model, subdivisions, irradiance)
-    mips, bounds, stats = [], [], {"evaluations": [], "seconds": [], "max_bound": []}
+    mips, bounds, stats = [], [], {"evaluations": [], "seconds": [], "cpu_seconds": [], "max_bound": []}
     for k, r in enumerate(roughness):
         n = max(1, size >> k)
         t0 = time.perf_counter()
+        c0 = time.process_time()
         if r <= 0.0:
             img = resample(env, n, model, subdivisions, irradiance=irradiance)
             bnd = np.zeros_like(img)
@@ -973,6 +1044,7 @@ def specular_chain(env: EnvironmentMap, size: int, roughness: np.ndarray, *, mod
         rel = np.where(img > 0, bnd / np.maximum(img, 1e-300), 0.0)
         stats["evaluations"].append(ev)
         stats["seconds"].append(time.perf_counter() - t0)
+        stats["cpu_seconds"].append(time.process_time() - c0)
         stats["max_bound"].append(float(rel.max()) if rel.size else 0.0)
         if progress is not None:
             progress(k + 1, len(roughness))
@@ -1022,8 +1094,9 @@ def bake(env: EnvironmentMap, *, size: int = 256, mips: int | None = None, rough
     if not 0 <= int(sh_order) <= 4:
         raise DomegaError(f"prefilter: --sh-order must be 0..4, got {sh_order}")
     timings = {}
+    cpu = {}  # CPU seconds (user + sys, all threads) per stage
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rd = read(env, model, subdivisions)
     e_full = rd.map.irradiance
     cut_sun = None
@@ -1032,6 +1105,7 @@ def bake(env: EnvironmentMap, *, size: int = 256, mips: int | None = None, rough
         cut_sun, e_res = sunmod.cut_sun(rd.map)
     tree = SourceTree.of(env, model, subdivisions, irradiance=e_res)
     timings["tree"] = time.perf_counter() - t0
+    cpu["tree"] = time.process_time() - c0
     stages = mips + 3
     done = [0]
 
@@ -1040,32 +1114,37 @@ def bake(env: EnvironmentMap, *, size: int = 256, mips: int | None = None, rough
         if progress is not None:
             progress(done[0], stages)
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rough = mip_roughness(mips, roughness_map)
     spec, bounds, stats = specular_chain(env, size, rough, model=model, subdivisions=subdivisions, tol=tol,
                                          irradiance=None if cut_sun is None else e_res, tree=tree, progress=step)
     timings["specular"] = time.perf_counter() - t0
+    cpu["specular"] = time.process_time() - c0
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     irr, irr_bound = irradiance_cube(tree, irradiance_size)
     timings["irradiance"] = time.perf_counter() - t0
+    cpu["irradiance"] = time.process_time() - c0
     step()
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     coeffs = shmod.project_irradiance(rd.map.directions, e_res, int(sh_order), window=sh_window)
     timings["sh"] = time.perf_counter() - t0
+    cpu["sh"] = time.process_time() - c0
     step()
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     table = dfg.dfg_lut(int(lut), LUT_SMITH) if lut else np.zeros((0, 0, 4), dtype=np.float32)
     timings["lut"] = time.perf_counter() - t0
+    cpu["lut"] = time.process_time() - c0
     step()
 
     meta = {
         "map": env.name, "reading": rd.model, "subdivisions": rd.subdivisions, "brdf": "ggx",
         "alpha": "roughness^2", "roughness_map": roughness_map, "tol": tol,
         "max_relative_bound": stats["max_bound"], "evaluations": stats["evaluations"],
-        "mip_seconds": stats["seconds"], "sh_order": int(sh_order), "sh_window": sh_window,
+        "mip_seconds": stats["seconds"], "mip_cpu_seconds": stats["cpu_seconds"], "cpu_timings": cpu,
+        "sh_order": int(sh_order), "sh_window": sh_window,
         "sh_basis": shmod.BASIS_DOC, "irradiance_size": irradiance_size, "lut_smith": LUT_SMITH,
         "irradiance_max_relative_bound": float(np.max(irr_bound / np.maximum(irr, 1e-300))) if irr.size else 0.0,
         "units": {"specular": "W m^-2 sr^-1 (radiance)", "irradiance": "W m^-2", "sh": "W m^-2 (irradiance)",
