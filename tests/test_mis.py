@@ -528,3 +528,55 @@ def test_a_map_is_freed_with_its_sampler_tables():
     del env
     gc.collect()
     assert gone() is None
+
+
+# ---- the kernel's fast paths give the exact path's numbers -------------------------------------
+
+def test_fast_cell_lookup_is_latlong_cell():
+    """latlong_cell_fast (polynomial atan2, exact fallback near edges) returns latlong_cell's cell
+    for every direction: random ones, ones on column and row edges, the poles and the seam, at
+    the smallest and the largest map sizes."""
+    from numba import njit
+
+    from domega.environment.sampling import latlong_cell, latlong_cell_fast
+
+    @njit
+    def mismatches(d, w, h):
+        bad = 0
+        for n in range(d.shape[0]):
+            bad += latlong_cell(d[n, 0], d[n, 1], d[n, 2], w, h) != latlong_cell_fast(d[n, 0], d[n, 1], d[n, 2], w, h)
+        return bad
+
+    rng = np.random.default_rng(21)
+    for w, h in ((24, 12), (512, 256), (16384, 8192)):
+        k = rng.integers(0, w * h, 20000)
+        j, i = k // w, k % w
+        theta = np.pi * (j + rng.random(k.size)) / h
+        on_col = np.stack([np.sin(theta) * np.sin(2 * np.pi * i / w), np.cos(theta),
+                           -np.sin(theta) * np.cos(2 * np.pi * i / w)], 1)
+        phi = 2 * np.pi * (i + rng.random(k.size)) / w
+        on_row = np.stack([np.sin(np.pi * j / h) * np.sin(phi), np.cos(np.pi * j / h),
+                           -np.sin(np.pi * j / h) * np.cos(phi)], 1)
+        special = np.array([[0, 1, 0], [0, -1, 0], [0, 0, -1], [0, 0, 1], [1e-300, 0, -1], [-1e-300, 0, -1],
+                            [-0.0, 0, -1], [1, 0, 0], [-1, 0, 0]], float)
+        for d in (rng.normal(size=(50000, 3)), on_col, on_row, special):
+            assert mismatches(np.ascontiguousarray(d), w, h) == 0, (w, h)
+
+
+def test_stream_read_ahead_is_the_stream():
+    """uniform_ahead(state, n) is the n-th uniform drawn from state (the kernel's early read)."""
+    from numba import njit
+
+    from domega.estimator.mis import point_stream, uniform, uniform_ahead
+
+    @njit
+    def both(n):
+        s = point_stream(np.uint64(3), np.uint64(5), 7)
+        ahead = np.array([uniform_ahead(s, m) for m in range(1, n + 1)])
+        drawn = np.empty(n)
+        for m in range(n):
+            s, drawn[m] = uniform(s)
+        return ahead, drawn
+
+    ahead, drawn = both(20)
+    np.testing.assert_array_equal(ahead, drawn)

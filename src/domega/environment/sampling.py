@@ -28,7 +28,10 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from .envmap import LUMINANCE_WEIGHTS, EnvironmentMap
 
@@ -168,6 +171,41 @@ def alias_draw(slots, u0, u1):
     return i if u1 < slots[i, 0] else int(slots[i, 1])
 
 
+@intrinsic
+def _prefetch_row(typingctx, table, row):
+    """Hint the CPU to bring row ``row`` of the 2-D C-contiguous ``table`` into its caches
+    (``llvm.prefetch``: read, keep in every level). No effect on any value; an index out of range
+    is harmless (a prefetch never faults)."""
+    sig = types.void(table, row)
+
+    def codegen(context, builder, signature, args):
+        tab = context.make_array(signature.args[0])(context, builder, args[0])
+        i = context.cast(builder, args[1], signature.args[1], types.intp)
+        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], tab,
+                                       [i, context.get_constant(types.intp, 0)], wraparound=False)
+        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+                                            "llvm.prefetch.p0")
+        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(inline="always", cache=True)
+def alias_prefetch(slots, cells, u0):
+    """Start loading the rows that :func:`alias_draw` with this ``u0`` reads: its slot, and the
+    slot's own cell in ``cells`` (:meth:`MapSampler.packed`). The slot is a uniformly random row
+    of a table larger than the L2 cache at 512x256 and up, so a draw that waits for it stalls on
+    memory (about a third of the MIS kernel's time, measured); a caller that knows the next
+    draw's ``u0`` (a counter-based stream) issues this one iteration early. The alias's own cell is
+    not fetched: it is one of the few heavy cells, already in cache."""
+    n = slots.shape[0]
+    i = min(int(u0 * n), n - 1)
+    _prefetch_row(slots, i)
+    _prefetch_row(cells, i)
+
+
 @njit(inline="always", cache=True)
 def latlong_point(k, width, cos_edges, u_phi, u_cos):
     """A point uniform in solid angle in lat-long cell k, in the map's frame (CONV-MAPSAMPLING):
@@ -222,5 +260,61 @@ def latlong_cell(x, y, z, width, height):
     return j * width + i
 
 
-__all__ = ["MapSampler", "alias_draw", "alias_table", "cell_probabilities", "latlong_azimuth", "latlong_cell",
-           "latlong_point", "latlong_point_at", "row_cos_edges"]
+#: odd minimax-like polynomial of atan on |t| <= tan(pi/8): atan(t) = t P(t^2), max error 8.1e-12
+#: (least squares on Chebyshev nodes, checked on 400001 points)
+_ATAN_C = (0.9999999999791278, -0.3333333212787664, 0.19999885898491845, -0.14281639254432363,
+           0.11041054100946163, -0.08459108840606105, 0.04712996608521945)
+_TAN_PI_8 = 0.41421356237309503
+#: a fast cell is trusted where its angle is this far (radians) from a cell edge; 1000x the
+#: polynomial's error, and far above the rounding of a few dozen float64 operations
+_CELL_MARGIN = 1e-8
+
+
+@njit(inline="always", cache=True)
+def _atan2_approx(y, x):
+    """atan2(y, x) in [-pi, pi] to about 1e-11 (``_ATAN_C``), no libm call: |y|/|x| or its inverse
+    to [0, 1], then tan(pi/8) split; every branch a select. 0 where x = y = 0 (as atan2)."""
+    ax, ay = abs(x), abs(y)
+    m = max(ax, ay)
+    t = min(ax, ay) / m if m > 0.0 else 0.0
+    big = t > _TAN_PI_8
+    r = (t - 1.0) / (t + 1.0) if big else t
+    r2 = r * r
+    c = _ATAN_C
+    a = r * (c[0] + r2 * (c[1] + r2 * (c[2] + r2 * (c[3] + r2 * (c[4] + r2 * (c[5] + r2 * c[6]))))))
+    if big:
+        a += 0.25 * math.pi
+    if ay > ax:
+        a = 0.5 * math.pi - a
+    if x < 0.0:
+        a = math.pi - a
+    return -a if y < 0.0 else a
+
+
+@njit(inline="always", cache=True)
+def latlong_cell_fast(x, y, z, width, height):
+    """:func:`latlong_cell`, the same cell for every direction, at a fraction of its cost.
+
+    Both angles by :func:`_atan2_approx` (azimuth atan2(x, -z), polar atan2(sqrt(x^2 + z^2), y),
+    which is acos(y / |d|)); where either lands within ``_CELL_MARGIN`` radians of a cell edge,
+    or is not finite, the exact :func:`latlong_cell` decides (about 2e-6 of the directions on a
+    512x256 map, 6e-5 at 16384x8192). Elsewhere the approximation's error (1e-11) cannot move the
+    floor, so the cell is latlong_cell's."""
+    phi = _atan2_approx(x, -z)
+    if phi < 0.0:
+        phi += 2.0 * math.pi
+    theta = _atan2_approx(math.sqrt(x * x + z * z), y)
+    u = phi * (width / (2.0 * math.pi))
+    v = theta * (height / math.pi)
+    i = int(u) if u >= 0.0 else -1  # NaN and negatives go to the exact path below
+    j = int(v) if v >= 0.0 else -1
+    mu = _CELL_MARGIN * (width / (2.0 * math.pi))
+    mv = _CELL_MARGIN * (height / math.pi)
+    if (i >= 0 and j >= 0 and i < width and j < height and u - i >= mu and i + 1 - u >= mu
+            and v - j >= mv and j + 1 - v >= mv):
+        return j * width + i
+    return latlong_cell(x, y, z, width, height)
+
+
+__all__ = ["MapSampler", "alias_draw", "alias_prefetch", "alias_table", "cell_probabilities", "latlong_azimuth", "latlong_cell",
+           "latlong_cell_fast", "latlong_point", "latlong_point_at", "row_cos_edges"]

@@ -87,6 +87,14 @@ def uniform(state):
     return state, (_mix64(state) >> _S11) * _TO_UNIT
 
 
+@njit(inline="always", cache=True)
+def uniform_ahead(state, n):
+    """The uniform that the n-th call of :func:`uniform` from ``state`` returns, ``state`` unchanged
+    (the stream is counter-based: its n-th state is state + n gamma). Lets a kernel start the
+    memory reads of a later draw early without changing the numbers it draws."""
+    return (_mix64(state + np.uint64(n) * _GAMMA) >> _S11) * _TO_UNIT
+
+
 def stream_keys(entropy) -> tuple[np.uint64, np.uint64]:
     """The two 64-bit keys of every point's stream, from the estimate's SeedSequence entropy."""
     k = np.random.SeedSequence(entropy).generate_state(2, np.uint64)

@@ -13,8 +13,8 @@ update: results do not depend on the number of threads or on which thread runs a
 from numba import njit, prange
 
 from domega.brdf.lobes import sincos_turns
-from domega.environment.sampling import alias_draw, latlong_azimuth, latlong_cell, latlong_point_at
-from domega.estimator.mis import point_stream, uniform
+from domega.environment.sampling import alias_draw, alias_prefetch, latlong_azimuth, latlong_cell_fast, latlong_point_at
+from domega.estimator.mis import point_stream, uniform, uniform_ahead
 from domega.estimator.templates._placeholders import brdf, brdf_pdf, brdf_sample
 from domega.sphere.frame import duff_basis
 
@@ -55,12 +55,19 @@ def mis_latlong(p, c, n, wo, to_world, width, height, cos_edges, slots, cells, k
         qr = 0.0
         qg = 0.0
         qb = 0.0
+        u0_next = uniform_ahead(state, 1)  # iteration 0's first uniform
         for j in range(samples):
             vr = 0.0
             vg = 0.0
             vb = 0.0
             # -- the map strategy: a cell by p_k, a point uniform in it, turned into the world
-            state, u0 = uniform(state)
+            # The cell's uniform was read one iteration early, and the next iteration's is read now
+            # (7 draws on), so the rows its alias draw reads are on their way from memory while
+            # this iteration computes (alias_prefetch); the numbers drawn are those of the stream.
+            u0 = u0_next
+            state, _ = uniform(state)
+            u0_next = uniform_ahead(state, 7)
+            alias_prefetch(slots, cells, u0_next)
             state, u1 = uniform(state)
             state, u2 = uniform(state)
             state, u3 = uniform(state)
@@ -93,7 +100,7 @@ def mis_latlong(p, c, n, wo, to_world, width, height, cos_edges, slots, cells, k
                 mx = to_world[0, 0] * wx + to_world[1, 0] * wy + to_world[2, 0] * wz
                 my = to_world[0, 1] * wx + to_world[1, 1] * wy + to_world[2, 1] * wz
                 mz = to_world[0, 2] * wx + to_world[1, 2] * wy + to_world[2, 2] * wz
-                k = latlong_cell(mx, my, mz, width, height)
+                k = latlong_cell_fast(mx, my, mz, width, height)  # latlong_cell's cell
                 pm = cells[k, 0]
                 pb = brdf_pdf(p, c, ox, oy, oz, ix, iy, iz)
                 if pb > 0.0:
