@@ -14,7 +14,8 @@ generators (any partition; the NumPy path of the estimator), and the Numba kerne
 :mod:`domega.estimator.mis` draws a cell from the Walker/Vose alias table of the same p_k
 (``MapSampler.alias``, O(1) per draw) and a point inside a lat-long cell in closed form
 (:func:`latlong_point`), and finds the cell of any direction with :func:`latlong_cell`, the
-inline twin of ``LatLong.locate`` for jitted callers.
+inline twin of ``LatLong.locate`` for jitted callers (:func:`latlong_cell_fast`: the same cell,
+without libm's atan2 and acos). :func:`alias_prefetch` starts the memory reads of a later draw.
 
 References: Ben-Artzi 2005 (the seed), Eqs. 6, 12; O. Karlik, M. Sik, P. Vevoda, T. Skrivan and
 J. Krivanek 2019, "MIS Compensation: Optimizing Sampling Techniques in Multiple Importance
@@ -316,5 +317,5 @@ def latlong_cell_fast(x, y, z, width, height):
     return latlong_cell(x, y, z, width, height)
 
 
-__all__ = ["MapSampler", "alias_draw", "alias_prefetch", "alias_table", "cell_probabilities", "latlong_azimuth", "latlong_cell",
-           "latlong_cell_fast", "latlong_point", "latlong_point_at", "row_cos_edges"]
+__all__ = ["MapSampler", "alias_draw", "alias_prefetch", "alias_table", "cell_probabilities", "latlong_azimuth",
+           "latlong_cell", "latlong_cell_fast", "latlong_point", "latlong_point_at", "row_cos_edges"]
