@@ -198,7 +198,7 @@ def alias_prefetch(slots, cells, u0):
     """Start loading the rows that :func:`alias_draw` with this ``u0`` reads: its slot, and the
     slot's own cell in ``cells`` (:meth:`MapSampler.packed`). The slot is a uniformly random row
     of a table larger than the L2 cache at 512x256 and up, so a draw that waits for it stalls on
-    memory (about a third of the MIS kernel's time, measured); a caller that knows the next
+    memory (a quarter of the MIS kernel's time at 512x256, measured); a caller that knows the next
     draw's ``u0`` (a counter-based stream) issues this one iteration early. The alias's own cell is
     not fetched: it is one of the few heavy cells, already in cache."""
     n = slots.shape[0]
