@@ -298,8 +298,8 @@ def latlong_cell_fast(x, y, z, width, height):
 
     Both angles by :func:`_atan2_approx` (azimuth atan2(x, -z), polar atan2(sqrt(x^2 + z^2), y),
     which is acos(y / |d|)); where either lands within ``_CELL_MARGIN`` radians of a cell edge,
-    or is not finite, the exact :func:`latlong_cell` decides (about 2e-6 of the directions on a
-    512x256 map, 6e-5 at 16384x8192). Elsewhere the approximation's error (1e-11) cannot move the
+    or is not finite, the exact :func:`latlong_cell` decides (about 3e-6 of the directions on a
+    512x256 map, 1e-4 at 16384x8192). Elsewhere the approximation's error (1e-11) cannot move the
     floor, so the cell is latlong_cell's."""
     phi = _atan2_approx(x, -z)
     if phi < 0.0:
