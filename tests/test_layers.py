@@ -1,6 +1,6 @@
 """The package's imports point one way: from the CLI down to the sphere, never back up.
 
-Layers, lowest first: errors, files, progress bars and limits; the sphere and its partitions; environment maps,
+Layers, lowest first: errors, files, progress bars, limits and compiled intrinsics; the sphere and its partitions; environment maps,
 BRDFs (independent of each other) and scenes (meshes, cameras, rays); shading points; selection;
 estimators; the engine bake; analysis; report; the public API; the CLI. A module may import its
 own layer or lower ones. Kernel templates are read as text, never imported, and are left out.
@@ -17,7 +17,7 @@ import importlib.util
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1] / "src" / "domega"
-LAYERS = {"errors": 0, "files": 0, "progress": 0, "limits": 0, "sphere": 1, "environment": 2, "brdf": 2, "scene": 2, "shading": 3, "selection": 4,
+LAYERS = {"errors": 0, "files": 0, "progress": 0, "limits": 0, "intrinsics": 0, "sphere": 1, "environment": 2, "brdf": 2, "scene": 2, "shading": 3, "selection": 4,
           "estimator": 5, "engine": 5.5, "analysis": 6, "report": 7, "api": 8, "cli": 9, "__init__": 10, "__main__": 10}
 #: pairs of one layer that must not import each other either
 INDEPENDENT = {("brdf", "environment"), ("environment", "brdf")}

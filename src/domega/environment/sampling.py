@@ -29,11 +29,9 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.core import cgutils
-from numba.extending import intrinsic
+from numba import njit
 
+from ..intrinsics import prefetch
 from .envmap import LUMINANCE_WEIGHTS, EnvironmentMap
 
 
@@ -172,27 +170,6 @@ def alias_draw(slots, u0, u1):
     return i if u1 < slots[i, 0] else int(slots[i, 1])
 
 
-@intrinsic
-def _prefetch_row(typingctx, table, row):
-    """Hint the CPU to bring row ``row`` of the 2-D C-contiguous ``table`` into its caches
-    (``llvm.prefetch``: read, keep in every level). No effect on any value; an index out of range
-    is harmless (a prefetch never faults)."""
-    sig = types.void(table, row)
-
-    def codegen(context, builder, signature, args):
-        tab = context.make_array(signature.args[0])(context, builder, args[0])
-        i = context.cast(builder, args[1], signature.args[1], types.intp)
-        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], tab,
-                                       [i, context.get_constant(types.intp, 0)], wraparound=False)
-        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
-        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
-                                            "llvm.prefetch.p0")
-        builder.call(fn, [builder.bitcast(ptr, i8p), i32(0), i32(3), i32(1)])
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
 @njit(inline="always", cache=True)
 def alias_prefetch(slots, cells, u0):
     """Start loading the rows that :func:`alias_draw` with this ``u0`` reads: its slot, and the
@@ -203,8 +180,8 @@ def alias_prefetch(slots, cells, u0):
     not fetched: it is one of the few heavy cells, already in cache."""
     n = slots.shape[0]
     i = min(int(u0 * n), n - 1)
-    _prefetch_row(slots, i)
-    _prefetch_row(cells, i)
+    prefetch(slots, i, 0)
+    prefetch(cells, i, 0)
 
 
 @njit(inline="always", cache=True)

@@ -28,10 +28,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.core import cgutils
-from numba.extending import intrinsic
+from numba import njit
 
 from ..brdf import BRDF
 from ..brdf.lobes import positive
@@ -261,52 +258,6 @@ def half_range(na, oa, beta, co, ci_lo, ci_hi, cio_lo, cio_hi):
 
 
 # ---- the queue of a point's cut ---------------------------------------------------------------
-
-
-@intrinsic
-def float_bits(typingctx, x):
-    """The bits of a float64 as an int64 (a register move: no store and reload through memory)."""
-    if x != types.float64:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(64))
-
-    return types.int64(x), codegen
-
-
-def _prefetch_name() -> str:
-    """The intrinsic's name as this LLVM mangles its pointer argument: ``p0`` (opaque pointers,
-    LLVM >= 17) or ``p0i8`` (typed i8*, older LLVMs that numba >= 0.59 may bring)."""
-    from llvmlite import binding
-
-    return "llvm.prefetch.p0" if binding.llvm_version_info[0] >= 17 else "llvm.prefetch.p0i8"
-
-
-@intrinsic
-def prefetch(typingctx, arr, i, j):
-    """Ask the processor to fetch the cache line of ``arr[i, j]`` (``arr[i]`` for 1-D, j unused) into
-    every cache level: the hint ``llvm.prefetch`` (read, high locality), no load, no fault, no result.
-    The cut prefetches the records of the node it will most likely refine next (CONV-CUT, "Prefetch")."""
-    if not (isinstance(arr, types.Array) and arr.ndim in (1, 2) and isinstance(i, types.Integer)
-            and isinstance(j, types.Integer)):
-        return None
-
-    def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        inds = [context.cast(builder, args[1], signature.args[1], types.intp)]
-        if aryty.ndim == 2:
-            inds.append(context.cast(builder, args[2], signature.args[2], types.intp))
-        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, inds)
-        i8p = ir.IntType(8).as_pointer()
-        i32 = ir.IntType(32)
-        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
-                                            _prefetch_name())
-        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
-        return context.get_dummy_value()
-
-    return types.none(arr, i, j), codegen
 
 
 #: a node's priority class: the bits of its bound (luminance, a positive float64) shifted right by

@@ -18,7 +18,8 @@ plain cut is the same machine code, its results bitwise unchanged.
 import numpy as np
 from numba import njit
 
-from domega.estimator.cut import QUEUE_CLASSES, QUEUE_SHIFT, cap_range, float_bits, half_range, prefetch
+from domega.estimator.cut import QUEUE_CLASSES, QUEUE_SHIFT, cap_range, half_range
+from domega.intrinsics import float_bits, prefetch
 from domega.estimator.templates._placeholders import _NEEDS_NH, _NEEDS_RW, brdf, brdf_interval
 
 
