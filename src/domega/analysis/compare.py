@@ -139,7 +139,7 @@ def _hash_arrays(*parts) -> str:
     for p in parts:
         if isinstance(p, np.ndarray):
             h.update(str(p.shape).encode())
-            h.update(np.ascontiguousarray(p).tobytes())
+            h.update(memoryview(np.ascontiguousarray(p).reshape(-1)).cast("B"))  # tobytes' bytes, no copy
         else:
             h.update(repr(p).encode())
     return h.hexdigest()[:24]
