@@ -162,19 +162,28 @@ def test_the_cache_key_follows_the_template_text(cache, tmp_path):
 
 def test_the_cache_key_follows_the_helpers_a_template_imports(tmp_path, monkeypatch):
     # A template's helper is inlined into its kernels like a lobe: editing it must change the key.
+    # Helpers reached through another module count too: the cut's template imports the intrinsics
+    # directly, MIS's reaches them through environment.sampling.
     body, _ = strip_placeholders((TEMPLATES / "cut.py").read_text())
-    assert set(helper_modules([body], {"domega"})) == {"domega.estimator.cut"}
+    assert {"domega.estimator.cut", "domega.intrinsics"} <= set(helper_modules([body], {"domega"}))
     assert "domega.estimator.cut" in helper_modules([body, "from domega.estimator import cut\n"], {"domega"})
+    mis, _ = strip_placeholders((TEMPLATES / "mis.py").read_text())
+    assert {"domega.environment.sampling", "domega.intrinsics"} <= set(helper_modules([mis], {"domega"}))
     pkg = tmp_path / "domega_test_gen_pkg"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
-    (pkg / "helper.py").write_text("def scale():\n    return 2.0\n")
+    (pkg / "helper.py").write_text("from .deep import k\n\n\ndef scale():\n    return 2.0 * k()\n")
+    (pkg / "deep.py").write_text("def k():\n    return 1.0\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     text = "import numpy as np\nfrom domega_test_gen_pkg.helper import scale\n"
-    assert set(helper_modules([text], {"domega", "domega_test_gen_pkg"})) == {"domega_test_gen_pkg.helper"}
+    assert set(helper_modules([text], {"domega", "domega_test_gen_pkg"})) == {"domega_test_gen_pkg.helper",
+                                                                              "domega_test_gen_pkg.deep"}
     before = helper_digest([text], {"domega_test_gen_pkg"})
-    (pkg / "helper.py").write_text("def scale():\n    return 3.0\n")
-    assert helper_digest([text], {"domega_test_gen_pkg"}) != before
+    (pkg / "helper.py").write_text("from .deep import k\n\n\ndef scale():\n    return 3.0 * k()\n")
+    changed = helper_digest([text], {"domega_test_gen_pkg"})
+    assert changed != before
+    (pkg / "deep.py").write_text("def k():\n    return 2.0\n")  # reached only through helper.py
+    assert helper_digest([text], {"domega_test_gen_pkg"}) != changed
     # ... and the digest is in the generated text, so in the key.
     path = write_template(tmp_path / "helped.py", f"from domega.estimator.cut import cap_range\n"
                                                    f"from {PLACEHOLDERS} import brdf\nHELPER = cap_range")

@@ -315,15 +315,13 @@ def test_bucket_queue_pops_about_the_largest_key():
 
     @njit
     def run(keys, qi, slot, out_slot, live_ok):
-        fb = np.empty(1)
-        ib = fb.view(np.int64)
         top = bucket_reset(qi)
         n = 0
         for s in range(keys.shape[0] // 2):
-            n, top = bucket_push(qi, fb, ib, slot, n, top, keys[s], s)
+            n, top = bucket_push(qi, slot, n, top, keys[s], s)
         m = 0
         for s in range(keys.shape[0] // 2, keys.shape[0]):  # interleave pushes and pops
-            n, top = bucket_push(qi, fb, ib, slot, n, top, keys[s], s)
+            n, top = bucket_push(qi, slot, n, top, keys[s], s)
             out_slot[m], n, top = bucket_pop(qi, slot, n, top)
             live_ok[m] = n
             m += 1

@@ -3,7 +3,9 @@
 * :func:`prefetch` hints the processor to bring an array element's cache line in ahead of use
   (``llvm.prefetch``: no load, no fault, no value), used where a kernel knows its next random
   access early: the cut's next likely node (CONV-CUT) and MIS's next alias draw (CONV-MIS).
-* :func:`float_bits` reads a float64's bits as an int64 in a register (the cut's queue classes).
+* :func:`float_bits` reads a float64's bits as an int64 in a register: for a float >= 0 they grow
+  with it, so ``float_bits(k) >> CLASS_SHIFT`` is a priority class (:data:`CLASS_SHIFT`), the rule of
+  the cut's queue (CONV-CUT) and of the bake's bucket queue (:mod:`domega.engine.heap`).
 
 Neither changes any value a kernel computes.
 """
@@ -14,6 +16,10 @@ from llvmlite import ir
 from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
+
+#: a float64 >= 0's priority class is its bits shifted right by this: the exponent and the top two
+#: mantissa bits, four classes per octave, monotone in the value, each spanning a factor of at most 5/4
+CLASS_SHIFT = 50
 
 
 @intrinsic

@@ -1,5 +1,4 @@
-"""Priority queues for Numba kernels: a binary max-heap of (key, slot) pairs in two flat arrays,
-and a bucket queue (approximate max-first, O(1) push and pop).
+"""A priority queue for Numba kernels: a bucket queue (approximate max-first, O(1) push and pop).
 
 The prefilter's cut (:mod:`domega.engine.prefilter`) refines about the node of largest bound
 first, from the bucket queue; the light-tree cut of the estimators uses priority classes instead
@@ -11,62 +10,22 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-
-@njit(inline="always", cache=True, error_model="numpy")
-def heap_push(key, slot, n, k, s):
-    """Push (k, s) onto the max-heap key[:n], slot[:n]; returns the new size."""
-    i = n
-    while i > 0:
-        parent = (i - 1) >> 1
-        if key[parent] >= k:
-            break
-        key[i] = key[parent]
-        slot[i] = slot[parent]
-        i = parent
-    key[i] = k
-    slot[i] = s
-    return n + 1
-
-
-@njit(inline="always", cache=True, error_model="numpy")
-def heap_pop(key, slot, n):
-    """Remove the largest entry of key[:n]; returns (its slot, the new size)."""
-    top = slot[0]
-    n -= 1
-    k, s = key[n], slot[n]
-    i = 0
-    while True:
-        c = 2 * i + 1
-        if c >= n:
-            break
-        if c + 1 < n and key[c + 1] > key[c]:
-            c += 1
-        if key[c] <= k:
-            break
-        key[i] = key[c]
-        slot[i] = slot[c]
-        i = c
-    if n > 0:
-        key[i] = k
-        slot[i] = s
-    return top, n
-
-
+from ..intrinsics import CLASS_SHIFT, float_bits
 
 
 # ---- a bucket queue: approximate max-first order, O(1) push and pop ------------------------------
 #
 # The prefilter's cut needs the node of about the largest bound, not exactly the largest: any order
-# of refinement gives a valid bound (CONV-PREFILTER). Keys >= 0 go to the bucket of their float64
-# bits >> 50 (the exponent and the top two mantissa bits: four buckets per octave, monotone in the
-# key, each spanning a factor of at most 5/4), each bucket a LIFO list through ``nxt``; a pop takes
+# of refinement gives a valid bound (CONV-PREFILTER). Keys >= 0 go to the bucket of their priority
+# class (``intrinsics.CLASS_SHIFT``: their float64 bits >> 50, four buckets per octave, monotone in
+# the key, each spanning a factor of at most 5/4), each bucket a LIFO list through ``nxt``; a pop takes
 # from the highest non-empty bucket, so it returns a key above 4/5 of the largest. The live slots are also kept unordered
 # in ``slot[:n]`` (``pos`` the inverse) for passes over the whole queue.
 #
 # One int64 work array ``qi`` holds head (NBUCKET), nxt (cap) and pos (cap); :func:`bucket_reset`
 # empties it (only the buckets a previous use touched, recorded in its last two cells).
 
-#: buckets of the queue (float64 bits >> 50 of a key >= 0, +inf included, is below 8192)
+#: buckets of the queue (the class of a key >= 0, +inf included, is below 8192)
 NBUCKET = 8192
 
 
@@ -91,11 +50,9 @@ def bucket_reset(qi):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def bucket_push(qi, fb, ib, slot, n, top, k, s):
-    """Push slot s with key k >= 0; returns (new size, new top bucket). ``fb`` a float64 array of
-    one element and ``ib`` its int64 view (the key's bits)."""
-    fb[0] = k
-    b = ib[0] >> 50
+def bucket_push(qi, slot, n, top, k, s):
+    """Push slot s with key k >= 0; returns (new size, new top bucket)."""
+    b = float_bits(np.float64(k)) >> CLASS_SHIFT
     if b < 0:
         b = 0  # a key of -0.0 or below: the lowest bucket
     elif b >= NBUCKET:

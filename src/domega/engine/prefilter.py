@@ -17,7 +17,7 @@ X = sum x_k, for any weights x_k >= 0 (R^Delta per channel, or Delta w), tighten
 expansions and, for each node's own quotient, by its radiance range and two Cauchy-Schwarz terms
 (CONV-PREFILTER). The sums are taken over an adaptive cut of a cube quadtree of the points (level m:
 the 6 x 4^m texels of the KTX cube of size 2^m, each holding the points whose directions lie in it,
-down to leaves of at most 128 points, summed exactly), refined about where the enclosure is widest
+down to leaves of at most 128 points below 16384x8192, summed exactly), refined about where the enclosure is widest
 (a bucket queue) until L's enclosure is within ``tol`` of the estimate in every
 channel: each texel is within ``tol`` (relative) of the brute-force quotient, a bound that the
 tests check against the brute-force sum. The same cut with w(c) = max(c, 0) gives the exact
@@ -296,8 +296,6 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
     dhi = 0.0
     tmp = np.zeros(14)
     nheap = 0
-    fb = np.empty(1)
-    ib = fb.view(np.int64)
     qtop = bucket_reset(qi)
     nfree = 0
     top = 0  # slots handed out so far
@@ -338,7 +336,7 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                 k += wl[c] * (store[sl, 3 + c] - store[sl, c])
         if not quotient:
             k += store[sl, 7] - store[sl, 6]
-        nheap, qtop = bucket_push(qi, fb, ib, slot, nheap, qtop, k, sl)
+        nheap, qtop = bucket_push(qi, slot, nheap, qtop, k, sl)
     cap = slot.shape[0]
     fresh = False
     while True:
@@ -506,7 +504,7 @@ def _texel_cut(kind, quotient, a2, tol, budget, rx, ry, rz, levels, offsets, nod
                         k += wl[c] * (b - a)
                     else:
                         k += wl[c] * (tmp[3 + c] - tmp[c])
-                nheap, qtop = bucket_push(qi, fb, ib, slot, nheap, qtop, k, s2)
+                nheap, qtop = bucket_push(qi, slot, nheap, qtop, k, s2)
     res[6] = evals
 
 
@@ -614,7 +612,8 @@ class SourceTree:
         w = np.ascontiguousarray(solid_angles, dtype=np.float64)
         if levels is None:
             # Finest level: at most 128 points per leaf (64 to 128 on a lat-long map), at least 8^2
-            # texels per face, at most 256^2 (memory: 54 float64 per node). A leaf's points are
+            # texels per face, at most 256^2 (memory: 54 float64 per node); that cap wins from
+            # 16384x8192 up (341 points per leaf there). A leaf's points are
             # summed exactly, at about 5 ns a point against about 150 ns a node visit, so coarse
             # leaves are cheaper: at 2048x1024 the 64^2 leaves (85 points each) take mip 1 in about
             # half the time of 256^2 leaves (5 points), at the same bound (docs/BENCHMARKS.md, prefilter).

@@ -67,7 +67,8 @@ class Quadrature:
 class MapQuadrature(Quadrature):
     """The box reading of a lat-long map, one point per cell, held as the map itself (CONV-STREAM).
 
-    The same quadrature as :func:`quadrature` gave before as arrays: its ``directions`` and
+    The same quadrature as :func:`quadrature` gave before as arrays (the reference's own staged
+    directions of a turned map are within an ulp of these): its ``directions`` and
     ``irradiance`` are the map's ``env.directions`` and ``env.irradiance``, formed only when asked
     for (and then kept). The reference never asks: it reads ``env`` in place, a tile of cells at a
     time, the directions from the partition's per-row and per-column tables turned by

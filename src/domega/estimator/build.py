@@ -460,29 +460,46 @@ def _imported_tops(source: str) -> set[str]:
 
 
 def helper_modules(sources: list[str], tops: set[str]) -> dict[str, Path]:
-    """Name -> file of every module that ``sources`` import from the packages ``tops``.
+    """Name -> file of every module that ``sources`` import from the packages ``tops``, and,
+    transitively, every module of those packages that these import (relative imports resolved;
+    a package's ``__init__`` is hashed but not followed: it only re-exports).
 
-    A template's helpers (the cut's ``cap_range`` and ``heap_push``, in
-    :mod:`domega.estimator.cut`) are inlined into the generated kernels like the lobes, so their
-    files are part of the kernel's identity. The placeholder module is not.
+    A template's helpers (the cut's ``cap_range``, MIS's ``alias_prefetch`` and the intrinsics it
+    calls) are inlined into the generated kernels like the lobes, and they may come from a module
+    the template reaches only through another one, so every such file is part of the kernel's
+    identity. The placeholder module is not.
     """
-    names = set()
-    for source in sources:
+    def imports(source: str, package: str | None) -> set[str]:
+        names = set()
         for node in ast.walk(ast.parse(source)):
-            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names.add(node.module)
-                names.update(f"{node.module}.{alias.name}" for alias in node.names)  # submodules
+            if isinstance(node, ast.ImportFrom):
+                if node.level and not package:
+                    continue
+                module = _absolute(node, package)
+                names.add(module)
+                names.update(f"{module}.{alias.name}" for alias in node.names)  # submodules
             elif isinstance(node, ast.Import):
                 names.update(alias.name for alias in node.names)
-    found = {}
-    for name in sorted(n for n in names if n.split(".")[0] in tops and n != PLACEHOLDERS):
+        return {n for n in names if n.split(".")[0] in tops and n != PLACEHOLDERS}
+
+    todo = sorted(set().union(*(imports(source, None) for source in sources)) if sources else set())
+    found: dict[str, Path] = {}
+    seen = set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
         try:
             spec = importlib.util.find_spec(name)
         except (ImportError, AttributeError, ValueError):  # a name imported from a module, not a module
             continue
-        if spec is not None and spec.origin and os.path.exists(spec.origin):
-            found[name] = Path(spec.origin)
-    return found
+        if spec is None or not spec.origin or not os.path.exists(spec.origin):
+            continue
+        found[name] = Path(spec.origin)
+        if spec.submodule_search_locations is None:  # a module: follow it (a package's __init__ only re-exports)
+            todo.extend(sorted(imports(found[name].read_text(), spec.parent) - seen))
+    return dict(sorted(found.items()))
 
 
 def helper_digest(sources: list[str], tops: set[str]) -> str:

@@ -34,6 +34,7 @@ from ..brdf import BRDF
 from ..brdf.lobes import positive
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, read
 from ..errors import DomegaError
+from ..intrinsics import CLASS_SHIFT
 from ..selection.tree import BLOCK, LightTree, quadrature_tree
 from .build import generate
 from .parallel import run_slabs
@@ -261,8 +262,8 @@ def half_range(na, oa, beta, co, ci_lo, ci_hi, cio_lo, cio_hi):
 
 
 #: a node's priority class: the bits of its bound (luminance, a positive float64) shifted right by
-#: this, so that the classes grow with the bound, four per octave (exponent and two mantissa bits)
-QUEUE_SHIFT = 50
+#: this (``intrinsics.CLASS_SHIFT``: four classes per octave)
+QUEUE_SHIFT = CLASS_SHIFT
 #: the number of classes (every positive float64 has one below it)
 QUEUE_CLASSES = 1 << (63 - QUEUE_SHIFT)
 

@@ -260,6 +260,8 @@ def summed_area_energy(e):
 @njit(cache=True)
 def label_runs(labels):
     """(runs, 2) int64 [value, length] of a label array, in one pass (no (K,) temporaries)."""
+    if labels.shape[0] == 0:
+        return np.zeros((0, 2), dtype=np.int64)
     n = 1
     for i in range(1, labels.shape[0]):
         n += labels[i] != labels[i - 1]

@@ -205,7 +205,8 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             if t >= 0:
                 # The node most likely refined next (the next of this class, unless a child of this one
                 # outranks it): fetch its children's records (two cache lines each) while this one is
-                # worked, or, for a leaf, its points' rows (every fourth: 96 bytes of each array)
+                # worked, or, for a leaf, the cache line at every fourth of its points' rows in each array (a hint:
+                # rows are 24 bytes, so two cache lines in three of a stored leaf, one row in four of a permuted one)
                 # (CONV-CUT, "Prefetch").
                 g = snode[t, 1]
                 if g >= 0:

@@ -160,7 +160,9 @@ def _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, j0, nr, i0, nc,
     Cell (i, j)'s direction is (st[j] sp[i], ct[j], -st[j] cp[i]) in the map's frame (the products
     ``LatLong.directions`` forms), turned into the world by ``rot`` when ``turned``; its R^Delta is
     R[k] times the row's solid angle in float64 (seed Eq. 12, the product ``EnvironmentMap.irradiance``
-    forms). Compiled without fast-math: each value is what the (K, 3) arrays would hold.
+    forms). Compiled without fast-math: each value of an unturned map is what the (K, 3) arrays would
+    hold, bit for bit; a turned direction is within an ulp of them (a dot product here, NumPy's
+    matmul there).
     """
     r00, r01, r02 = rot[0, 0], rot[0, 1], rot[0, 2]
     r10, r11, r12 = rot[1, 0], rot[1, 1], rot[1, 2]
