@@ -533,20 +533,34 @@ def test_a_map_is_freed_with_its_sampler_tables():
 # ---- the kernel's fast paths give the exact path's numbers -------------------------------------
 
 def test_fast_cell_lookup_is_latlong_cell():
-    """latlong_cell_fast (polynomial atan2, exact fallback near edges) returns latlong_cell's cell
-    for every direction: random ones, ones on column and row edges, the poles and the seam, at
-    the smallest and the largest map sizes."""
+    """latlong_cell_fast (polynomial atan2, exact fallback near edges), compiled under the MIS
+    template's fast-math flags as the kernel inlines it, returns latlong_cell's cell (compiled
+    plainly) for random directions, the poles and the seam, at the smallest and the largest map
+    sizes. A direction exactly on a row or column edge may land in either cell of the edge under
+    those flags, as latlong_cell's own fast-math build does (measured: up to 10% of such
+    directions): a measure-zero set of BRDF samples, and both cells are valid owners of the edge."""
+    import ast
+
     from numba import njit
 
     from domega.environment.sampling import latlong_cell, latlong_cell_fast
+    from domega.estimator.build import TEMPLATES
 
-    @njit
-    def mismatches(d, w, h):
-        bad = 0
-        for n in range(d.shape[0]):
-            bad += latlong_cell(d[n, 0], d[n, 1], d[n, 2], w, h) != latlong_cell_fast(d[n, 0], d[n, 1], d[n, 2], w, h)
-        return bad
+    line = next(t for t in (TEMPLATES / "mis.py").read_text().splitlines() if t.startswith("_FASTMATH = "))
+    fastmath = ast.literal_eval(line.split("=", 1)[1].strip())
+    assert "afn" in fastmath  # approximate functions: what could move a cell
 
+    def cells_of(lookup, flags):
+        @njit(fastmath=flags)
+        def run(d, w, h):
+            out = np.empty(d.shape[0], dtype=np.int64)
+            for n in range(d.shape[0]):
+                out[n] = lookup(d[n, 0], d[n, 1], d[n, 2], w, h)
+            return out
+        return run
+
+    exact, fast, exact_fm = cells_of(latlong_cell, False), cells_of(latlong_cell_fast, fastmath), \
+        cells_of(latlong_cell, fastmath)
     rng = np.random.default_rng(21)
     for w, h in ((24, 12), (512, 256), (16384, 8192)):
         k = rng.integers(0, w * h, 20000)
@@ -559,8 +573,17 @@ def test_fast_cell_lookup_is_latlong_cell():
                            -np.sin(np.pi * j / h) * np.cos(phi)], 1)
         special = np.array([[0, 1, 0], [0, -1, 0], [0, 0, -1], [0, 0, 1], [1e-300, 0, -1], [-1e-300, 0, -1],
                             [-0.0, 0, -1], [1, 0, 0], [-1, 0, 0]], float)
-        for d in (rng.normal(size=(50000, 3)), on_col, on_row, special):
-            assert mismatches(np.ascontiguousarray(d), w, h) == 0, (w, h)
+        for d in (rng.normal(size=(50000, 3)), special):
+            d = np.ascontiguousarray(d)
+            assert np.array_equal(fast(d, w, h), exact(d, w, h)), (w, h)
+        for d in (on_col, on_row):
+            d = np.ascontiguousarray(d)
+            a, b = exact(d, w, h), fast(d, w, h)
+            dj = np.abs(a // w - b // w)
+            di = np.abs(a % w - b % w)
+            assert np.all((dj <= 1) & ((di <= 1) | (di == w - 1))), (w, h)  # the edge's two cells
+            assert np.count_nonzero(a != b) <= 0.15 * len(d)
+            assert np.count_nonzero(a != b) <= np.count_nonzero(a != exact_fm(d, w, h)) + 0.05 * len(d)
 
 
 def test_stream_read_ahead_is_the_stream():
