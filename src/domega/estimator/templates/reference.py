@@ -30,6 +30,23 @@ from domega.estimator.templates._placeholders import brdf
 _FASTMATH = {"reassoc", "contract", "nsz", "arcp", "nnan", "ninf"}
 
 
+@njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero):
+    """sum_j e[j] F_r(w_o, d[j], n) over one tile's ``tile_size`` directions (x, y, z) and R^Delta
+    (r_, g_, b_), from ``zero`` (the evaluation precision): the one inner loop of every sum here."""
+    tr = zero
+    tg = zero
+    tb = zero
+    for j in range(tile_size):
+        ci = nx * x[j] + ny * y[j] + nz * z[j]
+        cio = ox * x[j] + oy * y[j] + oz * z[j]
+        fr, fg, fb = brdf(p, ci, co, cio)
+        tr += r_[j] * fr
+        tg += g_[j] * fg
+        tb += b_[j] * fb
+    return tr, tg, tb
+
+
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _point_sum(p, nx, ny, nz, ox, oy, oz, co, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, zero):
     """sum_k e[k] F_r(w_o, d[k], n) for one shading point (co = n.w_o), tile by tile (fixed order).
@@ -50,16 +67,7 @@ def _point_sum(p, nx, ny, nz, ox, oy, oz, co, dx, dy, dz, er, eg, eb, tile_axis,
         b = t * tile_size
         x, y, z = dx[b:b + tile_size], dy[b:b + tile_size], dz[b:b + tile_size]
         r_, g_, b_ = er[b:b + tile_size], eg[b:b + tile_size], eb[b:b + tile_size]
-        tr = zero
-        tg = zero
-        tb = zero
-        for j in range(tile_size):
-            ci = nx * x[j] + ny * y[j] + nz * z[j]
-            cio = ox * x[j] + oy * y[j] + oz * z[j]
-            fr, fg, fb = brdf(p, ci, co, cio)
-            tr += r_[j] * fr
-            tg += g_[j] * fg
-            tb += b_[j] * fb
+        tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
         ar += tr
         ag += tg
         ab += tb
@@ -92,16 +100,7 @@ def _block_sum(p, n, wo, cos_o, s0, s1, dx, dy, dz, er, eg, eb, tile_axis, tile_
             if co <= 0.0 or nx * ax + ny * ay + nz * az < lim:
                 continue
             ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
-            tr = zero
-            tg = zero
-            tb = zero
-            for j in range(tile_size):
-                ci = nx * x[j] + ny * y[j] + nz * z[j]
-                cio = ox * x[j] + oy * y[j] + oz * z[j]
-                fr, fg, fb = brdf(p, ci, co, cio)
-                tr += r_[j] * fr
-                tg += g_[j] * fg
-                tb += b_[j] * fb
+            tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
             acc[i, 0] += tr
             acc[i, 1] += tg
             acc[i, 2] += tb
@@ -238,16 +237,7 @@ def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_
             co = cos_o[s]
             nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
             ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
-            tr = zero
-            tg = zero
-            tb = zero
-            for j in range(tile_size):
-                ci = nx * x[j] + ny * y[j] + nz * z[j]
-                cio = ox * x[j] + oy * y[j] + oz * z[j]
-                fr, fg, fb = brdf(p, ci, co, cio)
-                tr += r_[j] * fr
-                tg += g_[j] * fg
-                tb += b_[j] * fb
+            tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
             acc[i, 0] += tr
             acc[i, 1] += tg
             acc[i, 2] += tb
