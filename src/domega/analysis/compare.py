@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import logging
 import math
 import os
 import platform
@@ -42,6 +41,7 @@ from ..files import atomic_write
 from . import folder
 from .folder import ALL_CELLS, ROW_KEYS, image_key
 from .metrics import energy_ratio, max_relative, relative_l2
+from .scheduler import check_scheduler, dask_client, rewarn, with_warnings, worker_tick
 
 __all__ = ["ROW_KEYS", "SweepSpec", "cached_reference", "lights_needed", "run_map", "run_sweep",
            "validate"]
@@ -311,108 +311,7 @@ def _map_key(spec: SweepSpec, map_path: str) -> str:
 def _map_task(map_path: str, spec: SweepSpec, out_dir: str, tick=None) -> tuple[list[dict], list[tuple[str, str]]]:
     """:func:`run_map` and the warnings it raised, as (category name, message): a worker process
     cannot show them, so :func:`run_sweep` raises them again where the user sees them."""
-    import warnings
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        rows = run_map(map_path, spec, out_dir, tick=tick)
-    seen = list(dict.fromkeys((w.category.__name__, str(w.message)) for w in caught))
-    return rows, seen
-
-
-def _rewarn(caught: list[tuple[str, str]]) -> None:
-    import builtins
-    import warnings
-
-    from ..errors import DomegaWarning
-
-    for name, message in caught:
-        category = DomegaWarning if name == DomegaWarning.__name__ else getattr(builtins, name, UserWarning)
-        if not (isinstance(category, type) and issubclass(category, Warning)):
-            category = UserWarning
-        warnings.warn(message, category, stacklevel=2)
-
-
-def _worker_tick(topic: str, n: int = 1) -> None:
-    """Progress from a Dask worker: an event the client's bar subscribes to."""
-    from distributed import get_worker
-
-    get_worker().log_event(topic, n)
-
-
-def _start_resource_tracker() -> None:
-    """Start multiprocessing's resource tracker with its leak warnings off: when Ctrl-C stops the
-    Dask workers mid-task, it reports the semaphores of Dask's queues on the user's stderr."""
-    import sys
-    from multiprocessing import resource_tracker
-
-    option = "ignore:resource_tracker:UserWarning"
-    sys.warnoptions.append(option)  # the tracker process is started with this process's -W options
-    try:
-        resource_tracker.ensure_running()
-    finally:
-        sys.warnoptions.remove(option)
-
-
-def _quiet_dask():
-    """Silence the ``distributed`` loggers of this process; returns the function that restores them."""
-    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
-    levels = [lg.level for lg in loggers]
-    for lg in loggers:
-        lg.setLevel(logging.CRITICAL + 1)
-
-    def restore():
-        for lg, level in zip(loggers, levels):
-            lg.setLevel(level)
-
-    return restore
-
-
-def _connect(scheduler: str, n_tasks: int):
-    """(client, cluster or None) for ``scheduler``, or a DomegaError naming --scheduler."""
-    from dask.distributed import Client, LocalCluster
-
-    if scheduler == "local":
-        import signal
-        import threading
-
-        # The worker processes are started with Ctrl-C ignored (an ignored signal stays ignored in a
-        # child; a blocked one does not stay blocked through multiprocessing's spawn): Ctrl-C at a
-        # terminal reaches the whole process group, and a worker would print its own traceback.
-        # The cost: a Ctrl-C in the few seconds the cluster takes to start is lost.
-        main = threading.current_thread() is threading.main_thread()
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
-        cluster = None
-        try:
-            _start_resource_tracker()
-            cluster = LocalCluster(n_workers=min(2, n_tasks), threads_per_worker=1, processes=True,
-                                   dashboard_address=":0",  # None still binds 8787
-                                   silence_logs=logging.CRITICAL)  # the workers' log lines are Dask's, not ours
-            if main:
-                main = False
-                signal.signal(signal.SIGINT, old)
-            return Client(cluster), cluster
-        except BaseException:
-            if cluster is not None:
-                cluster.close()
-            raise
-        finally:
-            if main:
-                signal.signal(signal.SIGINT, old)
-    import re
-
-    if not re.fullmatch(r"(tcp|tls|ws|wss|ucx|inproc)://\S+|[^\s/:]+:\d+", scheduler):
-        # Refused before a Client is made: a half-made one is closed by the garbage collector,
-        # 20 s later and wherever it runs (in a forked child, a timeout on stderr).
-        raise DomegaError(f"--scheduler {scheduler}: not 'local', 'sync' or a Dask scheduler address such as "
-                          f"tcp://host:8786")
-    try:
-        return Client(scheduler, timeout=10), None
-    except (OSError, TimeoutError) as e:
-        raise DomegaError(f"--scheduler {scheduler}: cannot reach the Dask scheduler ({e})") from None
-    except (ValueError, TypeError) as e:
-        raise DomegaError(f"--scheduler {scheduler}: not 'local', 'sync' or a Dask scheduler address such as "
-                          f"tcp://host:8786 ({e})") from None
+    return with_warnings(run_map, map_path, spec, out_dir, tick=tick)
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", progress: bool = True) -> list[dict]:
@@ -431,8 +330,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", pr
     from ..progress import bar as progress_bar
 
     validate(spec)
-    if scheduler not in ("sync", "local"):
-        _connect(scheduler, 1)[0].close()  # a bad address fails before the folder is touched
+    check_scheduler(scheduler)  # a bad address fails before the folder is touched
     out = prepare_folder(out_dir, "-o")
     outputs = [prepare_output(out / folder.RESULTS, "-o"), prepare_output(out / folder.CSV, "-o")]
     t0 = time.perf_counter()
@@ -445,7 +343,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", pr
     todo = [m for m in spec.maps if m not in results]
 
     def finish(m, rows, caught):
-        _rewarn(caught)
+        rewarn(caught)
         folder.write_partial(out, keys[m], rows)
         results[m] = rows
 
@@ -457,26 +355,13 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, scheduler: str = "local", pr
             elif todo:
                 from dask.distributed import as_completed
 
-                quiet = _quiet_dask()  # Dask's own log lines (e.g. workers killed on Ctrl-C) are not the user's
-                try:
-                    client, cluster = _connect(scheduler, len(todo))
-                except BaseException:
-                    quiet()
-                    raise
-                try:
+                with dask_client(scheduler, len(todo)) as client:
                     topic = f"domega-progress-{uuid.uuid4().hex}"
                     client.subscribe_topic(topic, lambda event: bar.update(event[1]))
-                    tick = functools.partial(_worker_tick, topic)
+                    tick = functools.partial(worker_tick, topic)
                     futures = {client.submit(_map_task, m, spec, str(out), tick, pure=False): m for m in todo}
                     for fut in as_completed(futures):
                         finish(futures[fut], *fut.result())
-                finally:
-                    try:
-                        client.close()
-                        if cluster is not None:
-                            cluster.close()
-                    finally:
-                        quiet()
         rows = [r for t in spec.maps for r in results[t]]  # fixed order, whatever finished first
         meta = {"domega": __version__, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "machine": platform.platform(),
                 "processor": platform.processor(), "cpus": os.cpu_count(), "scheduler": scheduler,

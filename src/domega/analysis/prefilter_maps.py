@@ -112,12 +112,9 @@ def bake_map(map_path: str, spec: PrefilterSpec, folder: str, key: str, progress
 
 
 def _task(map_path: str, spec: PrefilterSpec, folder: str, key: str) -> tuple[dict, list]:
-    import warnings
+    from .scheduler import with_warnings
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        summary = bake_map(map_path, spec, folder, key)
-    return summary, list(dict.fromkeys((w.category.__name__, str(w.message)) for w in caught))
+    return with_warnings(bake_map, map_path, spec, folder, key)
 
 
 def run_prefilter(maps: list[str], spec: PrefilterSpec, out: str | Path, scheduler: str = "local",
@@ -126,10 +123,9 @@ def run_prefilter(maps: list[str], spec: PrefilterSpec, out: str | Path, schedul
     for a map this run found done)."""
     from ..engine.export import Export
     from ..progress import bar as progress_bar
-    from .compare import _connect, _quiet_dask, _rewarn
+    from .scheduler import check_scheduler, dask_client, rewarn
 
-    if scheduler not in ("sync", "local"):
-        _connect(scheduler, 1)[0].close()  # a bad address fails before any folder is touched
+    check_scheduler(scheduler)  # a bad address fails before any folder is touched
     folders = map_folders(list(maps), out)
     for m in maps:  # every output checked before any work
         if "{face}" not in m and not Path(m).is_file():
@@ -140,7 +136,7 @@ def run_prefilter(maps: list[str], spec: PrefilterSpec, out: str | Path, schedul
     todo = [m for m in maps if m not in results]
 
     def finish(m, summary, caught):
-        _rewarn(caught)
+        rewarn(caught)
         results[m] = dict(summary, resumed=False)
 
     in_process = scheduler == "sync" or (scheduler == "local" and len(todo) <= 1)
@@ -156,23 +152,10 @@ def run_prefilter(maps: list[str], spec: PrefilterSpec, out: str | Path, schedul
             else:
                 from dask.distributed import as_completed
 
-                quiet = _quiet_dask()
-                try:
-                    client, cluster = _connect(scheduler, len(todo))
-                except BaseException:
-                    quiet()
-                    raise
-                try:
+                with dask_client(scheduler, len(todo)) as client:
                     futures = {client.submit(_task, m, spec, str(folders[m]), keys[m], pure=False): m for m in todo}
                     for fut in as_completed(futures):
                         finish(futures[fut], *fut.result())
                         bar.update(1)
-                finally:
-                    try:
-                        client.close()
-                        if cluster is not None:
-                            cluster.close()
-                    finally:
-                        quiet()
     return [results[m] for m in maps]
 
