@@ -4,10 +4,10 @@ Not a test: it times, prints a markdown section and writes it into ``docs/BENCHM
 between the ``vs_mitsuba`` markers (``bench/_report.py``).
 
     python bench/bench_vs_mitsuba.py [--maps sky,studio,city,forest] [--alphas 0.1,0.3] [--res 256]
-                                     [--targets 0.01,0.001] [--spp 4,16,64,256,1024] [--tols 0.2,0.05,0.01]
-                                     [--no-write]
+                                     [--targets 0.01,0.001] [--spp 4,16,64,256,1024] [--tols none]
+                                     [--no-pilot] [--footprint] [--no-write]
 
-Develop with ``--res 64`` (seconds per case); the full run is ``--res 256`` (a few minutes).
+Develop with ``--res 64`` or ``128`` (seconds per case); the full run is ``--res 256`` (1-3 CPU-minutes a case).
 
 Scene: ``domega.analysis.mitsuba`` (a unit sphere under Mitsuba's orthographic camera from +Z, an
 ``envmap`` emitter, GGX ``roughconductor`` with F = 1), each map loaded with ``negative='keep'``
@@ -29,13 +29,20 @@ moves with 4x4 sub-cells and a 3x3 footprint rule, on ``CHECK_PIXELS`` compared 
   smallest target is met. Its time to a target is the CPU time of the first render that meets it;
   where none of the spp does, the spp and time are extrapolated from the last two renders
   (error ~ spp^slope fitted through them, time linear in spp) and marked "extrap.".
-* domega, on the same bilinear reading: the reference at the pixel centres (``eq7-weighted``, one
-  point per pixel; at 64^2 its error is the footprint's, 2.7% on studio at GGX 0.1), the
-  reference over the 2x2 footprint (the truth's rule: error 0 by construction, its own accuracy is
-  the check above), and ``cut`` at the pixel centres and over the 2x2 footprint at each ``--tols`` bound (the block tree over the
-  reading's points is built once per map). The reference's tiling and the cut's tree are cached on
-  disk (issue 13, item 2), so their cost is given apart. domega's time to a target is that of
-  the fastest path whose measured error is at or below it.
+* domega, on the same bilinear reading, shading every pixel centre once (``eq7-weighted`` or
+  ``cut``), each render giving two paths: the centres as they are (at 256^2 their error is the
+  footprint's, 0.15% on studio at GGX 0.1), and the box rule (``domega.analysis.footprint.box_average``,
+  CONV-BOXRULE: the pixel-box average from the centres and their four neighbours, fourth order like
+  the truth's 2x2 rule, at a quarter of its points). The paths: the reference; per target, ``cut``
+  at the tolerance its bound's pilot picks for it (``cut_to_target``: tol = 30 x target, checked
+  against the exact reference at 256 points drawn by squared bound and tightened until the estimated
+  error is at most 0.7 x the target; every round and pilot is in the path's time); with
+  ``--footprint`` the reference over the truth's 2x2 footprint; with ``--tols`` the cut at fixed
+  tolerances, for the record only. The reference's tiling and the cut's tree are cached on disk
+  (issue 13, item 2), so their cost is given apart. domega's time to a target is that of the
+  fastest candidate whose measured error is at or below it: the reference paths count for every
+  target, a pilot's path only for the target it was chosen for, the fixed tolerances never
+  (choosing among them would need the truth).
 
 Mitsuba renders the whole film (res^2 pixels, the background included); domega shades every pixel
 whose square lies on the sphere (radius 1), a superset of the compared ones, so both produce the
@@ -60,6 +67,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import machine_details, write_section  # noqa: E402
 
+from domega.analysis.footprint import box_average, cut_to_target  # noqa: E402
 from domega.analysis.mitsuba import (footprint_points, interior_pixels, load_mitsuba, render_domega,  # noqa: E402
                                      sphere_scene, _ggx)
 from domega.environment import quadrature  # noqa: E402
@@ -173,26 +181,43 @@ def run_case(name, alpha, args, mi):
         shift = rel_rms(truth[pick], finer)
 
     paths = []
-    for order in (1, FOOTPRINT_ORDER):
-        pts, w = footprint_points(args.res, shaded, order)
+
+    def add(path, cpu, wall, img, targets=None, candidate=True, **extra):
+        paths.append({"path": path, "cpu": cpu, "wall": wall, "error": rel_rms(img[at], truth),
+                      "targets": targets, "candidate": candidate, **extra})
+
+    def centres_and_box(what, rad, cpu, wall, **kw):
+        """Two paths from one render at the pixel centres: the centres as they are, and the box rule."""
+        add(f"{what}, pixel centres", cpu, wall, rad, **kw)
+        box, b_cpu, b_wall = timed(lambda: box_average(rad, args.res, shaded))
+        add(f"{what}, box rule", cpu + b_cpu, wall + b_wall, box, **kw)
+
+    centres, _ = footprint_points(args.res, shaded, 1)
+    rad, cpu, wall = timed(lambda: reference(quad, brdf, centres, progress=False).radiance)
+    centres_and_box("reference", rad, cpu, wall)
+    if args.footprint:
+        pts, w = footprint_points(args.res, shaded, FOOTPRINT_ORDER)
         rad, cpu, wall = timed(lambda: reference(quad, brdf, pts, progress=False).radiance)
         img = np.einsum("psc,s->pc", rad.reshape(len(shaded), w.size, 3), w)
-        what = "pixel centres" if order == 1 else f"{order}x{order} footprint (the truth's rule)"
-        paths.append({"path": f"reference, {what}", "cpu": cpu, "wall": wall, "error": rel_rms(img[at], truth)})
-    if args.tols:
+        add(f"reference, {FOOTPRINT_ORDER}x{FOOTPRINT_ORDER} footprint (the truth's rule)", cpu, wall, img)
+    if args.pilot or args.tols:
         if m["tree"] is None:  # the tree `cut` itself builds without a budget: the block tree (CONV-CUT)
             m["tree"], m["tree_cpu"], _ = timed(lambda: cut_tree(quad))
         cut(m["tree"], brdf, footprint_points(args.res, shaded[:8], 1)[0], tol=0.1)  # warm the kernel
-        for order in (1, FOOTPRINT_ORDER):
-            pts, w = footprint_points(args.res, shaded, order)
-            what = "pixel centres" if order == 1 else f"{order}x{order} footprint"
-            for tol in args.tols:
-                rad, cpu, wall = timed(lambda: cut(m["tree"], brdf, pts, tol=tol).radiance)
-                img = np.einsum("psc,s->pc", rad.reshape(len(shaded), w.size, 3), w)
-                paths.append({"path": f"cut, tol {tol:g}, {what}", "cpu": cpu, "wall": wall,
-                              "error": rel_rms(img[at], truth)})
+    if args.pilot:
+        for t in args.targets:
+            tc, cpu, wall = timed(lambda: cut_to_target(quad, brdf, centres, t, tree=m["tree"]))
+            tried = "; ".join(f"tol {tol:g}: est. {err:.1e}" + ("" if ok else ", rejected") for tol, err, ok in tc.rounds)
+            what = (f"cut, tol {tc.tol:g} by its bound's pilot for {t:g}" if tc.tol > 0
+                    else f"reference (the pilot for {t:g} accepted no tol)")
+            centres_and_box(what, tc.radiance, cpu, wall, targets=[t],
+                            pilot=f"{len(tc.rounds)} round(s) of the cut, {tc.pilot} pilot points each: {tried}")
+    for tol in args.tols:  # fixed tolerances, for the record: not candidates (choosing among them needs the truth)
+        rad, cpu, wall = timed(lambda: cut(m["tree"], brdf, centres, tol=tol).radiance)
+        centres_and_box(f"cut, tol {tol:g} (fixed)", rad, cpu, wall, candidate=False)
     for r in paths:
-        print(f"  domega {r['path']}: error {r['error']:.2e}, {r['cpu']:.2f} CPU-s, {r['wall']:.2f} s", flush=True)
+        print(f"  domega {r['path']}: error {r['error']:.2e}, {r['cpu']:.2f} CPU-s, {r['wall']:.2f} s"
+              + (f" ({r['pilot']})" if "pilot" in r else ""), flush=True)
 
     runs = mitsuba_runs(mi, path, material, args.res, pixels, truth, args.spp, min(args.targets)) if mi else []
     return {"map": name, "alpha": alpha, "k": env.partition.size, "points": quad.size, "pixels": len(pixels),
@@ -201,7 +226,10 @@ def run_case(name, alpha, args, mi):
 
 
 def fastest(paths, target):
-    ok = [r for r in paths if r["error"] <= target]
+    """The cheapest candidate path for ``target`` whose measured error meets it (a pilot's path counts
+    only for the target it was chosen for; the fixed-tol rows never)."""
+    ok = [r for r in paths if r["candidate"] and r["error"] <= target
+          and (r["targets"] is None or target in r["targets"])]
     return min(ok, key=lambda r: r["cpu"]) if ok else None
 
 
@@ -233,12 +261,14 @@ def detail(c) -> list[str]:
            f"{c['tile_cpu']:.2f} CPU-s"
            + (f", cut tree {c['tree_cpu']:.2f} CPU-s" if c["tree_cpu"] is not None else "")
            + f" (apart: cached on disk); load {c['load'][0]:.1f} before, {c['load'][1]:.1f} after.", "",
-           "| renderer | path / spp | CPU-s | wall (s) | rel. RMS error |", "|---|---|---:|---:|---:|"]
+           "| renderer | path / spp | CPU-s | wall (s) | rel. RMS error | note |", "|---|---|---:|---:|---:|---|"]
     for r in c["paths"]:
-        out.append(f"| domega | {r['path']} | {r['cpu']:.2f} | {r['wall']:.2f} | {r['error']:.2e} |")
+        note = (r["pilot"] if "pilot" in r
+                else "" if r["candidate"] else "not a candidate")
+        out.append(f"| domega | {r['path']} | {r['cpu']:.2f} | {r['wall']:.2f} | {r['error']:.2e} | {note} |")
     for r in c["mitsuba"]:
         out.append(f"| Mitsuba direct, multijitter | spp {r['spp']} | {r['cpu']:.2f} | {r['wall']:.2f} | "
-                   f"{r['error']:.2e} |")
+                   f"{r['error']:.2e} | |")
     return out + [""]
 
 
@@ -249,8 +279,13 @@ def main(argv=None) -> int:
     ap.add_argument("--res", type=int, default=256)
     ap.add_argument("--targets", default="0.01,0.001")
     ap.add_argument("--spp", default="4,16,64,256,1024")
-    ap.add_argument("--tols", default="0.2,0.05,0.01", help="cut bounds to try, at the pixel centres and over the "
-                    "footprint ('none': no cut rows)")
+    ap.add_argument("--tols", default="none", help="fixed cut bounds to run at the pixel centres, for the record "
+                    "(not candidates; 'none': no such rows)")
+    ap.add_argument("--no-pilot", dest="pilot", action="store_false",
+                    help="no cut rows at the tolerance chosen per target by its bound's pilot "
+                    "(domega.analysis.footprint.cut_to_target)")
+    ap.add_argument("--footprint", action="store_true",
+                    help="also the reference over the truth's 2x2 footprint (4x the centres' cost)")
     ap.add_argument("--stride", type=int, default=4, help="compare every stride-th interior pixel (default 4)")
     ap.add_argument("--check", choices=("first", "all", "none"), default="first",
                     help="check the truth against a finer one on the first case, every case or none")
@@ -283,9 +318,11 @@ def main(argv=None) -> int:
         "",
         *summary(cases, args.targets),
         "",
-        "domega's path at a target is the cheapest of those measured whose error is at or below it (the "
-        "reference's tiling and `cut`'s tree are excluded: both are cached on disk; their cost is in each case's "
-        "line below). "
+        "domega's path at a target is the cheapest candidate whose measured error is at or below it: the "
+        "reference paths for every target, the cut at the tolerance its bound's pilot chose only for that "
+        "target (`domega.analysis.footprint.cut_to_target`, its rounds and pilots in its time), never a fixed "
+        "tolerance. 'box rule': the pixel-box average from the centres (CONV-BOXRULE). The reference's tiling "
+        "and `cut`'s tree are excluded (both are cached on disk; their cost is in each case's line below). "
         "Per case:",
         "",
     ]

@@ -1,0 +1,161 @@
+"""Reaching a target error on a film: pixel-box averages from pixel centres, and the cut's tolerance.
+
+Two tools for rendering a W x W film to a stated relative RMS error against the pixel-averaged
+truth (Mitsuba's box filter averages over each pixel square; ``bench/bench_vs_mitsuba.py``):
+
+* :func:`box_average`, the box rule (CONV-BOXRULE in docs/conventions.md): the average of a
+  smooth image over each pixel square from the values at the pixel centres alone,
+
+      f(c) + (1/24) sum over the two axes of (f(c + e) - 2 f(c) + f(c - e)),
+
+  e the pixel pitch. The box average is f(c) + (h^2/6) Laplacian f + O(h^4) (h the half-width),
+  and the second difference over the pitch 2h is 4h^2 f'' + O(h^4), so the rule is exact for every
+  polynomial of total degree 3 (and for x^3 y, x y^3) and its error is O(h^4): the order of the
+  2 x 2 Gauss-Legendre rule, at the cost of one shading point per pixel instead of four. An axis
+  with a neighbour missing (the silhouette) is left uncorrected.
+* :func:`cut_to_target`, the cut at a tolerance chosen for a target error. ``cut``'s ``tol``
+  bounds each point's error (an upper bound, 50-130x the error it reaches on the shared maps), so
+  ``tol = target`` is guaranteed but pays for that slack. Here the cut runs at ``tol = START x
+  target`` and its error is estimated from the bound it returns: the exact reference at PILOT points
+  drawn with probability proportional to each point's squared bound (importance sampling; a point
+  of bound 0 has error 0, so none is missed). The error is heavy-tailed (studio, GGX 0.1, 128^2,
+  tol 0.5: 5 of 12596 points carry half the squared error), which a uniform subsample misses and
+  this one finds (estimated 1.27% against 1.28% measured). The round is accepted when the estimate
+  is at most SAFETY x the target, else the tolerance shrinks and the cut runs again. No truth is
+  used, only the reference at the pilot's points; the time of every round and pilot is returned.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from domega.errors import DomegaError
+from domega.estimator.cut import cut
+from domega.estimator.reference import reference
+from domega.shading import ShadingPoints
+
+#: the first round's tolerance over the target: the bound's slack over the error is 50-130x on the
+#: shared maps (studio, GGX 0.1, 128^2: tol 0.2 -> 0.38%, 0.05 -> 0.045%, 0.01 -> 0.008%)
+START = 30.0
+#: the pilot's estimated error must be at most this fraction of the target (room for the pilot's
+#: own spread and the footprint rule's error)
+SAFETY = 0.7
+#: exact reference sums per pilot
+PILOT = 256
+#: rounds of the cut before falling back to the reference
+ROUNDS = 3
+
+
+def box_average(values: np.ndarray, res: int, pixels: np.ndarray) -> np.ndarray:
+    """The box rule (module docstring) at every pixel of ``pixels``: (P, C) from (P, C).
+
+    ``values[i]`` is the image at the centre of flat pixel ``pixels[i]`` of a ``res`` x ``res``
+    film (row-major, increasing, no repeats). Each axis is corrected by its second difference
+    where both of the pixel's neighbours on that axis are among ``pixels``.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    pixels = np.asarray(pixels, dtype=np.int64)
+    if values.ndim != 2 or len(values) != len(pixels):
+        raise DomegaError(f"box_average: values must be (P, C) for P = {len(pixels)} pixels, got {values.shape}")
+    if len(pixels) and (pixels.min() < 0 or pixels.max() >= res * res or np.any(np.diff(pixels) <= 0)):
+        raise DomegaError("box_average: pixels must be increasing flat indices into the res x res film")
+    where = np.full(res * res, -1, dtype=np.int64)
+    where[pixels] = np.arange(len(pixels))
+    row, col = np.divmod(pixels, res)
+    out = values.copy()
+    for step, ok_lo, ok_hi in ((1, col > 0, col < res - 1), (res, row > 0, row < res - 1)):
+        lo = np.where(ok_lo, where[np.where(ok_lo, pixels - step, 0)], -1)
+        hi = np.where(ok_hi, where[np.where(ok_hi, pixels + step, 0)], -1)
+        both = (lo >= 0) & (hi >= 0)
+        out[both] += (values[lo[both]] - 2.0 * values[both] + values[hi[both]]) / 24.0
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class TargetCut:
+    """:func:`cut_to_target`'s answer: the cut of every point at the accepted ``tol`` (``estimate``,
+    a :class:`~domega.estimator.cut.CutEstimate`), and per round (tol, estimated relative RMS error,
+    accepted?) in ``rounds``; ``pilot`` points per round; ``seconds`` of wall time, every round and
+    its pilot included."""
+
+    estimate: object
+    tol: float
+    error: float
+    rounds: tuple
+    pilot: int
+    seconds: float
+
+    @property
+    def radiance(self) -> np.ndarray:
+        return self.estimate.radiance
+
+
+def bound_pilot(bound: np.ndarray, n: int = PILOT) -> tuple[np.ndarray, np.ndarray]:
+    """The pilot's points (indices, increasing, repeats allowed) and their probabilities q: n points
+    by systematic sampling with probability proportional to the squared bound (summed over channels),
+    the i-th at the (i + 1/2)/n quantile of its distribution. Points of bound 0 are never drawn
+    (their error is 0: the bound holds). Empty where every bound is 0."""
+    b2 = np.square(np.asarray(bound, dtype=np.float64)).sum(axis=1)
+    total = b2.sum()
+    if not total > 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+    q = b2 / total
+    cdf = np.cumsum(q)
+    idx = np.searchsorted(cdf, (np.arange(n) + 0.5) / n * cdf[-1], side="right")
+    idx = np.minimum(idx, len(q) - 1)
+    return idx, q[idx]
+
+
+def pilot_error(estimate: np.ndarray, bound: np.ndarray, exact_at, n: int = PILOT) -> tuple[float, int]:
+    """The estimated relative RMS error of ``estimate`` (P, 3) and the pilot's size.
+
+    ``exact_at(idx)`` returns the exact values (len(idx), 3) at those points. The sum of squared
+    errors is estimated as mean_i(e_i^2 / q_i) over :func:`bound_pilot`'s points (importance
+    sampling by the squared bound: unbiased, and exact where the error is a fixed fraction of the
+    bound), over the squared norm of ``estimate``."""
+    idx, q = bound_pilot(bound, n)
+    if len(idx) == 0:
+        return 0.0, 0
+    uniq, inv = np.unique(idx, return_inverse=True)
+    e2 = np.square(estimate[uniq] - exact_at(uniq)).sum(axis=1)[inv]
+    scale = float(np.square(estimate).sum())
+    return (float(np.sqrt(np.mean(e2 / q) / scale)) if scale > 0 else 0.0), len(uniq)
+
+
+def cut_to_target(quad, brdf, points: ShadingPoints, target: float, tree=None, start: float = START,
+                  safety: float = SAFETY, rounds: int = ROUNDS, n: int = PILOT) -> TargetCut:
+    """The cut of every point at a tolerance whose error is estimated to be at most ``safety`` x
+    ``target`` (relative RMS over the three channels, against the exact reference).
+
+    Round one runs the cut at ``tol = start x target`` (capped at 1). Its per-point bounds place a
+    pilot of ``n`` points (:func:`pilot_error`, the exact reference at those points alone); if the
+    estimated error is at most ``safety x target`` the round is accepted, else the tolerance is
+    scaled by ``0.9 safety target / error`` (at least a quarter, at most a half: the error falls
+    about like the tolerance) and the cut runs again. After ``rounds`` rounds without acceptance
+    the exact reference is returned (tol 0). ``quad``: what the reference sums; ``tree``: the cut's
+    source (default ``quad``)."""
+    if not (np.isfinite(target) and target > 0):
+        raise DomegaError(f"cut_to_target: the target must be a finite relative error > 0, got {target!r}")
+    t0 = time.perf_counter()
+    source = quad if tree is None else tree
+
+    def exact_at(idx):
+        return reference(quad, brdf, ShadingPoints(points.normals[idx], points.view[idx]), progress=False).radiance
+
+    tol = min(1.0, start * target)
+    done = []
+    pilot = 0
+    for _ in range(int(rounds)):
+        est = cut(source, brdf, points, tol=tol)
+        err, pilot = pilot_error(est.radiance, est.bound, exact_at, n)
+        ok = err <= safety * target
+        done.append((tol, err, ok))
+        if ok:
+            return TargetCut(est, tol, err, tuple(done), pilot, time.perf_counter() - t0)
+        tol *= min(0.5, max(0.25, 0.9 * safety * target / err))
+    est = reference(quad, brdf, points, progress=False)
+    done.append((0.0, 0.0, True))
+    return TargetCut(est, 0.0, 0.0, tuple(done), pilot, time.perf_counter() - t0)

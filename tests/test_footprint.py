@@ -1,0 +1,180 @@
+"""The box rule (pixel-box averages from pixel centres) and the cut at a target error
+(``domega.analysis.footprint``).
+
+Oracles:
+
+* the box rule against closed-form box averages: exact (to rounding) for a random polynomial of
+  total degree 3 plus x^3 y and x y^3; fourth order on exp(ax + by), whose box average is
+  f(c) sinh(ah)/(ah) sinh(bh)/(bh) (halving h divides the error by about 16, the centres' own
+  error by about 4); an axis with a missing neighbour uncorrected, against a per-pixel loop twin;
+* the pilot's importance-sampled error against the exact relative RMS where each point's error
+  is a fixed fraction of its bound (then the estimator is exact), and its points against a
+  brute-force systematic sample; a point of bound 0 is never drawn;
+* ``cut_to_target`` returns ``cut`` at the accepted tolerance (same values), follows its stated
+  schedule, falls back to the exact reference, and meets the target against the reference over
+  every point on a small map with bright cells.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from domega.analysis.footprint import (PILOT, SAFETY, START, bound_pilot, box_average, cut_to_target,
+                                       pilot_error)
+from domega.brdf import parse_brdf
+from domega.environment import EnvironmentMap, quadrature
+from domega.errors import DomegaError
+from domega.estimator.cut import cut
+from domega.estimator.reference import reference
+from domega.selection.tree import quadrature_tree
+from domega.shading import orthographic_sphere
+from domega.sphere import LatLong
+
+#: rounding of second differences of O(1) values
+EXACT = 1e-12
+
+
+def film(res: int):
+    """Pixel centres (x, y) of a res x res film on [-1, 1]^2 (row-major, y down) and the half-width."""
+    j, i = np.divmod(np.arange(res * res), res)
+    return -1.0 + (2 * i + 1) / res, 1.0 - (2 * j + 1) / res, 1.0 / res
+
+
+def box_of_monomial(a: int, b: int, x, y, h):
+    """Closed form: the average of x^a y^b over [x - h, x + h] x [y - h, y + h]."""
+    def mean(p, c):
+        return ((c + h) ** (p + 1) - (c - h) ** (p + 1)) / ((p + 1) * 2 * h)
+    return mean(a, x) * mean(b, y)
+
+
+def test_box_rule_is_exact_for_cubics():
+    rng = np.random.default_rng(3)
+    res = 16
+    x, y, h = film(res)
+    terms = [(a, b) for a in range(4) for b in range(4) if a + b <= 3] + [(3, 1), (1, 3)]
+    coef = rng.normal(size=(len(terms), 2))
+    f = sum(c[None, :] * (x ** a * y ** b)[:, None] for (a, b), c in zip(terms, coef))
+    want = sum(c[None, :] * box_of_monomial(a, b, x, y, h)[:, None] for (a, b), c in zip(terms, coef))
+    got = box_average(f, res, np.arange(res * res))
+    j, i = np.divmod(np.arange(res * res), res)
+    inner = (i > 0) & (i < res - 1) & (j > 0) & (j < res - 1)
+    np.testing.assert_allclose(got[inner], want[inner], rtol=0, atol=EXACT)
+    # x^2 y^2 is the first term it misses (the 2 x 2 product rule holds it; the order is the same)
+    g = (x * x * y * y)[:, None]
+    assert np.abs(box_average(g, res, np.arange(res * res))[inner, 0] - box_of_monomial(2, 2, x, y, h)[inner]).max() > 1e-6
+
+
+def test_box_rule_is_fourth_order():
+    a, b = 1.7, -2.3
+    errs, raw = [], []
+    for res in (32, 64):
+        x, y, h = film(res)
+        f = np.exp(a * x + b * y)[:, None]
+        want = f[:, 0] * np.sinh(a * h) / (a * h) * np.sinh(b * h) / (b * h)
+        j, i = np.divmod(np.arange(res * res), res)
+        inner = (i > 0) & (i < res - 1) & (j > 0) & (j < res - 1)
+        got = box_average(f, res, np.arange(res * res))[:, 0]
+        errs.append(np.abs(got - want)[inner].max() / want[inner].max())
+        raw.append(np.abs(f[:, 0] - want)[inner].max() / want[inner].max())
+    assert 13.0 < errs[0] / errs[1] < 19.0  # h^4: 16
+    assert 3.5 < raw[0] / raw[1] < 4.5  # the centres alone: h^2
+    assert errs[1] < raw[1] / 1000
+
+
+def test_box_rule_leaves_an_axis_without_both_neighbours():
+    res = 12
+    x, y, _ = film(res)
+    pixels = np.flatnonzero(x * x + y * y < 0.8)  # a disc: rims with neighbours missing
+    rng = np.random.default_rng(5)
+    v = rng.normal(size=(len(pixels), 3))
+    got = box_average(v, res, pixels)
+    at = {p: k for k, p in enumerate(pixels)}
+    want = v.copy()
+    for k, p in enumerate(pixels):
+        r, c = divmod(p, res)
+        for lo, hi in (((r, c - 1), (r, c + 1)), ((r - 1, c), (r + 1, c))):
+            if all(0 <= q[0] < res and 0 <= q[1] < res and q[0] * res + q[1] in at for q in (lo, hi)):
+                want[k] += (v[at[lo[0] * res + lo[1]]] - 2 * v[k] + v[at[hi[0] * res + hi[1]]]) / 24
+    np.testing.assert_allclose(got, want, rtol=0, atol=EXACT)
+    assert np.any(got != v) and np.any(np.all(got == v, axis=1))  # some corrected, some rim pixels not
+
+
+def test_box_rule_refuses_bad_input():
+    with pytest.raises(DomegaError, match="values must be"):
+        box_average(np.zeros((3, 3)), 4, np.arange(4))
+    with pytest.raises(DomegaError, match="increasing"):
+        box_average(np.zeros((2, 3)), 4, np.array([3, 1]))
+    with pytest.raises(DomegaError, match="increasing"):
+        box_average(np.zeros((1, 3)), 4, np.array([16]))
+
+
+def test_pilot_points_are_the_systematic_sample_by_squared_bound():
+    rng = np.random.default_rng(2)
+    bound = rng.random((500, 3)) * (rng.random((500, 1)) < 0.6)  # 40% of points have bound 0
+    bound[17] = 50.0  # one dominant point
+    idx, q = bound_pilot(bound, 64)
+    b2 = (bound ** 2).sum(1)
+    cdf = np.cumsum(b2 / b2.sum())
+    twin = [min(int(np.argmax(cdf > (k + 0.5) / 64)), 499) for k in range(64)]  # brute force: first cdf above u
+    np.testing.assert_array_equal(idx, twin)
+    np.testing.assert_allclose(q, b2[idx] / b2.sum())
+    assert np.all(b2[idx] > 0)
+    assert np.sum(idx == 17) == pytest.approx(64 * b2[17] / b2.sum(), abs=1)
+    assert len(bound_pilot(np.zeros((5, 3)))[0]) == 0
+
+
+def test_pilot_error_is_exact_where_the_error_is_a_fixed_fraction_of_the_bound():
+    rng = np.random.default_rng(4)
+    exact = rng.random((2000, 3)) + 0.5
+    bound = rng.random((2000, 1)) ** 4 * exact  # heavy-tailed, proportional across channels
+    sign = np.where(rng.random((2000, 3)) < 0.5, -1.0, 1.0)
+    est = exact + 0.03 * sign * bound
+    calls = []
+
+    def exact_at(i):
+        calls.append(len(i))
+        return exact[i]
+    got, n = pilot_error(est, np.broadcast_to(bound, est.shape), exact_at, 128)
+    want = np.linalg.norm(est - exact) / np.linalg.norm(est)
+    assert got == pytest.approx(want, rel=1e-12)
+    assert n == calls[0] <= 128  # the reference only at the pilot's distinct points
+
+
+@pytest.fixture(scope="module")
+def small():
+    rng = np.random.default_rng(1)
+    part = LatLong(48, 24)
+    radiance = np.exp(rng.normal(0.0, 1.0, (part.size, 3)))
+    radiance[rng.choice(part.size, 3, replace=False)] *= 300.0
+    quad = quadrature(EnvironmentMap(part, radiance))
+    return quad, quadrature_tree(quad), orthographic_sphere(24), parse_brdf("ggx:alpha=0.2")
+
+
+def test_cut_to_target_is_the_cut_at_the_accepted_tolerance(small):
+    quad, tree, pts, brdf = small
+    tc = cut_to_target(quad, brdf, pts, 0.02, tree=tree)
+    assert tc.rounds[-1][2] and tc.tol == tc.rounds[-1][0] > 0
+    assert tc.rounds[0][0] == pytest.approx(min(1.0, START * 0.02))
+    for (t0, e0, ok0), (t1, _, _) in zip(tc.rounds, tc.rounds[1:]):  # the stated schedule
+        assert not ok0 and t1 == pytest.approx(t0 * min(0.5, max(0.25, 0.9 * SAFETY * 0.02 / e0)))
+    direct = cut(tree, brdf, pts, tol=tc.tol)
+    np.testing.assert_array_equal(tc.radiance, direct.radiance)
+    exact = reference(quad, brdf, pts, progress=False).radiance
+    # the pilot's estimate is the estimator pilot_error gives on the accepted cut
+    again, _ = pilot_error(direct.radiance, direct.bound,
+                           lambda i: reference(quad, brdf, type(pts)(pts.normals[i], pts.view[i]),
+                                               progress=False).radiance, PILOT)
+    assert tc.error == pytest.approx(again, rel=1e-12)
+    for target in (0.05, 0.01, 0.002):  # the measured error meets the target over every point
+        tc = cut_to_target(quad, brdf, pts, target, tree=tree)
+        assert np.linalg.norm(tc.radiance - exact) / np.linalg.norm(exact) <= target
+
+
+def test_cut_to_target_falls_back_to_the_reference(small):
+    quad, tree, pts, brdf = small
+    tc = cut_to_target(quad, brdf, pts, 1e-3, tree=tree, start=500.0, rounds=1)  # tol 0.5: far off
+    assert tc.tol == 0.0 and not tc.rounds[0][2]
+    np.testing.assert_allclose(tc.radiance, reference(quad, brdf, pts, progress=False).radiance, rtol=1e-12)
+    with pytest.raises(DomegaError, match="target"):
+        cut_to_target(quad, brdf, pts, 0.0)
