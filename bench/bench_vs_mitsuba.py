@@ -67,13 +67,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import machine_details, write_section  # noqa: E402
 
-from domega.analysis.footprint import box_average, cut_to_target  # noqa: E402
+from domega.analysis.footprint import box_average, cut_to_target, sparse_film  # noqa: E402
 from domega.analysis.mitsuba import (footprint_points, interior_pixels, load_mitsuba, render_domega,  # noqa: E402
                                      sphere_scene, _ggx)
 from domega.environment import quadrature  # noqa: E402
 from domega.environment.io import load_environment  # noqa: E402
 from domega.estimator.cut import cut, cut_tree  # noqa: E402
 from domega.estimator.reference import reference  # noqa: E402
+from domega.shading import ShadingPoints  # noqa: E402
 
 HDRI_DIR = ROOT.parent / "shared" / "data" / "hdri"
 #: compare pixels whose whole square lies within this radius of the sphere's centre on the film
@@ -84,6 +85,9 @@ FOOTPRINT_ORDER = 2
 CHECK_PIXELS = 96
 CHECK_SUB = 4
 CHECK_ORDER = 3
+#: the sparse film's threshold over the target (its interpolation error estimate per pixel, relative to
+#: the image's RMS)
+SPARSE_SHARE = 0.25
 #: Dr.Jit's kernels are compiled by an untimed render at each spp up to this; above it they are
 #: reused (the kernel does not depend on the sample count)
 WARM_SPP = 256
@@ -212,6 +216,37 @@ def run_case(name, alpha, args, mi):
                     else f"reference (the pilot for {t:g} accepted no tol)")
             centres_and_box(what, tc.radiance, cpu, wall, targets=[t],
                             pilot=f"{len(tc.rounds)} round(s) of the cut, {tc.pilot} pilot points each: {tried}")
+    if args.sparse:  # per target: shade only where interpolating the centres would miss (sparse_film)
+        for t in args.targets:
+            thr = SPARSE_SHARE * t
+            for kind in (("cut", "reference") if args.pilot else ("reference",)):
+                state = {}
+
+                def shade(idx, kind=kind, state=state, t=t):
+                    sub = ShadingPoints(centres.normals[idx], centres.view[idx])
+                    if kind == "reference":
+                        return reference(quad, brdf, sub, progress=False).radiance
+                    if "tol" not in state:  # the first call (the even-even pixels) runs the pilot
+                        tc = cut_to_target(quad, brdf, sub, t, tree=m["tree"])
+                        state["tol"], state["rounds"] = tc.tol, tc.rounds
+                        return tc.radiance
+                    if state["tol"] == 0:
+                        return reference(quad, brdf, sub, progress=False).radiance
+                    return cut(m["tree"], brdf, sub, tol=state["tol"]).radiance
+
+                def render():
+                    sf = sparse_film(shade, args.res, shaded, thr)
+                    return sf, box_average(sf.values, args.res, shaded)
+
+                (sf, box), cpu, wall = timed(render)
+                head = (f"cut, tol {state['tol']:g} by its bound's pilot for {t:g}" if kind == "cut"
+                        else f"reference, threshold for {t:g}")
+                note = {}
+                if kind == "cut":
+                    note["pilot"] = "; ".join(f"tol {tol:g}: est. {err:.1e}" + ("" if ok else ", rejected")
+                                              for tol, err, ok in state["rounds"])
+                add(f"{head}, sparse film ({100 * sf.fraction:.0f}% shaded), box rule", cpu, wall, box, targets=[t],
+                    **note)
     for tol in args.tols:  # fixed tolerances, for the record: not candidates (choosing among them needs the truth)
         rad, cpu, wall = timed(lambda: cut(m["tree"], brdf, centres, tol=tol).radiance)
         centres_and_box(f"cut, tol {tol:g} (fixed)", rad, cpu, wall, candidate=False)
@@ -284,6 +319,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-pilot", dest="pilot", action="store_false",
                     help="no cut rows at the tolerance chosen per target by its bound's pilot "
                     "(domega.analysis.footprint.cut_to_target)")
+    ap.add_argument("--no-sparse", dest="sparse", action="store_false",
+                    help="no sparse-film rows (domega.analysis.footprint.sparse_film)")
     ap.add_argument("--footprint", action="store_true",
                     help="also the reference over the truth's 2x2 footprint (4x the centres' cost)")
     ap.add_argument("--stride", type=int, default=4, help="compare every stride-th interior pixel (default 4)")

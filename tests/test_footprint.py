@@ -10,6 +10,10 @@ Oracles:
 * the pilot's importance-sampled error against the exact relative RMS where each point's error
   is a fixed fraction of its bound (then the estimator is exact), and its points against a
   brute-force systematic sample; a point of bound 0 is never drawn;
+* the sparse film: exact (to rounding) for a tensor cubic, shading only the even-even pixels and
+  those whose stencil leaves the set (checked pixel by pixel); on a smooth image with a bump of a few pixels
+  every interpolated value is within 2x the threshold of the function, the bump is shaded, and no
+  pixel is shaded twice;
 * ``cut_to_target`` returns ``cut`` at the accepted tolerance (same values), follows its stated
   schedule, falls back to the exact reference, and meets the target against the reference over
   every point on a small map with bright cells.
@@ -21,7 +25,7 @@ import numpy as np
 import pytest
 
 from domega.analysis.footprint import (PILOT, SAFETY, START, bound_pilot, box_average, cut_to_target,
-                                       pilot_error)
+                                       pilot_error, sparse_film)
 from domega.brdf import parse_brdf
 from domega.environment import EnvironmentMap, quadrature
 from domega.errors import DomegaError
@@ -178,3 +182,65 @@ def test_cut_to_target_falls_back_to_the_reference(small):
     np.testing.assert_allclose(tc.radiance, reference(quad, brdf, pts, progress=False).radiance, rtol=1e-12)
     with pytest.raises(DomegaError, match="target"):
         cut_to_target(quad, brdf, pts, 0.0)
+
+
+def counting_shader(f):
+    calls = []
+
+    def shade(idx):
+        calls.append(np.asarray(idx))
+        return f[idx]
+    return shade, calls
+
+
+def test_sparse_film_is_exact_for_a_tensor_cubic_and_shades_only_where_it_must():
+    rng = np.random.default_rng(8)
+    res = 24
+    x, y, _ = film(res)
+    c = rng.normal(size=(4, 4, 2))
+    f = sum(c[a, b][None, :] * (x ** a * y ** b)[:, None] for a in range(4) for b in range(4))
+    pixels = np.flatnonzero(x * x + y * y < 0.9)
+    shade, calls = counting_shader(f[pixels])
+    sf = sparse_film(shade, res, pixels, 1e-9)
+    np.testing.assert_allclose(sf.values, f[pixels], rtol=0, atol=1e-10)
+    inside = set(pixels.tolist())
+    row, col = np.divmod(pixels, res)
+    for k, p in enumerate(pixels):  # brute force: shaded iff even-even or a tap or window leaves the set
+        r, q = row[k], col[k]
+        if r % 2 == 0 and q % 2 == 0:
+            assert sf.shaded[k]
+            continue
+        along = (lambda d: (r, q + d)) if r % 2 == 0 else (lambda d: (r + d, q))
+        taps = [along(d) for d in (-3, -1, 1, 3)]
+        wins = [[along(d) for d in range(lo, lo + 9, 2)] for lo in (-5, -3)]
+
+        def ok(cells):
+            return all(0 <= a < res and 0 <= b < res and a * res + b in inside for a, b in cells)
+        complete = ok(taps) and (ok(wins[0]) or ok(wins[1]))
+        assert sf.shaded[k] == (not complete), (r, q)
+    got = np.concatenate(calls)
+    assert len(got) == len(np.unique(got)) == sf.shaded.sum()  # each shaded once
+    assert 0.25 < sf.fraction < 0.9
+
+
+def test_sparse_film_shades_a_narrow_bump_and_stays_within_its_threshold():
+    res = 64
+    x, y, _ = film(res)
+    smooth = 1.0 + 0.3 * np.sin(2 * x + 1) * np.cos(1.5 * y)
+    bump = 4.0 * np.exp(-((x - 0.2) ** 2 + (y + 0.1) ** 2) / (2 * 0.08 ** 2))  # sigma 2.6 pixels
+    f = np.stack([smooth + bump, smooth, 2 * smooth], axis=1)
+    pixels = np.arange(res * res)
+    shade, calls = counting_shader(f)
+    thr = 1e-4
+    sf = sparse_film(shade, res, pixels, thr)
+    even = (np.divmod(pixels, res)[0] % 2 == 0) & (pixels % 2 == 0)
+    scale = np.sqrt(np.mean(np.square(f[even])))
+    interp = ~sf.shaded
+    assert np.abs(sf.values - f)[interp].max() <= 2 * thr * scale
+    near = np.hypot(x - 0.2, y + 0.1) < 0.1
+    assert sf.shaded[near].all()
+    assert sf.fraction < 0.5
+    got = np.concatenate(calls)
+    assert len(got) == len(np.unique(got))
+    with pytest.raises(DomegaError, match="increasing"):
+        sparse_film(shade, res, pixels[::-1], thr)

@@ -1,6 +1,6 @@
 """Reaching a target error on a film: pixel-box averages from pixel centres, and the cut's tolerance.
 
-Two tools for rendering a W x W film to a stated relative RMS error against the pixel-averaged
+Three tools for rendering a W x W film to a stated relative RMS error against the pixel-averaged
 truth (Mitsuba's box filter averages over each pixel square; ``bench/bench_vs_mitsuba.py``):
 
 * :func:`box_average`, the box rule (CONV-BOXRULE in docs/conventions.md): the average of a
@@ -13,6 +13,12 @@ truth (Mitsuba's box filter averages over each pixel square; ``bench/bench_vs_mi
   polynomial of total degree 3 (and for x^3 y, x y^3) and its error is O(h^4): the order of the
   2 x 2 Gauss-Legendre rule, at the cost of one shading point per pixel instead of four. An axis
   with a neighbour missing (the silhouette) is left uncorrected.
+* :func:`sparse_film`, fewer shading points where the image is smooth: the pixels of even row
+  and column are shaded, the others interpolated (4-point Lagrange along a row, then along a
+  column), and a pixel is shaded after all where the fourth differences of its samples estimate
+  the interpolation's error above a threshold. On studio at GGX 0.1, 128^2, it shades 32-38% of the
+  pixels at thresholds 2.5e-3 to 2.5e-4 of the image's RMS, and the box rule over it is within
+  2.4e-4 and 1.7e-4 of the truth (1.7e-4 with every pixel shaded).
 * :func:`cut_to_target`, the cut at a tolerance chosen for a target error. ``cut``'s ``tol``
   bounds each point's error (an upper bound, 50-130x the error it reaches on the shared maps), so
   ``tol = target`` is guaranteed but pays for that slack. Here the cut runs at ``tol = START x
@@ -72,6 +78,105 @@ def box_average(values: np.ndarray, res: int, pixels: np.ndarray) -> np.ndarray:
         both = (lo >= 0) & (hi >= 0)
         out[both] += (values[lo[both]] - 2.0 * values[both] + values[hi[both]]) / 24.0
     return out
+
+
+#: the midpoint weights of the 4-point Lagrange rule on nodes -3, -1, 1, 3 (in fine pixels)
+MIDPOINT = (-1.0 / 16.0, 9.0 / 16.0, 9.0 / 16.0, -1.0 / 16.0)
+#: its error at the midpoint over the fourth difference of the coarse values: Lagrange's remainder
+#: f''''/4! (3/2)(1/2)(1/2)(3/2) H^4 = (3/128) H^4 f'''' for the coarse pitch H, and the fourth
+#: difference over five coarse nodes is H^4 f'''' + O(H^6)
+ERROR_OF_D4 = 3.0 / 128.0
+
+
+@dataclass(frozen=True, eq=False)
+class SparseFilm:
+    """:func:`sparse_film`'s image: ``values`` (P, C) at every pixel, ``shaded`` (P,) which were
+    shaded (the rest interpolated), ``estimate`` (P,) the interpolated pixels' estimated error (0
+    where shaded)."""
+
+    values: np.ndarray
+    shaded: np.ndarray
+    estimate: np.ndarray
+
+    @property
+    def fraction(self) -> float:
+        return float(self.shaded.mean()) if len(self.shaded) else 0.0
+
+
+def _interpolate(grid, known, err_in, axis):
+    """Along ``axis`` of the (R, R, C) ``grid``, the value at every odd index from the even ones
+    at -3, -1, +1, +3 (MIDPOINT), and its estimated error: ERROR_OF_D4 x the largest fourth
+    difference over the complete five-node windows of even indices around it (-5..+3, -3..+5),
+    plus the largest estimated error of the four values used (``err_in``); inf where the stencil or
+    both windows are incomplete (``known`` False)."""
+    g = np.moveaxis(grid, axis, 0)
+    k = np.moveaxis(known, axis, 0)
+    e_in = np.moveaxis(err_in, axis, 0)
+    n = g.shape[0]
+    val = np.zeros_like(g)
+    err = np.full(k.shape, np.inf)
+    for i in range(1, n, 2):
+        taps = [i - 3, i - 1, i + 1, i + 3]
+        if taps[0] < 0 or taps[-1] >= n:
+            continue
+        ok = k[taps].all(axis=0)
+        val[i] = sum(w * g[t] for w, t in zip(MIDPOINT, taps))
+        d4 = np.full(ok.shape, -1.0)
+        for lo in (i - 5, i - 3):
+            win = list(range(lo, lo + 9, 2))
+            if win[0] < 0 or win[-1] >= n:
+                continue
+            w_ok = k[win].all(axis=0)
+            d = np.abs(g[win[0]] - 4 * g[win[1]] + 6 * g[win[2]] - 4 * g[win[3]] + g[win[4]]).max(axis=-1)
+            d4 = np.where(w_ok, np.maximum(d4, d), d4)
+        ok &= d4 >= 0
+        err[i] = np.where(ok, ERROR_OF_D4 * d4 + e_in[taps].max(axis=0), np.inf)
+    return np.moveaxis(val, 0, axis), np.moveaxis(err, 0, axis)
+
+
+def sparse_film(shade, res: int, pixels: np.ndarray, threshold: float) -> SparseFilm:
+    """The image at the centres of ``pixels`` (flat, increasing, on a ``res`` x ``res`` film),
+    shading only where interpolation would miss by more than ``threshold`` (relative, below).
+
+    ``shade(idx)`` returns the values (len(idx), C) at ``pixels[idx]``. The pixels of even row and
+    even column are shaded; each pixel of even row and odd column is interpolated along its row
+    from the four nearest of them (MIDPOINT), each pixel of odd row along its column from the even
+    rows (complete by then), and the error of each interpolated value is estimated from the fourth
+    differences of the values it came from (ERROR_OF_D4). A pixel whose estimate exceeds
+    ``threshold`` x the RMS of the even-even values (over every channel), or whose stencil leaves
+    ``pixels``, is shaded instead, each pass's before the next pass uses them. The interpolation
+    is exact for cubics along each axis, so where the image is smooth its error is O(h^4) and the
+    estimate is that error's leading term (CONV-BOXRULE). A feature narrower than the even-even
+    pitch (2 pixels) can fall between its samples unseen: the film must resolve the image."""
+    pixels = np.asarray(pixels, dtype=np.int64)
+    if len(pixels) and (pixels.min() < 0 or pixels.max() >= res * res or np.any(np.diff(pixels) <= 0)):
+        raise DomegaError("sparse_film: pixels must be increasing flat indices into the res x res film")
+    m = len(pixels)
+    row, col = np.divmod(pixels, res)
+    first = np.flatnonzero((row % 2 == 0) & (col % 2 == 0))
+    v0 = np.asarray(shade(first), dtype=np.float64).reshape(len(first), -1)
+    grid = np.zeros((res, res, v0.shape[1]))
+    known = np.zeros((res, res), dtype=bool)
+    est = np.zeros((res, res))
+    done = np.zeros(m, dtype=bool)
+    grid[row[first], col[first]] = v0
+    known[row[first], col[first]] = True
+    done[first] = True
+    limit = float(threshold) * (float(np.sqrt(np.mean(np.square(v0)))) if v0.size else 0.0)
+    for axis, rows in ((1, row % 2 == 0), (0, row % 2 == 1)):
+        val, err = _interpolate(grid, known, est, axis)
+        todo = np.flatnonzero(rows & ~done)
+        r, q = row[todo], col[todo]
+        bad = ~(err[r, q] <= limit)
+        idx = todo[bad]
+        if len(idx):
+            grid[row[idx], col[idx]] = np.asarray(shade(idx), dtype=np.float64).reshape(len(idx), -1)
+            done[idx] = True
+        keep = todo[~bad]
+        grid[row[keep], col[keep]] = val[row[keep], col[keep]]
+        est[row[keep], col[keep]] = err[row[keep], col[keep]]
+        known[r, q] = True
+    return SparseFilm(grid[row, col], done, est[row, col])
 
 
 @dataclass(frozen=True, eq=False)
