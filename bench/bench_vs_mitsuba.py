@@ -36,13 +36,17 @@ moves with 4x4 sub-cells and a 3x3 footprint rule, on ``CHECK_PIXELS`` compared 
   the truth's 2x2 rule, at a quarter of its points). The paths: the reference; per target, ``cut``
   at the tolerance its bound's pilot picks for it (``cut_to_target``: tol = 30 x target, checked
   against the exact reference at 256 points drawn by squared bound and tightened until the estimated
-  error is at most 0.7 x the target; every round and pilot is in the path's time); with
+  error is at most 0.7 x the target; every round and pilot is in the path's time); per target, the
+  sparse film (``sparse_film``: the even-row, even-column pixels shaded, the rest interpolated where
+  their fourth differences estimate the error under ``SPARSE_SHARE`` x the target, shaded otherwise)
+  under the box rule, shaded by that pilot's cut (its pilot on the first, even-even, call) and by the
+  reference (``--no-sparse``: none); with
   ``--footprint`` the reference over the truth's 2x2 footprint; with ``--tols`` the cut at fixed
   tolerances, for the record only. The reference's tiling and the cut's tree are cached on disk
   (issue 13, item 2), so their cost is given apart. domega's time to a target is that of the
-  fastest candidate whose measured error is at or below it: the reference paths count for every
-  target, a pilot's path only for the target it was chosen for, the fixed tolerances never
-  (choosing among them would need the truth).
+  fastest candidate whose measured error is at or below it: the reference over every centre counts
+  for every target, a path whose tolerance or threshold was chosen for a target only for that
+  target, the fixed tolerances never (choosing among them would need the truth).
 
 Mitsuba renders the whole film (res^2 pixels, the background included); domega shades every pixel
 whose square lies on the sphere (radius 1), a superset of the compared ones, so both produce the
@@ -356,8 +360,9 @@ def main(argv=None) -> int:
         *summary(cases, args.targets),
         "",
         "domega's path at a target is the cheapest candidate whose measured error is at or below it: the "
-        "reference paths for every target, the cut at the tolerance its bound's pilot chose only for that "
-        "target (`domega.analysis.footprint.cut_to_target`, its rounds and pilots in its time), never a fixed "
+        "reference over every centre for every target; the cut at the tolerance its bound's pilot chose "
+        "(`domega.analysis.footprint.cut_to_target`, its rounds and pilots in its time) and the sparse film "
+        "at the threshold for a target (`sparse_film`) only for that target; never a fixed "
         "tolerance. 'box rule': the pixel-box average from the centres (CONV-BOXRULE). The reference's tiling "
         "and `cut`'s tree are excluded (both are cached on disk; their cost is in each case's line below). "
         "Per case:",
