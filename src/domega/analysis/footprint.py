@@ -20,7 +20,7 @@ truth (Mitsuba's box filter averages over each pixel square; ``bench/bench_vs_mi
   pixels at thresholds 2.5e-3 to 2.5e-4 of the image's RMS, and the box rule over it is within
   2.4e-4 and 1.7e-4 of the truth (1.7e-4 with every pixel shaded).
 * :func:`cut_to_target`, the cut at a tolerance chosen for a target error. ``cut``'s ``tol``
-  bounds each point's error (an upper bound, 50-130x the error it reaches on the shared maps), so
+  bounds each point's error (an upper bound, 50-200x the error it reaches on the shared maps at 256^2), so
   ``tol = target`` is guaranteed but pays for that slack. Here the cut runs at ``tol = START x
   target`` and its error is estimated from the bound it returns: the exact reference at PILOT points
   drawn with probability proportional to each point's squared bound (importance sampling; a point
@@ -43,8 +43,9 @@ from domega.estimator.cut import cut
 from domega.estimator.reference import reference
 from domega.shading import ShadingPoints
 
-#: the first round's tolerance over the target: the bound's slack over the error is 50-130x on the
-#: shared maps (studio, GGX 0.1, 128^2: tol 0.2 -> 0.38%, 0.05 -> 0.045%, 0.01 -> 0.008%)
+#: the first round's tolerance over the target: the bound's slack over the error is 50-200x on the
+#: shared maps (studio, GGX 0.1, 128^2: tol 0.2 -> 0.38%, 0.05 -> 0.045%; the eight cases at 256^2:
+#: tol 0.3 -> 0.15-0.59%, 0.03 -> 0.014-0.042%)
 START = 30.0
 #: the pilot's estimated error must be at most this fraction of the target (room for the pilot's
 #: own spread and the footprint rule's error)
