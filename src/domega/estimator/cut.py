@@ -33,9 +33,11 @@ from numba import njit
 from ..brdf import BRDF
 from ..brdf.lobes import positive
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, read
+from ..environment.readings import MapQuadrature
 from ..errors import DomegaError
 from ..intrinsics import CLASS_SHIFT
 from ..selection.tree import BLOCK, LightTree, quadrature_tree
+from .grid_tree import CONE_EPS, POWER_EPS, GridTree, grid_tree
 from .build import generate
 from .parallel import run_slabs
 from .reference import Estimate
@@ -47,6 +49,9 @@ SLAB = 64
 DEFAULT_TOL = CUT_TOL
 #: a popped node of at most this many points is summed exactly over them instead of split
 BUCKET = 64
+_NO_POINTS = np.zeros((1, 3))
+#: staged grid tiles kept per thread of the cut (a power of two; 3 KB each, in float64)
+STAGED = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,12 +125,19 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     wl = LUMINANCE_WEIGHTS.copy()
     nodes = tree.packed
     rec_idx, rec_val = (None, None) if record is None else record
+    if isinstance(tree, GridTree):  # leaves staged from the map; float32 records and their slack
+        dirs = irr = _NO_POINTS  # typed stand-ins, never read (Numba types the branch it does not take)
+        perm = None
+        grid, eps_c, eps_p = tree.grid + (tree.tiles,), CONE_EPS, POWER_EPS
+    else:
+        dirs, irr, perm = tree.point_directions, tree.point_irradiance, tree.perm
+        grid, eps_c, eps_p = None, 0.0, 0.0
 
     def run(sl):
         k.cut_sum(p, pb, points.normals[sl], points.view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
-                  tree.end, tree.point_directions, tree.point_irradiance, tree.perm, out[sl], bnd[sl], evaluated[sl],
-                  size[sl],
-                  leaves[sl], None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl])
+                  tree.end, dirs, irr, perm, out[sl], bnd[sl], evaluated[sl], size[sl], leaves[sl],
+                  None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl], grid, eps_c,
+                  eps_p)
 
     t0 = time.perf_counter()
     run_slabs(run, m, SLAB)  # each thread fills its own slab of points: independent of the thread count
@@ -142,20 +154,26 @@ def tree_block(budget: int | None, bucket: int = BUCKET, split: str = "median") 
     return BLOCK if budget is None and int(bucket) >= BLOCK and split == "median" else 1
 
 
-def cut_tree(source, model: str = "box", split: str = "median", block: int | None = None) -> LightTree:
-    """The light tree of ``source`` (a LightTree, a Quadrature or an EnvironmentMap read with ``model``).
+def cut_tree(source, model: str = "box", split: str = "median", block: int | None = None):
+    """The light tree of ``source`` (a LightTree or GridTree, a Quadrature or an EnvironmentMap read
+    with ``model``).
 
     ``block``: the most points per leaf; 1 the full tree (one point per leaf), > 1 the block tree
     (:func:`domega.selection.tree.block_tree`); default the cut's own choice without a budget,
-    BLOCK for the median split (1 for the midpoint split, which has no block tree)."""
+    BLOCK for the median split (1 for the midpoint split, which has no block tree). A lat-long map
+    under the box reading (a :class:`~domega.environment.readings.MapQuadrature`) gets the grid tree
+    instead of the block tree (:func:`domega.estimator.grid_tree.grid_tree`: leaves the grid tiles,
+    staged from the map in place; CONV-CUT, "the grid tree")."""
     if block is None:
         block = BLOCK if split == "median" else 1
-    if isinstance(source, LightTree):
+    if isinstance(source, (LightTree, GridTree)):
         return source
+    if isinstance(source, EnvironmentMap):
+        source = read(source, model).quadrature  # one reading, one tree per map
+    if isinstance(source, MapQuadrature) and block == BLOCK and split == "median":
+        return grid_tree(source)
     if isinstance(source, Quadrature):
         return quadrature_tree(source, split, block)
-    if isinstance(source, EnvironmentMap):
-        return quadrature_tree(read(source, model).quadrature, split, block)  # one reading, one tree per map
     raise DomegaError(f"cut: expected an environment map, a quadrature or a light tree, got {type(source).__name__}")
 
 
@@ -218,16 +236,28 @@ def cap_range(c, cb, sb):
 
     [cos(min(pi, t + beta)), cos(max(0, t - beta))] with t = angle(u, a), written with cosines.
     """
-    s = math.sqrt(positive(1.0 - c * c))
-    hi = 1.0 if c >= cb else c * cb + s * sb  # t <= beta: u itself is in the cap
-    lo = -1.0 if c <= -cb else c * cb - s * sb  # t + beta >= pi: -u is in the cap
+    return cap_range_eps(c, cb, sb, 0.0)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def cap_range_eps(c, cb, sb, eps):
+    """:func:`cap_range` for a c known within ``eps`` (and cb, sb within eps of a consistent pair):
+    an enclosure of every range the exact values give (CONV-CUT, "the grid tree": a float32 record).
+
+    With |c' - c| <= eps, 1 - c'^2 <= 1 - c^2 + 2 eps, so s' <= sqrt(1 - c^2 + 2 eps), and each end
+    moves by at most eps more; eps = 0 is :func:`cap_range`, bit for bit.
+    """
+    s = math.sqrt(positive(1.0 - c * c + 2.0 * eps))
+    hi = 1.0 if c + eps >= cb else c * cb + s * sb + eps  # t <= beta: u itself is in the cap
+    lo = -1.0 if c - eps <= -cb else c * cb - s * sb - eps  # t + beta >= pi: -u is in the cap
     return max(-1.0, lo), min(1.0, hi)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def half_range(na, oa, beta, co, ci_lo, ci_hi, cio_lo, cio_hi):
+def half_range(na, oa, beta, co, ci_lo, ci_hi, cio_lo, cio_hi, eps=0.0):
     """Enclosure of n.h over the cap (axis a, half-angle beta), clamped to [0, 1] (CONV-CUT);
-    na = n.a and oa = w_o.a."""
+    na = n.a and oa = w_o.a, each known within ``eps`` (0: exact; a float32 record's slack, CONV-CUT
+    "the grid tree": the cap about h(a) is widened by a bound on the error of its cosine)."""
     # Lipschitz: h moves by at most gamma = beta / (2 hw_min) from the half vector of the axis,
     # h(a) = (a + w_o) / |a + w_o|, |a + w_o|^2 = q_a = 2 + 2 oa, n.h(a) = (na + co) / sqrt(q_a); with
     # hw_min^2 = (1 + cio_lo) / 2, gamma^2 = beta^2 / q_i, q_i = 2 + 2 cio_lo. The cap of half-angle
@@ -236,12 +266,18 @@ def half_range(na, oa, beta, co, ci_lo, ci_hi, cio_lo, cio_hi):
     q_a = 2.0 + 2.0 * oa
     q_i = 2.0 + 2.0 * cio_lo
     g2 = beta * beta / q_i if q_i > 0.0 else 4.0
-    if q_a > 1e-24 and g2 < 4.0:
+    if q_a > max(1e-24, 16.0 * eps) and g2 < 4.0:
         cg = 1.0 - 0.5 * g2
-        c = max(-1.0, min(1.0, (na + co) / math.sqrt(q_a)))
-        ss = math.sqrt(positive(1.0 - c * c) * (g2 * (1.0 - 0.25 * g2)))
-        hi = 1.0 if c >= cg else c * cg + ss
-        lo = -1.0 if c <= -cg else c * cg - ss
+        sq = math.sqrt(q_a)
+        c = max(-1.0, min(1.0, (na + co) / sq))
+        ec = 0.0
+        if eps > 0.0:
+            # c = (na + co) / sqrt(2 + 2 oa): dc/dna = 1 / sq, dc/doa = -c / sq^2; doubled for the
+            # curvature (q_a >= 16 eps keeps the second order below the first)
+            ec = 2.0 * eps * (1.0 + abs(c) / sq) / sq
+        ss = math.sqrt((positive(1.0 - c * c) + 2.0 * ec) * (g2 * (1.0 - 0.25 * g2)))
+        hi = 1.0 if c + ec >= cg else c * cg + ss + ec
+        lo = -1.0 if c - ec <= -cg else c * cg - ss - ec
     else:
         # Box (where the Lipschitz cap is the whole sphere: wide cones, w_i near -w_o): nh = (ci + co) /
         # sqrt(2 + 2 cio) over ci in [ci_lo, ci_hi], cio in [cio_lo, cio_hi]. Where both apply the cap

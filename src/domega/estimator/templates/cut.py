@@ -18,46 +18,50 @@ plain cut is the same machine code, its results bitwise unchanged.
 import numpy as np
 from numba import njit
 
-from domega.estimator.cut import QUEUE_CLASSES, QUEUE_SHIFT, cap_range, half_range
+from domega.estimator.cut import QUEUE_CLASSES, QUEUE_SHIFT, STAGED, cap_range_eps, half_range
+from domega.estimator.staging import stage_tile
 from domega.intrinsics import float_bits, prefetch
 from domega.estimator.templates._placeholders import _NEEDS_NH, _NEEDS_RW, brdf, brdf_interval
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _node(p, pb, nodes, i, nx, ny, nz, ox, oy, oz, rx, ry, rz, co):
-    """(estimate rgb, bound rgb) of node i (its record ``nodes[i]``, LightTree.packed) as a point
-    light at its energy centroid.
+def _node(p, pb, nodes, i, nx, ny, nz, ox, oy, oz, rx, ry, rz, co, eps_c, eps_p):
+    """(estimate rgb, bound rgb) of node i (its record ``nodes[i]``, LightTree.packed or GridTree.packed)
+    as a point light at its energy centroid. ``eps_c``, ``eps_p``: 0 for float64 records; for float32
+    ones (the grid tree) the slack on the cone's cosines and the relative rounding of the power
+    (CONV-CUT, "the grid tree").
 
     The record is read by index, not as a row view: a view costs a reference-count increment and
     decrement (two calls and atomic operations) per node."""
-    x0, x1, x2 = nodes[i, 0], nodes[i, 1], nodes[i, 2]
+    x0, x1, x2 = np.float64(nodes[i, 0]), np.float64(nodes[i, 1]), np.float64(nodes[i, 2])
     fr, fg, fb = brdf(p, nx * x0 + ny * x1 + nz * x2, co, ox * x0 + oy * x1 + oz * x2)
-    er, eg, eb = nodes[i, 9] * fr, nodes[i, 10] * fg, nodes[i, 11] * fb
-    if nodes[i, 15] == -1.0:  # a leaf of one point: exact (-2: a block of several, bounded)
+    er, eg, eb = np.float64(nodes[i, 9]) * fr, np.float64(nodes[i, 10]) * fg, np.float64(nodes[i, 11]) * fb
+    if np.float64(nodes[i, 15]) == -1.0:  # a leaf of one point: exact (-2: a block of several, bounded)
         return er, eg, eb, 0.0, 0.0, 0.0
-    cb = nodes[i, 6]
+    cb = np.float64(nodes[i, 6])
     if cb > 0.0:
         # Exact ranges of ci, cio and r.w_i over the cone; an enclosure of n.h.
-        sb = nodes[i, 7]
-        a0, a1, a2 = nodes[i, 3], nodes[i, 4], nodes[i, 5]
+        sb = np.float64(nodes[i, 7])
+        a0, a1, a2 = np.float64(nodes[i, 3]), np.float64(nodes[i, 4]), np.float64(nodes[i, 5])
         na = nx * a0 + ny * a1 + nz * a2
-        ci_lo, ci_hi = cap_range(na, cb, sb)
+        ci_lo, ci_hi = cap_range_eps(na, cb, sb, eps_c)
         if ci_hi <= 0.0:  # below the horizon of n: every lobe is zero
             return er, eg, eb, 0.0, 0.0, 0.0
         oa = ox * a0 + oy * a1 + oz * a2
-        cio_lo, cio_hi = cap_range(oa, cb, sb)
+        cio_lo, cio_hi = cap_range_eps(oa, cb, sb, eps_c)
         rw_lo, rw_hi, nh_lo, nh_hi = -1.0, 1.0, 0.0, 1.0  # unread unless a lobe needs them
         if _NEEDS_RW:
-            rw_lo, rw_hi = cap_range(rx * a0 + ry * a1 + rz * a2, cb, sb)
+            rw_lo, rw_hi = cap_range_eps(rx * a0 + ry * a1 + rz * a2, cb, sb, eps_c)
         if _NEEDS_NH:
-            nh_lo, nh_hi = half_range(na, oa, nodes[i, 8], co, ci_lo, ci_hi, cio_lo, cio_hi)
+            nh_lo, nh_hi = half_range(na, oa, np.float64(nodes[i, 8]), co, ci_lo, ci_hi, cio_lo, cio_hi, eps_c)
     else:  # beta >= pi/2: the cone is not convex; take the whole sphere
         ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi = -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, 0.0, 1.0
     t = brdf_interval(p, pb, co, ci_lo, ci_hi, cio_lo, cio_hi, rw_lo, rw_hi, nh_lo, nh_hi)
-    # |sum_k e_k F(d_k) - P F(x)| <= |P| max(F_hi - F(x), F(x) - F_lo); min/max absorb rounding.
-    br = nodes[i, 12] * max(max(t[3], fr) - fr, fr - min(t[0], fr))
-    bg = nodes[i, 13] * max(max(t[4], fg) - fg, fg - min(t[1], fg))
-    bb = nodes[i, 14] * max(max(t[5], fb) - fb, fb - min(t[2], fb))
+    # |sum_k e_k F(d_k) - P F(x)| <= |P| max(F_hi - F(x), F(x) - F_lo); min/max absorb rounding;
+    # eps_p |P| |F(x)| covers a float32 record's rounded P (0 for float64 records: the same bits).
+    br = np.float64(nodes[i, 12]) * (max(max(t[3], fr) - fr, fr - min(t[0], fr)) + eps_p * abs(fr))
+    bg = np.float64(nodes[i, 13]) * (max(max(t[4], fg) - fg, fg - min(t[1], fg)) + eps_p * abs(fg))
+    bb = np.float64(nodes[i, 14]) * (max(max(t[5], fb) - fb, fb - min(t[2], fb)) + eps_p * abs(fb))
     return er, eg, eb, br, bg, bb
 
 
@@ -82,9 +86,41 @@ def _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, perm, lo, hi):
     return sr, sg, sb
 
 
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
+def _tile_leaf(p, nx, ny, nz, ox, oy, oz, co, staged, slot):
+    """The exact sum over a staged tile ``staged[slot]`` (rows x, y, z, R^Delta r, g, b, as
+    :func:`domega.estimator.staging.stage_tile` writes them; its padding carries no irradiance) of
+    R^Delta_k F_r(d_k), compiled as :func:`_leaves`."""
+    sr = 0.0
+    sg = 0.0
+    sb = 0.0
+    for j in range(staged.shape[2]):
+        x, y, z = staged[slot, 0, j], staged[slot, 1, j], staged[slot, 2, j]
+        fr, fg, fb = brdf(p, nx * x + ny * y + nz * z, co, ox * x + oy * y + oz * z)
+        sr += staged[slot, 3, j] * fr
+        sg += staged[slot, 4, j] * fg
+        sb += staged[slot, 5, j] * fb
+    return sr, sg, sb
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _staged_slot(grid, tags, staged, tt):
+    """The slot of ``staged`` holding tile tt, staged from the map if it is not there (a direct-mapped
+    cache of staged tiles per thread: consecutive shading points refine mostly the same leaves; the
+    staged values are the same whether cached or not, so the sums do not depend on it)."""
+    slot = tt & (tags.shape[0] - 1)
+    if tags[slot] != tt:
+        tl = grid[9]
+        stage_tile(grid[0], grid[1], grid[2], grid[3], grid[4], grid[5], grid[6], grid[7], grid[8],
+                   tl[tt, 0], tl[tt, 1], tl[tt, 2], tl[tt, 3], staged[slot, 0], staged[slot, 1], staged[slot, 2],
+                   staged[slot, 3], staged[slot, 4], staged[slot, 5])
+        tags[slot] = tt
+    return slot
+
+
 @njit(cache=True, error_model="numpy")
 def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
-               perm, head, nxt, snode, sval, rec_idx, rec_val):
+               perm, head, nxt, snode, sval, rec_idx, rec_val, grid, bufs, eps_c, eps_p):
     """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size, points
     summed exactly in buckets); nodes evaluated -1 when the scratch arrays are too small.
 
@@ -96,6 +132,12 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     whatever ``bucket`` (it cannot be split), and when the budget cannot pay for its points the cut
     stops there. ``head`` holds -1 on entry and on return. ``rec_idx`` and ``rec_val``:
     None, or this point's rows of the final cut (module docstring).
+
+    ``grid`` None: the points of a leaf are ``dirs``/``irr`` (through ``perm``). Else the tree is a
+    grid tree (:mod:`domega.estimator.grid_tree`): ``grid`` is the map's staging arguments and its
+    tiles, a leaf's link is -(t + 2) for tile t, and a refined leaf is staged from the map into
+    ``bufs`` (six buffers of a tile) and summed there (Numba prunes the other branch: each tree
+    gets its own machine code).
     """
     nrec = 0
     co = nx * ox + ny * oy + nz * oz
@@ -128,10 +170,10 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
         # Both children are bounded before either is queued: two independent chains of square
         # roots and divisions that the processor overlaps.
         first = node if visited == 0 else kid  # siblings side by side
-        r0 = _node(p, pb, nodes, first, nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
+        r0 = _node(p, pb, nodes, first, nx, ny, nz, ox, oy, oz, rx, ry, rz, co, eps_c, eps_p)
         r1 = r0
         if pending == 2:
-            r1 = _node(p, pb, nodes, first + 1, nx, ny, nz, ox, oy, oz, rx, ry, rz, co)
+            r1 = _node(p, pb, nodes, first + 1, nx, ny, nz, ox, oy, oz, rx, ry, rz, co, eps_c, eps_p)
         for c in range(pending):
             child = first + c
             e0, e1, e2, b0, b1, b2 = r0 if c == 0 else r1
@@ -196,7 +238,8 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             kid = snode[s, 1]
             lo, hi = start[node], end[node]
             block = kid < 0  # a leaf of several points (a block tree's): summed, never split
-            summed = (hi - lo <= bucket or block) and visited + (hi - lo) <= budget
+            # (a grid tree's inner node is never summed: its cells are staged tile by tile, at its leaves)
+            summed = (block or (grid is None and hi - lo <= bucket)) and visited + (hi - lo) <= budget
             if block and not summed:
                 break  # the budget cannot sum the block of the largest bound: the cut stops here
             head[top] = nxt[s]
@@ -214,12 +257,21 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                     prefetch(nodes, g, 8)
                     prefetch(nodes, g + 1, 0)
                     prefetch(nodes, g + 1, 8)
-                else:
+                elif grid is None:
                     u = snode[t, 0]
                     for i in range(start[u], end[u], 4):
                         j = i if perm is None else perm[i]
                         prefetch(dirs, j, 0)
                         prefetch(irr, j, 0)
+                else:  # a grid leaf: the first and last cell of each of its rows in the map
+                    tt = -g - 2
+                    rad = grid[0]
+                    w = grid[1]
+                    tl = grid[9]
+                    for a in range(tl[tt, 1]):
+                        c0 = (tl[tt, 0] + a) * w + tl[tt, 2]
+                        prefetch(rad, c0, 0)
+                        prefetch(rad, c0 + tl[tt, 3] - 1, 0)
             free = s
             tr -= sval[s, 0]
             tg -= sval[s, 1]
@@ -228,24 +280,45 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             ug -= sval[s, 4]
             ub -= sval[s, 5]
             if summed:
-                # A small node: its points exactly (cheaper than visiting its subtree).
-                e0, e1, e2 = _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, perm, lo, hi)
-                xr += e0
-                xg += e1
-                xb += e2
-                visited += hi - lo
-                n_leaves += hi - lo
-                if rec_idx is not None:
-                    for i in range(lo, hi):  # each point's term, for its own shadow ray
-                        j = i if perm is None else perm[i]
-                        d0, d1, d2 = dirs[j, 0], dirs[j, 1], dirs[j, 2]
-                        fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
-                        if nrec < rec_idx.shape[0]:
-                            rec_idx[nrec] = -(i + 1)
-                            rec_val[nrec, 0] = irr[j, 0] * fr
-                            rec_val[nrec, 1] = irr[j, 1] * fg
-                            rec_val[nrec, 2] = irr[j, 2] * fb
-                        nrec += 1
+                if grid is not None:
+                    # A grid leaf: its tile's cells staged from the map and summed exactly.
+                    tags, staged = bufs
+                    slot = _staged_slot(grid, tags, staged, -kid - 2)
+                    e0, e1, e2 = _tile_leaf(p, nx, ny, nz, ox, oy, oz, co, staged, slot)
+                    xr += e0
+                    xg += e1
+                    xb += e2
+                    visited += hi - lo
+                    n_leaves += hi - lo
+                    if rec_idx is not None:
+                        for q in range(hi - lo):  # each cell's term, for its own shadow ray
+                            d0, d1, d2 = staged[slot, 0, q], staged[slot, 1, q], staged[slot, 2, q]
+                            fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
+                            if nrec < rec_idx.shape[0]:
+                                rec_idx[nrec] = -(lo + q + 1)
+                                rec_val[nrec, 0] = staged[slot, 3, q] * fr
+                                rec_val[nrec, 1] = staged[slot, 4, q] * fg
+                                rec_val[nrec, 2] = staged[slot, 5, q] * fb
+                            nrec += 1
+                else:
+                    # A small node: its points exactly (cheaper than visiting its subtree).
+                    e0, e1, e2 = _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, perm, lo, hi)
+                    xr += e0
+                    xg += e1
+                    xb += e2
+                    visited += hi - lo
+                    n_leaves += hi - lo
+                    if rec_idx is not None:
+                        for i in range(lo, hi):  # each point's term, for its own shadow ray
+                            j = i if perm is None else perm[i]
+                            d0, d1, d2 = dirs[j, 0], dirs[j, 1], dirs[j, 2]
+                            fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
+                            if nrec < rec_idx.shape[0]:
+                                rec_idx[nrec] = -(i + 1)
+                                rec_val[nrec, 0] = irr[j, 0] * fr
+                                rec_val[nrec, 1] = irr[j, 1] * fg
+                                rec_val[nrec, 2] = irr[j, 2] * fb
+                            nrec += 1
             else:
                 pending = 2
         if pending == 0:
@@ -280,13 +353,17 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, perm, out, bound, evaluated,
-            cut_size, leaves, rec_idx, rec_val):
+            cut_size, leaves, rec_idx, rec_val, grid, eps_c, eps_p):
     """Per shading point s: the cut estimate out[s], its bound, nodes evaluated, cut size and
     points summed exactly in buckets; with ``rec_idx`` and ``rec_val`` not None, its final cut
     (module docstring).
 
-    Runs without the GIL; the caller gives each thread its own slab of points.
+    ``grid``: None, or a grid tree's staging arguments and tiles (:func:`_cut_point`); ``eps_c``,
+    ``eps_p`` the records' slack (:func:`_node`). Runs without the GIL; the caller gives each thread
+    its own slab of points.
     """
+    # per thread, the grid leaves' staged tiles (STAGED slots of 6 x 64 float64; tags -1: empty)
+    bufs = (np.full(STAGED, -1, dtype=np.int64), np.empty((STAGED, 6, 64)))
     head = np.full(QUEUE_CLASSES, -1, dtype=np.int64)
     size = min(budget + 2, 4096)  # scratch of the queue, grown (doubled) when a point's cut outgrows it
     nxt = np.empty(size, dtype=np.int64)
@@ -296,11 +373,12 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
         while True:
             if rec_idx is None:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
-                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, None, None)
+                               wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, None, None, grid, bufs,
+                               eps_c, eps_p)
             else:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
                                wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, rec_idx[s],
-                               rec_val[s])
+                               rec_val[s], grid, bufs, eps_c, eps_p)
             if r[6] >= 0:
                 break
             size = min(2 * size, budget + 2)  # the point is redone from the root: same result, same order

@@ -22,6 +22,7 @@ vectorize it differently in the two; tests/test_reference.py, BLOCKED_RTOL).
 import numpy as np
 from numba import njit, prange
 
+from domega.estimator.staging import stage_tile as _stage
 from domega.estimator.templates._placeholders import brdf
 
 # reassoc lets LLVM vectorize the sums (the order is still fixed for a given build); nnan/ninf
@@ -149,54 +150,6 @@ def reference_sum_unblocked(p, n, wo, cos_o, dx, dy, dz, er, eg, eb, tile_axis, 
 #: staging (a few ns a cell) is spread over the block's pairs (the caller picks the block size,
 #: smaller for few points so that every thread has blocks; results do not depend on it)
 STREAM_BLOCK = 256
-
-
-@njit(cache=True, error_model="numpy")
-def _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, j0, nr, i0, nc, x, y, z, er, eg, eb):
-    """Write the directions and R^Delta of the cells (j0 .. j0+nr-1) x (i0 .. i0+nc-1) into the tile
-    buffers (in their type, rounded from float64), the rest of the buffers as padding.
-
-    Cell (i, j)'s direction is (st[j] sp[i], ct[j], -st[j] cp[i]) in the map's frame (the products
-    ``LatLong.directions`` forms), turned into the world by ``rot`` when ``turned``; its R^Delta is
-    R[k] times the row's solid angle in float64 (seed Eq. 12, the product ``EnvironmentMap.irradiance``
-    forms). Compiled without fast-math: each value of an unturned map is what the (K, 3) arrays would
-    hold, bit for bit; a turned direction is within an ulp of them (a dot product here, NumPy's
-    matmul there).
-    """
-    r00, r01, r02 = rot[0, 0], rot[0, 1], rot[0, 2]
-    r10, r11, r12 = rot[1, 0], rot[1, 1], rot[1, 2]
-    r20, r21, r22 = rot[2, 0], rot[2, 1], rot[2, 2]
-    q = 0
-    for a in range(nr):  # row by row: each loop runs along a row of the grid (vectorizable)
-        j = j0 + a
-        sj = st[j]
-        cj = ct[j]
-        wj = row_sa[j]
-        base = j * width + i0
-        if turned:
-            for b in range(nc):
-                dx = sj * sp[i0 + b]
-                dz = -sj * cp[i0 + b]
-                x[q + b] = r00 * dx + r01 * cj + r02 * dz
-                y[q + b] = r10 * dx + r11 * cj + r12 * dz
-                z[q + b] = r20 * dx + r21 * cj + r22 * dz
-        else:
-            for b in range(nc):
-                x[q + b] = sj * sp[i0 + b]
-                y[q + b] = cj
-                z[q + b] = -sj * cp[i0 + b]
-        for b in range(nc):
-            er[q + b] = np.float64(radiance[base + b, 0]) * wj
-            eg[q + b] = np.float64(radiance[base + b, 1]) * wj
-            eb[q + b] = np.float64(radiance[base + b, 2]) * wj
-        q += nc
-    for r in range(q, x.shape[0]):  # padding: any unit direction, no irradiance
-        x[r] = 0.0
-        y[r] = 1.0
-        z[r] = 0.0
-        er[r] = 0.0
-        eg[r] = 0.0
-        eb[r] = 0.0
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")

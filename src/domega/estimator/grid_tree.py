@@ -1,0 +1,481 @@
+"""The grid tree: the cut's light tree over a lat-long map read in place (CONV-CUT, "the grid tree").
+
+For a lat-long map under the box reading (:class:`~domega.environment.readings.MapQuadrature`,
+CONV-STREAM) the leaves of the tree are the streamed reference's grid tiles
+(:func:`domega.estimator.reference.grid_tiles`: rectangles of at most 64 cells with exact
+closed-form cones, :func:`~domega.estimator.reference.grid_cones`), and a leaf refined by the cut
+is summed exactly by staging its cells from the map (:func:`domega.estimator.staging.stage_tile`,
+the streamed reference's own staging). No per-cell array is formed: the build is
+
+1. one compiled pass over the map, tile by tile (parallel over fixed chunks of tiles, each tile's
+   sums in a fixed order): per tile the power sum R Delta omega per channel, its |.| sum, the
+   energy moment sum w_k d_k (w_k the luminance of |R^Delta_k|) and the sum of its directions;
+2. the k-d split of the tile cone axes (:func:`domega.environment.kd.kd_nodes`, one tile per
+   leaf): 2T - 1 nodes, siblings side by side, each subtree a contiguous run of tiles;
+3. statistics leaves up: sums of the children's; an inner node's axis its normalized mean
+   direction and its half-angle the widest angle(axis, axis_L) + beta_L over the tiles L below it
+   (O(T depth)); the energy centroid the direction of the moment;
+4. one record of 64 bytes (16 float32, one cache line, the array aligned to 64 bytes) per node
+   (:func:`pack`): centroid 0:3, axis 3:6, cos beta 6, sin beta 7, beta 8, power 9:12, |power|
+   12:15, link 15 (the first child, or -(t + 2) for a leaf of tile t; the second child is always
+   the first + 1). Rounded to float32 with a stated margin (below), so the cut's bound stays
+   rigorous.
+
+The float32 margin (CONV-CUT): the stored axis a32 is within delta = |a - a32/|a32|| (computed per
+node) of the float64 axis, so the cone about a32/|a32| of half-angle beta + delta holds the node;
+cos and sin of that angle are rounded down and up, beta up, |power| up. The kernel's dot products
+with a32 then err by at most |1 - |a32|| + rounding < 2.5e-7 (a32's components are within 2^-24
+of a unit vector's), and cos/sin rounding adds 1.2e-7: the cut runs its cone ranges with
+:data:`CONE_EPS` = 1e-6 on every cosine (``cap_range`` and ``half_range`` widened by it), and
+adds :data:`POWER_EPS` |power| |F_r(x)| to a node's bound for the float32 rounding of its power.
+
+Inner nodes come in the order of ``kd_nodes`` (depth first, siblings side by side: a subtree
+is a contiguous run of records), which keeps the nodes one point's cut visits near each other.
+"""
+
+from __future__ import annotations
+
+import json
+import hashlib
+import weakref
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numba import njit, prange
+
+from ..environment import LUMINANCE_WEIGHTS
+from ..environment import cache as setup_cache
+from ..environment.kd import kd_nodes
+from ..environment.readings import MapQuadrature
+from ..errors import DomegaError
+from .staging import stage_tile
+
+#: cells per tile (the streamed reference's tile, estimator.reference.TILE)
+TILE = 64
+#: float32 fields per record (64 bytes)
+RECORD = 16
+#: the slack on every cosine the cut derives from a record (module docstring)
+CONE_EPS = 1e-6
+#: the relative rounding of a record's power (float32: 2^-24), doubled
+POWER_EPS = 2.0 ** -23
+#: shrinks an inner node's cos(beta) (float64 rounding of its cone), as tree.CONE_MARGIN
+CONE_MARGIN = 1e-9
+#: True: the grid tree always goes through the disk cache (grid_tree); False: only where the map's
+#: hash is already known
+DISK = False
+#: tiles per task of the tile pass
+CHUNK = 256
+#: an inner node with at most this many tiles gets the cone of its tiles, one above it that of its children
+EXACT_TILES = 64
+#: the most nodes whose indices a float32 link holds exactly
+MOST_NODES = 1 << 24
+
+
+@dataclass(frozen=True, eq=False)
+class GridTree:
+    """The cut's light tree over the grid tiles of a lat-long map (module docstring); node 0 is the root.
+
+    ``packed`` (N, 16) float32, one 64-byte record per node; ``start``/``end`` (N,) int64 a node's
+    cells as positions in tree order (the tiles in leaf order, each tile's cells row by row, as
+    staged); ``tile_order`` (T,) the tile at each leaf rank; ``grid`` the map's staging arguments
+    (``estimator.reference.streamed`` less the tile cones), ``tiles`` the grid tiles (T, 4).
+    """
+
+    packed: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    tile_order: np.ndarray
+    tiles: np.ndarray
+    grid: tuple
+    model: str = "box"
+    source: str = ""
+    leaf: int = TILE  # the most cells a leaf holds (the cut counts a leaf's cells as evaluations)
+
+    @property
+    def size(self) -> int:
+        return len(self.start)
+
+    @property
+    def cells(self) -> int:
+        return int(self.end[0])
+
+    @property
+    def count(self) -> np.ndarray:
+        return self.end - self.start
+
+    @property
+    def link(self) -> np.ndarray:
+        """(N,) int64: the first child, or -(t + 2) for a leaf of tile t."""
+        return self.packed[:, 15].astype(np.int64)
+
+    @property
+    def left(self) -> np.ndarray:
+        lk = self.link
+        return np.where(lk >= 0, lk, -1)
+
+    @property
+    def right(self) -> np.ndarray:
+        lk = self.link
+        return np.where(lk >= 0, lk + 1, -1)
+
+    @property
+    def is_leaf(self) -> np.ndarray:
+        return self.link < 0
+
+    @property
+    def leaf_tile(self) -> np.ndarray:
+        """(N,) the tile of each leaf, -1 for an inner node."""
+        lk = self.link
+        return np.where(lk < 0, -lk - 2, -1)
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return self.packed[:, 0:3].astype(np.float64)
+
+    @property
+    def axis(self) -> np.ndarray:
+        return self.packed[:, 3:6].astype(np.float64)
+
+    @property
+    def cos_beta(self) -> np.ndarray:
+        return self.packed[:, 6].astype(np.float64)
+
+    @property
+    def power(self) -> np.ndarray:
+        return self.packed[:, 9:12].astype(np.float64)
+
+    @property
+    def power_abs(self) -> np.ndarray:
+        return self.packed[:, 12:15].astype(np.float64)
+
+    @property
+    def luminance(self) -> np.ndarray:
+        return self.power @ LUMINANCE_WEIGHTS
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        """(K, 3) the cells' directions in tree order, staged from the map (formed on first use:
+        48 bytes per cell with :attr:`irradiance`; the cut never asks, the cut with visibility does)."""
+        return self._staged()[0]
+
+    @cached_property
+    def irradiance(self) -> np.ndarray:
+        """(K, 3) their R^Delta in tree order, likewise."""
+        return self._staged()[1]
+
+    def _staged(self):
+        got = self.__dict__.get("_staged_arrays")
+        if got is None:
+            d = np.empty((self.cells, 3))
+            e = np.empty((self.cells, 3))
+            leaf_pos = np.concatenate([[0], np.cumsum(np.prod(self.tiles[self.tile_order][:, [1, 3]], axis=1))])
+            _stage_all(*self.grid, self.tiles, self.tile_order, leaf_pos.astype(np.int64), d, e)
+            d.setflags(write=False)
+            e.setflags(write=False)
+            got = (d, e)
+            object.__setattr__(self, "_staged_arrays", got)
+        return got
+
+
+def grid_tree(quad: MapQuadrature) -> GridTree:
+    """The grid tree of ``quad`` (module docstring), shared by every cut on it in this process (and
+    by another MapQuadrature of the same content while the tree lives).
+
+    On disk (the set-up cache, :mod:`domega.environment.cache`, kind ``gridtree``), keyed by the
+    map's content hash (``EnvironmentMap.radiance_hash``), its storage type, its partition, its
+    ``to_world`` (yaw; the negative policy is in the radiance), the reading and this builder's code;
+    an entry that fails its checks (the cache's checksum, then the shapes here) is rebuilt. The disk
+    is used where the key is free, i.e. the map's hash is already known (``lights`` computes it), or
+    with :data:`DISK`: the key hashes the map in float64 (1.0 CPU-s at 8192x4096), more than the
+    build itself (docs/BENCHMARKS.md, "Grid tree"), so a fresh key would only slow the cut down.
+    """
+    if not isinstance(quad, MapQuadrature):
+        raise DomegaError(f"a grid tree needs a lat-long map under the box reading, got {quad!r}")
+    tree = _trees.get(quad)
+    if tree is not None:
+        return tree
+    from .reference import streamed
+
+    g = streamed(quad, TILE)
+    grid, tiles, tile_axis, tile_sin = g[:9], g[9], g[10], g[11]
+    if 2 * len(tiles) - 1 > MOST_NODES:
+        raise DomegaError(f"a grid tree holds at most {MOST_NODES} nodes; this map has {len(tiles)} tiles")
+    if setup_cache.uses_disk(quad) and (DISK or "radiance_hash" in quad.env.__dict__):
+        memo = _key(quad)
+        tree = _by_key.get(memo)
+        if tree is None:
+            a = setup_cache.load("gridtree", memo, _STORED)
+            tree = _from_arrays(a, quad, grid, tiles) if a is not None else None
+            if tree is None:
+                tree = build(quad, grid, tiles, tile_axis, tile_sin)
+                setup_cache.store("gridtree", memo, {"packed": tree.packed, "start": _small(tree.start),
+                                                     "end": _small(tree.end), "tile_order": _small(tree.tile_order)})
+            _by_key[memo] = tree
+    else:
+        tree = build(quad, grid, tiles, tile_axis, tile_sin)
+    _trees[quad] = tree
+    return tree
+
+
+_STORED = ("packed", "start", "end", "tile_order")
+_trees: "weakref.WeakKeyDictionary[MapQuadrature, GridTree]" = weakref.WeakKeyDictionary()
+_by_key: "weakref.WeakValueDictionary[str, GridTree]" = weakref.WeakValueDictionary()
+
+
+def _key(quad: MapQuadrature) -> str:
+    env = quad.env
+    text = json.dumps({"format": setup_cache.FORMAT, "kind": "gridtree", "radiance": env.radiance_hash,
+                       "dtype": env.radiance.dtype.str, "partition": quad.source, "model": quad.model,
+                       "to_world": np.asarray(env.to_world, dtype=np.float64).tobytes().hex(), "tile": TILE,
+                       "record": RECORD, "eps": CONE_EPS, "code": setup_cache.code_digest(__file__)}, sort_keys=True)
+    return hashlib.blake2b(text.encode(), digest_size=16).hexdigest()
+
+
+def _small(a):
+    return a.astype(np.int32) if len(a) and int(a.max()) < 2**31 else a
+
+
+def _from_arrays(a: dict, quad, grid, tiles) -> GridTree | None:
+    t = len(tiles)
+    n = 2 * t - 1
+    if (a["packed"].shape != (n, RECORD) or a["packed"].dtype != np.float32 or a["start"].shape != (n,)
+            or a["end"].shape != (n,) or a["tile_order"].shape != (t,)):
+        return None
+    start, end = a["start"].astype(np.int64), a["end"].astype(np.int64)
+    if int(end[0]) != quad.size or int(start[0]) != 0:
+        return None
+    packed = _aligned(n)
+    packed[:] = a["packed"]
+    return _tree(packed, start, end, a["tile_order"].astype(np.int64), tiles, grid, quad)
+
+
+def _tree(packed, start, end, tile_order, tiles, grid, quad) -> GridTree:
+    for x in (packed, start, end, tile_order):
+        x.setflags(write=False)
+    return GridTree(packed, start, end, tile_order, tiles, grid, model=quad.model, source=quad.source)
+
+
+def _aligned(n: int) -> np.ndarray:
+    """An (n, 16) float32 array whose records start on 64-byte boundaries (one cache line each)."""
+    buf = np.empty(n * RECORD + RECORD, dtype=np.float32)
+    off = (-buf.ctypes.data % 64) // 4
+    return buf[off:off + n * RECORD].reshape(n, RECORD)
+
+
+def build(quad, grid, tiles, tile_axis, tile_sin) -> GridTree:
+    """The grid tree from the map's staging arguments and its tiles and cones (no cache)."""
+    stats = _tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), CHUNK)
+    order, start, end, left, right, _ = kd_nodes(np.ascontiguousarray(tile_axis), 1, False)
+    tile_cos = np.where(tile_sin <= 1.0, np.sqrt(np.maximum(0.0, 1.0 - tile_sin * tile_sin)), -1.0)
+    counts = (tiles[:, 1].astype(np.int64) * tiles[:, 3])[order]
+    pos = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    power, power_abs, centroid, axis, cos_beta = _node_stats(order, start, end, left, stats, tile_axis, tile_cos)
+    packed = _aligned(len(start))
+    pack(packed, power, power_abs, centroid, axis, cos_beta, np.where(left >= 0, left, -(order[start] + 2)))
+    return _tree(packed, pos[start], pos[end], order, tiles, grid, quad)
+
+
+def pack(out, power, power_abs, centroid, axis, cos_beta, link) -> None:
+    """Round the float64 node statistics into float32 records ``out`` (N, 16) with the margins of
+    the module docstring: the cone about the stored axis holds the node's, |power| rounded up."""
+    _pack(out, power, power_abs, centroid, axis, cos_beta, np.ascontiguousarray(link, dtype=np.int64))
+    if not np.array_equal(out[:, 15].astype(np.int64), link):
+        raise DomegaError("a grid tree's links must fit a float32 exactly")
+
+
+@njit(inline="always", cache=True)
+def _down(x):
+    f = np.float32(x)
+    return np.nextafter(f, np.float32(-np.inf)) if np.float64(f) > x else f
+
+
+@njit(inline="always", cache=True)
+def _up(x):
+    f = np.float32(x)
+    return np.nextafter(f, np.float32(np.inf)) if np.float64(f) < x else f
+
+
+@njit(cache=True)
+def _pack(out, power, power_abs, centroid, axis, cos_beta, link):
+    half = 0.5 * np.pi
+    for i in range(out.shape[0]):
+        a0, a1, a2 = np.float32(axis[i, 0]), np.float32(axis[i, 1]), np.float32(axis[i, 2])
+        h0, h1, h2 = np.float64(a0), np.float64(a1), np.float64(a2)
+        ln = np.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
+        e0, e1, e2 = axis[i, 0] - h0 / ln, axis[i, 1] - h1 / ln, axis[i, 2] - h2 / ln
+        delta = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) * 1.001 + 1e-12  # the angle to the stored axis, from the chord
+        cb = min(1.0, max(-1.0, cos_beta[i]))
+        sb = np.sqrt(max(0.0, 1.0 - cb * cb))
+        beta = np.arccos(cb) + delta
+        for c in range(3):
+            out[i, c] = np.float32(centroid[i, c])
+            out[i, 9 + c] = np.float32(power[i, c])
+            out[i, 12 + c] = _up(power_abs[i, c])
+        out[i, 3], out[i, 4], out[i, 5] = a0, a1, a2
+        if beta >= half or cb <= 0.0:
+            out[i, 6] = -1.0
+            out[i, 7] = 1.0
+        else:
+            # cos(beta + delta) >= cb (1 - delta^2 / 2) - sb delta, sin(beta + delta) <= sb + cb delta
+            out[i, 6] = _down(cb * (1.0 - 0.5 * delta * delta) - sb * delta - 1e-16)
+            out[i, 7] = _up(min(1.0, sb + cb * delta + 1e-16))
+        out[i, 8] = _up(min(beta, np.pi))
+        out[i, 15] = np.float32(link[i])
+
+
+# ---- kernels ------------------------------------------------------------------------------
+
+
+@njit(parallel=True, cache=True)
+def _tile_pass(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, chunk):
+    """Per tile: power 0:3, |power| 3:6, energy moment 6:9, direction sum 9:12, weight sum 12.
+
+    The sums over the tile's cells of R^Delta_k = R_k dw_j, its |.|, w_k d_k (w_k = dw_j lum|R_k|)
+    and d_k, with d_k = rot (st_j sp_i, ct_j, -st_j cp_i) (the staged direction,
+    :func:`~domega.estimator.staging.stage_tile`), factored row by row: each row's sums of R, |R|,
+    lum|R|, lum|R| sp_i and lum|R| cp_i times its own constants, and the rotation applied once per
+    tile. One read of each cell's three floats, no per-cell store; each tile's sums in a fixed order,
+    so any thread count gives the same bits.
+    """
+    nt = tiles.shape[0]
+    stats = np.zeros((nt, 13))
+    for c in prange((nt + chunk - 1) // chunk):
+        for t in range(c * chunk, min(nt, (c + 1) * chunk)):
+            j0, nr, i0, nc = tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3]
+            ssp = 0.0
+            scp = 0.0
+            for b in range(nc):
+                ssp += sp[i0 + b]
+                scp += cp[i0 + b]
+            p0 = p1 = p2 = a0 = a1 = a2 = m0 = m1 = m2 = d0 = d1 = d2 = ws = 0.0
+            for a in range(nr):
+                j = j0 + a
+                base = j * width + i0
+                r0 = r1 = r2 = q0 = q1 = q2 = lum = ls = lc = 0.0
+                for b in range(nc):
+                    x0 = np.float64(radiance[base + b, 0])
+                    x1 = np.float64(radiance[base + b, 1])
+                    x2 = np.float64(radiance[base + b, 2])
+                    u = wl[0] * abs(x0) + wl[1] * abs(x1) + wl[2] * abs(x2)
+                    r0 += x0
+                    r1 += x1
+                    r2 += x2
+                    q0 += abs(x0)
+                    q1 += abs(x1)
+                    q2 += abs(x2)
+                    lum += u
+                    ls += u * sp[i0 + b]
+                    lc += u * cp[i0 + b]
+                wj, sj, cj = row_sa[j], st[j], ct[j]
+                p0 += wj * r0
+                p1 += wj * r1
+                p2 += wj * r2
+                a0 += wj * q0
+                a1 += wj * q1
+                a2 += wj * q2
+                ws += wj * lum
+                m0 += wj * sj * ls
+                m1 += wj * cj * lum
+                m2 -= wj * sj * lc
+                d0 += sj * ssp
+                d1 += nc * cj
+                d2 -= sj * scp
+            if turned:
+                m0, m1, m2 = (rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2, rot[1, 0] * m0 + rot[1, 1] * m1
+                              + rot[1, 2] * m2, rot[2, 0] * m0 + rot[2, 1] * m1 + rot[2, 2] * m2)
+                d0, d1, d2 = (rot[0, 0] * d0 + rot[0, 1] * d1 + rot[0, 2] * d2, rot[1, 0] * d0 + rot[1, 1] * d1
+                              + rot[1, 2] * d2, rot[2, 0] * d0 + rot[2, 1] * d1 + rot[2, 2] * d2)
+            stats[t, 0], stats[t, 1], stats[t, 2], stats[t, 3], stats[t, 4], stats[t, 5] = p0, p1, p2, a0, a1, a2
+            stats[t, 6], stats[t, 7], stats[t, 8], stats[t, 9], stats[t, 10], stats[t, 11] = m0, m1, m2, d0, d1, d2
+            stats[t, 12] = ws
+    return stats
+
+
+@njit(inline="always", cache=True)
+def _outer_cos(axis, node, bx, by, bz, cb, sb):
+    # cos(angle(axis[node], b) + beta_b), -1 where that reaches pi
+    ct = min(1.0, max(-1.0, axis[node, 0] * bx + axis[node, 1] * by + axis[node, 2] * bz))
+    if ct <= -cb:
+        return -1.0
+    return ct * cb - np.sqrt(1.0 - ct * ct) * sb
+
+
+@njit(cache=True)
+def _node_stats(order, start, end, left, stats, tile_axis, tile_cos):
+    """Per node (leaves up): power, |power|, energy centroid, cone axis and cos(beta) (module docstring)."""
+    n = start.shape[0]
+    acc = np.zeros((n, 13))
+    centroid = np.zeros((n, 3))
+    axis = np.zeros((n, 3))
+    cos_beta = np.ones(n)
+    for node in range(n - 1, -1, -1):  # children after their parent
+        a = left[node]
+        if a < 0:
+            t = order[start[node]]
+            for c in range(13):
+                acc[node, c] = stats[t, c]
+            for c in range(3):
+                axis[node, c] = tile_axis[t, c]
+            cos_beta[node] = tile_cos[t]  # the tile's closed-form cone (grid_cones), its margin included
+        else:
+            for c in range(13):
+                acc[node, c] = acc[a, c] + acc[a + 1, c]
+            ln = np.sqrt(acc[node, 9] ** 2 + acc[node, 10] ** 2 + acc[node, 11] ** 2)
+            if ln > 1e-12:
+                for c in range(3):
+                    axis[node, c] = acc[node, 9 + c] / ln
+            else:
+                axis[node, 0] = 1.0
+        lm = np.sqrt(acc[node, 6] ** 2 + acc[node, 7] ** 2 + acc[node, 8] ** 2)
+        if lm > 1e-12 * acc[node, 12] and lm > 0.0:
+            for c in range(3):
+                centroid[node, c] = acc[node, 6 + c] / lm
+        else:
+            for c in range(3):
+                centroid[node, c] = axis[node, c]
+    # An inner node's cone: about its axis, the half-angle that holds every tile cone below it (its
+    # tiles are the leaf ranks start:end), max over them of angle(axis, axis_L) + beta_L, where it has
+    # at most EXACT_TILES tiles; above, the same over its two children's cones (which hold their
+    # tiles): O(T log EXACT_TILES + N) in all, within a child's width of the exact cone at the top.
+    sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
+    tile_sin = np.sqrt(np.maximum(0.0, 1.0 - tile_cos * tile_cos))
+    for node in range(n - 1, -1, -1):  # children first
+        a = left[node]
+        if a < 0:
+            continue
+        cmin = 1.0
+        if end[node] - start[node] <= EXACT_TILES:
+            for r in range(start[node], end[node]):
+                t = order[r]
+                cmin = min(cmin, _outer_cos(axis, node, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2],
+                                            tile_cos[t], tile_sin[t]))
+        else:
+            for ch in (a, a + 1):
+                cmin = min(cmin, _outer_cos(axis, node, axis[ch, 0], axis[ch, 1], axis[ch, 2], cos_beta[ch],
+                                            sin_beta[ch]))
+        cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
+        sin_beta[node] = np.sqrt(max(0.0, 1.0 - cos_beta[node] * cos_beta[node]))
+    return acc[:, 0:3].copy(), acc[:, 3:6].copy(), centroid, axis, cos_beta
+
+
+@njit(cache=True)
+def _stage_all(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, tile_order, leaf_pos, d, e):
+    x = np.empty(TILE)
+    y = np.empty(TILE)
+    z = np.empty(TILE)
+    er = np.empty(TILE)
+    eg = np.empty(TILE)
+    eb = np.empty(TILE)
+    for r in range(tile_order.shape[0]):
+        t = tile_order[r]
+        stage_tile(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t, 0], tiles[t, 1], tiles[t, 2],
+                   tiles[t, 3], x, y, z, er, eg, eb)
+        p0 = leaf_pos[r]
+        for q in range(leaf_pos[r + 1] - p0):
+            d[p0 + q, 0] = x[q]
+            d[p0 + q, 1] = y[q]
+            d[p0 + q, 2] = z[q]
+            e[p0 + q, 0] = er[q]
+            e[p0 + q, 1] = eg[q]
+            e[p0 + q, 2] = eb[q]
