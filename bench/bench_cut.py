@@ -44,9 +44,12 @@ from domega.analysis.metrics import relative_l2  # noqa: E402
 from domega.brdf import parse_brdf  # noqa: E402
 from domega.environment import EnvironmentMap, quadrature  # noqa: E402
 from domega.environment.io import load_environment  # noqa: E402
-from domega.estimator.cut import BUCKET, cut, cut_tree  # noqa: E402
+from domega.estimator.cut import cut, cut_tree  # noqa: E402
 from domega.estimator.reference import reference  # noqa: E402
 from domega.estimator.registry import CUT_TOL  # noqa: E402
+from domega.environment.readings import MapQuadrature  # noqa: E402
+from domega.estimator import grid_tree as grid_module  # noqa: E402
+from domega.estimator import reference as reference_module  # noqa: E402
 from domega.selection import tree as tree_module  # noqa: E402
 from domega.selection.tree import BLOCK, block_tree, quadrature_tree  # noqa: E402
 from domega.shading import orthographic_sphere  # noqa: E402
@@ -95,6 +98,7 @@ def warm(brdfs):
     q = quadrature(env)
     t = quadrature_tree(q)
     bt = cut_tree(q)
+    bq = quadrature_tree(q, block=BLOCK)
     block_tree(q.directions[:1000], q.irradiance[:1000])
     pts = orthographic_sphere(4)
     for b in brdfs:
@@ -102,6 +106,7 @@ def warm(brdfs):
         cut(t, b, pts)
         cut(t, b, pts, bucket=0)
         cut(bt, b, pts)
+        cut(bq, b, pts)
 
 
 def block_maps(maps, brdfs, res: int, loads: list) -> tuple[list[str], list[dict]]:
@@ -110,7 +115,7 @@ def block_maps(maps, brdfs, res: int, loads: list) -> tuple[list[str], list[dict
     for path in maps:
         env = upsampled(path, 1)
         quad = quadrature(env)
-        tree = cut_tree(quad)  # the cut's own: the block tree
+        tree = cut_tree(quad)  # the cut's own: the grid tree (lat-long, box reading)
         for spec, brdf in zip(BRDFS, brdfs):
             ref, tr, cr, *l1 = timed(lambda: reference(quad, brdf, points).radiance)
             est, tc, cc, *l2 = timed(lambda: cut(tree, brdf, points))
@@ -124,8 +129,8 @@ def block_maps(maps, brdfs, res: int, loads: list) -> tuple[list[str], list[dict
 
 def table_maps(rows: list, k: int, res: int, p: int) -> list[str]:
     lines = [f"**Every shared map at 512x256** (K = {k}), orthographic sphere {res}x{res} "
-             f"(P = {p}), default `--tol` {CUT_TOL:g}, the block tree (leaves of {BLOCK} points, summed "
-             f"exactly when refined, as are nodes of at most {BUCKET}); times are one run "
+             f"(P = {p}), default `--tol` {CUT_TOL:g}, the cut's own tree: the grid tree (leaves the map's "
+             f"grid tiles of at most {BLOCK} cells, staged from the map and summed exactly when refined); times are one run "
              "each (wall, 2 threads, and CPU-s = user+sys). 'evaluated' = node visits + points summed "
              "exactly in buckets, per shading point.", "",
              "| map | BRDF | rel. L2 error | bound held | evaluated / pt (of which bucket points) "
@@ -163,7 +168,7 @@ def block_visits(maps, brdfs, res: int, loads: list) -> list[str]:
         for path in maps:
             quad = quadrature(upsampled(path, 1))
             tree = quadrature_tree(quad)
-            btree = cut_tree(quad)
+            btree = quadrature_tree(quad, block=BLOCK)  # the block tree (a lat-long map's cut takes the grid tree)
             for spec, brdf in zip(BRDFS, brdfs):
                 _, _, cr, *l1 = timed(lambda: reference(quad, brdf, points))
                 est, _, cc, *l2 = timed(lambda: cut(tree, brdf, points, bucket=0))
@@ -208,6 +213,21 @@ def table_visits(out: list) -> list[str]:
     return lines
 
 
+def fresh_tree(quad):
+    """The cut's tree of ``quad`` built without any cache: the grid tree of a lat-long map under the box
+    reading (built from the float32 map, its tiles and cones included), else the block tree."""
+    if isinstance(quad, MapQuadrature):
+        reference_module._grids.clear()
+        grid, tiles, axis, sin = _grid_parts(quad)
+        return grid_module.build(quad, (grid_module._readonly(grid[0]),) + grid[1:], tiles, axis, sin)
+    return block_tree(quad.directions, quad.irradiance, BLOCK)
+
+
+def _grid_parts(quad):
+    g = reference_module.streamed(quad, grid_module.TILE)
+    return g[:9], g[9], g[10], g[11]
+
+
 def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list, maps8k=(), res8k: int = 32,
                   ref8k: bool = True) -> list[str]:
     rows = []
@@ -217,11 +237,13 @@ def block_scaling(maps2k, maps4k, brdfs, res2k: int, res4k: int, loads: list, ma
         path = HDRI / f"{name}.exr"
         points = orthographic_sphere(res)
         quad = quadrature(upsampled(path, f))
-        _, _, cbuild, *l0 = timed(lambda: block_tree(quad.directions, quad.irradiance, BLOCK))  # no cache
+        _, _, cbuild, *l0 = timed(lambda: fresh_tree(quad))  # the cut's tree, built (no cache)
         cut_tree(quad)  # built and stored in the set-up cache if it is not there
         tree_module._trees.clear()  # as a new process: nothing in memory
         tree_module._by_digest.clear()
-        tree, tb, cb, *l00 = timed(lambda: cut_tree(quad))  # the cut's tree, read from the set-up cache
+        grid_module._trees.clear()
+        grid_module._by_key.clear()
+        tree, tb, cb, *l00 = timed(lambda: cut_tree(quad))  # the cut's tree as a new process gets it
         loads += l0 + l00
         specs = [(spec, brdf) for spec, brdf in zip(BRDFS, brdfs) if not (f >= 8 and spec == BRDFS[1])]  # 4K+: two
         cuts = {}
@@ -318,10 +340,10 @@ def table_before(before: str, visits: list, scaling: list) -> list[str]:
 
 def table_scaling(rows: list) -> list[str]:
     lines = ["", "**Scaling in K**: shared maps box-upsampled (each pixel f x f: the same lighting on f^2 more "
-             "cells), default `--tol`; the cut's block tree is read from the set-up cache ('tree CPU s', not counted "
-             "in the cut's time: the file's read and check, the memory cleared as in a new process, the quadrature's "
-             "digest, kept per quadrature and shared with the reference's tiling, excluded; 'built CPU s': the same "
-             "tree built without the cache). 'growth' is the exponent e of the cut's CPU time per shading point, t ~ K^e, against the same "
+             "cells), default `--tol`; the cut's tree is the grid tree (leaves the grid tiles, staged from the map; "
+             "CONV-CUT), taken as a new process takes it ('tree CPU s', not counted in the cut's time: built, since "
+             "its build costs less than the map's hash that a cache key needs; 'built CPU s': the same build, its "
+             "tiles and cones included, alone). 'growth' is the exponent e of the cut's CPU time per shading point, t ~ K^e, against the same "
              f"map at 512x256 on the same sphere (ceiling {GROWTH_CEILING}).", "",
              "| map | size | K | sphere | BRDF | tree CPU s | built CPU s | ref wall / CPU s | cut wall / CPU s | ref/cut CPU | "
              "rel. L2 | bound held | node visits / pt | bucket points / pt | growth |",

@@ -14,8 +14,9 @@ a child process of its own, whose peak RSS comes from ``os.wait4`` and whose CPU
 * step rows (one child per size, in-process timings): OpenImageIO's read alone (the yardstick of
   the issue's ratios), ``read_image``, the non-finite policy, the negative policy (``absorb``),
   ``load_environment`` whole, the box and bilinear quadratures, the reference's k-d tiling and the
-  cut's light tree (built, not read from the set-up cache: the block tree the cut uses, and the
-  full median tree, one point per leaf, that a ``--count`` budget uses);
+  cut's light trees (built, not read from the set-up cache: the grid tree the cut uses on a lat-long
+  map under the box reading, built from the float32 map; the block tree it uses on other readings;
+  and the full median tree, one point per leaf, that a ``--count`` budget uses);
 * whole processes, with a warm kernel cache and an empty set-up cache: ``domega --version``,
   ``domega info``, ``domega lights --method median_cut --count 256``, ``domega render`` (box
   reference) and ``domega render --estimator cut`` on a small sphere (its size per row), with the
@@ -168,6 +169,10 @@ def too_big(what: str, cells: int) -> str:
             f"per cell, over the bench's {MAX_BYTES / 1e9:.1f} GB")
 
 
+#: the row of the cut's grid tree (estimator.grid_tree: leaves the grid tiles, built from the float32 map)
+GRID_ROW = "light tree (cut, grid tiles; the cut's on a lat-long map)"
+
+
 def child_steps(path: str, bilinear: bool) -> None:
     """In a child: time each set-up step on ``path``; print one JSON object."""
     import resource
@@ -194,8 +199,16 @@ def child_steps(path: str, bilinear: bool) -> None:
     from domega.environment.policies import apply_negative, apply_nonfinite
     from domega.environment.readings import quadrature
     from domega.estimator.reference import TILE, _build_tiling
+    from domega.estimator import grid_tree as grid_module
     from domega.selection.tree import BLOCK, block_tree, light_tree
     from domega.sphere import LatLong
+
+    def grid_build(quad):  # the cut's tree of a lat-long map under the box reading, from the map (no cache)
+        from domega.estimator import reference
+
+        reference._grids.clear()
+        grid_module._trees.clear()
+        return grid_module.grid_tree(quad)
 
     # Warm-up: compile or load every kernel on a small map, read the file once (page cache).
     small = LatLong(64, 32)
@@ -205,6 +218,7 @@ def child_steps(path: str, bilinear: bool) -> None:
     _build_tiling(q, TILE)
     light_tree(q.directions, q.irradiance)
     block_tree(q.directions, q.irradiance, BLOCK)
+    grid_build(q)
     del env, q
     px = oiio_read()
     del px
@@ -232,6 +246,7 @@ def child_steps(path: str, bilinear: bool) -> None:
         print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
         return
     q = timed("quadrature, box", lambda: quadrature(env, "box"))
+    timed(GRID_ROW, lambda: grid_build(q))  # before anything forms the quadrature's per-cell arrays
     if bilinear and "quadrature, bilinear 2x2" not in rows:
         from domega.errors import DomegaError
 

@@ -33,10 +33,10 @@ from domega.brdf.model import Lobe
 from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
 from domega.errors import DomegaError
 from domega.brdf.fresnel import conductor_minimum, conductor_table, fresnel_conductor_interval, fresnel_schlick_interval
-from domega.estimator.cut import BUCKET, CutEstimate, _cut_kernels, cap_range, cut, half_range
+from domega.estimator.cut import BUCKET, CutEstimate, _cut_kernels, cap_range, cut, cut_tree, half_range
 from domega.estimator.registry import CUT_TOL
 from domega.estimator.reference import Estimate, evaluate_brdf, reference
-from domega.selection.tree import BLOCK, SPLITS, light_tree, quadrature_tree
+from domega.selection.tree import SPLITS, light_tree, quadrature_tree
 from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
 from domega.sphere import Cubemap, HEALPix, LatLong
 
@@ -357,8 +357,9 @@ def test_environment_quadrature_and_tree_inputs_agree():
     brdf = parse_brdf(BRDFS[0])
     a = cut(env, brdf, POINTS, tol=0.1)
     b = cut(quadrature(env), brdf, POINTS, tol=0.1)
-    # A map or a quadrature gets the block tree (default bucket, no budget): the same as passing it.
-    c = cut(quadrature_tree(quadrature(env), block=BLOCK), brdf, POINTS, tol=0.1)
+    # A map or a quadrature gets the cut's tree (default bucket, no budget): the same as passing it
+    # (a lat-long map under the box reading: the grid tree, issue 13; other readings the block tree).
+    c = cut(cut_tree(quadrature(env)), brdf, POINTS, tol=0.1)
     np.testing.assert_array_equal(a.radiance, b.radiance)
     np.testing.assert_array_equal(a.radiance, c.radiance)
     bil = cut(env, brdf, POINTS, tol=0.0, model="bilinear")

@@ -22,6 +22,7 @@ import pytest
 from domega.brdf import parse_brdf
 from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
 from domega.estimator.cut import BUCKET, cut, cut_tree, final_cut
+from domega.estimator.grid_tree import GridTree
 from domega.estimator.reference import reference
 from domega.selection import tree as tree_module
 from domega.selection.tree import BLOCK, block_tree, quadrature_tree
@@ -149,10 +150,15 @@ def test_the_final_cut_of_a_block_tree_covers_each_cell_once():
 
 def test_which_tree_a_map_gets():
     env = lamp_env(LatLong(32, 16), 4)
-    quad = quadrature(env)
+    # A lat-long map under the box reading gets the grid tree (issue 13: tests/test_cut_grid.py); the
+    # same quadrature held as arrays, like every other partition and reading, the block tree.
+    assert isinstance(cut_tree(env), GridTree) and cut_tree(env).leaf == BLOCK
+    np.testing.assert_array_equal(cut(env, parse_brdf(BRDFS[1]), POINTS, tol=0.1).radiance,
+                                  cut(cut_tree(env), parse_brdf(BRDFS[1]), POINTS, tol=0.1).radiance)
+    quad = quadrature(env).as_arrays()
     brdf = parse_brdf(BRDFS[1])
     assert cut_tree(quad).leaf == BLOCK and cut_tree(quad, split="midpoint").leaf == 1
-    a = cut(env, brdf, POINTS, tol=0.1)
+    a = cut(quad, brdf, POINTS, tol=0.1)
     np.testing.assert_array_equal(a.radiance, cut(quadrature_tree(quad, block=BLOCK), brdf, POINTS, tol=0.1).radiance)
     b = cut(quad, brdf, POINTS, tol=0.1, budget=40)  # a budget counts nodes: the full tree
     np.testing.assert_array_equal(b.radiance, cut(quadrature_tree(quad), brdf, POINTS, tol=0.1, budget=40).radiance)

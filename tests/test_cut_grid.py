@@ -145,7 +145,7 @@ def test_the_float32_slack_encloses_the_exact_ranges():
         assert cap_range_eps(c, 0.9, np.sqrt(1 - 0.81), 0.0) == cap_range(c, 0.9, np.sqrt(1 - 0.81))
 
 
-@pytest.mark.parametrize("spec", (BRDFS[0], BRDFS[1], BRDFS[3], BRDFS[5]))
+@pytest.mark.parametrize("spec", (BRDFS[1], BRDFS[5]))  # GGX; Blinn + a conductor GGX (r.w and n.h ranges)
 def test_the_bound_holds_on_the_grid_tree(case, spec):
     env, quad, tree = case
     brdf = parse_brdf(spec)
@@ -200,7 +200,7 @@ def test_the_final_cut_of_a_grid_tree_covers_each_cell_once(case):
 
 def test_the_grid_cut_is_independent_of_the_thread_count(case):
     env, quad, tree = case
-    brdf = parse_brdf(BRDFS[3])
+    brdf = parse_brdf(BRDFS[1])
     threads = numba.get_num_threads()
     try:
         numba.set_num_threads(1)

@@ -198,7 +198,7 @@ def grid_tree(quad: MapQuadrature) -> GridTree:
     from .reference import streamed
 
     g = streamed(quad, TILE)
-    grid, tiles, tile_axis, tile_sin = g[:9], g[9], g[10], g[11]
+    grid, tiles, tile_axis, tile_sin = (_readonly(g[0]),) + g[1:9], g[9], g[10], g[11]
     if 2 * len(tiles) - 1 > MOST_NODES:
         raise DomegaError(f"a grid tree holds at most {MOST_NODES} nodes; this map has {len(tiles)} tiles")
     if setup_cache.uses_disk(quad) and (DISK or "radiance_hash" in quad.env.__dict__):
@@ -221,6 +221,16 @@ def grid_tree(quad: MapQuadrature) -> GridTree:
 _STORED = ("packed", "start", "end", "tile_order")
 _trees: "weakref.WeakKeyDictionary[MapQuadrature, GridTree]" = weakref.WeakKeyDictionary()
 _by_key: "weakref.WeakValueDictionary[str, GridTree]" = weakref.WeakValueDictionary()
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    """``a`` as a read-only view (the same memory): a map's pixels are read-only when loaded from a
+    file and may be writable when made in memory; one array type, so the kernels compile once."""
+    if not a.flags.writeable:
+        return a
+    v = a.view()
+    v.setflags(write=False)
+    return v
 
 
 def _key(quad: MapQuadrature) -> str:
@@ -436,27 +446,44 @@ def _node_stats(order, start, end, left, stats, tile_axis, tile_cos):
                 centroid[node, c] = axis[node, c]
     # An inner node's cone: about its axis, the half-angle that holds every tile cone below it (its
     # tiles are the leaf ranks start:end), max over them of angle(axis, axis_L) + beta_L, where it has
-    # at most EXACT_TILES tiles; above, the same over its two children's cones (which hold their
-    # tiles): O(T log EXACT_TILES + N) in all, within a child's width of the exact cone at the top.
-    sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
+    # at most EXACT_TILES tiles (the "groups"); above, the same max over the cones of the groups below
+    # it (each holds its tiles; they partition the ranks in order, so a node's groups are a run):
+    # O(T log EXACT_TILES + (T / EXACT_TILES) depth) in all.
     tile_sin = np.sqrt(np.maximum(0.0, 1.0 - tile_cos * tile_cos))
     for node in range(n - 1, -1, -1):  # children first
-        a = left[node]
-        if a < 0:
-            continue
-        cmin = 1.0
-        if end[node] - start[node] <= EXACT_TILES:
+        if left[node] >= 0 and end[node] - start[node] <= EXACT_TILES:
+            cmin = 1.0
             for r in range(start[node], end[node]):
                 t = order[r]
                 cmin = min(cmin, _outer_cos(axis, node, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2],
                                             tile_cos[t], tile_sin[t]))
-        else:
-            for ch in (a, a + 1):
-                cmin = min(cmin, _outer_cos(axis, node, axis[ch, 0], axis[ch, 1], axis[ch, 2], cos_beta[ch],
-                                            sin_beta[ch]))
+            cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
+    parent = np.full(n, -1, dtype=np.int64)
+    for node in range(n):
+        if left[node] >= 0:
+            parent[left[node]] = node
+            parent[left[node] + 1] = node
+    group_of = np.empty(order.shape[0], dtype=np.int64)  # the group of each leaf rank
+    groups = np.empty(order.shape[0], dtype=np.int64)
+    ng = 0
+    for node in range(n):  # a group: a node of at most EXACT_TILES tiles whose parent has more
+        if end[node] - start[node] <= EXACT_TILES and (node == 0 or end[parent[node]] - start[parent[node]]
+                                                       > EXACT_TILES):
+            groups[ng] = node
+            ng += 1
+    groups = groups[:ng][np.argsort(start[groups[:ng]])]
+    for g in range(ng):
+        group_of[start[groups[g]]:end[groups[g]]] = g
+    sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
+    for node in range(n):
+        if end[node] - start[node] <= EXACT_TILES:
+            continue
+        cmin = 1.0
+        for g in range(group_of[start[node]], group_of[end[node] - 1] + 1):
+            m = groups[g]
+            cmin = min(cmin, _outer_cos(axis, node, axis[m, 0], axis[m, 1], axis[m, 2], cos_beta[m], sin_beta[m]))
         cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
-        sin_beta[node] = np.sqrt(max(0.0, 1.0 - cos_beta[node] * cos_beta[node]))
-    return acc[:, 0:3].copy(), acc[:, 3:6].copy(), centroid, axis, cos_beta
+    return acc[:, 0:3], acc[:, 3:6], centroid, axis, cos_beta
 
 
 @njit(cache=True)

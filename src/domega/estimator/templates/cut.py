@@ -25,7 +25,7 @@ from domega.estimator.templates._placeholders import _NEEDS_NH, _NEEDS_RW, brdf,
 
 
 @njit(inline="always", cache=True, error_model="numpy")
-def _node(p, pb, nodes, i, nx, ny, nz, ox, oy, oz, rx, ry, rz, co, eps_c, eps_p):
+def _node(p, pb, nodes, i, nx, ny, nz, ox, oy, oz, rx, ry, rz, co, eps_c=0.0, eps_p=0.0):
     """(estimate rgb, bound rgb) of node i (its record ``nodes[i]``, LightTree.packed or GridTree.packed)
     as a point light at its energy centroid. ``eps_c``, ``eps_p``: 0 for float64 records; for float32
     ones (the grid tree) the slack on the cone's cosines and the relative rounding of the power
