@@ -89,8 +89,9 @@ def upsampled(path: Path, f: int) -> EnvironmentMap:
     if f == 1:
         return base
     img = base.image
-    return EnvironmentMap.from_image(LatLong(img.shape[1] * f, img.shape[0] * f),
-                                     np.repeat(np.repeat(img, f, axis=0), f, axis=1))
+    up = np.repeat(np.repeat(img, f, axis=0), f, axis=1).reshape(-1, 3)
+    up.setflags(write=False)  # kept float32 and in place, as a map read from a file is (one kernel type)
+    return EnvironmentMap(LatLong(img.shape[1] * f, img.shape[0] * f), up)
 
 
 def warm(brdfs):
@@ -194,7 +195,8 @@ def table_visits(out: list) -> list[str]:
     lines = ["", f"**Cost of a node visit** (one thread, CPU time; a visit is the BRDF at the centroid, the enclosure "
              f"over the cone and the queue work), same maps and sphere, against the float64 reference's (point, "
              f"cell) pair on one thread in the same run. Ceiling: {VISIT_CEILING}x. 'full tree': one point per "
-             f"leaf, buckets off, every evaluation a visit. 'block tree' (the default path): the cut's CPU time "
+             f"leaf, buckets off, every evaluation a visit. 'block tree' (the cut's tree on readings other than a "
+             f"lat-long map's box reading, whose grid tree is in the section 'Grid tree'): the cut's CPU time "
              f"less its bucket points at 'ns per bucket point' (measured by the same kernel summing the root's "
              f"K points), per visit.", "",
              "| map | BRDF | full tree: visits / pt | ns per visit | block tree: visits / pt | ns per visit | "
@@ -282,7 +284,7 @@ def floors(maps: list, visits: list, scaling: list) -> list[str]:
     out = []
     if visits:
         worst = max(visits, key=lambda r: r["ns_block"] / r["ns_pair"])
-        out.append(f"- Node visit <= {VISIT_CEILING}x a float64 reference pair (block tree, the default path): "
+        out.append(f"- Node visit <= {VISIT_CEILING}x a float64 reference pair (block tree): "
                    f"worst {worst['ns_block'] / worst['ns_pair']:.0f}x ({worst['map']}, `{worst['brdf']}`): "
                    f"{'met' if worst['ns_block'] / worst['ns_pair'] <= VISIT_CEILING else 'NOT met'}.")
     small = [r for r in maps] + [r for r in scaling if r["w"] == 512]

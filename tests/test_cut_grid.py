@@ -99,10 +99,13 @@ def test_every_cell_is_inside_its_nodes_cone_as_stored(case):
     pos = np.concatenate([np.arange(tree.start[i], tree.end[i]) for i in range(tree.size)])
     c = np.einsum("kc,kc->k", d[pos], a[depth_first])
     assert np.all(c >= cb[depth_first] - 1e-12), float((c - cb[depth_first]).min())
-    # Unit vectors, and float32 cone angles that still hold it (beta >= arccos(cos beta)).
+    # Unit vectors, and the stored half-angle (half_range's) holds them too: angle(d, axis) <= beta.
     assert np.allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-14)
-    wide = cb <= 0.0
-    assert np.all(tree.packed[~wide, 8] >= np.arccos(cb[~wide]) - 1e-7)
+    ax = a[depth_first]
+    angle = np.arctan2(np.linalg.norm(np.cross(d[pos], ax), axis=1), c)
+    beta = tree.packed[depth_first, 8].astype(np.float64)
+    narrow = cb[depth_first] > 0.0
+    assert np.all(angle[narrow] <= beta[narrow] + 1e-12), float((angle - beta)[narrow].max())
 
 
 def test_the_float32_slack_encloses_the_exact_ranges():
@@ -166,7 +169,8 @@ def test_a_map_gets_the_grid_tree_and_shares_it():
     env = signed_map(32, 16, 3, negative=False)
     quad = quadrature(env)
     tree = cut_tree(env)
-    assert isinstance(tree, GridTree) and cut_tree(quad) is tree and cut_tree(env) is tree  # one per map
+    assert isinstance(tree, GridTree) and cut_tree(env) is tree  # repeated cuts on a map share its tree
+    assert isinstance(cut_tree(quad), GridTree) and cut_tree(quad) is cut_tree(quad)
     assert not isinstance(cut_tree(quad, block=1), GridTree)  # a budget's full tree
     brdf = parse_brdf(BRDFS[1])
     a = cut(env, brdf, POINTS, tol=0.1)
@@ -182,7 +186,8 @@ def test_the_final_cut_of_a_grid_tree_covers_each_cell_once(case):
     est, ptr, idx, val = final_cut(tree, brdf, POINTS, tol=0.05, capacity=8)
     assert np.array_equal(est.radiance, plain.radiance)
     sums = np.array([val[ptr[s]:ptr[s + 1]].sum(axis=0) for s in range(POINTS.size)])
-    np.testing.assert_allclose(sums, plain.radiance, rtol=1e-12, atol=1e-300)
+    scale = np.array([np.abs(val[ptr[s]:ptr[s + 1]]).sum(axis=0) for s in range(POINTS.size)])  # signed terms cancel
+    assert np.all(np.abs(sums - plain.radiance) <= 1e-12 * scale + 1e-300)
     for s in range(0, POINTS.size, 5):
         if est.cut_size[s] == 0:
             continue

@@ -22,6 +22,7 @@ from domega.environment import quadrature as _quadrature
 from domega.environment import cache as setup_cache
 from domega.environment.io import load_environment, write_exr
 from domega.estimator import reference as ref
+from domega.estimator import grid_tree as gt
 from domega.estimator.cut import cut
 from domega.selection import tree as tr
 from domega.shading import orthographic_sphere
@@ -71,6 +72,13 @@ def disk(tmp_path, monkeypatch):
     monkeypatch.setattr(tr, "light_tree", counted_tree)
     monkeypatch.setattr(tr, "block_tree", counted_block_tree)
     monkeypatch.setattr(ref, "tile_order", counted_order)
+    grid_build = gt.build
+
+    def counted_grid_build(*a, **k):  # the cut's tree of a lat-long map under the box reading (issue 13)
+        calls["tree"] += 1
+        return grid_build(*a, **k)
+
+    monkeypatch.setattr(gt, "build", counted_grid_build)
     tr._by_digest.clear()
     yield calls
     tr._by_digest.clear()
