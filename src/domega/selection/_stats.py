@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..sphere.frame import duff_frame
 
@@ -275,3 +275,261 @@ def label_runs(labels):
             r += 1
             start = i
     return out
+
+
+# ---- the fused, parallel passes of ``lightset.region_lights`` ---------------------------------------
+#
+# ``region_stats``, ``region_spread`` and ``lobe_moments`` above take nine passes over the cells, find
+# a lat-long cell's row and column by an integer division in each, and run on one core. The passes
+# below give the same bits in five: every pass that needs only what an earlier one summed is fused
+# with it, a cell's row and column are counted, not divided, and a cell's lobe is recomputed from its
+# region's sums (no (K,) lobe array). They run on every core and stay deterministic whatever the
+# thread count: each region has one owning chunk (``region_owners``), whose thread sums that region's
+# cells in index order, as the serial kernels do, so every sum has the serial kernels' bits
+# (tests/test_region_passes.py pins them against those twins for 1, 2 and 3 chunks).
+
+
+def region_owners(labels, count, chunks):
+    """(cells per region (count,) int64, owning chunk of each region (count,) int64), or None when a
+    label is outside [0, count): regions in index order, cut into ``chunks`` runs of about K / chunks
+    cells each (a chunk's share of the work)."""
+    n = _count_labels(labels, count)
+    if n is None:
+        return None
+    start = np.cumsum(n) - n
+    k = max(int(labels.shape[0]), 1)
+    owner = np.minimum((start + n // 2) * chunks // k, chunks - 1).astype(np.int64)
+    return n, owner
+
+
+@njit(cache=True, nogil=True)
+def _count_labels(labels, count):
+    """Cells per region in one pass, or None when a label is outside [0, count)."""
+    n = np.zeros(count, dtype=np.int64)
+    for i in range(labels.shape[0]):
+        r = labels[i]
+        if r < 0 or r >= count:
+            return None
+        n[r] += 1
+    return n
+
+
+@njit(inline="always")
+def _dir_at(geo, i, j, c):
+    """``_dir`` with the lat-long cell's row j and column c given (counted by the caller)."""
+    d, w, st, ct, sp, cp = geo
+    if w > 0:
+        return st[j] * sp[c], ct[j], -st[j] * cp[c]  # frame.direction_from_angles, the same products
+    return d[i, 0], d[i, 1], d[i, 2]
+
+
+@njit(inline="always")
+def _bright(lum, sa, i, r, lum_sum, omega, split):
+    """Whether cell i is in region r's bright part (``lobe_moments``' first split, CONV-LOBES)."""
+    return lum_sum[r] > 0.0 and lum[i] * omega[r] > split * lum_sum[r] * sa[i]
+
+
+@njit(inline="always")
+def _log_moments(d0, d1, d2, z, t, b, j):
+    """(u, v, ok) of the log map of (d0, d1, d2) about lobe j's axis z[j] in its frame (t, b)
+    (``_lobe_fit``'s second moments, the same operations)."""
+    cos = d0 * z[j, 0] + d1 * z[j, 1] + d2 * z[j, 2]
+    px = d0 - cos * z[j, 0]
+    py = d1 - cos * z[j, 1]
+    pz = d2 - cos * z[j, 2]
+    s = math.sqrt(px * px + py * py + pz * pz)
+    if s <= 0.0:
+        return 0.0, 0.0, False
+    f = math.atan2(s, cos) / s  # exact near the axis
+    u = f * (px * t[j, 0] + py * t[j, 1] + pz * t[j, 2])
+    v = f * (px * b[j, 0] + py * b[j, 1] + pz * b[j, 2])
+    return u, v, True
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def region_pass_sums(labels, ev, lum, sa, owner, chunks, count):
+    """Pass 1: (power, omega, luminance sum, first cell) per region (``region_stats``' first loop)."""
+    k = labels.shape[0]
+    power = np.zeros((count, 3))
+    omega = np.zeros(count)
+    lum_sum = np.zeros(count)
+    first = np.full(count, -1, dtype=np.int64)
+    for t in prange(chunks):
+        for i in range(k):
+            r = labels[i]
+            if owner[r] != t:
+                continue
+            power[r, 0] += _irr(ev, i, 0)
+            power[r, 1] += _irr(ev, i, 1)
+            power[r, 2] += _irr(ev, i, 2)
+            omega[r] += sa[i]
+            lum_sum[r] += lum[i]
+            if first[r] < 0:
+                first[r] = i
+    return power, omega, lum_sum, first
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def region_pass_centroids(labels, geo, lum, sa, lum_sum, omega, split, owner, chunks, count):
+    """Pass 2: the regions' weighted centroid sums and weights (``region_stats``' second loop) and the
+    bright/rest parts' energy centroid sums and luminance sums (``_lobe_fit``'s first loop over
+    ``lobe_moments``' first split; part 2 r + bright of region r)."""
+    k = labels.shape[0]
+    w_ = geo[1] if geo[1] > 0 else k
+    c = np.zeros((count, 3))
+    wsum = np.zeros(count)
+    c1 = np.zeros((2 * count, 3))
+    wsum1 = np.zeros(2 * count)
+    for t in prange(chunks):
+        row = 0
+        col = 0
+        for i in range(k):
+            r = labels[i]
+            if owner[r] == t:
+                x, y, z = _dir_at(geo, i, row, col)
+                w = lum[i] if lum_sum[r] > 0.0 else sa[i]
+                wsum[r] += w
+                c[r, 0] += w * x
+                c[r, 1] += w * y
+                c[r, 2] += w * z
+                j = 2 * r + 1 if _bright(lum, sa, i, r, lum_sum, omega, split) else 2 * r
+                c1[j, 0] += lum[i] * x
+                c1[j, 1] += lum[i] * y
+                c1[j, 2] += lum[i] * z
+                wsum1[j] += lum[i]
+            col += 1
+            if col == w_:
+                col = 0
+                row += 1
+    return c, wsum, c1, wsum1
+
+
+@njit(cache=True)
+def lobe_axes(c, fallback):
+    """Unit axis per lobe (its energy centroid, or ``fallback`` without energy) and the Duff frame
+    about it: ``_lobe_fit``'s step between its two loops, the same operations."""
+    m = c.shape[0]
+    z = np.zeros((m, 3))
+    for j in range(m):
+        norm = math.sqrt(c[j, 0] ** 2 + c[j, 1] ** 2 + c[j, 2] ** 2)
+        for ch in range(3):
+            z[j, ch] = c[j, ch] / norm if norm > 1e-12 else fallback[j, ch]
+    t, b = duff_frame(z)
+    return z, t, b
+
+
+@njit(cache=True)
+def lobe_covariance(mom, wsum):
+    """The second moments over the luminance sums (``_lobe_fit``'s last step), in place."""
+    for j in range(mom.shape[0]):
+        if wsum[j] > 0.0:
+            for q in range(3):
+                mom[j, q] /= wsum[j]
+    return mom
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def region_pass_spread(labels, geo, lum, sa, lum_sum, omega, split, axis, z1, t1, b1, owner, chunks, count):
+    """Pass 3: ``region_spread`` (sum w angle^2 about each light's ``axis``, the cell nearest it) and
+    the second moments of the log map of the bright/rest parts about their axes (``_lobe_fit``'s
+    second loop over the first split)."""
+    k = labels.shape[0]
+    w_ = geo[1] if geo[1] > 0 else k
+    s2 = np.zeros(count)
+    best = np.full(count, -np.inf)
+    rep = np.zeros(count, dtype=np.int64)
+    mom = np.zeros((2 * count, 3))
+    for t in prange(chunks):
+        row = 0
+        col = 0
+        for i in range(k):
+            r = labels[i]
+            if owner[r] == t:
+                d0, d1, d2 = _dir_at(geo, i, row, col)
+                w = lum[i] if lum_sum[r] > 0.0 else sa[i]
+                cx = d1 * axis[r, 2] - d2 * axis[r, 1]
+                cy = d2 * axis[r, 0] - d0 * axis[r, 2]
+                cz = d0 * axis[r, 1] - d1 * axis[r, 0]
+                cos = d0 * axis[r, 0] + d1 * axis[r, 1] + d2 * axis[r, 2]
+                ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), cos)  # exact near 0
+                s2[r] += w * ang * ang
+                if cos > best[r]:
+                    best[r] = cos
+                    rep[r] = i
+                j = 2 * r + 1 if _bright(lum, sa, i, r, lum_sum, omega, split) else 2 * r
+                u, v, ok = _log_moments(d0, d1, d2, z1, t1, b1, j)
+                if ok:
+                    mom[j, 0] += lum[i] * u * u
+                    mom[j, 1] += lum[i] * u * v
+                    mom[j, 2] += lum[i] * v * v
+            col += 1
+            if col == w_:
+                col = 0
+                row += 1
+    return s2, rep, mom
+
+
+@njit(inline="always")
+def _lobe_of(geo, lum, sa, i, row, col, r, lum_sum, omega, split, axis1):
+    """Cell i's lobe 4 r + 2 h + s (``lobe_moments``' two splits) and its direction."""
+    d0, d1, d2 = _dir_at(geo, i, row, col)
+    j = 2 * r + 1 if _bright(lum, sa, i, r, lum_sum, omega, split) else 2 * r
+    side = d0 * axis1[j, 0] + d1 * axis1[j, 1] + d2 * axis1[j, 2] > 0.0
+    return (2 * j + 1 if side else 2 * j), d0, d1, d2
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def region_pass_lobes(labels, geo, ev, lum, sa, lum_sum, omega, split, axis1, owner, chunks, count):
+    """Pass 4: the four lobes' cells, power, energy centroid sums and luminance sums (``_lobe_fit``'s
+    first loop over ``lobe_moments``' second split)."""
+    k = labels.shape[0]
+    w_ = geo[1] if geo[1] > 0 else k
+    n = np.zeros(4 * count, dtype=np.int64)
+    power = np.zeros((4 * count, 3))
+    c = np.zeros((4 * count, 3))
+    wsum = np.zeros(4 * count)
+    for t in prange(chunks):
+        row = 0
+        col = 0
+        for i in range(k):
+            r = labels[i]
+            if owner[r] == t:
+                j, x, y, zz = _lobe_of(geo, lum, sa, i, row, col, r, lum_sum, omega, split, axis1)
+                n[j] += 1
+                for ch in range(3):
+                    power[j, ch] += _irr(ev, i, ch)
+                c[j, 0] += lum[i] * x
+                c[j, 1] += lum[i] * y
+                c[j, 2] += lum[i] * zz
+                wsum[j] += lum[i]
+            col += 1
+            if col == w_:
+                col = 0
+                row += 1
+    return n, power, c, wsum
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def region_pass_moments(labels, geo, lum, sa, lum_sum, omega, split, axis1, z, t, b, owner, chunks, count):
+    """Pass 5: the four lobes' second moments of the log map about their axes (``_lobe_fit``'s second
+    loop over the second split)."""
+    k = labels.shape[0]
+    w_ = geo[1] if geo[1] > 0 else k
+    mom = np.zeros((4 * count, 3))
+    for q in prange(chunks):
+        row = 0
+        col = 0
+        for i in range(k):
+            r = labels[i]
+            if owner[r] == q:
+                j, d0, d1, d2 = _lobe_of(geo, lum, sa, i, row, col, r, lum_sum, omega, split, axis1)
+                u, v, ok = _log_moments(d0, d1, d2, z, t, b, j)
+                if ok:
+                    mom[j, 0] += lum[i] * u * u
+                    mom[j, 1] += lum[i] * u * v
+                    mom[j, 2] += lum[i] * v * v
+            col += 1
+            if col == w_:
+                col = 0
+                row += 1
+    return mom

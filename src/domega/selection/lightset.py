@@ -265,20 +265,31 @@ def _rle(labels: np.ndarray) -> list[int]:
 
 
 def region_lights(labels: np.ndarray, count: int, env, method: str, model: str = "box",
-                  power_irradiance: np.ndarray | None = None, params: dict | None = None) -> LightSet:
+                  power_irradiance: np.ndarray | None = None, params: dict | None = None,
+                  energy: np.ndarray | None = None) -> LightSet:
     """A box light set from per-cell region labels (every region must hold a cell).
 
     direction = energy centroid (luminance of R^Delta) of the region, or its solid-angle
     centroid if it has no energy; power = sum R^Delta (or ``power_irradiance`` when a method
     deliberately uses other weights); spread = energy-weighted RMS angle to the direction.
+    ``energy``: max(0, luminance of R^Delta) per cell (``positive_luminance(env.radiance,
+    solid_angles)``) when the caller has it already (``regions.split_map``'s), so it is not
+    computed twice; used only without ``power_irradiance`` and when the map's R^Delta is not formed.
     """
     from ..environment.envmap import positive_luminance
-    from ._stats import cell_geometry, cell_irradiance, region_spread, region_stats
+    from ._stats import (cell_geometry, cell_irradiance, lobe_axes, lobe_covariance, principal_axes, region_owners,
+                         region_pass_centroids, region_pass_lobes, region_pass_moments, region_pass_spread,
+                         region_pass_sums)
 
     labels = np.ascontiguousarray(labels, dtype=np.int64)
     k = env.partition.size
-    if labels.shape != (k,) or (k and (labels.min() < 0 or labels.max() >= count)):
+    chunks = _chunks()
+    counted = region_owners(labels, count, chunks) if labels.shape == (k,) else None
+    if counted is None:
         raise DomegaError(f"{method}: region labels must be {k} integers in [0, {count})")
+    n, owner = counted
+    if np.any(n == 0):
+        raise DomegaError(f"{method}: produced {int(np.count_nonzero(n))} non-empty regions, {count} were asked")
     sa = np.ascontiguousarray(env.partition.solid_angles)
     # Directions and R^Delta cell by cell where the map allows (a lat-long grid in its own frame:
     # per-row/column tables, radiance x dw), with the bits of env.directions and env.irradiance.
@@ -294,10 +305,11 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
         lum = positive_luminance(env.irradiance)
     else:
         ev = cell_irradiance(env.radiance, sa)
-        lum = positive_luminance(env.radiance, sa)
-    n, power, omega, c, wsum, lum_sum, first = region_stats(labels, geo, ev, lum, sa, count)
-    if np.any(n == 0):
-        raise DomegaError(f"{method}: produced {int(np.count_nonzero(n))} non-empty regions, {count} were asked")
+        lum = positive_luminance(env.radiance, sa) if energy is None else energy
+    # Five fused passes over the cells on every core, with the bits of the serial region_stats,
+    # region_spread and lobe_moments (_stats, "the fused, parallel passes").
+    power, omega, lum_sum, first = region_pass_sums(labels, ev, lum, sa, owner, chunks, count)
+    c, wsum, c1, wsum1 = region_pass_centroids(labels, geo, lum, sa, lum_sum, omega, LOBE_SPLIT, owner, chunks, count)
     norm = np.linalg.norm(c, axis=1)
     # vMF fit by moments: mean resultant length rbar, kappa ~ rbar (3 - rbar^2) / (1 - rbar^2)
     # (Banerjee et al. 2005, "Clustering on the Unit Hypersphere using von Mises-Fisher Distributions").
@@ -306,24 +318,33 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
         kappa = np.where(rbar < 1.0 - 1e-13, rbar * (3.0 - rbar * rbar) / (1.0 - rbar * rbar), np.inf)
     # A region symmetric about the origin has no centroid direction: use its first cell's.
     first_dir = env.partition.directions_of(first) if geo[1] > 0 else geo[0][first]  # geo[1] > 0: the map's own frame
-    c = np.where(norm[:, None] > 1e-12, c / np.maximum(norm, 1e-300)[:, None], first_dir)
-    s2, rep = region_spread(labels, geo, lum, sa, lum_sum, np.ascontiguousarray(c), count)
+    c = np.ascontiguousarray(np.where(norm[:, None] > 1e-12, c / np.maximum(norm, 1e-300)[:, None], first_dir))
+    # The lobes (CONV-LOBES): each region's bright part and the rest, each cut across its major axis.
+    z1, t1, b1 = lobe_axes(c1, np.repeat(c, 2, axis=0))
+    s2, rep, mom1 = region_pass_spread(labels, geo, lum, sa, lum_sum, omega, LOBE_SPLIT, c, z1, t1, b1, owner,
+                                       chunks, count)
+    axis1, _ = principal_axes(lobe_covariance(mom1, wsum1), t1, b1)
+    n4, power4, c4, wsum4 = region_pass_lobes(labels, geo, ev, lum, sa, lum_sum, omega, LOBE_SPLIT, axis1, owner,
+                                              chunks, count)
+    z4, t4, b4 = lobe_axes(c4, np.repeat(z1, 2, axis=0))
+    mom4 = region_pass_moments(labels, geo, lum, sa, lum_sum, omega, LOBE_SPLIT, axis1, z4, t4, b4, owner, chunks,
+                               count)
+    tangent, sigma = principal_axes(lobe_covariance(mom4, wsum4), t4, b4)
+    keep = n4 > 0
+    lobes = Lobes(np.flatnonzero(keep) // 4, z4[keep], tangent[keep], sigma[keep], power4[keep])
     spread = np.sqrt(s2 / wsum)
     spread[n == 1] = 0.0  # a single cell is a point: no rounding noise
     # rep: the region's cell nearest the light direction, for Eq. 18's S_delta.
     sel = BoxSelection(k, count, labels=labels, representative=rep)
-    lobes = _region_lobes(labels, geo, ev, lum, sa, lum_sum, omega, np.ascontiguousarray(c), count)
     return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {},
                     sharpness=kappa, lobes=lobes, weights="region")
 
 
-def _region_lobes(labels, geo, ev, lum, sa, lum_sum, omega, light_dir, count) -> Lobes:
-    """Each region's energy as up to four Gaussian lobes fitted by moments (CONV-LOBES)."""
-    from ._stats import lobe_moments
+def _chunks() -> int:
+    """Chunks of the parallel region passes: one per Numba thread (the results do not depend on it)."""
+    import numba
 
-    n, power, z, tangent, sigma = lobe_moments(labels, geo, ev, lum, sa, lum_sum, omega, light_dir, count, LOBE_SPLIT)
-    keep = n > 0
-    return Lobes(np.flatnonzero(keep) // 4, z[keep], tangent[keep], sigma[keep], power[keep])
+    return max(1, int(numba.get_num_threads()))
 
 
 def dirac_lights(cells: np.ndarray, env, method: str, weights: np.ndarray | None = None,

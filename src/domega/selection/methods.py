@@ -75,16 +75,20 @@ def _importance(env, count, seed, step=_no_step):
 
 
 def _box(name: str, labels_of, power_of=None, params: dict | None = None):
-    """The builder of a box method whose regions are ``labels_of(env, count, seed)``; ``power_of(env)``,
-    when given, replaces the regions' R^Delta (the deliberate error of ``median_cut_unweighted``)."""
+    """The builder of a box method whose regions are ``labels_of(env, count, seed)`` (labels, or
+    (labels, the luminance of R^Delta per cell it computed on the way, ``region_lights``' ``energy``));
+    ``power_of(env)``, when given, replaces the regions' R^Delta (the deliberate error of
+    ``median_cut_unweighted``)."""
     def build(env, count, seed, step=_no_step):
         from .lightset import region_lights
 
         step("cells")
         labels = labels_of(env, count, seed)
+        labels, energy = labels if isinstance(labels, tuple) else (labels, None)
         step("powers")
         power = None if power_of is None else power_of(env)
-        return region_lights(labels, count, env, name, power_irradiance=power, params={"seed": seed, **(params or {})})
+        return region_lights(labels, count, env, name, power_irradiance=power, params={"seed": seed, **(params or {})},
+                             energy=energy)
 
     return build
 
@@ -94,7 +98,10 @@ def _split(rule: str, weighting: str):
     def labels(env, count, seed):
         from .regions import split_map
 
-        return split_map(env, count, rule, weighting)
+        if weighting != "solid_angle":
+            return split_map(env, count, rule, weighting)
+        energy = []  # max(0, luminance of R^Delta): what region_lights sums too, computed once
+        return split_map(env, count, rule, weighting, energy_out=energy), energy[0]
 
     return labels
 

@@ -150,7 +150,7 @@ def _split_variance(g: _Grid, r):
 
 def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.ndarray, count: int,
                   method: str = "median_cut", weighting: str = "solid_angle", *, grid=None,
-                  spec: str = "the") -> np.ndarray:
+                  spec: str = "the", energy_out: list | None = None) -> np.ndarray:
     """Per-cell region labels (K,) with exactly ``count`` non-empty regions.
 
     The cells are given by their world ``directions`` (K, 3) (or a function returning them,
@@ -160,7 +160,8 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     R^Delta for a map), or max(0, weights) with ``weighting='none'`` (the common error of
     forgetting the solid angle). ``grid`` is the partition's ``uv_grid(to_world)`` when the cells
     form a lat-long grid (None: cells are binned by their centres); ``spec`` names the partition
-    in errors.
+    in errors. ``energy_out``, a list: the per-cell energy split is appended to it, for a caller
+    that needs the same values again (``region_lights``' luminance of R^Delta: computed once).
     """
     from ..environment.envmap import positive_luminance
 
@@ -182,6 +183,8 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     else:
         nu, nv, bins = grid
         g = _Grid(None, None, energy, nu, nv, bins=bins, moments=moments)
+    if energy_out is not None:
+        energy_out.append(energy)
     del energy
     split = _split_median if method == "median_cut" else _split_variance
     root = (0, g.nu, 0, g.nv)
@@ -206,20 +209,24 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     if len(regions) != count:
         raise DomegaError(f"{method}: the {spec} map cannot be split into {count} regions "
                           f"(stopped at {len(regions)}); ask for fewer lights or use a finer map")
-    bin_label = np.empty(g.nu * g.nv, dtype=np.int64)
-    lab2d = bin_label.reshape(g.nv, g.nu)
+    nu, nv, bins = g.nu, g.nv, g.bins
+    del g, heap  # the summed-area tables, before the labels take their place
+    bin_label = np.empty(nu * nv, dtype=np.int64)
+    lab2d = bin_label.reshape(nv, nu)
     for i, (u0, u1, v0, v1) in enumerate(regions):
         lab2d[v0:v1, u0:u1] = i
-    return bin_label if g.bins is None else bin_label[g.bins]
+    return bin_label if bins is None else bin_label[bins]
 
 
-def split_map(env, count: int, method: str = "median_cut", weighting: str = "solid_angle") -> np.ndarray:
+def split_map(env, count: int, method: str = "median_cut", weighting: str = "solid_angle",
+              energy_out: list | None = None) -> np.ndarray:
     """``split_regions`` of an environment map's cells by their radiance (the box light sets).
 
     A lat-long map in its own frame is its own grid, one cell per bin in order: no directions and no
-    bin array are formed for it."""
+    bin array are formed for it. ``energy_out``: as for ``split_regions`` (with ``weighting`` solid_angle,
+    the energy is ``positive_luminance(env.radiance, solid_angles)``, ``region_lights``' ``energy``)."""
     part = env.partition
     shape = part.grid_shape(env.to_world)
     grid = (shape[0], shape[1], None) if shape is not None else part.uv_grid(env.to_world)
     return split_regions(lambda: env.directions, part.solid_angles, env.radiance, count, method, weighting,
-                         grid=grid, spec=part.spec)
+                         grid=grid, spec=part.spec, energy_out=energy_out)
