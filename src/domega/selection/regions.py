@@ -209,13 +209,12 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     if len(regions) != count:
         raise DomegaError(f"{method}: the {spec} map cannot be split into {count} regions "
                           f"(stopped at {len(regions)}); ask for fewer lights or use a finer map")
-    nu, nv, bins = g.nu, g.nv, g.bins
-    del g, heap  # the summed-area tables, before the labels take their place
-    bin_label = np.empty(nu * nv, dtype=np.int64)
-    lab2d = bin_label.reshape(nv, nu)
+    g.tables = None  # the summed-area tables go before the labels take their place
+    bin_label = np.empty(g.nu * g.nv, dtype=np.int64)
+    lab2d = bin_label.reshape(g.nv, g.nu)
     for i, (u0, u1, v0, v1) in enumerate(regions):
         lab2d[v0:v1, u0:u1] = i
-    return bin_label if bins is None else bin_label[bins]
+    return bin_label if g.bins is None else bin_label[g.bins]
 
 
 def split_map(env, count: int, method: str = "median_cut", weighting: str = "solid_angle",
