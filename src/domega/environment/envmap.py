@@ -83,17 +83,37 @@ class EnvironmentMap:
     @cached_property
     def radiance_hash(self) -> str:
         """blake2b (128-bit, hex) of the float64 radiance bytes in cell order: the map's content,
-        independent of ``to_world`` (a lights.json records it to recognise its map)."""
-        import hashlib
+        independent of ``to_world`` (a lights.json records it to recognise its map). After
+        ``start_radiance_hash``, the value its thread computed (the same)."""
+        job = self.__dict__.pop("_radiance_hash_job", None)
+        if job is not None:
+            thread, box = job
+            thread.join()
+            if "hex" in box:
+                return box["hex"]
+        return radiance_blake2b(self.radiance)
 
-        h = hashlib.blake2b(digest_size=16)
-        r = self.radiance
-        if r.dtype == np.float64:
-            h.update(memoryview(r).cast("B"))
-        else:  # float32 storage: the float64 bytes of the same values, block by block (the same hash)
-            for b0 in range(0, len(r), BLOCK):
-                h.update(memoryview(np.ascontiguousarray(r[b0:b0 + BLOCK], dtype=np.float64)).cast("B"))
-        return h.hexdigest()
+    def start_radiance_hash(self) -> None:
+        """Compute ``radiance_hash`` in a background thread, so that a caller that will need it (a
+        lights.json's ``source``) overlaps it with its own work: blake2b and NumPy's float32 to
+        float64 cast release the GIL, as do the light-set kernels. Reading ``radiance_hash`` waits for
+        the thread; a failure there is left to that reading, which hashes again."""
+        if "radiance_hash" in self.__dict__ or "_radiance_hash_job" in self.__dict__:
+            return
+        import threading
+
+        box: dict = {}
+        radiance = self.radiance
+
+        def run():
+            try:
+                box["hex"] = radiance_blake2b(radiance)
+            except BaseException:  # noqa: BLE001 (radiance_hash hashes again in the caller's thread)
+                pass
+
+        thread = threading.Thread(target=run, name="domega-radiance-hash", daemon=True)
+        self.__dict__["_radiance_hash_job"] = (thread, box)  # as cached_property writes: the class is frozen
+        thread.start()
 
     @property
     def luminance_power(self) -> float:
@@ -140,6 +160,28 @@ class EnvironmentMap:
 
 #: rows per block of the blocked per-cell reductions (a float64 (BLOCK, 3) temporary is 24 MB)
 BLOCK = 1 << 20
+#: rows per block of ``radiance_blake2b``'s float64 copy (768 kB: one buffer, reused from cache)
+HASH_BLOCK = 1 << 15
+
+
+def radiance_blake2b(radiance: np.ndarray) -> str:
+    """blake2b (128-bit, hex) of the float64 bytes of ``radiance`` (K, 3) in cell order
+    (``EnvironmentMap.radiance_hash``): float32 storage is hashed through one reused float64 buffer,
+    block by block, the same bytes as hashing ``radiance.astype(np.float64)`` whole."""
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=16)
+    r = radiance
+    if r.dtype == np.float64:
+        h.update(memoryview(r).cast("B"))
+        return h.hexdigest()
+    buf = np.empty((min(HASH_BLOCK, len(r)), 3))
+    for b0 in range(0, len(r), HASH_BLOCK):
+        blk = r[b0:b0 + HASH_BLOCK]
+        out = buf[:len(blk)]
+        np.copyto(out, blk)  # exact: every float32 is a float64
+        h.update(memoryview(out).cast("B"))
+    return h.hexdigest()
 
 
 def luminance(values: np.ndarray, solid_angles: np.ndarray | None = None, positive: bool = False) -> np.ndarray:
@@ -165,7 +207,7 @@ def luminance(values: np.ndarray, solid_angles: np.ndarray | None = None, positi
     return out
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True, nogil=True, fastmath={"contract"})
 def _luminance(v, sa, scaled, positive, w):
     # NumPy's (K, 3) @ (3,) is w0 x0 + w1 x1 + w2 x2 with the two additions fused into FMAs (the
     # 'contract' flag lets LLVM do the same): tests/test_memory_layout.py pins the bits against it.

@@ -39,6 +39,8 @@ def build_lights(env, method: str, count: int, seed: int | None = 0, weights: st
         raise DomegaError(f"unknown --weights {weights!r}; use one of {', '.join(entry.weights)}")
     from ..progress import bar
 
+    if hasattr(env, "start_radiance_hash"):
+        env.start_radiance_hash()  # for the set's ``source`` (map_record): hashed alongside the build
     with bar(len(STEPS), f"{method} lights ({count})", show=progress) as b:
         done = []
 

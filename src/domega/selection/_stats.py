@@ -218,7 +218,7 @@ def lobe_moments(labels, geo, ev, lum, sa, lum_sum, omega, light_dir, count, spl
     return n, power, z, tangent, sigma
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def summed_area_tables(cnt, e, uc, vc):
     """(6, nv+1, nu+1) summed-area tables of cnt, e, e u, e u^2, e v, e v^2 in one pass."""
     nv, nu = e.shape
@@ -244,7 +244,7 @@ def summed_area_tables(cnt, e, uc, vc):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def summed_area_energy(e):
     """(nv+1, nu+1) summed-area table of e alone: ``summed_area_tables``' second table, the same bits."""
     nv, nu = e.shape
@@ -257,7 +257,7 @@ def summed_area_energy(e):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def label_runs(labels):
     """(runs, 2) int64 [value, length] of a label array, in one pass (no (K,) temporaries)."""
     if labels.shape[0] == 0:
