@@ -87,14 +87,37 @@ def maps():
 
 @pytest.mark.parametrize("name", ["sky", "sky_turned", "random", "random_turned"])
 @pytest.mark.parametrize("chunks", [1, 2, 3])
-def test_fused_passes_equal_the_serial_kernels(maps, name, chunks, monkeypatch):
+@pytest.mark.parametrize("method", ["median_cut", "variance"])
+def test_fused_passes_equal_the_serial_kernels(maps, name, chunks, method, monkeypatch):
     from domega.selection.regions import split_map
 
     env = maps[name]
     count = 37
-    labels = split_map(env, count)
+    extras = {}
+    labels = split_map(env, count, method, extras=extras)
+    assert ("rects" in extras) == (not name.endswith("turned"))  # a map in its own frame is its own grid
     monkeypatch.setattr(lightset, "_chunks", lambda: chunks)
-    _assert_same_bits(_fields(region_lights(labels, count, env, "median_cut")), _serial_twin(labels, count, env))
+    twin = _serial_twin(labels, count, env)
+    _assert_same_bits(_fields(region_lights(labels, count, env, method)), twin)  # every cell's label read
+    _assert_same_bits(_fields(region_lights(labels, count, env, method, **extras)), twin)  # the rectangles
+
+
+def test_rectangles_that_do_not_match_the_labels_are_not_used(maps, monkeypatch):
+    from domega.selection._stats import cell_geometry
+    from domega.selection.regions import split_map
+
+    env = maps["random"]
+    extras = {}
+    labels = split_map(env, 9, extras=extras)
+    rects = extras["rects"]
+    n = np.bincount(labels, minlength=9)
+    geo = cell_geometry(partition=env.partition)
+    assert lightset._rectangles(rects, n, geo).shape == (9, 4)
+    bad = rects.copy()
+    bad[0, 1] += 1  # one column more than region 0 holds
+    assert lightset._rectangles(bad, n, geo).shape == (0, 4)
+    assert lightset._rectangles(rects, n, cell_geometry(env.directions)).shape == (0, 4)  # explicit directions
+    _assert_same_bits(_fields(region_lights(labels, 9, env, "x", rects=bad)), _serial_twin(labels, 9, env))
 
 
 @pytest.mark.parametrize("chunks", [1, 2, 5])
@@ -134,10 +157,11 @@ def test_split_map_hands_over_region_lights_luminance(maps):
     from domega.selection.regions import split_map
 
     env = maps["sky"]
-    energy = []
-    labels = split_map(env, 16, energy_out=energy)
-    assert np.array_equal(energy[0], positive_luminance(env.radiance, env.partition.solid_angles))
-    a, b = region_lights(labels, 16, env, "median_cut", energy=energy[0]), region_lights(labels, 16, env, "median_cut")
+    extras = {}
+    labels = split_map(env, 16, extras=extras)
+    assert np.array_equal(extras["energy"], positive_luminance(env.radiance, env.partition.solid_angles))
+    a = region_lights(labels, 16, env, "median_cut", energy=extras["energy"])
+    b = region_lights(labels, 16, env, "median_cut")
     _assert_same_bits(_fields(a), _fields(b))
 
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..sphere.frame import duff_frame
 
@@ -282,11 +282,14 @@ def label_runs(labels):
 # ``region_stats``, ``region_spread`` and ``lobe_moments`` above take nine passes over the cells, find
 # a lat-long cell's row and column by an integer division in each, and run on one core. The passes
 # below give the same bits in five: every pass that needs only what an earlier one summed is fused
-# with it, a cell's row and column are counted, not divided, and a cell's lobe is recomputed from its
-# region's sums (no (K,) lobe array). They run on every core and stay deterministic whatever the
-# thread count: each region has one owning chunk (``region_owners``), whose thread sums that region's
-# cells in index order, as the serial kernels do, so every sum has the serial kernels' bits
-# (tests/test_region_passes.py pins them against those twins for 1, 2 and 3 chunks).
+# with it, a cell's row and column are counted, not divided, a cell's lobe is recomputed from its
+# region's sums (no (K,) lobe array), and median-cut rectangles are visited as rectangles (no labels
+# read). They run on every core and stay deterministic whatever the thread count: each region has one
+# owning chunk (``region_owners``), whose thread (``_run_chunks``; the kernels release the GIL) sums
+# that region's cells in index order, as the serial kernels do, so every sum has the serial kernels'
+# bits (tests/test_region_passes.py pins them against those twins for 1, 2, 3 and 5 chunks). Python
+# threads, not a Numba parallel loop: under Numba 0.68 a parallel loop lost the conditional stores made
+# through a tuple of arrays (``first[r] = i`` stayed -1).
 
 
 def region_owners(labels, count, chunks):
@@ -324,9 +327,10 @@ def _dir_at(geo, i, j, c):
 
 
 @njit(inline="always")
-def _bright(lum, sa, i, r, lum_sum, omega, split):
-    """Whether cell i is in region r's bright part (``lobe_moments``' first split, CONV-LOBES)."""
-    return lum_sum[r] > 0.0 and lum[i] * omega[r] > split * lum_sum[r] * sa[i]
+def _bright(li, sai, r, lum_sum, omega, split):
+    """Whether a cell of luminance ``li`` and solid angle ``sai`` is in region r's bright part
+    (``lobe_moments``' first split, CONV-LOBES)."""
+    return lum_sum[r] > 0.0 and li * omega[r] > split * lum_sum[r] * sai
 
 
 @njit(inline="always")
@@ -346,61 +350,188 @@ def _log_moments(d0, d1, d2, z, t, b, j):
     return u, v, True
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def region_pass_sums(labels, ev, lum, sa, owner, chunks, count):
-    """Pass 1: (power, omega, luminance sum, first cell) per region (``region_stats``' first loop)."""
+@njit(inline="always")
+def _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1):
+    """Cell i's lobe 4 r + 2 h + s (``lobe_moments``' two splits) and its direction."""
+    d0, d1, d2 = _dir_at(geo, i, row, col)
+    j = 2 * r + 1 if _bright(li, sai, r, lum_sum, omega, split) else 2 * r
+    side = d0 * axis1[j, 0] + d1 * axis1[j, 1] + d2 * axis1[j, 2] > 0.0
+    return (2 * j + 1 if side else 2 * j), d0, d1, d2
+
+
+# Each pass is a cell body (``_*_cell``) run by ``_visit`` over the cells of the regions a chunk owns,
+# in index order: the regions' rectangles when ``rects`` (count, 4) [u0, u1, v0, v1] gives them (a
+# lat-long grid in its own frame cut by median cut or variance: no labels are read, and a row's solid
+# angle is read once, the partition's ``np.repeat`` of its row values), else every cell's label.
+
+@njit(inline="always")
+def _sums_cell(i, r, row, col, sai, a):
+    ev, lum, power, omega, lum_sum, first = a
+    power[r, 0] += _irr(ev, i, 0)
+    power[r, 1] += _irr(ev, i, 1)
+    power[r, 2] += _irr(ev, i, 2)
+    omega[r] += sai
+    lum_sum[r] += lum[i]
+    if first[r] < 0:
+        first[r] = i
+
+
+@njit(inline="always")
+def _centroids_cell(i, r, row, col, sai, a):
+    geo, lum, lum_sum, omega, split, c, wsum, c1, wsum1 = a
+    x, y, z = _dir_at(geo, i, row, col)
+    li = lum[i]
+    w = li if lum_sum[r] > 0.0 else sai
+    wsum[r] += w
+    c[r, 0] += w * x
+    c[r, 1] += w * y
+    c[r, 2] += w * z
+    j = 2 * r + 1 if _bright(li, sai, r, lum_sum, omega, split) else 2 * r
+    c1[j, 0] += li * x
+    c1[j, 1] += li * y
+    c1[j, 2] += li * z
+    wsum1[j] += li
+
+
+@njit(inline="always")
+def _spread_cell(i, r, row, col, sai, a):
+    geo, lum, lum_sum, omega, split, axis, z1, t1, b1, s2, best, rep, mom = a
+    d0, d1, d2 = _dir_at(geo, i, row, col)
+    li = lum[i]
+    w = li if lum_sum[r] > 0.0 else sai
+    cx = d1 * axis[r, 2] - d2 * axis[r, 1]
+    cy = d2 * axis[r, 0] - d0 * axis[r, 2]
+    cz = d0 * axis[r, 1] - d1 * axis[r, 0]
+    cos = d0 * axis[r, 0] + d1 * axis[r, 1] + d2 * axis[r, 2]
+    ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), cos)  # exact near 0
+    s2[r] += w * ang * ang
+    if cos > best[r]:
+        best[r] = cos
+        rep[r] = i
+    j = 2 * r + 1 if _bright(li, sai, r, lum_sum, omega, split) else 2 * r
+    u, v, ok = _log_moments(d0, d1, d2, z1, t1, b1, j)
+    if ok:
+        mom[j, 0] += li * u * u
+        mom[j, 1] += li * u * v
+        mom[j, 2] += li * v * v
+
+
+@njit(inline="always")
+def _lobes_cell(i, r, row, col, sai, a):
+    geo, ev, lum, lum_sum, omega, split, axis1, n, power, c, wsum = a
+    li = lum[i]
+    j, x, y, zz = _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1)
+    n[j] += 1
+    for ch in range(3):
+        power[j, ch] += _irr(ev, i, ch)
+    c[j, 0] += li * x
+    c[j, 1] += li * y
+    c[j, 2] += li * zz
+    wsum[j] += li
+
+
+@njit(inline="always")
+def _moments_cell(i, r, row, col, sai, a):
+    geo, lum, lum_sum, omega, split, axis1, z, t, b, mom = a
+    li = lum[i]
+    j, d0, d1, d2 = _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1)
+    u, v, ok = _log_moments(d0, d1, d2, z, t, b, j)
+    if ok:
+        mom[j, 0] += li * u * u
+        mom[j, 1] += li * u * v
+        mom[j, 2] += li * v * v
+
+
+@njit(inline="always")
+def _visit(body, chunk, labels, rects, width, sa, owner, a):
+    """Run ``body`` over the cells of the regions ``chunk`` owns, in index order."""
+    count = owner.shape[0]
+    if rects.shape[0] > 0:
+        for r in range(count):
+            if owner[r] != chunk:
+                continue
+            u0, u1, v0, v1 = rects[r, 0], rects[r, 1], rects[r, 2], rects[r, 3]
+            for row in range(v0, v1):
+                base = row * width
+                sai = sa[base + u0]  # a lat-long row's cells share their solid angle (LatLong.solid_angles)
+                for col in range(u0, u1):
+                    body(base + col, r, row, col, sai, a)
+        return
     k = labels.shape[0]
+    w_ = width if width > 0 else k
+    row = 0
+    col = 0
+    for i in range(k):
+        r = labels[i]
+        if owner[r] == chunk:
+            body(i, r, row, col, sa[i], a)
+        col += 1
+        if col == w_:
+            col = 0
+            row += 1
+
+
+@njit(cache=True, nogil=True)
+def _sums_chunk(chunk, labels, rects, width, sa, owner, a):
+    _visit(_sums_cell, chunk, labels, rects, width, sa, owner, a)
+
+
+@njit(cache=True, nogil=True)
+def _centroids_chunk(chunk, labels, rects, width, sa, owner, a):
+    _visit(_centroids_cell, chunk, labels, rects, width, sa, owner, a)
+
+
+@njit(cache=True, nogil=True)
+def _spread_chunk(chunk, labels, rects, width, sa, owner, a):
+    _visit(_spread_cell, chunk, labels, rects, width, sa, owner, a)
+
+
+@njit(cache=True, nogil=True)
+def _lobes_chunk(chunk, labels, rects, width, sa, owner, a):
+    _visit(_lobes_cell, chunk, labels, rects, width, sa, owner, a)
+
+
+@njit(cache=True, nogil=True)
+def _moments_chunk(chunk, labels, rects, width, sa, owner, a):
+    _visit(_moments_cell, chunk, labels, rects, width, sa, owner, a)
+
+
+def _run_chunks(kernel, chunks, labels, rects, geo, sa, owner, a):
+    """``kernel`` for every chunk, one thread each (the kernels release the GIL; each chunk writes only
+    its own regions' sums, so the threads share no element)."""
+    width = int(geo[1])
+    if chunks == 1:
+        kernel(0, labels, rects, width, sa, owner, a)
+        return
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(chunks, thread_name_prefix="domega-regions") as pool:
+        for f in [pool.submit(kernel, t, labels, rects, width, sa, owner, a) for t in range(chunks)]:
+            f.result()
+
+
+def region_pass_sums(labels, rects, geo, ev, lum, sa, owner, chunks):
+    """Pass 1: (power, omega, luminance sum, first cell) per region (``region_stats``' first loop)."""
+    count = owner.shape[0]
     power = np.zeros((count, 3))
     omega = np.zeros(count)
     lum_sum = np.zeros(count)
     first = np.full(count, -1, dtype=np.int64)
-    for t in prange(chunks):
-        for i in range(k):
-            r = labels[i]
-            if owner[r] != t:
-                continue
-            power[r, 0] += _irr(ev, i, 0)
-            power[r, 1] += _irr(ev, i, 1)
-            power[r, 2] += _irr(ev, i, 2)
-            omega[r] += sa[i]
-            lum_sum[r] += lum[i]
-            if first[r] < 0:
-                first[r] = i
+    _run_chunks(_sums_chunk, chunks, labels, rects, geo, sa, owner, (ev, lum, power, omega, lum_sum, first))
     return power, omega, lum_sum, first
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def region_pass_centroids(labels, geo, lum, sa, lum_sum, omega, split, owner, chunks, count):
+def region_pass_centroids(labels, rects, geo, lum, sa, lum_sum, omega, split, owner, chunks):
     """Pass 2: the regions' weighted centroid sums and weights (``region_stats``' second loop) and the
     bright/rest parts' energy centroid sums and luminance sums (``_lobe_fit``'s first loop over
     ``lobe_moments``' first split; part 2 r + bright of region r)."""
-    k = labels.shape[0]
-    w_ = geo[1] if geo[1] > 0 else k
+    count = owner.shape[0]
     c = np.zeros((count, 3))
     wsum = np.zeros(count)
     c1 = np.zeros((2 * count, 3))
     wsum1 = np.zeros(2 * count)
-    for t in prange(chunks):
-        row = 0
-        col = 0
-        for i in range(k):
-            r = labels[i]
-            if owner[r] == t:
-                x, y, z = _dir_at(geo, i, row, col)
-                w = lum[i] if lum_sum[r] > 0.0 else sa[i]
-                wsum[r] += w
-                c[r, 0] += w * x
-                c[r, 1] += w * y
-                c[r, 2] += w * z
-                j = 2 * r + 1 if _bright(lum, sa, i, r, lum_sum, omega, split) else 2 * r
-                c1[j, 0] += lum[i] * x
-                c1[j, 1] += lum[i] * y
-                c1[j, 2] += lum[i] * z
-                wsum1[j] += lum[i]
-            col += 1
-            if col == w_:
-                col = 0
-                row += 1
+    _run_chunks(_centroids_chunk, chunks, labels, rects, geo, sa, owner,
+                (geo, lum, lum_sum, omega, float(split), c, wsum, c1, wsum1))
     return c, wsum, c1, wsum1
 
 
@@ -428,108 +559,38 @@ def lobe_covariance(mom, wsum):
     return mom
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def region_pass_spread(labels, geo, lum, sa, lum_sum, omega, split, axis, z1, t1, b1, owner, chunks, count):
+def region_pass_spread(labels, rects, geo, lum, sa, lum_sum, omega, split, axis, z1, t1, b1, owner, chunks):
     """Pass 3: ``region_spread`` (sum w angle^2 about each light's ``axis``, the cell nearest it) and
     the second moments of the log map of the bright/rest parts about their axes (``_lobe_fit``'s
     second loop over the first split)."""
-    k = labels.shape[0]
-    w_ = geo[1] if geo[1] > 0 else k
+    count = owner.shape[0]
     s2 = np.zeros(count)
     best = np.full(count, -np.inf)
     rep = np.zeros(count, dtype=np.int64)
     mom = np.zeros((2 * count, 3))
-    for t in prange(chunks):
-        row = 0
-        col = 0
-        for i in range(k):
-            r = labels[i]
-            if owner[r] == t:
-                d0, d1, d2 = _dir_at(geo, i, row, col)
-                w = lum[i] if lum_sum[r] > 0.0 else sa[i]
-                cx = d1 * axis[r, 2] - d2 * axis[r, 1]
-                cy = d2 * axis[r, 0] - d0 * axis[r, 2]
-                cz = d0 * axis[r, 1] - d1 * axis[r, 0]
-                cos = d0 * axis[r, 0] + d1 * axis[r, 1] + d2 * axis[r, 2]
-                ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), cos)  # exact near 0
-                s2[r] += w * ang * ang
-                if cos > best[r]:
-                    best[r] = cos
-                    rep[r] = i
-                j = 2 * r + 1 if _bright(lum, sa, i, r, lum_sum, omega, split) else 2 * r
-                u, v, ok = _log_moments(d0, d1, d2, z1, t1, b1, j)
-                if ok:
-                    mom[j, 0] += lum[i] * u * u
-                    mom[j, 1] += lum[i] * u * v
-                    mom[j, 2] += lum[i] * v * v
-            col += 1
-            if col == w_:
-                col = 0
-                row += 1
+    _run_chunks(_spread_chunk, chunks, labels, rects, geo, sa, owner,
+                (geo, lum, lum_sum, omega, float(split), axis, z1, t1, b1, s2, best, rep, mom))
     return s2, rep, mom
 
 
-@njit(inline="always")
-def _lobe_of(geo, lum, sa, i, row, col, r, lum_sum, omega, split, axis1):
-    """Cell i's lobe 4 r + 2 h + s (``lobe_moments``' two splits) and its direction."""
-    d0, d1, d2 = _dir_at(geo, i, row, col)
-    j = 2 * r + 1 if _bright(lum, sa, i, r, lum_sum, omega, split) else 2 * r
-    side = d0 * axis1[j, 0] + d1 * axis1[j, 1] + d2 * axis1[j, 2] > 0.0
-    return (2 * j + 1 if side else 2 * j), d0, d1, d2
-
-
-@njit(parallel=True, cache=True, nogil=True)
-def region_pass_lobes(labels, geo, ev, lum, sa, lum_sum, omega, split, axis1, owner, chunks, count):
+def region_pass_lobes(labels, rects, geo, ev, lum, sa, lum_sum, omega, split, axis1, owner, chunks):
     """Pass 4: the four lobes' cells, power, energy centroid sums and luminance sums (``_lobe_fit``'s
     first loop over ``lobe_moments``' second split)."""
-    k = labels.shape[0]
-    w_ = geo[1] if geo[1] > 0 else k
+    count = owner.shape[0]
     n = np.zeros(4 * count, dtype=np.int64)
     power = np.zeros((4 * count, 3))
     c = np.zeros((4 * count, 3))
     wsum = np.zeros(4 * count)
-    for t in prange(chunks):
-        row = 0
-        col = 0
-        for i in range(k):
-            r = labels[i]
-            if owner[r] == t:
-                j, x, y, zz = _lobe_of(geo, lum, sa, i, row, col, r, lum_sum, omega, split, axis1)
-                n[j] += 1
-                for ch in range(3):
-                    power[j, ch] += _irr(ev, i, ch)
-                c[j, 0] += lum[i] * x
-                c[j, 1] += lum[i] * y
-                c[j, 2] += lum[i] * zz
-                wsum[j] += lum[i]
-            col += 1
-            if col == w_:
-                col = 0
-                row += 1
+    _run_chunks(_lobes_chunk, chunks, labels, rects, geo, sa, owner,
+                (geo, ev, lum, lum_sum, omega, float(split), axis1, n, power, c, wsum))
     return n, power, c, wsum
 
 
-@njit(parallel=True, cache=True, nogil=True)
-def region_pass_moments(labels, geo, lum, sa, lum_sum, omega, split, axis1, z, t, b, owner, chunks, count):
+def region_pass_moments(labels, rects, geo, lum, sa, lum_sum, omega, split, axis1, z, t, b, owner, chunks):
     """Pass 5: the four lobes' second moments of the log map about their axes (``_lobe_fit``'s second
     loop over the second split)."""
-    k = labels.shape[0]
-    w_ = geo[1] if geo[1] > 0 else k
+    count = owner.shape[0]
     mom = np.zeros((4 * count, 3))
-    for q in prange(chunks):
-        row = 0
-        col = 0
-        for i in range(k):
-            r = labels[i]
-            if owner[r] == q:
-                j, d0, d1, d2 = _lobe_of(geo, lum, sa, i, row, col, r, lum_sum, omega, split, axis1)
-                u, v, ok = _log_moments(d0, d1, d2, z, t, b, j)
-                if ok:
-                    mom[j, 0] += lum[i] * u * u
-                    mom[j, 1] += lum[i] * u * v
-                    mom[j, 2] += lum[i] * v * v
-            col += 1
-            if col == w_:
-                col = 0
-                row += 1
+    _run_chunks(_moments_chunk, chunks, labels, rects, geo, sa, owner,
+                (geo, lum, lum_sum, omega, float(split), axis1, z, t, b, mom))
     return mom

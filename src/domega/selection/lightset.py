@@ -266,7 +266,7 @@ def _rle(labels: np.ndarray) -> list[int]:
 
 def region_lights(labels: np.ndarray, count: int, env, method: str, model: str = "box",
                   power_irradiance: np.ndarray | None = None, params: dict | None = None,
-                  energy: np.ndarray | None = None) -> LightSet:
+                  energy: np.ndarray | None = None, rects: np.ndarray | None = None) -> LightSet:
     """A box light set from per-cell region labels (every region must hold a cell).
 
     direction = energy centroid (luminance of R^Delta) of the region, or its solid-angle
@@ -275,6 +275,10 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     ``energy``: max(0, luminance of R^Delta) per cell (``positive_luminance(env.radiance,
     solid_angles)``) when the caller has it already (``regions.split_map``'s), so it is not
     computed twice; used only without ``power_irradiance`` and when the map's R^Delta is not formed.
+    ``rects``: (count, 4) [u0, u1, v0, v1], region r being the cells of columns u0..u1-1 and rows
+    v0..v1-1 of a lat-long map in its own frame (``regions.split_map``'s), so the passes visit the
+    rectangles instead of reading every cell's label (the same sums; used only when every region's
+    cell count is its rectangle's area).
     """
     from ..environment.envmap import positive_luminance
     from ._stats import (cell_geometry, cell_irradiance, lobe_axes, lobe_covariance, principal_axes, region_owners,
@@ -306,10 +310,11 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     else:
         ev = cell_irradiance(env.radiance, sa)
         lum = positive_luminance(env.radiance, sa) if energy is None else energy
+    rects = _rectangles(rects, n, geo)
     # Five fused passes over the cells on every core, with the bits of the serial region_stats,
     # region_spread and lobe_moments (_stats, "the fused, parallel passes").
-    power, omega, lum_sum, first = region_pass_sums(labels, ev, lum, sa, owner, chunks, count)
-    c, wsum, c1, wsum1 = region_pass_centroids(labels, geo, lum, sa, lum_sum, omega, LOBE_SPLIT, owner, chunks, count)
+    power, omega, lum_sum, first = region_pass_sums(labels, rects, geo, ev, lum, sa, owner, chunks)
+    c, wsum, c1, wsum1 = region_pass_centroids(labels, rects, geo, lum, sa, lum_sum, omega, LOBE_SPLIT, owner, chunks)
     norm = np.linalg.norm(c, axis=1)
     # vMF fit by moments: mean resultant length rbar, kappa ~ rbar (3 - rbar^2) / (1 - rbar^2)
     # (Banerjee et al. 2005, "Clustering on the Unit Hypersphere using von Mises-Fisher Distributions").
@@ -321,14 +326,14 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     c = np.ascontiguousarray(np.where(norm[:, None] > 1e-12, c / np.maximum(norm, 1e-300)[:, None], first_dir))
     # The lobes (CONV-LOBES): each region's bright part and the rest, each cut across its major axis.
     z1, t1, b1 = lobe_axes(c1, np.repeat(c, 2, axis=0))
-    s2, rep, mom1 = region_pass_spread(labels, geo, lum, sa, lum_sum, omega, LOBE_SPLIT, c, z1, t1, b1, owner,
-                                       chunks, count)
+    s2, rep, mom1 = region_pass_spread(labels, rects, geo, lum, sa, lum_sum, omega, LOBE_SPLIT, c, z1, t1, b1,
+                                       owner, chunks)
     axis1, _ = principal_axes(lobe_covariance(mom1, wsum1), t1, b1)
-    n4, power4, c4, wsum4 = region_pass_lobes(labels, geo, ev, lum, sa, lum_sum, omega, LOBE_SPLIT, axis1, owner,
-                                              chunks, count)
+    n4, power4, c4, wsum4 = region_pass_lobes(labels, rects, geo, ev, lum, sa, lum_sum, omega, LOBE_SPLIT, axis1,
+                                              owner, chunks)
     z4, t4, b4 = lobe_axes(c4, np.repeat(z1, 2, axis=0))
-    mom4 = region_pass_moments(labels, geo, lum, sa, lum_sum, omega, LOBE_SPLIT, axis1, z4, t4, b4, owner, chunks,
-                               count)
+    mom4 = region_pass_moments(labels, rects, geo, lum, sa, lum_sum, omega, LOBE_SPLIT, axis1, z4, t4, b4, owner,
+                               chunks)
     tangent, sigma = principal_axes(lobe_covariance(mom4, wsum4), t4, b4)
     keep = n4 > 0
     lobes = Lobes(np.flatnonzero(keep) // 4, z4[keep], tangent[keep], sigma[keep], power4[keep])
@@ -338,6 +343,18 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
     sel = BoxSelection(k, count, labels=labels, representative=rep)
     return LightSet(c, power, omega, spread, sel, method, env.partition.spec, model, env.power.copy(), params or {},
                     sharpness=kappa, lobes=lobes, weights="region")
+
+
+def _rectangles(rects, n, geo) -> np.ndarray:
+    """``rects`` as the passes take them: (count, 4) int64 when they hold the regions of a lat-long
+    map in its own frame (``geo[1]`` its width) and each has its region's cell count, else (0, 4)."""
+    none = np.zeros((0, 4), dtype=np.int64)
+    if rects is None or geo[1] <= 0:
+        return none
+    rects = np.ascontiguousarray(rects, dtype=np.int64)
+    if rects.shape != (len(n), 4) or not np.array_equal((rects[:, 1] - rects[:, 0]) * (rects[:, 3] - rects[:, 2]), n):
+        return none
+    return rects
 
 
 def _chunks() -> int:

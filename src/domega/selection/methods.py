@@ -76,7 +76,7 @@ def _importance(env, count, seed, step=_no_step):
 
 def _box(name: str, labels_of, power_of=None, params: dict | None = None):
     """The builder of a box method whose regions are ``labels_of(env, count, seed)`` (labels, or
-    (labels, the luminance of R^Delta per cell it computed on the way, ``region_lights``' ``energy``));
+    (labels, a dict of what it computed on the way that ``region_lights`` takes: ``energy``, ``rects``));
     ``power_of(env)``, when given, replaces the regions' R^Delta (the deliberate error of
     ``median_cut_unweighted``)."""
     def build(env, count, seed, step=_no_step):
@@ -84,11 +84,11 @@ def _box(name: str, labels_of, power_of=None, params: dict | None = None):
 
         step("cells")
         labels = labels_of(env, count, seed)
-        labels, energy = labels if isinstance(labels, tuple) else (labels, None)
+        labels, extras = labels if isinstance(labels, tuple) else (labels, {})
         step("powers")
         power = None if power_of is None else power_of(env)
         return region_lights(labels, count, env, name, power_irradiance=power, params={"seed": seed, **(params or {})},
-                             energy=energy)
+                             **extras)
 
     return build
 
@@ -98,10 +98,11 @@ def _split(rule: str, weighting: str):
     def labels(env, count, seed):
         from .regions import split_map
 
-        if weighting != "solid_angle":
-            return split_map(env, count, rule, weighting)
-        energy = []  # max(0, luminance of R^Delta): what region_lights sums too, computed once
-        return split_map(env, count, rule, weighting, energy_out=energy), energy[0]
+        extras = {}  # the regions' rectangles, and max(0, luminance of R^Delta): what region_lights sums too
+        labels = split_map(env, count, rule, weighting, extras=extras)
+        if weighting != "solid_angle":  # an energy without dOmega: not region_lights' luminance
+            extras.pop("energy", None)
+        return labels, extras
 
     return labels
 

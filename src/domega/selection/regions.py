@@ -150,7 +150,7 @@ def _split_variance(g: _Grid, r):
 
 def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.ndarray, count: int,
                   method: str = "median_cut", weighting: str = "solid_angle", *, grid=None,
-                  spec: str = "the", energy_out: list | None = None) -> np.ndarray:
+                  spec: str = "the", extras: dict | None = None) -> np.ndarray:
     """Per-cell region labels (K,) with exactly ``count`` non-empty regions.
 
     The cells are given by their world ``directions`` (K, 3) (or a function returning them,
@@ -160,8 +160,10 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     R^Delta for a map), or max(0, weights) with ``weighting='none'`` (the common error of
     forgetting the solid angle). ``grid`` is the partition's ``uv_grid(to_world)`` when the cells
     form a lat-long grid (None: cells are binned by their centres); ``spec`` names the partition
-    in errors. ``energy_out``, a list: the per-cell energy split is appended to it, for a caller
-    that needs the same values again (``region_lights``' luminance of R^Delta: computed once).
+    in errors. ``extras``, a dict: receives ``energy``, the per-cell energy split (``region_lights``'
+    luminance of R^Delta, so it is computed once), and, when the cells are the grid's bins in order (a
+    lat-long map in its own frame), ``rects``, the regions as (count, 4) [u0, u1, v0, v1] rectangles
+    of columns and rows (``region_lights``' ``rects``).
     """
     from ..environment.envmap import positive_luminance
 
@@ -183,8 +185,8 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     else:
         nu, nv, bins = grid
         g = _Grid(None, None, energy, nu, nv, bins=bins, moments=moments)
-    if energy_out is not None:
-        energy_out.append(energy)
+    if extras is not None:
+        extras["energy"] = energy
     del energy
     split = _split_median if method == "median_cut" else _split_variance
     root = (0, g.nu, 0, g.nv)
@@ -214,18 +216,20 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     lab2d = bin_label.reshape(g.nv, g.nu)
     for i, (u0, u1, v0, v1) in enumerate(regions):
         lab2d[v0:v1, u0:u1] = i
+    if extras is not None and g.bins is None:
+        extras["rects"] = np.array(regions, dtype=np.int64).reshape(-1, 4)
     return bin_label if g.bins is None else bin_label[g.bins]
 
 
 def split_map(env, count: int, method: str = "median_cut", weighting: str = "solid_angle",
-              energy_out: list | None = None) -> np.ndarray:
+              extras: dict | None = None) -> np.ndarray:
     """``split_regions`` of an environment map's cells by their radiance (the box light sets).
 
     A lat-long map in its own frame is its own grid, one cell per bin in order: no directions and no
-    bin array are formed for it. ``energy_out``: as for ``split_regions`` (with ``weighting`` solid_angle,
+    bin array are formed for it. ``extras``: as for ``split_regions`` (with ``weighting`` solid_angle,
     the energy is ``positive_luminance(env.radiance, solid_angles)``, ``region_lights``' ``energy``)."""
     part = env.partition
     shape = part.grid_shape(env.to_world)
     grid = (shape[0], shape[1], None) if shape is not None else part.uv_grid(env.to_world)
     return split_regions(lambda: env.directions, part.solid_angles, env.radiance, count, method, weighting,
-                         grid=grid, spec=part.spec, energy_out=energy_out)
+                         grid=grid, spec=part.spec, extras=extras)
