@@ -359,95 +359,20 @@ def _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1):
     return (2 * j + 1 if side else 2 * j), d0, d1, d2
 
 
-# Each pass is a cell body (``_*_cell``) run by ``_visit`` over the cells of the regions a chunk owns,
+# Each pass is a driver (``_*_chunk``) that runs its cell body over the cells of the regions a chunk owns,
 # in index order: the regions' rectangles when ``rects`` (count, 4) [u0, u1, v0, v1] gives them (a
 # lat-long grid in its own frame cut by median cut or variance: no labels are read, and a row's solid
 # angle is read once, the partition's ``np.repeat`` of its row values), else every cell's label.
 
-@njit(inline="always")
-def _sums_cell(i, r, row, col, sai, a):
+# The five drivers share one text, each with its pass body written in (Numba's inlining of a
+# helper with branches kept reference counting in the loop: ten times slower).
+
+@njit(cache=True, nogil=True)
+def _sums_chunk(chunk, labels, rects, width, sa, owner, a):
+    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
     ev, lum, power, omega, lum_sum, first = a
-    power[r, 0] += _irr(ev, i, 0)
-    power[r, 1] += _irr(ev, i, 1)
-    power[r, 2] += _irr(ev, i, 2)
-    omega[r] += sai
-    lum_sum[r] += lum[i]
-    if first[r] < 0:
-        first[r] = i
-
-
-@njit(inline="always")
-def _centroids_cell(i, r, row, col, sai, a):
-    geo, lum, lum_sum, omega, split, c, wsum, c1, wsum1 = a
-    x, y, z = _dir_at(geo, i, row, col)
-    li = lum[i]
-    w = li if lum_sum[r] > 0.0 else sai
-    wsum[r] += w
-    c[r, 0] += w * x
-    c[r, 1] += w * y
-    c[r, 2] += w * z
-    j = 2 * r + 1 if _bright(li, sai, r, lum_sum, omega, split) else 2 * r
-    c1[j, 0] += li * x
-    c1[j, 1] += li * y
-    c1[j, 2] += li * z
-    wsum1[j] += li
-
-
-@njit(inline="always")
-def _spread_cell(i, r, row, col, sai, a):
-    geo, lum, lum_sum, omega, split, axis, z1, t1, b1, s2, best, rep, mom = a
-    d0, d1, d2 = _dir_at(geo, i, row, col)
-    li = lum[i]
-    w = li if lum_sum[r] > 0.0 else sai
-    cx = d1 * axis[r, 2] - d2 * axis[r, 1]
-    cy = d2 * axis[r, 0] - d0 * axis[r, 2]
-    cz = d0 * axis[r, 1] - d1 * axis[r, 0]
-    cos = d0 * axis[r, 0] + d1 * axis[r, 1] + d2 * axis[r, 2]
-    ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), cos)  # exact near 0
-    s2[r] += w * ang * ang
-    if cos > best[r]:
-        best[r] = cos
-        rep[r] = i
-    j = 2 * r + 1 if _bright(li, sai, r, lum_sum, omega, split) else 2 * r
-    u, v, ok = _log_moments(d0, d1, d2, z1, t1, b1, j)
-    if ok:
-        mom[j, 0] += li * u * u
-        mom[j, 1] += li * u * v
-        mom[j, 2] += li * v * v
-
-
-@njit(inline="always")
-def _lobes_cell(i, r, row, col, sai, a):
-    geo, ev, lum, lum_sum, omega, split, axis1, n, power, c, wsum = a
-    li = lum[i]
-    j, x, y, zz = _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1)
-    n[j] += 1
-    for ch in range(3):
-        power[j, ch] += _irr(ev, i, ch)
-    c[j, 0] += li * x
-    c[j, 1] += li * y
-    c[j, 2] += li * zz
-    wsum[j] += li
-
-
-@njit(inline="always")
-def _moments_cell(i, r, row, col, sai, a):
-    geo, lum, lum_sum, omega, split, axis1, z, t, b, mom = a
-    li = lum[i]
-    j, d0, d1, d2 = _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1)
-    u, v, ok = _log_moments(d0, d1, d2, z, t, b, j)
-    if ok:
-        mom[j, 0] += li * u * u
-        mom[j, 1] += li * u * v
-        mom[j, 2] += li * v * v
-
-
-@njit(inline="always")
-def _visit(body, chunk, labels, rects, width, sa, owner, a):
-    """Run ``body`` over the cells of the regions ``chunk`` owns, in index order."""
-    count = owner.shape[0]
     if rects.shape[0] > 0:
-        for r in range(count):
+        for r in range(owner.shape[0]):
             if owner[r] != chunk:
                 continue
             u0, u1, v0, v1 = rects[r, 0], rects[r, 1], rects[r, 2], rects[r, 3]
@@ -455,7 +380,14 @@ def _visit(body, chunk, labels, rects, width, sa, owner, a):
                 base = row * width
                 sai = sa[base + u0]  # a lat-long row's cells share their solid angle (LatLong.solid_angles)
                 for col in range(u0, u1):
-                    body(base + col, r, row, col, sai, a)
+                    i = base + col
+                    power[r, 0] += _irr(ev, i, 0)
+                    power[r, 1] += _irr(ev, i, 1)
+                    power[r, 2] += _irr(ev, i, 2)
+                    omega[r] += sai
+                    lum_sum[r] += lum[i]
+                    if first[r] < 0:
+                        first[r] = i
         return
     k = labels.shape[0]
     w_ = width if width > 0 else k
@@ -464,7 +396,14 @@ def _visit(body, chunk, labels, rects, width, sa, owner, a):
     for i in range(k):
         r = labels[i]
         if owner[r] == chunk:
-            body(i, r, row, col, sa[i], a)
+            sai = sa[i]
+            power[r, 0] += _irr(ev, i, 0)
+            power[r, 1] += _irr(ev, i, 1)
+            power[r, 2] += _irr(ev, i, 2)
+            omega[r] += sai
+            lum_sum[r] += lum[i]
+            if first[r] < 0:
+                first[r] = i
         col += 1
         if col == w_:
             col = 0
@@ -472,28 +411,211 @@ def _visit(body, chunk, labels, rects, width, sa, owner, a):
 
 
 @njit(cache=True, nogil=True)
-def _sums_chunk(chunk, labels, rects, width, sa, owner, a):
-    _visit(_sums_cell, chunk, labels, rects, width, sa, owner, a)
-
-
-@njit(cache=True, nogil=True)
 def _centroids_chunk(chunk, labels, rects, width, sa, owner, a):
-    _visit(_centroids_cell, chunk, labels, rects, width, sa, owner, a)
+    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
+    geo, lum, lum_sum, omega, split, c, wsum, c1, wsum1 = a
+    if rects.shape[0] > 0:
+        for r in range(owner.shape[0]):
+            if owner[r] != chunk:
+                continue
+            u0, u1, v0, v1 = rects[r, 0], rects[r, 1], rects[r, 2], rects[r, 3]
+            for row in range(v0, v1):
+                base = row * width
+                sai = sa[base + u0]  # a lat-long row's cells share their solid angle (LatLong.solid_angles)
+                for col in range(u0, u1):
+                    i = base + col
+                    x, y, z = _dir_at(geo, i, row, col)
+                    li = lum[i]
+                    w = li if lum_sum[r] > 0.0 else sai
+                    wsum[r] += w
+                    c[r, 0] += w * x
+                    c[r, 1] += w * y
+                    c[r, 2] += w * z
+                    j = 2 * r + 1 if _bright(li, sai, r, lum_sum, omega, split) else 2 * r
+                    c1[j, 0] += li * x
+                    c1[j, 1] += li * y
+                    c1[j, 2] += li * z
+                    wsum1[j] += li
+        return
+    k = labels.shape[0]
+    w_ = width if width > 0 else k
+    row = 0
+    col = 0
+    for i in range(k):
+        r = labels[i]
+        if owner[r] == chunk:
+            sai = sa[i]
+            x, y, z = _dir_at(geo, i, row, col)
+            li = lum[i]
+            w = li if lum_sum[r] > 0.0 else sai
+            wsum[r] += w
+            c[r, 0] += w * x
+            c[r, 1] += w * y
+            c[r, 2] += w * z
+            j = 2 * r + 1 if _bright(li, sai, r, lum_sum, omega, split) else 2 * r
+            c1[j, 0] += li * x
+            c1[j, 1] += li * y
+            c1[j, 2] += li * z
+            wsum1[j] += li
+        col += 1
+        if col == w_:
+            col = 0
+            row += 1
 
 
 @njit(cache=True, nogil=True)
 def _spread_chunk(chunk, labels, rects, width, sa, owner, a):
-    _visit(_spread_cell, chunk, labels, rects, width, sa, owner, a)
+    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
+    geo, lum, lum_sum, omega, split, axis, z1, t1, b1, s2, best, rep, mom = a
+    if rects.shape[0] > 0:
+        for r in range(owner.shape[0]):
+            if owner[r] != chunk:
+                continue
+            u0, u1, v0, v1 = rects[r, 0], rects[r, 1], rects[r, 2], rects[r, 3]
+            for row in range(v0, v1):
+                base = row * width
+                sai = sa[base + u0]  # a lat-long row's cells share their solid angle (LatLong.solid_angles)
+                for col in range(u0, u1):
+                    i = base + col
+                    d0, d1, d2 = _dir_at(geo, i, row, col)
+                    li = lum[i]
+                    w = li if lum_sum[r] > 0.0 else sai
+                    cx = d1 * axis[r, 2] - d2 * axis[r, 1]
+                    cy = d2 * axis[r, 0] - d0 * axis[r, 2]
+                    cz = d0 * axis[r, 1] - d1 * axis[r, 0]
+                    cos = d0 * axis[r, 0] + d1 * axis[r, 1] + d2 * axis[r, 2]
+                    ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), cos)  # exact near 0
+                    s2[r] += w * ang * ang
+                    if cos > best[r]:
+                        best[r] = cos
+                        rep[r] = i
+                    j = 2 * r + 1 if _bright(li, sai, r, lum_sum, omega, split) else 2 * r
+                    u, v, ok = _log_moments(d0, d1, d2, z1, t1, b1, j)
+                    if ok:
+                        mom[j, 0] += li * u * u
+                        mom[j, 1] += li * u * v
+                        mom[j, 2] += li * v * v
+        return
+    k = labels.shape[0]
+    w_ = width if width > 0 else k
+    row = 0
+    col = 0
+    for i in range(k):
+        r = labels[i]
+        if owner[r] == chunk:
+            sai = sa[i]
+            d0, d1, d2 = _dir_at(geo, i, row, col)
+            li = lum[i]
+            w = li if lum_sum[r] > 0.0 else sai
+            cx = d1 * axis[r, 2] - d2 * axis[r, 1]
+            cy = d2 * axis[r, 0] - d0 * axis[r, 2]
+            cz = d0 * axis[r, 1] - d1 * axis[r, 0]
+            cos = d0 * axis[r, 0] + d1 * axis[r, 1] + d2 * axis[r, 2]
+            ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), cos)  # exact near 0
+            s2[r] += w * ang * ang
+            if cos > best[r]:
+                best[r] = cos
+                rep[r] = i
+            j = 2 * r + 1 if _bright(li, sai, r, lum_sum, omega, split) else 2 * r
+            u, v, ok = _log_moments(d0, d1, d2, z1, t1, b1, j)
+            if ok:
+                mom[j, 0] += li * u * u
+                mom[j, 1] += li * u * v
+                mom[j, 2] += li * v * v
+        col += 1
+        if col == w_:
+            col = 0
+            row += 1
 
 
 @njit(cache=True, nogil=True)
 def _lobes_chunk(chunk, labels, rects, width, sa, owner, a):
-    _visit(_lobes_cell, chunk, labels, rects, width, sa, owner, a)
+    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
+    geo, ev, lum, lum_sum, omega, split, axis1, n, power, c, wsum = a
+    if rects.shape[0] > 0:
+        for r in range(owner.shape[0]):
+            if owner[r] != chunk:
+                continue
+            u0, u1, v0, v1 = rects[r, 0], rects[r, 1], rects[r, 2], rects[r, 3]
+            for row in range(v0, v1):
+                base = row * width
+                sai = sa[base + u0]  # a lat-long row's cells share their solid angle (LatLong.solid_angles)
+                for col in range(u0, u1):
+                    i = base + col
+                    li = lum[i]
+                    j, x, y, zz = _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1)
+                    n[j] += 1
+                    for ch in range(3):
+                        power[j, ch] += _irr(ev, i, ch)
+                    c[j, 0] += li * x
+                    c[j, 1] += li * y
+                    c[j, 2] += li * zz
+                    wsum[j] += li
+        return
+    k = labels.shape[0]
+    w_ = width if width > 0 else k
+    row = 0
+    col = 0
+    for i in range(k):
+        r = labels[i]
+        if owner[r] == chunk:
+            sai = sa[i]
+            li = lum[i]
+            j, x, y, zz = _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1)
+            n[j] += 1
+            for ch in range(3):
+                power[j, ch] += _irr(ev, i, ch)
+            c[j, 0] += li * x
+            c[j, 1] += li * y
+            c[j, 2] += li * zz
+            wsum[j] += li
+        col += 1
+        if col == w_:
+            col = 0
+            row += 1
 
 
 @njit(cache=True, nogil=True)
 def _moments_chunk(chunk, labels, rects, width, sa, owner, a):
-    _visit(_moments_cell, chunk, labels, rects, width, sa, owner, a)
+    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
+    geo, lum, lum_sum, omega, split, axis1, z, t, b, mom = a
+    if rects.shape[0] > 0:
+        for r in range(owner.shape[0]):
+            if owner[r] != chunk:
+                continue
+            u0, u1, v0, v1 = rects[r, 0], rects[r, 1], rects[r, 2], rects[r, 3]
+            for row in range(v0, v1):
+                base = row * width
+                sai = sa[base + u0]  # a lat-long row's cells share their solid angle (LatLong.solid_angles)
+                for col in range(u0, u1):
+                    i = base + col
+                    li = lum[i]
+                    j, d0, d1, d2 = _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1)
+                    u, v, ok = _log_moments(d0, d1, d2, z, t, b, j)
+                    if ok:
+                        mom[j, 0] += li * u * u
+                        mom[j, 1] += li * u * v
+                        mom[j, 2] += li * v * v
+        return
+    k = labels.shape[0]
+    w_ = width if width > 0 else k
+    row = 0
+    col = 0
+    for i in range(k):
+        r = labels[i]
+        if owner[r] == chunk:
+            sai = sa[i]
+            li = lum[i]
+            j, d0, d1, d2 = _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1)
+            u, v, ok = _log_moments(d0, d1, d2, z, t, b, j)
+            if ok:
+                mom[j, 0] += li * u * u
+                mom[j, 1] += li * u * v
+                mom[j, 2] += li * v * v
+        col += 1
+        if col == w_:
+            col = 0
+            row += 1
 
 
 def _run_chunks(kernel, chunks, labels, rects, geo, sa, owner, a):

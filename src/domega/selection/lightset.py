@@ -160,6 +160,7 @@ class LightSet:
         sel = self.selection
         lights = []
         cells_per_light = None  # a box set's cells per light, counted on first use
+        runs = None  # a box set's labels as [value, length] runs (labels_rle)
         for i in range(self.count):
             d = {
                 "direction": [float(v) for v in self.directions[i]],
@@ -174,8 +175,10 @@ class LightSet:
                 if self.weights == "voronoi":  # a Dirac light: its cell, as for transpose weights
                     d["cell"] = int(sel.representative[i])
                 d["representative_cell"] = int(sel.representative[i])
-                if cells_per_light is None:  # one pass over the labels for every light, not one per light
-                    cells_per_light = np.bincount(sel.labels, minlength=self.count) if self.count <= 4096 else ()
+                if cells_per_light is None:  # from the labels' runs (one pass over them), not one pass per light
+                    runs = _runs(sel.labels)
+                    cells_per_light = (np.bincount(runs[:, 0], weights=runs[:, 1], minlength=self.count).astype(np.int64)
+                                       if self.count <= 4096 else ())  # exact: float64 counts up to 2^53
                 d["cells"] = int(cells_per_light[i]) if self.count <= 4096 else None
             if self.lobes is not None:
                 lb, j = self.lobes, self.lobes.of(i)
@@ -200,7 +203,7 @@ class LightSet:
         if self.source is not None:
             out["source"] = self.source
         if isinstance(sel, BoxSelection):
-            out["labels_rle"] = _rle(sel.labels)
+            out["labels_rle"] = (_runs(sel.labels) if runs is None else runs).ravel().tolist()
         return out
 
     def save(self, path: str | Path) -> Path:
@@ -254,14 +257,12 @@ def _quat_from_to(a, b) -> list[float]:
     return (q / np.linalg.norm(q)).tolist()
 
 
-def _rle(labels: np.ndarray) -> list[int]:
-    """Run-length encoding [value, length, value, length, ...] of per-cell region labels."""
+def _runs(labels: np.ndarray) -> np.ndarray:
+    """(runs, 2) int64 [value, length] of per-cell region labels (``_stats.label_runs``): ``labels_rle``
+    is its rows in order, [value, length, value, length, ...]."""
     from ._stats import label_runs
 
-    labels = np.ascontiguousarray(labels, dtype=np.int64)
-    if labels.size == 0:
-        return []
-    return label_runs(labels).ravel().tolist()
+    return label_runs(np.ascontiguousarray(labels, dtype=np.int64))
 
 
 def region_lights(labels: np.ndarray, count: int, env, method: str, model: str = "box",
