@@ -24,7 +24,10 @@ a child process of its own, whose peak RSS comes from ``os.wait4`` and whose CPU
 The 16384x8192 row runs only with more than 10 GB of memory available (its map is 1.6 GB in
 float32); ``--quick`` skips the whole-process renders and the bilinear quadrature. ``--rows render``
 runs only the box reference's whole-process renders and merges those rows into the table already
-in docs/BENCHMARKS.md, keeping the others.
+in docs/BENCHMARKS.md, keeping the others; ``--rows commands`` likewise runs only OpenImageIO's read and
+the whole ``--version``, ``info`` and ``lights`` processes, and with ``--baseline DIR`` (another source tree,
+e.g. ``git archive main`` unpacked) the same ``info`` and ``lights`` of that tree right after each, marked
+"(baseline)": a before and an after in one run.
 """
 
 from __future__ import annotations
@@ -258,7 +261,8 @@ def rel_l2(a_path: Path, b_path: Path) -> float:
     return float(np.sqrt(((a - b) ** 2).sum() / max((b ** 2).sum(), 1e-300)))
 
 
-def bench_size(width: int, folder: Path, cache: Path, quick: bool, only: str = "all") -> list[dict]:
+def bench_size(width: int, folder: Path, cache: Path, quick: bool, only: str = "all",
+               baseline: Path | None = None) -> list[dict]:
     path = make_map(width, folder)
     py = sys.executable
     env = {**os.environ, "DOMEGA_CACHE": str(cache), "PYTHONPATH": str(REPO / "src")}
@@ -266,6 +270,8 @@ def bench_size(width: int, folder: Path, cache: Path, quick: bool, only: str = "
     rows = []
     if only == "render":
         return _render_rows(width, path, folder, env, rows)
+    if only == "commands":
+        return _command_rows(width, path, folder, cache, env, rows, baseline)
     r = _popen_wait4([py, __file__, "--child-steps", str(path)] + ([] if quick else ["--bilinear"]), env)
     if r["code"] != 0:
         raise SystemExit(f"steps at {size} failed:\n{r['err']}")
@@ -311,6 +317,65 @@ def bench_size(width: int, folder: Path, cache: Path, quick: bool, only: str = "
                   ["render", path, "--brdf", BRDF, "--res", res, "--estimator", "cut", "-o", cut], what="cut")
         if r is not None and ref.exists():
             rows[-1]["error"] = rel_l2(cut, ref)
+    return rows
+
+
+def child_read(path: str) -> None:
+    """In a child: OpenImageIO's read of ``path`` alone, warm (read once before); print one JSON object."""
+    import OpenImageIO as oiio
+
+    def read():
+        inp = oiio.ImageInput.open(path)
+        px = inp.read_image(0, 0, 0, 3, oiio.FLOAT)
+        inp.close()
+        return px
+
+    del_ = read()  # the page cache, as the steps' child does
+    del del_
+    load = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.process_time()
+    read()
+    print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "load": load}))
+
+
+def _command_rows(width: int, path: Path, folder: Path, cache: Path, env: dict, rows: list[dict],
+                  baseline: Path | None) -> list[dict]:
+    """``--rows commands``: OpenImageIO's read, ``domega --version``, ``domega info`` and ``domega lights
+    --method median_cut --count 256`` as whole processes, side by side, and with ``--baseline`` the same two
+    commands of another source tree right after each (rows marked "(baseline)")."""
+    size, cells = f"{width}x{width // 2}", width * (width // 2)
+    budget = 4 * 12 * cells + 1e9
+    r = _popen_wait4([sys.executable, __file__, "--child-read", str(path)], env)
+    if r["code"] != 0:
+        raise SystemExit(f"read at {size} failed:\n{r['err']}")
+    read = json.loads(r["out"].strip().splitlines()[-1])
+    rows.append({"size": size, "row": "OpenImageIO read", "cpu": read["cpu"], "wall": read["wall"], "load": read["load"],
+                 "ratio": 1.0, "ratio_cpu": 1.0})
+    trees = [("", env)]
+    if baseline is not None:
+        trees.append((" (baseline)", {**env, "PYTHONPATH": str(baseline / "src"), "DOMEGA_CACHE": str(cache) + "-baseline"}))
+
+    def whole(name, argv, what, tree_env, **extra):
+        if what is not None and not fits(what, cells):
+            rows.append({"size": size, "row": name, "note": too_big(what, cells)})
+            return None
+        shutil.rmtree(Path(tree_env["DOMEGA_CACHE"]) / "setup", ignore_errors=True)
+        res = _popen_wait4([sys.executable, "-m", "domega", *map(str, argv)], tree_env)
+        if res["code"] != 0:
+            rows.append({"size": size, "row": name, "note": "failed: " + res["err"].strip().splitlines()[-1][:200]})
+            return None
+        rows.append({"size": size, "row": name, "cpu": res["cpu"], "wall": res["wall"], "load": res["load"],
+                     "rss": res["rss"], "budget": budget, **extra})
+        return res
+
+    whole("`domega --version`", ["--version"], None, env)
+    version = rows[-1]["wall"]
+    for mark, tree_env in trees:
+        whole("`domega info`" + mark, ["info", path], "info", tree_env, floor=3 * read["wall"] + version + 1)
+    for mark, tree_env in trees:
+        whole("`domega lights --method median_cut --count 256`" + mark,
+              ["lights", path, "--method", "median_cut", "--count", "256", "-o", folder / f"l{len(mark)}.json"], "lights",
+              tree_env, floor=4 * read["wall"] + version + 2)
     return rows
 
 
@@ -394,14 +459,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="no renders, no bilinear quadrature")
     ap.add_argument("--no-write", action="store_true", help="print only; do not update docs/BENCHMARKS.md")
     ap.add_argument("--keep", default=None, help="folder for the upsampled maps (kept; default a temporary one)")
-    ap.add_argument("--rows", choices=("all", "render"), default="all",
-                    help="render: only the box reference's whole-process render rows, merged into the table in place")
+    ap.add_argument("--rows", choices=("all", "render", "commands"), default="all",
+                    help="render: only the box reference's whole-process render rows, merged into the table in place; "
+                         "commands: only OpenImageIO's read, --version, info and lights, merged likewise")
+    ap.add_argument("--baseline", default=None, help="with --rows commands: another source tree (e.g. `git archive main` "
+                    "unpacked) whose info and lights run right after this tree's, rows marked (baseline)")
+    ap.add_argument("--child-read", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--child-steps", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--bilinear", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child_steps:
         child_steps(args.child_steps, args.bilinear)
         return 0
+    if args.child_read:
+        child_read(args.child_read)
+        return 0
+    baseline = Path(args.baseline).resolve() if args.baseline else None
     sizes = [int(s) for s in args.sizes.split(",")]
     model, vector = cpu_flags()
     info = {**machine_basics(), "cpu": model, "vector": vector}
@@ -413,7 +486,13 @@ def main(argv: list[str] | None = None) -> int:
         # Warm the kernel cache (the reference and the cut for BRDF) on the smallest map.
         warm = make_map(512, folder)
         env = {**os.environ, "DOMEGA_CACHE": str(cache), "PYTHONPATH": str(REPO / "src")}
-        for extra in ([], ["--estimator", "cut"])[:1 if args.rows == "render" else 2]:
+        if args.rows == "commands":  # the kernels info and lights use, for each tree
+            for tree in [env] + ([{**env, "PYTHONPATH": str(baseline / "src"), "DOMEGA_CACHE": str(cache) + "-baseline"}]
+                                 if baseline else []):
+                for argv in (["info", str(warm)], ["lights", str(warm), "--method", "median_cut", "--count", "256",
+                                                   "-o", str(folder / "warm.json")]):
+                    subprocess.run([sys.executable, "-m", "domega", *argv], env=tree, check=True, capture_output=True)
+        for extra in ([], ["--estimator", "cut"])[:0 if args.rows == "commands" else 1 if args.rows == "render" else 2]:
             subprocess.run([sys.executable, "-m", "domega", "render", str(warm), "--brdf", BRDF, "--res", "8",
                             "-o", str(folder / "warm.exr"), *extra], env=env, check=True, capture_output=True)
         for width in sizes:
@@ -422,7 +501,7 @@ def main(argv: list[str] | None = None) -> int:
                              "note": f"{available() / 1e9:.1f} GB available, {BIG_FREE / 1e9:.0f} GB needed"})
                 continue
             t0 = time.perf_counter()
-            rows += bench_size(width, folder, cache, args.quick, args.rows)
+            rows += bench_size(width, folder, cache, args.quick, args.rows, baseline)
             print(f"{width}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
             if not args.no_write:  # after every size: a long run that is stopped keeps what it measured
                 write(info, rows, sizes, args.rows)
@@ -431,6 +510,7 @@ def main(argv: list[str] | None = None) -> int:
                     map_file.unlink()
     finally:
         shutil.rmtree(cache, ignore_errors=True)
+        shutil.rmtree(str(cache) + "-baseline", ignore_errors=True)
         if not args.keep:
             shutil.rmtree(folder, ignore_errors=True)
     text = table(info, rows, sizes)
