@@ -349,7 +349,7 @@ def _command_rows(width: int, path: Path, folder: Path, cache: Path, env: dict, 
     if r["code"] != 0:
         raise SystemExit(f"read at {size} failed:\n{r['err']}")
     read = json.loads(r["out"].strip().splitlines()[-1])
-    rows.append({"size": size, "row": "OpenImageIO read", "cpu": read["cpu"], "wall": read["wall"], "load": read["load"],
+    rows.append({"size": size, "row": "OpenImageIO read (beside the command rows)", "cpu": read["cpu"], "wall": read["wall"], "load": read["load"],
                  "ratio": 1.0, "ratio_cpu": 1.0})
     trees = [("", env)]
     if baseline is not None:
