@@ -359,17 +359,17 @@ def _lobe_of(geo, li, sai, i, row, col, r, lum_sum, omega, split, axis1):
     return (2 * j + 1 if side else 2 * j), d0, d1, d2
 
 
-# Each pass is a driver (``_*_chunk``) that runs its cell body over the cells of the regions a chunk owns,
+# Each pass is a driver (``_*_chunk``) that runs its body over the cells of the regions a chunk owns,
 # in index order: the regions' rectangles when ``rects`` (count, 4) [u0, u1, v0, v1] gives them (a
 # lat-long grid in its own frame cut by median cut or variance: no labels are read, and a row's solid
 # angle is read once, the partition's ``np.repeat`` of its row values), else every cell's label.
-
-# The five drivers share one text, each with its pass body written in (Numba's inlining of a
-# helper with branches kept reference counting in the loop: ten times slower).
+# The five drivers share one text, each with its body written in twice: the body as an inlined
+# helper storing into the arrays passed to it ran about 15x slower (sums at 2048x1024: 77 against
+# 5 ns a cell; measured, the cause in Numba's code not pinned down).
 
 @njit(cache=True, nogil=True)
 def _sums_chunk(chunk, labels, rects, width, sa, owner, a):
-    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
+    """Pass 1's body (``region_pass_sums``) over the cells of the regions ``chunk`` owns, in index order."""
     ev, lum, power, omega, lum_sum, first = a
     if rects.shape[0] > 0:
         for r in range(owner.shape[0]):
@@ -412,7 +412,7 @@ def _sums_chunk(chunk, labels, rects, width, sa, owner, a):
 
 @njit(cache=True, nogil=True)
 def _centroids_chunk(chunk, labels, rects, width, sa, owner, a):
-    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
+    """Pass 2's body (``region_pass_centroids``) over the cells of the regions ``chunk`` owns, in index order."""
     geo, lum, lum_sum, omega, split, c, wsum, c1, wsum1 = a
     if rects.shape[0] > 0:
         for r in range(owner.shape[0]):
@@ -465,7 +465,7 @@ def _centroids_chunk(chunk, labels, rects, width, sa, owner, a):
 
 @njit(cache=True, nogil=True)
 def _spread_chunk(chunk, labels, rects, width, sa, owner, a):
-    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
+    """Pass 3's body (``region_pass_spread``) over the cells of the regions ``chunk`` owns, in index order."""
     geo, lum, lum_sum, omega, split, axis, z1, t1, b1, s2, best, rep, mom = a
     if rects.shape[0] > 0:
         for r in range(owner.shape[0]):
@@ -530,7 +530,7 @@ def _spread_chunk(chunk, labels, rects, width, sa, owner, a):
 
 @njit(cache=True, nogil=True)
 def _lobes_chunk(chunk, labels, rects, width, sa, owner, a):
-    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
+    """Pass 4's body (``region_pass_lobes``) over the cells of the regions ``chunk`` owns, in index order."""
     geo, ev, lum, lum_sum, omega, split, axis1, n, power, c, wsum = a
     if rects.shape[0] > 0:
         for r in range(owner.shape[0]):
@@ -577,7 +577,7 @@ def _lobes_chunk(chunk, labels, rects, width, sa, owner, a):
 
 @njit(cache=True, nogil=True)
 def _moments_chunk(chunk, labels, rects, width, sa, owner, a):
-    """Pass body over the cells of the regions ``chunk`` owns, in index order."""
+    """Pass 5's body (``region_pass_moments``) over the cells of the regions ``chunk`` owns, in index order."""
     geo, lum, lum_sum, omega, split, axis1, z, t, b, mom = a
     if rects.shape[0] > 0:
         for r in range(owner.shape[0]):
