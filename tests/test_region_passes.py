@@ -96,7 +96,7 @@ def test_fused_passes_equal_the_serial_kernels(maps, name, chunks, method, monke
     extras = {}
     labels = split_map(env, count, method, extras=extras)
     assert ("rects" in extras) == (not name.endswith("turned"))  # a map in its own frame is its own grid
-    monkeypatch.setattr(lightset, "_chunks", lambda: chunks)
+    monkeypatch.setattr(lightset, "_chunks", lambda *_: chunks)
     twin = _serial_twin(labels, count, env)
     _assert_same_bits(_fields(region_lights(labels, count, env, method)), twin)  # every cell's label read
     _assert_same_bits(_fields(region_lights(labels, count, env, method, **extras)), twin)  # the rectangles
@@ -130,7 +130,7 @@ def test_fused_passes_on_scattered_labels(maps, chunks, monkeypatch):
     labels[: count] = np.arange(count)  # every region holds a cell
     dark = env.radiance.sum(axis=1) == 0.0
     labels[dark & (rng.random(env.partition.size) < 0.5)] = count - 1  # a region mostly dark
-    monkeypatch.setattr(lightset, "_chunks", lambda: chunks)
+    monkeypatch.setattr(lightset, "_chunks", lambda *_: chunks)
     _assert_same_bits(_fields(region_lights(labels, count, env, "x")), _serial_twin(labels, count, env))
 
 

@@ -288,7 +288,7 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
 
     labels = np.ascontiguousarray(labels, dtype=np.int64)
     k = env.partition.size
-    chunks = _chunks()
+    chunks = _chunks(count, rects is not None)
     counted = region_owners(labels, count, chunks) if labels.shape == (k,) else None
     if counted is None:
         raise DomegaError(f"{method}: region labels must be {k} integers in [0, {count})")
@@ -358,11 +358,12 @@ def _rectangles(rects, n, geo) -> np.ndarray:
     return rects
 
 
-def _chunks() -> int:
-    """Chunks of the parallel region passes: one per Numba thread (the results do not depend on it)."""
+def _chunks(count: int, rectangles: bool) -> int:
+    """Chunks of the parallel region passes (the results do not depend on it): one per Numba thread, at
+    most one per region, and at most 4 when every chunk reads every cell's label (no rectangles)."""
     import numba
 
-    return max(1, int(numba.get_num_threads()))
+    return max(1, min(int(numba.get_num_threads()), count, 1 << 30 if rectangles else 4))
 
 
 def dirac_lights(cells: np.ndarray, env, method: str, weights: np.ndarray | None = None,
