@@ -75,16 +75,20 @@ def _importance(env, count, seed, step=_no_step):
 
 
 def _box(name: str, labels_of, power_of=None, params: dict | None = None):
-    """The builder of a box method whose regions are ``labels_of(env, count, seed)``; ``power_of(env)``,
-    when given, replaces the regions' R^Delta (the deliberate error of ``median_cut_unweighted``)."""
+    """The builder of a box method whose regions are ``labels_of(env, count, seed)`` (labels, or
+    (labels, a dict of what it computed on the way that ``region_lights`` takes: ``energy``, ``rects``));
+    ``power_of(env)``, when given, replaces the regions' R^Delta (the deliberate error of
+    ``median_cut_unweighted``)."""
     def build(env, count, seed, step=_no_step):
         from .lightset import region_lights
 
         step("cells")
         labels = labels_of(env, count, seed)
+        labels, extras = labels if isinstance(labels, tuple) else (labels, {})
         step("powers")
         power = None if power_of is None else power_of(env)
-        return region_lights(labels, count, env, name, power_irradiance=power, params={"seed": seed, **(params or {})})
+        return region_lights(labels, count, env, name, power_irradiance=power, params={"seed": seed, **(params or {})},
+                             **extras)
 
     return build
 
@@ -94,7 +98,11 @@ def _split(rule: str, weighting: str):
     def labels(env, count, seed):
         from .regions import split_map
 
-        return split_map(env, count, rule, weighting)
+        extras = {}  # the regions' rectangles, and max(0, luminance of R^Delta): what region_lights sums too
+        labels = split_map(env, count, rule, weighting, extras=extras)
+        if weighting != "solid_angle":  # an energy without dOmega: not region_lights' luminance
+            extras.pop("energy", None)
+        return labels, extras
 
     return labels
 
