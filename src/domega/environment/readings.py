@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from ..errors import DomegaError
 from ..sphere import LatLong, direction_from_angles
@@ -113,7 +114,8 @@ def quadrature(env: EnvironmentMap, model: str = "box", subdivisions: int | None
     from ..limits import check_subdivisions
 
     subdivisions = check_subdivisions(subdivisions, env.partition.size)
-    _check_memory(env, model, subdivisions)
+    if model != "bilinear":
+        _check_memory(env, model, subdivisions)  # the bilinear reading checks when its arrays are asked for
     if model == "box":
         s = 1 if subdivisions is None else int(subdivisions)
         return _box(env, s)
@@ -232,20 +234,12 @@ def _box(env: EnvironmentMap, s: int) -> Quadrature:
     return Quadrature(np.ascontiguousarray(d), np.ascontiguousarray(e), "box", p.spec)
 
 
-def _bilinear(env: EnvironmentMap, s: int) -> Quadrature:
-    p = env.partition
-    if not isinstance(p, LatLong):
-        raise DomegaError(f"the bilinear reading is Mitsuba's lat-long model; {p.spec} has none, use --model box")
-    if s < 2 or s % 2:
-        raise DomegaError(f"--subdivisions must be even and >= 2 for the bilinear reading, got {s}")
-    w, h = p.width, p.height
-    if h < 2:
-        raise DomegaError("the bilinear reading needs a map at least 2 pixels high")
-    img = env.image  # (H, W, 3)
-
-    # Rows: node interval j = b // s, sub-row edges [ta, tb].
-    dt_node = np.pi / (h - 1)
-    b = np.arange(s * (h - 1))
+def bilinear_rows(height: int, s: int):
+    """The sub-rows of the bilinear reading of a map ``height`` pixels high, ``s`` per node interval
+    (CONV-BILINEAR): (node interval j (s(H-1),) int64, centre polar angle, w0, w1), with
+    ``dphi [w0 L_j + w1 L_j+1]`` the exact integral of the model over a sub-cell of the row."""
+    dt_node = np.pi / (height - 1)
+    b = np.arange(s * (height - 1))
     j = b // s
     ta = j * dt_node + (b % s) * (dt_node / s)
     tb = ta + dt_node / s
@@ -253,20 +247,136 @@ def _bilinear(env: EnvironmentMap, s: int) -> Quadrature:
     s1 = (np.sin(tb) - np.sin(ta)) - (tb * np.cos(tb) - ta * np.cos(ta))
     w1 = (s1 - j * dt_node * s0) / dt_node
     w0 = s0 - w1
+    return j, 0.5 * (ta + tb), w0, w1
 
-    # Columns: sub-cell centres and their linear interpolation between nodes (periodic).
-    a = np.arange(s * w)
-    u_mid = (a + 0.5) / (s * w)
-    t = u_mid * w - 0.5
+
+def bilinear_columns(width: int, s: int):
+    """The sub-columns of the bilinear reading of a map ``width`` pixels wide, ``s`` per node
+    interval (CONV-BILINEAR): (centre u (sW,), left node i0, right node i1 (periodic), their weights
+    1 - fu and fu at the centre), the model's u-interpolation being i0 (1 - fu) + i1 fu there."""
+    a = np.arange(s * width)
+    u_mid = (a + 0.5) / (s * width)
+    t = u_mid * width - 0.5
     i0 = np.floor(t).astype(np.int64)
     fu = t - i0
-    i0 %= w
-    i1 = (i0 + 1) % w
-    row_interp = img[:, i0, :] * (1.0 - fu)[None, :, None] + img[:, i1, :] * fu[None, :, None]  # (H, sW, 3)
+    i0 %= width
+    i1 = (i0 + 1) % width
+    return u_mid, i0, i1, 1.0 - fu, fu
 
-    dphi = 2.0 * np.pi / (s * w)
-    e = dphi * (w0[:, None, None] * row_interp[j] + w1[:, None, None] * row_interp[j + 1])  # CONV-BILINEAR
-    theta_mid = 0.5 * (ta + tb)
-    d = direction_from_angles(theta_mid[:, None], (2.0 * np.pi * u_mid)[None, :])
-    d = d.reshape(-1, 3) @ env.to_world.T
-    return Quadrature(np.ascontiguousarray(d), np.ascontiguousarray(e.reshape(-1, 3)), "bilinear", p.spec)
+
+@njit(cache=True, error_model="numpy")
+def bilinear_value(radiance, width, j, c, w0, w1, i0, i1, gu, fu, dphi):
+    """R^Delta in channel ``c`` of the sub-cell of node row interval ``j`` (weights w0, w1) and
+    sub-column (nodes i0, i1, weights gu = 1 - fu, fu): dphi [w0 Lbar_j + w1 Lbar_j+1], Lbar the
+    u-interpolated row values at the sub-cell's centre (CONV-BILINEAR), from the map's pixels
+    ``radiance`` (K, 3), cell k = j W + i, in float64. The one home of this formula: the materialised
+    reading (:func:`_bilinear_irradiance`) and the streamed reference's staging both call it.
+    Compiled without fast-math: IEEE operations in the order written (NumPy's order before)."""
+    k0 = j * width
+    k1 = k0 + width
+    lj = np.float64(radiance[k0 + i0, c]) * gu + np.float64(radiance[k0 + i1, c]) * fu
+    lk = np.float64(radiance[k1 + i0, c]) * gu + np.float64(radiance[k1 + i1, c]) * fu
+    return dphi * (w0 * lj + w1 * lk)
+
+
+@njit(cache=True, error_model="numpy")
+def _bilinear_irradiance(radiance, width, node_j, w0, w1, i0, i1, gu, fu, dphi, out):
+    # out[b * sW + a, c]: every sub-cell's R^Delta (bilinear_value), row by row
+    ncol = i0.shape[0]
+    for b in range(node_j.shape[0]):
+        for a in range(ncol):
+            for c in range(3):
+                out[b * ncol + a, c] = bilinear_value(radiance, width, node_j[b], c, w0[b], w1[b], i0[a], i1[a],
+                                                      gu[a], fu[a], dphi)
+
+
+class BilinearQuadrature(Quadrature):
+    """The bilinear reading of a lat-long map with ``s`` x ``s`` sub-cells per node patch, held as the
+    map itself and O(H + W) tables (CONV-BILINEAR, CONV-STREAM).
+
+    Its points are the cells of ``grid`` = LatLong(s W, s (H - 1)), in that grid's order; the
+    reference sums them in place, a tile of sub-cells at a time, each sub-cell's direction from the
+    sub-row and sub-column tables (:func:`bilinear_rows`, :func:`bilinear_columns`) and its R^Delta
+    from the pixels by :func:`bilinear_value`, so the reading costs no per-sub-cell array (issue 13,
+    items 1 and 7: 25.8 GB at 16384 x 8192, 2 x 2). ``directions`` and ``irradiance`` (float64,
+    48 bytes a sub-cell) are formed only if asked for, and refused first if they do not fit.
+    """
+
+    def __init__(self, env: EnvironmentMap, s: int):
+        p = env.partition
+        if not isinstance(p, LatLong):
+            raise DomegaError(f"the bilinear reading is Mitsuba's lat-long model; {p.spec} has none, use --model box")
+        if s < 2 or s % 2:
+            raise DomegaError(f"--subdivisions must be even and >= 2 for the bilinear reading, got {s}")
+        if p.height < 2:
+            raise DomegaError("the bilinear reading needs a map at least 2 pixels high")
+        object.__setattr__(self, "env", env)
+        object.__setattr__(self, "subdivisions", int(s))
+        object.__setattr__(self, "model", "bilinear")
+        object.__setattr__(self, "source", p.spec)
+
+    def __repr__(self) -> str:
+        return f"BilinearQuadrature({self.source}, subdivisions={self.subdivisions})"
+
+    @property
+    def grid(self) -> LatLong:
+        """The lat-long grid whose cells are the sub-cells (same centres, same solid angles)."""
+        p = self.env.partition
+        return LatLong(self.subdivisions * p.width, self.subdivisions * (p.height - 1))
+
+    @property
+    def size(self) -> int:
+        return self.grid.size
+
+    def tables(self):
+        """(rows, columns, dphi): :func:`bilinear_rows`, :func:`bilinear_columns` and 2 pi / (s W)."""
+        p, s = self.env.partition, self.subdivisions
+        return bilinear_rows(p.height, s), bilinear_columns(p.width, s), 2.0 * np.pi / (s * p.width)
+
+    @cached_property
+    def directions(self) -> np.ndarray:
+        _check_memory(self.env, "bilinear", self.subdivisions)
+        (_, theta, _, _), (u_mid, *_), _ = self.tables()
+        d = direction_from_angles(theta[:, None], (2.0 * np.pi * u_mid)[None, :])
+        return np.ascontiguousarray(d.reshape(-1, 3) @ self.env.to_world.T)
+
+    @cached_property
+    def irradiance(self) -> np.ndarray:
+        _check_memory(self.env, "bilinear", self.subdivisions)
+        (j, _, w0, w1), (_, i0, i1, gu, fu), dphi = self.tables()
+        out = np.empty((self.size, 3))
+        radiance = np.ascontiguousarray(self.env.radiance)
+        _bilinear_irradiance(radiance, np.int64(self.env.partition.width), j, w0, w1, i0, i1, gu, fu, dphi, out)
+        return out
+
+    @cached_property
+    def power(self) -> np.ndarray:
+        """Sum R^Delta, from the arrays if formed, else row by row without them (to rounding)."""
+        if "irradiance" in self.__dict__:
+            return self.irradiance.sum(axis=0)
+        (j, _, w0, w1), (_, i0, i1, gu, fu), dphi = self.tables()
+        return _bilinear_power(np.ascontiguousarray(self.env.radiance), np.int64(self.env.partition.width),
+                               j, w0, w1, i0, i1, gu, fu, dphi)
+
+    def as_arrays(self) -> Quadrature:
+        """The same quadrature as a plain :class:`Quadrature` of arrays (which the reference sums in
+        its k-d tiles)."""
+        return Quadrature(self.directions, self.irradiance, self.model, self.source)
+
+
+@njit(cache=True, error_model="numpy")
+def _bilinear_power(radiance, width, node_j, w0, w1, i0, i1, gu, fu, dphi):
+    # sum of every sub-cell's R^Delta: a float64 sum per sub-row, then the rows' sums
+    total = np.zeros(3)
+    row = np.zeros(3)
+    for b in range(node_j.shape[0]):
+        row[:] = 0.0
+        for a in range(i0.shape[0]):
+            for c in range(3):
+                row[c] += bilinear_value(radiance, width, node_j[b], c, w0[b], w1[b], i0[a], i1[a], gu[a], fu[a], dphi)
+        total += row
+    return total
+
+
+def _bilinear(env: EnvironmentMap, s: int) -> BilinearQuadrature:
+    return BilinearQuadrature(env, s)

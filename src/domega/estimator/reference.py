@@ -17,7 +17,11 @@ A lat-long map under the box reading (a :class:`~domega.environment.readings.Map
 summed in place instead (docs/conventions.md, CONV-STREAM): its tiles are rectangles of the grid
 (:func:`grid_tiles`) with closed-form cones (:func:`grid_cones`), and the kernel (``stream_sum``)
 stages each tile's directions and R^Delta from the map's pixels and O(H + W) tables once per block of
-points, so the reading costs no per-cell array, no tiling and no set-up cache entry. F_r is evaluated in float64 by default (the
+points, so the reading costs no per-cell array, no tiling and no set-up cache entry. The bilinear
+reading of a lat-long map (a :class:`~domega.environment.readings.BilinearQuadrature`) is summed
+in place the same way (``stream_sum_bilinear``): its sub-cells form a lat-long grid of their own,
+tiled and coned as above, each sub-cell's R^Delta staged from four pixels with the reading's own
+weights (``readings.bilinear_value``). F_r is evaluated in float64 by default (the
 ground truth, equal to a brute-force twin to 1e-12) or, with ``precision="float32"``, in float32
 at twice the SIMD width (relative difference about 3e-6, see docs/BENCHMARKS.md).
 """
@@ -34,7 +38,7 @@ from numba import njit
 from ..brdf import BRDF
 from ..environment import Quadrature
 from ..environment import cache as setup_cache
-from ..environment.readings import MapQuadrature
+from ..environment.readings import BilinearQuadrature, MapQuadrature
 from ..environment.kd import kd_nodes
 from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
@@ -296,6 +300,32 @@ def streamed(quad: MapQuadrature, tile: int = TILE) -> tuple:
     return per[tile]
 
 
+_bilinear_grids: "weakref.WeakKeyDictionary[BilinearQuadrature, dict]" = weakref.WeakKeyDictionary()
+
+
+def streamed_bilinear(quad: BilinearQuadrature, tile: int = TILE) -> tuple:
+    """The arguments of the kernels' ``stream_sum_bilinear`` that describe the bilinear reading
+    ``quad``, from ``radiance`` to ``tile_sin``: the map's pixels as they are, the O(sH + sW) sub-row
+    and sub-column tables of :mod:`domega.environment.readings` (their directions as sines and
+    cosines), and the grid tiles and cones of the sub-cell grid ``quad.grid`` (a lat-long grid
+    whose cell centres are the sub-cells' centres: :func:`grid_tiles`, :func:`grid_cones`), kept
+    while ``quad`` lives (CONV-STREAM)."""
+    per = _bilinear_grids.setdefault(quad, {})
+    if tile not in per:
+        env = quad.env
+        grid = quad.grid
+        (node_j, theta, w0, w1), (u_mid, i0, i1, gu, fu), dphi = quad.tables()
+        phi = 2.0 * np.pi * u_mid  # the azimuths the materialised reading's directions are formed from
+        rot = np.ascontiguousarray(env.to_world, dtype=np.float64)
+        turned = not np.array_equal(rot, np.eye(3))
+        tiles = grid_tiles(grid.width, grid.height, tile)
+        axis, sin = grid_cones(grid.width, grid.height, tiles, rot)
+        per[tile] = (np.ascontiguousarray(env.radiance), np.int64(env.partition.width), np.sin(theta), np.cos(theta),
+                     np.sin(phi), np.cos(phi), node_j, w0, w1, i0, i1, gu, fu, np.float64(dphi), rot, turned,
+                     tiles, axis, sin)
+    return per[tile]
+
+
 def stream_block(points: int, most: int = 256) -> int:
     """Points per block of the streamed sum: ``most`` (the kernels' ``STREAM_BLOCK``), or fewer so
     that each of Numba's threads gets about four blocks, but no fewer than 16. A tile is staged once
@@ -327,6 +357,12 @@ def reference(quad: Quadrature, brdf: BRDF, points: ShadingPoints, progress: boo
 
         def run(sl):
             k.stream_sum(p, normals[sl], view[sl], cos_o[sl], *grid, TILE, dtype.type(0), block, out[sl])
+    elif isinstance(quad, BilinearQuadrature):  # the bilinear reading of a lat-long map: read in place too
+        grid = streamed_bilinear(quad, TILE)
+        block = stream_block(min(chunk, points.size), k.STREAM_BLOCK)
+
+        def run(sl):
+            k.stream_sum_bilinear(p, normals[sl], view[sl], cos_o[sl], *grid, TILE, dtype.type(0), block, out[sl])
     else:
         d, e, axis, sin = tiled(quad, TILE, dtype)
 

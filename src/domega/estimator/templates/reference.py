@@ -22,6 +22,7 @@ vectorize it differently in the two; tests/test_reference.py, BLOCKED_RTOL).
 import numpy as np
 from numba import njit, prange
 
+from domega.environment.readings import bilinear_value
 from domega.estimator.templates._placeholders import brdf
 
 # reassoc lets LLVM vectorize the sums (the order is still fixed for a given build); nnan/ninf
@@ -163,16 +164,33 @@ def _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, j0, nr, i0, nc,
     hold, bit for bit; a turned direction is within an ulp of them (a dot product here, NumPy's
     matmul there).
     """
+    _stage_directions(st, ct, sp, cp, rot, turned, j0, nr, i0, nc, x, y, z)
+    q = 0
+    for a in range(nr):  # row by row: each loop runs along a row of the grid (vectorizable)
+        j = j0 + a
+        wj = row_sa[j]
+        base = j * width + i0
+        for b in range(nc):
+            er[q + b] = np.float64(radiance[base + b, 0]) * wj
+            eg[q + b] = np.float64(radiance[base + b, 1]) * wj
+            eb[q + b] = np.float64(radiance[base + b, 2]) * wj
+        q += nc
+    _stage_padding(q, x, y, z, er, eg, eb)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _stage_directions(st, ct, sp, cp, rot, turned, j0, nr, i0, nc, x, y, z):
+    """The directions of the grid cells (j0 .. j0+nr-1) x (i0 .. i0+nc-1), row by row, into x, y, z:
+    (st[j] sp[i], ct[j], -st[j] cp[i]), turned by ``rot`` when ``turned`` (the staging of every
+    streamed reading; compiled without fast-math, see :func:`_stage`)."""
     r00, r01, r02 = rot[0, 0], rot[0, 1], rot[0, 2]
     r10, r11, r12 = rot[1, 0], rot[1, 1], rot[1, 2]
     r20, r21, r22 = rot[2, 0], rot[2, 1], rot[2, 2]
     q = 0
-    for a in range(nr):  # row by row: each loop runs along a row of the grid (vectorizable)
+    for a in range(nr):  # each loop runs along a row of the grid (vectorizable)
         j = j0 + a
         sj = st[j]
         cj = ct[j]
-        wj = row_sa[j]
-        base = j * width + i0
         if turned:
             for b in range(nc):
                 dx = sj * sp[i0 + b]
@@ -185,18 +203,73 @@ def _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, j0, nr, i0, nc,
                 x[q + b] = sj * sp[i0 + b]
                 y[q + b] = cj
                 z[q + b] = -sj * cp[i0 + b]
-        for b in range(nc):
-            er[q + b] = np.float64(radiance[base + b, 0]) * wj
-            eg[q + b] = np.float64(radiance[base + b, 1]) * wj
-            eb[q + b] = np.float64(radiance[base + b, 2]) * wj
         q += nc
-    for r in range(q, x.shape[0]):  # padding: any unit direction, no irradiance
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _stage_padding(q, x, y, z, er, eg, eb):
+    """Buffers from ``q`` on as padding: any unit direction, no irradiance."""
+    for r in range(q, x.shape[0]):
         x[r] = 0.0
         y[r] = 1.0
         z[r] = 0.0
         er[r] = 0.0
         eg[r] = 0.0
         eb[r] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
+                    b0, nr, a0, nc, x, y, z, er, eg, eb):
+    """:func:`_stage` for the bilinear reading (CONV-BILINEAR): the sub-cells (b0 .. b0+nr-1) x
+    (a0 .. a0+nc-1) of its grid LatLong(s W, s (H - 1)), their directions from the sub-row and
+    sub-column tables (``bilinear_rows``, ``bilinear_columns``: st, ct of each sub-row's centre polar
+    angle, sp, cp of each sub-column's azimuth), their R^Delta from the map's pixels ``radiance``
+    (W = ``width`` wide) by ``bilinear_value`` in float64 with the sub-row's node interval ``node_j``
+    and weights (w0, w1) and the sub-column's nodes (i0, i1) and weights (gu, fu): the values the
+    materialised reading holds, bit for bit (a turned direction within an ulp, as in :func:`_stage`).
+    """
+    _stage_directions(st, ct, sp, cp, rot, turned, b0, nr, a0, nc, x, y, z)
+    q = 0
+    for r in range(nr):
+        b = b0 + r
+        j, v0, v1 = node_j[b], w0[b], w1[b]
+        for c in range(nc):
+            a = a0 + c
+            er[q + c] = bilinear_value(radiance, width, j, 0, v0, v1, i0[a], i1[a], gu[a], fu[a], dphi)
+            eg[q + c] = bilinear_value(radiance, width, j, 1, v0, v1, i0[a], i1[a], gu[a], fu[a], dphi)
+            eb[q + c] = bilinear_value(radiance, width, j, 2, v0, v1, i0[a], i1[a], gu[a], fu[a], dphi)
+        q += nc
+    _stage_padding(q, x, y, z, er, eg, eb)
+
+
+@njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _block_sees(n, cos_o, s0, m, ax, ay, az, lim, sees):
+    """sees[i]: point s0 + i sees the tile (cone axis, -sine ``lim``): w_o above its horizon and the
+    tile not wholly below the horizon of n. Returns whether any point does."""
+    seen = False
+    for i in range(m):
+        s = s0 + i
+        v = not (cos_o[s] <= 0.0 or n[s, 0] * ax + n[s, 1] * ay + n[s, 2] * az < lim)
+        sees[i] = v
+        seen = seen or v
+    return seen
+
+
+@njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _block_terms(p, n, wo, cos_o, s0, m, sees, x, y, z, r_, g_, b_, tile_size, zero, acc):
+    """acc[i] += the staged tile's sum for every point s0 + i that sees it (:func:`_tile_terms`)."""
+    for i in range(m):
+        if not sees[i]:
+            continue
+        s = s0 + i
+        co = cos_o[s]
+        nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
+        ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
+        tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
+        acc[i, 0] += tr
+        acc[i, 1] += tg
+        acc[i, 2] += tb
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
@@ -218,33 +291,59 @@ def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_
     g_ = np.empty(tile_size, dtype=p.dtype)
     b_ = np.empty(tile_size, dtype=p.dtype)
     for t in range(tile_axis.shape[0]):
-        ax, ay, az, lim = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t]
-        seen = False
-        for i in range(m):
-            s = s0 + i
-            # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
-            v = not (cos_o[s] <= 0.0 or n[s, 0] * ax + n[s, 1] * ay + n[s, 2] * az < lim)
-            sees[i] = v
-            seen = seen or v
-        if not seen:
+        # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
+        if not _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees):
             continue
         _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t, 0], tiles[t, 1], tiles[t, 2],
                tiles[t, 3], x, y, z, r_, g_, b_)
-        for i in range(m):
-            if not sees[i]:
-                continue
-            s = s0 + i
-            co = cos_o[s]
-            nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
-            ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
-            tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
-            acc[i, 0] += tr
-            acc[i, 1] += tg
-            acc[i, 2] += tb
+        _block_terms(p, n, wo, cos_o, s0, m, sees, x, y, z, r_, g_, b_, tile_size, zero, acc)
     for i in range(m):
         out[s0 + i, 0] = acc[i, 0]
         out[s0 + i, 1] = acc[i, 1]
         out[s0 + i, 2] = acc[i, 2]
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _stream_block_bilinear(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu,
+                           fu, dphi, rot, turned, tiles, tile_axis, tile_sin, tile_size, zero, out):
+    """:func:`_stream_block` over the sub-cells of the bilinear reading (:func:`_stage_bilinear`): the
+    same tiles-by-points loop, the same visibility test and inner loop, another staging."""
+    m = s1 - s0
+    acc = np.zeros((m, 3))
+    sees = np.zeros(m, dtype=np.bool_)
+    x = np.empty(tile_size, dtype=p.dtype)
+    y = np.empty(tile_size, dtype=p.dtype)
+    z = np.empty(tile_size, dtype=p.dtype)
+    r_ = np.empty(tile_size, dtype=p.dtype)
+    g_ = np.empty(tile_size, dtype=p.dtype)
+    b_ = np.empty(tile_size, dtype=p.dtype)
+    for t in range(tile_axis.shape[0]):
+        if not _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees):
+            continue
+        _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
+                        tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3], x, y, z, r_, g_, b_)
+        _block_terms(p, n, wo, cos_o, s0, m, sees, x, y, z, r_, g_, b_, tile_size, zero, acc)
+    for i in range(m):
+        out[s0 + i, 0] = acc[i, 0]
+        out[s0 + i, 1] = acc[i, 1]
+        out[s0 + i, 2] = acc[i, 2]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def stream_sum_bilinear(p, n, wo, cos_o, radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi,
+                        rot, turned, tiles, tile_axis, tile_sin, tile_size, zero, block, out):
+    """:func:`stream_sum` over the bilinear reading of a lat-long map, read in place (CONV-STREAM):
+    ``radiance`` (K, 3) the map's pixels, W = ``width``; (st, ct, node_j, w0, w1) per sub-row and (sp,
+    cp, i0, i1, gu, fu) per sub-column of the grid LatLong(s W, s (H - 1)) (``bilinear_rows``,
+    ``bilinear_columns``), ``dphi`` = 2 pi / (s W); ``tiles`` rectangles of that grid with their cones.
+    Deterministic whatever the thread count and the block size, as :func:`stream_sum`.
+    """
+    count = n.shape[0]
+    for blk in prange((count + block - 1) // block):
+        s0 = blk * block
+        _stream_block_bilinear(p, n, wo, cos_o, s0, min(count, s0 + block), radiance, width, st, ct, sp, cp, node_j,
+                               w0, w1, i0, i1, gu, fu, dphi, rot, turned, tiles, tile_axis, tile_sin, tile_size, zero,
+                               out)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
