@@ -19,7 +19,7 @@ from test_reference import BLOCKED_RTOL, SUM_RTOL, TWIN_SPECS, random_points, ra
 
 from domega.brdf import parse_brdf
 from domega.environment import EnvironmentMap, Quadrature, quadrature, read
-from domega.environment.readings import MapQuadrature
+from domega.environment.readings import BilinearQuadrature, MapQuadrature
 from domega.estimator.build import kernels
 from domega.estimator.reference import TILE, grid_cones, grid_tiles, reference, stream_block, streamed
 from domega.sphere import Cubemap, LatLong, rotation_yaw
@@ -49,7 +49,7 @@ def test_only_a_latlong_box_reading_is_streamed():
     q = quadrature(env, "box")
     assert isinstance(q, MapQuadrature) and read(env).quadrature.env is env
     assert type(quadrature(env, "box", subdivisions=2)) is Quadrature
-    assert type(quadrature(env, "bilinear")) is Quadrature
+    assert type(quadrature(env, "bilinear")) is BilinearQuadrature  # streamed too (its own test file)
     cube = EnvironmentMap(Cubemap(2), np.ones((24, 3)))
     assert type(quadrature(cube, "box")) is Quadrature
     # the arrays, when asked for, are the map's own, with the bits the box quadrature had
