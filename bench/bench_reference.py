@@ -54,7 +54,8 @@ from domega.brdf import parse_brdf  # noqa: E402
 from domega.environment import quadrature  # noqa: E402
 from domega.estimator.build import kernels  # noqa: E402
 from domega.environment.procedural import sky  # noqa: E402
-from domega.estimator.reference import TILE, reference, stream_block, streamed, tile_cones, tiled  # noqa: E402
+from domega.estimator.reference import (TILE, reference, stream_block, streamed, streamed_bilinear,  # noqa: E402
+                                       tile_cones, tiled)
 from domega.shading import orthographic_sphere  # noqa: E402
 
 SPEC = "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"
@@ -445,6 +446,51 @@ def upsampled_map(w: int, h: int):
     return EnvironmentMap(LatLong(w, h), r)
 
 
+def bilinear_rows(brdf, prec: str, sphere, repeats: int, box_cpu_per_pair: float) -> list[str]:
+    """Rows of the ``reference-stream`` table for the bilinear reading of the built-in sky 512x256
+    (2x2): the streamed ``stream_sum_bilinear`` against the blocked kernel over the k-d tile copies
+    of the materialised reading, on every 4th point of the sphere, timed alternately."""
+    quad = quadrature(sky(512, 256), "bilinear")
+    k, dt = kernels(brdf, prec), np.dtype(prec)
+    grid = streamed_bilinear(quad, TILE)
+    d, e, axis, sin = tiled(quad.as_arrays(), TILE, dt)
+    normals, view = sphere.normals[::4], sphere.view[::4]
+    n, wo = normals.astype(dt), view.astype(dt)
+    cos_o = np.einsum("pc,pc->p", normals, view).astype(dt)
+    p = brdf.params().astype(dt)
+    out_kd, out_st = np.zeros((len(n), 3)), np.zeros((len(n), 3))
+    block = stream_block(len(n), k.STREAM_BLOCK)
+    runs = {"kd": lambda: k.reference_sum(p, n, wo, cos_o, *d, *e, axis, sin, TILE, dt.type(0), out_kd),
+            "stream": lambda: k.stream_sum_bilinear(p, n, wo, cos_o, *grid, TILE, dt.type(0), block, out_st)}
+    for f in runs.values():
+        f()  # compiled or loaded
+    t = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, f in runs.items():
+            t[name].append(timed_cpu(f, 1))
+    med = {name: {key: float(np.median([x[key] for x in v])) for key in ("wall", "cpu", "load")}
+           for name, v in t.items()}
+    pairs = len(n) * quad.size
+    ev = {"kd": evaluated_fraction(normals, axis, sin),
+          "stream": evaluated_fraction(normals, grid[-2], grid[-1], grid[-3][:, 1] * grid[-3][:, 3])}
+    agree = float(np.abs(out_st - out_kd).max() / np.abs(out_kd).max())
+    lines = []
+    for name, label, tiles in (("kd", "bilinear 2x2: blocked `reference_sum`, k-d tile copies of the arrays",
+                                "k-d, 64 sub-cells"),
+                               ("stream", f"bilinear 2x2: streamed `stream_sum_bilinear`, the map in place "
+                                f"(blocks of {block})", "grid rectangles of sub-cells, <= 64")):
+        m = med[name]
+        lines.append(f"| {prec} | {label} | {tiles} | {100 * ev[name]:.1f}% | {m['wall']:.3f} | {m['cpu']:.3f} | "
+                     f"{pairs / m['wall']:.3g} | {pairs / m['cpu']:.3g} | "
+                     f"{m['cpu'] / med['kd']['cpu']:.3f} (bilinear stream / box stream, per pair: "
+                     f"{m['cpu'] / pairs / box_cpu_per_pair:.3f}) | {m['load']:.2f} |" if name == "stream" else
+                     f"| {prec} | {label} | {tiles} | {100 * ev[name]:.1f}% | {m['wall']:.3f} | {m['cpu']:.3f} | "
+                     f"{pairs / m['wall']:.3g} | {pairs / m['cpu']:.3g} | 1.000 | {m['load']:.2f} |")
+    lines.append(f"| {prec} | (bilinear streamed against k-d: max abs difference / max value {agree:.1e}) "
+                 "| | | | | | | | |")
+    return lines
+
+
 def stream_section(quick: bool) -> None:
     """The ``reference-stream`` section: the streamed kernel (a lat-long map under the box reading,
     read in place) against the blocked kernel over the k-d tile copies of the same quadrature, on the
@@ -495,6 +541,13 @@ def stream_section(quick: bool) -> None:
                          f"{pairs / m['wall']:.3g} | {pairs / m['cpu']:.3g} | {ratio if name == 'stream' else 1.0:.3f} | "
                          f"{m['load']:.2f} |")
         lines.append(f"| {prec} | (streamed against k-d: max abs difference / max value {agree:.1e}) | | | | | | | | |")
+        lines += bilinear_rows(brdf, prec, sphere, repeats, med["stream"]["cpu"] / pairs)
+    lines += ["", "Bilinear rows: the bilinear reading (2x2 sub-cells per node patch, M = 4 W (H - 1) = "
+              f"{quadrature(sky(512, 256), 'bilinear').size} points) of the same map, on every 4th point of the "
+              "sphere (about the box rows' pair count); `bilinear stream / box stream` is CPU seconds per pair "
+              "against the streamed box row above; the k-d row sums the materialised reading's tile copies "
+              "(the path before the bilinear reading was streamed; its set-up, the arrays and the k-d tiling, "
+              "is not timed here: see the full-size section)."]
     lines += ["", "Streamed per-pair cost against map size: `sky.exr` box-upsampled with float32 pixels, a fixed "
               "subset of the sphere's points (every 256th; every 8th with --quick), one run each.", "",
               "| map | K | F_r in | evaluated | CPU ns/pair | wall s | vs 512x256 | peak RSS of the process so far (GB) | load |",

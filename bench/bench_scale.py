@@ -62,7 +62,7 @@ MAX_BYTES = 7.5e9
 #: 4096x2048 and 8192x4096, the rest at 2048x1024 before it): what decides whether it runs at a
 #: size (``MAX_BYTES``)
 BYTES_PER_CELL = {"steps": 40, "quadrature": 80, "tiling": 140, "tree": 380, "block": 130, "bilinear": 32 + 4 * 92,
-                  "info": 40, "lights": 50, "render": 24, "cut": 160}
+                  "render_bilinear": 40, "info": 40, "lights": 50, "render": 24, "cut": 160}
 
 
 def cpu_flags() -> tuple[str, str]:
@@ -236,7 +236,7 @@ def child_steps(path: str, bilinear: bool) -> None:
         from domega.errors import DomegaError
 
         try:
-            timed("quadrature, bilinear 2x2", lambda: quadrature(env, "bilinear"))
+            timed("quadrature, bilinear 2x2", lambda: bilinear_setup(env))
         except DomegaError as e:
             rows["quadrature, bilinear 2x2"] = {"refused": str(e)}
     if "k-d tiling (reference)" not in rows:
@@ -246,6 +246,147 @@ def child_steps(path: str, bilinear: bool) -> None:
     if "light tree (cut, median)" not in rows:
         timed("light tree (cut, median)", lambda: light_tree(q.directions, q.irradiance))
     print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+
+
+def bilinear_setup(env):
+    """What the reference needs of the bilinear reading (2x2) before its sum. Since the reading is
+    streamed (CONV-STREAM): the quadrature (the map and O(sH + sW) tables) and the sub-cell grid's
+    tiles and cones (``streamed_bilinear``). Before it (a tree without ``streamed_bilinear``, e.g.
+    ``--before``): the materialised float64 arrays and their k-d tiling."""
+    from domega.environment.readings import quadrature
+    from domega.estimator import reference as ref
+
+    q = quadrature(env, "bilinear")
+    if hasattr(ref, "streamed_bilinear"):
+        return q, ref.streamed_bilinear(q, ref.TILE)
+    return q, ref._build_tiling(q, ref.TILE)
+
+
+def child_bilinear(path: str) -> None:
+    """In a child (new or ``--before`` code): OpenImageIO's read, ``load_environment`` and
+    :func:`bilinear_setup` on ``path``, after a warm-up on a small map; print one JSON object."""
+    import resource
+
+    import OpenImageIO as oiio
+
+    from domega.environment import EnvironmentMap
+    from domega.environment.io import load_environment
+    from domega.sphere import LatLong
+
+    small = EnvironmentMap(LatLong(64, 32), np.ones((64 * 32, 3), dtype=np.float32))
+    bilinear_setup(small)  # compiled or loaded
+
+    def oiio_read():
+        inp = oiio.ImageInput.open(path)
+        px = inp.read_image(0, 0, 0, 3, oiio.FLOAT)
+        inp.close()
+        return px
+
+    oiio_read()  # the page cache
+    rows = {}
+    for name, fn in (("OpenImageIO read", oiio_read), ("load_environment", lambda: load_environment(path, warn=False))):
+        load = os.getloadavg()[0]
+        t0, c0 = time.perf_counter(), time.process_time()
+        value = fn()
+        rows[name] = {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "load": load}
+    env = value
+    load = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.process_time()
+    setup = bilinear_setup(env)
+    rows["bilinear 2x2 set-up"] = {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "load": load}
+    del setup
+    print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+
+
+def bench_bilinear(width: int, folder: Path, cache: Path, before: str | None) -> tuple[list[dict], list[dict]]:
+    """``--rows bilinear``: the bilinear reading's set-up (in a child) and a whole-process bilinear
+    reference render, with this tree and (``before``) an older one's ``src``, side by side. Returns
+    (rows for the full-size table, rows for the before/after table)."""
+    path = make_map(width, folder)
+    size, cells = f"{width}x{width // 2}", width * (width // 2)
+    res = SPHERE[width]
+    trees = [("after", str(REPO / "src"))] + ([("before", before)] if before else [])
+    main_rows, pairs = [], []
+    for label, src in trees:
+        env = {**os.environ, "DOMEGA_CACHE": str(cache / label), "PYTHONPATH": src}
+        what = "render_bilinear" if label == "after" else "bilinear"
+        out = {"tree": label, "size": size}
+        if not fits(what, cells):
+            out["note"] = too_big(what, cells)
+            pairs.append(out)
+            continue
+        r = _popen_wait4([sys.executable, __file__, "--child-bilinear", str(path)], env)
+        if r["code"] != 0:
+            out["note"] = "failed: " + r["err"].strip().splitlines()[-1][:200]
+            pairs.append(out)
+            continue
+        steps = json.loads(r["out"].strip().splitlines()[-1])
+        out["read"], out["setup"], out["steps_rss"] = steps["rows"]["OpenImageIO read"], steps["rows"][
+            "bilinear 2x2 set-up"], steps["rss"]
+        img = folder / f"bil_{label}_{width}.exr"
+        warm = [sys.executable, "-m", "domega", "render", str(folder / "sky_512x256.exr"), "--model", "bilinear",
+                "--brdf", BRDF, "--res", "8", "-o", str(folder / "warm_bil.exr")]
+        subprocess.run(warm, env=env, check=True, capture_output=True)  # kernels compiled, outside the timing
+        shutil.rmtree(cache / label / "setup", ignore_errors=True)  # an empty set-up cache
+        w = _popen_wait4([sys.executable, "-m", "domega", "render", str(path), "--model", "bilinear", "--brdf", BRDF,
+                          "--res", str(res), "-o", str(img)], env)
+        if w["code"] != 0:
+            out["note"] = "render failed: " + w["err"].strip().splitlines()[-1][:200]
+        else:
+            out["render"] = w
+        pairs.append(out)
+        if label == "after":
+            read = out["read"]
+            s = out["setup"]
+            main_rows.append({"size": size, "row": "quadrature, bilinear 2x2", "cpu": s["cpu"], "wall": s["wall"],
+                              "load": s["load"], "ratio": s["wall"] / read["wall"],
+                              "ratio_cpu": s["cpu"] / max(read["cpu"], 1e-9)})
+            if "render" in out:
+                main_rows.append({"size": size, "row": f"`domega render --model bilinear` reference, {res}x{res} sphere",
+                                  "cpu": w["cpu"], "wall": w["wall"], "load": w["load"], "rss": w["rss"],
+                                  "budget": 4 * 12 * cells + 1e9})
+    a = folder / f"bil_after_{width}.exr"
+    b = folder / f"bil_before_{width}.exr"
+    if a.exists() and b.exists():
+        pairs[0]["error_vs_before"] = rel_l2(a, b)
+    for f in (a, b):
+        f.unlink(missing_ok=True)
+    return main_rows, pairs
+
+
+def bilinear_table(info: dict, pairs: list[dict], before: str | None) -> str:
+    lines = [
+        "## Full-size maps: the bilinear reading streamed (`bench/bench_scale.py --rows bilinear`)",
+        "",
+        f"Measured {info['date']} on {info['cpu']} ({info['vector']} vectors), {info['cores']} cores, {info['ram']} "
+        f"RAM; Python {info['python']}, NumPy {info['numpy']}, Numba {info['numba']}; 1-minute load at the start "
+        f"{info['load']:.2f}. Maps: the shared `sky.exr` bilinearly upsampled (as the full-size table). `after` is "
+        "this tree (the bilinear reading of a lat-long map summed in place, CONV-STREAM), `before` "
+        + (f"the tree at `{before}` (`git archive main`)" if before else "not run (no `--before`)") +
+        ": its bilinear reading materialised float64 arrays (48 bytes a sub-cell) and took the k-d tiling. "
+        "Set-up: `quadrature(env, 'bilinear')` and what the reference builds before its sum (after: the "
+        "sub-cell grid's tiles and cones; before: the arrays and the k-d tiling), timed in a child process after "
+        "a warm-up, against OpenImageIO's read of the same file in that process. Render: the whole process "
+        f"`domega render MAP --model bilinear --brdf {BRDF} --res N` with a warm kernel cache and an empty "
+        "set-up cache (N per row as the full-size table's renders), its peak RSS from `/usr/bin/time -v`; "
+        "the error column is the after image's relative L2 difference from the before image. A tree whose "
+        f"process would hold more than {MAX_BYTES / 1e9:.1f} GB is not run. Regenerate: `python bench/bench_scale.py "
+        "--rows bilinear --sizes 512,2048,4096,8192 --before /tmp/before/src`.",
+        "",
+        "| map | tree | read s (wall) | set-up CPU-s | set-up wall s | set-up / read (wall) | set-up load "
+        "| render CPU-s | render wall s | render peak RSS (GB) | render load | rel. L2 vs before | note |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for r in pairs:
+        if "read" not in r:
+            lines.append(f"| {r['size']} | {r['tree']} | | | | | | | | | | | {r.get('note', '')} |")
+            continue
+        s, w = r["setup"], r.get("render")
+        rend = (f"{w['cpu']:.2f} | {w['wall']:.2f} | {w['rss'] / 1e9:.2f} | {w['load']:.2f}" if w else " | | | ")
+        err = f"{r['error_vs_before']:.1e}" if "error_vs_before" in r else ""
+        lines.append(f"| {r['size']} | {r['tree']} | {r['read']['wall']:.3f} | {s['cpu']:.3f} | {s['wall']:.3f} | "
+                     f"{s['wall'] / r['read']['wall']:.2f} | {s['load']:.2f} | {rend} | {err} | {r.get('note', '')} |")
+    return "\n".join(lines) + "\n"
 
 
 # ---- the table ------------------------------------------------------------------------------------
@@ -394,13 +535,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="no renders, no bilinear quadrature")
     ap.add_argument("--no-write", action="store_true", help="print only; do not update docs/BENCHMARKS.md")
     ap.add_argument("--keep", default=None, help="folder for the upsampled maps (kept; default a temporary one)")
-    ap.add_argument("--rows", choices=("all", "render"), default="all",
-                    help="render: only the box reference's whole-process render rows, merged into the table in place")
+    ap.add_argument("--rows", choices=("all", "render", "bilinear"), default="all",
+                    help="render: only the box reference's whole-process render rows, merged into the table in place; "
+                    "bilinear: only the bilinear reading's rows (set-up and a whole-process render), merged in, and "
+                    "its own before/after section")
+    ap.add_argument("--before", default=None,
+                    help="with --rows bilinear: the src folder of an older tree, run side by side (git archive main)")
+    ap.add_argument("--child-bilinear", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--child-steps", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--bilinear", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child_steps:
         child_steps(args.child_steps, args.bilinear)
+        return 0
+    if args.child_bilinear:
+        child_bilinear(args.child_bilinear)
         return 0
     sizes = [int(s) for s in args.sizes.split(",")]
     model, vector = cpu_flags()
@@ -413,6 +562,8 @@ def main(argv: list[str] | None = None) -> int:
         # Warm the kernel cache (the reference and the cut for BRDF) on the smallest map.
         warm = make_map(512, folder)
         env = {**os.environ, "DOMEGA_CACHE": str(cache), "PYTHONPATH": str(REPO / "src")}
+        if args.rows == "bilinear":
+            return bilinear_main(info, sizes, folder, cache, args)
         for extra in ([], ["--estimator", "cut"])[:1 if args.rows == "render" else 2]:
             subprocess.run([sys.executable, "-m", "domega", "render", str(warm), "--brdf", BRDF, "--res", "8",
                             "-o", str(folder / "warm.exr"), *extra], env=env, check=True, capture_output=True)
@@ -438,6 +589,32 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_write:
         write(info, rows, sizes, args.rows)
         print(f"updated {DOC}", file=sys.stderr)
+    return 0
+
+
+BIL_BEGIN, BIL_END = "<!-- bench_scale_bilinear:begin -->", "<!-- bench_scale_bilinear:end -->"
+
+
+def bilinear_main(info: dict, sizes, folder: Path, cache: Path, args) -> int:
+    """``--rows bilinear``: per size, :func:`bench_bilinear`; the full-size table's bilinear rows merged
+    in place, and the before/after section."""
+    rows, pairs = [], []
+    for width in sizes:
+        if width >= 16384 and available() < BIG_FREE:
+            pairs.append({"size": f"{width}x{width // 2}", "tree": "(skipped)",
+                          "note": f"{available() / 1e9:.1f} GB available, {BIG_FREE / 1e9:.0f} GB needed"})
+            continue
+        t0 = time.perf_counter()
+        new_rows, new_pairs = bench_bilinear(width, folder, cache, args.before)
+        rows += new_rows
+        pairs += new_pairs
+        print(f"{width}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+        text = bilinear_table(info, pairs, args.before)
+        if not args.no_write:  # after every size
+            write(info, rows, sizes, "bilinear")
+            replace_section(BIL_BEGIN, BIL_END, text, DOC)
+    print(table(info, rows, sizes))
+    print(bilinear_table(info, pairs, args.before))
     return 0
 
 
