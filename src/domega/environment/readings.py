@@ -19,6 +19,12 @@
 A deterministic sum only matches Mitsuba when it reads the map as Mitsuba does; every result
 names its reading.
 
+The bilinear quadrature of a lat-long map is a :class:`BilinearQuadrature`: the map and the
+O(sH + sW) sub-row and sub-column tables (:func:`bilinear_rows`, :func:`bilinear_columns`), each
+sub-cell's R^Delta formed from four pixels by :func:`bilinear_value` (the one home of the sum
+above) where it is needed: the reference stages it a tile at a time (CONV-STREAM), and the (M, 3)
+arrays are formed only when another estimator asks for them.
+
 Both readings are themselves box maps on a finer partition: the box reading with s sub-cells is
 the map on ``partition.refined(s)``, the bilinear one the map on ``LatLong(s W, s (H - 1))`` (its
 sub-cells are exactly that grid's cells, their centres and solid angles the same), each sub-cell
@@ -30,14 +36,14 @@ the sub-cells by their cell (:mod:`domega.selection.reading`; docs/conventions.m
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 from numba import njit
 
 from ..errors import DomegaError
-from ..sphere import LatLong, direction_from_angles
+from ..sphere import Cubemap, LatLong, direction_from_angles
 from .envmap import EnvironmentMap
 
 MODELS = ("box", "bilinear")
@@ -51,6 +57,9 @@ class Quadrature:
     irradiance: np.ndarray  # (M, 3) W m^-2, R^Delta per point
     model: str
     source: str
+    #: the points' layout where they are the cells of a grid in storage order, ("cubemap", n): six
+    #: n x n faces, point = face n^2 + row n + column (the reference tiles them by face rectangles)
+    layout: tuple | None = field(default=None, kw_only=True)
 
     @property
     def size(self) -> int:
@@ -231,7 +240,10 @@ def _box(env: EnvironmentMap, s: int) -> Quadrature:
         parent = p.coarse_index(cells, s)
         d = fine.directions_of(cells) @ env.to_world.T
         e = env.radiance[parent] * fine.solid_angles_of(cells)[:, None]  # seed Eq. 12 on sub-cells
-    return Quadrature(np.ascontiguousarray(d), np.ascontiguousarray(e), "box", p.spec)
+    layout = None
+    if isinstance(p, Cubemap):
+        layout = ("cubemap", p.n * s)  # the cells of p.refined(s), in its storage order
+    return Quadrature(np.ascontiguousarray(d), np.ascontiguousarray(e), "box", p.spec, layout=layout)
 
 
 def bilinear_rows(height: int, s: int):

@@ -144,7 +144,7 @@ def _tiling(quad: Quadrature, tile: int):
         per_quad[tile] = (np.arange(0), np.zeros((0, 3)), np.zeros(0))
     if tile not in per_quad:
         a = setup_cache.cached("tiling", quad, lambda: _build_tiling(quad, tile), ("order", "axis", "sin"),
-                               tile=int(tile), rule="kd-widest-or-storage",
+                               tile=int(tile), rule=_tiling_rule(quad),
                                code=setup_cache.code_digest(__file__))
         nt = -(-quad.size // tile)
         if a["order"].shape != (quad.size,) or a["axis"].shape != (nt, 3) or a["sin"].shape != (nt,):
@@ -153,12 +153,47 @@ def _tiling(quad: Quadrature, tile: int):
     return per_quad[tile]
 
 
+def face_tile_order(n: int, tile: int = TILE) -> np.ndarray:
+    """The cells of a cube map of six n x n faces (cell = face n^2 + row n + column) in runs of
+    ``tile`` that are rectangles of a face where they can be: each face cut into bands of
+    sqrt(tile) rows (8 for 64), each band into runs of sqrt(tile) columns, row by row inside a run
+    (the last band and run of a face may be short, and a run of ``tile`` consecutive cells then
+    spans two rectangles). O(K) in NumPy, no k-d split: a face's texels are a grid already."""
+    n, tile = int(n), int(tile)
+    side = max(1, int(np.sqrt(tile)))
+    cells = np.arange(6 * n * n, dtype=np.int64).reshape(6, n, n)
+    parts = []
+    for r0 in range(0, n, side):  # per band of rows, every face at once
+        band = cells[:, r0:r0 + side, :]  # (6, rows, n)
+        rows = band.shape[1]
+        full = (n // side) * side
+        blocks = band[:, :, :full].reshape(6, rows, n // side, side).transpose(0, 2, 1, 3).reshape(6, -1)
+        parts.append(np.concatenate([blocks, band[:, :, full:].reshape(6, -1)], axis=1))
+    order = np.concatenate(parts, axis=1) if parts else np.zeros((6, 0), dtype=np.int64)  # (6, n^2): face by face
+    return order.reshape(-1)
+
+
+def _tiling_rule(quad: Quadrature) -> str:
+    """The name of the rule :func:`_build_tiling` orders ``quad`` by (part of its set-up cache key)."""
+    layout = getattr(quad, "layout", None)
+    if layout is not None and layout[0] == "cubemap" and 6 * layout[1] ** 2 == quad.size:
+        return "cube-face-rectangles"
+    return "kd-widest-or-storage"
+
+
 def _build_tiling(quad: Quadrature, tile: int) -> dict:
     # The k-d order, unless the storage order is already more compact (HEALPix NESTED is). The
     # cones are taken through the order (no permuted (K, 3) copy of the directions); the order is
     # stored as int32 where the cells fit (half the bytes per cell of int64).
     best = None
     index = np.int32 if quad.size < 2**31 else np.int64
+    layout = getattr(quad, "layout", None)
+    if layout is not None and layout[0] == "cubemap" and 6 * layout[1] ** 2 == quad.size:
+        # A cube map's faces are grids: their rectangles, with the exact cones of their directions
+        # (no k-d split, O(K)); the cones are as narrow as the k-d tiles' (tests/test_reference_cube_tiles.py).
+        order = face_tile_order(layout[1], tile).astype(index)
+        axis, sin = _tile_cones_ordered(quad.directions, order, int(tile))
+        return {"order": order, "axis": axis, "sin": sin}
     for order in (tile_order(quad.directions, tile), None):
         order = np.arange(quad.size, dtype=index) if order is None else order.astype(index, copy=False)
         axis, sin = _tile_cones_ordered(quad.directions, order, int(tile))
