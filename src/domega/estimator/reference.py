@@ -174,10 +174,14 @@ def face_tile_order(n: int, tile: int = TILE) -> np.ndarray:
 
 
 def _tiling_rule(quad: Quadrature) -> str:
-    """The name of the rule :func:`_build_tiling` orders ``quad`` by (part of its set-up cache key)."""
+    """The name of the rule :func:`_build_tiling` orders ``quad`` by (part of its set-up cache key):
+    face rectangles for a cube map whose faces are a whole number of 8 x 8 rectangles (every tile one
+    rectangle: the cube sizes maps ship, powers of two from 8), else the k-d split or the storage
+    order (a ragged face's rectangles would leave runs of 64 spanning two of them)."""
     layout = getattr(quad, "layout", None)
-    if layout is not None and layout[0] == "cubemap" and 6 * layout[1] ** 2 == quad.size:
-        return "cube-face-rectangles"
+    side = int(np.sqrt(TILE))
+    if layout is not None and layout[0] == "cubemap" and 6 * layout[1] ** 2 == quad.size and layout[1] % side == 0:
+        return "cube-face-rectangles"  # every run of TILE cells one side x side rectangle of a face
     return "kd-widest-or-storage"
 
 
@@ -187,8 +191,8 @@ def _build_tiling(quad: Quadrature, tile: int) -> dict:
     # stored as int32 where the cells fit (half the bytes per cell of int64).
     best = None
     index = np.int32 if quad.size < 2**31 else np.int64
-    layout = getattr(quad, "layout", None)
-    if layout is not None and layout[0] == "cubemap" and 6 * layout[1] ** 2 == quad.size:
+    if _tiling_rule(quad) == "cube-face-rectangles":
+        layout = quad.layout
         # A cube map's faces are grids: their rectangles, with the exact cones of their directions
         # (no k-d split, O(K)); the cones are as narrow as the k-d tiles' (tests/test_reference_cube_tiles.py).
         order = face_tile_order(layout[1], tile).astype(index)
