@@ -584,13 +584,74 @@ def stream_section(quick: bool) -> None:
     print("\n".join(lines))
 
 
+def cube_section(quick: bool) -> None:
+    """The ``reference-cube-tiles`` section: a cube map's reference tiling by face rectangles
+    (``face_tile_order`` and exact cones, O(K)) against the k-d split it had before (the same
+    quadrature without its layout), CPU time and cone widths, and the reference sum over each on a
+    subset of the bench's sphere (the built-in sky resampled onto the cube)."""
+    from domega.environment import EnvironmentMap, Quadrature
+    from domega.estimator.reference import _build_tiling
+    from domega.sphere import Cubemap
+
+    mach = machine_details()
+    load0 = os.getloadavg()[0]
+    brdf = parse_brdf(SPEC)
+    sphere = orthographic_sphere(32 if quick else 48)
+    base = sky(512, 256)
+    lines = [f"A cube map's box reading tiled by face rectangles of 8 x 8 texels (`face_tile_order`, cones exact "
+             "from the directions, O(K)) against the k-d split (`kd-widest-or-storage`, the rule before: the same "
+             "quadrature without its layout). Radiance: the built-in sky 512x256 looked up at each texel centre. "
+             "Tiling: one build each, alternately, in this process (CPU = user + sys, all threads); the reference "
+             f"sum: BRDF `{SPEC}`, float64, on the orthographic sphere ({sphere.size} points), the same kernel over "
+             "either tiling.", "",
+             "| cube | K | tiling | build CPU-s | build wall s | face / k-d (CPU) | mean cone half-angle (deg) "
+             "| evaluated pairs | sum CPU-s | max rel. difference | load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n in ((64, 256) if quick else (256, 512, 1024)):
+        part = Cubemap(n)
+        env = EnvironmentMap(part, np.ascontiguousarray(base.radiance[base.partition.locate(part.directions)],
+                                                        dtype=np.float32))
+        q = quadrature(env, "box")
+        flat = Quadrature(q.directions, q.irradiance, "box", q.source)
+        _build_tiling(quadrature(EnvironmentMap(Cubemap(8), np.ones((384, 3), dtype=np.float32)), "box"), TILE)
+        res, built = {}, {}
+        for name, qq in (("face rectangles", q), ("k-d split", flat)):
+            out = {}
+            res[name] = timed_cpu(lambda: out.setdefault("a", _build_tiling(qq, TILE)), 1)
+            built[name] = out["a"]
+        outs = {}
+        for name, qq in (("face rectangles", q), ("k-d split", flat)):
+            reference(qq, brdf, orthographic_sphere(4))  # tiling kept per quadrature; kernel warm
+            r = {}
+            res[name]["sum"] = timed_cpu(lambda: r.setdefault("e", reference(qq, brdf, sphere)), 1)["cpu"]
+            outs[name] = r["e"].radiance
+        diff = float(np.abs(outs["face rectangles"] - outs["k-d split"]).max() / np.abs(outs["k-d split"]).max())
+        for name in res:
+            a, m = built[name], res[name]
+            spread = float(np.degrees(np.arcsin(np.minimum(a["sin"], 1.0))).mean())
+            ev = evaluated_fraction(sphere.normals, a["axis"], a["sin"])
+            lines.append(f"| {n}x{n}x6 | {part.size} | {name} | {m['cpu']:.3f} | {m['wall']:.3f} | "
+                         f"{m['cpu'] / res['k-d split']['cpu']:.3f} | {spread:.3f} | {100 * ev:.1f}% | {m['sum']:.2f} | "
+                         f"{diff if name == 'face rectangles' else 0.0:.1e} | {m['load']:.2f} |")
+        env = q = flat = built = None
+    lines += ["", f"- Load average {load0:.2f} at the start of this section, {os.getloadavg()[0]:.2f} at its end. "
+              "Regenerate: `python bench/bench_reference.py --cube-tiles` (`--quick` for a small run)."]
+    write_section("reference-cube-tiles", "Reference kernel: cube maps tiled by face rectangles "
+                  "(`bench/bench_reference.py --cube-tiles`)", lines, mach)
+    print("\n".join(lines))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller problem, fewer repeats")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)  # one vector width, JSON out
     ap.add_argument("--kernel", action="store_true", help="only the old-against-new section (the worker processes)")
     ap.add_argument("--stream", action="store_true", help="only the streamed-against-k-d section (one process)")
+    ap.add_argument("--cube-tiles", action="store_true", help="only the cube maps' tiling section (one process)")
     args = ap.parse_args()
+    if args.cube_tiles:
+        cube_section(args.quick)
+        return
     if args.stream:
         stream_section(args.quick)
         return
