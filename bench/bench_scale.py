@@ -609,13 +609,24 @@ def bilinear_main(info: dict, sizes, folder: Path, cache: Path, args) -> int:
         rows += new_rows
         pairs += new_pairs
         print(f"{width}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
-        text = bilinear_table(info, pairs, args.before)
         if not args.no_write:  # after every size
             write(info, rows, sizes, "bilinear")
-            replace_section(BIL_BEGIN, BIL_END, text, DOC)
+            write_bilinear(info, pairs, args.before)
     print(table(info, rows, sizes))
     print(bilinear_table(info, pairs, args.before))
     return 0
+
+
+def write_bilinear(info: dict, pairs: list[dict], before: str | None) -> None:
+    """The before/after section: this run's rows merged into the table already there (by map and
+    tree), so a run of one size (16384 alone, say) keeps the others."""
+    text = bilinear_table(info, pairs, before)
+    doc = DOC.read_text()
+    if BIL_BEGIN in doc and BIL_END in doc:
+        old = doc[doc.index(BIL_BEGIN) + len(BIL_BEGIN):doc.index(BIL_END)].strip("\n") + "\n"
+        new_lines = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| map ")]
+        text = merge_rows(old, new_lines)
+    replace_section(BIL_BEGIN, BIL_END, text, DOC)
 
 
 def write(info: dict, rows: list[dict], sizes, only: str) -> None:
