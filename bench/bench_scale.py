@@ -4,6 +4,7 @@ Not a test: it times, prints a markdown table and writes it into its own section
 ``docs/BENCHMARKS.md`` (between the ``bench_scale`` markers; other sections are left alone).
 
     python bench/bench_scale.py [--sizes 512,2048,4096,8192,16384] [--quick] [--no-write] [--rows render]
+    python bench/bench_scale.py --rows bilinear --sizes 512,2048,4096,8192 --before /tmp/before/src
 
 Maps: the shared ``sky.exr`` (512x256, half float, negative ringing pixels) upsampled bilinearly
 (periodic in azimuth) to each width, written once per size as a half-float ZIP EXR in a temporary
@@ -25,6 +26,12 @@ The 16384x8192 row runs only with more than 10 GB of memory available (its map i
 float32); ``--quick`` skips the whole-process renders and the bilinear quadrature. ``--rows render``
 runs only the box reference's whole-process renders and merges those rows into the table already
 in docs/BENCHMARKS.md, keeping the others.
+``--rows bilinear [--before OLD/src]`` runs only the bilinear reading's rows: its set-up for the
+reference (the quadrature, and the streamed sum's tiles and cones; in an older tree the float64
+arrays and the k-d tiling) against OpenImageIO's read, and a whole-process ``domega render --model
+bilinear``, for this tree and, side by side in the same run, the tree at ``--before`` (``git archive
+main | tar -x -C OLD``); it merges the rows into the full-size table and into its own before/after
+section.
 """
 
 from __future__ import annotations
