@@ -174,8 +174,9 @@ def test_a_reading_that_does_not_fit_is_refused_with_the_memory_it_needs(monkeyp
     monkeypatch.setattr(limits, "available_memory", lambda: 1 << 20)  # 1 MiB free
     points = 4 * 256 * 127  # 2x2 sub-cells of the bilinear node patches
     need = f"{points * limits.READING_BYTES_PER_POINT / 2**20:.3g} MiB"  # 11.9 MiB
+    q = quadrature(env, "bilinear")  # streamed by the reference: nothing per sub-cell, never refused (CONV-STREAM)
     with pytest.raises(DomegaError, match=f"{points:,} points and needs about {need}.*--model box"):
-        quadrature(env, "bilinear")
+        q.irradiance  # its arrays, which other estimators need
     with pytest.raises(DomegaError, match="needs about .*--model box"):
         read(env, "bilinear")
     with pytest.raises(DomegaError, match=f"{4 * part.size:,} points"):
