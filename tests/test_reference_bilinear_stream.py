@@ -4,7 +4,7 @@
 :class:`~domega.environment.readings.BilinearQuadrature`: the reference reads the map's pixels a
 tile of sub-cells at a time (rectangles of the sub-cell grid LatLong(s W, s (H - 1)), closed-form
 cones), staging each sub-cell's direction from per-sub-row and per-sub-column tables and its R^Delta
-from four pixels with the reading's weights (``readings.bilinear_value``). Against the k-d tiled
+from four pixels with the reading's weights (``environment.bilinear.bilinear_value``). Against the k-d tiled
 path over the materialised reading (``as_arrays()``) only the order of the sum changes
 (STREAM_RTOL; float32 as the blocked kernels, BLOCKED_RTOL); against the brute-force twin of
 sub-cells integrated independently (Gauss-Legendre over Mitsuba's model) it holds TWIN_RTOL. It

@@ -21,8 +21,8 @@ names its reading.
 
 The bilinear quadrature of a lat-long map is a :class:`BilinearQuadrature`: the map and the
 O(sH + sW) sub-row and sub-column tables (:func:`bilinear_rows`, :func:`bilinear_columns`), each
-sub-cell's R^Delta formed from four pixels by :func:`bilinear_value` (the one home of the sum
-above) where it is needed: the reference stages it a tile at a time (CONV-STREAM), and the (M, 3)
+sub-cell's R^Delta formed from four pixels by ``environment.bilinear.bilinear_value`` (the one
+home of the sum above) where it is needed: the reference stages it a tile at a time (CONV-STREAM), and the (M, 3)
 arrays are formed only when another estimator asks for them.
 
 Both readings are themselves box maps on a finer partition: the box reading with s sub-cells is
@@ -44,6 +44,7 @@ from numba import njit
 
 from ..errors import DomegaError
 from ..sphere import Cubemap, LatLong, direction_from_angles
+from .bilinear import bilinear_value
 from .envmap import EnvironmentMap
 
 MODELS = ("box", "bilinear")
@@ -277,21 +278,6 @@ def bilinear_columns(width: int, s: int):
 
 
 @njit(cache=True, error_model="numpy")
-def bilinear_value(radiance, width, j, c, w0, w1, i0, i1, gu, fu, dphi):
-    """R^Delta in channel ``c`` of the sub-cell of node row interval ``j`` (weights w0, w1) and
-    sub-column (nodes i0, i1, weights gu = 1 - fu, fu): dphi [w0 Lbar_j + w1 Lbar_j+1], Lbar the
-    u-interpolated row values at the sub-cell's centre (CONV-BILINEAR), from the map's pixels
-    ``radiance`` (K, 3), cell k = j W + i, in float64. The one home of this formula: the materialised
-    reading (:func:`_bilinear_irradiance`) and the streamed reference's staging both call it.
-    Compiled without fast-math: IEEE operations in the order written (NumPy's order before)."""
-    k0 = j * width
-    k1 = k0 + width
-    lj = np.float64(radiance[k0 + i0, c]) * gu + np.float64(radiance[k0 + i1, c]) * fu
-    lk = np.float64(radiance[k1 + i0, c]) * gu + np.float64(radiance[k1 + i1, c]) * fu
-    return dphi * (w0 * lj + w1 * lk)
-
-
-@njit(cache=True, error_model="numpy")
 def _bilinear_irradiance(radiance, width, node_j, w0, w1, i0, i1, gu, fu, dphi, out):
     # out[b * sW + a, c]: every sub-cell's R^Delta (bilinear_value), row by row
     ncol = i0.shape[0]
@@ -309,7 +295,7 @@ class BilinearQuadrature(Quadrature):
     Its points are the cells of ``grid`` = LatLong(s W, s (H - 1)), in that grid's order; the
     reference sums them in place, a tile of sub-cells at a time, each sub-cell's direction from the
     sub-row and sub-column tables (:func:`bilinear_rows`, :func:`bilinear_columns`) and its R^Delta
-    from the pixels by :func:`bilinear_value`, so the reading costs no per-sub-cell array (issue 13,
+    from the pixels by ``environment.bilinear.bilinear_value``, so the reading costs no per-sub-cell array (issue 13,
     items 1 and 7: 25.8 GB at 16384 x 8192, 2 x 2). ``directions`` and ``irradiance`` (float64,
     48 bytes a sub-cell) are formed only if asked for, and refused first if they do not fit.
     """

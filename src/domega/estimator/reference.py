@@ -21,7 +21,7 @@ points, so the reading costs no per-cell array, no tiling and no set-up cache en
 reading of a lat-long map (a :class:`~domega.environment.readings.BilinearQuadrature`) is summed
 in place the same way (``stream_sum_bilinear``): its sub-cells form a lat-long grid of their own,
 tiled and coned as above, each sub-cell's R^Delta staged from four pixels with the reading's own
-weights (``readings.bilinear_value``). F_r is evaluated in float64 by default (the
+weights (``environment.bilinear.bilinear_value``). F_r is evaluated in float64 by default (the
 ground truth, equal to a brute-force twin to 1e-12) or, with ``precision="float32"``, in float32
 at twice the SIMD width (relative difference about 3e-6, see docs/BENCHMARKS.md).
 """

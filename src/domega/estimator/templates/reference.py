@@ -22,7 +22,7 @@ vectorize it differently in the two; tests/test_reference.py, BLOCKED_RTOL).
 import numpy as np
 from numba import njit, prange
 
-from domega.environment.readings import bilinear_value
+from domega.environment.bilinear import bilinear_value
 from domega.estimator.templates._placeholders import brdf
 
 # reassoc lets LLVM vectorize the sums (the order is still fixed for a given build); nnan/ninf
