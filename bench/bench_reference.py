@@ -54,7 +54,8 @@ from domega.brdf import parse_brdf  # noqa: E402
 from domega.environment import quadrature  # noqa: E402
 from domega.estimator.build import kernels  # noqa: E402
 from domega.environment.procedural import sky  # noqa: E402
-from domega.estimator.reference import TILE, reference, stream_block, streamed, tile_cones, tiled  # noqa: E402
+from domega.estimator.reference import (TILE, reference, stream_block, streamed, streamed_bilinear,  # noqa: E402
+                                       tile_cones, tiled)
 from domega.shading import orthographic_sphere  # noqa: E402
 
 SPEC = "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"
@@ -445,6 +446,51 @@ def upsampled_map(w: int, h: int):
     return EnvironmentMap(LatLong(w, h), r)
 
 
+def bilinear_rows(brdf, prec: str, sphere, repeats: int, box_cpu_per_pair: float) -> list[str]:
+    """Rows of the ``reference-stream`` table for the bilinear reading of the built-in sky 512x256
+    (2x2): the streamed ``stream_sum_bilinear`` against the blocked kernel over the k-d tile copies
+    of the materialised reading, on every 4th point of the sphere, timed alternately."""
+    quad = quadrature(sky(512, 256), "bilinear")
+    k, dt = kernels(brdf, prec), np.dtype(prec)
+    grid = streamed_bilinear(quad, TILE)
+    d, e, axis, sin = tiled(quad.as_arrays(), TILE, dt)
+    normals, view = sphere.normals[::4], sphere.view[::4]
+    n, wo = normals.astype(dt), view.astype(dt)
+    cos_o = np.einsum("pc,pc->p", normals, view).astype(dt)
+    p = brdf.params().astype(dt)
+    out_kd, out_st = np.zeros((len(n), 3)), np.zeros((len(n), 3))
+    block = stream_block(len(n), k.STREAM_BLOCK)
+    runs = {"kd": lambda: k.reference_sum(p, n, wo, cos_o, *d, *e, axis, sin, TILE, dt.type(0), out_kd),
+            "stream": lambda: k.stream_sum_bilinear(p, n, wo, cos_o, *grid, TILE, dt.type(0), block, out_st)}
+    for f in runs.values():
+        f()  # compiled or loaded
+    t = {name: [] for name in runs}
+    for _ in range(repeats):
+        for name, f in runs.items():
+            t[name].append(timed_cpu(f, 1))
+    med = {name: {key: float(np.median([x[key] for x in v])) for key in ("wall", "cpu", "load")}
+           for name, v in t.items()}
+    pairs = len(n) * quad.size
+    ev = {"kd": evaluated_fraction(normals, axis, sin),
+          "stream": evaluated_fraction(normals, grid[-2], grid[-1], grid[-3][:, 1] * grid[-3][:, 3])}
+    agree = float(np.abs(out_st - out_kd).max() / np.abs(out_kd).max())
+    lines = []
+    for name, label, tiles in (("kd", "bilinear 2x2: blocked `reference_sum`, k-d tile copies of the arrays",
+                                "k-d, 64 sub-cells"),
+                               ("stream", f"bilinear 2x2: streamed `stream_sum_bilinear`, the map in place "
+                                f"(blocks of {block})", "grid rectangles of sub-cells, <= 64")):
+        m = med[name]
+        lines.append(f"| {prec} | {label} | {tiles} | {100 * ev[name]:.1f}% | {m['wall']:.3f} | {m['cpu']:.3f} | "
+                     f"{pairs / m['wall']:.3g} | {pairs / m['cpu']:.3g} | "
+                     f"{m['cpu'] / med['kd']['cpu']:.3f} (bilinear stream / box stream, per pair: "
+                     f"{m['cpu'] / pairs / box_cpu_per_pair:.3f}) | {m['load']:.2f} |" if name == "stream" else
+                     f"| {prec} | {label} | {tiles} | {100 * ev[name]:.1f}% | {m['wall']:.3f} | {m['cpu']:.3f} | "
+                     f"{pairs / m['wall']:.3g} | {pairs / m['cpu']:.3g} | 1.000 | {m['load']:.2f} |")
+    lines.append(f"| {prec} | (bilinear streamed against k-d: max abs difference / max value {agree:.1e}) "
+                 "| | | | | | | | |")
+    return lines
+
+
 def stream_section(quick: bool) -> None:
     """The ``reference-stream`` section: the streamed kernel (a lat-long map under the box reading,
     read in place) against the blocked kernel over the k-d tile copies of the same quadrature, on the
@@ -495,6 +541,13 @@ def stream_section(quick: bool) -> None:
                          f"{pairs / m['wall']:.3g} | {pairs / m['cpu']:.3g} | {ratio if name == 'stream' else 1.0:.3f} | "
                          f"{m['load']:.2f} |")
         lines.append(f"| {prec} | (streamed against k-d: max abs difference / max value {agree:.1e}) | | | | | | | | |")
+        lines += bilinear_rows(brdf, prec, sphere, repeats, med["stream"]["cpu"] / pairs)
+    lines += ["", "Bilinear rows: the bilinear reading (2x2 sub-cells per node patch, M = 4 W (H - 1) = "
+              f"{quadrature(sky(512, 256), 'bilinear').size} points) of the same map, on every 4th point of the "
+              "sphere (about the box rows' pair count); `bilinear stream / box stream` is CPU seconds per pair "
+              "against the streamed box row above; the k-d row sums the materialised reading's tile copies "
+              "(the path before the bilinear reading was streamed; its set-up, the arrays and the k-d tiling, "
+              "is not timed here: see the full-size section)."]
     lines += ["", "Streamed per-pair cost against map size: `sky.exr` box-upsampled with float32 pixels, a fixed "
               "subset of the sphere's points (every 256th; every 8th with --quick), one run each.", "",
               "| map | K | F_r in | evaluated | CPU ns/pair | wall s | vs 512x256 | peak RSS of the process so far (GB) | load |",
@@ -531,13 +584,74 @@ def stream_section(quick: bool) -> None:
     print("\n".join(lines))
 
 
+def cube_section(quick: bool) -> None:
+    """The ``reference-cube-tiles`` section: a cube map's reference tiling by face rectangles
+    (``face_tile_order`` and exact cones, O(K)) against the k-d split it had before (the same
+    quadrature without its layout), CPU time and cone widths, and the reference sum over each on a
+    subset of the bench's sphere (the built-in sky resampled onto the cube)."""
+    from domega.environment import EnvironmentMap, Quadrature
+    from domega.estimator.reference import _build_tiling
+    from domega.sphere import Cubemap
+
+    mach = machine_details()
+    load0 = os.getloadavg()[0]
+    brdf = parse_brdf(SPEC)
+    sphere = orthographic_sphere(32 if quick else 48)
+    base = sky(512, 256)
+    lines = [f"A cube map's box reading tiled by face rectangles of 8 x 8 texels (`face_tile_order`, cones exact "
+             "from the directions, O(K)) against the k-d split (`kd-widest-or-storage`, the rule before: the same "
+             "quadrature without its layout). Radiance: the built-in sky 512x256 looked up at each texel centre. "
+             "Tiling: one build each, alternately, in this process (CPU = user + sys, all threads); the reference "
+             f"sum: BRDF `{SPEC}`, float64, on the orthographic sphere ({sphere.size} points), the same kernel over "
+             "either tiling.", "",
+             "| cube | K | tiling | build CPU-s | build wall s | face / k-d (CPU) | mean cone half-angle (deg) "
+             "| evaluated pairs | sum CPU-s | max rel. difference | load |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n in ((64, 256) if quick else (256, 512, 1024)):
+        part = Cubemap(n)
+        env = EnvironmentMap(part, np.ascontiguousarray(base.radiance[base.partition.locate(part.directions)],
+                                                        dtype=np.float32))
+        q = quadrature(env, "box")
+        flat = Quadrature(q.directions, q.irradiance, "box", q.source)
+        _build_tiling(quadrature(EnvironmentMap(Cubemap(8), np.ones((384, 3), dtype=np.float32)), "box"), TILE)
+        res, built = {}, {}
+        for name, qq in (("face rectangles", q), ("k-d split", flat)):
+            out = {}
+            res[name] = timed_cpu(lambda: out.setdefault("a", _build_tiling(qq, TILE)), 1)
+            built[name] = out["a"]
+        outs = {}
+        for name, qq in (("face rectangles", q), ("k-d split", flat)):
+            reference(qq, brdf, orthographic_sphere(4))  # tiling kept per quadrature; kernel warm
+            r = {}
+            res[name]["sum"] = timed_cpu(lambda: r.setdefault("e", reference(qq, brdf, sphere)), 1)["cpu"]
+            outs[name] = r["e"].radiance
+        diff = float(np.abs(outs["face rectangles"] - outs["k-d split"]).max() / np.abs(outs["k-d split"]).max())
+        for name in res:
+            a, m = built[name], res[name]
+            spread = float(np.degrees(np.arcsin(np.minimum(a["sin"], 1.0))).mean())
+            ev = evaluated_fraction(sphere.normals, a["axis"], a["sin"])
+            lines.append(f"| {n}x{n}x6 | {part.size} | {name} | {m['cpu']:.3f} | {m['wall']:.3f} | "
+                         f"{m['cpu'] / res['k-d split']['cpu']:.3f} | {spread:.3f} | {100 * ev:.1f}% | {m['sum']:.2f} | "
+                         f"{diff if name == 'face rectangles' else 0.0:.1e} | {m['load']:.2f} |")
+        env = q = flat = built = None
+    lines += ["", f"- Load average {load0:.2f} at the start of this section, {os.getloadavg()[0]:.2f} at its end. "
+              "Regenerate: `python bench/bench_reference.py --cube-tiles` (`--quick` for a small run)."]
+    write_section("reference-cube-tiles", "Reference kernel: cube maps tiled by face rectangles "
+                  "(`bench/bench_reference.py --cube-tiles`)", lines, mach)
+    print("\n".join(lines))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller problem, fewer repeats")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)  # one vector width, JSON out
     ap.add_argument("--kernel", action="store_true", help="only the old-against-new section (the worker processes)")
     ap.add_argument("--stream", action="store_true", help="only the streamed-against-k-d section (one process)")
+    ap.add_argument("--cube-tiles", action="store_true", help="only the cube maps' tiling section (one process)")
     args = ap.parse_args()
+    if args.cube_tiles:
+        cube_section(args.quick)
+        return
     if args.stream:
         stream_section(args.quick)
         return

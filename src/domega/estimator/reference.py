@@ -17,7 +17,11 @@ A lat-long map under the box reading (a :class:`~domega.environment.readings.Map
 summed in place instead (docs/conventions.md, CONV-STREAM): its tiles are rectangles of the grid
 (:func:`grid_tiles`) with closed-form cones (:func:`grid_cones`), and the kernel (``stream_sum``)
 stages each tile's directions and R^Delta from the map's pixels and O(H + W) tables once per block of
-points, so the reading costs no per-cell array, no tiling and no set-up cache entry. F_r is evaluated in float64 by default (the
+points, so the reading costs no per-cell array, no tiling and no set-up cache entry. The bilinear
+reading of a lat-long map (a :class:`~domega.environment.readings.BilinearQuadrature`) is summed
+in place the same way (``stream_sum_bilinear``): its sub-cells form a lat-long grid of their own,
+tiled and coned as above, each sub-cell's R^Delta staged from four pixels with the reading's own
+weights (``environment.bilinear.bilinear_value``). F_r is evaluated in float64 by default (the
 ground truth, equal to a brute-force twin to 1e-12) or, with ``precision="float32"``, in float32
 at twice the SIMD width (relative difference about 3e-6, see docs/BENCHMARKS.md).
 """
@@ -34,7 +38,7 @@ from numba import njit
 from ..brdf import BRDF
 from ..environment import Quadrature
 from ..environment import cache as setup_cache
-from ..environment.readings import MapQuadrature
+from ..environment.readings import BilinearQuadrature, MapQuadrature
 from ..environment.kd import kd_nodes
 from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
@@ -140,7 +144,7 @@ def _tiling(quad: Quadrature, tile: int):
         per_quad[tile] = (np.arange(0), np.zeros((0, 3)), np.zeros(0))
     if tile not in per_quad:
         a = setup_cache.cached("tiling", quad, lambda: _build_tiling(quad, tile), ("order", "axis", "sin"),
-                               tile=int(tile), rule="kd-widest-or-storage",
+                               tile=int(tile), rule=_tiling_rule(quad),
                                code=setup_cache.code_digest(__file__))
         nt = -(-quad.size // tile)
         if a["order"].shape != (quad.size,) or a["axis"].shape != (nt, 3) or a["sin"].shape != (nt,):
@@ -149,12 +153,51 @@ def _tiling(quad: Quadrature, tile: int):
     return per_quad[tile]
 
 
+def face_tile_order(n: int, tile: int = TILE) -> np.ndarray:
+    """The cells of a cube map of six n x n faces (cell = face n^2 + row n + column) in runs of
+    ``tile`` that are rectangles of a face where they can be: each face cut into bands of
+    sqrt(tile) rows (8 for 64), each band into runs of sqrt(tile) columns, row by row inside a run
+    (the last band and run of a face may be short, and a run of ``tile`` consecutive cells then
+    spans two rectangles). O(K) in NumPy, no k-d split: a face's texels are a grid already."""
+    n, tile = int(n), int(tile)
+    side = max(1, int(np.sqrt(tile)))
+    cells = np.arange(6 * n * n, dtype=np.int64).reshape(6, n, n)
+    parts = []
+    for r0 in range(0, n, side):  # per band of rows, every face at once
+        band = cells[:, r0:r0 + side, :]  # (6, rows, n)
+        rows = band.shape[1]
+        full = (n // side) * side
+        blocks = band[:, :, :full].reshape(6, rows, n // side, side).transpose(0, 2, 1, 3).reshape(6, -1)
+        parts.append(np.concatenate([blocks, band[:, :, full:].reshape(6, -1)], axis=1))
+    order = np.concatenate(parts, axis=1) if parts else np.zeros((6, 0), dtype=np.int64)  # (6, n^2): face by face
+    return order.reshape(-1)
+
+
+def _tiling_rule(quad: Quadrature) -> str:
+    """The name of the rule :func:`_build_tiling` orders ``quad`` by (part of its set-up cache key):
+    face rectangles for a cube map whose faces are a whole number of 8 x 8 rectangles (every tile one
+    rectangle: the cube sizes maps ship, powers of two from 8), else the k-d split or the storage
+    order (a ragged face's rectangles would leave runs of 64 spanning two of them)."""
+    layout = getattr(quad, "layout", None)
+    side = int(np.sqrt(TILE))
+    if layout is not None and layout[0] == "cubemap" and 6 * layout[1] ** 2 == quad.size and layout[1] % side == 0:
+        return "cube-face-rectangles"  # every run of TILE cells one side x side rectangle of a face
+    return "kd-widest-or-storage"
+
+
 def _build_tiling(quad: Quadrature, tile: int) -> dict:
     # The k-d order, unless the storage order is already more compact (HEALPix NESTED is). The
     # cones are taken through the order (no permuted (K, 3) copy of the directions); the order is
     # stored as int32 where the cells fit (half the bytes per cell of int64).
     best = None
     index = np.int32 if quad.size < 2**31 else np.int64
+    if _tiling_rule(quad) == "cube-face-rectangles":
+        layout = quad.layout
+        # A cube map's faces are grids: their rectangles, with the exact cones of their directions
+        # (no k-d split, O(K)); the cones are as narrow as the k-d tiles' (tests/test_reference_cube_tiles.py).
+        order = face_tile_order(layout[1], tile).astype(index)
+        axis, sin = _tile_cones_ordered(quad.directions, order, int(tile))
+        return {"order": order, "axis": axis, "sin": sin}
     for order in (tile_order(quad.directions, tile), None):
         order = np.arange(quad.size, dtype=index) if order is None else order.astype(index, copy=False)
         axis, sin = _tile_cones_ordered(quad.directions, order, int(tile))
@@ -296,6 +339,32 @@ def streamed(quad: MapQuadrature, tile: int = TILE) -> tuple:
     return per[tile]
 
 
+_bilinear_grids: "weakref.WeakKeyDictionary[BilinearQuadrature, dict]" = weakref.WeakKeyDictionary()
+
+
+def streamed_bilinear(quad: BilinearQuadrature, tile: int = TILE) -> tuple:
+    """The arguments of the kernels' ``stream_sum_bilinear`` that describe the bilinear reading
+    ``quad``, from ``radiance`` to ``tile_sin``: the map's pixels as they are, the O(sH + sW) sub-row
+    and sub-column tables of :mod:`domega.environment.readings` (their directions as sines and
+    cosines), and the grid tiles and cones of the sub-cell grid ``quad.grid`` (a lat-long grid
+    whose cell centres are the sub-cells' centres: :func:`grid_tiles`, :func:`grid_cones`), kept
+    while ``quad`` lives (CONV-STREAM)."""
+    per = _bilinear_grids.setdefault(quad, {})
+    if tile not in per:
+        env = quad.env
+        grid = quad.grid
+        (node_j, theta, w0, w1), (u_mid, i0, i1, gu, fu), dphi = quad.tables()
+        phi = 2.0 * np.pi * u_mid  # the azimuths the materialised reading's directions are formed from
+        rot = np.ascontiguousarray(env.to_world, dtype=np.float64)
+        turned = not np.array_equal(rot, np.eye(3))
+        tiles = grid_tiles(grid.width, grid.height, tile)
+        axis, sin = grid_cones(grid.width, grid.height, tiles, rot)
+        per[tile] = (np.ascontiguousarray(env.radiance), np.int64(env.partition.width), np.sin(theta), np.cos(theta),
+                     np.sin(phi), np.cos(phi), node_j, w0, w1, i0, i1, gu, fu, np.float64(dphi), rot, turned,
+                     tiles, axis, sin)
+    return per[tile]
+
+
 def stream_block(points: int, most: int = 256) -> int:
     """Points per block of the streamed sum: ``most`` (the kernels' ``STREAM_BLOCK``), or fewer so
     that each of Numba's threads gets about four blocks, but no fewer than 16. A tile is staged once
@@ -327,6 +396,12 @@ def reference(quad: Quadrature, brdf: BRDF, points: ShadingPoints, progress: boo
 
         def run(sl):
             k.stream_sum(p, normals[sl], view[sl], cos_o[sl], *grid, TILE, dtype.type(0), block, out[sl])
+    elif isinstance(quad, BilinearQuadrature):  # the bilinear reading of a lat-long map: read in place too
+        grid = streamed_bilinear(quad, TILE)
+        block = stream_block(min(chunk, points.size), k.STREAM_BLOCK)
+
+        def run(sl):
+            k.stream_sum_bilinear(p, normals[sl], view[sl], cos_o[sl], *grid, TILE, dtype.type(0), block, out[sl])
     else:
         d, e, axis, sin = tiled(quad, TILE, dtype)
 

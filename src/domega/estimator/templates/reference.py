@@ -22,6 +22,7 @@ vectorize it differently in the two; tests/test_reference.py, BLOCKED_RTOL).
 import numpy as np
 from numba import njit, prange
 
+from domega.estimator.staging import stage_bilinear_tile as _stage_bilinear
 from domega.estimator.staging import stage_tile as _stage
 from domega.estimator.templates._placeholders import brdf
 
@@ -152,6 +153,35 @@ def reference_sum_unblocked(p, n, wo, cos_o, dx, dy, dz, er, eg, eb, tile_axis, 
 STREAM_BLOCK = 256
 
 
+@njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _block_sees(n, cos_o, s0, m, ax, ay, az, lim, sees):
+    """sees[i]: point s0 + i sees the tile (cone axis, -sine ``lim``): w_o above its horizon and the
+    tile not wholly below the horizon of n. Returns whether any point does."""
+    seen = False
+    for i in range(m):
+        s = s0 + i
+        v = not (cos_o[s] <= 0.0 or n[s, 0] * ax + n[s, 1] * ay + n[s, 2] * az < lim)
+        sees[i] = v
+        seen = seen or v
+    return seen
+
+
+@njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _block_terms(p, n, wo, cos_o, s0, m, sees, x, y, z, r_, g_, b_, tile_size, zero, acc):
+    """acc[i] += the staged tile's sum for every point s0 + i that sees it (:func:`_tile_terms`)."""
+    for i in range(m):
+        if not sees[i]:
+            continue
+        s = s0 + i
+        co = cos_o[s]
+        nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
+        ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
+        tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
+        acc[i, 0] += tr
+        acc[i, 1] += tg
+        acc[i, 2] += tb
+
+
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles,
                   tile_axis, tile_sin, tile_size, zero, out):
@@ -171,33 +201,59 @@ def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_
     g_ = np.empty(tile_size, dtype=p.dtype)
     b_ = np.empty(tile_size, dtype=p.dtype)
     for t in range(tile_axis.shape[0]):
-        ax, ay, az, lim = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t]
-        seen = False
-        for i in range(m):
-            s = s0 + i
-            # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
-            v = not (cos_o[s] <= 0.0 or n[s, 0] * ax + n[s, 1] * ay + n[s, 2] * az < lim)
-            sees[i] = v
-            seen = seen or v
-        if not seen:
+        # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
+        if not _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees):
             continue
         _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t, 0], tiles[t, 1], tiles[t, 2],
                tiles[t, 3], x, y, z, r_, g_, b_)
-        for i in range(m):
-            if not sees[i]:
-                continue
-            s = s0 + i
-            co = cos_o[s]
-            nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
-            ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
-            tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
-            acc[i, 0] += tr
-            acc[i, 1] += tg
-            acc[i, 2] += tb
+        _block_terms(p, n, wo, cos_o, s0, m, sees, x, y, z, r_, g_, b_, tile_size, zero, acc)
     for i in range(m):
         out[s0 + i, 0] = acc[i, 0]
         out[s0 + i, 1] = acc[i, 1]
         out[s0 + i, 2] = acc[i, 2]
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _stream_block_bilinear(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu,
+                           fu, dphi, rot, turned, tiles, tile_axis, tile_sin, tile_size, zero, out):
+    """:func:`_stream_block` over the sub-cells of the bilinear reading (:func:`_stage_bilinear`): the
+    same tiles-by-points loop, the same visibility test and inner loop, another staging."""
+    m = s1 - s0
+    acc = np.zeros((m, 3))
+    sees = np.zeros(m, dtype=np.bool_)
+    x = np.empty(tile_size, dtype=p.dtype)
+    y = np.empty(tile_size, dtype=p.dtype)
+    z = np.empty(tile_size, dtype=p.dtype)
+    r_ = np.empty(tile_size, dtype=p.dtype)
+    g_ = np.empty(tile_size, dtype=p.dtype)
+    b_ = np.empty(tile_size, dtype=p.dtype)
+    for t in range(tile_axis.shape[0]):
+        if not _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees):
+            continue
+        _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
+                        tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3], x, y, z, r_, g_, b_)
+        _block_terms(p, n, wo, cos_o, s0, m, sees, x, y, z, r_, g_, b_, tile_size, zero, acc)
+    for i in range(m):
+        out[s0 + i, 0] = acc[i, 0]
+        out[s0 + i, 1] = acc[i, 1]
+        out[s0 + i, 2] = acc[i, 2]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def stream_sum_bilinear(p, n, wo, cos_o, radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi,
+                        rot, turned, tiles, tile_axis, tile_sin, tile_size, zero, block, out):
+    """:func:`stream_sum` over the bilinear reading of a lat-long map, read in place (CONV-STREAM):
+    ``radiance`` (K, 3) the map's pixels, W = ``width``; (st, ct, node_j, w0, w1) per sub-row and (sp,
+    cp, i0, i1, gu, fu) per sub-column of the grid LatLong(s W, s (H - 1)) (``bilinear_rows``,
+    ``bilinear_columns``), ``dphi`` = 2 pi / (s W); ``tiles`` rectangles of that grid with their cones.
+    Deterministic whatever the thread count and the block size, as :func:`stream_sum`.
+    """
+    count = n.shape[0]
+    for blk in prange((count + block - 1) // block):
+        s0 = blk * block
+        _stream_block_bilinear(p, n, wo, cos_o, s0, min(count, s0 + block), radiance, width, st, ct, sp, cp, node_j,
+                               w0, w1, i0, i1, gu, fu, dphi, rot, turned, tiles, tile_axis, tile_sin, tile_size, zero,
+                               out)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
