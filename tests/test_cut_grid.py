@@ -260,3 +260,37 @@ def test_the_grid_tree_in_the_setup_cache(tmp_path, monkeypatch):
     monkeypatch.setattr(gt, "DISK", False)
     grid_tree(quadrature(signed_map(w, h, 13, negative=False)))
     assert len(sorted((tmp_path / "setup").glob("gridtree-*"))) == 3
+
+
+def test_a_bucket_wider_than_the_tiles_gets_the_block_tree():
+    """The grid tree sums only its tiles, so a wider ``bucket`` gets the block tree (which sums its
+    nodes of up to ``bucket`` points), and a GridTree given with one is refused, not ignored."""
+    env = signed_map(32, 16, 5, negative=False)
+    brdf = parse_brdf(BRDFS[1])
+    quad = quadrature(env)
+    ref = reference(quad, brdf, POINTS).radiance
+    wide = cut(quad, brdf, POINTS, tol=0.2, bucket=256)
+    assert wide.bucket == 256
+    block = cut(quad.as_arrays(), brdf, POINTS, tol=0.2, bucket=256)  # the block tree over the same points
+    np.testing.assert_allclose(wide.radiance, block.radiance, rtol=1e-12)
+    assert np.all(np.abs(wide.radiance - ref) <= wide.bound + SLACK * (np.abs(ref) + wide.bound) + 1e-300)
+    with pytest.raises(Exception, match="bucket 256"):
+        cut(grid_tree(quad), brdf, POINTS, tol=0.2, bucket=256)
+
+
+def test_the_disk_key_follows_the_code_the_tree_holds(monkeypatch):
+    """A stored tree holds the tiles and cones of ``reference``, the k-d split of ``kd`` and the
+    staging: a change to any of those files is a new key (rebuilt, never trusted)."""
+    from domega.environment import kd
+    from domega.estimator import reference as ref_module
+    from domega.estimator import staging
+
+    quad = quadrature(signed_map(32, 16, 7, negative=False))
+    base = gt._key(quad)
+    real = setup_cache.code_digest
+    for module in (gt, ref_module, kd, staging):
+        monkeypatch.setattr(setup_cache, "code_digest",
+                            lambda path, m=module: "edited" if path == m.__file__ else real(path))
+        assert gt._key(quad) != base, module.__name__
+    monkeypatch.setattr(setup_cache, "code_digest", real)
+    assert gt._key(quad) == base

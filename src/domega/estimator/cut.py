@@ -33,11 +33,9 @@ from numba import njit
 from ..brdf import BRDF
 from ..brdf.lobes import positive
 from ..environment import LUMINANCE_WEIGHTS, EnvironmentMap, Quadrature, read
-from ..environment.readings import MapQuadrature
 from ..errors import DomegaError
 from ..intrinsics import CLASS_SHIFT
 from ..selection.tree import BLOCK, LightTree, quadrature_tree
-from .grid_tree import CONE_EPS, POWER_EPS, GridTree, grid_tree
 from .build import generate
 from .parallel import run_slabs
 from .reference import Estimate
@@ -88,6 +86,9 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     Quadrature, or a :class:`~domega.selection.tree.LightTree` built once and reused across BRDFs
     and views. A map or a quadrature gets the block tree (leaves of BLOCK points; CONV-CUT, "the
     block tree") when the cut has no budget and ``bucket`` >= BLOCK, and the full tree otherwise;
+    a lat-long map under the box reading gets the grid tree instead of the block tree when ``bucket``
+    is BLOCK (leaves its grid tiles, staged from the map; CONV-CUT, "the grid tree"; a wider bucket,
+    which the grid tree cannot honour, gets the block tree, and a GridTree given with one is refused);
     a block tree's leaves are summed exactly when refined whatever ``bucket``, and under a budget
     that cannot pay for the points of the leaf of the largest bound the cut stops there. ``tol`` >= 0 is the relative error bound (luminance) at which a point's cut stops;
     ``budget`` caps the nodes evaluated per point (default: no cap, at most 2K - 1). With
@@ -99,7 +100,16 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     None, or the arrays (idx (P, C) int64, val (P, C, 3)) that receive each point's final cut
     (:func:`final_cut`; the same kernel, the recording pruned at compile time when None).
     """
-    tree = cut_tree(source, model, split, tree_block(budget, bucket, split))
+    from .grid_tree import CONE_EPS, POWER_EPS, GridTree  # here, not at the top: the cut template imports
+    # this module, and what it imports at the top is part of every cut kernel's identity (build.helper_modules)
+
+    # The grid tree sums only its tiles when it refines (its inner nodes are never bucketed), so a
+    # bucket wider than its tiles gets the block tree, which honours it.
+    tree = cut_tree(source, model, split, tree_block(budget, bucket, split), grid=int(bucket) <= BLOCK)
+    if isinstance(tree, GridTree) and budget is None and int(bucket) > BLOCK:
+        raise DomegaError(f"cut: bucket {bucket} is wider than the grid tree's tiles ({BLOCK} cells); pass the map or its "
+                          f"quadrature (the cut then builds the block tree, which sums nodes of up to {bucket} points) "
+                          f"or leave bucket at {BUCKET}")
     if not (isinstance(tol, (int, float, np.floating)) and tol >= 0.0 and math.isfinite(tol)):
         raise DomegaError(f"cut: --tol must be a finite number >= 0, got {tol!r}")
     most = tree.size if tree.leaf == 1 else tree.size + tree.cells  # the most a cut can evaluate
@@ -154,7 +164,7 @@ def tree_block(budget: int | None, bucket: int = BUCKET, split: str = "median") 
     return BLOCK if budget is None and int(bucket) >= BLOCK and split == "median" else 1
 
 
-def cut_tree(source, model: str = "box", split: str = "median", block: int | None = None):
+def cut_tree(source, model: str = "box", split: str = "median", block: int | None = None, grid: bool = True):
     """The light tree of ``source`` (a LightTree or GridTree, a Quadrature or an EnvironmentMap read
     with ``model``).
 
@@ -163,14 +173,17 @@ def cut_tree(source, model: str = "box", split: str = "median", block: int | Non
     BLOCK for the median split (1 for the midpoint split, which has no block tree). A lat-long map
     under the box reading (a :class:`~domega.environment.readings.MapQuadrature`) gets the grid tree
     instead of the block tree (:func:`domega.estimator.grid_tree.grid_tree`: leaves the grid tiles,
-    staged from the map in place; CONV-CUT, "the grid tree")."""
+    staged from the map in place; CONV-CUT, "the grid tree"), unless ``grid`` is False."""
+    from ..environment.readings import MapQuadrature
+    from .grid_tree import GridTree, grid_tree
+
     if block is None:
         block = BLOCK if split == "median" else 1
     if isinstance(source, (LightTree, GridTree)):
         return source
     if isinstance(source, EnvironmentMap):
         source = read(source, model).quadrature  # one reading, one tree per map
-    if isinstance(source, MapQuadrature) and block == BLOCK and split == "median":
+    if grid and isinstance(source, MapQuadrature) and block == BLOCK and split == "median":
         return grid_tree(source)
     if isinstance(source, Quadrature):
         return quadrature_tree(source, split, block)

@@ -13,8 +13,10 @@ the streamed reference's own staging). No per-cell array is formed: the build is
 2. the k-d split of the tile cone axes (:func:`domega.environment.kd.kd_nodes`, one tile per
    leaf): 2T - 1 nodes, siblings side by side, each subtree a contiguous run of tiles;
 3. statistics leaves up: sums of the children's; an inner node's axis its normalized mean
-   direction and its half-angle the widest angle(axis, axis_L) + beta_L over the tiles L below it
-   (O(T depth)); the energy centroid the direction of the moment;
+   direction; its half-angle, for a node of at most EXACT_TILES tiles, the widest angle(axis,
+   axis_L) + beta_L over the tiles L below it, and above that the same over the groups of at most
+   EXACT_TILES tiles below it (their cones, which hold their tiles'; O(T) per level of groups);
+   the energy centroid the direction of the moment;
 4. one record of 64 bytes (16 float32, one cache line, the array aligned to 64 bytes) per node
    (:func:`pack`): centroid 0:3, axis 3:6, cos beta 6, sin beta 7, beta 8, power 9:12, |power|
    12:15, link 15 (the first child, or -(t + 2) for a leaf of tile t; the second child is always
@@ -233,12 +235,23 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return v
 
 
+def _built_by() -> tuple[str, ...]:
+    from . import reference
+    from ..environment import kd
+    from . import staging
+
+    return (__file__, reference.__file__, kd.__file__, staging.__file__)
+
+
 def _key(quad: MapQuadrature) -> str:
+    """The disk-cache key: the map's content, reading, frame and layout, and the code of every module
+    whose formulas a stored tree holds (this one; the tiles and cones of ``reference.grid_tiles`` and
+    ``grid_cones``; the k-d split of ``kd``; the staging), so a change to any of them rebuilds it."""
     env = quad.env
     text = json.dumps({"format": setup_cache.FORMAT, "kind": "gridtree", "radiance": env.radiance_hash,
                        "dtype": env.radiance.dtype.str, "partition": quad.source, "model": quad.model,
                        "to_world": np.asarray(env.to_world, dtype=np.float64).tobytes().hex(), "tile": TILE,
-                       "record": RECORD, "eps": CONE_EPS, "code": setup_cache.code_digest(__file__)}, sort_keys=True)
+                       "record": RECORD, "eps": CONE_EPS, "code": [setup_cache.code_digest(f) for f in _built_by()]}, sort_keys=True)
     return hashlib.blake2b(text.encode(), digest_size=16).hexdigest()
 
 

@@ -3,7 +3,7 @@ formula that turns a rectangle of grid cells (:func:`stage_tile`, the box readin
 reading's sub-cells (:func:`stage_bilinear_tile`, CONV-BILINEAR) into directions and R^Delta.
 
 Used by the streamed reference (``templates/reference.py``, ``_stream_block``) and by the cut over
-the grid tree (``templates/cut.py``, :mod:`domega.selection.grid_tree`): both read a tile's cells
+the grid tree (``templates/cut.py``, :mod:`domega.estimator.grid_tree`): both read a tile's cells
 from the float32 (or float64) map and O(H + W) tables, no per-cell array. A module of its own
 whose only import from the package is :mod:`domega.environment.bilinear` (itself import-free), so
 that the compiled kernels that use it are keyed on these two files (:func:`domega.estimator.build.helper_modules`).

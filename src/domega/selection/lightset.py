@@ -312,6 +312,9 @@ def region_lights(labels: np.ndarray, count: int, env, method: str, model: str =
         ev = cell_irradiance(env.radiance, sa)
         lum = positive_luminance(env.radiance, sa) if energy is None else energy
     rects = _rectangles(rects, n, geo)
+    if len(rects) == 0 and chunks > _chunks(count, False):  # refused rectangles: every chunk reads every label
+        chunks = _chunks(count, False)
+        n, owner = region_owners(labels, count, chunks)
     # Five fused passes over the cells on every core, with the bits of the serial region_stats,
     # region_spread and lobe_moments (_stats, "the fused, parallel passes").
     power, omega, lum_sum, first = region_pass_sums(labels, rects, geo, ev, lum, sa, owner, chunks)
