@@ -26,7 +26,8 @@ a child process of its own, whose peak RSS comes from ``os.wait4`` and whose CPU
 The 16384x8192 row runs only with more than 10 GB of memory available (its map is 1.6 GB in
 float32); ``--quick`` skips the whole-process renders and the bilinear quadrature. ``--rows render``
 runs only the box reference's whole-process renders and merges those rows into the table already
-in docs/BENCHMARKS.md, keeping the others; ``--rows commands`` likewise runs only OpenImageIO's read and
+in docs/BENCHMARKS.md, keeping the others; ``--rows cut`` runs those and the cut's render after each (its
+error against that reference), merged likewise; ``--rows commands`` likewise runs only OpenImageIO's read and
 the whole ``--version``, ``info`` and ``lights`` processes, and with ``--baseline DIR`` (another source tree,
 e.g. ``git archive main`` unpacked) the same ``info`` and ``lights`` of that tree right after each, marked
 "(baseline)": a before and an after in one run.
@@ -73,7 +74,7 @@ MAX_BYTES = 7.5e9
 #: 4096x2048 and 8192x4096, the rest at 2048x1024 before it): what decides whether it runs at a
 #: size (``MAX_BYTES``)
 BYTES_PER_CELL = {"steps": 40, "quadrature": 80, "tiling": 140, "tree": 380, "block": 130, "bilinear": 32 + 4 * 92,
-                  "render_bilinear": 40, "info": 40, "lights": 50, "render": 24, "cut": 160}
+                  "render_bilinear": 40, "info": 40, "lights": 50, "render": 24, "cut": 42}
 
 
 def cpu_flags() -> tuple[str, str]:
@@ -433,6 +434,9 @@ def bench_size(width: int, folder: Path, cache: Path, quick: bool, only: str = "
     rows = []
     if only == "render":
         return _render_rows(width, path, folder, env, rows)
+    if only == "cut":
+        _render_rows(width, path, folder, env, rows)
+        return _cut_row(width, path, folder, env, rows)
     if only == "commands":
         return _command_rows(width, path, folder, cache, env, rows, baseline)
     r = _popen_wait4([py, __file__, "--child-steps", str(path)] + ([] if quick else ["--bilinear"]), env)
@@ -564,6 +568,25 @@ def _render_rows(width: int, path: Path, folder: Path, env: dict, rows: list[dic
     return rows
 
 
+def _cut_row(width: int, path: Path, folder: Path, env: dict, rows: list[dict]) -> list[dict]:
+    """``--rows cut``: the cut's whole-process render after the reference's (``_render_rows``), with its
+    relative L2 error against that reference image."""
+    size, cells, res = f"{width}x{width // 2}", width * (width // 2), SPHERE[width]
+    name = f"`domega render --estimator cut`, {res}x{res} sphere"
+    if not fits("cut", cells):
+        rows.append({"size": size, "row": name, "note": too_big("cut", cells)})
+        return rows
+    ref, cut = folder / f"ref_{width}.exr", folder / f"cut_{width}.exr"
+    r = _popen_wait4([sys.executable, "-m", "domega", "render", str(path), "--brdf", BRDF, "--res", str(res),
+                      "--estimator", "cut", "-o", str(cut)], env)
+    if r["code"] != 0:
+        rows.append({"size": size, "row": name, "note": "failed: " + r["err"].strip().splitlines()[-1][:200]})
+        return rows
+    rows.append({"size": size, "row": name, "cpu": r["cpu"], "wall": r["wall"], "load": r["load"], "rss": r["rss"],
+                 "budget": 4 * 12 * cells + 1e9, "error": rel_l2(cut, ref) if ref.exists() else None})
+    return rows
+
+
 def merge_rows(text: str, new_lines: list[str]) -> str:
     """``text`` (the section) with each of ``new_lines`` in place of the table line of the same map and
     row, or after that map's last line when it has none (``--rows``: the other rows are kept)."""
@@ -622,8 +645,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="no renders, no bilinear quadrature")
     ap.add_argument("--no-write", action="store_true", help="print only; do not update docs/BENCHMARKS.md")
     ap.add_argument("--keep", default=None, help="folder for the upsampled maps (kept; default a temporary one)")
-    ap.add_argument("--rows", choices=("all", "render", "commands", "bilinear"), default="all",
+    ap.add_argument("--rows", choices=("all", "render", "cut", "commands", "bilinear"), default="all",
                     help="render: only the box reference's whole-process render rows, merged into the table in place; "
+                         "cut: the box reference's and the cut's whole-process render rows (the cut's error against "
+                         "that reference), merged likewise; "
                          "commands: only OpenImageIO's read, --version, info and lights, merged likewise; "
                          "bilinear: only the bilinear reading's rows (set-up and a whole-process render), merged in, and "
                          "its own before/after section")
