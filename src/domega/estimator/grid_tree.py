@@ -44,7 +44,9 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 from ..environment import LUMINANCE_WEIGHTS
 from ..environment import cache as setup_cache
@@ -290,12 +292,8 @@ def build(quad, grid, tiles, tile_axis, tile_sin) -> GridTree:
     """The grid tree from the map's staging arguments and its tiles and cones (no cache)."""
     stats = _tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), CHUNK)
     order, start, end, left, right, _ = kd_nodes(np.ascontiguousarray(tile_axis), 1, False)
-    tile_cos = np.where(tile_sin <= 1.0, np.sqrt(np.maximum(0.0, 1.0 - tile_sin * tile_sin)), -1.0)
-    counts = (tiles[:, 1].astype(np.int64) * tiles[:, 3])[order]
-    pos = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    power, power_abs, centroid, axis, cos_beta = _node_stats(order, start, end, left, stats, tile_axis, tile_cos)
     packed = _aligned(len(start))
-    pack(packed, power, power_abs, centroid, axis, cos_beta, np.where(left >= 0, left, -(order[start] + 2)))
+    pos = _records(packed, order, start, end, left, stats, tile_axis, tile_sin, tiles)
     return _tree(packed, pos[start], pos[end], order, tiles, grid, quad)
 
 
@@ -307,44 +305,76 @@ def pack(out, power, power_abs, centroid, axis, cos_beta, link) -> None:
         raise DomegaError("a grid tree's links must fit a float32 exactly")
 
 
+@intrinsic
+def _bits(typingctx, f):
+    """The bits of a float32 as an int32 (a bit cast)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(32))
+    return types.int32(types.float32), codegen
+
+
+@intrinsic
+def _float(typingctx, b):
+    """The float32 of the bits b (int32)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.FloatType())
+    return types.float32(types.int32), codegen
+
+
 @njit(inline="always", cache=True)
 def _down(x):
+    # the largest float32 <= x: np.nextafter(f, -inf) of its nearest f where f > x, taken on the bits
+    # (float32 order is the sign-magnitude order of the bits; from a zero the least negative subnormal),
+    # without branches (a mispredicted branch per field cost more than the rest of a record)
     f = np.float32(x)
-    return np.nextafter(f, np.float32(-np.inf)) if np.float64(f) > x else f
+    b = _bits(f)
+    nb = np.int32(-2147483647) if (b & 0x7FFFFFFF) == 0 else (b - np.int32(1) if b > 0 else b + np.int32(1))
+    return _float(nb) if np.float64(f) > x else f
 
 
 @njit(inline="always", cache=True)
 def _up(x):
+    # the smallest float32 >= x, likewise
     f = np.float32(x)
-    return np.nextafter(f, np.float32(np.inf)) if np.float64(f) < x else f
+    b = _bits(f)
+    nb = np.int32(1) if (b & 0x7FFFFFFF) == 0 else (b + np.int32(1) if b >= 0 else b - np.int32(1))
+    return _float(nb) if np.float64(f) < x else f
+
+
+@njit(inline="always", cache=True)
+def _record(out, i, p0, p1, p2, q0, q1, q2, c0, c1, c2, x0, x1, x2, cos_beta, link):
+    # node i's record from its float64 statistics (power p, |power| q, centroid c, axis x), the margins
+    # of the module docstring
+    half = 0.5 * np.pi
+    a0, a1, a2 = np.float32(x0), np.float32(x1), np.float32(x2)
+    h0, h1, h2 = np.float64(a0), np.float64(a1), np.float64(a2)
+    ln = np.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
+    e0, e1, e2 = x0 - h0 / ln, x1 - h1 / ln, x2 - h2 / ln
+    delta = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) * 1.001 + 1e-12  # the angle to the stored axis, from the chord
+    cb = min(1.0, max(-1.0, cos_beta))
+    sb = np.sqrt(max(0.0, 1.0 - cb * cb))
+    beta = np.arccos(cb) + delta
+    out[i, 0], out[i, 1], out[i, 2] = np.float32(c0), np.float32(c1), np.float32(c2)
+    out[i, 3], out[i, 4], out[i, 5] = a0, a1, a2
+    if beta >= half or cb <= 0.0:
+        out[i, 6] = -1.0
+        out[i, 7] = 1.0
+    else:
+        # cos(beta + delta) >= cb (1 - delta^2 / 2) - sb delta, sin(beta + delta) <= sb + cb delta
+        out[i, 6] = _down(cb * (1.0 - 0.5 * delta * delta) - sb * delta - 1e-16)
+        out[i, 7] = _up(min(1.0, sb + cb * delta + 1e-16))
+    out[i, 8] = _up(min(beta, np.pi))
+    out[i, 9], out[i, 10], out[i, 11] = np.float32(p0), np.float32(p1), np.float32(p2)
+    out[i, 12], out[i, 13], out[i, 14] = _up(q0), _up(q1), _up(q2)
+    out[i, 15] = np.float32(link)
 
 
 @njit(cache=True)
 def _pack(out, power, power_abs, centroid, axis, cos_beta, link):
-    half = 0.5 * np.pi
     for i in range(out.shape[0]):
-        a0, a1, a2 = np.float32(axis[i, 0]), np.float32(axis[i, 1]), np.float32(axis[i, 2])
-        h0, h1, h2 = np.float64(a0), np.float64(a1), np.float64(a2)
-        ln = np.sqrt(h0 * h0 + h1 * h1 + h2 * h2)
-        e0, e1, e2 = axis[i, 0] - h0 / ln, axis[i, 1] - h1 / ln, axis[i, 2] - h2 / ln
-        delta = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2) * 1.001 + 1e-12  # the angle to the stored axis, from the chord
-        cb = min(1.0, max(-1.0, cos_beta[i]))
-        sb = np.sqrt(max(0.0, 1.0 - cb * cb))
-        beta = np.arccos(cb) + delta
-        for c in range(3):
-            out[i, c] = np.float32(centroid[i, c])
-            out[i, 9 + c] = np.float32(power[i, c])
-            out[i, 12 + c] = _up(power_abs[i, c])
-        out[i, 3], out[i, 4], out[i, 5] = a0, a1, a2
-        if beta >= half or cb <= 0.0:
-            out[i, 6] = -1.0
-            out[i, 7] = 1.0
-        else:
-            # cos(beta + delta) >= cb (1 - delta^2 / 2) - sb delta, sin(beta + delta) <= sb + cb delta
-            out[i, 6] = _down(cb * (1.0 - 0.5 * delta * delta) - sb * delta - 1e-16)
-            out[i, 7] = _up(min(1.0, sb + cb * delta + 1e-16))
-        out[i, 8] = _up(min(beta, np.pi))
-        out[i, 15] = np.float32(link[i])
+        _record(out, i, power[i, 0], power[i, 1], power[i, 2], power_abs[i, 0], power_abs[i, 1], power_abs[i, 2],
+                centroid[i, 0], centroid[i, 1], centroid[i, 2], axis[i, 0], axis[i, 1], axis[i, 2], cos_beta[i],
+                link[i])
 
 
 # ---- kernels ------------------------------------------------------------------------------
@@ -497,6 +527,94 @@ def _node_stats(order, start, end, left, stats, tile_axis, tile_cos):
             cmin = min(cmin, _outer_cos(axis, node, axis[m, 0], axis[m, 1], axis[m, 2], cos_beta[m], sin_beta[m]))
         cos_beta[node] = max(-1.0, cmin - CONE_MARGIN)
     return acc[:, 0:3], acc[:, 3:6], centroid, axis, cos_beta
+
+
+@njit(cache=True)
+def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
+    """The records ``out`` of every node (module docstring, steps 3 and 4), leaves up in one pass;
+    returns the leaf ranks' first cell positions (T + 1,).
+
+    A node's sums are its children's (a leaf's its tile's), its axis and centroid follow, its cone
+    (of its tiles where it has at most EXACT_TILES of them, else of its groups': the nodes of at
+    most EXACT_TILES tiles whose parent has more, registered by that parent as it is reached, each
+    by its first leaf rank) and then its record, so no node's statistics are kept beyond its
+    parent's use of them but the sums (13 floats) and, for the groups' sake, axis and cos beta.
+    The same operations in the same order as a pass per step: the same bits.
+    """
+    n = start.shape[0]
+    nt = order.shape[0]
+    acc = np.empty((n, 13))
+    axis = np.empty((n, 3))
+    cos_beta = np.empty(n)
+    tile_cos = np.empty(nt)
+    tile_s = np.empty(nt)  # the sine of the tile cone as the inner cones take it (from tile_cos)
+    for t in range(nt):
+        s = tile_sin[t]
+        c = np.sqrt(max(0.0, 1.0 - s * s)) if s <= 1.0 else -1.0
+        tile_cos[t] = c
+        tile_s[t] = np.sqrt(max(0.0, 1.0 - c * c))
+    head = np.empty(nt, dtype=np.int64)  # the group starting at a leaf rank
+    pos = np.empty(nt + 1, dtype=np.int64)
+    pos[0] = 0
+    for r in range(nt):
+        t = order[r]
+        pos[r + 1] = pos[r] + np.int64(tiles[t, 1]) * np.int64(tiles[t, 3])
+    for node in range(n - 1, -1, -1):  # children after their parent
+        a = left[node]
+        size = end[node] - start[node]
+        if a < 0:
+            t = order[start[node]]
+            for c in range(13):
+                acc[node, c] = stats[t, c]
+            x0, x1, x2 = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2]
+            cb = tile_cos[t]  # the tile's closed-form cone (grid_cones), its margin included
+            link = -(t + 2)
+        else:
+            for c in range(13):
+                acc[node, c] = acc[a, c] + acc[a + 1, c]
+            ln = np.sqrt(acc[node, 9] ** 2 + acc[node, 10] ** 2 + acc[node, 11] ** 2)
+            if ln > 1e-12:
+                x0, x1, x2 = acc[node, 9] / ln, acc[node, 10] / ln, acc[node, 11] / ln
+            else:
+                x0, x1, x2 = 1.0, 0.0, 0.0
+            cmin = 1.0
+            if size <= EXACT_TILES:
+                for r in range(start[node], end[node]):
+                    t = order[r]
+                    cmin = min(cmin, _outer_cos3(x0, x1, x2, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2],
+                                                 tile_cos[t], tile_s[t]))
+            else:
+                for m in (a, a + 1):
+                    if end[m] - start[m] <= EXACT_TILES:
+                        head[start[m]] = m
+                r = start[node]
+                while r < end[node]:
+                    m = head[r]
+                    cm = cos_beta[m]
+                    cmin = min(cmin, _outer_cos3(x0, x1, x2, axis[m, 0], axis[m, 1], axis[m, 2], cm,
+                                                 np.sqrt(max(0.0, 1.0 - cm * cm))))
+                    r = end[m]
+            cb = max(-1.0, cmin - CONE_MARGIN)
+            link = a
+        axis[node, 0], axis[node, 1], axis[node, 2] = x0, x1, x2
+        cos_beta[node] = cb
+        lm = np.sqrt(acc[node, 6] ** 2 + acc[node, 7] ** 2 + acc[node, 8] ** 2)
+        if lm > 1e-12 * acc[node, 12] and lm > 0.0:
+            c0, c1, c2 = acc[node, 6] / lm, acc[node, 7] / lm, acc[node, 8] / lm
+        else:
+            c0, c1, c2 = x0, x1, x2
+        _record(out, node, acc[node, 0], acc[node, 1], acc[node, 2], acc[node, 3], acc[node, 4], acc[node, 5],
+                c0, c1, c2, x0, x1, x2, cb, link)
+    return pos
+
+
+@njit(inline="always", cache=True)
+def _outer_cos3(x0, x1, x2, bx, by, bz, cb, sb):
+    # cos(angle(x, b) + beta_b), -1 where that reaches pi (as _outer_cos)
+    ct = min(1.0, max(-1.0, x0 * bx + x1 * by + x2 * bz))
+    if ct <= -cb:
+        return -1.0
+    return ct * cb - np.sqrt(1.0 - ct * ct) * sb
 
 
 @njit(cache=True)
