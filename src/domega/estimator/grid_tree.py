@@ -531,21 +531,19 @@ def _node_stats(order, start, end, left, stats, tile_axis, tile_cos):
 
 @njit(cache=True)
 def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
-    """The records ``out`` of every node (module docstring, steps 3 and 4), leaves up in one pass;
-    returns the leaf ranks' first cell positions (T + 1,).
+    """The records ``out`` of every node (module docstring, steps 3 and 4) in one pass, children
+    before their parent; returns the leaf ranks' first cell positions (T + 1,).
 
-    A node's sums are its children's (a leaf's its tile's), its axis and centroid follow, its cone
-    (of its tiles where it has at most EXACT_TILES of them, else of its groups': the nodes of at
-    most EXACT_TILES tiles whose parent has more, registered by that parent as it is reached, each
-    by its first leaf rank) and then its record, so no node's statistics are kept beyond its
-    parent's use of them but the sums (13 floats) and, for the groups' sake, axis and cos beta.
-    The same operations in the same order as a pass per step: the same bits.
+    A node's sums are its children's (a leaf's its tile's), its axis and centroid follow, then its
+    cone (of its tiles where it has at most EXACT_TILES of them, else of its groups': the largest
+    nodes of at most EXACT_TILES tiles below it, each kept at its first leaf rank, the last such
+    node to end there) and its record. The nodes are taken depth first, children first, so the
+    sums wait on a stack of the tree's depth and no per-node float64 array is formed (they cost
+    more in page faults than in arithmetic); the operations and their order are those of a pass per
+    step (tests/test_cut_grid.py checks: the same bits).
     """
     n = start.shape[0]
     nt = order.shape[0]
-    acc = np.empty((n, 13))
-    axis = np.empty((n, 3))
-    cos_beta = np.empty(n)
     tile_cos = np.empty(nt)
     tile_s = np.empty(nt)  # the sine of the tile cone as the inner cones take it (from tile_cos)
     for t in range(nt):
@@ -553,28 +551,52 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
         c = np.sqrt(max(0.0, 1.0 - s * s)) if s <= 1.0 else -1.0
         tile_cos[t] = c
         tile_s[t] = np.sqrt(max(0.0, 1.0 - c * c))
-    head = np.empty(nt, dtype=np.int64)  # the group starting at a leaf rank
     pos = np.empty(nt + 1, dtype=np.int64)
     pos[0] = 0
     for r in range(nt):
         t = order[r]
         pos[r + 1] = pos[r] + np.int64(tiles[t, 1]) * np.int64(tiles[t, 3])
-    for node in range(n - 1, -1, -1):  # children after their parent
+    g_axis = np.empty((nt, 3))  # per leaf rank: the last node of at most EXACT_TILES tiles starting there
+    g_cos = np.empty(nt)
+    g_end = np.empty(nt, dtype=np.int64)
+    most = 2
+    while (1 << (most - 2)) < n:
+        most += 1
+    most = 2 * most + 8  # beyond the depth of a k-d split by counts, which halves a node's tiles
+    nodes = np.empty(most, dtype=np.int64)
+    state = np.empty(most, dtype=np.int64)
+    sums = np.empty((most, 13))
+    sp = 0
+    vt = 0
+    nodes[0], state[0] = 0, 0
+    sp = 1
+    while sp > 0:
+        node = nodes[sp - 1]
         a = left[node]
+        if a >= 0 and state[sp - 1] < 2:
+            if sp >= most:
+                raise ValueError("grid tree deeper than expected")
+            nodes[sp], state[sp] = a + state[sp - 1], 0
+            state[sp - 1] += 1
+            sp += 1
+            continue
+        sp -= 1
         size = end[node] - start[node]
         if a < 0:
             t = order[start[node]]
             for c in range(13):
-                acc[node, c] = stats[t, c]
+                sums[vt, c] = stats[t, c]
+            vt += 1
             x0, x1, x2 = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2]
             cb = tile_cos[t]  # the tile's closed-form cone (grid_cones), its margin included
             link = -(t + 2)
         else:
+            vt -= 1  # the second child's sums on top, the first's below: their sum replaces them
             for c in range(13):
-                acc[node, c] = acc[a, c] + acc[a + 1, c]
-            ln = np.sqrt(acc[node, 9] ** 2 + acc[node, 10] ** 2 + acc[node, 11] ** 2)
+                sums[vt - 1, c] = sums[vt - 1, c] + sums[vt, c]
+            ln = np.sqrt(sums[vt - 1, 9] ** 2 + sums[vt - 1, 10] ** 2 + sums[vt - 1, 11] ** 2)
             if ln > 1e-12:
-                x0, x1, x2 = acc[node, 9] / ln, acc[node, 10] / ln, acc[node, 11] / ln
+                x0, x1, x2 = sums[vt - 1, 9] / ln, sums[vt - 1, 10] / ln, sums[vt - 1, 11] / ln
             else:
                 x0, x1, x2 = 1.0, 0.0, 0.0
             cmin = 1.0
@@ -584,26 +606,26 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
                     cmin = min(cmin, _outer_cos3(x0, x1, x2, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2],
                                                  tile_cos[t], tile_s[t]))
             else:
-                for m in (a, a + 1):
-                    if end[m] - start[m] <= EXACT_TILES:
-                        head[start[m]] = m
                 r = start[node]
                 while r < end[node]:
-                    m = head[r]
-                    cm = cos_beta[m]
-                    cmin = min(cmin, _outer_cos3(x0, x1, x2, axis[m, 0], axis[m, 1], axis[m, 2], cm,
+                    cm = g_cos[r]
+                    cmin = min(cmin, _outer_cos3(x0, x1, x2, g_axis[r, 0], g_axis[r, 1], g_axis[r, 2], cm,
                                                  np.sqrt(max(0.0, 1.0 - cm * cm))))
-                    r = end[m]
+                    r = g_end[r]
             cb = max(-1.0, cmin - CONE_MARGIN)
             link = a
-        axis[node, 0], axis[node, 1], axis[node, 2] = x0, x1, x2
-        cos_beta[node] = cb
-        lm = np.sqrt(acc[node, 6] ** 2 + acc[node, 7] ** 2 + acc[node, 8] ** 2)
-        if lm > 1e-12 * acc[node, 12] and lm > 0.0:
-            c0, c1, c2 = acc[node, 6] / lm, acc[node, 7] / lm, acc[node, 8] / lm
+        if size <= EXACT_TILES:
+            r = start[node]
+            g_axis[r, 0], g_axis[r, 1], g_axis[r, 2] = x0, x1, x2
+            g_cos[r] = cb
+            g_end[r] = end[node]
+        v = vt - 1
+        lm = np.sqrt(sums[v, 6] ** 2 + sums[v, 7] ** 2 + sums[v, 8] ** 2)
+        if lm > 1e-12 * sums[v, 12] and lm > 0.0:
+            c0, c1, c2 = sums[v, 6] / lm, sums[v, 7] / lm, sums[v, 8] / lm
         else:
             c0, c1, c2 = x0, x1, x2
-        _record(out, node, acc[node, 0], acc[node, 1], acc[node, 2], acc[node, 3], acc[node, 4], acc[node, 5],
+        _record(out, node, sums[v, 0], sums[v, 1], sums[v, 2], sums[v, 3], sums[v, 4], sums[v, 5],
                 c0, c1, c2, x0, x1, x2, cb, link)
     return pos
 
