@@ -382,7 +382,18 @@ def _pack(out, power, power_abs, centroid, axis, cos_beta, link):
 
 @njit(parallel=True, cache=True)
 def _tile_pass(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, chunk):
-    """Per tile: power 0:3, |power| 3:6, energy moment 6:9, direction sum 9:12, weight sum 12.
+    """Per tile the sums of :func:`_tile_sums` (T, 13), in parallel over fixed chunks of tiles."""
+    nt = tiles.shape[0]
+    stats = np.empty((nt, 13))
+    for c in prange((nt + chunk - 1) // chunk):
+        for t in range(c * chunk, min(nt, (c + 1) * chunk)):
+            _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, t, stats, t)
+    return stats
+
+
+@njit(inline="always", cache=True)
+def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, t, out, row):
+    """Tile t's sums into out[row]: power 0:3, |power| 3:6, energy moment 6:9, direction sum 9:12, weight sum 12.
 
     The sums over the tile's cells of R^Delta_k = R_k dw_j, its |.|, w_k d_k (w_k = dw_j lum|R_k|)
     and d_k, with d_k = rot (st_j sp_i, ct_j, -st_j cp_i) (the staged direction,
@@ -391,58 +402,53 @@ def _tile_pass(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, 
     tile. One read of each cell's three floats, no per-cell store; each tile's sums in a fixed order,
     so any thread count gives the same bits.
     """
-    nt = tiles.shape[0]
-    stats = np.zeros((nt, 13))
-    for c in prange((nt + chunk - 1) // chunk):
-        for t in range(c * chunk, min(nt, (c + 1) * chunk)):
-            j0, nr, i0, nc = tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3]
-            ssp = 0.0
-            scp = 0.0
-            for b in range(nc):
-                ssp += sp[i0 + b]
-                scp += cp[i0 + b]
-            p0 = p1 = p2 = a0 = a1 = a2 = m0 = m1 = m2 = d0 = d1 = d2 = ws = 0.0
-            for a in range(nr):
-                j = j0 + a
-                base = j * width + i0
-                r0 = r1 = r2 = q0 = q1 = q2 = lum = ls = lc = 0.0
-                for b in range(nc):
-                    x0 = np.float64(radiance[base + b, 0])
-                    x1 = np.float64(radiance[base + b, 1])
-                    x2 = np.float64(radiance[base + b, 2])
-                    u = wl[0] * abs(x0) + wl[1] * abs(x1) + wl[2] * abs(x2)
-                    r0 += x0
-                    r1 += x1
-                    r2 += x2
-                    q0 += abs(x0)
-                    q1 += abs(x1)
-                    q2 += abs(x2)
-                    lum += u
-                    ls += u * sp[i0 + b]
-                    lc += u * cp[i0 + b]
-                wj, sj, cj = row_sa[j], st[j], ct[j]
-                p0 += wj * r0
-                p1 += wj * r1
-                p2 += wj * r2
-                a0 += wj * q0
-                a1 += wj * q1
-                a2 += wj * q2
-                ws += wj * lum
-                m0 += wj * sj * ls
-                m1 += wj * cj * lum
-                m2 -= wj * sj * lc
-                d0 += sj * ssp
-                d1 += nc * cj
-                d2 -= sj * scp
-            if turned:
-                m0, m1, m2 = (rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2, rot[1, 0] * m0 + rot[1, 1] * m1
-                              + rot[1, 2] * m2, rot[2, 0] * m0 + rot[2, 1] * m1 + rot[2, 2] * m2)
-                d0, d1, d2 = (rot[0, 0] * d0 + rot[0, 1] * d1 + rot[0, 2] * d2, rot[1, 0] * d0 + rot[1, 1] * d1
-                              + rot[1, 2] * d2, rot[2, 0] * d0 + rot[2, 1] * d1 + rot[2, 2] * d2)
-            stats[t, 0], stats[t, 1], stats[t, 2], stats[t, 3], stats[t, 4], stats[t, 5] = p0, p1, p2, a0, a1, a2
-            stats[t, 6], stats[t, 7], stats[t, 8], stats[t, 9], stats[t, 10], stats[t, 11] = m0, m1, m2, d0, d1, d2
-            stats[t, 12] = ws
-    return stats
+    j0, nr, i0, nc = tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3]
+    ssp = 0.0
+    scp = 0.0
+    for b in range(nc):
+        ssp += sp[i0 + b]
+        scp += cp[i0 + b]
+    p0 = p1 = p2 = a0 = a1 = a2 = m0 = m1 = m2 = d0 = d1 = d2 = ws = 0.0
+    for a in range(nr):
+        j = j0 + a
+        base = j * width + i0
+        r0 = r1 = r2 = q0 = q1 = q2 = lum = ls = lc = 0.0
+        for b in range(nc):
+            x0 = np.float64(radiance[base + b, 0])
+            x1 = np.float64(radiance[base + b, 1])
+            x2 = np.float64(radiance[base + b, 2])
+            u = wl[0] * abs(x0) + wl[1] * abs(x1) + wl[2] * abs(x2)
+            r0 += x0
+            r1 += x1
+            r2 += x2
+            q0 += abs(x0)
+            q1 += abs(x1)
+            q2 += abs(x2)
+            lum += u
+            ls += u * sp[i0 + b]
+            lc += u * cp[i0 + b]
+        wj, sj, cj = row_sa[j], st[j], ct[j]
+        p0 += wj * r0
+        p1 += wj * r1
+        p2 += wj * r2
+        a0 += wj * q0
+        a1 += wj * q1
+        a2 += wj * q2
+        ws += wj * lum
+        m0 += wj * sj * ls
+        m1 += wj * cj * lum
+        m2 -= wj * sj * lc
+        d0 += sj * ssp
+        d1 += nc * cj
+        d2 -= sj * scp
+    if turned:
+        m0, m1, m2 = (rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2, rot[1, 0] * m0 + rot[1, 1] * m1
+                      + rot[1, 2] * m2, rot[2, 0] * m0 + rot[2, 1] * m1 + rot[2, 2] * m2)
+        d0, d1, d2 = (rot[0, 0] * d0 + rot[0, 1] * d1 + rot[0, 2] * d2, rot[1, 0] * d0 + rot[1, 1] * d1
+                      + rot[1, 2] * d2, rot[2, 0] * d0 + rot[2, 1] * d1 + rot[2, 2] * d2)
+    out[row, 0], out[row, 1], out[row, 2], out[row, 3], out[row, 4], out[row, 5] = p0, p1, p2, a0, a1, a2
+    out[row, 6], out[row, 7], out[row, 8], out[row, 9], out[row, 10], out[row, 11] = m0, m1, m2, d0, d1, d2
+    out[row, 12] = ws
 
 
 @njit(inline="always", cache=True)
@@ -566,21 +572,20 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
     nodes = np.empty(most, dtype=np.int64)
     state = np.empty(most, dtype=np.int64)
     sums = np.empty((most, 13))
-    sp = 0
     vt = 0
     nodes[0], state[0] = 0, 0
-    sp = 1
-    while sp > 0:
-        node = nodes[sp - 1]
+    top = 1
+    while top > 0:
+        node = nodes[top - 1]
         a = left[node]
-        if a >= 0 and state[sp - 1] < 2:
-            if sp >= most:
+        if a >= 0 and state[top - 1] < 2:
+            if top >= most:
                 raise ValueError("grid tree deeper than expected")
-            nodes[sp], state[sp] = a + state[sp - 1], 0
-            state[sp - 1] += 1
-            sp += 1
+            nodes[top], state[top] = a + state[top - 1], 0
+            state[top - 1] += 1
+            top += 1
             continue
-        sp -= 1
+        top -= 1
         size = end[node] - start[node]
         if a < 0:
             t = order[start[node]]
