@@ -72,6 +72,7 @@ DISK = False
 CHUNK = 256
 #: an inner node with at most this many tiles gets the cone of its tiles, one above it that of its children
 EXACT_TILES = 64
+SPLIT = "grid"
 #: the most nodes whose indices a float32 link holds exactly
 MOST_NODES = 1 << 24
 
@@ -290,11 +291,23 @@ def _aligned(n: int) -> np.ndarray:
 
 def build(quad, grid, tiles, tile_axis, tile_sin) -> GridTree:
     """The grid tree from the map's staging arguments and its tiles and cones (no cache)."""
-    stats = _tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), CHUNK)
-    order, start, end, left, right, _ = kd_nodes(np.ascontiguousarray(tile_axis), 1, False)
+    stats = _tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), CHUNK, _sign_bits(grid[0]))
+    if SPLIT == "grid":
+        order, start, end, left = _grid_split(grid[1], grid[0].shape[0] // grid[1], tiles)
+    else:
+        order, start, end, left, right, _ = kd_nodes(np.ascontiguousarray(tile_axis), 1, False)
     packed = _aligned(len(start))
     pos = _records(packed, order, start, end, left, stats, tile_axis, tile_sin, tiles)
     return _tree(packed, pos[start], pos[end], order, tiles, grid, quad)
+
+
+def _sign_bits(radiance: np.ndarray) -> np.ndarray:
+    """The map's pixels as signed integers of their width (the same memory; the sign bit is the
+    float's), for the tile pass's test of a row with no negative value; (0, 3) where the dtype has none."""
+    kind = {np.dtype(np.float32): np.int32, np.dtype(np.float64): np.int64}.get(radiance.dtype)
+    if kind is None or radiance.ndim != 2 or not radiance.flags.c_contiguous:
+        return np.zeros((0, 3), dtype=np.int32)
+    return radiance.view(kind)
 
 
 def pack(out, power, power_abs, centroid, axis, cos_beta, link) -> None:
@@ -381,18 +394,18 @@ def _pack(out, power, power_abs, centroid, axis, cos_beta, link):
 
 
 @njit(parallel=True, cache=True)
-def _tile_pass(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, chunk):
+def _tile_pass(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, chunk, bits):
     """Per tile the sums of :func:`_tile_sums` (T, 13), in parallel over fixed chunks of tiles."""
     nt = tiles.shape[0]
     stats = np.empty((nt, 13))
     for c in prange((nt + chunk - 1) // chunk):
         for t in range(c * chunk, min(nt, (c + 1) * chunk)):
-            _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, t, stats, t)
+            _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, t, stats, t, bits)
     return stats
 
 
 @njit(inline="always", cache=True)
-def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, t, out, row):
+def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, t, out, row, bits):
     """Tile t's sums into out[row]: power 0:3, |power| 3:6, energy moment 6:9, direction sum 9:12, weight sum 12.
 
     The sums over the tile's cells of R^Delta_k = R_k dw_j, its |.|, w_k d_k (w_k = dw_j lum|R_k|)
@@ -403,6 +416,7 @@ def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, 
     so any thread count gives the same bits.
     """
     j0, nr, i0, nc = tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3]
+    fast = bits.shape[0] > 0
     ssp = 0.0
     scp = 0.0
     for b in range(nc):
@@ -412,21 +426,38 @@ def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, 
     for a in range(nr):
         j = j0 + a
         base = j * width + i0
-        r0 = r1 = r2 = q0 = q1 = q2 = lum = ls = lc = 0.0
-        for b in range(nc):
-            x0 = np.float64(radiance[base + b, 0])
-            x1 = np.float64(radiance[base + b, 1])
-            x2 = np.float64(radiance[base + b, 2])
-            u = wl[0] * abs(x0) + wl[1] * abs(x1) + wl[2] * abs(x2)
-            r0 += x0
-            r1 += x1
-            r2 += x2
-            q0 += abs(x0)
-            q1 += abs(x1)
-            q2 += abs(x2)
-            lum += u
-            ls += u * sp[i0 + b]
-            lc += u * cp[i0 + b]
+        r0 = r1 = r2 = lum = ls = lc = 0.0
+        neg = 0
+        if fast:  # no |.|: with no sign bit set in the row, |x| is x and the |.| sums are the sums, bit for bit
+            for b in range(nc):
+                neg |= bits[base + b, 0] | bits[base + b, 1] | bits[base + b, 2]
+                x0 = np.float64(radiance[base + b, 0])
+                x1 = np.float64(radiance[base + b, 1])
+                x2 = np.float64(radiance[base + b, 2])
+                u = wl[0] * x0 + wl[1] * x1 + wl[2] * x2
+                r0 += x0
+                r1 += x1
+                r2 += x2
+                lum += u
+                ls += u * sp[i0 + b]
+                lc += u * cp[i0 + b]
+            q0, q1, q2 = r0, r1, r2
+        if not fast or neg < 0:  # a sign bit set (or no bits to look at): the row again, with |.|
+            r0 = r1 = r2 = q0 = q1 = q2 = lum = ls = lc = 0.0
+            for b in range(nc):
+                x0 = np.float64(radiance[base + b, 0])
+                x1 = np.float64(radiance[base + b, 1])
+                x2 = np.float64(radiance[base + b, 2])
+                u = wl[0] * abs(x0) + wl[1] * abs(x1) + wl[2] * abs(x2)
+                r0 += x0
+                r1 += x1
+                r2 += x2
+                q0 += abs(x0)
+                q1 += abs(x1)
+                q2 += abs(x2)
+                lum += u
+                ls += u * sp[i0 + b]
+                lc += u * cp[i0 + b]
         wj, sj, cj = row_sa[j], st[j], ct[j]
         p0 += wj * r0
         p1 += wj * r1
@@ -565,13 +596,10 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
     g_axis = np.empty((nt, 3))  # per leaf rank: the last node of at most EXACT_TILES tiles starting there
     g_cos = np.empty(nt)
     g_end = np.empty(nt, dtype=np.int64)
-    most = 2
-    while (1 << (most - 2)) < n:
-        most += 1
-    most = 2 * most + 8  # beyond the depth of a k-d split by counts, which halves a node's tiles
-    nodes = np.empty(most, dtype=np.int64)
-    state = np.empty(most, dtype=np.int64)
-    sums = np.empty((most, 13))
+    # stacks as deep as the tree could be (n): only the entries the depth reaches are ever touched
+    nodes = np.empty(n + 1, dtype=np.int64)
+    state = np.empty(n + 1, dtype=np.int64)
+    sums = np.empty((n + 1, 13))
     vt = 0
     nodes[0], state[0] = 0, 0
     top = 1
@@ -579,8 +607,6 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
         node = nodes[top - 1]
         a = left[node]
         if a >= 0 and state[top - 1] < 2:
-            if top >= most:
-                raise ValueError("grid tree deeper than expected")
             nodes[top], state[top] = a + state[top - 1], 0
             state[top - 1] += 1
             top += 1
@@ -642,6 +668,84 @@ def _outer_cos3(x0, x1, x2, bx, by, bz, cb, sb):
     if ct <= -cb:
         return -1.0
     return ct * cb - np.sqrt(1.0 - ct * ct) * sb
+
+
+@njit(cache=True)
+def _grid_split(width, height, tiles):
+    """The split of the tile grid (module docstring, step 2): (order, start, end, left), as
+    :func:`~domega.environment.kd.kd_nodes` returns them (depth first, the first child first,
+    siblings side by side, node 0 the root).
+
+    A node is a rectangle of the grid, bands b0:b1 of tiles by cell columns c0:c1, where c0 and c1
+    (unless c1 = W) are multiples of every run (a tile's columns) of its bands, so it holds whole
+    tiles: ceil(c1 / run) - c0 / run of each band (c1 = W) or (c1 - c0) / run. It is cut across its
+    longer side on the sphere, (c1 - c0) 2 pi / W times the largest sin(theta) of its rows against
+    its rows pi / H: the columns at the multiple of its widest run nearest the middle (where one is
+    inside), else the bands at the band boundary nearest its middle row. O(1) per node but the
+    scans of its bands (O(bands x depth) in all): no sort, no selection.
+    """
+    nt = tiles.shape[0]
+    nb = 0
+    for t in range(nt):
+        if t == 0 or tiles[t, 0] != tiles[t - 1, 0]:
+            nb += 1
+    first = np.empty(nb + 1, dtype=np.int64)  # per band: its first tile, first row, run
+    row0 = np.empty(nb + 1, dtype=np.int64)
+    run = np.empty(nb, dtype=np.int64)
+    b = 0
+    for t in range(nt):
+        if t == 0 or tiles[t, 0] != tiles[t - 1, 0]:
+            first[b], row0[b], run[b] = t, tiles[t, 0], tiles[t, 3]
+            b += 1
+    first[nb], row0[nb] = nt, height
+    n = 2 * nt - 1
+    order = np.empty(nt, dtype=np.int64)
+    start = np.empty(n, dtype=np.int64)
+    end = np.empty(n, dtype=np.int64)
+    left = np.full(n, -1, dtype=np.int64)
+    stack = np.empty((n + 1, 5), dtype=np.int64)  # node, its bands b0:b1 and columns c0:c1 (the depth's entries touched)
+    dt, dp = np.pi / height, 2.0 * np.pi / width
+    start[0], end[0] = 0, nt
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = 0, 0, nb, 0, width
+    nodes = 1
+    top = 1
+    while top > 0:
+        top -= 1
+        node, b0, b1, c0, c1 = stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3], stack[top, 4]
+        if end[node] - start[node] == 1:
+            order[start[node]] = first[b0] + c0 // run[b0]
+            continue
+        wide = 0
+        for b in range(b0, b1):
+            wide = max(wide, run[b])
+        m = -1  # a column cut: a multiple of the widest run strictly inside, nearest the middle
+        if c0 + wide < c1:
+            m = ((c0 + c1) // 2 + wide // 2) // wide * wide
+            m = min(max(m, c0 + wide), (c1 - 1) // wide * wide)
+        ja, jb = row0[b0], row0[b1]
+        smax = 1.0 if ja * 2 <= height <= jb * 2 else max(np.sin(ja * dt), np.sin(jb * dt))
+        if m > 0 and (b1 - b0 == 1 or (c1 - c0) * dp * smax >= (jb - ja) * dt):
+            ra0, ra1, ra2, ra3 = b0, b1, c0, m
+            rb0, rb1, rb2, rb3 = b0, b1, m, c1
+        else:
+            bm = b0 + 1  # the band boundary nearest the middle row (the first on a tie)
+            for b in range(b0 + 2, b1):
+                if abs(2 * row0[b] - ja - jb) < abs(2 * row0[bm] - ja - jb):
+                    bm = b
+            ra0, ra1, ra2, ra3 = b0, bm, c0, c1
+            rb0, rb1, rb2, rb3 = bm, b1, c0, c1
+        count = 0
+        for b in range(ra0, ra1):
+            count += ((ra3 + run[b] - 1) // run[b] if ra3 == width else ra3 // run[b]) - ra2 // run[b]
+        a = nodes
+        nodes += 2
+        start[a], end[a], start[a + 1], end[a + 1] = start[node], start[node] + count, start[node] + count, end[node]
+        left[node] = a
+        # the second part popped second: the first is laid out first
+        stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3], stack[top, 4] = a + 1, rb0, rb1, rb2, rb3
+        stack[top + 1, 0], stack[top + 1, 1], stack[top + 1, 2], stack[top + 1, 3], stack[top + 1, 4] = a, ra0, ra1, ra2, ra3
+        top += 2
+    return order, start, end, left
 
 
 @njit(cache=True)
