@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import numba
+from numba import njit
 import numpy as np
 import pytest
 from test_cut import BRDFS, POINTS, SLACK, cap_directions
@@ -294,3 +295,187 @@ def test_the_disk_key_follows_the_code_the_tree_holds(monkeypatch):
         assert gt._key(quad) != base, module.__name__
     monkeypatch.setattr(setup_cache, "code_digest", real)
     assert gt._key(quad) == base
+
+
+# ---- the build's passes against their twins -----------------------------------------------------
+
+@njit(inline="always")
+def _outer_cos(axis, node, bx, by, bz, cb, sb):
+    # cos(angle(axis[node], b) + beta_b), -1 where that reaches pi
+    ct = min(1.0, max(-1.0, axis[node, 0] * bx + axis[node, 1] * by + axis[node, 2] * bz))
+    if ct <= -cb:
+        return -1.0
+    return ct * cb - np.sqrt(1.0 - ct * ct) * sb
+
+
+@njit
+def _node_stats(order, start, end, left, stats, tile_axis, tile_cos):
+    """The twin of ``grid_tree._records``, one pass per step as the grid tree was first built: per node
+    (leaves up) power, |power|, energy centroid, cone axis and cos(beta)."""
+    n = start.shape[0]
+    acc = np.zeros((n, 13))
+    centroid = np.zeros((n, 3))
+    axis = np.zeros((n, 3))
+    cos_beta = np.ones(n)
+    for node in range(n - 1, -1, -1):  # children after their parent
+        a = left[node]
+        if a < 0:
+            t = order[start[node]]
+            for c in range(13):
+                acc[node, c] = stats[t, c]
+            for c in range(3):
+                axis[node, c] = tile_axis[t, c]
+            cos_beta[node] = tile_cos[t]  # the tile's closed-form cone (grid_cones), its margin included
+        else:
+            for c in range(13):
+                acc[node, c] = acc[a, c] + acc[a + 1, c]
+            ln = np.sqrt(acc[node, 9] ** 2 + acc[node, 10] ** 2 + acc[node, 11] ** 2)
+            if ln > 1e-12:
+                for c in range(3):
+                    axis[node, c] = acc[node, 9 + c] / ln
+            else:
+                axis[node, 0] = 1.0
+        lm = np.sqrt(acc[node, 6] ** 2 + acc[node, 7] ** 2 + acc[node, 8] ** 2)
+        if lm > 1e-12 * acc[node, 12] and lm > 0.0:
+            for c in range(3):
+                centroid[node, c] = acc[node, 6 + c] / lm
+        else:
+            for c in range(3):
+                centroid[node, c] = axis[node, c]
+    # An inner node's cone: about its axis, the half-angle that holds every tile cone below it (its
+    # tiles are the leaf ranks start:end), max over them of angle(axis, axis_L) + beta_L, where it has
+    # at most gt.EXACT_TILES tiles (the "groups"); above, the same max over the cones of the groups below
+    # it (each holds its tiles; they partition the ranks in order, so a node's groups are a run):
+    # O(T log gt.EXACT_TILES + (T / gt.EXACT_TILES) depth) in all.
+    tile_sin = np.sqrt(np.maximum(0.0, 1.0 - tile_cos * tile_cos))
+    for node in range(n - 1, -1, -1):  # children first
+        if left[node] >= 0 and end[node] - start[node] <= gt.EXACT_TILES:
+            cmin = 1.0
+            for r in range(start[node], end[node]):
+                t = order[r]
+                cmin = min(cmin, _outer_cos(axis, node, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2],
+                                            tile_cos[t], tile_sin[t]))
+            cos_beta[node] = max(-1.0, cmin - gt.CONE_MARGIN)
+    parent = np.full(n, -1, dtype=np.int64)
+    for node in range(n):
+        if left[node] >= 0:
+            parent[left[node]] = node
+            parent[left[node] + 1] = node
+    group_of = np.empty(order.shape[0], dtype=np.int64)  # the group of each leaf rank
+    groups = np.empty(order.shape[0], dtype=np.int64)
+    ng = 0
+    for node in range(n):  # a group: a node of at most gt.EXACT_TILES tiles whose parent has more
+        if end[node] - start[node] <= gt.EXACT_TILES and (node == 0 or end[parent[node]] - start[parent[node]]
+                                                       > gt.EXACT_TILES):
+            groups[ng] = node
+            ng += 1
+    groups = groups[:ng][np.argsort(start[groups[:ng]])]
+    for g in range(ng):
+        group_of[start[groups[g]]:end[groups[g]]] = g
+    sin_beta = np.sqrt(np.maximum(0.0, 1.0 - cos_beta * cos_beta))
+    for node in range(n):
+        if end[node] - start[node] <= gt.EXACT_TILES:
+            continue
+        cmin = 1.0
+        for g in range(group_of[start[node]], group_of[end[node] - 1] + 1):
+            m = groups[g]
+            cmin = min(cmin, _outer_cos(axis, node, axis[m, 0], axis[m, 1], axis[m, 2], cos_beta[m], sin_beta[m]))
+        cos_beta[node] = max(-1.0, cmin - gt.CONE_MARGIN)
+    return acc[:, 0:3], acc[:, 3:6], centroid, axis, cos_beta
+
+
+
+def _parts(quad):
+    from domega.estimator.reference import streamed
+
+    g = streamed(quad, gt.TILE)
+    grid = (gt._readonly(g[0]),) + g[1:9]
+    return grid, g[9], g[10], g[11]
+
+
+@pytest.mark.parametrize("split", ["grid", "kd"])
+def test_the_records_pass_is_the_per_step_passes(case, split, monkeypatch):
+    """One pass, children first (``_records``), against a pass per step (statistics, then ``pack``):
+    the same records bit for bit, on either split."""
+    env, quad, tree = case
+    grid, tiles, tile_axis, tile_sin = _parts(quad)
+    monkeypatch.setattr(gt, "SPLIT", split)
+    built = gt.build(quad, grid, tiles, tile_axis, tile_sin)
+    stats = gt._tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), gt.CHUNK, gt._sign_bits(grid[0]))
+    if split == "grid":
+        order, start, end, left = gt._grid_split(grid[1], grid[0].shape[0] // grid[1], tiles)
+    else:
+        from domega.environment.kd import kd_nodes
+
+        order, start, end, left, _, _ = kd_nodes(np.ascontiguousarray(tile_axis), 1, False)
+    assert np.array_equal(order, built.tile_order)
+    tile_cos = np.where(tile_sin <= 1.0, np.sqrt(np.maximum(0.0, 1.0 - tile_sin * tile_sin)), -1.0)
+    power, power_abs, centroid, axis, cos_beta = _node_stats(order, start, end, left, stats, tile_axis, tile_cos)
+    rec = gt._aligned(len(start))
+    gt.pack(rec, power, power_abs, centroid, axis, cos_beta, np.where(left >= 0, left, -(order[start] + 2)))
+    assert np.array_equal(rec.view(np.uint32), built.packed.view(np.uint32))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("negative", [True, False])
+def test_the_tile_pass_without_abs_is_the_same_bits(dtype, negative):
+    """The tile pass skips the |.| sums of a row with no sign bit set: the same bits as the general
+    loop on every row (no sign bits given), on signed and non-negative maps, float32 and float64,
+    signed zeros included."""
+    env = signed_map(160, 80, 5, yaw=20.0, negative=negative)
+    r = env.radiance.astype(dtype)
+    r[::97] = 0.0
+    r[1::89] = -0.0
+    r.setflags(write=False)
+    quad = quadrature(EnvironmentMap(env.partition, r, to_world=env.to_world))
+    grid, tiles, _, _ = _parts(quad)
+    bits = gt._sign_bits(grid[0])
+    assert bits.shape == r.shape
+    fast = gt._tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), gt.CHUNK, bits)
+    slow = gt._tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), gt.CHUNK, np.zeros((0, 3), dtype=np.int32))
+    assert np.array_equal(fast.view(np.uint64), slow.view(np.uint64))
+
+
+@pytest.mark.parametrize("size", [(32, 16), (37, 18), (61, 29), (24, 12), (7, 3), (1, 1), (300, 150), (257, 129),
+                                  (1000, 20), (20, 400)])
+def test_the_grid_split_cuts_rectangles_of_whole_tiles(size):
+    """Every node of the split of the tile grid is a rectangle of cells holding exactly its tiles
+    (each tile inside its node's bounding box of cells, and no other tile inside it), children
+    partition their parent, and the tree is about as deep as a balanced one."""
+    w, h = size
+    tiles = grid_tiles(w, h).astype(np.int64)
+    order, start, end, left = gt._grid_split(w, h, tiles.astype(np.int32))
+    t = len(tiles)
+    assert len(start) == 2 * t - 1 and np.array_equal(np.sort(order), np.arange(t))
+    inner = np.flatnonzero(left >= 0)
+    assert np.all(end[left < 0] - start[left < 0] == 1)
+    assert np.array_equal(start[left[inner]], start[inner]) and np.array_equal(end[left[inner] + 1], end[inner])
+    assert np.array_equal(end[left[inner]], start[left[inner] + 1]) and np.all(left[inner] > inner)
+    r0, r1, c0, c1 = tiles[:, 0], tiles[:, 0] + tiles[:, 1], tiles[:, 2], tiles[:, 2] + tiles[:, 3]
+    depth = np.zeros(len(start), dtype=np.int64)
+    for node in range(len(start)):
+        mine = order[start[node]:end[node]]
+        box = r0[mine].min(), r1[mine].max(), c0[mine].min(), c1[mine].max()
+        inside = (r0 >= box[0]) & (r1 <= box[1]) & (c0 >= box[2]) & (c1 <= box[3])
+        assert inside.sum() == len(mine) and inside[mine].all()
+        assert ((r1 - r0)[mine] * (c1 - c0)[mine]).sum() == (box[1] - box[0]) * (box[3] - box[2])
+        if left[node] >= 0:
+            depth[left[node]] = depth[left[node] + 1] = depth[node] + 1
+    assert depth.max() <= np.ceil(np.log2(t)) + 2
+
+
+def test_the_build_is_independent_of_the_thread_count():
+    """The tile pass runs in parallel over chunks of tiles: the same records for 1 and 2 threads on a
+    map of many chunks."""
+    quad = quadrature(signed_map(720, 360, 9, yaw=45.0))
+    grid, tiles, tile_axis, tile_sin = _parts(quad)
+    assert len(tiles) > 4 * gt.CHUNK
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = gt.build(quad, grid, tiles, tile_axis, tile_sin)
+    finally:
+        numba.set_num_threads(threads)
+    two = gt.build(quad, grid, tiles, tile_axis, tile_sin)
+    assert np.array_equal(one.packed.view(np.uint32), two.packed.view(np.uint32))
+    assert np.array_equal(one.start, two.start) and np.array_equal(one.tile_order, two.tile_order)
