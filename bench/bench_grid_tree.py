@@ -11,6 +11,13 @@ Run it twice to compare code: ``PYTHONPATH=/tmp/before/src python bench/bench_gr
 (the code before: the cut's own tree, the block tree) and ``python bench/bench_grid_tree.py 512,2048,8192
 cut,block`` (the grid tree, and the block tree built directly). Prints rows; docs/BENCHMARKS.md, section
 "Grid tree", quotes them.
+
+``python bench/bench_grid_tree.py build 2048,4096,8192 [threads]``: the build against the read, side by
+side in one process (issue 13 item 1: the tree at most 0.5x the read). Per size: OpenImageIO's read of the
+file (warm, best of 3) and the grid tree's build from the loaded map (its tables, tiles and cones
+included, as a new process builds it; best of 5), CPU s (user + sys) and wall s, for each thread count
+(default ``1,2``), then the build's parts one by one (one thread, best of 3 each). Works on older code
+too (``PYTHONPATH=/tmp/before/src``): the parts it does not have are left out.
 """
 
 from __future__ import annotations
@@ -27,6 +34,74 @@ from domega.environment import quadrature
 from domega.environment.io import load_environment
 from domega.estimator.cut import cut, cut_tree
 from domega.shading import ShadingPoints, orthographic_sphere
+
+
+def _best(fn, n):
+    cpu = wall = float("inf")
+    for _ in range(n):
+        c0, t0 = time.process_time(), time.perf_counter()
+        fn()
+        cpu, wall = min(cpu, time.process_time() - c0), min(wall, time.perf_counter() - t0)
+    return cpu, wall
+
+
+def build_rows(sizes: str = "2048,4096,8192", threads: str = "1,2") -> None:
+    """The grid tree's build against OpenImageIO's read, one process per call (module docstring)."""
+    import os
+
+    import OpenImageIO as oiio
+
+    from domega.environment import LUMINANCE_WEIGHTS
+    from domega.estimator import grid_tree as gm
+    from domega.estimator import reference
+
+    warnings.simplefilter("ignore")
+    gm.grid_tree(quadrature(load_environment("/work/shared/data/hdri/sky.exr", warn=False)))  # compile / load
+    print("| map | threads | read CPU s | read wall s | build CPU s | build wall s | CPU x read | wall x read | load |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    parts_rows = []
+    for w in (int(x) for x in sizes.split(",")):
+        path = f"/tmp/maps/sky_{w}x{w // 2}.exr"
+
+        def read():
+            inp = oiio.ImageInput.open(path)
+            inp.read_image(0, 0, 0, 3, oiio.FLOAT)
+            inp.close()
+
+        quad = quadrature(load_environment(path, warn=False))
+
+        def build():
+            reference._grids.clear()  # the tables, tiles and cones too, as a new process builds them
+            gm._trees.clear()
+            gm.grid_tree(quad)
+
+        read()
+        for nt in (int(x) for x in threads.split(",")):
+            numba.set_num_threads(nt)
+            rc, rw = _best(read, 3)
+            bc, bw = _best(build, 5)
+            print(f"| {w}x{w // 2} | {nt} | {rc:.4f} | {rw:.4f} | {bc:.4f} | {bw:.4f} | {bc / rc:.2f}x | {bw / rw:.2f}x | "
+                  f"{os.getloadavg()[0]:.1f} |", flush=True)
+        numba.set_num_threads(1)
+        parts = [("tables, tiles and cones", lambda: (reference._grids.clear(), reference.streamed(quad, gm.TILE)))]
+        g = reference.streamed(quad, gm.TILE)
+        grid, tiles, tile_axis, tile_sin = (gm._readonly(g[0]),) + g[1:9], g[9], g[10], g[11]
+        if hasattr(gm, "_records"):
+            bits = gm._sign_bits(grid[0])
+            stats = gm._tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), gm.CHUNK, bits)
+            split = gm._grid_split(grid[1], grid[0].shape[0] // grid[1], tiles)
+            order, start, end, left = split
+            parts += [("tile pass", lambda: gm._tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), gm.CHUNK, bits)),
+                      ("split of the tile grid", lambda: gm._grid_split(grid[1], grid[0].shape[0] // grid[1], tiles)),
+                      ("statistics, cones and records", lambda: gm._records(gm._aligned(len(start)), order, start, end, left,
+                                                                           stats, tile_axis, tile_sin, tiles))]
+        for name, fn in parts:
+            parts_rows.append(f"| {w}x{w // 2} | {name} | {_best(fn, 3)[0]:.4f} |")
+        quad = None
+    print()
+    print("| map | part (one thread) | CPU s |")
+    print("|---|---|---:|")
+    print("\n".join(parts_rows))
 
 
 def main(sizes: str = "512,2048,8192", kinds: str = "cut,block") -> None:
@@ -65,4 +140,7 @@ def main(sizes: str = "512,2048,8192", kinds: str = "cut,block") -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:])
+    if sys.argv[1:2] == ["build"]:
+        build_rows(*sys.argv[2:])
+    else:
+        main(*sys.argv[1:])

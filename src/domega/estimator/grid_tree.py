@@ -297,8 +297,8 @@ def build(quad, grid, tiles, tile_axis, tile_sin) -> GridTree:
     else:
         order, start, end, left, right, _ = kd_nodes(np.ascontiguousarray(tile_axis), 1, False)
     packed = _aligned(len(start))
-    pos = _records(packed, order, start, end, left, stats, tile_axis, tile_sin, tiles)
-    return _tree(packed, pos[start], pos[end], order, tiles, grid, quad)
+    cell_start, cell_end = _records(packed, order, start, end, left, stats, tile_axis, tile_sin, tiles)
+    return _tree(packed, cell_start, cell_end, order, tiles, grid, quad)
 
 
 def _sign_bits(radiance: np.ndarray) -> np.ndarray:
@@ -485,7 +485,7 @@ def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, 
 @njit(cache=True)
 def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
     """The records ``out`` of every node (module docstring, steps 3 and 4) in one pass, children
-    before their parent; returns the leaf ranks' first cell positions (T + 1,).
+    before their parent.
 
     A node's sums are its children's (a leaf's its tile's), its axis and centroid follow, then its
     cone (of its tiles where it has at most EXACT_TILES of them, else of its groups': the largest
@@ -493,22 +493,25 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
     node to end there) and its record. The nodes are taken depth first, children first, so the
     sums wait on a stack of the tree's depth and no per-node float64 array is formed (they cost
     more in page faults than in arithmetic); the operations and their order are those of a pass per
-    step (tests/test_cut_grid.py checks: the same bits).
+    step (tests/test_cut_grid.py checks: the same bits). Returns the nodes' cells as positions in tree
+    order, (start, end).
     """
     n = start.shape[0]
     nt = order.shape[0]
-    tile_cos = np.empty(nt)
-    tile_s = np.empty(nt)  # the sine of the tile cone as the inner cones take it (from tile_cos)
-    for t in range(nt):
-        s = tile_sin[t]
-        c = np.sqrt(max(0.0, 1.0 - s * s)) if s <= 1.0 else -1.0
-        tile_cos[t] = c
-        tile_s[t] = np.sqrt(max(0.0, 1.0 - c * c))
+    # per leaf rank (so the scans below read in sequence): the tile's axis, the cosine of its cone and
+    # the sine as the inner cones take it (from that cosine), and its first cell in tree order
+    cones = np.empty((nt, 5))
     pos = np.empty(nt + 1, dtype=np.int64)
     pos[0] = 0
     for r in range(nt):
         t = order[r]
+        s = tile_sin[t]
+        c = np.sqrt(max(0.0, 1.0 - s * s)) if s <= 1.0 else -1.0
+        cones[r, 0], cones[r, 1], cones[r, 2] = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2]
+        cones[r, 3], cones[r, 4] = c, np.sqrt(max(0.0, 1.0 - c * c))
         pos[r + 1] = pos[r] + np.int64(tiles[t, 1]) * np.int64(tiles[t, 3])
+    cell_start = np.empty(n, dtype=np.int64)
+    cell_end = np.empty(n, dtype=np.int64)
     g_axis = np.empty((nt, 3))  # per leaf rank: the last node of at most EXACT_TILES tiles starting there
     g_cos = np.empty(nt)
     g_end = np.empty(nt, dtype=np.int64)
@@ -529,13 +532,15 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
             continue
         top -= 1
         size = end[node] - start[node]
+        cell_start[node], cell_end[node] = pos[start[node]], pos[end[node]]
         if a < 0:
-            t = order[start[node]]
+            r = start[node]
+            t = order[r]
             for c in range(13):
                 sums[vt, c] = stats[t, c]
             vt += 1
-            x0, x1, x2 = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2]
-            cb = tile_cos[t]  # the tile's closed-form cone (grid_cones), its margin included
+            x0, x1, x2 = cones[r, 0], cones[r, 1], cones[r, 2]
+            cb = cones[r, 3]  # the tile's closed-form cone (grid_cones), its margin included
             link = -(t + 2)
         else:
             vt -= 1  # the second child's sums on top, the first's below: their sum replaces them
@@ -549,9 +554,8 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
             cmin = 1.0
             if size <= EXACT_TILES:
                 for r in range(start[node], end[node]):
-                    t = order[r]
-                    cmin = min(cmin, _outer_cos3(x0, x1, x2, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2],
-                                                 tile_cos[t], tile_s[t]))
+                    cmin = min(cmin, _outer_cos3(x0, x1, x2, cones[r, 0], cones[r, 1], cones[r, 2], cones[r, 3],
+                                                 cones[r, 4]))
             else:
                 r = start[node]
                 while r < end[node]:
@@ -574,7 +578,7 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
             c0, c1, c2 = x0, x1, x2
         _record(out, node, sums[v, 0], sums[v, 1], sums[v, 2], sums[v, 3], sums[v, 4], sums[v, 5],
                 c0, c1, c2, x0, x1, x2, cb, link)
-    return pos
+    return cell_start, cell_end
 
 
 @njit(inline="always", cache=True)
