@@ -9,10 +9,16 @@ the streamed reference's own staging). No per-cell array is formed: the build is
 
 1. one compiled pass over the map, tile by tile (parallel over fixed chunks of tiles, each tile's
    sums in a fixed order): per tile the power sum R Delta omega per channel, its |.| sum, the
-   energy moment sum w_k d_k (w_k the luminance of |R^Delta_k|) and the sum of its directions;
-2. the k-d split of the tile cone axes (:func:`domega.environment.kd.kd_nodes`, one tile per
-   leaf): 2T - 1 nodes, siblings side by side, each subtree a contiguous run of tiles;
-3. statistics leaves up: sums of the children's; an inner node's axis its normalized mean
+   energy moment sum w_k d_k (w_k the luminance of |R^Delta_k|) and the sum of its directions (a
+   row with no sign bit set skips the |.| sums, which are then its sums, bit for bit);
+2. the split of the tile grid (:func:`_grid_split`, one tile per leaf): a node is a rectangle of
+   bands by columns holding whole tiles, cut across its longer side on the sphere near its middle,
+   O(1) a node with no sort or selection; 2T - 1 nodes, siblings side by side, each subtree a
+   contiguous run of tiles (:data:`SPLIT` = "kd" takes the k-d split of the tile cone axes instead,
+   :func:`domega.environment.kd.kd_nodes`, as the tree was first built: 6x the time at 8192x4096,
+   and 11-22% more node visits per shading point in the cut, docs/BENCHMARKS.md "Grid tree");
+3. statistics, children before their parent, in one pass with step 4 (:func:`_records`, the sums
+   on a stack of the tree's depth, no per-node float64 array): sums of the children's; an inner node's axis its normalized mean
    direction; its half-angle, for a node of at most EXACT_TILES tiles, the widest angle(axis,
    axis_L) + beta_L over the tiles L below it, and above that the same over the groups of at most
    EXACT_TILES tiles below it (their cones, which hold their tiles'; O(T) per level of groups);
@@ -31,8 +37,10 @@ of a unit vector's), and cos/sin rounding adds 1.2e-7: the cut runs its cone ran
 :data:`CONE_EPS` = 1e-6 on every cosine (``cap_range`` and ``half_range`` widened by it), and
 adds :data:`POWER_EPS` |power| |F_r(x)| to a node's bound for the float32 rounding of its power.
 
-Inner nodes come in the order of ``kd_nodes`` (depth first, siblings side by side: a subtree
-is a contiguous run of records), which keeps the nodes one point's cut visits near each other.
+Inner nodes come depth first, siblings side by side (a subtree is a contiguous run of records,
+the order ``kd_nodes`` also gives), which keeps the nodes one point's cut visits near each other.
+The build is deterministic: the tile pass sums each tile in a fixed order whatever the thread
+count, and the split and the records pass are serial.
 """
 
 from __future__ import annotations
@@ -72,6 +80,8 @@ DISK = False
 CHUNK = 256
 #: an inner node with at most this many tiles gets the cone of its tiles, one above it that of its children
 EXACT_TILES = 64
+#: "grid": the split of the tile grid (:func:`_grid_split`); "kd": the k-d split of the tile axes
+#: (module docstring, step 2)
 SPLIT = "grid"
 #: the most nodes whose indices a float32 link holds exactly
 MOST_NODES = 1 << 24
@@ -254,7 +264,7 @@ def _key(quad: MapQuadrature) -> str:
     text = json.dumps({"format": setup_cache.FORMAT, "kind": "gridtree", "radiance": env.radiance_hash,
                        "dtype": env.radiance.dtype.str, "partition": quad.source, "model": quad.model,
                        "to_world": np.asarray(env.to_world, dtype=np.float64).tobytes().hex(), "tile": TILE,
-                       "record": RECORD, "eps": CONE_EPS, "code": [setup_cache.code_digest(f) for f in _built_by()]}, sort_keys=True)
+                       "record": RECORD, "eps": CONE_EPS, "split": SPLIT, "code": [setup_cache.code_digest(f) for f in _built_by()]}, sort_keys=True)
     return hashlib.blake2b(text.encode(), digest_size=16).hexdigest()
 
 
