@@ -83,6 +83,8 @@ EXACT_TILES = 64
 #: "grid": the split of the tile grid (:func:`_grid_split`); "kd": the k-d split of the tile axes
 #: (module docstring, step 2)
 SPLIT = "grid"
+#: the records pass walks the subtrees this many levels below the root in parallel (up to 2^depth)
+SPLIT_DEPTH = 2
 #: the most nodes whose indices a float32 link holds exactly
 MOST_NODES = 1 << 24
 
@@ -492,55 +494,45 @@ def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, 
     out[row, 12] = ws
 
 
-@njit(cache=True)
-def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
-    """The records ``out`` of every node (module docstring, steps 3 and 4) in one pass, children
-    before their parent.
+@njit(inline="always", cache=True)
+def _among(node, stops):
+    for q in range(stops.shape[0]):
+        if stops[q] == node:
+            return True
+    return False
 
-    A node's sums are its children's (a leaf's its tile's), its axis and centroid follow, then its
-    cone (of its tiles where it has at most EXACT_TILES of them, else of its groups': the largest
-    nodes of at most EXACT_TILES tiles below it, each kept at its first leaf rank, the last such
-    node to end there) and its record. The nodes are taken depth first, children first, so the
-    sums wait on a stack of the tree's depth and no per-node float64 array is formed (they cost
-    more in page faults than in arithmetic); the operations and their order are those of a pass per
-    step (tests/test_cut_grid.py checks: the same bits). Returns the nodes' cells as positions in tree
-    order, (start, end).
-    """
+
+@njit(cache=True)
+def _walk(root, stops, stop_sums, result, out, order, start, end, left, stats, cones, pos, g_axis, g_cos, g_end,
+          cell_start, cell_end):
+    """The records of the subtree of ``root``, children first (:func:`_records`), but for the subtrees
+    of the nodes ``stops``, taken as done, their sums ``stop_sums``; the root's sums into ``result``."""
     n = start.shape[0]
-    nt = order.shape[0]
-    # per leaf rank (so the scans below read in sequence): the tile's axis, the cosine of its cone and
-    # the sine as the inner cones take it (from that cosine), and its first cell in tree order
-    cones = np.empty((nt, 5))
-    pos = np.empty(nt + 1, dtype=np.int64)
-    pos[0] = 0
-    for r in range(nt):
-        t = order[r]
-        s = tile_sin[t]
-        c = np.sqrt(max(0.0, 1.0 - s * s)) if s <= 1.0 else -1.0
-        cones[r, 0], cones[r, 1], cones[r, 2] = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2]
-        cones[r, 3], cones[r, 4] = c, np.sqrt(max(0.0, 1.0 - c * c))
-        pos[r + 1] = pos[r] + np.int64(tiles[t, 1]) * np.int64(tiles[t, 3])
-    cell_start = np.empty(n, dtype=np.int64)
-    cell_end = np.empty(n, dtype=np.int64)
-    g_axis = np.empty((nt, 3))  # per leaf rank: the last node of at most EXACT_TILES tiles starting there
-    g_cos = np.empty(nt)
-    g_end = np.empty(nt, dtype=np.int64)
     # stacks as deep as the tree could be (n): only the entries the depth reaches are ever touched
     nodes = np.empty(n + 1, dtype=np.int64)
     state = np.empty(n + 1, dtype=np.int64)
     sums = np.empty((n + 1, 13))
     vt = 0
-    nodes[0], state[0] = 0, 0
+    nodes[0], state[0] = root, 0
     top = 1
     while top > 0:
         node = nodes[top - 1]
         a = left[node]
-        if a >= 0 and state[top - 1] < 2:
+        if a >= 0 and state[top - 1] < 2 and not _among(node, stops):
             nodes[top], state[top] = a + state[top - 1], 0
             state[top - 1] += 1
             top += 1
             continue
         top -= 1
+        k = -1
+        for q in range(stops.shape[0]):
+            if stops[q] == node:
+                k = q
+        if k >= 0:  # a subtree walked before: its sums as that walk left them
+            for c in range(13):
+                sums[vt, c] = stop_sums[k, c]
+            vt += 1
+            continue
         size = end[node] - start[node]
         cell_start[node], cell_end[node] = pos[start[node]], pos[end[node]]
         if a < 0:
@@ -588,6 +580,69 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
             c0, c1, c2 = x0, x1, x2
         _record(out, node, sums[v, 0], sums[v, 1], sums[v, 2], sums[v, 3], sums[v, 4], sums[v, 5],
                 c0, c1, c2, x0, x1, x2, cb, link)
+    for c in range(13):
+        result[c] = sums[0, c]
+
+
+@njit(parallel=True, cache=True)
+def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
+    """The records ``out`` of every node (module docstring, steps 3 and 4) in one pass, children
+    before their parent.
+
+    A node's sums are its children's (a leaf's its tile's), its axis and centroid follow, then its
+    cone (of its tiles where it has at most EXACT_TILES of them, else of its groups': the largest
+    nodes of at most EXACT_TILES tiles below it, each kept at its first leaf rank, the last such
+    node to end there) and its record. The nodes are taken depth first, children first, so the
+    sums wait on a stack of the tree's depth and no per-node float64 array is formed (they cost
+    more in page faults than in arithmetic); the operations and their order are those of a pass per
+    step (tests/test_cut_grid.py checks: the same bits). The subtrees of the nodes SPLIT_DEPTH levels
+    down are walked in parallel, then the nodes above them: each node's record is a function of its
+    subtree alone, so any thread count gives the same bits. Returns the nodes' cells as positions in
+    tree order, (start, end).
+    """
+    n = start.shape[0]
+    nt = order.shape[0]
+    # per leaf rank (so the scans below read in sequence): the tile's axis, the cosine of its cone and
+    # the sine as the inner cones take it (from that cosine), and its first cell in tree order
+    cones = np.empty((nt, 5))
+    pos = np.empty(nt + 1, dtype=np.int64)
+    pos[0] = 0
+    for r in range(nt):
+        t = order[r]
+        s = tile_sin[t]
+        c = np.sqrt(max(0.0, 1.0 - s * s)) if s <= 1.0 else -1.0
+        cones[r, 0], cones[r, 1], cones[r, 2] = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2]
+        cones[r, 3], cones[r, 4] = c, np.sqrt(max(0.0, 1.0 - c * c))
+        pos[r + 1] = pos[r] + np.int64(tiles[t, 1]) * np.int64(tiles[t, 3])
+    cell_start = np.empty(n, dtype=np.int64)
+    cell_end = np.empty(n, dtype=np.int64)
+    g_axis = np.empty((nt, 3))  # per leaf rank: the last node of at most EXACT_TILES tiles starting there
+    g_cos = np.empty(nt)
+    g_end = np.empty(nt, dtype=np.int64)
+    frontier = np.zeros(1, dtype=np.int64)  # the roots of the subtrees walked in parallel
+    for _ in range(SPLIT_DEPTH):
+        grown = np.empty(2 * frontier.shape[0], dtype=np.int64)
+        m = 0
+        for q in range(frontier.shape[0]):
+            f = frontier[q]
+            if left[f] >= 0:
+                grown[m], grown[m + 1] = left[f], left[f] + 1
+                m += 2
+            else:
+                grown[m] = f
+                m += 1
+        frontier = grown[:m].copy()
+    none = np.zeros(0, dtype=np.int64)
+    below = np.empty((frontier.shape[0], 13))
+    if frontier.shape[0] > 1:
+        for q in prange(frontier.shape[0]):
+            _walk(frontier[q], none, below, below[q], out, order, start, end, left, stats, cones, pos, g_axis, g_cos,
+                  g_end, cell_start, cell_end)
+        _walk(0, frontier, below, np.empty(13), out, order, start, end, left, stats, cones, pos, g_axis, g_cos, g_end,
+              cell_start, cell_end)
+    else:
+        _walk(0, none, below, np.empty(13), out, order, start, end, left, stats, cones, pos, g_axis, g_cos, g_end,
+              cell_start, cell_end)
     return cell_start, cell_end
 
 
