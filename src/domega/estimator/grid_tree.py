@@ -591,8 +591,8 @@ def _records(out, order, start, end, left, stats, tile_axis, tile_sin, tiles):
 
     A node's sums are its children's (a leaf's its tile's), its axis and centroid follow, then its
     cone (of its tiles where it has at most EXACT_TILES of them, else of its groups': the largest
-    nodes of at most EXACT_TILES tiles below it, each kept at its first leaf rank, the last such
-    node to end there) and its record. The nodes are taken depth first, children first, so the
+    nodes of at most EXACT_TILES tiles below it, each kept at its first leaf rank, where of the
+    nodes starting there the largest is finished last) and its record. The nodes are taken depth first, children first, so the
     sums wait on a stack of the tree's depth and no per-node float64 array is formed (they cost
     more in page faults than in arithmetic); the operations and their order are those of a pass per
     step (tests/test_cut_grid.py checks: the same bits). The subtrees of the nodes SPLIT_DEPTH levels
