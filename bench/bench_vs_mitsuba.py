@@ -71,7 +71,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import machine_details, write_section  # noqa: E402
 
-from domega.analysis.footprint import box_average, cut_to_target, sparse_film  # noqa: E402
+from domega.analysis.footprint import box_average, cut_film, cut_to_target, sparse_film  # noqa: E402
 from domega.analysis.mitsuba import (footprint_points, interior_pixels, load_mitsuba, render_domega,  # noqa: E402
                                      sphere_scene, _ggx)
 from domega.environment import quadrature  # noqa: E402
@@ -92,6 +92,10 @@ CHECK_ORDER = 3
 #: the sparse film's threshold over the target (its interpolation error estimate per pixel, relative to
 #: the image's RMS)
 SPARSE_SHARE = 0.25
+#: the two-level sparse film's threshold over the target, under the RMS rule: the interpolation's
+#: estimated RMS error at most this fraction of the target (the cut's pilot accepts SAFETY = 0.7 of
+#: it; the two add in quadrature to 0.99)
+SPARSE_SHARE2 = 0.7
 #: Dr.Jit's kernels are compiled by an untimed render at each spp up to this; above it they are
 #: reused (the kernel does not depend on the sample count)
 WARM_SPP = 256
@@ -203,6 +207,7 @@ def run_case(name, alpha, args, mi):
     centres, _ = footprint_points(args.res, shaded, 1)
     rad, cpu, wall = timed(lambda: reference(quad, brdf, centres, progress=False).radiance)
     centres_and_box("reference", rad, cpu, wall)
+    full = rad  # the full film: every centre by the reference (the sparse films' interpolation is measured on it)
     if args.footprint:
         pts, w = footprint_points(args.res, shaded, FOOTPRINT_ORDER)
         rad, cpu, wall = timed(lambda: reference(quad, brdf, pts, progress=False).radiance)
@@ -245,23 +250,61 @@ def run_case(name, alpha, args, mi):
                 (sf, box), cpu, wall = timed(render)
                 head = (f"cut, tol {state['tol']:g} by its bound's pilot for {t:g}" if kind == "cut"
                         else f"reference, threshold for {t:g}")
-                note = {}
+                note = {"film": film_note(sf, full)}
                 if kind == "cut":
                     note["pilot"] = "; ".join(f"tol {tol:g}: est. {err:.1e}" + ("" if ok else ", rejected")
                                               for tol, err, ok in state["rounds"])
                 add(f"{head}, sparse film ({100 * sf.fraction:.0f}% shaded), box rule", cpu, wall, box, targets=[t],
                     **note)
+            # the second level (every 4th pixel first) under the RMS rule: the cut (its later levels'
+            # tol loosened where the pilot allows, checked by a second pilot) and the float32 reference
+            thr2 = SPARSE_SHARE2 * t
+            for kind in (("cut", "reference") if args.pilot else ("reference",)):
+                if kind == "cut":
+                    def render(t=t):
+                        cf = cut_film(quad, brdf, centres, args.res, shaded, t, tree=m["tree"], threshold=thr2)
+                        return cf, box_average(cf.film.values, args.res, shaded)
+                else:
+                    def render():
+                        sf = sparse_film(lambda idx: reference(quad, brdf, ShadingPoints(
+                            centres.normals[idx], centres.view[idx]), progress=False, precision="float32").radiance,
+                            args.res, shaded, thr2, levels=2, rule="rms")
+                        return sf, box_average(sf.values, args.res, shaded)
+                (out, box), cpu, wall = timed(render)
+                sf = out.film if kind == "cut" else out
+                film = f"sparse film, 2 levels, rms rule ({100 * sf.fraction:.0f}% shaded), box rule"
+                note = {"film": film_note(sf, full)}
+                if kind == "cut":
+                    head = (f"cut, tol {out.tol:g}" + (f" then {out.later:g}" if out.later != out.tol else "")
+                            + f" by its bound's pilots for {t:g}")
+                    note["pilot"] = ("; ".join(f"tol {tol:g}: est. {err:.1e}" + ("" if ok else ", rejected")
+                                               for tol, err, ok in out.rounds)
+                                     + (f"; every shaded point: est. {out.check:.1e}" if np.isfinite(out.check) else "")
+                                     + ("; redone unloosened" if out.redone else ""))
+                else:
+                    head = f"reference (float32), threshold for {t:g}"
+                add(f"{head}, {film}", cpu, wall, box, targets=[t], **note)
     for tol in args.tols:  # fixed tolerances, for the record: not candidates (choosing among them needs the truth)
         rad, cpu, wall = timed(lambda: cut(m["tree"], brdf, centres, tol=tol).radiance)
         centres_and_box(f"cut, tol {tol:g} (fixed)", rad, cpu, wall, candidate=False)
     for r in paths:
         print(f"  domega {r['path']}: error {r['error']:.2e}, {r['cpu']:.2f} CPU-s, {r['wall']:.2f} s"
-              + (f" ({r['pilot']})" if "pilot" in r else ""), flush=True)
+              + (f" ({r['pilot']})" if "pilot" in r else "") + (f" [{r['film']}]" if "film" in r else ""), flush=True)
 
     runs = mitsuba_runs(mi, path, material, args.res, pixels, truth, args.spp, min(args.targets)) if mi else []
     return {"map": name, "alpha": alpha, "k": env.partition.size, "points": quad.size, "pixels": len(pixels),
             "shaded": len(shaded), "quad_cpu": m["quad_cpu"], "tile_cpu": tile_cpu, "tree_cpu": m.get("tree_cpu"),
             "shift": shift, "paths": paths, "mitsuba": runs, "load": (load0, os.getloadavg()[0])}
+
+
+def film_note(sf, full) -> str:
+    """The sparse film against the full film (every centre by the reference): its relative RMS
+    difference (the interpolation's error, plus the cut's where the cut shaded it) and its own
+    estimate of the interpolation's, with the pixels shaded per call."""
+    rms = float(np.sqrt(np.mean(np.square(sf.values))))
+    est = float(np.sqrt(np.mean(np.square(sf.estimate)))) / rms if rms > 0 else 0.0
+    return (f"vs the full film {rel_rms(sf.values, full):.1e} (interpolation est. {est:.1e}); shaded per call "
+            + "+".join(map(str, sf.counts)))
 
 
 def fastest(paths, target):
@@ -302,8 +345,8 @@ def detail(c) -> list[str]:
            + f" (apart: cached on disk); load {c['load'][0]:.1f} before, {c['load'][1]:.1f} after.", "",
            "| renderer | path / spp | CPU-s | wall (s) | rel. RMS error | note |", "|---|---|---:|---:|---:|---|"]
     for r in c["paths"]:
-        note = (r["pilot"] if "pilot" in r
-                else "" if r["candidate"] else "not a candidate")
+        note = "; ".join(r[k] for k in ("pilot", "film") if k in r) if ("pilot" in r or "film" in r) else (
+            "" if r["candidate"] else "not a candidate")
         out.append(f"| domega | {r['path']} | {r['cpu']:.2f} | {r['wall']:.2f} | {r['error']:.2e} | {note} |")
     for r in c["mitsuba"]:
         out.append(f"| Mitsuba direct, multijitter | spp {r['spp']} | {r['cpu']:.2f} | {r['wall']:.2f} | "

@@ -16,7 +16,16 @@ Oracles:
   pixel is shaded twice;
 * ``cut_to_target`` returns ``cut`` at the accepted tolerance (same values), follows its stated
   schedule, falls back to the exact reference, and meets the target against the reference over
-  every point on a small map with bright cells.
+  every point on a small map with bright cells;
+* the two-level sparse film: exact (to rounding) for a tensor cubic, shading only every 4th pixel
+  of every 4th row and the pixels whose stencil leaves the set at either level (a brute-force twin);
+  on a smooth image it shades under a tenth of the pixels and its RMS error against the closed form
+  is at most its threshold (as is its own estimate's, by construction), on an image with a bump
+  of a few pixels the bump is shaded and the RMS error stays within the threshold; the RMS rule
+  against a brute-force twin (the fewest shaded, largest estimates first);
+* ``cut_film``: its values are the twin film's (``sparse_film`` with ``cut`` at the tolerances it
+  reports), the loosened tolerance follows its rule, and it meets its target against the reference
+  film over every pixel.
 """
 
 from __future__ import annotations
@@ -24,8 +33,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from domega.analysis.footprint import (PILOT, SAFETY, START, bound_pilot, box_average, cut_to_target,
-                                       pilot_error, sparse_film)
+from domega.analysis.footprint import (CAP, LOOSEN, PILOT, SAFETY, START, _flag, bound_pilot, box_average, cut_film,
+                                       cut_to_target, pilot_error, sparse_film)
 from domega.brdf import parse_brdf
 from domega.environment import EnvironmentMap, quadrature
 from domega.errors import DomegaError
@@ -244,3 +253,128 @@ def test_sparse_film_shades_a_narrow_bump_and_stays_within_its_threshold():
     assert len(got) == len(np.unique(got))
     with pytest.raises(DomegaError, match="increasing"):
         sparse_film(shade, res, pixels[::-1], thr)
+
+
+def incomplete(res, inside, r, q):
+    """Brute force: does the one-level stencil of pixel (r, q) (odd column of an even row: along the
+    row; odd row: along the column) leave the set ``inside``, or have no complete d4 window?"""
+    along = (lambda d: (r, q + d)) if r % 2 == 0 else (lambda d: (r + d, q))
+    taps = [along(d) for d in (-3, -1, 1, 3)]
+    wins = [[along(d) for d in range(lo, lo + 9, 2)] for lo in (-5, -3)]
+
+    def ok(cells):
+        return all(0 <= a < res and 0 <= b < res and (a, b) in inside for a, b in cells)
+    return not (ok(taps) and (ok(wins[0]) or ok(wins[1])))
+
+
+def test_two_level_film_is_exact_for_a_tensor_cubic_and_shades_only_where_it_must():
+    rng = np.random.default_rng(11)
+    res = 48
+    x, y, _ = film(res)
+    c = rng.normal(size=(4, 4, 2))
+    f = sum(c[a, b][None, :] * (x ** a * y ** b)[:, None] for a in range(4) for b in range(4))
+    pixels = np.flatnonzero(x * x + y * y < 0.95)
+    shade, calls = counting_shader(f[pixels])
+    sf = sparse_film(shade, res, pixels, 1e-9, levels=2)
+    np.testing.assert_allclose(sf.values, f[pixels], rtol=0, atol=1e-9)
+    row, col = np.divmod(pixels, res)
+    fine = set(zip(row.tolist(), col.tolist()))
+    coarse = {(r // 2, q // 2) for r, q in fine if r % 2 == 0 and q % 2 == 0}
+    half = (res + 1) // 2
+    for k in range(len(pixels)):
+        r, q = int(row[k]), int(col[k])
+        if r % 2 == 0 and q % 2 == 0:  # a pixel of the half-resolution film: its own level's rule
+            a, b = r // 2, q // 2
+            want = (a % 2 == 0 and b % 2 == 0) or incomplete(half, coarse, a, b)
+        else:
+            want = incomplete(res, fine, r, q)
+        assert sf.shaded[k] == want, (r, q)
+    got = np.concatenate(calls)
+    assert len(got) == len(np.unique(got)) == sf.shaded.sum() == sum(sf.counts)
+    assert len(calls[0]) == np.sum((row % 4 == 0) & (col % 4 == 0))  # the coarsest samples come first
+    assert sf.fraction < 0.6
+
+
+def test_two_level_film_on_a_smooth_image_and_on_a_bump():
+    res = 128
+    x, y, _ = film(res)
+    smooth = 1.0 + 0.3 * np.sin(2 * x + 1) * np.cos(1.5 * y) + 0.2 * np.exp(x * y)
+    pixels = np.arange(res * res)
+    thr = 1e-4
+    for bump_height, most in ((0.0, 0.12), (4.0, 0.2)):
+        # sigma 5.1 pixels, 1.3 coarse pitches (at 3.8 pixels the largest error is 2.2x the largest estimate, at
+        # 2.6 pixels 4.4x: the film must resolve the image at the coarsest pitch)
+        bump = bump_height * np.exp(-((x - 0.2) ** 2 + (y + 0.1) ** 2) / (2 * 0.08 ** 2))
+        f = np.stack([smooth + bump, smooth, 2 * smooth], axis=1)
+        shade, _ = counting_shader(f)
+        sf = sparse_film(shade, res, pixels, thr, levels=2, rule="rms")
+        first = (np.divmod(pixels, res)[0] % 4 == 0) & (pixels % 4 == 0)
+        scale = np.sqrt(np.mean(np.square(f[first])))
+        assert np.sqrt(np.mean(np.square(sf.estimate))) <= thr * scale * (1 + 1e-12)  # the rule's own guarantee
+        assert np.sqrt(np.mean(np.square(sf.values - f))) <= thr * scale  # against the closed form
+        assert np.abs(sf.values - f).max() <= 2 * CAP * thr * scale  # no lone pixel far off (CAP on the estimate)
+        assert 1 / 16 <= sf.fraction < most
+        if not bump_height:  # smooth: beyond the coarsest samples only pixels whose stencils reach the border
+            r, q = np.divmod(pixels, res)
+            border = np.minimum(np.minimum(r, q), np.minimum(res - 1 - r, res - 1 - q)) < 20
+            assert np.all(border[sf.shaded & ~first])
+            one = sparse_film(counting_shader(f)[0], res, pixels, thr, levels=1, rule="rms")
+            assert sf.fraction < one.fraction / 2  # the second level's point
+        if bump_height:
+            near = np.hypot(x - 0.2, y + 0.1) < 0.05
+            assert sf.shaded[near].mean() > 0.5
+    with pytest.raises(DomegaError, match="levels"):
+        sparse_film(shade, res, pixels, thr, levels=0)
+    with pytest.raises(DomegaError, match="rule"):
+        sparse_film(shade, res, pixels, thr, rule="mean")
+
+
+def test_rms_rule_shades_the_fewest_largest_estimates():
+    rng = np.random.default_rng(6)
+    err = rng.random(300) ** 6
+    err[[3, 40]] = np.inf
+    limit = 0.05
+    bad = _flag(err.copy(), limit, "rms", 10.0)
+    assert bad[[3, 40]].all()
+    kept = err[~bad]
+    assert np.sqrt(np.sum(kept ** 2) / len(err)) <= limit
+    order = np.argsort(-np.where(np.isfinite(err), err, np.inf))
+    for j in range(len(err) + 1):  # brute force: the fewest largest-first whose rest meets the budget
+        rest = np.ones(len(err), dtype=bool)
+        rest[order[:j]] = False
+        if np.all(np.isfinite(err[rest])) and np.sqrt(np.sum(err[rest] ** 2) / len(err)) <= limit:
+            break
+    assert bad.sum() == j and set(np.flatnonzero(bad)) == set(order[:j].tolist())
+    capped = _flag(np.array([0.6, 0.01, 0.02]), 0.05, "rms", 10.0)  # 0.6 > 10 x 0.05 although the RMS allows it
+    assert capped.tolist() == [True, False, False]
+
+
+@pytest.fixture(scope="module")
+def film_case(small):
+    quad, tree, _, brdf = small
+    pts = orthographic_sphere(64)
+    return quad, tree, pts, brdf, reference(quad, brdf, pts, progress=False).radiance
+
+
+def test_cut_film_is_the_twin_film_and_meets_its_target(film_case):
+    quad, tree, pts, brdf, exact = film_case
+    res, target = 64, 0.01
+    for loosen in (1.0, LOOSEN):
+        cf = cut_film(quad, brdf, pts, res, pts.pixels, target, tree=tree, loosen=loosen)
+        assert cf.tol == cf.rounds[-1][0] > 0
+        err0 = cf.rounds[-1][1]
+        factor = min(loosen, 0.9 * SAFETY * target / err0)
+        want = min(1.0, cf.tol * factor) if factor >= 1.5 and not cf.redone else cf.tol
+        assert cf.later == pytest.approx(want)
+        state = {}
+
+        def shade(idx):
+            sub = type(pts)(pts.normals[idx], pts.view[idx])
+            tol = cf.later if state else cf.tol
+            state["called"] = True
+            return cut(tree, brdf, sub, tol=tol).radiance
+        twin = sparse_film(shade, res, pts.pixels, SAFETY * target, levels=2, rule="rms")
+        np.testing.assert_allclose(cf.film.values, twin.values, rtol=1e-12, atol=1e-12)
+        assert np.linalg.norm(cf.film.values - exact) / np.linalg.norm(exact) <= target
+        assert cf.film.fraction < 0.6
+        assert np.isnan(cf.check) == (cf.later == cf.tol and not cf.redone)

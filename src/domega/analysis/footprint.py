@@ -33,6 +33,7 @@ truth (Mitsuba's box filter averages over each pixel square; ``bench/bench_vs_mi
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -87,29 +88,36 @@ MIDPOINT = (-1.0 / 16.0, 9.0 / 16.0, 9.0 / 16.0, -1.0 / 16.0)
 #: f''''/4! (3/2)(1/2)(1/2)(3/2) H^4 = (3/128) H^4 f'''' for the coarse pitch H, and the fourth
 #: difference over five coarse nodes is H^4 f'''' + O(H^6)
 ERROR_OF_D4 = 3.0 / 128.0
+#: under the ``"rms"`` rule, an interpolated value is shaded whatever the budget where its estimate
+#: exceeds CAP x the threshold (no lone pixel far off)
+CAP = 10.0
 
 
 @dataclass(frozen=True, eq=False)
 class SparseFilm:
     """:func:`sparse_film`'s image: ``values`` (P, C) at every pixel, ``shaded`` (P,) which were
     shaded (the rest interpolated), ``estimate`` (P,) the interpolated pixels' estimated error (0
-    where shaded)."""
+    where shaded); ``counts``: the pixels shaded per call of ``shade``, coarsest level first (the
+    level's samples, then its flagged pixels along rows, then along columns)."""
 
     values: np.ndarray
     shaded: np.ndarray
     estimate: np.ndarray
+    counts: tuple = ()
 
     @property
     def fraction(self) -> float:
         return float(self.shaded.mean()) if len(self.shaded) else 0.0
 
 
-def _interpolate(grid, known, err_in, axis):
+def _interpolate(grid, known, err_in, axis, rule="max"):
     """Along ``axis`` of the (R, R, C) ``grid``, the value at every odd index from the even ones
     at -3, -1, +1, +3 (MIDPOINT), and its estimated error: ERROR_OF_D4 x the largest fourth
     difference over the complete five-node windows of even indices around it (-5..+3, -3..+5),
-    plus the largest estimated error of the four values used (``err_in``); inf where the stencil or
-    both windows are incomplete (``known`` False)."""
+    combined with the largest estimated error of the four values used (``err_in``): added under the
+    ``"max"`` rule (a bound on the sum), in quadrature under ``"rms"`` (the two errors come from
+    different levels' remainders); inf where the stencil or both windows are incomplete (``known``
+    False)."""
     g = np.moveaxis(grid, axis, 0)
     k = np.moveaxis(known, axis, 0)
     e_in = np.moveaxis(err_in, axis, 0)
@@ -131,53 +139,106 @@ def _interpolate(grid, known, err_in, axis):
             d = np.abs(g[win[0]] - 4 * g[win[1]] + 6 * g[win[2]] - 4 * g[win[3]] + g[win[4]]).max(axis=-1)
             d4 = np.where(w_ok, np.maximum(d4, d), d4)
         ok &= d4 >= 0
-        err[i] = np.where(ok, ERROR_OF_D4 * d4 + e_in[taps].max(axis=0), np.inf)
+        own, inherited = ERROR_OF_D4 * d4, e_in[taps].max(axis=0)
+        err[i] = np.where(ok, own + inherited if rule == "max" else np.hypot(own, inherited), np.inf)
     return np.moveaxis(val, 0, axis), np.moveaxis(err, 0, axis)
 
 
-def sparse_film(shade, res: int, pixels: np.ndarray, threshold: float) -> SparseFilm:
+def sparse_film(shade, res: int, pixels: np.ndarray, threshold: float, levels: int = 1,
+                rule: str = "max", cap: float = CAP) -> SparseFilm:
     """The image at the centres of ``pixels`` (flat, increasing, on a ``res`` x ``res`` film),
     shading only where interpolation would miss by more than ``threshold`` (relative, below).
 
-    ``shade(idx)`` returns the values (len(idx), C) at ``pixels[idx]``. The pixels of even row and
-    even column are shaded; each pixel of even row and odd column is interpolated along its row
-    from the four nearest of them (MIDPOINT), each pixel of odd row along its column from the even
-    rows (complete by then), and the error of each interpolated value is estimated from the fourth
-    differences of the values it came from (ERROR_OF_D4). A pixel whose estimate exceeds
-    ``threshold`` x the RMS of the even-even values (over every channel), or whose stencil leaves
-    ``pixels``, is shaded instead, each pass's before the next pass uses them. The interpolation
+    ``shade(idx)`` returns the values (len(idx), C) at ``pixels[idx]``. With ``levels = 1`` the
+    pixels of even row and even column are shaded; each pixel of even row and odd column is
+    interpolated along its row from the four nearest of them (MIDPOINT), each pixel of odd row along
+    its column from the even rows (complete by then), and the error of each interpolated value is
+    estimated from the fourth differences of the values it came from (ERROR_OF_D4). The interpolation
     is exact for cubics along each axis, so where the image is smooth its error is O(h^4) and the
-    estimate is that error's leading term (CONV-BOXRULE). A feature narrower than the even-even
-    pitch (2 pixels) can fall between its samples unseen: the film must resolve the image."""
+    estimate is that error's leading term (CONV-BOXRULE). A pixel whose stencil leaves ``pixels`` is
+    shaded, and so is each pixel the ``rule`` flags, each pass's before the next pass uses them; the
+    limit is ``threshold`` x the RMS of the first shaded samples (over every channel):
+
+    * ``"max"``: every interpolated value whose estimate exceeds the limit (a bound on each pixel);
+    * ``"rms"``: every one above ``cap`` x the limit, then the largest estimates of the pass until the
+      RMS of those kept, over the pass's pixels, is at most the limit; so the RMS of the estimates over
+      the film is at most the limit (the target is a relative RMS error, and a per-pixel bound spends
+      it on the few worst pixels: CONV-SPARSE).
+
+    With ``levels = L > 1`` the even-even pixels are themselves a film of half the resolution,
+    filled the same way with ``L - 1`` levels: the pixels of every 2^(L-1)-th row and column are
+    shaded first (the first call of ``shade``), interpolated level by level, and each level's
+    estimates are carried into the next (added under ``"max"``, in quadrature under ``"rms"``). A
+    smooth image then costs 4^-L of its pixels plus the flagged ones. A feature narrower than the
+    coarsest sample pitch (2^L pixels) can fall between its samples unseen: the film must resolve the
+    image at that pitch."""
     pixels = np.asarray(pixels, dtype=np.int64)
     if len(pixels) and (pixels.min() < 0 or pixels.max() >= res * res or np.any(np.diff(pixels) <= 0)):
         raise DomegaError("sparse_film: pixels must be increasing flat indices into the res x res film")
+    if int(levels) != levels or levels < 1:
+        raise DomegaError(f"sparse_film: levels must be an integer >= 1, got {levels!r}")
+    counts = []
+
+    def counted(idx):
+        counts.append(len(idx))
+        return np.asarray(shade(idx), dtype=np.float64).reshape(len(idx), -1)
+    if rule not in ("max", "rms"):
+        raise DomegaError(f"sparse_film: rule must be 'max' or 'rms', got {rule!r}")
+    values, done, est, _ = _fill(counted, int(res), pixels, int(levels), float(threshold), rule, float(cap))
+    return SparseFilm(values, done, est, tuple(counts))
+
+
+def _flag(err, limit, rule, cap):
+    """Which of one pass's interpolated values (estimates ``err``) are shaded instead: under ``"max"``
+    those above ``limit``; under ``"rms"`` those above ``cap x limit``, then the largest of the rest
+    until the RMS of the estimates kept, over the pass's pixels, is at most ``limit``. A non-finite
+    estimate (an incomplete stencil) is shaded under either."""
+    bad = ~(err <= (limit if rule == "max" else cap * limit))
+    if rule == "rms" and len(err):
+        order = np.argsort(np.where(bad, np.inf, err), kind="stable")[::-1]  # largest first
+        e2 = np.where(bad, 0.0, err)[order] ** 2
+        tail = np.cumsum(e2[::-1])[::-1]  # the squared estimates kept if the first j are shaded: tail[j]
+        budget = limit * limit * len(err)
+        j = int(np.argmax(np.append(tail, 0.0) <= budget))  # the fewest shaded
+        bad[order[:j]] = True
+    return bad
+
+
+def _fill(shade, res, pixels, levels, threshold, rule, cap):
+    """:func:`sparse_film` on one level: (values, shaded, estimate, the absolute limit)."""
     m = len(pixels)
     row, col = np.divmod(pixels, res)
     first = np.flatnonzero((row % 2 == 0) & (col % 2 == 0))
-    v0 = np.asarray(shade(first), dtype=np.float64).reshape(len(first), -1)
-    grid = np.zeros((res, res, v0.shape[1]))
+    if levels == 1:
+        v0 = shade(first)
+        d0, e0 = np.ones(len(first), dtype=bool), np.zeros(len(first))
+        limit = threshold * (float(np.sqrt(np.mean(np.square(v0)))) if v0.size else 0.0)
+    else:  # the even-even pixels as a film of half the resolution, filled with one level fewer
+        half = (res + 1) // 2
+        v0, d0, e0, limit = _fill(lambda idx: shade(first[idx]), half, (row[first] // 2) * half + col[first] // 2,
+                                  levels - 1, threshold, rule, cap)
+    grid = np.zeros((res, res, v0.shape[1] if v0.ndim == 2 else 1))
     known = np.zeros((res, res), dtype=bool)
     est = np.zeros((res, res))
     done = np.zeros(m, dtype=bool)
     grid[row[first], col[first]] = v0
     known[row[first], col[first]] = True
-    done[first] = True
-    limit = float(threshold) * (float(np.sqrt(np.mean(np.square(v0)))) if v0.size else 0.0)
+    est[row[first], col[first]] = e0
+    done[first] = d0
     for axis, rows in ((1, row % 2 == 0), (0, row % 2 == 1)):
-        val, err = _interpolate(grid, known, est, axis)
-        todo = np.flatnonzero(rows & ~done)
+        val, err = _interpolate(grid, known, est, axis, rule)
+        todo = np.flatnonzero(rows & ~known[row, col])
         r, q = row[todo], col[todo]
-        bad = ~(err[r, q] <= limit)
+        bad = _flag(err[r, q], limit, rule, cap)
         idx = todo[bad]
         if len(idx):
-            grid[row[idx], col[idx]] = np.asarray(shade(idx), dtype=np.float64).reshape(len(idx), -1)
+            grid[row[idx], col[idx]] = shade(idx)
             done[idx] = True
         keep = todo[~bad]
         grid[row[keep], col[keep]] = val[row[keep], col[keep]]
         est[row[keep], col[keep]] = err[row[keep], col[keep]]
         known[r, q] = True
-    return SparseFilm(grid[row, col], done, est[row, col])
+    return grid[row, col], done, est[row, col], limit
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,7 +293,8 @@ def pilot_error(estimate: np.ndarray, bound: np.ndarray, exact_at, n: int = PILO
 
 
 def cut_to_target(quad, brdf, points: ShadingPoints, target: float, tree=None, start: float = START,
-                  safety: float = SAFETY, rounds: int = ROUNDS, n: int = PILOT) -> TargetCut:
+                  safety: float = SAFETY, rounds: int = ROUNDS, n: int = PILOT,
+                  precision: str = "float64") -> TargetCut:
     """The cut of every point at a tolerance whose error is estimated to be at most ``safety`` x
     ``target`` (relative RMS over the three channels, against the exact reference).
 
@@ -242,14 +304,16 @@ def cut_to_target(quad, brdf, points: ShadingPoints, target: float, tree=None, s
     scaled by ``0.9 safety target / error`` (at least a quarter, at most a half: the error falls
     about like the tolerance) and the cut runs again. After ``rounds`` rounds without acceptance
     the exact reference is returned (tol 0). ``quad``: what the reference sums; ``tree``: the cut's
-    source (default ``quad``)."""
+    source (default ``quad``); ``precision``: the reference's, for the pilot and the fallback
+    (float32 is within about 3e-6 of float64, far under any target this serves)."""
     if not (np.isfinite(target) and target > 0):
         raise DomegaError(f"cut_to_target: the target must be a finite relative error > 0, got {target!r}")
     t0 = time.perf_counter()
     source = quad if tree is None else tree
 
     def exact_at(idx):
-        return reference(quad, brdf, ShadingPoints(points.normals[idx], points.view[idx]), progress=False).radiance
+        return reference(quad, brdf, ShadingPoints(points.normals[idx], points.view[idx]), progress=False,
+                         precision=precision).radiance
 
     tol = min(1.0, start * target)
     done = []
@@ -262,6 +326,91 @@ def cut_to_target(quad, brdf, points: ShadingPoints, target: float, tree=None, s
         if ok:
             return TargetCut(est, tol, err, tuple(done), pilot, time.perf_counter() - t0)
         tol *= min(0.5, max(0.25, 0.9 * safety * target / err))
-    est = reference(quad, brdf, points, progress=False)
+    est = reference(quad, brdf, points, progress=False, precision=precision)
     done.append((0.0, 0.0, True))
     return TargetCut(est, 0.0, 0.0, tuple(done), pilot, time.perf_counter() - t0)
+
+
+#: the most the cut's tolerance is loosened beyond the sparse film's first level (the error grows about
+#: like the tolerance: tol 0.03 -> 0.3 multiplies it by 8.9-11.7 on city, 256^2)
+LOOSEN = 4.0
+
+
+@dataclass(frozen=True, eq=False)
+class CutFilm:
+    """:func:`cut_film`'s answer: the film (a :class:`SparseFilm`), the tolerance of its first level
+    (``tol``, 0: the reference) and of the later ones (``later``), the rounds of its first level's
+    :func:`cut_to_target` (``rounds``), the pilot's estimate over every shaded point where the later
+    levels were loosened (``check``, NaN where not; if it failed, the film was redone unloosened:
+    ``redone``), and the wall ``seconds`` of it all."""
+
+    film: SparseFilm
+    tol: float
+    later: float
+    rounds: tuple
+    check: float
+    redone: bool
+    seconds: float
+
+
+def cut_film(quad, brdf, points: ShadingPoints, res: int, pixels: np.ndarray, target: float, tree=None,
+             threshold: float | None = None, levels: int = 2, rule: str = "rms", safety: float = SAFETY,
+             loosen: float = LOOSEN, precision: str = "float32") -> CutFilm:
+    """The sparse film of ``points`` (one per pixel of ``pixels``, :func:`sparse_film`) shaded by the
+    cut at tolerances chosen for ``target`` without the truth.
+
+    The first call (the coarsest level's samples) runs :func:`cut_to_target`. Where its pilot finds
+    the error e far under the target, the later levels (the flagged pixels) run the cut at ``tol x
+    min(loosen, 0.9 safety target / e)`` (when that factor is at least 1.5), and the pilot
+    (:func:`pilot_error`, the squared-bound sample of PILOT points) is then run again over every
+    shaded point, each with its own bound; if it estimates more than ``safety x target`` the film is
+    made again with the first level's tolerance throughout. ``threshold``: the film's (default
+    ``safety x target``: the interpolation's estimated RMS, under the ``"rms"`` rule, adds in
+    quadrature to the cut's, so the two stay within 0.99 x the target). The pilots' reference is in
+    ``precision``."""
+    if not (np.isfinite(target) and target > 0):
+        raise DomegaError(f"cut_film: the target must be a finite relative error > 0, got {target!r}")
+    t0 = time.perf_counter()
+    source = quad if tree is None else tree
+    pixels = np.asarray(pixels, dtype=np.int64)
+    if len(pixels) != points.size:
+        raise DomegaError(f"cut_film: one point per pixel: {points.size} points for {len(pixels)} pixels")
+    thr = safety * target if threshold is None else float(threshold)
+
+    def at(idx):
+        return ShadingPoints(points.normals[idx], points.view[idx])
+
+    def film(factor):
+        state = {}
+        rad = np.zeros((points.size, 3))
+        bound = np.zeros((points.size, 3))
+
+        def shade(idx):
+            if not state:  # the coarsest samples: the cut at the target, its tolerance from its pilot
+                tc = cut_to_target(quad, brdf, at(idx), target, tree=tree, safety=safety, precision=precision)
+                state["tol"], state["rounds"] = tc.tol, tc.rounds
+                f = min(loosen, 0.9 * safety * target / tc.error) if tc.tol > 0 and tc.error > 0 else 1.0
+                state["later"] = min(1.0, tc.tol * f) if factor and f >= 1.5 else tc.tol
+                est = tc.estimate
+            elif state["later"] == 0:
+                est = reference(quad, brdf, at(idx), progress=False, precision=precision)
+            else:
+                est = cut(source, brdf, at(idx), tol=state["later"])
+            rad[idx] = est.radiance
+            if hasattr(est, "bound"):
+                bound[idx] = est.bound
+            return est.radiance
+        sf = sparse_film(shade, res, pixels, thr, levels=levels, rule=rule)
+        return sf, state, rad, bound
+
+    sf, state, rad, bound = film(True)
+    check, redone = math.nan, False
+    if state and state["later"] != state["tol"]:
+        done = np.flatnonzero(sf.shaded)
+        check, _ = pilot_error(rad[done], bound[done], lambda i: reference(
+            quad, brdf, at(done[i]), progress=False, precision=precision).radiance)
+        if check > safety * target:
+            sf, state, rad, bound = film(False)
+            redone = True
+    return CutFilm(sf, state.get("tol", 0.0), state.get("later", 0.0), state.get("rounds", ()), check, redone,
+                   time.perf_counter() - t0)
