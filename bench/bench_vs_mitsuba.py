@@ -179,8 +179,8 @@ def run_case(name, alpha, args, mi):
           flush=True)
     # The reference's tiling of the reading (cached on disk by the set-up cache, issue 13 item 2)
     # and the kernel's compilation are paid here, untimed but reported.
-    _, tile_cpu, _ = timed(lambda: reference(quad, brdf, footprint_points(args.res, shaded[:8], 1)[0],
-                                             progress=False))
+    _, tile_cpu, _ = timed(lambda: [reference(quad, brdf, footprint_points(args.res, shaded[:8], 1)[0],
+                                              progress=False, precision=prec) for prec in ("float64", "float32")])
 
     truth = render_domega(quad, brdf, args.res, pixels, FOOTPRINT_ORDER)
     shift = math.nan

@@ -358,13 +358,14 @@ def film_case(small):
 
 def test_cut_film_is_the_twin_film_and_meets_its_target(film_case):
     quad, tree, pts, brdf, exact = film_case
-    res, target = 64, 0.01
-    for loosen in (1.0, LOOSEN):
+    res = 64
+    for target, loosen in ((0.01, 1.0), (0.01, LOOSEN), (0.002, LOOSEN)):  # at 0.002 loosened and checked,
+        # at 0.01 loosened, found too far off by the check and redone
         cf = cut_film(quad, brdf, pts, res, pts.pixels, target, tree=tree, loosen=loosen)
         assert cf.tol == cf.rounds[-1][0] > 0
         err0 = cf.rounds[-1][1]
         factor = min(loosen, 0.9 * SAFETY * target / err0)
-        want = min(1.0, cf.tol * factor) if factor >= 1.5 and not cf.redone else cf.tol
+        want = min(1.0, cf.tol * factor) if factor >= 1.5 and len(cf.rounds) == 1 and not cf.redone else cf.tol
         assert cf.later == pytest.approx(want)
         state = {}
 
@@ -378,3 +379,6 @@ def test_cut_film_is_the_twin_film_and_meets_its_target(film_case):
         assert np.linalg.norm(cf.film.values - exact) / np.linalg.norm(exact) <= target
         assert cf.film.fraction < 0.6
         assert np.isnan(cf.check) == (cf.later == cf.tol and not cf.redone)
+        assert cf.redone == (target == 0.01 and loosen > 1)  # what this map does (a check that can fail both ways)
+        if np.isfinite(cf.check):
+            assert (cf.check > SAFETY * target) == cf.redone

@@ -168,7 +168,10 @@ def sparse_film(shade, res: int, pixels: np.ndarray, threshold: float, levels: i
     With ``levels = L > 1`` the even-even pixels are themselves a film of half the resolution,
     filled the same way with ``L - 1`` levels: the pixels of every 2^(L-1)-th row and column are
     shaded first (the first call of ``shade``), interpolated level by level, and each level's
-    estimates are carried into the next (added under ``"max"``, in quadrature under ``"rms"``). A
+    estimates are carried into the next (added under ``"max"``, in quadrature under ``"rms"``). The
+    threshold is split evenly over the levels: the k coarsest levels' passes are held to k / L of it
+    under ``"max"`` and to sqrt(k / L) under ``"rms"`` (1 / L of its square each), so the chain's
+    combined estimate meets it at the finest level. A
     smooth image then costs 4^-L of its pixels plus the flagged ones. A feature narrower than the
     coarsest sample pitch (2^L pixels) can fall between its samples unseen: the film must resolve the
     image at that pitch."""
@@ -215,8 +218,12 @@ def _fill(shade, res, pixels, levels, threshold, rule, cap):
         limit = threshold * (float(np.sqrt(np.mean(np.square(v0)))) if v0.size else 0.0)
     else:  # the even-even pixels as a film of half the resolution, filled with one level fewer
         half = (res + 1) // 2
+        # the budget split evenly over the levels: the coarser ones get (L - 1) / L of it (of its square
+        # under "rms", where the levels' errors add in quadrature), this level's own pass the rest
+        split = (levels - 1) / levels if rule == "max" else math.sqrt((levels - 1) / levels)
         v0, d0, e0, limit = _fill(lambda idx: shade(first[idx]), half, (row[first] // 2) * half + col[first] // 2,
-                                  levels - 1, threshold, rule, cap)
+                                  levels - 1, threshold * split, rule, cap)
+        limit /= split
     grid = np.zeros((res, res, v0.shape[1] if v0.ndim == 2 else 1))
     known = np.zeros((res, res), dtype=bool)
     est = np.zeros((res, res))
@@ -360,8 +367,8 @@ def cut_film(quad, brdf, points: ShadingPoints, res: int, pixels: np.ndarray, ta
     cut at tolerances chosen for ``target`` without the truth.
 
     The first call (the coarsest level's samples) runs :func:`cut_to_target`. Where its pilot finds
-    the error e far under the target, the later levels (the flagged pixels) run the cut at ``tol x
-    min(loosen, 0.9 safety target / e)`` (when that factor is at least 1.5), and the pilot
+    the error e far under the target in its first round, the later levels (the flagged pixels) run
+    the cut at ``tol x min(loosen, 0.9 safety target / e)`` (when that factor is at least 1.5), and the pilot
     (:func:`pilot_error`, the squared-bound sample of PILOT points) is then run again over every
     shaded point, each with its own bound; if it estimates more than ``safety x target`` the film is
     made again with the first level's tolerance throughout. ``threshold``: the film's (default
@@ -390,6 +397,8 @@ def cut_film(quad, brdf, points: ShadingPoints, res: int, pixels: np.ndarray, ta
                 tc = cut_to_target(quad, brdf, at(idx), target, tree=tree, safety=safety, precision=precision)
                 state["tol"], state["rounds"] = tc.tol, tc.rounds
                 f = min(loosen, 0.9 * safety * target / tc.error) if tc.tol > 0 and tc.error > 0 else 1.0
+                if len(tc.rounds) > 1:  # a round was rejected: the error grows faster than the tolerance there
+                    f = 1.0
                 state["later"] = min(1.0, tc.tol * f) if factor and f >= 1.5 else tc.tol
                 est = tc.estimate
             elif state["later"] == 0:
