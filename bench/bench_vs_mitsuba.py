@@ -40,10 +40,17 @@ moves with 4x4 sub-cells and a 3x3 footprint rule, on ``CHECK_PIXELS`` compared 
   sparse film (``sparse_film``: the even-row, even-column pixels shaded, the rest interpolated where
   their fourth differences estimate the error under ``SPARSE_SHARE`` x the target, shaded otherwise)
   under the box rule, shaded by that pilot's cut (its pilot on the first, even-even, call) and by the
-  reference (``--no-sparse``: none); with
+  reference; per target, the two-level sparse film under the RMS rule (CONV-SPARSE: every 4th pixel of
+  every 4th row shaded first, the interpolation's estimated RMS error held to ``SPARSE_SHARE2`` x the
+  target), shaded by the cut (``cut_film``: the pilot on the coarsest samples, the later levels'
+  tol loosened where it allows and checked by a second pilot over every shaded point) and by the
+  float32 reference (``--no-sparse``: no sparse rows). Each sparse row's note gives the film against the
+  full film (the reference at every centre: the interpolation's error, plus the cut's where it shaded)
+  beside the film's own estimate of its interpolation error; with
   ``--footprint`` the reference over the truth's 2x2 footprint; with ``--tols`` the cut at fixed
   tolerances, for the record only. The reference's tiling and the cut's tree are cached on disk
-  (issue 13, item 2), so their cost is given apart. domega's time to a target is that of the
+  (issue 13, item 2), so their cost is given apart, as is the compilation (or cache load) of the float64 and
+  float32 reference kernels. domega's time to a target is that of the
   fastest candidate whose measured error is at or below it: the reference over every centre counts
   for every target, a path whose tolerance or threshold was chosen for a target only for that
   target, the fixed tolerances never (choosing among them would need the truth).

@@ -1,6 +1,6 @@
 """Reaching a target error on a film: pixel-box averages from pixel centres, and the cut's tolerance.
 
-Three tools for rendering a W x W film to a stated relative RMS error against the pixel-averaged
+Four tools for rendering a W x W film to a stated relative RMS error against the pixel-averaged
 truth (Mitsuba's box filter averages over each pixel square; ``bench/bench_vs_mitsuba.py``):
 
 * :func:`box_average`, the box rule (CONV-BOXRULE in docs/conventions.md): the average of a
@@ -19,6 +19,10 @@ truth (Mitsuba's box filter averages over each pixel square; ``bench/bench_vs_mi
   the interpolation's error above a threshold. On studio at GGX 0.1, 128^2, it shades 32-38% of the
   pixels at thresholds 2.5e-3 to 2.5e-4 of the image's RMS, and the box rule over it is within
   2.4e-4 and 1.7e-4 of the truth (1.7e-4 with every pixel shaded).
+  With ``levels=2`` (CONV-SPARSE) every 4th pixel of every 4th row is shaded first, and under
+  ``rule="rms"`` the flags hold the RMS of the estimates, not each one, to the threshold.
+* :func:`cut_film`, that two-level film shaded by the cut: :func:`cut_to_target` on the coarsest
+  samples, the later levels at a looser tolerance where its pilot allows, checked by a second pilot.
 * :func:`cut_to_target`, the cut at a tolerance chosen for a target error. ``cut``'s ``tol``
   bounds each point's error (an upper bound, 50-200x the error it reaches on the shared maps at 256^2), so
   ``tol = target`` is guaranteed but pays for that slack. Here the cut runs at ``tol = START x

@@ -321,13 +321,50 @@ def generate(brdf: BRDF, template: str | os.PathLike, *, precision: str = "float
     :func:`generated_source`.
     """
     path = template_path(template)
+    emitted = brdf.source()
+    key = (emitted, str(path), precision, tuple(extra_sources), bool(vector_sqrt), tag,
+           tuple((type(lobe).__module__, type(lobe).__qualname__) for lobe in brdf.lobes))
+    hit = _GENERATED.get(key)
+    if hit is not None and _stamp(hit[0]) == hit[1]:
+        return hit[2]
+    files = _source_files(brdf, path, extra_sources)
+    stamp = _stamp(files)
     source = generated_source(brdf, path, precision=precision, extra_sources=extra_sources,
                               vector_sqrt=vector_sqrt)
     module = load_generated(source, tag or path.stem)
     if precision == "float32" and not getattr(module, "CHECKED_FLOAT32", False):
         _check_single_precision(module, brdf)
         module.CHECKED_FLOAT32 = True
+    if stamp is not None:
+        _GENERATED[key] = (files, stamp, module)
     return module
+
+
+#: generate()'s modules in this process, by their inputs, each with the stamp (path, mtime, size) of
+#: every file its source is made from: regenerating the source costs 0.15 CPU-s a call (the lobes'
+#: rewriting and the digests), paid on every estimator call before; a file changed since is a miss
+_GENERATED: dict = {}
+
+
+def _stamp(files) -> tuple | None:
+    out = []
+    for f in files:
+        try:
+            st = os.stat(f)
+        except OSError:
+            return None
+        out.append((str(f), st.st_mtime_ns, st.st_size))
+    return tuple(out)
+
+
+def _source_files(brdf: BRDF, path: Path, extra_sources) -> list:
+    """Every file :func:`generated_source` reads for these inputs: the template, the lobes' modules
+    (:func:`lobe_sources`) and the helpers it hashes (:func:`helper_modules`)."""
+    files = [path] + [importlib.util.find_spec(name).origin for name in sorted(lobe_sources(brdf))]
+    emitted = brdf.source()
+    body, _ = strip_placeholders(path.read_text(), str(path))
+    tops = {"domega"} | {lobe.module.split(".")[0] for lobe in brdf.lobes} | _imported_tops(emitted)
+    return files + [str(f) for f in helper_modules([emitted, body, *extra_sources], tops).values()]
 
 
 def template_path(template: str | os.PathLike) -> Path:
