@@ -302,8 +302,8 @@ def test_two_level_film_on_a_smooth_image_and_on_a_bump():
     pixels = np.arange(res * res)
     thr = 1e-4
     for bump_height, most in ((0.0, 0.12), (4.0, 0.2)):
-        # sigma 5.1 pixels, 1.3 coarse pitches (at 3.8 pixels the largest error is 2.2x the largest estimate, at
-        # 2.6 pixels 4.4x: the film must resolve the image at the coarsest pitch)
+        # sigma 5.1 pixels, 1.3 coarse pitches; the largest error over the largest estimate is 1.4 here, 1.3 at
+        # 3.8 pixels and 2.0 at 2.6 (the film must resolve the image at the coarsest pitch), the RMS 0.44 x thr
         bump = bump_height * np.exp(-((x - 0.2) ** 2 + (y + 0.1) ** 2) / (2 * 0.08 ** 2))
         f = np.stack([smooth + bump, smooth, 2 * smooth], axis=1)
         shade, _ = counting_shader(f)
