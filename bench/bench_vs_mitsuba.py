@@ -224,7 +224,7 @@ def run_case(name, alpha, args, mi):
         if m["tree"] is None:  # the tree `cut` itself builds without a budget: the block tree (CONV-CUT)
             m["tree"], m["tree_cpu"], _ = timed(lambda: cut_tree(quad))
         cut(m["tree"], brdf, footprint_points(args.res, shaded[:8], 1)[0], tol=0.1)  # warm the kernel
-    if args.pilot:
+    if args.pilot and args.centre_cut:
         for t in args.targets:
             tc, cpu, wall = timed(lambda: cut_to_target(quad, brdf, centres, t, tree=m["tree"]))
             tried = "; ".join(f"tol {tol:g}: est. {err:.1e}" + ("" if ok else ", rejected") for tol, err, ok in tc.rounds)
@@ -361,6 +361,18 @@ def detail(c) -> list[str]:
     return out + [""]
 
 
+def run_maps(names, args):
+    """Every case of ``names`` x ``args.alphas`` in this process, and Mitsuba's variant (None: not run)."""
+    mi = None
+    if not args.no_mitsuba:
+        try:
+            mi = load_mitsuba()
+        except ImportError as exc:
+            print(f"mitsuba unavailable: {exc}", file=sys.stderr)
+    cases = [run_case(name, float(alpha), args, mi) for name in names for alpha in args.alphas.split(",")]
+    return cases, (mi.variant() if mi else None)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--maps", default="sky,studio,city,forest")
@@ -373,6 +385,11 @@ def main(argv=None) -> int:
     ap.add_argument("--no-pilot", dest="pilot", action="store_false",
                     help="no cut rows at the tolerance chosen per target by its bound's pilot "
                     "(domega.analysis.footprint.cut_to_target)")
+    ap.add_argument("--no-centre-cut", dest="centre_cut", action="store_false",
+                    help="no rows of the cut by its pilot over every centre (the sparse films' cut rows stay)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="run the maps in this many processes, split map by map (each case's times are its own "
+                    "process's CPU-seconds)")
     ap.add_argument("--no-sparse", dest="sparse", action="store_false",
                     help="no sparse-film rows (domega.analysis.footprint.sparse_film)")
     ap.add_argument("--footprint", action="store_true",
@@ -387,16 +404,21 @@ def main(argv=None) -> int:
     args.spp = [int(s) for s in args.spp.split(",")]
     args.tols = [float(t) for t in args.tols.split(",") if t.strip() and t.strip() != "none"]
     mach = machine_details()
-    mi = None
-    if not args.no_mitsuba:
-        try:
-            mi = load_mitsuba()
-        except ImportError as exc:
-            print(f"mitsuba unavailable: {exc}", file=sys.stderr)
+    names = args.maps.split(",")
     c0, t0 = cpu_seconds(), time.perf_counter()
-    cases = [run_case(name, float(alpha), args, mi) for name in args.maps.split(",") for alpha in
-             args.alphas.split(",")]
-    total = (cpu_seconds() - c0, time.perf_counter() - t0)
+    if args.jobs > 1:  # the maps split over processes (spawned: each loads Mitsuba and the maps itself)
+        import multiprocessing
+
+        groups = [g for g in (names[i::args.jobs] for i in range(args.jobs)) if g]
+        with multiprocessing.get_context("spawn").Pool(len(groups)) as pool:
+            parts = pool.starmap(run_maps, [(g, args) for g in groups])
+        found = {(c["map"], c["alpha"]): c for part in parts for c in part[0]}
+        cases = [found[(name, float(alpha))] for name in names for alpha in args.alphas.split(",")]
+        variant = next((v for _, v in parts if v), None)
+    else:
+        cases, variant = run_maps(names, args)
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = (cpu_seconds() + r.ru_utime + r.ru_stime - c0, time.perf_counter() - t0)
     lines = [
         "CPU time to a relative RMS error, Mitsuba 3's `direct` integrator against domega's fastest path "
         "(issue 13, item 8). Written by `python bench/bench_vs_mitsuba.py "
@@ -404,7 +426,7 @@ def main(argv=None) -> int:
         + "`; see its docstring for the set-up. "
         f"{args.res}x{args.res} film; error against domega's bilinear reference (Mitsuba's own model) averaged "
         f"over each pixel; Mitsuba with `multijitter`, spp {', '.join(map(str, args.spp))} "
-        f"{'(' + mi.variant() + ')' if mi else '(not available: its columns are empty)'}. "
+        f"{'(' + variant + ')' if variant else '(not available: its columns are empty)'}. "
         f"The whole run: {total[0]:.0f} CPU-s, {total[1]:.0f} s wall.",
         "",
         *summary(cases, args.targets),
