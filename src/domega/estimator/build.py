@@ -323,7 +323,7 @@ def generate(brdf: BRDF, template: str | os.PathLike, *, precision: str = "float
     path = template_path(template)
     emitted = brdf.source()
     key = (emitted, str(path), precision, tuple(extra_sources), bool(vector_sqrt), tag,
-           tuple((type(lobe).__module__, type(lobe).__qualname__) for lobe in brdf.lobes))
+           tuple((type(lobe).__module__, type(lobe).__qualname__, _origin(lobe.module)) for lobe in brdf.lobes))
     hit = _GENERATED.get(key)
     if hit is not None and _stamp(hit[0]) == hit[1]:
         return hit[2]
@@ -344,6 +344,11 @@ def generate(brdf: BRDF, template: str | os.PathLike, *, precision: str = "float
 #: every file its source is made from: regenerating the source costs 0.15 CPU-s a call (the lobes'
 #: rewriting and the digests), paid on every estimator call before; a file changed since is a miss
 _GENERATED: dict = {}
+
+
+def _origin(module: str) -> str | None:
+    spec = importlib.util.find_spec(module)
+    return spec.origin if spec is not None else None
 
 
 def _stamp(files) -> tuple | None:
