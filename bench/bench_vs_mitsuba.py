@@ -40,10 +40,17 @@ moves with 4x4 sub-cells and a 3x3 footprint rule, on ``CHECK_PIXELS`` compared 
   sparse film (``sparse_film``: the even-row, even-column pixels shaded, the rest interpolated where
   their fourth differences estimate the error under ``SPARSE_SHARE`` x the target, shaded otherwise)
   under the box rule, shaded by that pilot's cut (its pilot on the first, even-even, call) and by the
-  reference (``--no-sparse``: none); with
+  reference; per target, the two-level sparse film under the RMS rule (CONV-SPARSE: every 4th pixel of
+  every 4th row shaded first, the interpolation's estimated RMS error held to ``SPARSE_SHARE2`` x the
+  target), shaded by the cut (``cut_film``: the pilot on the coarsest samples, the later levels'
+  tol loosened where it allows and checked by a second pilot over every shaded point) and by the
+  float32 reference (``--no-sparse``: no sparse rows). Each sparse row's note gives the film against the
+  full film (the reference at every centre: the interpolation's error, plus the cut's where it shaded)
+  beside the film's own estimate of its interpolation error; with
   ``--footprint`` the reference over the truth's 2x2 footprint; with ``--tols`` the cut at fixed
   tolerances, for the record only. The reference's tiling and the cut's tree are cached on disk
-  (issue 13, item 2), so their cost is given apart. domega's time to a target is that of the
+  (issue 13, item 2), so their cost is given apart, as is the compilation (or cache load) of the float64 and
+  float32 reference kernels. domega's time to a target is that of the
   fastest candidate whose measured error is at or below it: the reference over every centre counts
   for every target, a path whose tolerance or threshold was chosen for a target only for that
   target, the fixed tolerances never (choosing among them would need the truth).
@@ -71,7 +78,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _report import machine_details, write_section  # noqa: E402
 
-from domega.analysis.footprint import box_average, cut_to_target, sparse_film  # noqa: E402
+from domega.analysis.footprint import box_average, cut_film, cut_to_target, sparse_film  # noqa: E402
 from domega.analysis.mitsuba import (footprint_points, interior_pixels, load_mitsuba, render_domega,  # noqa: E402
                                      sphere_scene, _ggx)
 from domega.environment import quadrature  # noqa: E402
@@ -92,6 +99,10 @@ CHECK_ORDER = 3
 #: the sparse film's threshold over the target (its interpolation error estimate per pixel, relative to
 #: the image's RMS)
 SPARSE_SHARE = 0.25
+#: the two-level sparse film's threshold over the target, under the RMS rule: the interpolation's
+#: estimated RMS error at most this fraction of the target (the cut's pilot accepts SAFETY = 0.7 of
+#: it; the two add in quadrature to 0.99)
+SPARSE_SHARE2 = 0.7
 #: Dr.Jit's kernels are compiled by an untimed render at each spp up to this; above it they are
 #: reused (the kernel does not depend on the sample count)
 WARM_SPP = 256
@@ -175,8 +186,8 @@ def run_case(name, alpha, args, mi):
           flush=True)
     # The reference's tiling of the reading (cached on disk by the set-up cache, issue 13 item 2)
     # and the kernel's compilation are paid here, untimed but reported.
-    _, tile_cpu, _ = timed(lambda: reference(quad, brdf, footprint_points(args.res, shaded[:8], 1)[0],
-                                             progress=False))
+    _, tile_cpu, _ = timed(lambda: [reference(quad, brdf, footprint_points(args.res, shaded[:8], 1)[0],
+                                              progress=False, precision=prec) for prec in ("float64", "float32")])
 
     truth = render_domega(quad, brdf, args.res, pixels, FOOTPRINT_ORDER)
     shift = math.nan
@@ -203,6 +214,7 @@ def run_case(name, alpha, args, mi):
     centres, _ = footprint_points(args.res, shaded, 1)
     rad, cpu, wall = timed(lambda: reference(quad, brdf, centres, progress=False).radiance)
     centres_and_box("reference", rad, cpu, wall)
+    full = rad  # the full film: every centre by the reference (the sparse films' interpolation is measured on it)
     if args.footprint:
         pts, w = footprint_points(args.res, shaded, FOOTPRINT_ORDER)
         rad, cpu, wall = timed(lambda: reference(quad, brdf, pts, progress=False).radiance)
@@ -212,7 +224,7 @@ def run_case(name, alpha, args, mi):
         if m["tree"] is None:  # the tree `cut` itself builds without a budget: the block tree (CONV-CUT)
             m["tree"], m["tree_cpu"], _ = timed(lambda: cut_tree(quad))
         cut(m["tree"], brdf, footprint_points(args.res, shaded[:8], 1)[0], tol=0.1)  # warm the kernel
-    if args.pilot:
+    if args.pilot and args.centre_cut:
         for t in args.targets:
             tc, cpu, wall = timed(lambda: cut_to_target(quad, brdf, centres, t, tree=m["tree"]))
             tried = "; ".join(f"tol {tol:g}: est. {err:.1e}" + ("" if ok else ", rejected") for tol, err, ok in tc.rounds)
@@ -245,23 +257,61 @@ def run_case(name, alpha, args, mi):
                 (sf, box), cpu, wall = timed(render)
                 head = (f"cut, tol {state['tol']:g} by its bound's pilot for {t:g}" if kind == "cut"
                         else f"reference, threshold for {t:g}")
-                note = {}
+                note = {"film": film_note(sf, full)}
                 if kind == "cut":
                     note["pilot"] = "; ".join(f"tol {tol:g}: est. {err:.1e}" + ("" if ok else ", rejected")
                                               for tol, err, ok in state["rounds"])
                 add(f"{head}, sparse film ({100 * sf.fraction:.0f}% shaded), box rule", cpu, wall, box, targets=[t],
                     **note)
+            # the second level (every 4th pixel first) under the RMS rule: the cut (its later levels'
+            # tol loosened where the pilot allows, checked by a second pilot) and the float32 reference
+            thr2 = SPARSE_SHARE2 * t
+            for kind in (("cut", "reference") if args.pilot else ("reference",)):
+                if kind == "cut":
+                    def render(t=t):
+                        cf = cut_film(quad, brdf, centres, args.res, shaded, t, tree=m["tree"], threshold=thr2)
+                        return cf, box_average(cf.film.values, args.res, shaded)
+                else:
+                    def render():
+                        sf = sparse_film(lambda idx: reference(quad, brdf, ShadingPoints(
+                            centres.normals[idx], centres.view[idx]), progress=False, precision="float32").radiance,
+                            args.res, shaded, thr2, levels=2, rule="rms")
+                        return sf, box_average(sf.values, args.res, shaded)
+                (out, box), cpu, wall = timed(render)
+                sf = out.film if kind == "cut" else out
+                film = f"sparse film, 2 levels, rms rule ({100 * sf.fraction:.0f}% shaded), box rule"
+                note = {"film": film_note(sf, full)}
+                if kind == "cut":
+                    head = (f"cut, tol {out.tol:g}" + (f" then {out.later:g}" if out.later != out.tol else "")
+                            + f" by its bound's pilots for {t:g}")
+                    note["pilot"] = ("; ".join(f"tol {tol:g}: est. {err:.1e}" + ("" if ok else ", rejected")
+                                               for tol, err, ok in out.rounds)
+                                     + (f"; every shaded point: est. {out.check:.1e}" if np.isfinite(out.check) else "")
+                                     + ("; redone unloosened" if out.redone else ""))
+                else:
+                    head = f"reference (float32), threshold for {t:g}"
+                add(f"{head}, {film}", cpu, wall, box, targets=[t], **note)
     for tol in args.tols:  # fixed tolerances, for the record: not candidates (choosing among them needs the truth)
         rad, cpu, wall = timed(lambda: cut(m["tree"], brdf, centres, tol=tol).radiance)
         centres_and_box(f"cut, tol {tol:g} (fixed)", rad, cpu, wall, candidate=False)
     for r in paths:
         print(f"  domega {r['path']}: error {r['error']:.2e}, {r['cpu']:.2f} CPU-s, {r['wall']:.2f} s"
-              + (f" ({r['pilot']})" if "pilot" in r else ""), flush=True)
+              + (f" ({r['pilot']})" if "pilot" in r else "") + (f" [{r['film']}]" if "film" in r else ""), flush=True)
 
     runs = mitsuba_runs(mi, path, material, args.res, pixels, truth, args.spp, min(args.targets)) if mi else []
     return {"map": name, "alpha": alpha, "k": env.partition.size, "points": quad.size, "pixels": len(pixels),
             "shaded": len(shaded), "quad_cpu": m["quad_cpu"], "tile_cpu": tile_cpu, "tree_cpu": m.get("tree_cpu"),
             "shift": shift, "paths": paths, "mitsuba": runs, "load": (load0, os.getloadavg()[0])}
+
+
+def film_note(sf, full) -> str:
+    """The sparse film against the full film (every centre by the reference): its relative RMS
+    difference (the interpolation's error, plus the cut's where the cut shaded it) and its own
+    estimate of the interpolation's, with the pixels shaded per call."""
+    rms = float(np.sqrt(np.mean(np.square(sf.values))))
+    est = float(np.sqrt(np.mean(np.square(sf.estimate)))) / rms if rms > 0 else 0.0
+    return (f"vs the full film {rel_rms(sf.values, full):.1e} (interpolation est. {est:.1e}); shaded per call "
+            + "+".join(map(str, sf.counts)))
 
 
 def fastest(paths, target):
@@ -302,13 +352,25 @@ def detail(c) -> list[str]:
            + f" (apart: cached on disk); load {c['load'][0]:.1f} before, {c['load'][1]:.1f} after.", "",
            "| renderer | path / spp | CPU-s | wall (s) | rel. RMS error | note |", "|---|---|---:|---:|---:|---|"]
     for r in c["paths"]:
-        note = (r["pilot"] if "pilot" in r
-                else "" if r["candidate"] else "not a candidate")
+        note = "; ".join(r[k] for k in ("pilot", "film") if k in r) if ("pilot" in r or "film" in r) else (
+            "" if r["candidate"] else "not a candidate")
         out.append(f"| domega | {r['path']} | {r['cpu']:.2f} | {r['wall']:.2f} | {r['error']:.2e} | {note} |")
     for r in c["mitsuba"]:
         out.append(f"| Mitsuba direct, multijitter | spp {r['spp']} | {r['cpu']:.2f} | {r['wall']:.2f} | "
                    f"{r['error']:.2e} | |")
     return out + [""]
+
+
+def run_maps(names, args):
+    """Every case of ``names`` x ``args.alphas`` in this process, and Mitsuba's variant (None: not run)."""
+    mi = None
+    if not args.no_mitsuba:
+        try:
+            mi = load_mitsuba()
+        except ImportError as exc:
+            print(f"mitsuba unavailable: {exc}", file=sys.stderr)
+    cases = [run_case(name, float(alpha), args, mi) for name in names for alpha in args.alphas.split(",")]
+    return cases, (mi.variant() if mi else None)
 
 
 def main(argv=None) -> int:
@@ -323,6 +385,11 @@ def main(argv=None) -> int:
     ap.add_argument("--no-pilot", dest="pilot", action="store_false",
                     help="no cut rows at the tolerance chosen per target by its bound's pilot "
                     "(domega.analysis.footprint.cut_to_target)")
+    ap.add_argument("--no-centre-cut", dest="centre_cut", action="store_false",
+                    help="no rows of the cut by its pilot over every centre (the sparse films' cut rows stay)")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="run the maps in this many processes, split map by map (each case's times are its own "
+                    "process's CPU-seconds)")
     ap.add_argument("--no-sparse", dest="sparse", action="store_false",
                     help="no sparse-film rows (domega.analysis.footprint.sparse_film)")
     ap.add_argument("--footprint", action="store_true",
@@ -337,16 +404,21 @@ def main(argv=None) -> int:
     args.spp = [int(s) for s in args.spp.split(",")]
     args.tols = [float(t) for t in args.tols.split(",") if t.strip() and t.strip() != "none"]
     mach = machine_details()
-    mi = None
-    if not args.no_mitsuba:
-        try:
-            mi = load_mitsuba()
-        except ImportError as exc:
-            print(f"mitsuba unavailable: {exc}", file=sys.stderr)
+    names = args.maps.split(",")
     c0, t0 = cpu_seconds(), time.perf_counter()
-    cases = [run_case(name, float(alpha), args, mi) for name in args.maps.split(",") for alpha in
-             args.alphas.split(",")]
-    total = (cpu_seconds() - c0, time.perf_counter() - t0)
+    if args.jobs > 1:  # the maps split over processes (spawned: each loads Mitsuba and the maps itself)
+        import multiprocessing
+
+        groups = [g for g in (names[i::args.jobs] for i in range(args.jobs)) if g]
+        with multiprocessing.get_context("spawn").Pool(len(groups)) as pool:
+            parts = pool.starmap(run_maps, [(g, args) for g in groups])
+        found = {(c["map"], c["alpha"]): c for part in parts for c in part[0]}
+        cases = [found[(name, float(alpha))] for name in names for alpha in args.alphas.split(",")]
+        variant = next((v for _, v in parts if v), None)
+    else:
+        cases, variant = run_maps(names, args)
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    total = (cpu_seconds() + r.ru_utime + r.ru_stime - c0, time.perf_counter() - t0)
     lines = [
         "CPU time to a relative RMS error, Mitsuba 3's `direct` integrator against domega's fastest path "
         "(issue 13, item 8). Written by `python bench/bench_vs_mitsuba.py "
@@ -354,7 +426,7 @@ def main(argv=None) -> int:
         + "`; see its docstring for the set-up. "
         f"{args.res}x{args.res} film; error against domega's bilinear reference (Mitsuba's own model) averaged "
         f"over each pixel; Mitsuba with `multijitter`, spp {', '.join(map(str, args.spp))} "
-        f"{'(' + mi.variant() + ')' if mi else '(not available: its columns are empty)'}. "
+        f"{'(' + variant + ')' if variant else '(not available: its columns are empty)'}. "
         f"The whole run: {total[0]:.0f} CPU-s, {total[1]:.0f} s wall.",
         "",
         *summary(cases, args.targets),
