@@ -13,6 +13,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -77,3 +78,13 @@ def cli_subprocess():
         return CliResult(p.returncode, p.stdout, p.stderr)
 
     return run
+
+
+@pytest.fixture
+def numba_threads():
+    """Skip without two Numba threads; restore Numba's thread count after the test."""
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs at least 2 Numba threads")
+    before = numba.get_num_threads()
+    yield
+    numba.set_num_threads(before)

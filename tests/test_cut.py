@@ -27,6 +27,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 import pytest
+from cut_support import MAPS, POINTS, SLACK, assert_bound_within_tol, assert_within_bound, lamp_env, luminance
 
 from domega.brdf import BRDF, parse_brdf
 from domega.brdf.model import Lobe
@@ -37,12 +38,8 @@ from domega.estimator.cut import BUCKET, CutEstimate, _cut_kernels, cap_range, c
 from domega.estimator.registry import CUT_TOL
 from domega.estimator.reference import Estimate, evaluate_brdf, reference
 from domega.selection.tree import SPLITS, light_tree, quadrature_tree
-from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
-from domega.sphere import Cubemap, HEALPix, LatLong
-
-#: the reference kernel reassociates its float64 sum (fastmath) and the enclosures are float64:
-#: a relative slack of 1e-9 covers the rounding of sums of <= 512 terms by five orders of magnitude
-SLACK = 1e-9
+from domega.shading import ShadingPoints, orthographic_sphere
+from domega.sphere import HEALPix, LatLong
 
 #: every lobe and Fresnel variant with an enclosure; GGX alpha 0.1 and 0.3 share one kernel
 BRDFS = (
@@ -56,41 +53,10 @@ BRDFS = (
 TOLS = (0.02, 0.2, 1.0)
 
 
-def lamp_env(part, seed: int, signed: bool = False) -> EnvironmentMap:
-    """A coloured log-normal map with three very bright cells; ``signed`` adds negative cells."""
-    rng = np.random.default_rng(seed)
-    radiance = np.exp(rng.normal(0.0, 1.0, (part.size, 3)))
-    radiance[rng.choice(part.size, 3, replace=False)] *= 500.0
-    if signed:  # the ringing a lossy codec leaves next to bright sources (negative='keep')
-        radiance[rng.choice(part.size, part.size // 10, replace=False)] *= -0.5
-    return EnvironmentMap(part, radiance)
-
-
-def shading_points(seed: int = 7) -> ShadingPoints:
-    """An orthographic and a perspective sphere (w_o = +Z, w_o varying) and random pairs (some
-    with w_o below the horizon)."""
-    a, b = orthographic_sphere(8), perspective_sphere(8)
-    rng = np.random.default_rng(seed)
-    n, v = rng.normal(size=(40, 3)), rng.normal(size=(40, 3))
-    return ShadingPoints(np.concatenate([a.normals, b.normals, n]), np.concatenate([a.view, b.view, v]))
-
-
-POINTS = shading_points()
-MAPS = {
-    "latlong": lambda: lamp_env(LatLong(32, 16), 1),
-    "cubemap-signed": lambda: lamp_env(Cubemap(6), 2, signed=True),
-    "healpix": lambda: lamp_env(HEALPix(4), 3),
-}
-
-
 @pytest.fixture(scope="module", params=list(MAPS))
 def case(request):
     env = MAPS[request.param]()
     return env, quadrature(env), quadrature_tree(quadrature(env))
-
-
-def luminance(x: np.ndarray) -> np.ndarray:
-    return x @ LUMINANCE_WEIGHTS
 
 
 # ---- the error bound -------------------------------------------------------------------------------
@@ -104,17 +70,11 @@ def test_the_bound_holds_on_every_shading_point(case, spec):
                                 (0.05, None, 0), (0.02, None, 500)]:
         est = cut(tree, brdf, POINTS, tol=tol, budget=budget, **({} if bucket is None else {"bucket": bucket}))
         assert est.bucket == (0 if budget is not None else bucket)  # a budget turns buckets off
-        err = np.abs(est.radiance - ref)
-        slack = SLACK * (np.abs(ref) + est.bound) + 1e-300
-        bad = err > est.bound + slack
-        assert not bad.any(), (f"tol {tol}, budget {budget}, bucket {bucket}: bound broken at {np.argwhere(bad)[:5].tolist()}, "
-                               f"err {err[bad][:5]}, bound {est.bound[bad][:5]}")
-        assert np.all(est.evaluated <= est.budget)
+        assert_within_bound(est, ref, f"tol {tol}, budget {budget}, bucket {bucket}")
         # Where the cut stopped on its tolerance, the bound is within tol of the estimate, so the
         # relative error is at most tol: the bound is small, not just true.
         stopped = est.evaluated + 2 <= est.budget
-        lum_b = luminance(est.bound)[stopped]
-        assert np.all(lum_b <= tol * np.abs(luminance(est.radiance))[stopped] * (1 + SLACK) + 1e-300)
+        assert_bound_within_tol(est, tol, stopped)
         rel = np.abs(luminance(est.radiance - ref))[stopped]
         assert np.all(rel <= tol * np.abs(luminance(est.radiance))[stopped] * (1 + SLACK) + 1e-300)
 

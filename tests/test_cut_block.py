@@ -18,43 +18,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cut_support import MAPS, POINTS, assert_bound_within_tol, assert_within_bound, lamp_env
 
 from domega.brdf import parse_brdf
-from domega.environment import LUMINANCE_WEIGHTS, EnvironmentMap, quadrature
+from domega.environment import LUMINANCE_WEIGHTS, quadrature
 from domega.estimator.cut import BUCKET, cut, cut_tree, final_cut
 from domega.estimator.grid_tree import GridTree
 from domega.estimator.reference import reference
 from domega.selection import tree as tree_module
 from domega.selection.tree import BLOCK, block_tree, quadrature_tree
-from domega.shading import ShadingPoints, orthographic_sphere, perspective_sphere
-from domega.sphere import Cubemap, HEALPix, LatLong
+from domega.sphere import LatLong
 
-#: as tests/test_cut.py: float64 sums of a few hundred terms, reassociated
-SLACK = 1e-9
-
-
-def lamp_env(part, seed: int, signed: bool = False) -> EnvironmentMap:
-    rng = np.random.default_rng(seed)
-    radiance = np.exp(rng.normal(0.0, 1.0, (part.size, 3)))
-    radiance[rng.choice(part.size, 3, replace=False)] *= 500.0
-    if signed:
-        radiance[rng.choice(part.size, part.size // 10, replace=False)] *= -0.5
-    return EnvironmentMap(part, radiance)
-
-
-def shading_points(seed: int = 7) -> ShadingPoints:
-    a, b = orthographic_sphere(8), perspective_sphere(8)
-    rng = np.random.default_rng(seed)
-    n, v = rng.normal(size=(40, 3)), rng.normal(size=(40, 3))
-    return ShadingPoints(np.concatenate([a.normals, b.normals, n]), np.concatenate([a.view, b.view, v]))
-
-
-POINTS = shading_points()
-MAPS = {
-    "latlong": lambda: lamp_env(LatLong(32, 16), 1),
-    "cubemap-signed": lambda: lamp_env(Cubemap(6), 2, signed=True),
-    "healpix": lambda: lamp_env(HEALPix(4), 3),
-}
+#: the maps, shading points and slack are tests/test_cut.py's (tests/cut_support.py)
 BRDFS = ("lambert:albedo=0.2/0.5/0.9", "ggx:alpha=0.1", "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
 
 
@@ -110,13 +85,9 @@ def test_the_bound_holds_on_the_block_tree(case, spec):
     for tol, budget, bucket in [(0.02, None, BUCKET), (0.2, None, BUCKET), (1.0, None, BUCKET), (0.05, None, 0),
                                 (0.0, 9, None), (0.05, 60, None), (0.02, None, 500)]:
         est = cut(tree, brdf, POINTS, tol=tol, budget=budget, **({} if bucket is None else {"bucket": bucket}))
-        err = np.abs(est.radiance - ref)
-        bad = err > est.bound + SLACK * (np.abs(ref) + est.bound) + 1e-300
-        assert not bad.any(), f"tol {tol}, budget {budget}, bucket {bucket}: bound broken at {np.argwhere(bad)[:5]}"
-        assert np.all(est.evaluated <= est.budget)
+        assert_within_bound(est, ref, f"tol {tol}, budget {budget}, bucket {bucket}")
         stopped = est.evaluated + block + 2 <= est.budget  # neither a child pair nor a block was refused
-        lum = lambda x: x @ LUMINANCE_WEIGHTS  # noqa: E731
-        assert np.all(lum(est.bound)[stopped] <= tol * np.abs(lum(est.radiance))[stopped] * (1 + SLACK) + 1e-300)
+        assert_bound_within_tol(est, tol, stopped)
 
 
 @pytest.mark.parametrize("spec", BRDFS[:2])

@@ -12,9 +12,9 @@ h below is the angular size of a lat-long cell, pi / H (= 2 pi / W for W = 2H).
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import pytest
+from reference_support import bitwise_over_threads_and_chunks
 from test_brdf import dot, hemisphere_grid, random_unit, twin_brdf, unit
 
 from domega.brdf import parse_brdf
@@ -305,30 +305,12 @@ def test_rotating_map_and_points_together_changes_nothing(model):
     assert np.abs(alone / base - 1).max() > 0.1
 
 
-@pytest.fixture
-def numba_threads():
-    """Restore Numba's thread count after the test."""
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("needs at least 2 Numba threads")
-    before = numba.get_num_threads()
-    yield
-    numba.set_num_threads(before)
-
-
 def test_result_is_bitwise_independent_of_threads_runs_and_chunks(numba_threads):
     brdf = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
     env = EnvironmentMap(LatLong(64, 32), np.random.default_rng(37).random((2048, 3)))
     quad = quadrature(env, "box")
     points = random_points(seed=38, count=301, above=False)
-    numba.set_num_threads(1)
-    one = reference(quad, brdf, points).radiance
-    numba.set_num_threads(2)
-    two = reference(quad, brdf, points).radiance
-    again = reference(quad, brdf, points).radiance
-    np.testing.assert_array_equal(one, two)
-    np.testing.assert_array_equal(two, again)
-    for chunk in (1, 37, 300, 10_000):
-        np.testing.assert_array_equal(reference(quad, brdf, points, chunk=chunk).radiance, two)
+    two = bitwise_over_threads_and_chunks(quad, brdf, points, chunks=(1, 37, 300, 10_000))
     np.testing.assert_array_equal(reference(quad, brdf, points, progress=True).radiance, two)
 
 

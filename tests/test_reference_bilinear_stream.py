@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import tracemalloc
 
-import numba
 import numpy as np
 import pytest
 from numpy.polynomial.legendre import leggauss
+from reference_support import assert_close, bitwise_over_threads_and_chunks, signed_map
 from test_reference import BLOCKED_RTOL, TWIN_SPECS, random_points, random_rotation, twin_sum
-from test_reference_stream import STREAM_RTOL, assert_close, signed_map
+from test_reference_stream import STREAM_RTOL
 
 from domega import limits
 from domega.brdf import parse_brdf
@@ -127,27 +127,12 @@ def test_streamed_bilinear_matches_brute_force_twin(spec):
     assert_close(got, want, TWIN_RTOL)
 
 
-@pytest.fixture
-def numba_threads():
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("needs at least 2 Numba threads")
-    before = numba.get_num_threads()
-    yield
-    numba.set_num_threads(before)
-
-
 def test_streamed_bilinear_is_bitwise_independent_of_threads_blocks_and_chunks(numba_threads):
     brdf = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
     env = signed_map(48, 25, seed=37, yaw=10.0)
     q = quadrature(env, "bilinear", 2)
     points = random_points(seed=38, count=301, above=False)
-    numba.set_num_threads(1)
-    one = reference(q, brdf, points).radiance
-    numba.set_num_threads(2)
-    two = reference(q, brdf, points).radiance
-    np.testing.assert_array_equal(one, two)
-    for chunk in (1, 37, 10_000):
-        np.testing.assert_array_equal(reference(q, brdf, points, chunk=chunk).radiance, two)
+    two = bitwise_over_threads_and_chunks(q, brdf, points)
     k, dt = kernels(brdf), np.dtype(np.float64)
     cos_o = np.einsum("pc,pc->p", points.normals, points.view)
     for block in (16, 17, 256):

@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from test_reference import BLOCKED_RTOL, random_points, random_rotation
-from test_reference_stream import STREAM_RTOL, assert_close
+from reference_support import assert_close
+from test_reference_stream import STREAM_RTOL
 
 from domega.brdf import parse_brdf
 from domega.environment import EnvironmentMap, Quadrature, quadrature

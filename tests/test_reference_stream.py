@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import tracemalloc
 
-import numba
 import numpy as np
 import pytest
+from reference_support import assert_close, bitwise_over_threads_and_chunks, signed_map
 from test_reference import BLOCKED_RTOL, SUM_RTOL, TWIN_SPECS, random_points, random_rotation, twin_latlong_box, twin_sum
 
 from domega.brdf import parse_brdf
@@ -22,24 +22,11 @@ from domega.environment import EnvironmentMap, Quadrature, quadrature, read
 from domega.environment.readings import BilinearQuadrature, MapQuadrature
 from domega.estimator.build import kernels
 from domega.estimator.reference import TILE, grid_cones, grid_tiles, reference, stream_block, streamed
-from domega.sphere import Cubemap, LatLong, rotation_yaw
+from domega.sphere import Cubemap, LatLong
 
 #: streamed against the k-d path over the same values: the order of a float64 sum of K terms, and
 #: the directions turned by to_world in the kernel rather than by NumPy's matmul (an ulp apart)
 STREAM_RTOL = 1e-13
-
-
-def signed_map(w: int, h: int, seed: int, yaw: float = 0.0, to_world=None) -> EnvironmentMap:
-    """A float32 map (as loaded from a file) with negative pixels kept, turned by ``yaw`` degrees."""
-    rng = np.random.default_rng(seed)
-    r = (rng.random((w * h, 3)) - 0.15).astype(np.float32)  # about 15% negative pixels
-    r.setflags(write=False)
-    env = EnvironmentMap(LatLong(w, h), r, to_world=np.eye(3) if to_world is None else to_world)
-    return env.rotated(rotation_yaw(yaw)) if yaw else env
-
-
-def assert_close(got, want, rtol):
-    np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * np.abs(want).max())
 
 
 # ---- what is streamed ---------------------------------------------------------------------------
@@ -131,27 +118,12 @@ def test_streamed_turned_map_matches_brute_force_twin():
     np.testing.assert_allclose(got, want, rtol=SUM_RTOL, atol=0)
 
 
-@pytest.fixture
-def numba_threads():
-    if numba.config.NUMBA_NUM_THREADS < 2:
-        pytest.skip("needs at least 2 Numba threads")
-    before = numba.get_num_threads()
-    yield
-    numba.set_num_threads(before)
-
-
 def test_streamed_is_bitwise_independent_of_threads_blocks_and_chunks(numba_threads):
     brdf = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
     env = signed_map(64, 32, seed=37, yaw=10.0)
     q = quadrature(env, "box")
     points = random_points(seed=38, count=301, above=False)
-    numba.set_num_threads(1)
-    one = reference(q, brdf, points).radiance
-    numba.set_num_threads(2)
-    two = reference(q, brdf, points).radiance
-    np.testing.assert_array_equal(one, two)
-    for chunk in (1, 37, 10_000):
-        np.testing.assert_array_equal(reference(q, brdf, points, chunk=chunk).radiance, two)
+    two = bitwise_over_threads_and_chunks(q, brdf, points)
     k, dt = kernels(brdf), np.dtype(np.float64)
     cos_o = np.einsum("pc,pc->p", points.normals, points.view)
     for block in (16, 17, 256):
