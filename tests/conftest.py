@@ -3,6 +3,15 @@
 The shared maps live next to the repository, never inside it (``shared/data/hdri/README.md``).
 Tests that need them take the ``hdri_map`` (one test per map) or ``hdri_dir`` fixture and are
 skipped, with the reason, when the folder is absent.
+
+Scheduling under ``-n 2`` (the README's ``python -m pytest -n 2 tests``). xdist's default ``load``
+deals tests out in chunks, so one file's tests run on both workers: each worker then builds the
+file's module-scoped set-up and compiles the file's kernel specialisations (on a cold kernel cache
+both at once). Here ``load`` becomes ``loadgroup`` and every test is grouped by its file, so a file
+runs on one worker; xdist starts the files with the most tests first. The files in ``SPREAD``
+(independent tests of many seconds each, nothing shared) stay ungrouped: they are dealt out test
+by test after the grouped files and fill the end of the run. ``--dist`` given on the command line
+(other than ``load``) is kept.
 """
 
 from __future__ import annotations
@@ -23,6 +32,35 @@ HDRI_DIR = REPO_ROOT.parent / "shared" / "data" / "hdri"
 def shared_maps() -> list[Path]:
     """The EXR files of the shared map folder, sorted; empty if the folder is absent."""
     return sorted(HDRI_DIR.glob("*.exr")) if HDRI_DIR.is_dir() else []
+
+
+#: files whose tests go to the workers one by one (see the module docstring)
+SPREAD = frozenset()
+
+
+class _TellWorkers:
+    """xdist's hook (registered only where xdist is loaded): each worker parses only ``-n 2``, so
+    it is told that the controller groups the tests."""
+
+    @staticmethod
+    def pytest_configure_node(node):
+        node.workerinput["domega_loadgroup"] = node.config.option.dist == "loadgroup"
+
+
+def pytest_configure(config):
+    if getattr(config.option, "dist", "no") == "load" and getattr(config.option, "numprocesses", None):
+        config.option.dist = "loadgroup"  # the controller's scheduler
+        config.pluginmanager.register(_TellWorkers())
+    if getattr(config, "workerinput", {}).get("domega_loadgroup"):
+        config.option.loadgroup = True  # a worker: send the tests' groups
+
+
+def pytest_collection_modifyitems(config, items):
+    if not getattr(config.option, "loadgroup", False):
+        return
+    for item in items:
+        if item.path.name not in SPREAD and item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
 
 
 def pytest_generate_tests(metafunc):
