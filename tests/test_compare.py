@@ -151,17 +151,35 @@ def test_reference_cache_changes_only_the_time(sync_run, maps):
     assert len(list((out / "cache").glob("ref_*.npy"))) == len(maps) * len(BRDFS)
 
 
-def test_dask_local_processes_equal_sync(sync_run, maps, tmp_path):
+#: the Dask runs of the default suite: one estimator of each family (all cells, a Dirac set, a box
+#: set, Monte Carlo, the light tree); every estimator under Dask is the slow case (each Dask worker
+#: process builds every kernel again)
+DASK_ESTIMATORS = ("eq7-weighted", "eq16-dirac", "eq18-box-point", "mis-balance", "cut")
+DASK_CASES = [pytest.param(DASK_ESTIMATORS, id="one-per-family"), pytest.param(None, id="all", marks=pytest.mark.slow)]
+
+
+def _sync_rows(sync_run, maps, estimators, tmp_path_factory):
+    """The in-process run's spec and rows: the module's (every estimator), or those of ``estimators``."""
     spec, _, rows = sync_run
+    if estimators is None:
+        return spec, rows
+    spec = _spec(maps, estimators=estimators)
+    return spec, run_sweep(spec, tmp_path_factory.mktemp("sync"), scheduler="sync", progress=False)
+
+
+@pytest.mark.parametrize("estimators", DASK_CASES)
+def test_dask_local_processes_equal_sync(sync_run, maps, tmp_path, tmp_path_factory, estimators):
+    spec, rows = _sync_rows(sync_run, maps, estimators, tmp_path_factory)
     dask_rows = run_sweep(spec, tmp_path, scheduler="local", progress=False)  # a LocalCluster of 2 workers
     _assert_same_rows(dask_rows, rows)
     assert json.loads((tmp_path / "results.json").read_text())["meta"]["scheduler"] == "local"
 
 
-def test_dask_scheduler_address_equals_sync(sync_run, maps, tmp_path):
+@pytest.mark.parametrize("estimators", DASK_CASES)
+def test_dask_scheduler_address_equals_sync(sync_run, maps, tmp_path, tmp_path_factory, estimators):
     from dask.distributed import LocalCluster
 
-    spec, _, rows = sync_run
+    spec, rows = _sync_rows(sync_run, maps, estimators, tmp_path_factory)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tcp://")

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_compare import DASK_ESTIMATORS
 
 from domega.environment.io import write_exr
 from domega.files import TEMP_PREFIX
@@ -129,7 +130,9 @@ COMPARE = ["--brdf", "lambert:albedo=0.5", "ggx:alpha=0.3", "--methods", "grid",
 @pytest.fixture(scope="module")
 def compare_maps(tmp_path_factory) -> list[str]:
     d = tmp_path_factory.mktemp("cmaps")
-    return [str(write_exr(d / f"m{i}.exr", _sky(32, 64, 10 + i))) for i in range(3)]
+    # five: with one estimator of each family a map takes a fraction of a second, and the interrupt
+    # must land before the last one is done
+    return [str(write_exr(d / f"m{i}.exr", _sky(32, 64, 10 + i))) for i in range(5)]
 
 
 def _assert_folder_after_interrupt(out: Path) -> None:
@@ -141,14 +144,17 @@ def _assert_folder_after_interrupt(out: Path) -> None:
         assert json.loads(part.read_text())["rows"]
 
 
-def test_ctrl_c_during_compare_resumes_to_the_uninterrupted_rows(compare_maps, tmp_path):
+@pytest.mark.parametrize("estimators", [pytest.param(DASK_ESTIMATORS, id="one-per-family"),
+                                        pytest.param(None, id="all", marks=pytest.mark.slow)])
+def test_ctrl_c_during_compare_resumes_to_the_uninterrupted_rows(compare_maps, tmp_path, estimators):
     from test_compare import _assert_same_rows
 
     from domega.analysis.compare import SweepSpec, run_sweep
     from domega.estimator.registry import DEFAULT_ESTIMATORS
 
     out = tmp_path / "cmp"
-    argv = ["compare", *compare_maps, *COMPARE, "--scheduler", "sync", "-o", out]
+    argv = ["compare", *compare_maps, *COMPARE, "--scheduler", "sync", "-o", out,
+            *(["--estimators", *estimators] if estimators else [])]
     code, stdout, err = interrupt(argv, lambda: bool(glob.glob(str(out / "partial" / "*.json"))), delay=0.0)
     assert_interrupted(code, err)
     _assert_folder_after_interrupt(out)
@@ -163,7 +169,7 @@ def test_ctrl_c_during_compare_resumes_to_the_uninterrupted_rows(compare_maps, t
     assert not (out / "partial").exists() and temporaries(out) == []
 
     spec = SweepSpec(maps=tuple(compare_maps), brdfs=("lambert:albedo=0.5", "ggx:alpha=0.3"),
-                     methods=("grid", "median_cut"), estimators=DEFAULT_ESTIMATORS, counts=(4, 16), res=8)
+                     methods=("grid", "median_cut"), estimators=estimators or DEFAULT_ESTIMATORS, counts=(4, 16), res=8)
     whole = run_sweep(spec, tmp_path / "whole", scheduler="sync", progress=False)
     _assert_same_rows(data["rows"], whole)
     for name in os.listdir(tmp_path / "whole" / "images"):  # the report's images too
