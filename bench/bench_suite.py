@@ -77,10 +77,10 @@ def main() -> None:
     print(f"`{' '.join(cmd[1:])}`: rc {p.returncode}; {summary}")
     print(f"wall {wall:.0f} s; CPU (user+sys) {cpu:.0f} s ({ru.ru_utime:.0f} + {ru.ru_stime:.0f}); "
           f"CPU/2 {cpu / 2:.0f} s; load average {load0:.2f} -> {load1:.2f}")
-    print(f"\n| file | s (durations) | share | est. CPU s |\n|---|---|---|---|")
+    print("\n| file | s (durations) | share | est. CPU s |\n|---|---|---|---|")
     for path, s in sorted(per_file.items(), key=lambda kv: -kv[1])[:a.top]:
         print(f"| {path} | {s:.0f} | {100 * s / total:.1f}% | {cpu * s / total:.0f} |")
-    print(f"\n| test | phase | s |\n|---|---|---|")
+    print("\n| test | phase | s |\n|---|---|---|")
     for s, phase, name in sorted(per_test, reverse=True)[:a.top]:
         print(f"| {name[:110]} | {phase} | {s:.1f} |")
     if a.json:
