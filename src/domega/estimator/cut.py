@@ -24,6 +24,7 @@ cut refined by the largest error bound; Ben-Artzi 2005 (the seed), Secs. 3-4.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass
 
@@ -50,6 +51,11 @@ BUCKET = 64
 _NO_POINTS = np.zeros((1, 3))
 #: staged grid tiles kept per thread of the cut (a power of two; 3 KB each, in float64)
 STAGED = 256
+#: a point's cut starts from its predecessor's shared cut when their normals and their views are each
+#: within arccos(SEED_COS) (CONV-CUT, "Coherence"); else from the root
+SEED_COS = math.cos(0.1)
+#: a queued leaf's priority is its bound times this (a leaf refined is summed, several visits' cost)
+LEAF_PRIORITY = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,7 +85,8 @@ class CutEstimate(Estimate):
 
 
 def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None = None, model: str = "box",
-        split: str = "median", bucket: int = BUCKET, record: tuple | None = None) -> CutEstimate:
+        split: str = "median", bucket: int = BUCKET, record: tuple | None = None,
+        coherence: bool = True) -> CutEstimate:
     """The adaptive cut estimate of the reflection sum for every shading point.
 
     ``source`` is an EnvironmentMap (read with ``model``, its tree built with ``split``), a
@@ -99,6 +106,8 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     the nodes of the largest bounds; ``CutEstimate.bucket`` is the value used). ``record``:
     None, or the arrays (idx (P, C) int64, val (P, C, 3)) that receive each point's final cut
     (:func:`final_cut`; the same kernel, the recording pruned at compile time when None).
+    ``coherence`` (without a budget): each point's cut starts from the shared cut its predecessor in its
+    slab of SLAB points left (CONV-CUT, "Coherence"); False: every cut from the root.
     """
     from .grid_tree import CONE_EPS, POWER_EPS, GridTree  # here, not at the top: the cut template imports
     # this module, and what it imports at the top is part of every cut kernel's identity (build.helper_modules)
@@ -143,11 +152,18 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
         dirs, irr, perm = tree.point_directions, tree.point_irradiance, tree.perm
         grid, eps_c, eps_p = None, 0.0, 0.0
 
+    coherent = budget is None and bool(coherence)
+    local = threading.local()  # per thread: the stamps of the shared cuts (CONV-CUT, "Coherence")
+
     def run(sl):
+        # one kernel either way (a cos above 1 never seeds: every cut from the root, the traversal of before)
+        mark = getattr(local, "mark", None)
+        if mark is None:
+            mark = local.mark = np.zeros(tree.size + 1, dtype=np.int32)  # last: the stamps used
         k.cut_sum(p, pb, points.normals[sl], points.view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
                   tree.end, dirs, irr, perm, out[sl], bnd[sl], evaluated[sl], size[sl], leaves[sl],
                   None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl], grid, eps_c,
-                  eps_p)
+                  eps_p, mark, SEED_COS if coherent else 2.0)
 
     t0 = time.perf_counter()
     run_slabs(run, m, SLAB)  # each thread fills its own slab of points: independent of the thread count
@@ -228,15 +244,19 @@ def final_cut(tree: LightTree, brdf: BRDF, points, tol: float = DEFAULT_TOL, bud
     big = np.flatnonzero(size > c)
     del rows_idx, rows_val
     if len(big):
+        # Redone by whole slabs (a point's cut starts from its predecessor's in its slab, CONV-CUT
+        # "Coherence"): the same cuts, the same order.
         c2 = int(size[big].max())
-        step = max(1, FINAL_ELEMENTS // c2)
-        for b0 in range(0, len(big), step):
-            part = big[b0:b0 + step]
+        slabs_big = np.unique(big // SLAB)
+        step = max(1, FINAL_ELEMENTS // (c2 * SLAB))
+        for b0 in range(0, len(slabs_big), step):
+            part = np.concatenate([np.arange(q * SLAB, min(m, (q + 1) * SLAB)) for q in slabs_big[b0:b0 + step]])
             ri = np.zeros((len(part), c2), dtype=np.int64)
             rv = np.zeros((len(part), c2, 3))
             sub = SimpleNamespace(normals=points.normals[part], view=points.view[part], size=len(part))  # bitwise
             cut(tree, brdf, sub, tol, budget, bucket=bucket, record=(ri, rv))
-            scatter(part, ri, rv)
+            keep = size[part] > c
+            scatter(part[keep], ri[keep], rv[keep])
     return est, ptr, idx, val
 
 

@@ -18,7 +18,7 @@ plain cut is the same machine code, its results bitwise unchanged.
 import numpy as np
 from numba import njit
 
-from domega.estimator.cut import QUEUE_CLASSES, QUEUE_SHIFT, STAGED, cap_range_eps, half_range
+from domega.estimator.cut import LEAF_PRIORITY, QUEUE_CLASSES, QUEUE_SHIFT, STAGED, cap_range_eps, half_range
 from domega.estimator.staging import stage_tile
 from domega.intrinsics import float_bits, prefetch
 from domega.estimator.templates._placeholders import _NEEDS_NH, _NEEDS_RW, brdf, brdf_interval
@@ -120,7 +120,8 @@ def _staged_slot(grid, tags, staged, tt):
 
 @njit(cache=True, error_model="numpy")
 def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
-               perm, head, nxt, snode, sval, rec_idx, rec_val, grid, bufs, eps_c, eps_p):
+               perm, head, nxt, snode, sval, rec_idx, rec_val, grid, bufs, eps_c, eps_p, mark, seed, nseed, seed2,
+               own, stack, stamp):
     """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size, points
     summed exactly in buckets); nodes evaluated -1 when the scratch arrays are too small.
 
@@ -138,11 +139,19 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     tiles, a leaf's link is -(t + 2) for tile t, and a refined leaf is staged from the map into
     ``bufs`` (six buffers of a tile) and summed there (Numba prunes the other branch: each tree
     gets its own machine code).
+
+    ``mark`` None: the cut starts at the root. Else it starts from a shared cut (CONV-CUT, "Coherence"): the
+    inner nodes ``seed[:nseed]`` (closed under parents) are split without being evaluated, their frontier
+    evaluated and queued, and the refinement goes on from there; ``mark`` (a stamp per node) holds the seed's
+    membership under the stamp 2 ``stamp``, the nodes this point splits under 2 ``stamp`` + 1; ``seed2``
+    receives the next point's seed (this point's splits, and the seed's nodes one of whose children it split)
+    and its count is the tenth value returned; ``own`` and ``stack`` are scratch.
     """
     nrec = 0
+    n2 = 0
     co = nx * ox + ny * oy + nz * oz
     if co <= 0.0:  # w_o below the horizon: every lobe is zero
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, n2
     rx, ry, rz = 2.0 * co * nx - ox, 2.0 * co * ny - oy, 2.0 * co * nz - oz  # mirror of w_o
     xr = 0.0  # exact part: leaves and nodes with a zero bound
     xg = 0.0
@@ -162,18 +171,30 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     visited = 0
     node = 0
     kid = 0  # the first child of the popped node
+    first = 0  # the first pending node (siblings side by side)
     pending = 1  # the root
     free = -1  # a free slot of the scratch arrays (that of the last popped node)
     overflow = False
+    sp = 0  # the replay's stack of seed nodes to split
+    nown = 0
+    forced = 0
+    if mark is not None:
+        forced = 2 * stamp
+        if nseed > 0:
+            for i in range(nseed):
+                mark[seed[i]] = forced
+            stack[0] = 0  # the root (the seed is closed under parents)
+            sp = 1
+            pending = 0
     while True:
         # Evaluate the pending nodes (the root, then the two children of the popped node).
         # Both children are bounded before either is queued: two independent chains of square
         # roots and divisions that the processor overlaps.
-        first = node if visited == 0 else kid  # siblings side by side
-        r0 = _node(p, pb, nodes, first, nx, ny, nz, ox, oy, oz, rx, ry, rz, co, eps_c, eps_p)
-        r1 = r0
-        if pending == 2:
-            r1 = _node(p, pb, nodes, first + 1, nx, ny, nz, ox, oy, oz, rx, ry, rz, co, eps_c, eps_p)
+        if pending > 0:
+            r0 = _node(p, pb, nodes, first, nx, ny, nz, ox, oy, oz, rx, ry, rz, co, eps_c, eps_p)
+            r1 = r0
+            if pending == 2:
+                r1 = _node(p, pb, nodes, first + 1, nx, ny, nz, ox, oy, oz, rx, ry, rz, co, eps_c, eps_p)
         for c in range(pending):
             child = first + c
             e0, e1, e2, b0, b1, b2 = r0 if c == 0 else r1
@@ -190,13 +211,16 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                     slot = nslot
                     nslot += 1
                 snode[slot, 0] = child
-                snode[slot, 1] = int(nodes[child, 15])  # its first child (< 0: a leaf), read at its pop
+                g = int(nodes[child, 15])
+                snode[slot, 1] = g  # its first child (< 0: a leaf), read at its pop
                 sval[slot, 0] = e0
                 sval[slot, 1] = e1
                 sval[slot, 2] = e2
                 sval[slot, 3] = b0
                 sval[slot, 4] = b1
                 sval[slot, 5] = b2
+                if g < 0:
+                    key = key * LEAF_PRIORITY  # a leaf is summed when refined: ranked by its bound per cost
                 q = min(float_bits(key) >> QUEUE_SHIFT, head.shape[0] - 1)  # a positive float's bits grow with it
                 nxt[slot] = head[q]
                 head[q] = slot
@@ -224,6 +248,33 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
         if overflow:
             break
         pending = 0
+        if mark is not None:
+            # The shared cut first: split the seed's nodes, unevaluated, depth first (a fixed order).
+            while pending == 0 and sp > 0:
+                sp -= 1
+                x = stack[sp]
+                k0 = int(nodes[x, 15])
+                f0 = mark[k0] == forced
+                f1 = mark[k0 + 1] == forced
+                if f0 and f1:
+                    stack[sp] = k0 + 1
+                    stack[sp + 1] = k0
+                    sp += 2
+                elif f0:
+                    stack[sp] = k0
+                    sp += 1
+                    first = k0 + 1
+                    pending = 1
+                elif f1:
+                    stack[sp] = k0 + 1
+                    sp += 1
+                    first = k0
+                    pending = 1
+                else:
+                    first = k0
+                    pending = 2
+            if pending > 0:
+                continue
         while pending == 0:
             # Stop when the bound is within tol of the estimate, or the budget is spent.
             if nq == 0 or visited + 2 > budget:
@@ -321,6 +372,16 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                             nrec += 1
             else:
                 pending = 2
+                first = kid
+                if mark is not None:
+                    if nown == own.shape[0]:
+                        overflow = True
+                        break
+                    own[nown] = node
+                    nown += 1
+                    mark[node] = forced + 1
+        if overflow:
+            break
         if pending == 0:
             break
     # Final sums over the cut in a fixed order (class by class, from the top), free of the
@@ -346,21 +407,44 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                 nrec += 1
             s = nxt[s]
         head[q] = -1
+    if mark is not None and not overflow:
+        # The next point's seed: this point's splits, and the seed's nodes it split further below (a node
+        # of the seed none of whose children this point split is dropped, so the shared cut does not grow
+        # from point to point).
+        for i in range(nseed):
+            x = seed[i]
+            k0 = int(nodes[x, 15])
+            if mark[k0] >= forced or mark[k0 + 1] >= forced:
+                if n2 == seed2.shape[0]:
+                    overflow = True
+                    break
+                seed2[n2] = x
+                n2 += 1
+        for i in range(nown):
+            if n2 == seed2.shape[0]:
+                overflow = True
+                break
+            seed2[n2] = own[i]
+            n2 += 1
     if overflow:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, -1, -1
-    return xr, xg, xb, br, bg, bb, visited, nq + n_exact + n_leaves, n_leaves
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, -1, -1, 0
+    return xr, xg, xb, br, bg, bb, visited, nq + n_exact + n_leaves, n_leaves, n2
 
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, perm, out, bound, evaluated,
-            cut_size, leaves, rec_idx, rec_val, grid, eps_c, eps_p):
+            cut_size, leaves, rec_idx, rec_val, grid, eps_c, eps_p, mark, seed_cos):
     """Per shading point s: the cut estimate out[s], its bound, nodes evaluated, cut size and
     points summed exactly in buckets; with ``rec_idx`` and ``rec_val`` not None, its final cut
     (module docstring).
 
     ``grid``: None, or a grid tree's staging arguments and tiles (:func:`_cut_point`); ``eps_c``,
-    ``eps_p`` the records' slack (:func:`_node`). Runs without the GIL; the caller gives each thread
-    its own slab of points.
+    ``eps_p`` the records' slack (:func:`_node`). ``mark``: None (every point's cut from the root), or
+    a per-thread int32 array of a stamp per node and, last, the stamps used: each point's cut starts
+    from the shared cut its predecessor in the slab left (CONV-CUT, "Coherence"), unless its normal or
+    its view is more than arccos(``seed_cos``) from the predecessor's. Runs without the GIL; the caller
+    gives each thread its own slab of points (the first point of a slab starts from the root, so the
+    results do not depend on the thread count).
     """
     # per thread, the grid leaves' staged tiles (STAGED slots of 6 x 64 float64; tags -1: empty)
     bufs = (np.full(STAGED, -1, dtype=np.int64), np.empty((STAGED, 6, 64)))
@@ -369,22 +453,46 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
     nxt = np.empty(size, dtype=np.int64)
     snode = np.empty((size, 2), dtype=np.int64)  # per slot: the node, its first child (< 0: a leaf)
     sval = np.empty((size, 6))
+    ssize = size if mark is not None else 1
+    seed = np.empty(ssize, dtype=np.int64)  # the shared cut this point starts from, and the next point's
+    seed2 = np.empty(ssize, dtype=np.int64)
+    own = np.empty(ssize, dtype=np.int64)
+    stack = np.empty(256 if mark is not None else 1, dtype=np.int64)
+    nseed = 0
+    stamp = 0
+    if mark is not None:
+        stamp = mark[mark.shape[0] - 1]
     for s in range(n.shape[0]):
+        if nseed > 0:
+            dn = n[s, 0] * n[s - 1, 0] + n[s, 1] * n[s - 1, 1] + n[s, 2] * n[s - 1, 2]
+            do = wo[s, 0] * wo[s - 1, 0] + wo[s, 1] * wo[s - 1, 1] + wo[s, 2] * wo[s - 1, 2]
+            if dn < seed_cos or do < seed_cos:
+                nseed = 0  # too far from the predecessor: from the root
         while True:
+            stamp += 1  # a new stamp per attempt: the marks of an earlier one never match
             if rec_idx is None:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
                                wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, None, None, grid, bufs,
-                               eps_c, eps_p)
+                               eps_c, eps_p, mark, seed, nseed, seed2, own, stack, stamp)
             else:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
                                wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, rec_idx[s],
-                               rec_val[s], grid, bufs, eps_c, eps_p)
+                               rec_val[s], grid, bufs, eps_c, eps_p, mark, seed, nseed, seed2, own, stack, stamp)
             if r[6] >= 0:
                 break
-            size = min(2 * size, budget + 2)  # the point is redone from the root: same result, same order
+            size = min(2 * size, budget + 2)  # the point is redone from its seed: same result, same order
             nxt = np.empty(size, dtype=np.int64)
             snode = np.empty((size, 2), dtype=np.int64)
             sval = np.empty((size, 6))
+            if mark is not None:
+                grown = np.empty(size, dtype=np.int64)
+                grown[:nseed] = seed[:nseed]
+                seed = grown
+                seed2 = np.empty(size, dtype=np.int64)
+                own = np.empty(size, dtype=np.int64)
+        if mark is not None:
+            seed, seed2 = seed2, seed
+            nseed = r[9]
         out[s, 0] = r[0]
         out[s, 1] = r[1]
         out[s, 2] = r[2]
@@ -394,3 +502,5 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
         evaluated[s] = r[6]
         cut_size[s] = r[7]
         leaves[s] = r[8]
+    if mark is not None:
+        mark[mark.shape[0] - 1] = stamp
