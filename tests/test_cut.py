@@ -521,3 +521,31 @@ def test_tol_through_compare(tmp_path):
         api.compare([path], ["ggx:alpha=0.2"], tmp_path / "bad", tol=0.1, **{**kw, "estimators": ["mis-balance"]})
     with pytest.raises(DomegaError, match="--tol"):
         api.compare([path], ["ggx:alpha=0.2"], tmp_path / "neg", tol=-1.0, **kw)
+
+
+@pytest.mark.parametrize("spec", [BRDFS[1], BRDFS[5]])
+def test_coherent_cut_keeps_the_bound_and_depends_on_its_slab_only(spec):
+    """Coherence (CONV-CUT): each point's cut starts from its predecessor's shared cut in its slab.
+    Against the reference the bound holds and the stopping rule too, with and without it; a slab
+    run alone gives its points' results bit for bit (the seed starts at each slab); on a sphere the
+    shared cut spends fewer visits than cuts from the root."""
+    from domega.estimator.cut import SLAB
+
+    tol = 0.2
+    env = lamp_env(LatLong(256, 128), 5)
+    quad = quadrature(env)
+    tree = cut_tree(quad)
+    brdf = parse_brdf(spec)
+    pts = orthographic_sphere(40)  # neighbours 0.05 rad apart: within SEED_COS
+    assert pts.size > 2 * SLAB
+    ref = reference(quad, brdf, pts).radiance
+    runs = {on: cut(tree, brdf, pts, tol=tol, coherence=on) for on in (True, False)}
+    for est in runs.values():
+        assert np.all(np.abs(est.radiance - ref) <= est.bound + SLACK * (np.abs(ref) + est.bound) + 1e-300)
+        lum_b, lum_e = est.bound @ LUMINANCE_WEIGHTS, est.radiance @ LUMINANCE_WEIGHTS
+        assert np.all(lum_b <= tol * np.abs(lum_e) * (1 + 1e-12) + 1e-300)
+    assert runs[True].evaluated.sum() < runs[False].evaluated.sum()
+    part = slice(SLAB, 2 * SLAB)
+    alone = cut(tree, brdf, ShadingPoints(pts.normals[part], pts.view[part]), tol=tol)
+    for name in ("radiance", "bound", "evaluated", "cut_size", "leaves"):
+        np.testing.assert_array_equal(getattr(alone, name), getattr(runs[True], name)[part], err_msg=name)

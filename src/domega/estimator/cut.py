@@ -15,7 +15,9 @@ Kernels: one generated module per BRDF, like :mod:`domega.estimator.build`: the 
 traversal (``templates/cut.py``), cached on disk by Numba. Shading points run in parallel: fixed slabs of
 SLAB points, each filled by one call of the GIL-free kernel on a thread pool of Numba's thread
 count; each point's cut is sequential and its sums are taken in a fixed order, so results do
-not depend on the number of threads.
+not depend on the number of threads. Within a slab each point's cut starts from the shared cut its
+predecessor left (CONV-CUT, "Coherence"; the first of each slab from the root), and a queued leaf ranks by
+its bound times LEAF_PRIORITY (a leaf refined is summed: several visits' work).
 
 References: Walter et al. 2005, "Lightcuts: a scalable approach to illumination" (SIGGRAPH), the
 cut refined by the largest error bound; Ben-Artzi 2005 (the seed), Secs. 3-4.
