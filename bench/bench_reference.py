@@ -187,7 +187,44 @@ def register_counts(dispatcher, *args) -> dict:
     counts = {r: len(re.findall(rf"%{r}\d", asm)) for r in ("zmm", "ymm", "xmm")}
     # square roots and divisions that run on the divider, in vector form (the inner loop's)
     counts.update({op: len(re.findall(rf"\bv{op}p[sd]\s+%zmm|\bv{op}p[sd]\s+%ymm", asm)) for op in ("sqrt", "div")})
+    counts.update(inner_loop(asm))
     return counts
+
+
+def inner_loop(asm: str) -> dict:
+    """The pair loop in the machine code: the loop of one basic block (a label, no label inside, a jump back
+    to it) with the most vector multiplications and FMAs. Its instructions (``inner``, all of them, loop control
+    included), those on vector registers (``inner_vector``), its vector square roots and divisions, and the
+    pairs one pass of it takes (``lanes``: the loads of one direction array's vectors times their lanes)."""
+    lines = asm.splitlines()
+    labels, best = {}, None
+    for i, line in enumerate(lines):
+        m = re.match(r"^(\.LBB\d+_\d+):", line)
+        if m:
+            labels[m.group(1)] = i
+        m = re.match(r"^\s*j\w+\s+(\.LBB\d+_\d+)", line)
+        if m and m.group(1) in labels:
+            body = [x.strip() for x in lines[labels[m.group(1)] + 1:i + 1]]
+            if any(x.startswith(".LBB") for x in body):
+                continue
+            body = [x for x in body if x and not x.startswith((".", "#"))]
+            vec = [x for x in body if re.search(r"%[zy]mm", x)]
+            arith = sum(1 for x in vec if x.startswith(("vfm", "vfnm", "vmul")))  # the staging loops move, the pair loop computes
+            if best is None or arith > best[2]:
+                best = (body, vec, arith)
+    if best is None:
+        return {}
+    body, vec, _ = best
+    wide = "zmm" if any("%zmm" in x for x in vec) else "ymm"
+    double = sum("pd" in x.split()[0] for x in vec) >= sum("ps" in x.split()[0] for x in vec)
+    per_vector = (512 if wide == "zmm" else 256) // (64 if double else 32)
+    # the vectors of pairs per pass: full-width loads of a cell array are the three direction arrays'
+    # (and the R arrays' as FMA memory operands): count the plain vector loads, a third of them per array
+    loads = sum(1 for x in vec if re.match(r"vmovup[sd]\s+(-?\d*)\(%r\w+,%r\w+,[48]\)", x))
+    step = max(1, loads // 3)
+    return {"inner": len(body), "inner_vector": len(vec), "lanes": per_vector * step,
+            "inner_sqrt": sum(1 for x in vec if x.startswith(("vsqrtpd", "vsqrtps"))),
+            "inner_div": sum(1 for x in vec if x.startswith(("vdivpd", "vdivps"))), "width": wide}
 
 
 @njit(cache=True, fastmath={"reassoc", "contract", "nsz", "arcp", "nnan", "ninf"}, error_model="numpy")
@@ -262,8 +299,9 @@ def timed_cpu(f, repeats: int) -> dict:
     return {"wall": float(np.median(walls)), "cpu": float(np.median(cpus)), "load": os.getloadavg()[0]}
 
 
-def worker(quick: bool) -> dict:
-    """Every timing of one vector width (this process's Numba CPU features), as JSON."""
+def worker(quick: bool, sphere_only: bool = False) -> dict:
+    """Every timing of one vector width (this process's Numba CPU features), as JSON; ``sphere_only``:
+    the bench sphere's rows and the machine code's counts, not the map sizes."""
     import numba
 
     brdf = parse_brdf(SPEC)
@@ -294,6 +332,8 @@ def worker(quick: bool) -> dict:
             STREAM: register_counts(k._stream_block, *args[:4], 0, min(k.STREAM_BLOCK, sphere.size), *grid, TILE,
                                     dt.type(0), res_)}
     out["sphere"] = rows
+    if sphere_only:
+        return out
     out["divider_ns"] = {prec: divider_ns(np.dtype(prec)) for prec in ("float64", "float32")}
     subset = sphere.normals[::8 if quick else 256]
     sub_view = sphere.view[::8 if quick else 256]
@@ -323,13 +363,62 @@ def worker(quick: bool) -> dict:
     return out
 
 
-def run_worker(bits: int, quick: bool) -> dict:
-    """:func:`worker` in a fresh process at ``bits`` (256: Numba's default features; 512: domega's)."""
+def run_worker(bits: int, quick: bool, src: str | None = None, threads: int | None = None,
+               sphere_only: bool = False) -> dict:
+    """:func:`worker` in a fresh process at ``bits`` (256: Numba's default features; 512: domega's);
+    ``src``: the ``src`` folder of another checkout of domega to time (its own kernel cache, under
+    this one's); ``threads``: NUMBA_NUM_THREADS."""
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_FEATURES", "NUMBA_CPU_NAME")}
     env["DOMEGA_VECTOR_BITS"] = str(bits)
-    cmd = [sys.executable, __file__, "--worker"] + (["--quick"] if quick else [])
+    if src is not None:
+        env["PYTHONPATH"] = str(Path(src).resolve())
+        cache = Path(os.environ.get("DOMEGA_CACHE", Path.home() / ".cache" / "domega")) / "before"
+        env["DOMEGA_CACHE"] = str(cache)
+    if threads is not None:
+        env["NUMBA_NUM_THREADS"] = str(threads)
+    cmd = [sys.executable, __file__, "--worker"] + (["--quick"] if quick else []) + (
+        ["--sphere-only"] if sphere_only else [])
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def before_after(quick: bool, src: str, rounds: int = 2) -> list[str]:
+    """Another checkout's kernels (``src``, e.g. main's) against this one's, one Numba thread each, on the
+    bench sphere, in alternating worker processes (``rounds`` each, the best CPU time kept); with the
+    pair loop's instruction counts from the machine code (:func:`inner_loop`)."""
+    import domega as here
+
+    runs = {"before": [], "after": []}
+    for _ in range(rounds):
+        runs["before"].append(run_worker(512, quick, src=src, threads=1, sphere_only=True))
+        runs["after"].append(run_worker(512, quick, src=str(Path(here.__file__).parents[1]), threads=1,
+                                        sphere_only=True))
+    out = [f"Before (`{src}`) against after (this checkout), one Numba thread (NUMBA_NUM_THREADS=1), {len(runs['after'])} "
+           "alternating worker processes each, best CPU time: CPU-seconds per pair count every pair of the bench "
+           "sphere against the 512x256 map (culled ones included). Instructions: the pair loop in the machine code "
+           "(one basic block, loop control included), per pass of `lanes` pairs.", "",
+           "| F_r in | kernel | before pairs/CPU-s | after pairs/CPU-s | after / before | before instr. / vector "
+           "| after instr. / vector | lanes | after sqrt, div / vector | load |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in runs["after"][0]["sphere"]:
+        prec, name = r["precision"], r["kernel"]
+        if name == "reference_sum_unblocked":
+            continue
+        rate = {t: max(x["pairs"] / x["cpu"] for run in runs[t] for x in run["sphere"]
+                       if x["precision"] == prec and x["kernel"] == name) for t in runs}
+        load = max(x["load"] for t in runs for run in runs[t] for x in run["sphere"])
+        ins = {t: runs[t][0][f"registers_{prec}"][name] for t in runs}
+        per = {t: ins[t].get("inner", 0) * (8 if prec == "float64" else 16) / max(1, ins[t].get("lanes", 1))
+               for t in runs}
+        label = {"reference_sum": "blocked (k-d tile copies)", STREAM: "streamed (the map in place)"}[name]
+        out.append(f"| {prec} | {label} | {rate['before']:.3g} | {rate['after']:.3g} | "
+                   f"{rate['after'] / rate['before']:.2f} | {per['before']:.1f} | {per['after']:.1f} | "
+                   f"{ins['after'].get('lanes', '?')} | {ins['after'].get('inner_sqrt', '?')}, "
+                   f"{ins['after'].get('inner_div', '?')} | {load:.2f} |")
+    out.append("")
+    out.append("(instr. / vector: the pair loop's instructions per 8 pairs in float64, per 16 in float32, the "
+               "vector width's lanes.)")
+    return out
 
 
 
@@ -377,20 +466,25 @@ def old_against_new(quick: bool, flops: int, mach: dict) -> list[str]:
                 f"{verdict} the issue's floor of {floor:.0e}; {per_cpu * 0.53 * flops / 1e9:.1f} GFLOP/s per core "
                 f"(47% of the pairs culled) against the FMA peak of {peak_core * (2 if prec == 'float32' else 1):.1f}.")
         regs = runs[new_bits][f"registers_{prec}"]["reference_sum"]
+        lanes = regs.get("lanes") or (lanes64 if prec == "float64" else 2 * lanes64)
+        per8 = regs.get("inner", 0) * (8 if prec == "float64" else 16) / lanes
         if prec == "float64":
             line += (f" Two square roots and a division per element (the lobes' count per pair) on the hardware "
                      f"divider take {dn:.2f} ns on one core (`_divider`, cache-resident, {new_bits}-bit), which would "
                      f"cap the kernel at {1 / dn:.3g}e9 evaluated pairs per core-second; it evaluates "
-                     f"{per_cpu * 0.53:.3g} per CPU-second ({100 * per_cpu * 0.53 * dn / 1e9:.0f}% of that cap), "
-                     f"because its roots are Newton steps on the FMA units (`lobes.sqrt_nr`, build.py's "
-                     f"`vector_sqrt`): its machine code has {regs.get('sqrt', '?')} vector square roots and "
-                     f"{regs.get('div', '?')} vector divisions (the division of the GGX term). What bounds it now "
-                     f"is the FMA ports: about 80 vector instructions per 8 pairs in the inner loop at 2 per cycle.")
+                     f"{per_cpu * 0.53:.3g} per CPU-second ({100 * per_cpu * 0.53 * dn / 1e9:.0f}% of that cap). "
+                     f"Of the pair's two roots one is the hardware root (`lobes.sqrt_divider`, G1's) and one "
+                     f"Newton's steps on the FMA units (`lobes.sqrt_nr`, h.w_i's, build.py's `vector_sqrt`), so "
+                     f"that the divider (one vsqrtpd and one vdivpd per vector) and the FMA ports are about equally "
+                     f"loaded (CONV-GGXPAIR): the pair loop has {regs.get('inner', '?')} instructions per "
+                     f"{lanes} pairs ({per8:.0f} per 8), {regs.get('inner_sqrt', '?')} vector square root(s) and "
+                     f"{regs.get('inner_div', '?')} vector division(s).")
         else:
             line += (f" In float32 LLVM replaces the division by a reciprocal estimate (vrcp14ps) and "
                      f"a Newton step and the roots stay on vsqrtps (Newton steps measured slower there); "
-                     f"`_divider` takes {dn:.2f} ns per element; the machine code has {regs.get('sqrt', '?')} "
-                     f"vector square roots and {regs.get('div', '?')} vector divisions.")
+                     f"`_divider` takes {dn:.2f} ns per element; the pair loop has {regs.get('inner', '?')} "
+                     f"instructions per {lanes} pairs ({per8:.0f} per 16), {regs.get('inner_sqrt', '?')} vector "
+                     f"square roots and {regs.get('inner_div', '?')} vector divisions.")
         out.append(line)
         st = rate.get((new_bits, prec, STREAM))
         if st is not None:
@@ -648,6 +742,10 @@ def main() -> None:
     ap.add_argument("--kernel", action="store_true", help="only the old-against-new section (the worker processes)")
     ap.add_argument("--stream", action="store_true", help="only the streamed-against-k-d section (one process)")
     ap.add_argument("--cube-tiles", action="store_true", help="only the cube maps' tiling section (one process)")
+    ap.add_argument("--sphere-only", action="store_true", help=argparse.SUPPRESS)  # worker: no map sizes
+    ap.add_argument("--before", metavar="SRC",
+                    help="with --kernel: also time the kernels of another checkout's src folder (e.g. main's) "
+                         "against this one's, one thread each")
     args = ap.parse_args()
     if args.cube_tiles:
         cube_section(args.quick)
@@ -656,10 +754,10 @@ def main() -> None:
         stream_section(args.quick)
         return
     if args.worker:
-        print(json.dumps(worker(args.quick)))
+        print(json.dumps(worker(args.quick, args.sphere_only)))
         return
     if args.kernel:
-        kernel_section(args.quick)
+        kernel_section(args.quick, args.before)
         return
     load0 = os.getloadavg()[0]
     c0 = time.process_time()
@@ -741,11 +839,13 @@ def main() -> None:
     kernel_section(args.quick)
 
 
-def kernel_section(quick: bool) -> None:
-    """The ``reference-kernel`` section: old against new kernel, vector width, map sizes, roofline."""
+def kernel_section(quick: bool, before: str | None = None) -> None:
+    """The ``reference-kernel`` section: old against new kernel, vector width, map sizes, roofline; with
+    ``before`` (another checkout's src folder) a before-against-after table, one thread each."""
     mach = machine_details()
     load0 = os.getloadavg()[0]
-    lines = old_against_new(quick, FLOPS, mach)
+    lines = (before_after(quick, before) + [""]) if before else []
+    lines += old_against_new(quick, FLOPS, mach)
     lines.append(f"- Load average {load0:.2f} at the start of this section, {os.getloadavg()[0]:.2f} at its end. "
                  f"Regenerate: `python bench/bench_reference.py --kernel` (or the whole bench without it).")
     write_section("reference-kernel", "Reference kernel: vector width, blocking over points, map size "

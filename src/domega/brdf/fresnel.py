@@ -87,6 +87,32 @@ def fresnel_conductor(p, o, cd):
             _conductor(p[o + 2], p[o + 5], cd))
 
 
+@njit(inline="always", cache=True, error_model="numpy")
+def fresnel_none_scaled(p, o, wr, wg, wb, cd):
+    """(wr, wg, wb) F: weights times :func:`fresnel_none` (the GGX lobe's per-point weights, CONV-GGXPAIR)."""
+    return wr, wg, wb
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def fresnel_schlick_scaled(p, o, wr, wg, wb, cd):
+    """(wr, wg, wb) times :func:`fresnel_schlick`, as w F0 + w (1 - F0) (1 - cos)^5: the products
+    w F0 and w (1 - F0) are the same for all of a point's pairs (hoisted), one FMA per channel."""
+    m = 1.0 - cd
+    m2 = m * m
+    m5 = m2 * m2 * m
+    # written as a + (w - a) m5, a = w F0, not w (F0 + (1 - F0) m5): fast-math's reassociation would
+    # factor w back out of w F0 + w (1 - F0) m5 and multiply by it per pair
+    ar, ag, ab = wr * p[o], wg * p[o + 1], wb * p[o + 2]
+    return ar + (wr - ar) * m5, ag + (wg - ag) * m5, ab + (wb - ab) * m5
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def fresnel_conductor_scaled(p, o, wr, wg, wb, cd):
+    """(wr, wg, wb) times :func:`fresnel_conductor`."""
+    fr, fg, fb = fresnel_conductor(p, o, cd)
+    return wr * fr, wg * fg, wb * fb
+
+
 # ---- enclosures over a range of h.w_i ------------------------------------------------------
 
 

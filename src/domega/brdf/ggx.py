@@ -37,7 +37,7 @@ from numba import njit
 
 from ..errors import DomegaError
 from .fresnel import FRESNEL_PARAMS, check_fresnel, conductor_minimum, fresnel_average
-from .lobes import product, scaled, sincos_turns, unit
+from .lobes import product, scaled, sincos_turns, sqrt_divider, unit
 from .model import ENERGY_ABOVE_ONE, Enclosure, Lobe, as_rgb, as_scalar, check_range, format_rgb, register_lobe
 from .sampling import rgb_mean, run_pdf, run_sample
 
@@ -65,20 +65,62 @@ def smith_lambda_ggx(alpha, c):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
+def ggx_separable_point(alpha, co):
+    """The shading point's factor of :func:`ggx_separable`: k = 2 alpha^2 G1(wo) / (4 pi co), 0 where co <= 0.
+
+    Constant over a point's pairs, so a kernel computes it once per point, and a per-channel weight
+    (ks, the Fresnel coefficients) multiplies it there, not per pair (CONV-GGXPAIR).
+    """
+    a2 = alpha * alpha
+    return a2 * 2.0 * smith_g1_ggx(alpha, co) / (math.pi * 4.0 * co) if co > 0.0 else 0.0
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_separable_pair(alpha, ci, co, cio):
+    """The pair's factor of :func:`ggx_separable`: ci q^2 / (u^2 (ci + sqrt(alpha^2 + (1 - alpha^2) ci^2))),
+    q = 2 + 2 cio, u = (ci + co)^2 (alpha^2 - 1) + q; 0 unless ci > 0 and co > 0 (CONV-GGXPAIR).
+
+    One square root and one division, no normalised half vector and no constant factor:
+    D = alpha^2 q^2 / (pi u^2), G1(ci) = 2 ci / (ci + sqrt(...)), and the rest is
+    :func:`ggx_separable_point`'s.
+    """
+    a2 = alpha * alpha
+    q = 2.0 + 2.0 * cio
+    u = (ci + co) * (ci + co) * (a2 - 1.0) + q
+    s = ci * q * q / (u * u * (ci + sqrt_divider(a2 + (1.0 - a2) * ci * ci)))
+    return s if (ci > 0.0 and co > 0.0) else 0.0
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def ggx_separable(alpha, ci, co, cio):
     """D G1(wi) G1(wo) / (4 co): GGX reflection with F = 1, cosine folded in, Mitsuba's G.
 
     Written with one square root and one division per pair: with q = 2 + 2 cio = |wi + wo|^2,
     (n.h)^2 = (ci + co)^2 / q, so D = alpha^2 q^2 / (pi u^2) with u = (ci + co)^2 (alpha^2 - 1) + q,
     and G1(ci) = 2 ci / (ci + sqrt(alpha^2 + (1 - alpha^2) ci^2)). Equal to
-    ggx_d(alpha, n.h) * smith_g1_ggx(alpha, ci) * smith_g1_ggx(alpha, co) / (4 co).
+    ggx_d(alpha, n.h) * smith_g1_ggx(alpha, ci) * smith_g1_ggx(alpha, co) / (4 co); the product of
+    :func:`ggx_separable_point` and :func:`ggx_separable_pair` (CONV-GGXPAIR).
     """
+    return ggx_separable_point(alpha, co) * ggx_separable_pair(alpha, ci, co, cio)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_correlated_point(alpha, co):
+    """The shading point's factors of :func:`ggx_correlated`: (k, l) = (2 alpha^2 / (4 pi co),
+    1 + 2 Lambda(wo)), (0, 1) where co <= 0 (CONV-GGXPAIR)."""
+    if co > 0.0:
+        return alpha * alpha * 2.0 / (math.pi * 4.0 * co), 1.0 + 2.0 * smith_lambda_ggx(alpha, co)
+    return 0.0, 1.0
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def ggx_correlated_pair(alpha, lam, ci, co, cio):
+    """The pair's factor of :func:`ggx_correlated`: ci q^2 / (u^2 (ci l + sqrt(ci^2 + alpha^2 (1 - ci^2)))),
+    l = 1 + 2 Lambda(wo) (:func:`ggx_correlated_point`); 0 unless ci > 0 and co > 0."""
     a2 = alpha * alpha
     q = 2.0 + 2.0 * cio
     u = (ci + co) * (ci + co) * (a2 - 1.0) + q
-    g1o = smith_g1_ggx(alpha, co)  # loop-invariant per shading point
-    den = math.pi * u * u * (ci + math.sqrt(a2 + (1.0 - a2) * ci * ci)) * (4.0 * co)
-    s = a2 * q * q * 2.0 * ci * g1o / den
+    s = ci * q * q / (u * u * (ci * lam + sqrt_divider(ci * ci + a2 * (1.0 - ci * ci))))
     return s if (ci > 0.0 and co > 0.0) else 0.0
 
 
@@ -88,14 +130,10 @@ def ggx_correlated(alpha, ci, co, cio):
 
     With Lambda(ci) = (sqrt(ci^2 + alpha^2 (1 - ci^2)) / ci - 1) / 2,
     G2 = 2 ci / (ci (1 + 2 Lambda(wo)) + sqrt(ci^2 + alpha^2 (1 - ci^2))); D as in ggx_separable.
+    The product of :func:`ggx_correlated_point`'s k and :func:`ggx_correlated_pair` (CONV-GGXPAIR).
     """
-    a2 = alpha * alpha
-    q = 2.0 + 2.0 * cio
-    u = (ci + co) * (ci + co) * (a2 - 1.0) + q
-    lo = smith_lambda_ggx(alpha, co)  # loop-invariant per shading point
-    den = math.pi * u * u * (ci * (1.0 + 2.0 * lo) + math.sqrt(ci * ci + a2 * (1.0 - ci * ci))) * (4.0 * co)
-    s = a2 * q * q * 2.0 * ci / den
-    return s if (ci > 0.0 and co > 0.0) else 0.0
+    k, lam = ggx_correlated_point(alpha, co)
+    return k * ggx_correlated_pair(alpha, lam, ci, co, cio)
 
 
 # ---- D and G1 over arrays, for the sampler's density --------------------------------------------
@@ -329,16 +367,24 @@ class GGX(Lobe):
     # ---- evaluation: ks F D G / (4 co) -------------------------------------------------------
 
     def emit(self, name, offset):
+        # ks F D G / (4 co) as k(co) ks F(h.w_i) s(ci, co, cio) (CONV-GGXPAIR): the point's factor k and
+        # the per-channel weights k ks and k ks F0, k ks (1 - F0) are loop-invariant in a kernel's pair
+        # loop (hoisted), so a pair pays for s, F's one power and one product per channel.
         g = _SMITH[self.smith]
-        f = f"fresnel_{self.fresnel}"
-        imports = [f"from domega.brdf.ggx import {g}", f"from domega.brdf.fresnel import {f}",
+        f = f"fresnel_{self.fresnel}_scaled"
+        imports = [f"from domega.brdf.ggx import {g}_point, {g}_pair", f"from domega.brdf.fresnel import {f}",
                    "from domega.brdf.lobes import half_cos"]
         o = offset
+        if self.smith == "separable":
+            head = (f"    k = {g}_point(p[{o}], co)\n"
+                    f"    s = {g}_pair(p[{o}], ci, co, cio)\n")
+        else:
+            head = (f"    k, lam = {g}_point(p[{o}], co)\n"
+                    f"    s = {g}_pair(p[{o}], lam, ci, co, cio)\n")
         src = (
-            f"def {name}(p, ci, co, cio):\n"
-            f"    s = {g}(p[{o}], ci, co, cio)\n"
-            f"    fr, fg, fb = {f}(p, {o + 4}, half_cos(cio))\n"
-            f"    return s * p[{o + 1}] * fr, s * p[{o + 2}] * fg, s * p[{o + 3}] * fb\n"
+            f"def {name}(p, ci, co, cio):\n" + head +
+            f"    fr, fg, fb = {f}(p, {o + 4}, k * p[{o + 1}], k * p[{o + 2}], k * p[{o + 3}], half_cos(cio))\n"
+            f"    return s * fr, s * fg, s * fb\n"
         )
         return imports, src
 

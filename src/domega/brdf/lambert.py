@@ -25,8 +25,9 @@ from .sampling import TWO_PI, rgb_mean, run_pdf, run_sample
 @njit(inline="always", cache=True, error_model="numpy")
 def lambert(p, o, ci, co, cio):
     """rho / pi * ci; parameters rho_r, rho_g, rho_b."""
-    s = ci * INV_PI if (ci > 0.0 and co > 0.0) else 0.0
-    return p[o] * s, p[o + 1] * s, p[o + 2] * s
+    # rho / pi is the same for all pairs (hoisted by the kernels): one product per channel
+    c = ci if (ci > 0.0 and co > 0.0) else 0.0
+    return (p[o] * INV_PI) * c, (p[o + 1] * INV_PI) * c, (p[o + 2] * INV_PI) * c
 
 
 @njit(inline="always", cache=True, error_model="numpy")

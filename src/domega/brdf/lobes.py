@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic, overload
@@ -92,6 +93,20 @@ def _sqrt_nr_impl(x):
         return x * (y * (1.5 - h * y * y))
 
     return newton
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def sqrt_divider(x):
+    """sqrt(x) on the hardware root (vsqrtpd) in every kernel: the vectorized float64 kernels'
+    rewrite (``vector_sqrt``) turns ``math.sqrt`` into :func:`sqrt_nr` and leaves this one alone.
+
+    A lobe whose pair loop takes two roots and a division (GGX with Fresnel) balances the two
+    resources best with one root here and one on the FMA units: the division and one vsqrtpd keep
+    the divider busy for about as long as the FMA ports take for the rest of the pair, where two
+    Newton roots left the divider idle and the ports the bottleneck (1.26x the pairs per CPU-second
+    in float64, docs/BENCHMARKS.md "Reference kernel"). Exact (IEEE) in either precision.
+    """
+    return np.sqrt(x)
 
 
 @njit(inline="always", cache=True, error_model="numpy")
