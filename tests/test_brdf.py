@@ -407,3 +407,91 @@ def test_sincos_turns_is_cos_and_sin_of_the_turn():
     c, s = both(t)
     np.testing.assert_allclose(c, np.cos(2 * np.pi * t), rtol=0, atol=SINCOS_ATOL)
     np.testing.assert_allclose(s, np.sin(2 * np.pi * t), rtol=0, atol=SINCOS_ATOL)
+
+
+#: the GGX lobe's point-and-pair split (CONV-GGXPAIR) against D G / (4 co) from the half vector, relative;
+#: at the peak the twin's 1 + (n.h)^2 (alpha^2 - 1) ~ alpha^2 cancels, so its own rounding grows like 1 / alpha^2
+GGX_SPLIT_RTOL = 1e-13
+GGX_SPLIT_PEAK = 2e-15
+
+
+@pytest.mark.parametrize("smith", ["separable", "correlated"])
+def test_ggx_point_and_pair_factors_are_d_g_over_four_co(smith):
+    """k(co) s(ci, co, cio) against the textbook product over the normalised half vector: D(n.h) G1(ci)
+    G1(co) / (4 co), or D G2 / (4 co) with G2 = 1 / (1 + Lambda(ci) + Lambda(co)); 0 below either horizon."""
+    from numba import njit
+
+    from domega.brdf import ggx
+
+    point, pair = getattr(ggx, f"ggx_{smith}_point"), getattr(ggx, f"ggx_{smith}_pair")
+
+    @njit
+    def split(alpha, ci, co, cio):
+        out = np.empty(ci.size)
+        for i in range(ci.size):
+            if smith == "separable":
+                out[i] = point(alpha, co[i]) * pair(alpha, ci[i], co[i], cio[i])
+            else:
+                k, lam = point(alpha, co[i])
+                out[i] = k * pair(alpha, lam, ci[i], co[i], cio[i])
+        return out
+
+    rng = np.random.default_rng(11)
+    m = 4000
+    n = np.array([0.0, 0.0, 1.0])
+    wi, wo = rng.normal(size=(m, 3)), rng.normal(size=(m, 3))
+    wi /= np.linalg.norm(wi, axis=1, keepdims=True)
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    ci, co, cio = wi @ n, wo @ n, np.einsum("ij,ij->i", wi, wo)
+    for alpha in (0.05, 0.2, 0.7, 1.0):
+        got = split(alpha, ci, co, cio)
+        h = wi + wo
+        nh = (h @ n) / np.linalg.norm(h, axis=1)
+        a2 = alpha * alpha
+        d = a2 / (np.pi * (nh * nh * (a2 - 1.0) + 1.0) ** 2)
+        up = (ci > 0) & (co > 0)
+        c_i, c_o = np.where(up, ci, 1.0), np.where(up, co, 1.0)
+        if smith == "separable":
+            g1 = lambda c: 2.0 * c / (c + np.sqrt(a2 + (1.0 - a2) * c * c))  # noqa: E731
+            g = g1(c_i) * g1(c_o)
+        else:
+            lam = lambda c: 0.5 * (np.sqrt(1.0 + a2 * (1.0 - c * c) / (c * c)) - 1.0)  # noqa: E731
+            g = 1.0 / (1.0 + lam(c_i) + lam(c_o))
+        want = np.where(up, d * g / (4.0 * c_o), 0.0)
+        np.testing.assert_allclose(got, want, rtol=max(GGX_SPLIT_RTOL, GGX_SPLIT_PEAK / a2), atol=0)
+        assert np.all(got[~up] == 0.0) and np.count_nonzero(got) == np.count_nonzero(up)
+
+
+def test_scaled_fresnel_is_the_weight_times_fresnel():
+    """fresnel_X_scaled(p, o, w, cd) = w F(cd) per channel (the GGX lobe's weights, CONV-GGXPAIR)."""
+    from numba import njit
+
+    from domega.brdf import fresnel
+
+    p = np.array([0.04, 0.5, 0.95, 0.2, 0.9, 1.1, 3.9, 2.4, 2.2])
+    cd = np.linspace(0.0, 1.0, 257)
+    for name, o in (("none", 0), ("schlick", 0), ("conductor", 3)):
+        plain, scaled = getattr(fresnel, f"fresnel_{name}"), getattr(fresnel, f"fresnel_{name}_scaled")
+
+        @njit
+        def both(p, cd):
+            a, b = np.empty((cd.size, 3)), np.empty((cd.size, 3))
+            for i in range(cd.size):
+                a[i, 0], a[i, 1], a[i, 2] = plain(p, o, cd[i])
+                b[i, 0], b[i, 1], b[i, 2] = scaled(p, o, 0.3, 2.0, 7.0, cd[i])
+            return a, b
+
+        f, fw = both(p, cd)
+        np.testing.assert_allclose(fw, f * np.array([0.3, 2.0, 7.0]), rtol=1e-15, atol=1e-16)
+
+
+def test_sqrt_divider_is_left_alone_by_the_vector_sqrt_rewrite():
+    """The vectorized float64 kernels' rewrite turns math.sqrt into sqrt_nr and keeps sqrt_divider (the
+    hardware root) as it is (CONV-GGXPAIR: one root of each kind per GGX pair)."""
+    import inspect
+
+    from domega.brdf import ggx
+    from domega.estimator.build import vector_sqrt_source
+
+    text = vector_sqrt_source(inspect.getsource(ggx), package="domega.brdf")
+    assert "sqrt_divider(a2 + (1.0 - a2) * ci * ci)" in text and "_sqrt_nr(" in text
