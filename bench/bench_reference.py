@@ -192,39 +192,51 @@ def register_counts(dispatcher, *args) -> dict:
 
 
 def inner_loop(asm: str) -> dict:
-    """The pair loop in the machine code: the loop of one basic block (a label, no label inside, a jump back
-    to it) with the most vector multiplications and FMAs. Its instructions (``inner``, all of them, loop control
-    included), those on vector registers (``inner_vector``), its vector square roots and divisions, and the
-    pairs one pass of it takes (``lanes``: the loads of one direction array's vectors times their lanes)."""
-    lines = asm.splitlines()
-    labels, best = {}, None
-    for i, line in enumerate(lines):
+    """The pair loop in the machine code, and the tile unrolled whole where there is one.
+
+    Basic blocks are split at labels and after jumps. The pair loop is the block that jumps back to its
+    own label with the most vector multiplications and FMAs: its instructions (``inner``, loop control
+    included), those on vector registers (``inner_vector``), its vector square roots and divisions, and
+    the pairs one pass takes (``lanes``: the indexed vector loads of the three direction arrays, a third
+    of them, times a vector's lanes). Where a straight-line block computes more (a tile of ``TILE_CELLS``
+    cells, its loop unrolled whole since its trip count is a constant), ``tile_block`` is its instruction
+    count: a whole tile of TILE cells for one point, its set-up and its three sums included."""
+    lines = [x.strip() for x in asm.splitlines()]
+    blocks, cur, label = [], [], None
+    for line in lines:
         m = re.match(r"^(\.LBB\d+_\d+):", line)
         if m:
-            labels[m.group(1)] = i
-        m = re.match(r"^\s*j\w+\s+(\.LBB\d+_\d+)", line)
-        if m and m.group(1) in labels:
-            body = [x.strip() for x in lines[labels[m.group(1)] + 1:i + 1]]
-            if any(x.startswith(".LBB") for x in body):
-                continue
-            body = [x for x in body if x and not x.startswith((".", "#"))]
-            vec = [x for x in body if re.search(r"%[zy]mm", x)]
-            arith = sum(1 for x in vec if x.startswith(("vfm", "vfnm", "vmul")))  # the staging loops move, the pair loop computes
-            if best is None or arith > best[2]:
-                best = (body, vec, arith)
-    if best is None:
+            blocks.append((label, cur))
+            cur, label = [], m.group(1)
+            continue
+        if not line or line.startswith((".", "#")):
+            continue
+        cur.append(line)
+        if re.match(r"^j\w+\s", line):
+            blocks.append((label, cur))
+            cur, label = [], None
+    blocks.append((label, cur))
+
+    def arith(body):
+        return sum(1 for x in body if re.search(r"%[zy]mm", x) and x.startswith(("vfm", "vfnm", "vmul")))
+
+    loops = [body for label, body in blocks if label and body and re.match(rf"^j\w+\s+{re.escape(label)}$", body[-1])]
+    if not loops:
         return {}
-    body, vec, _ = best
+    body = max(loops, key=arith)
+    vec = [x for x in body if re.search(r"%[zy]mm", x)]
     wide = "zmm" if any("%zmm" in x for x in vec) else "ymm"
     double = sum("pd" in x.split()[0] for x in vec) >= sum("ps" in x.split()[0] for x in vec)
     per_vector = (512 if wide == "zmm" else 256) // (64 if double else 32)
-    # the vectors of pairs per pass: full-width loads of a cell array are the three direction arrays'
-    # (and the R arrays' as FMA memory operands): count the plain vector loads, a third of them per array
-    loads = sum(1 for x in vec if re.match(r"vmovup[sd]\s+(-?\d*)\(%r\w+,%r\w+,[48]\)", x))
-    step = max(1, loads // 3)
-    return {"inner": len(body), "inner_vector": len(vec), "lanes": per_vector * step,
-            "inner_sqrt": sum(1 for x in vec if x.startswith(("vsqrtpd", "vsqrtps"))),
-            "inner_div": sum(1 for x in vec if x.startswith(("vdivpd", "vdivps"))), "width": wide}
+    loads = sum(1 for x in vec if re.match(r"vmovup[sd]\s+-?\d*\(%r\w+,%r\w+,[48]\),\s*%[zy]mm", x))
+    out = {"inner": len(body), "inner_vector": len(vec), "lanes": per_vector * max(1, loads // 3),
+           "inner_sqrt": sum(1 for x in vec if x.startswith(("vsqrtpd", "vsqrtps"))),
+           "inner_div": sum(1 for x in vec if x.startswith(("vdivpd", "vdivps"))), "width": wide,
+           "vector_lanes": per_vector}
+    straight = max((b for _, b in blocks), key=arith)
+    if arith(straight) > arith(body):
+        out["tile_block"] = len(straight)
+    return out
 
 
 @njit(cache=True, fastmath={"reassoc", "contract", "nsz", "arcp", "nnan", "ninf"}, error_model="numpy")
@@ -398,7 +410,7 @@ def before_after(quick: bool, src: str, rounds: int = 2) -> list[str]:
            "sphere against the 512x256 map (culled ones included). Instructions: the pair loop in the machine code "
            "(one basic block, loop control included), per pass of `lanes` pairs.", "",
            "| F_r in | kernel | before pairs/CPU-s | after pairs/CPU-s | after / before | before instr. / vector "
-           "| after instr. / vector | lanes | after sqrt, div / vector | load |",
+           "| after instr. / vector | after, the tile unrolled, per vector | after sqrt, div / vector | load |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs["after"][0]["sphere"]:
         prec, name = r["precision"], r["kernel"]
@@ -410,14 +422,17 @@ def before_after(quick: bool, src: str, rounds: int = 2) -> list[str]:
         ins = {t: runs[t][0][f"registers_{prec}"][name] for t in runs}
         per = {t: ins[t].get("inner", 0) * (8 if prec == "float64" else 16) / max(1, ins[t].get("lanes", 1))
                for t in runs}
+        whole = {t: (f"{ins[t]['tile_block'] * (8 if prec == 'float64' else 16) / TILE:.0f}" if "tile_block" in ins[t]
+                     else "-") for t in runs}
         label = {"reference_sum": "blocked (k-d tile copies)", STREAM: "streamed (the map in place)"}[name]
         out.append(f"| {prec} | {label} | {rate['before']:.3g} | {rate['after']:.3g} | "
                    f"{rate['after'] / rate['before']:.2f} | {per['before']:.1f} | {per['after']:.1f} | "
-                   f"{ins['after'].get('lanes', '?')} | {ins['after'].get('inner_sqrt', '?')}, "
+                   f"{whole['after']} | {ins['after'].get('inner_sqrt', '?')}, "
                    f"{ins['after'].get('inner_div', '?')} | {load:.2f} |")
     out.append("")
     out.append("(instr. / vector: the pair loop's instructions per 8 pairs in float64, per 16 in float32, the "
-               "vector width's lanes.)")
+               "vector width's lanes; the tile unrolled: a whole tile of 64 cells for one point, its set-up and its "
+               "three sums included, per vector, where LLVM unrolls the constant trip count `TILE_CELLS`.)")
     return out
 
 

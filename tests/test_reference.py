@@ -400,3 +400,26 @@ def test_float32_quadrature_gives_the_sums_of_its_values(spec):
     want = reference(widened, parse_brdf(spec), points).radiance
     rtol = BLOCKED_RTOL["float64"]
     np.testing.assert_allclose(got, want, rtol=rtol, atol=rtol * np.abs(want).max())
+
+
+def test_the_templates_tile_constant_is_the_tile_size():
+    """templates/reference.py's TILE_CELLS (the pair loop's compile-time trip count) is the tile size the
+    estimator passes; a tile of another size still runs (the loop with a run-time count)."""
+    from domega.estimator.build import kernels
+    from domega.estimator.reference import TILE, tiled
+
+    brdf = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
+    k = kernels(brdf)
+    assert k.TILE_CELLS == TILE
+    env = EnvironmentMap(LatLong(32, 16), np.random.default_rng(42).random((512, 3)))
+    quad = quadrature(env, "box").as_arrays()
+    points = random_points(seed=43, count=40, above=True)
+    cos_o = np.einsum("pc,pc->p", points.normals, points.view)
+    sums = {}
+    for size in (TILE, 32):
+        d, e, axis, sin = tiled(quad, size, np.float64)
+        out = np.zeros((points.size, 3))
+        k.reference_sum(brdf.params(), points.normals, points.view, cos_o, *d, *e, axis, sin, size, 0.0, out)
+        sums[size] = out
+    np.testing.assert_allclose(sums[32], sums[TILE], rtol=BLOCKED_RTOL["float64"],
+                               atol=BLOCKED_RTOL["float64"] * np.abs(sums[TILE]).max())

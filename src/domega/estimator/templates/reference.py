@@ -32,14 +32,17 @@ from domega.estimator.templates._placeholders import brdf
 _FASTMATH = {"reassoc", "contract", "nsz", "arcp", "nnan", "ninf"}
 
 
+#: the cells of a tile, ``domega.estimator.reference.TILE`` (tests/test_reference.py checks they agree):
+#: the pair loop of a tile of this size has a trip count known at compile time
+TILE_CELLS = 64
+
+
 @njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
-def _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero):
-    """sum_j e[j] F_r(w_o, d[j], n) over one tile's ``tile_size`` directions (x, y, z) and R^Delta
-    (r_, g_, b_), from ``zero`` (the evaluation precision): the one inner loop of every sum here."""
+def _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, count, zero):
     tr = zero
     tg = zero
     tb = zero
-    for j in range(tile_size):
+    for j in range(count):
         ci = nx * x[j] + ny * y[j] + nz * z[j]
         cio = ox * x[j] + oy * y[j] + oz * z[j]
         fr, fg, fb = brdf(p, ci, co, cio)
@@ -47,6 +50,22 @@ def _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, z
         tg += g_[j] * fg
         tb += b_[j] * fb
     return tr, tg, tb
+
+
+@njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero):
+    """sum_j e[j] F_r(w_o, d[j], n) over one tile's ``tile_size`` directions (x, y, z) and R^Delta
+    (r_, g_, b_), from ``zero`` (the evaluation precision): the one inner loop of every sum here.
+
+    A tile of ``TILE_CELLS`` (every caller's) runs a copy of the loop whose trip count is that
+    constant: LLVM then vectorizes it with no remainder loops, whose set-up (scalar copies of the
+    point's constants kept live, spilled and reloaded per tile and point) cost about 15% of the
+    float32 kernel's time (docs/BENCHMARKS.md, "Reference kernel"). The terms and their order are
+    the same either way.
+    """
+    if tile_size == TILE_CELLS:
+        return _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, TILE_CELLS, zero)
+    return _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
