@@ -53,19 +53,35 @@ def _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, count, zero):
 
 
 @njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
-def _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero):
-    """sum_j e[j] F_r(w_o, d[j], n) over one tile's ``tile_size`` directions (x, y, z) and R^Delta
-    (r_, g_, b_), from ``zero`` (the evaluation precision): the one inner loop of every sum here.
+def _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, count, zero):
+    """sum_j e[j] F_r(w_o, d[j], n) over ``count`` directions (x, y, z) and R^Delta (r_, g_, b_), from
+    ``zero`` (the evaluation precision): the one inner loop of every sum here.
 
-    A tile of ``TILE_CELLS`` (every caller's) runs a copy of the loop whose trip count is that
-    constant: LLVM then vectorizes it with no remainder loops, whose set-up (scalar copies of the
-    point's constants kept live, spilled and reloaded per tile and point) cost about 15% of the
-    float32 kernel's time (docs/BENCHMARKS.md, "Reference kernel"). The terms and their order are
-    the same either way.
+    ``count`` is a tile's cells or a pair of tiles' (:func:`_span`); for TILE_CELLS and 2 TILE_CELLS
+    (every caller's) the loop is a copy whose trip count is that constant: LLVM then vectorizes it
+    with no remainder loops, whose set-up (scalar copies of the point's constants kept live, spilled
+    and reloaded per tile and point) is part of what a tile costs apart from its pairs. The terms
+    and their order are the same in every copy.
     """
-    if tile_size == TILE_CELLS:
+    if count == 2 * TILE_CELLS:
+        return _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, 2 * TILE_CELLS, zero)
+    if count == TILE_CELLS:
         return _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, TILE_CELLS, zero)
-    return _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
+    return _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, count, zero)
+
+
+@njit(inline="always", cache=True, error_model="numpy")
+def _span(see0, see1, tile_size):
+    """(first cell, cells) of a pair of consecutive tiles that a point sums in one loop: both tiles
+    when it sees both, else the one it sees. A pair is summed from zero in the evaluation precision
+    (so the per-tile-and-point work, the loop's set-up and its three sums, is paid once for 128
+    cells, not twice for 64), the pairs' sums in float64; which tiles pair up depends on the tile
+    index only, so every point's sum is a fixed sequence whatever its block or thread."""
+    if see0 and see1:
+        return 0, 2 * tile_size
+    if see0:
+        return 0, tile_size
+    return tile_size, tile_size
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
@@ -80,15 +96,20 @@ def _point_sum(p, nx, ny, nz, ox, oy, oz, co, dx, dy, dz, er, eg, eb, tile_axis,
     ab = 0.0
     if co <= 0.0:  # lobes vanish when w_o is below the horizon
         return ar, ag, ab
-    for t in range(tile_axis.shape[0]):
+    count = tile_axis.shape[0]
+    for t in range(0, count, 2):
         # Skip a tile wholly below the horizon of n: every lobe is exactly zero there.
-        if nx * tile_axis[t, 0] + ny * tile_axis[t, 1] + nz * tile_axis[t, 2] < -tile_sin[t]:
+        see0 = nx * tile_axis[t, 0] + ny * tile_axis[t, 1] + nz * tile_axis[t, 2] >= -tile_sin[t]
+        see1 = t + 1 < count and (nx * tile_axis[t + 1, 0] + ny * tile_axis[t + 1, 1] + nz * tile_axis[t + 1, 2]
+                                  >= -tile_sin[t + 1])
+        if not (see0 or see1):
             continue
+        off, cells = _span(see0, see1, tile_size)
         # Fixed-length slices let LLVM vectorize the inner loop.
-        b = t * tile_size
-        x, y, z = dx[b:b + tile_size], dy[b:b + tile_size], dz[b:b + tile_size]
-        r_, g_, b_ = er[b:b + tile_size], eg[b:b + tile_size], eb[b:b + tile_size]
-        tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
+        b = t * tile_size + off
+        x, y, z = dx[b:b + cells], dy[b:b + cells], dz[b:b + cells]
+        r_, g_, b_ = er[b:b + cells], eg[b:b + cells], eb[b:b + cells]
+        tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, cells, zero)
         ar += tr
         ag += tg
         ab += tb
@@ -108,20 +129,29 @@ def _block_sum(p, n, wo, cos_o, s0, s1, dx, dy, dz, er, eg, eb, tile_axis, tile_
     """
     m = s1 - s0
     acc = np.zeros((m, 3))
-    for t in range(tile_axis.shape[0]):
+    count = tile_axis.shape[0]
+    for t in range(0, count, 2):  # pairs of tiles (:func:`_span`)
         ax, ay, az, lim = tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t]
-        b = t * tile_size
-        x, y, z = dx[b:b + tile_size], dy[b:b + tile_size], dz[b:b + tile_size]
-        r_, g_, b_ = er[b:b + tile_size], eg[b:b + tile_size], eb[b:b + tile_size]
+        two = t + 1 < count
+        u = t + 1 if two else t
+        bx, by, bz, blim = tile_axis[u, 0], tile_axis[u, 1], tile_axis[u, 2], -tile_sin[u]
         for i in range(m):
             s = s0 + i
             co = cos_o[s]
-            nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
-            # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
-            if co <= 0.0 or nx * ax + ny * ay + nz * az < lim:
+            if co <= 0.0:  # w_o below the horizon: all lobes vanish
                 continue
+            nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
+            # a tile wholly below the horizon of n is skipped
+            see0 = nx * ax + ny * ay + nz * az >= lim
+            see1 = two and nx * bx + ny * by + nz * bz >= blim
+            if not (see0 or see1):
+                continue
+            off, cells = _span(see0, see1, tile_size)
+            b = t * tile_size + off
+            x, y, z = dx[b:b + cells], dy[b:b + cells], dz[b:b + cells]
+            r_, g_, b_ = er[b:b + cells], eg[b:b + cells], eb[b:b + cells]
             ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
-            tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
+            tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, cells, zero)
             acc[i, 0] += tr
             acc[i, 1] += tg
             acc[i, 2] += tb
@@ -186,16 +216,20 @@ def _block_sees(n, cos_o, s0, m, ax, ay, az, lim, sees):
 
 
 @njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
-def _block_terms(p, n, wo, cos_o, s0, m, sees, x, y, z, r_, g_, b_, tile_size, zero, acc):
-    """acc[i] += the staged tile's sum for every point s0 + i that sees it (:func:`_tile_terms`)."""
+def _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile_size, zero, acc):
+    """acc[i] += the staged pair of tiles' sum for every point s0 + i that sees either (:func:`_span`,
+    :func:`_tile_terms`); the buffers hold the first tile's cells, then the second's."""
     for i in range(m):
-        if not sees[i]:
+        if not (sees0[i] or sees1[i]):
             continue
         s = s0 + i
         co = cos_o[s]
         nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
         ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
-        tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, tile_size, zero)
+        off, cells = _span(sees0[i], sees1[i], tile_size)
+        tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x[off:off + cells], y[off:off + cells],
+                                 z[off:off + cells], r_[off:off + cells], g_[off:off + cells], b_[off:off + cells],
+                                 cells, zero)
         acc[i, 0] += tr
         acc[i, 1] += tg
         acc[i, 2] += tb
@@ -207,25 +241,38 @@ def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_
     """out[s] for the points s0 .. s1 - 1 over the map's tiles, each tile staged once for the block.
 
     Per point: the tiles in index order, a tile skipped when wholly below its horizon (as in
-    :func:`_block_sum`), each tile's terms summed by the same loop over ``tile_size`` staged cells
-    (from ``zero``), the tile sums accumulated in float64.
+    :func:`_block_sum`), consecutive pairs of tiles summed by the same loop over their staged cells
+    (from ``zero``, :func:`_span`), the pairs' sums accumulated in float64.
     """
     m = s1 - s0
     acc = np.zeros((m, 3))
-    sees = np.zeros(m, dtype=np.bool_)
-    x = np.empty(tile_size, dtype=p.dtype)
-    y = np.empty(tile_size, dtype=p.dtype)
-    z = np.empty(tile_size, dtype=p.dtype)
-    r_ = np.empty(tile_size, dtype=p.dtype)
-    g_ = np.empty(tile_size, dtype=p.dtype)
-    b_ = np.empty(tile_size, dtype=p.dtype)
-    for t in range(tile_axis.shape[0]):
+    sees0 = np.zeros(m, dtype=np.bool_)
+    sees1 = np.zeros(m, dtype=np.bool_)
+    x = np.empty(2 * tile_size, dtype=p.dtype)
+    y = np.empty(2 * tile_size, dtype=p.dtype)
+    z = np.empty(2 * tile_size, dtype=p.dtype)
+    r_ = np.empty(2 * tile_size, dtype=p.dtype)
+    g_ = np.empty(2 * tile_size, dtype=p.dtype)
+    b_ = np.empty(2 * tile_size, dtype=p.dtype)
+    h = tile_size
+    count = tile_axis.shape[0]
+    for t in range(0, count, 2):
         # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
-        if not _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees):
-            continue
-        _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t, 0], tiles[t, 1], tiles[t, 2],
-               tiles[t, 3], x, y, z, r_, g_, b_)
-        _block_terms(p, n, wo, cos_o, s0, m, sees, x, y, z, r_, g_, b_, tile_size, zero, acc)
+        any0 = _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees0)
+        any1 = False
+        if t + 1 < count:
+            any1 = _block_sees(n, cos_o, s0, m, tile_axis[t + 1, 0], tile_axis[t + 1, 1], tile_axis[t + 1, 2],
+                               -tile_sin[t + 1], sees1)
+        else:
+            sees1[:] = False
+        if any0:
+            _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t, 0], tiles[t, 1], tiles[t, 2],
+                   tiles[t, 3], x[:h], y[:h], z[:h], r_[:h], g_[:h], b_[:h])
+        if any1:
+            _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t + 1, 0], tiles[t + 1, 1],
+                   tiles[t + 1, 2], tiles[t + 1, 3], x[h:], y[h:], z[h:], r_[h:], g_[h:], b_[h:])
+        if any0 or any1:
+            _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile_size, zero, acc)
     for i in range(m):
         out[s0 + i, 0] = acc[i, 0]
         out[s0 + i, 1] = acc[i, 1]
@@ -236,22 +283,37 @@ def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_
 def _stream_block_bilinear(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu,
                            fu, dphi, rot, turned, tiles, tile_axis, tile_sin, tile_size, zero, out):
     """:func:`_stream_block` over the sub-cells of the bilinear reading (:func:`_stage_bilinear`): the
-    same tiles-by-points loop, the same visibility test and inner loop, another staging."""
+    same tiles-by-points loop, the same visibility test, pairs of tiles and inner loop, another staging."""
     m = s1 - s0
     acc = np.zeros((m, 3))
-    sees = np.zeros(m, dtype=np.bool_)
-    x = np.empty(tile_size, dtype=p.dtype)
-    y = np.empty(tile_size, dtype=p.dtype)
-    z = np.empty(tile_size, dtype=p.dtype)
-    r_ = np.empty(tile_size, dtype=p.dtype)
-    g_ = np.empty(tile_size, dtype=p.dtype)
-    b_ = np.empty(tile_size, dtype=p.dtype)
-    for t in range(tile_axis.shape[0]):
-        if not _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees):
-            continue
-        _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
-                        tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3], x, y, z, r_, g_, b_)
-        _block_terms(p, n, wo, cos_o, s0, m, sees, x, y, z, r_, g_, b_, tile_size, zero, acc)
+    sees0 = np.zeros(m, dtype=np.bool_)
+    sees1 = np.zeros(m, dtype=np.bool_)
+    x = np.empty(2 * tile_size, dtype=p.dtype)
+    y = np.empty(2 * tile_size, dtype=p.dtype)
+    z = np.empty(2 * tile_size, dtype=p.dtype)
+    r_ = np.empty(2 * tile_size, dtype=p.dtype)
+    g_ = np.empty(2 * tile_size, dtype=p.dtype)
+    b_ = np.empty(2 * tile_size, dtype=p.dtype)
+    h = tile_size
+    count = tile_axis.shape[0]
+    for t in range(0, count, 2):
+        any0 = _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees0)
+        any1 = False
+        if t + 1 < count:
+            any1 = _block_sees(n, cos_o, s0, m, tile_axis[t + 1, 0], tile_axis[t + 1, 1], tile_axis[t + 1, 2],
+                               -tile_sin[t + 1], sees1)
+        else:
+            sees1[:] = False
+        if any0:
+            _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
+                            tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3], x[:h], y[:h], z[:h], r_[:h], g_[:h],
+                            b_[:h])
+        if any1:
+            _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
+                            tiles[t + 1, 0], tiles[t + 1, 1], tiles[t + 1, 2], tiles[t + 1, 3], x[h:], y[h:], z[h:],
+                            r_[h:], g_[h:], b_[h:])
+        if any0 or any1:
+            _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile_size, zero, acc)
     for i in range(m):
         out[s0 + i, 0] = acc[i, 0]
         out[s0 + i, 1] = acc[i, 1]
