@@ -6,8 +6,14 @@ import of the placeholder ``brdf`` and puts the generated definition of ``brdf(p
 cache, where Numba caches the compiled code on disk. The kernels take arrays and scalars only.
 
 Determinism: every shading point is summed by one thread in a fixed order, so results do not
-depend on the number of threads. Each tile of cells is summed in the type F_r is evaluated in
-(float64, or float32 for the float32 kernel) and the tile sums in float64.
+depend on the number of threads. Each pair of consecutive tiles (tiles 2u and 2u + 1, or the one
+of them a point sees, :func:`_span`) is summed in the type F_r is evaluated in (float64, or float32
+for the float32 kernel) and those sums in float64.
+
+The pair loop (docs/conventions.md CONV-GGXPAIR, docs/BENCHMARKS.md "Reference kernel"): the lobes'
+per-point constants are loop-invariant and hoisted, the loop over a tile's TILE_CELLS (or a pair's
+2 TILE_CELLS) cells has a compile-time trip count, and a point pays the loop's set-up and its three
+horizontal sums once per 128 cells.
 
 Blocking over points (``reference_sum``): a thread takes ``BLOCK`` consecutive shading points and
 passes over the tiles once for all of them, so each tile (64 cells, 3 KB in float64) is read from
