@@ -430,6 +430,16 @@ def before_after(quick: bool, src: str, rounds: int = 2) -> list[str]:
                    f"{whole['after']} | {ins['after'].get('inner_sqrt', '?')}, "
                    f"{ins['after'].get('inner_div', '?')} | {load:.2f} |")
     out.append("")
+    out.append("What the after kernel does differently (CONV-GGXPAIR, templates/reference.py): GGX's point factor "
+               "k(co) = 2 alpha^2 G1(co) / (4 pi co) and the per-channel weights k ks, a = k ks F0 and k ks - a are "
+               "the same for all of a point's pairs, so the pair loop pays s = ci q^2 / (u^2 (ci + sqrt(...))), "
+               "(1 - h.w_i)^5 and one FMA and one product per channel; of the pair's two float64 roots G1's is "
+               "the hardware vsqrtpd (`lobes.sqrt_divider`) and h.w_i's Newton's (`lobes.sqrt_nr`), which "
+               "balances the divider (one vsqrtpd and one vdivpd per vector) against the FMA ports; the loop over "
+               "a tile has a compile-time trip count (no remainder loops); and two consecutive tiles that a point "
+               "sees both of are one loop of 128 cells, so the per-tile-and-point set-up and the three horizontal "
+               "sums are paid once per 128 cells.")
+    out.append("")
     out.append("(instr. / vector: the pair loop's instructions per 8 pairs in float64, per 16 in float32, the "
                "vector width's lanes; the tile unrolled: a whole tile of 64 cells for one point, its set-up and its "
                "three sums included, per vector, where LLVM unrolls the constant trip count `TILE_CELLS`.)")

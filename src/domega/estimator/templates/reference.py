@@ -63,16 +63,15 @@ def _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, count, zero)
     """sum_j e[j] F_r(w_o, d[j], n) over ``count`` directions (x, y, z) and R^Delta (r_, g_, b_), from
     ``zero`` (the evaluation precision): the one inner loop of every sum here.
 
-    ``count`` is a tile's cells or a pair of tiles' (:func:`_span`); for TILE_CELLS and 2 TILE_CELLS
-    (every caller's) the loop is a copy whose trip count is that constant: LLVM then vectorizes it
-    with no remainder loops, whose set-up (scalar copies of the point's constants kept live, spilled
-    and reloaded per tile and point) is part of what a tile costs apart from its pairs. The terms
-    and their order are the same in every copy.
+    ``count`` is a tile's cells or a pair of tiles' (:func:`_span`); for a pair of 2 TILE_CELLS (most
+    of the work) the loop is a copy whose trip count is that constant: LLVM then vectorizes it with
+    no remainder loops, whose set-up (scalar copies of the point's constants kept live, spilled and
+    reloaded per tile and point) is part of what a tile costs apart from its pairs. One copy more,
+    not two (a constant TILE_CELLS as well measured no faster, and each copy adds compile time). The
+    terms and their order are the same in both copies.
     """
     if count == 2 * TILE_CELLS:
         return _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, 2 * TILE_CELLS, zero)
-    if count == TILE_CELLS:
-        return _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, TILE_CELLS, zero)
     return _tile_loop(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, count, zero)
 
 
