@@ -869,7 +869,7 @@ def kernel_section(quick: bool, before: str | None = None) -> None:
     ``before`` (another checkout's src folder) a before-against-after table, one thread each."""
     mach = machine_details()
     load0 = os.getloadavg()[0]
-    lines = (before_after(quick, before) + [""]) if before else []
+    lines = (before_after(quick, before, rounds=1 if quick else 2) + [""]) if before else []
     lines += old_against_new(quick, FLOPS, mach)
     lines.append(f"- Load average {load0:.2f} at the start of this section, {os.getloadavg()[0]:.2f} at its end. "
                  f"Regenerate: `python bench/bench_reference.py --kernel` (or the whole bench without it).")
