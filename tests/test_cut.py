@@ -509,3 +509,32 @@ def test_coherent_cut_keeps_the_bound_and_depends_on_its_slab_only(spec):
     alone = cut(tree, brdf, ShadingPoints(pts.normals[part], pts.view[part]), tol=tol)
     for name in ("radiance", "bound", "evaluated", "cut_size", "leaves"):
         np.testing.assert_array_equal(getattr(alone, name), getattr(runs[True], name)[part], err_msg=name)
+
+
+def test_a_tree_deeper_than_the_replay_scratch_keeps_the_coherent_cut_exact():
+    """A midpoint-split full tree over clustered directions is hundreds of levels deep (any LightTree is
+    accepted); the coherent cut's replay stack grows with it (it had a fixed 256 entries and wrote past
+    them, found in review) and gives the cut from the root, at tol 0 the exact sum."""
+    k = 900
+    t = 0.5 ** (np.arange(k) // 3)
+    d = np.zeros((k, 3))
+    d[:, 0] = 1.0
+    for j in range(k):
+        d[j, 1 + j % 2] = t[j] * (1 + 0.1 * (j % 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    tree = light_tree(d, np.full((k, 3), 1e-3), split="midpoint")
+    assert int(tree.depth().max()) > 300
+    a = np.linspace(0.0, 0.05, 128)
+    n = np.column_stack([np.cos(a), np.zeros_like(a), np.sin(a)])
+    pts = ShadingPoints(n, n.copy())
+    brdf = parse_brdf("ggx:alpha=0.05")
+    on = cut(tree, brdf, pts, tol=0.0, bucket=0)
+    off = cut(tree, brdf, pts, tol=0.0, bucket=0, coherence=False)
+    np.testing.assert_allclose(on.radiance, off.radiance, rtol=1e-12, atol=0)
+    assert on.evaluated.sum() < off.evaluated.sum()
+
+
+def test_coherence_with_a_budget_is_refused():
+    env = lamp_env(LatLong(64, 32), 3)
+    with pytest.raises(DomegaError, match="coherence"):
+        cut(quadrature(env), parse_brdf("ggx:alpha=0.2"), orthographic_sphere(4), budget=16, coherence=True)

@@ -464,18 +464,15 @@ def test_the_grid_split_cuts_rectangles_of_whole_tiles(size):
     assert depth.max() <= np.ceil(np.log2(t)) + 2
 
 
-def test_the_build_is_independent_of_the_thread_count():
-    """The tile pass runs in parallel over chunks of tiles: the same records for 1 and 2 threads on a
+def test_the_build_is_independent_of_the_thread_count(numba_threads):
+    """The tile pass and the records pass run in parallel: the same records for 1 and 2 threads on a
     map of many chunks."""
     quad = quadrature(signed_map(720, 360, 9, yaw=45.0))
     grid, tiles, tile_axis, tile_sin = _parts(quad)
     assert len(tiles) > 4 * gt.CHUNK
-    threads = numba.get_num_threads()
-    try:
-        numba.set_num_threads(1)
-        one = gt.build(quad, grid, tiles, tile_axis, tile_sin)
-    finally:
-        numba.set_num_threads(threads)
+    numba.set_num_threads(1)
+    one = gt.build(quad, grid, tiles, tile_axis, tile_sin)
+    numba.set_num_threads(2)
     two = gt.build(quad, grid, tiles, tile_axis, tile_sin)
     assert np.array_equal(one.packed.view(np.uint32), two.packed.view(np.uint32))
     assert np.array_equal(one.start, two.start) and np.array_equal(one.tile_order, two.tile_order)

@@ -57,6 +57,26 @@ def test_nothing_to_occlude_gives_the_plain_cut(spec):
     assert "cut" in VISIBLE_ESTIMATORS
 
 
+def test_coherent_points_in_chunks_give_the_plain_cut(monkeypatch):
+    """More than a slab of points with smoothly varying views (so each point's cut starts from its
+    predecessor's, CONV-CUT "Coherence"), on a map whose K makes a ray budget's chunk smaller than a
+    slab: the chunks are whole slabs, so cut_visible with nothing in the way is still the plain cut
+    (a 16-point first chunk had moved the slabs' seeds: 4.8e-4 relative, found in review)."""
+    from domega.estimator import visibility
+    from domega.estimator.cut import SLAB
+
+    pts0, tracer = open_points(n=3 * SLAB + 20)
+    t = np.linspace(0.0, 1.2, pts0.size)
+    view = np.column_stack([np.sin(t), np.cos(t) + 0.3, 0.2 * np.sin(3 * t)])
+    pts = ShadingPoints(pts0.normals, view / np.linalg.norm(view, axis=1, keepdims=True), positions=pts0.positions,
+                        geometric_normals=pts0.geometric_normals)
+    env, brdf = sky(512, 256), parse_brdf("ggx:alpha=0.2")
+    plain = cut(read(env).quadrature, brdf, pts)
+    monkeypatch.setattr(visibility, "RAYS_PER_CHUNK", 16 * 512 * 256)  # the old first chunk: 16 points
+    est, _ = cut_visible(env, brdf, pts, tracer)
+    assert np.allclose(est.radiance, plain.radiance, rtol=ORDER_RTOL, atol=0)
+
+
 @pytest.mark.parametrize("spec", SPECS)
 def test_the_final_cut_sums_to_the_cut_and_recording_leaves_it_unchanged(spec):
     pts, _ = open_points(seed=5)

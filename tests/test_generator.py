@@ -435,3 +435,27 @@ def test_an_unusable_kernel_cache_falls_back_to_a_temporary_folder(tmp_path):
     assert f"the kernel cache {blocker / 'kernels'} cannot be written" in p.stderr
     assert not Path(p.stdout.strip()).exists()  # the temporary folder went with the process
     assert blocker.read_text() == "not a folder"
+
+
+def test_the_generate_memo_never_returns_a_module_whose_sources_changed(cache, tmp_path, monkeypatch):
+    # generate() keeps its modules per process; a helper edited to the same size with its mtime set back
+    # (a coarse file-system clock, a checkout, touch -r) must still give the new module: the memo's stamp
+    # is the files' content (found in review: an (mtime, size) stamp returned the stale one).
+    from domega.brdf import BRDF
+    from domega.estimator.build import generate
+
+    (tmp_path / "domega_test_memo_lobe.py").write_text(USER_EMIT.replace("domega_test_emit_helpers",
+                                                                         "domega_test_memo_helpers"))
+    helper = tmp_path / "domega_test_memo_helpers.py"
+    helper.write_text("from numba import njit\n\n\n@njit(inline='always')\ndef shape(c):\n    return 2.0 * c\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    user = importlib.import_module("domega_test_memo_lobe")
+    brdf = BRDF((user.Emitted(),))
+    first = generate(brdf, "reference")
+    assert generate(brdf, "reference") is first  # unchanged sources: the memo's module
+    st = helper.stat()
+    helper.write_text("from numba import njit\n\n\n@njit(inline='always')\ndef shape(c):\n    return 3.0 * c\n")
+    os.utime(helper, ns=(st.st_atime_ns, st.st_mtime_ns))
+    second = generate(brdf, "reference")
+    assert second is not first
+    assert second.__name__ != first.__name__  # regenerated: its key follows the edited helper

@@ -53,13 +53,19 @@ def test_map_sampler_reproduces_its_pinned_draws(part, compensation):
 
 
 def test_brdf_regions_reproduce_their_pinned_draws():
-    """brdf-aggregate's stratified draws go through ``LatLong.cell_angles``: same numbers as before."""
+    """brdf-aggregate's stratified draws go through ``LatLong.cell_angles``: same numbers as before.
+
+    Re-pinned after the GGX point-and-pair split (CONV-GGXPAIR), which changes F_r by rounding only
+    (at most 8.9e-16 relative, measured against the old kernel): the regions come in mirror pairs of
+    equal BRDF mass (the sizes' multiset, 1 1 2 2 7 7 ... 112 112, is unchanged), and the order of two
+    tied regions follows the last bit, so the labels of some mirror pairs and region 0's draw swapped."""
     r = brdf_regions(parse_brdf("ggx:alpha=0.2"), 0.6, 16, 4, res=16, seed=3, band=0.1)
     assert r.directions.shape == (16, 4, 3)
-    assert r.directions[0, 0].tolist() == [-0.9082689633143306, 0.14402868947977232, 0.39281449424206644]
+    assert r.directions[0, 0].tolist() == [-0.9166414810325508, -0.05106163253635604, 0.396435499082983]
     assert r.directions[5, 3].tolist() == [0.2629164364617385, -0.823626526802182, 0.5025080017134407]
     assert r.footprint[2, 1] == 0.009576473788005245
-    assert np.bincount(r.labels).tolist() == [11, 11, 1, 1, 2, 112, 2, 77, 77, 32, 14, 14, 112, 32, 7, 7]
+    assert np.bincount(r.labels).tolist() == [11, 11, 1, 1, 2, 112, 2, 77, 14, 32, 7, 14, 112, 32, 7, 77]
+    assert sorted(np.bincount(r.labels).tolist()) == [1, 1, 2, 2, 7, 7, 11, 11, 14, 14, 32, 32, 77, 77, 112, 112]
 
 
 @pytest.mark.parametrize("part", [LatLong(12, 5), Cubemap(3), HEALPix(2)], ids=lambda p: p.spec)

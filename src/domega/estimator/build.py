@@ -340,7 +340,7 @@ def generate(brdf: BRDF, template: str | os.PathLike, *, precision: str = "float
     return module
 
 
-#: generate()'s modules in this process, by their inputs, each with the stamp (path, mtime, size) of
+#: generate()'s modules in this process, by their inputs, each with the stamp (path, size, BLAKE2 of the bytes) of
 #: every file its source is made from: regenerating the source costs 0.15 CPU-s a call (the lobes'
 #: rewriting and the digests), paid on every estimator call before; a file changed since is a miss
 _GENERATED: dict = {}
@@ -358,7 +358,12 @@ def _stamp(files) -> tuple | None:
             st = os.stat(f)
         except OSError:
             return None
-        out.append((str(f), st.st_mtime_ns, st.st_size))
+        try:
+            with open(f, "rb") as fh:
+                digest = hashlib.blake2b(fh.read(), digest_size=16).digest()
+        except OSError:
+            return None
+        out.append((str(f), st.st_size, digest))  # the content, not the mtime: an edit inside its granularity
     return tuple(out)
 
 

@@ -88,7 +88,7 @@ class CutEstimate(Estimate):
 
 def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None = None, model: str = "box",
         split: str = "median", bucket: int = BUCKET, record: tuple | None = None,
-        coherence: bool = True) -> CutEstimate:
+        coherence: bool | None = None) -> CutEstimate:
     """The adaptive cut estimate of the reflection sum for every shading point.
 
     ``source`` is an EnvironmentMap (read with ``model``, its tree built with ``split``), a
@@ -108,8 +108,9 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     the nodes of the largest bounds; ``CutEstimate.bucket`` is the value used). ``record``:
     None, or the arrays (idx (P, C) int64, val (P, C, 3)) that receive each point's final cut
     (:func:`final_cut`; the same kernel, the recording pruned at compile time when None).
-    ``coherence`` (without a budget): each point's cut starts from the shared cut its predecessor in its
-    slab of SLAB points left (CONV-CUT, "Coherence"); False: every cut from the root.
+    ``coherence``: None (the default) or True: without a budget each point's cut starts from the shared
+    cut its predecessor in its slab of SLAB points left (CONV-CUT, "Coherence"); True with a budget is
+    refused; False: every cut from the root.
     """
     from .grid_tree import CONE_EPS, POWER_EPS, GridTree  # here, not at the top: the cut template imports
     # this module, and what it imports at the top is part of every cut kernel's identity (build.helper_modules)
@@ -154,7 +155,10 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
         dirs, irr, perm = tree.point_directions, tree.point_irradiance, tree.perm
         grid, eps_c, eps_p = None, 0.0, 0.0
 
-    coherent = budget is None and bool(coherence)
+    if coherence and budget is not None:
+        raise DomegaError("cut: coherence=True cannot be honoured with a budget (a budgeted cut counts its "
+                          "evaluations from the root); leave coherence unset or pass budget=None")
+    coherent = budget is None and coherence is not False  # None: coherent wherever it applies (no budget)
     local = threading.local()  # per thread: the stamps of the shared cuts (CONV-CUT, "Coherence")
 
     def run(sl):

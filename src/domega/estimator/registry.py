@@ -167,7 +167,7 @@ def _run_cut(env, brdf, points, lights, *, reading, samples, seed, progress, cou
 #: the cut's default ``--tol``, the relative error bound per point (luminance). The bound is
 #: first order in a node's angle while the error of a point light at the energy centroid is second
 #: order, so the real error is far below it: on the 12 shared maps (512x256, 48x48 sphere) with GGX
-#: alpha 0.1 and 0.3 and Lambert, tol = 0.2 gives at most 0.47% relative L2 error over the image (sunset, GGX 0.1, on the block tree)
+#: alpha 0.1 and 0.3 and Lambert, tol = 0.2 gives at most 0.57% relative L2 error over the image (dawn, GGX 0.1, grid tree and coherence)
 #: (docs/BENCHMARKS.md, section cut), within the 1% that ``domega render --estimator cut`` promises
 CUT_TOL = 0.2
 

@@ -328,7 +328,7 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
     rounding. Returns the :class:`VisibleEstimate` and, with ``aov``, the visibility AOV (the
     same cut for Lambert of albedo 1 seen along the normal: shadowed over unshadowed luminance).
     """
-    from .cut import DEFAULT_TOL, cut_tree, tree_block
+    from .cut import DEFAULT_TOL, SLAB, cut_tree, tree_block
 
     if points.positions is None:
         raise DomegaError("visibility needs shading points with positions (points on a scene)")
@@ -345,7 +345,10 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
         lam = parse_brdf("lambert:albedo=1")
     evaluated = 0
     rays = 0
-    chunk = int(max(1, min(64, RAYS_PER_CHUNK // tree.cells)))  # a cut has at most K elements
+    # Chunks of whole slabs of the cut's coherence (cut.SLAB points, aligned to the first point), so that
+    # each point's cut starts from the same shared cut as in the plain cut (CONV-CUT, "Coherence"); the
+    # first chunk is one slab (a cut has at most K elements), the later ones sized by the widest cut seen.
+    chunk = SLAB
     t0 = time.perf_counter()
     show = (points.size > 200_000) if progress is None else progress
     with progress_bar(points.size, "cut with visibility", "pt", show=show) as bar:
@@ -366,7 +369,7 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
                 vis_aov[sl] = np.where(b > 0.0, a / np.where(b > 0.0, b, 1.0), 1.0)
             bar.update(sl.stop - sl.start)
             start = sl.stop
-            chunk = int(max(1, min(4096, RAYS_PER_CHUNK // max(1, widest))))
+            chunk = SLAB * int(max(1, min(4096, RAYS_PER_CHUNK // max(1, widest)) // SLAB))
     seconds = time.perf_counter() - t0
     est = VisibleEstimate(out, "cut", reading.model, brdf.spec, seconds, evaluated, shadow_rays=rays)
     return est, vis_aov

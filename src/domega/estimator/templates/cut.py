@@ -219,8 +219,10 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                 sval[slot, 3] = b0
                 sval[slot, 4] = b1
                 sval[slot, 5] = b2
-                if g < 0:
-                    key = key * LEAF_PRIORITY  # a leaf is summed when refined: ranked by its bound per cost
+                if g < 0 and end[child] - start[child] > 1:
+                    # a leaf of several cells is summed when refined: ranked by its bound per cost (a leaf of
+                    # one cell, as in the full tree under a budget, costs one visit and keeps its bound's rank)
+                    key = key * LEAF_PRIORITY
                 q = min(float_bits(key) >> QUEUE_SHIFT, head.shape[0] - 1)  # a positive float's bits grow with it
                 nxt[slot] = head[q]
                 head[q] = slot
@@ -257,6 +259,10 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                 f0 = mark[k0] == forced
                 f1 = mark[k0 + 1] == forced
                 if f0 and f1:
+                    if sp + 2 > stack.shape[0]:  # a tree deeper than the scratch (any LightTree): grow it
+                        bigger = np.empty(2 * stack.shape[0] + 2, dtype=np.int64)
+                        bigger[:sp + 1] = stack[:sp + 1]
+                        stack = bigger
                     stack[sp] = k0 + 1
                     stack[sp + 1] = k0
                     sp += 2
