@@ -10,7 +10,14 @@ average before and after, the idle estimate (CPU / 2: two workers on two idle co
 serial tail) and the files and tests that take longest (the sums of pytest's ``--durations``
 lines, set-up and call: seconds of wall on a loaded machine, so read them as shares).
 
-    python bench/bench_suite.py [--tree /tmp/before-suite] [--cache DIR] [--json out.json] [-- FILES...]
+    python bench/bench_suite.py [--tree /tmp/before-suite] [--cache DIR] [--json out.json] [--compiles]
+                                [-- FILES...]
+
+``--compiles``: every Python process of the run (pytest's workers, the CLI subprocesses, Dask's
+workers) logs each Numba compilation and on-disk cache load with the test that was running
+(``bench/compile_log/sitecustomize.py``); the report adds the compile CPU seconds per file and per
+kernel, the number of distinct specialisations (function, signature) compiled, and those compiled
+more than once (in two processes: two workers at once, or a subprocess before the cache held it).
 """
 
 from __future__ import annotations
@@ -40,6 +47,51 @@ def clear_numba_cache(src: Path) -> int:
     return n
 
 
+def _kernel(module: str) -> str:
+    """A generated module's template (``domega_cut_<hash>`` -> ``gen:cut``), else the module."""
+    return "gen:" + module.split("_")[1] if module.startswith("domega_") else module
+
+
+def report_compiles(log: Path, top: int) -> dict:
+    """Print and return the compile log's sums (``--compiles``): the outermost events only (a callee
+    compiled inside its caller's typing is in the caller's time)."""
+    recs = [json.loads(line) for f in sorted(log.glob("*.jsonl")) for line in f.read_text().splitlines()]
+    outer = [r for r in recs if r["depth"] == 0]
+    comp = [r for r in outer if r["kind"] == "compile"]
+    loads = [r for r in outer if r["kind"] == "load"]
+    spec: dict[tuple, list] = defaultdict(list)  # (module, function, signature) -> its compilations
+    for r in recs:
+        if r["kind"] == "compile":
+            spec[(r["module"], r["name"], r["sig"])].append(r)
+    twice = {k: v for k, v in spec.items() if len({r["pid"] for r in v}) > 1}
+    per_file: dict[str, float] = defaultdict(float)
+    per_kernel: dict[str, list] = defaultdict(lambda: [0.0, 0])
+    per_test: dict[str, float] = defaultdict(float)
+    for r in comp:
+        per_file[r["test"].split("::")[0] or "(no test)"] += r["cpu"]
+        k = per_kernel[f"{_kernel(r['module'])}.{r['name']}"]
+        k[0] += r["cpu"]
+        k[1] += 1
+        per_test[r["test"] or "(no test)"] += r["cpu"]
+    total = sum(r["cpu"] for r in comp)
+    dup = sum(r["cpu"] for v in twice.values() for r in v[1:] if r["depth"] == 0)
+    print(f"\ncompiles: {len(comp)} outermost ({total:.0f} CPU-s) in {len({r['pid'] for r in recs})} processes; "
+          f"{len(spec)} distinct specialisations (function, signature), {len(twice)} compiled in more than one "
+          f"process ({dup:.0f} CPU-s of repeats); {len(loads)} cache loads ({sum(r['cpu'] for r in loads):.0f} CPU-s)")
+    print("\n| file | compile CPU-s |\n|---|---|")
+    for f, s in sorted(per_file.items(), key=lambda kv: -kv[1])[:top]:
+        print(f"| {f} | {s:.0f} |")
+    print("\n| kernel (outermost compiles) | CPU-s | compiles |\n|---|---|---|")
+    for k, (s, n) in sorted(per_kernel.items(), key=lambda kv: -kv[1][0])[:top]:
+        print(f"| {k} | {s:.0f} | {n} |")
+    print("\n| test | compile CPU-s |\n|---|---|")
+    for t, s in sorted(per_test.items(), key=lambda kv: -kv[1])[:top]:
+        print(f"| {t[:110]} | {s:.1f} |")
+    return {"log": str(log), "outer": len(comp), "cpu_s": total, "distinct": len(spec), "repeated": len(twice),
+            "repeated_cpu_s": dup, "loads": len(loads), "load_cpu_s": sum(r["cpu"] for r in loads),
+            "per_file": per_file, "per_kernel": {k: v for k, v in per_kernel.items()}, "per_test": per_test}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tree", type=Path, default=ROOT, help="the checkout whose tests and src run")
@@ -47,6 +99,7 @@ def main() -> None:
     ap.add_argument("--workers", default="2")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--top", type=int, default=15)
+    ap.add_argument("--compiles", action="store_true", help="log every Numba compilation (module docstring)")
     ap.add_argument("files", nargs="*", default=["tests"])
     a = ap.parse_args()
     tree = a.tree.resolve()
@@ -54,6 +107,11 @@ def main() -> None:
     cache = Path(tempfile.mkdtemp(prefix="domega-suite-")) if cold else a.cache
     removed = clear_numba_cache(tree / "src") if cold else 0
     env = {**os.environ, "PYTHONPATH": str(tree / "src"), "DOMEGA_CACHE": str(cache)}
+    log = None
+    if a.compiles:
+        log = Path(tempfile.mkdtemp(prefix="domega-compiles-"))
+        env["PYTHONPATH"] += os.pathsep + str(ROOT / "bench" / "compile_log")
+        env["DOMEGA_COMPILE_LOG"] = str(log)
     cmd = [sys.executable, "-m", "pytest", "-n", a.workers, "-q", "-p", "no:cacheprovider", "--durations=0",
            *a.files]
     load0 = os.getloadavg()[0]
@@ -83,10 +141,11 @@ def main() -> None:
     print("\n| test | phase | s |\n|---|---|---|")
     for s, phase, name in sorted(per_test, reverse=True)[:a.top]:
         print(f"| {name[:110]} | {phase} | {s:.1f} |")
+    compiles = report_compiles(log, a.top) if log else None
     if a.json:
         a.json.write_text(json.dumps({"tree": str(tree), "cold": cold, "cache": str(cache), "rc": p.returncode,
                                       "summary": summary, "wall_s": wall, "cpu_s": cpu, "load": [load0, load1],
-                                      "per_file": per_file, "per_test": per_test}, indent=1))
+                                      "per_file": per_file, "per_test": per_test, "compiles": compiles}, indent=1))
     if p.returncode:
         print(p.stdout[-3000:], p.stderr[-2000:], file=sys.stderr)
 
