@@ -51,6 +51,15 @@ BRDFS = (
     "blinn:exponent=40,ks=0.6+ggx:alpha=0.3,eta=0.2/0.9/1.1,k=3.9/2.4/2.2,smith=correlated",
 )
 TOLS = (0.02, 0.2, 1.0)
+#: the bound's matrix in the default suite (each cut kernel compiles for tens of CPU-s a lobe
+#: structure, Blinn + conductor GGX for 66): Lambert + GGX with Schlick (the Lambert, GGX and Schlick
+#: enclosures), GGX alone (alpha 0.1 and 0.3 share its kernel, the one most tests use) and Phong; Lambert
+#: alone and the hardest case, Blinn-Phong + height-correlated conductor GGX, on the full tree are slow
+#: (the default suite bounds that BRDF on the grid tree: test_cut_grid, and the coherent cut below)
+BOUND_CASES = [pytest.param(BRDFS[0], marks=pytest.mark.slow), *BRDFS[1:5], pytest.param(BRDFS[5], marks=pytest.mark.slow)]
+#: the lobe-independent properties (exactness at tol 0, a one-hot map): GGX by default, Lambert slow
+#: (Lambert is in the default suite's bound matrix through Lambert + GGX)
+EXACT_CASES = [pytest.param(BRDFS[0], marks=pytest.mark.slow), BRDFS[1]]
 
 
 @pytest.fixture(scope="module", params=list(MAPS))
@@ -61,7 +70,7 @@ def case(request):
 
 # ---- the error bound -------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("spec", BRDFS)
+@pytest.mark.parametrize("spec", BOUND_CASES)
 def test_the_bound_holds_on_every_shading_point(case, spec):
     env, quad, tree = case
     brdf = parse_brdf(spec)
@@ -224,7 +233,7 @@ def test_fresnel_enclosures_hold_on_every_interval():
 
 # ---- exactness, cost ----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("spec", BRDFS[:2])
+@pytest.mark.parametrize("spec", EXACT_CASES)
 def test_tol_zero_is_the_reference(case, spec):
     env, quad, tree = case
     brdf = parse_brdf(spec)
@@ -251,7 +260,7 @@ def test_a_cut_larger_than_the_first_scratch_arrays_is_the_reference():
     assert est.cut_size.max() > 4096
 
 
-@pytest.mark.parametrize("spec", BRDFS[:2])
+@pytest.mark.parametrize("spec", EXACT_CASES)
 def test_a_one_hot_map_gives_that_cells_term_at_any_tolerance(spec):
     part = HEALPix(4)
     cell = 77
@@ -314,7 +323,7 @@ def test_result_is_an_estimate_independent_of_the_thread_count(case):
 
 def test_environment_quadrature_and_tree_inputs_agree():
     env = lamp_env(LatLong(32, 16), 4)
-    brdf = parse_brdf(BRDFS[0])
+    brdf = parse_brdf(BRDFS[1])  # GGX: the kernels other tests compile (the property is the inputs', not the lobe's)
     a = cut(env, brdf, POINTS, tol=0.1)
     b = cut(quadrature(env), brdf, POINTS, tol=0.1)
     # A map or a quadrature gets the cut's tree (default bucket, no budget): the same as passing it

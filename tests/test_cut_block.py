@@ -31,6 +31,11 @@ from domega.sphere import LatLong
 
 #: the maps, shading points and slack are tests/test_cut.py's (tests/cut_support.py)
 BRDFS = ("lambert:albedo=0.2/0.5/0.9", "ggx:alpha=0.1", "lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
+#: the default suite bounds the block tree for GGX and Lambert + GGX (Lambert, GGX and Schlick: each cut
+#: kernel compiles for tens of CPU-s); Lambert alone is slow
+BOUND_CASES = [pytest.param(BRDFS[0], marks=pytest.mark.slow), BRDFS[1], BRDFS[2]]
+#: tol = 0 is the reference: GGX by default, Lambert slow
+EXACT_CASES = [pytest.param(BRDFS[0], marks=pytest.mark.slow), BRDFS[1]]
 
 
 @pytest.fixture(scope="module", params=[(m, b) for m in MAPS for b in (8, BLOCK)], ids=lambda p: f"{p[0]}-{p[1]}")
@@ -77,7 +82,7 @@ def test_structure_and_statistics(case):
     np.testing.assert_array_equal(rec[leaves], np.where(tree.count[leaves] > 1, -2.0, -1.0))
 
 
-@pytest.mark.parametrize("spec", BRDFS)
+@pytest.mark.parametrize("spec", BOUND_CASES)
 def test_the_bound_holds_on_the_block_tree(case, spec):
     quad, tree, block = case
     brdf = parse_brdf(spec)
@@ -90,7 +95,7 @@ def test_the_bound_holds_on_the_block_tree(case, spec):
         assert_bound_within_tol(est, tol, stopped)
 
 
-@pytest.mark.parametrize("spec", BRDFS[:2])
+@pytest.mark.parametrize("spec", EXACT_CASES)
 def test_tol_zero_on_the_block_tree_is_the_reference(case, spec):
     quad, tree, _ = case
     brdf = parse_brdf(spec)

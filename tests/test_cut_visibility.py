@@ -29,6 +29,10 @@ CUT_VIS_RTOL = 0.04
 #: the same terms summed in another order (the final cut's elements against the cut's own sums)
 ORDER_RTOL = 1e-12
 SPECS = ("lambert:albedo=0.5", "ggx:alpha=0.2")
+#: the properties that hold whatever the lobe (nothing to occlude is the plain cut; the final cut sums
+#: to it): GGX by default, Lambert slow (each cut kernel compiles for tens of CPU-s; the default suite
+#: runs the Lambert cut with visibility against its reference below)
+PLAIN_SPECS = [pytest.param(SPECS[0], marks=pytest.mark.slow), SPECS[1]]
 
 
 def open_points(n: int = 40, seed: int = 3) -> tuple[ShadingPoints, Tracer]:
@@ -46,7 +50,7 @@ def lum(x):
     return x @ LUMINANCE_WEIGHTS
 
 
-@pytest.mark.parametrize("spec", SPECS)
+@pytest.mark.parametrize("spec", PLAIN_SPECS)
 def test_nothing_to_occlude_gives_the_plain_cut(spec):
     pts, tracer = open_points()
     env, brdf = sky(64, 32), parse_brdf(spec)
@@ -77,7 +81,7 @@ def test_coherent_points_in_chunks_give_the_plain_cut(monkeypatch):
     assert np.allclose(est.radiance, plain.radiance, rtol=ORDER_RTOL, atol=0)
 
 
-@pytest.mark.parametrize("spec", SPECS)
+@pytest.mark.parametrize("spec", PLAIN_SPECS)
 def test_the_final_cut_sums_to_the_cut_and_recording_leaves_it_unchanged(spec):
     pts, _ = open_points(seed=5)
     env, brdf = sky(64, 32), parse_brdf(spec)
