@@ -492,7 +492,9 @@ def test_tol_through_compare(tmp_path):
         api.compare([path], ["ggx:alpha=0.2"], tmp_path / "neg", tol=-1.0, **kw)
 
 
-@pytest.mark.parametrize("spec", [BRDFS[1], BRDFS[5]])
+#: GGX by default; Blinn + conductor GGX (its grid-tree kernel compiles for about a minute) is slow here: the
+#: default suite bounds it on the grid tree, coherent by default, in test_cut_grid
+@pytest.mark.parametrize("spec", [BRDFS[1], pytest.param(BRDFS[5], marks=pytest.mark.slow)])
 def test_coherent_cut_keeps_the_bound_and_depends_on_its_slab_only(spec):
     """Coherence (CONV-CUT): each point's cut starts from its predecessor's shared cut in its slab.
     Against the reference the bound holds and the stopping rule too, with and without it; a slab
