@@ -180,23 +180,55 @@ def too_big(what: str, cells: int) -> str:
             f"per cell, over the bench's {MAX_BYTES / 1e9:.1f} GB")
 
 
-#: the row of the cut's grid tree (estimator.grid_tree: leaves the grid tiles, built from the float32 map)
-GRID_ROW = "light tree (cut, grid tiles; the cut's on a lat-long map)"
+#: the step rows, in the table's order (what each command runs now: the labels name the path)
+READ_ROW = "OpenImageIO read"
+MAPQ_ROW = "quadrature, box (lat-long: the map itself, `MapQuadrature`)"
+STREAM_ROW = "tiles and cones, streamed (reference, lat-long box)"
+GRID_ROW = "grid tree (cut, lat-long box; its tables, tiles and cones included)"
+ARRAYS_ROW = "float64 directions and R^Delta (`as_arrays`: what the k-d tiling and the block tree read)"
+KD_ROW = "k-d tiling (reference: the path of HEALPix, ragged cube faces, sub-cell readings)"
+BLOCK_ROW = "block tree (cut: the path of cube maps, HEALPix, sub-cell readings)"
+TREE_ROW = "light tree (cut, median, one point per leaf: a cut with a budget)"
+BILINEAR_ROW = "quadrature, bilinear 2x2"
+PROCESS_ROW = "(the steps' process)"
+STEP_ROWS = (READ_ROW, "read_image", "non-finite policy", "negative policy (absorb)",
+             "load_environment (all of the above)", MAPQ_ROW, STREAM_ROW, GRID_ROW, ARRAYS_ROW, KD_ROW, BLOCK_ROW,
+             TREE_ROW, BILINEAR_ROW, PROCESS_ROW)
+#: the step rows of older runs, whose paths the commands no longer take on a lat-long map (``--rows steps``
+#: replaces them with the rows above)
+OLD_STEP_ROWS = ("quadrature, box", "k-d tiling (reference)", "light tree (cut, block 64; the cut's)",
+                 "light tree (cut, median)", "light tree (cut, grid tiles; the cut's on a lat-long map)")
+#: the cheap steps are timed this many times (the best by CPU time is kept), the read among them
+REPEAT = 3
 
 
 def child_steps(path: str, bilinear: bool) -> None:
-    """In a child: time each set-up step on ``path``; print one JSON object."""
+    """In a child: time each set-up step on ``path``; print one JSON object.
+
+    What each command runs now on a lat-long map under the box reading (CONV-STREAM): the map is its
+    own quadrature (``MapQuadrature``, no per-cell array), the reference's tiles and cones are the
+    grid's (``reference.streamed``, O(K / 64)), the cut's tree is the grid tree (built from the float32
+    map). The float64 arrays, the k-d tiling and the block tree are the path of the other partitions and
+    readings (HEALPix, ragged cube faces, sub-cell box readings): they are timed on this map's cells as
+    arrays (formed first, in a row of their own), the same K."""
     import resource
 
     import OpenImageIO as oiio
 
     rows = {}
 
-    def timed(name, fn):
-        load = os.getloadavg()[0]
-        t0, c0 = time.perf_counter(), time.process_time()
-        value = fn()
-        rows[name] = {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "load": load}
+    def timed(name, fn, repeat=1):
+        best = None
+        for i in range(repeat):
+            load = os.getloadavg()[0]
+            t0, c0 = time.perf_counter(), time.process_time()
+            value = fn()
+            got = {"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0, "load": load}
+            if best is None or got["cpu"] < best["cpu"]:
+                best = got
+            if i < repeat - 1:
+                del value
+        rows[name] = best
         return value
 
     def oiio_read():
@@ -209,14 +241,17 @@ def child_steps(path: str, bilinear: bool) -> None:
     from domega.environment.io import load_environment, read_image
     from domega.environment.policies import apply_negative, apply_nonfinite
     from domega.environment.readings import quadrature
-    from domega.estimator.reference import TILE, _build_tiling
     from domega.estimator import grid_tree as grid_module
+    from domega.estimator import reference
+    from domega.estimator.reference import TILE, _build_tiling
     from domega.selection.tree import BLOCK, block_tree, light_tree
     from domega.sphere import LatLong
 
-    def grid_build(quad):  # the cut's tree of a lat-long map under the box reading, from the map (no cache)
-        from domega.estimator import reference
+    def streamed(quad):  # the reference's tiles and cones of a lat-long map (no cache: a new process's)
+        reference._grids.clear()
+        return reference.streamed(quad, TILE)
 
+    def grid_build(quad):  # the cut's tree of a lat-long map under the box reading, from the map (no cache)
         reference._grids.clear()
         grid_module._trees.clear()
         return grid_module.grid_tree(quad)
@@ -226,15 +261,17 @@ def child_steps(path: str, bilinear: bool) -> None:
     search_tree(small.directions)
     env = load_environment(str(SOURCE), warn=False)
     q = quadrature(env)
-    _build_tiling(q, TILE)
-    light_tree(q.directions, q.irradiance)
-    block_tree(q.directions, q.irradiance, BLOCK)
+    streamed(q)
     grid_build(q)
-    del env, q
+    qa = q.as_arrays()
+    _build_tiling(qa, TILE)
+    light_tree(qa.directions, qa.irradiance)
+    block_tree(qa.directions, qa.irradiance, BLOCK)
+    del env, q, qa
     px = oiio_read()
     del px
 
-    px = timed("OpenImageIO read", oiio_read)
+    px = timed(READ_ROW, oiio_read, REPEAT)
     del px
     img = timed("read_image", lambda: read_image(path))
     img, _ = timed("non-finite policy", lambda: apply_nonfinite(img, "error", path))
@@ -248,29 +285,31 @@ def child_steps(path: str, bilinear: bool) -> None:
     rad = None
     env = timed("load_environment (all of the above)", lambda: load_environment(path, warn=False))
     k = env.partition.size
-    for what, name in (("quadrature", "quadrature, box"), ("tiling", "k-d tiling (reference)"),
-                       ("block", f"light tree (cut, block {BLOCK}; the cut's)"), ("tree", "light tree (cut, median)"),
-                       ("bilinear", "quadrature, bilinear 2x2")):
-        if not fits(what, k):
-            rows[name] = {"refused": too_big(what, k)}
-    if "quadrature, box" in rows:
-        print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
-        return
-    q = timed("quadrature, box", lambda: quadrature(env, "box"))
-    timed(GRID_ROW, lambda: grid_build(q))  # before anything forms the quadrature's per-cell arrays
-    if bilinear and "quadrature, bilinear 2x2" not in rows:
+    q = timed(MAPQ_ROW, lambda: quadrature(env, "box"))
+    timed(STREAM_ROW, lambda: streamed(q), REPEAT)
+    timed(GRID_ROW, lambda: grid_build(q), REPEAT)
+    grid_module._trees.clear()
+    if bilinear:
         from domega.errors import DomegaError
 
-        try:
-            timed("quadrature, bilinear 2x2", lambda: bilinear_setup(env))
-        except DomegaError as e:
-            rows["quadrature, bilinear 2x2"] = {"refused": str(e)}
-    if "k-d tiling (reference)" not in rows:
-        timed("k-d tiling (reference)", lambda: _build_tiling(q, TILE))
-    if f"light tree (cut, block {BLOCK}; the cut's)" not in rows:
-        timed(f"light tree (cut, block {BLOCK}; the cut's)", lambda: block_tree(q.directions, q.irradiance, BLOCK))
-    if "light tree (cut, median)" not in rows:
-        timed("light tree (cut, median)", lambda: light_tree(q.directions, q.irradiance))
+        if not fits("bilinear", k):
+            rows[BILINEAR_ROW] = {"refused": too_big("bilinear", k)}
+        else:
+            try:
+                timed(BILINEAR_ROW, lambda: bilinear_setup(env))
+            except DomegaError as e:
+                rows[BILINEAR_ROW] = {"refused": str(e)}
+    for what, name in (("quadrature", ARRAYS_ROW), ("tiling", KD_ROW), ("block", BLOCK_ROW), ("tree", TREE_ROW)):
+        if not fits(what, k):
+            rows[name] = {"refused": too_big(what, k)}
+    if ARRAYS_ROW not in rows:
+        qa = timed(ARRAYS_ROW, lambda: q.as_arrays())
+        if KD_ROW not in rows:
+            timed(KD_ROW, lambda: _build_tiling(qa, TILE))
+        if BLOCK_ROW not in rows:
+            timed(BLOCK_ROW, lambda: block_tree(qa.directions, qa.irradiance, BLOCK))
+        if TREE_ROW not in rows:
+            timed(TREE_ROW, lambda: light_tree(qa.directions, qa.irradiance))
     print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
 
 
@@ -439,21 +478,13 @@ def bench_size(width: int, folder: Path, cache: Path, quick: bool, only: str = "
         return _cut_row(width, path, folder, env, rows)
     if only == "commands":
         return _command_rows(width, path, folder, cache, env, rows, baseline)
-    r = _popen_wait4([py, __file__, "--child-steps", str(path)] + ([] if quick else ["--bilinear"]), env)
-    if r["code"] != 0:
-        raise SystemExit(f"steps at {size} failed:\n{r['err']}")
-    steps = json.loads(r["out"].strip().splitlines()[-1])
-    read = steps["rows"]["OpenImageIO read"]
+    _step_rows(width, path, env, quick, rows)
+    if only == "steps":
+        if baseline is not None:  # the same child under the other tree, right after: rows marked (baseline)
+            _step_rows(width, path, {**env, "PYTHONPATH": str(baseline / "src")}, quick, rows, " (baseline)")
+        return rows
+    read = next(r for r in rows if r["row"] == READ_ROW)
     budget = 4 * 12 * width * (width // 2) + 1e9  # item 7: 4x the float32 map + 1 GB
-    for name, s in steps["rows"].items():
-        if "refused" in s:
-            rows.append({"size": size, "row": name, "note": s["refused"]})
-            continue
-        rows.append({"size": size, "row": name, "cpu": s["cpu"], "wall": s["wall"], "load": s["load"],
-                     "ratio": s["wall"] / read["wall"], "ratio_cpu": s["cpu"] / max(read["cpu"], 1e-9)})
-    rows.append({"size": size, "row": "(the steps' process)", "rss": steps["rss"], "wall": r["wall"], "cpu": r["cpu"],
-                 "load": r["load"]})
-
     cells = width * (width // 2)
 
     def whole(name, argv, clear=True, what=None, **extra):
@@ -485,6 +516,58 @@ def bench_size(width: int, folder: Path, cache: Path, quick: bool, only: str = "
         if r is not None and ref.exists():
             rows[-1]["error"] = rel_l2(cut, ref)
     return rows
+
+
+def _step_rows(width: int, path: Path, env: dict, quick: bool, rows: list[dict], mark: str = "") -> list[dict]:
+    """The step rows of one map: :func:`child_steps` in a child of its own (``env``: its tree and threads)."""
+    size = f"{width}x{width // 2}"
+    r = _popen_wait4([sys.executable, __file__, "--child-steps", str(path)] + ([] if quick else ["--bilinear"]), env)
+    if r["code"] != 0:
+        raise SystemExit(f"steps at {size} failed:\n{r['err']}")
+    steps = json.loads(r["out"].strip().splitlines()[-1])
+    read = steps["rows"][READ_ROW]
+    for name, s in steps["rows"].items():
+        if "refused" in s:
+            rows.append({"size": size, "row": name + mark, "note": s["refused"]})
+            continue
+        rows.append({"size": size, "row": name + mark, "cpu": s["cpu"], "wall": s["wall"], "load": s["load"],
+                     "ratio": s["wall"] / read["wall"], "ratio_cpu": s["cpu"] / max(read["cpu"], 1e-9)})
+    rows.append({"size": size, "row": PROCESS_ROW + mark, "rss": steps["rss"], "wall": r["wall"], "cpu": r["cpu"],
+                 "load": r["load"]})
+    return rows
+
+
+def merge_steps(text: str, new_lines: list[str]) -> str:
+    """``text`` (the section) with each map's step rows replaced by those of ``new_lines`` for the maps they
+    cover, at the top of the map's rows: the rows of the same name, the older runs' ``OLD_STEP_ROWS`` and
+    any step row marked "(baseline)" go; the other rows (the commands', and a step not run this time, such
+    as the bilinear quadrature under ``--quick``) are kept as they are, after them."""
+    def key(line):
+        cells = line.split("|")
+        return cells[1].strip(), cells[2].strip()
+
+    maps = {key(line)[0] for line in new_lines}
+    measured = {m: {key(line)[1] for line in new_lines if key(line)[0] == m} | set(OLD_STEP_ROWS) for m in maps}
+    base = lambda row: row[:-len(" (baseline)")] if row.endswith(" (baseline)") else row  # noqa: E731
+    lines = text.splitlines()
+    table = [i for i, line in enumerate(lines) if line.startswith("| ") and not line.startswith("| map ")]
+    if not table:
+        return text
+    first, last = table[0], table[-1]
+    body = lines[first:last + 1]
+    order = []  # the maps in the table's order, then new ones
+    for line in body + new_lines:
+        if key(line)[0] not in order:
+            order.append(key(line)[0])
+    out = []
+    for m in order:
+        if m in maps:
+            out += [line for line in new_lines if key(line)[0] == m]
+            out += [line for line in body if key(line)[0] == m and key(line)[1] not in measured[m]
+                    and not (key(line)[1] != base(key(line)[1]) and base(key(line)[1]) in STEP_ROWS)]
+        else:
+            out += [line for line in body if key(line)[0] == m]
+    return "\n".join(lines[:first] + out + lines[last + 1:]) + "\n"
 
 
 def child_read(path: str) -> None:
@@ -645,14 +728,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="no renders, no bilinear quadrature")
     ap.add_argument("--no-write", action="store_true", help="print only; do not update docs/BENCHMARKS.md")
     ap.add_argument("--keep", default=None, help="folder for the upsampled maps (kept; default a temporary one)")
-    ap.add_argument("--rows", choices=("all", "render", "cut", "commands", "bilinear"), default="all",
-                    help="render: only the box reference's whole-process render rows, merged into the table in place; "
+    ap.add_argument("--rows", choices=("all", "steps", "render", "cut", "commands", "bilinear"), default="all",
+                    help="steps: only the set-up steps (one child per size), merged into the table in place (each "
+                         "map's step rows replaced, the others kept; with --baseline the same child under that tree "
+                         "right after, rows marked (baseline)); render: only the box reference's whole-process render rows, merged into the table in place; "
                          "cut: the box reference's and the cut's whole-process render rows (the cut's error against "
                          "that reference), merged likewise; "
                          "commands: only OpenImageIO's read, --version, info and lights, merged likewise; "
                          "bilinear: only the bilinear reading's rows (set-up and a whole-process render), merged in, and "
                          "its own before/after section")
-    ap.add_argument("--baseline", default=None, help="with --rows commands: another source tree (e.g. `git archive main` "
+    ap.add_argument("--threads", type=int, default=None, help="NUMBA_NUM_THREADS for every child (1: single-thread "
+                    "CPU-s, the figure to compare under load)")
+    ap.add_argument("--baseline", default=None, help="with --rows commands or steps: another source tree (e.g. `git archive main` "
                     "unpacked) whose info and lights run right after this tree's, rows marked (baseline)")
     ap.add_argument("--before", default=None,
                     help="with --rows bilinear: the src folder of an older tree, run side by side (git archive main)")
@@ -671,6 +758,8 @@ def main(argv: list[str] | None = None) -> int:
         child_bilinear(args.child_bilinear)
         return 0
     baseline = Path(args.baseline).resolve() if args.baseline else None
+    if args.threads:
+        os.environ["NUMBA_NUM_THREADS"] = str(args.threads)  # every child inherits it
     sizes = [int(s) for s in args.sizes.split(",")]
     model, vector = cpu_flags()
     info = {**machine_basics(), "cpu": model, "vector": vector}
@@ -690,7 +779,8 @@ def main(argv: list[str] | None = None) -> int:
                 for argv in (["info", str(warm)], ["lights", str(warm), "--method", "median_cut", "--count", "256",
                                                    "-o", str(folder / "warm.json")]):
                     subprocess.run([sys.executable, "-m", "domega", *argv], env=tree, check=True, capture_output=True)
-        for extra in ([], ["--estimator", "cut"])[:0 if args.rows == "commands" else 1 if args.rows == "render" else 2]:
+        for extra in ([], ["--estimator", "cut"])[:0 if args.rows in ("commands", "steps") else 1 if args.rows == "render"
+                                                   else 2]:
             subprocess.run([sys.executable, "-m", "domega", "render", str(warm), "--brdf", BRDF, "--res", "8",
                             "-o", str(folder / "warm.exr"), *extra], env=env, check=True, capture_output=True)
         for width in sizes:
@@ -763,8 +853,9 @@ def write(info: dict, rows: list[dict], sizes, only: str) -> None:
         doc = DOC.read_text()
         if BEGIN in doc and END in doc:
             old = doc[doc.index(BEGIN) + len(BEGIN):doc.index(END)].strip("\n") + "\n"
-            text = merge_rows(old, [line for line in text.splitlines()[text.splitlines().index(
-                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|") + 1:] if line.startswith("|")])
+            new_lines = [line for line in text.splitlines()[text.splitlines().index(
+                "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|") + 1:] if line.startswith("|")]
+            text = merge_steps(old, new_lines) if only == "steps" else merge_rows(old, new_lines)
     replace_section(BEGIN, END, text, DOC)
 
 
