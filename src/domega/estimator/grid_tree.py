@@ -417,6 +417,27 @@ def _tile_pass(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, 
 
 
 @njit(inline="always", cache=True)
+def _row_abs(radiance, base, nc, sp, cp, i0, wl):
+    # one row of a tile with |.|: the sums of R, |R|, lum|R|, lum|R| sp_i and lum|R| cp_i, in column order
+    r0 = r1 = r2 = q0 = q1 = q2 = lum = ls = lc = 0.0
+    for b in range(nc):
+        x0 = np.float64(radiance[base + b, 0])
+        x1 = np.float64(radiance[base + b, 1])
+        x2 = np.float64(radiance[base + b, 2])
+        u = wl[0] * abs(x0) + wl[1] * abs(x1) + wl[2] * abs(x2)
+        r0 += x0
+        r1 += x1
+        r2 += x2
+        q0 += abs(x0)
+        q1 += abs(x1)
+        q2 += abs(x2)
+        lum += u
+        ls += u * sp[i0 + b]
+        lc += u * cp[i0 + b]
+    return r0, r1, r2, q0, q1, q2, lum, ls, lc
+
+
+@njit(inline="always", cache=True)
 def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, t, out, row, bits):
     """Tile t's sums into out[row]: power 0:3, |power| 3:6, energy moment 6:9, direction sum 9:12, weight sum 12.
 
@@ -425,65 +446,82 @@ def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, 
     :func:`~domega.estimator.staging.stage_tile`), factored row by row: each row's sums of R, |R|,
     lum|R|, lum|R| sp_i and lum|R| cp_i times its own constants, and the rotation applied once per
     tile. One read of each cell's three floats, no per-cell store; each tile's sums in a fixed order,
-    so any thread count gives the same bits.
+    so any thread count gives the same bits. Two rows are summed side by side (their sums are
+    independent chains, each in column order, folded into the tile's in row order: the bits of one
+    row at a time, with twice the work in flight).
     """
     j0, nr, i0, nc = tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3]
     fast = bits.shape[0] > 0
+    flat = radiance.reshape(-1)
+    flat_bits = bits.reshape(-1)
+    w0, w1, w2 = wl[0], wl[1], wl[2]
     ssp = 0.0
     scp = 0.0
     for b in range(nc):
         ssp += sp[i0 + b]
         scp += cp[i0 + b]
     p0 = p1 = p2 = a0 = a1 = a2 = m0 = m1 = m2 = d0 = d1 = d2 = ws = 0.0
-    for a in range(nr):
+    for a in range(0, nr, 2):
+        two = a + 1 < nr
         j = j0 + a
         base = j * width + i0
+        base2 = base + width if two else base
         r0 = r1 = r2 = lum = ls = lc = 0.0
+        s0 = s1 = s2 = lum2 = ls2 = lc2 = 0.0
         neg = 0
+        neg2 = 0
         if fast:  # no |.|: with no sign bit set in the row, |x| is x and the |.| sums are the sums, bit for bit
-            for b in range(nc):
-                neg |= bits[base + b, 0] | bits[base + b, 1] | bits[base + b, 2]
-                x0 = np.float64(radiance[base + b, 0])
-                x1 = np.float64(radiance[base + b, 1])
-                x2 = np.float64(radiance[base + b, 2])
-                u = wl[0] * x0 + wl[1] * x1 + wl[2] * x2
+            # unsigned positions (no index is negative: no wraparound test per load)
+            u0, u1, c0 = np.uint64(3 * base), np.uint64(3 * base2), np.uint64(i0)
+            for b in range(np.uint64(nc)):
+                e, f, g = u0 + np.uint64(3) * b, u1 + np.uint64(3) * b, c0 + b
+                neg |= flat_bits[e] | flat_bits[e + np.uint64(1)] | flat_bits[e + np.uint64(2)]
+                neg2 |= flat_bits[f] | flat_bits[f + np.uint64(1)] | flat_bits[f + np.uint64(2)]
+                x0 = np.float64(flat[e])
+                x1 = np.float64(flat[e + np.uint64(1)])
+                x2 = np.float64(flat[e + np.uint64(2)])
+                y0 = np.float64(flat[f])
+                y1 = np.float64(flat[f + np.uint64(1)])
+                y2 = np.float64(flat[f + np.uint64(2)])
+                u = w0 * x0 + w1 * x1 + w2 * x2
+                v = w0 * y0 + w1 * y1 + w2 * y2
                 r0 += x0
                 r1 += x1
                 r2 += x2
+                s0 += y0
+                s1 += y1
+                s2 += y2
                 lum += u
-                ls += u * sp[i0 + b]
-                lc += u * cp[i0 + b]
+                lum2 += v
+                spb, cpb = sp[g], cp[g]
+                ls += u * spb
+                lc += u * cpb
+                ls2 += v * spb
+                lc2 += v * cpb
             q0, q1, q2 = r0, r1, r2
+            g0, g1, g2 = s0, s1, s2
         if not fast or neg < 0:  # a sign bit set (or no bits to look at): the row again, with |.|
-            r0 = r1 = r2 = q0 = q1 = q2 = lum = ls = lc = 0.0
-            for b in range(nc):
-                x0 = np.float64(radiance[base + b, 0])
-                x1 = np.float64(radiance[base + b, 1])
-                x2 = np.float64(radiance[base + b, 2])
-                u = wl[0] * abs(x0) + wl[1] * abs(x1) + wl[2] * abs(x2)
-                r0 += x0
-                r1 += x1
-                r2 += x2
-                q0 += abs(x0)
-                q1 += abs(x1)
-                q2 += abs(x2)
-                lum += u
-                ls += u * sp[i0 + b]
-                lc += u * cp[i0 + b]
-        wj, sj, cj = row_sa[j], st[j], ct[j]
-        p0 += wj * r0
-        p1 += wj * r1
-        p2 += wj * r2
-        a0 += wj * q0
-        a1 += wj * q1
-        a2 += wj * q2
-        ws += wj * lum
-        m0 += wj * sj * ls
-        m1 += wj * cj * lum
-        m2 -= wj * sj * lc
-        d0 += sj * ssp
-        d1 += nc * cj
-        d2 -= sj * scp
+            r0, r1, r2, q0, q1, q2, lum, ls, lc = _row_abs(radiance, base, nc, sp, cp, i0, wl)
+        if two and (not fast or neg2 < 0):
+            s0, s1, s2, g0, g1, g2, lum2, ls2, lc2 = _row_abs(radiance, base2, nc, sp, cp, i0, wl)
+        for k in range(2 if two else 1):  # the rows' sums into the tile's, in row order
+            if k == 1:
+                j = j0 + a + 1
+                r0, r1, r2, q0, q1, q2, lum, ls, lc = s0, s1, s2, g0, g1, g2, lum2, ls2, lc2
+            wj, sj, cj = row_sa[j], st[j], ct[j]
+            p0 += wj * r0
+            p1 += wj * r1
+            p2 += wj * r2
+            a0 += wj * q0
+            a1 += wj * q1
+            a2 += wj * q2
+            ws += wj * lum
+            m0 += wj * sj * ls
+            m1 += wj * cj * lum
+            m2 -= wj * sj * lc
+            d0 += sj * ssp
+            d1 += nc * cj
+            d2 -= sj * scp
     if turned:
         m0, m1, m2 = (rot[0, 0] * m0 + rot[0, 1] * m1 + rot[0, 2] * m2, rot[1, 0] * m0 + rot[1, 1] * m1
                       + rot[1, 2] * m2, rot[2, 0] * m0 + rot[2, 1] * m1 + rot[2, 2] * m2)

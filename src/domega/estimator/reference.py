@@ -250,28 +250,42 @@ def grid_tiles(width: int, height: int, tile: int = TILE) -> np.ndarray:
     (tile / rows) sin(theta) 2 pi / W <= rows pi / H at the band's widest row: square tiles of
     sqrt(tile)^2 cells at the equator of a 2:1 map, and toward the poles fewer rows and longer
     runs, so the tiles stay compact, with narrow cones, across the map (at most ``tile`` cells each).
+    Compiled, O(H + T) (the same rectangles as the NumPy band loop it replaced, tests/test_reference_stream.py).
     """
     width, height, tile = int(width), int(height), int(tile)
-    divisors = [r for r in range(1, tile + 1) if tile % r == 0 and r * r <= tile]
+    divisors = np.array([r for r in range(1, tile + 1) if tile % r == 0 and r * r <= tile], dtype=np.int64)
     st = np.sin((np.arange(height) + 0.5) * (np.pi / height))
-    bands = []  # (first row, rows, run)
+    return _grid_tiles(width, height, tile, divisors, st)
+
+
+@njit(cache=True)
+def _grid_tiles(width, height, tile, divisors, st):
+    # grid_tiles' bands (first row, rows, run), then each band's runs
+    bands = np.empty((height, 3), dtype=np.int64)
+    nb = 0
+    count = 0
     j = 0
     while j < height:
         rows = divisors[-1]
-        for r in divisors:  # the fewest rows whose tile is no wider than high, at its widest row
+        for q in range(divisors.shape[0]):  # the fewest rows whose tile is no wider than high, at its widest row
+            r = divisors[q]
             s = max(st[j], st[min(height, j + r) - 1])
             if (tile // r) * s * 2.0 * height <= r * width * (1.0 + 1e-12):
                 rows = r
                 break
-        bands.append((j, min(rows, height - j), min(tile // rows, width)))
-        j += bands[-1][1]
-    parts = []
-    for j, nr, run in bands:  # O(H) bands, each cut into runs by NumPy
-        i0 = np.arange(0, width, run, dtype=np.int64)
-        part = np.empty((len(i0), 4), dtype=np.int32)
-        part[:, 0], part[:, 1], part[:, 2], part[:, 3] = j, nr, i0, np.minimum(run, width - i0)
-        parts.append(part)
-    return np.concatenate(parts) if parts else np.zeros((0, 4), dtype=np.int32)
+        nr, run = min(rows, height - j), min(tile // rows, width)
+        bands[nb, 0], bands[nb, 1], bands[nb, 2] = j, nr, run
+        nb += 1
+        count += -(-width // run)
+        j += nr
+    out = np.empty((count, 4), dtype=np.int32)
+    t = 0
+    for b in range(nb):
+        run = bands[b, 2]
+        for i0 in range(0, width, run):
+            out[t, 0], out[t, 1], out[t, 2], out[t, 3] = bands[b, 0], bands[b, 1], i0, min(run, width - i0)
+            t += 1
+    return out
 
 
 def grid_cones(width: int, height: int, tiles: np.ndarray, to_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -291,23 +305,32 @@ def grid_cones(width: int, height: int, tiles: np.ndarray, to_world: np.ndarray)
 
 @njit(cache=True)
 def _grid_cones(width, height, tiles, rot):
-    # grid_cones tile by tile (no (T,) temporaries)
+    # grid_cones tile by tile (no (T,) temporaries). A tile's polar terms (the sines and cosines of
+    # its rows' angles) are those of the tile before it in its band (the same operations on the same
+    # inputs, so the same bits): taken once per band, not per tile
     nt = tiles.shape[0]
     axis = np.empty((nt, 3))
     sin = np.empty(nt)
     dt, dp = np.pi / height, 2.0 * np.pi / width
+    row, rows = -1, -1
+    ta = tb = stm = ctm = sta = cta = stb = ctb = 0.0
     for t in range(nt):
-        ta = (tiles[t, 0] + 0.5) * dt
-        tb = (tiles[t, 0] + tiles[t, 1] - 0.5) * dt
+        if tiles[t, 0] != row or tiles[t, 1] != rows:
+            row, rows = tiles[t, 0], tiles[t, 1]
+            ta = (row + 0.5) * dt
+            tb = (row + rows - 0.5) * dt
+            tm = 0.5 * (ta + tb)
+            stm, ctm = np.sin(tm), np.cos(tm)
+            sta, cta, stb, ctb = np.sin(ta), np.cos(ta), np.sin(tb), np.cos(tb)
         pa = (tiles[t, 2] + 0.5) * dp
         pb = (tiles[t, 2] + tiles[t, 3] - 0.5) * dp
-        tm, pm, half = 0.5 * (ta + tb), 0.5 * (pa + pb), 0.5 * (pb - pa)
-        a, b = np.sin(tm) * np.cos(half), np.cos(tm)
-        cmin = min(a * np.sin(ta) + b * np.cos(ta), a * np.sin(tb) + b * np.cos(tb))
+        pm, half = 0.5 * (pa + pb), 0.5 * (pb - pa)
+        a, b = stm * np.cos(half), ctm
+        cmin = min(a * sta + b * cta, a * stb + b * ctb)
         psi = np.arctan2(a, b)  # g(t) = R cos(t - psi): its minimum -R at t = psi +- pi
         if ta <= psi + np.pi <= tb or ta <= psi - np.pi <= tb:
             cmin = -np.sqrt(a * a + b * b)
-        lx, ly, lz = np.sin(tm) * np.sin(pm), np.cos(tm), -np.sin(tm) * np.cos(pm)
+        lx, ly, lz = stm * np.sin(pm), ctm, -stm * np.cos(pm)
         wx = rot[0, 0] * lx + rot[0, 1] * ly + rot[0, 2] * lz
         wy = rot[1, 0] * lx + rot[1, 1] * ly + rot[1, 2] * lz
         wz = rot[2, 0] * lx + rot[2, 1] * ly + rot[2, 2] * lz
