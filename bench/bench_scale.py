@@ -12,19 +12,24 @@ folder, row block by row block (the bench's own footprint stays small). Each mea
 a child process of its own, whose peak RSS comes from ``os.wait4`` and whose CPU seconds
 (user + sys, all threads) from the same rusage; the 1-minute load average is read as it starts.
 
-* step rows (one child per size, in-process timings): OpenImageIO's read alone (the yardstick of
-  the issue's ratios), ``read_image``, the non-finite policy, the negative policy (``absorb``),
-  ``load_environment`` whole, the box and bilinear quadratures, the reference's k-d tiling and the
-  cut's light trees (built, not read from the set-up cache: the grid tree the cut uses on a lat-long
-  map under the box reading, built from the float32 map; the block tree it uses on other readings;
-  and the full median tree, one point per leaf, that a ``--count`` budget uses);
+* step rows (one child per size, in-process timings, :func:`child_steps`): OpenImageIO's read alone
+  (the yardstick of the issue's ratios), ``read_image``, the non-finite policy, the negative policy
+  (``absorb``), ``load_environment`` whole; then what each command builds now on a lat-long map under
+  the box reading (the map as its own quadrature, the streamed reference's tiles and cones, the cut's
+  grid tree, built from the float32 map, not read from the set-up cache); then the path of the other
+  partitions and readings (HEALPix, cube maps, sub-cell readings), timed on this map's cells as
+  arrays: the float64 directions and R^Delta, the reference's k-d tiling, the cut's block tree and the
+  full median tree (one point per leaf) that a budgeted cut uses; and the bilinear quadrature;
 * whole processes, with a warm kernel cache and an empty set-up cache: ``domega --version``,
   ``domega info``, ``domega lights --method median_cut --count 256``, ``domega render`` (box
   reference) and ``domega render --estimator cut`` on a small sphere (its size per row), with the
   cut's relative L2 error against that reference.
 
 The 16384x8192 row runs only with more than 10 GB of memory available (its map is 1.6 GB in
-float32); ``--quick`` skips the whole-process renders and the bilinear quadrature. ``--rows render``
+float32); ``--quick`` skips the whole-process renders and the bilinear quadrature. ``--rows steps``
+runs only the step rows and merges them into the table in place (each map's step rows replaced, the
+command and render rows kept), with ``--baseline DIR`` the same child under that tree right after
+("(baseline)" rows), and ``--threads 1`` one Numba thread (single-thread CPU-s). ``--rows render``
 runs only the box reference's whole-process renders and merges those rows into the table already
 in docs/BENCHMARKS.md, keeping the others; ``--rows cut`` runs those and the cut's render after each (its
 error against that reference), merged likewise; ``--rows commands`` likewise runs only OpenImageIO's read and
