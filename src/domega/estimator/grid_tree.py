@@ -346,6 +346,21 @@ def _float(typingctx, b):
     return types.float32(types.int32), codegen
 
 
+@intrinsic
+def _sign_word(typingctx, x):
+    """The bits of a float32 or float64 as an int64 whose sign is the float's sign bit (a bit cast,
+    widened with its sign): the tile pass's test for a negative value on the value it has read."""
+    if x == types.float32:
+        def codegen32(context, builder, signature, args):
+            return builder.sext(builder.bitcast(args[0], ir.IntType(32)), ir.IntType(64))
+        return types.int64(types.float32), codegen32
+    if x == types.float64:
+        def codegen64(context, builder, signature, args):
+            return builder.bitcast(args[0], ir.IntType(64))
+        return types.int64(types.float64), codegen64
+    return None
+
+
 @njit(inline="always", cache=True)
 def _down(x):
     # the largest float32 <= x: np.nextafter(f, -inf) of its nearest f where f > x, taken on the bits
@@ -453,7 +468,6 @@ def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, 
     j0, nr, i0, nc = tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3]
     fast = bits.shape[0] > 0
     flat = radiance.reshape(-1)
-    flat_bits = bits.reshape(-1)
     w0, w1, w2 = wl[0], wl[1], wl[2]
     ssp = 0.0
     scp = 0.0
@@ -475,14 +489,12 @@ def _tile_sums(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles, wl, 
             u0, u1, c0 = np.uint64(3 * base), np.uint64(3 * base2), np.uint64(i0)
             for b in range(np.uint64(nc)):
                 e, f, g = u0 + np.uint64(3) * b, u1 + np.uint64(3) * b, c0 + b
-                neg |= flat_bits[e] | flat_bits[e + np.uint64(1)] | flat_bits[e + np.uint64(2)]
-                neg2 |= flat_bits[f] | flat_bits[f + np.uint64(1)] | flat_bits[f + np.uint64(2)]
-                x0 = np.float64(flat[e])
-                x1 = np.float64(flat[e + np.uint64(1)])
-                x2 = np.float64(flat[e + np.uint64(2)])
-                y0 = np.float64(flat[f])
-                y1 = np.float64(flat[f + np.uint64(1)])
-                y2 = np.float64(flat[f + np.uint64(2)])
+                v0, v1, v2 = flat[e], flat[e + np.uint64(1)], flat[e + np.uint64(2)]
+                z0, z1, z2 = flat[f], flat[f + np.uint64(1)], flat[f + np.uint64(2)]
+                neg |= _sign_word(v0) | _sign_word(v1) | _sign_word(v2)  # the sign bits of the values read
+                neg2 |= _sign_word(z0) | _sign_word(z1) | _sign_word(z2)
+                x0, x1, x2 = np.float64(v0), np.float64(v1), np.float64(v2)
+                y0, y1, y2 = np.float64(z0), np.float64(z1), np.float64(z2)
                 u = w0 * x0 + w1 * x1 + w2 * x2
                 v = w0 * y0 + w1 * y1 + w2 * y2
                 r0 += x0
