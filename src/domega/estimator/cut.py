@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,14 @@ STAGED = 256
 SEED_COS = math.cos(0.1)
 #: a queued leaf's priority is its bound times this (a leaf refined is summed, several visits' cost)
 LEAF_PRIORITY = 0.5
+#: the cells of a grid tree's tile (grid_tree.TILE), the unit of a summed node's cost in its priority
+TILE_CELLS = 64
+#: a grid tree's inner node of at most this many cells is summed exactly when refined, tile by tile (CONV-CUT,
+#: "Exact subtrees"); TILE_CELLS (the default): only its leaves, as measured the fastest (docs/BENCHMARKS.md,
+#: "Joint lighting-and-BRDF cut", growth block: 128 and 256 were slower at every size)
+SUM_CELLS = TILE_CELLS
+#: such a node of n cells waits in the queue at its bound times SUM_PRIORITY TILE_CELLS / n
+SUM_PRIORITY = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,7 +159,9 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     if isinstance(tree, GridTree):  # leaves staged from the map; float32 records and their slack
         dirs = irr = _NO_POINTS  # typed stand-ins, never read (Numba types the branch it does not take)
         perm = None
-        grid, eps_c, eps_p = tree.grid + (tree.tiles,), CONE_EPS, POWER_EPS
+        cells = SUM_CELLS if budget is None else TILE_CELLS  # a budget counts evaluations: split, do not sum
+        grid = tree.grid + (tree.tiles, leaf_ranks(tree), tree.tile_order, int(cells), float(SUM_PRIORITY))
+        eps_c, eps_p = CONE_EPS, POWER_EPS
     else:
         dirs, irr, perm = tree.point_directions, tree.point_irradiance, tree.perm
         grid, eps_c, eps_p = None, 0.0, 0.0
@@ -177,6 +188,26 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     return CutEstimate(out, "cut", tree.model, brdf.spec, seconds, int(evaluated.sum()), bound=bnd,
                        evaluated=evaluated, cut_size=size, leaves=leaves, tol=float(tol), budget=cap, cells=tree.cells,
                        bucket=bucket)
+
+
+_ranks: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def leaf_ranks(tree) -> np.ndarray:
+    """(N, 2) int64 per node of a grid tree: the ranks lo:hi of its leaves (tiles) in leaf order (a subtree's
+    tiles are a contiguous run of ``tile_order``), derived from its cell range once per tree (CONV-CUT,
+    "Exact subtrees")."""
+    got = _ranks.get(tree)
+    if got is None:
+        tiles = np.asarray(tree.tiles, dtype=np.int64)
+        order = np.asarray(tree.tile_order, dtype=np.int64)
+        leaf_pos = np.concatenate([[0], np.cumsum(tiles[order, 1] * tiles[order, 3])])
+        got = np.empty((tree.size, 2), dtype=np.int64)
+        got[:, 0] = np.searchsorted(leaf_pos, tree.start)
+        got[:, 1] = np.searchsorted(leaf_pos, tree.end)
+        got.setflags(write=False)
+        _ranks[tree] = got
+    return got
 
 
 def tree_block(budget: int | None, bucket: int = BUCKET, split: str = "median") -> int:
