@@ -362,8 +362,83 @@ def table_scaling(rows: list) -> list[str]:
     return lines
 
 
+GROWTH_SIZES = (512, 2048, 4096, 8192)
+
+
+def growth_child(maps: list[str], sizes: list[int], res: int, sum_cells: int | None) -> None:
+    """One process, one thread: the cut's CPU us per shading point on each map box-upsampled to each width, its
+    tree built first (not timed), GGX alpha 0.1, default tol; prints a JSON row per (map, size)."""
+    import json
+
+    from domega.estimator import cut as cut_module
+
+    if sum_cells is not None:
+        cut_module.SUM_CELLS = sum_cells
+    brdf = parse_brdf(BRDFS[0])
+    points, small = orthographic_sphere(res), orthographic_sphere(4)
+    for name in maps:
+        for w in sizes:
+            quad = quadrature(upsampled(HDRI / f"{name}.exr", w // 512))
+            tree = cut_tree(quad)
+            cut(tree, brdf, small)
+            best = math.inf
+            for _ in range(2 if w <= 2048 else 1):
+                est, _, cc, l0, l1 = timed(lambda: cut(tree, brdf, points))
+                best = min(best, cc)
+            print(json.dumps(dict(map=name, w=w, k=quad.size, us=1e6 * best / points.size,
+                                  visits=float((est.evaluated - est.leaves).mean()), cells=float(est.leaves.mean()),
+                                  load=max(l0, l1))), flush=True)
+            quad = tree = est = None
+
+
+def block_growth(args) -> list[str]:
+    """The cut's growth in K, one thread, the same sphere at every size: this code, the code of ``--baseline``
+    (a source folder) and this code with ``--sum-cells`` (exact subtrees, CONV-CUT), each in its own child
+    process, in turn."""
+    import json
+    import subprocess
+
+    runs = [("this code", None, None)]
+    if args.baseline:
+        runs.insert(0, ("before", args.baseline, None))
+    runs += [(f"SUM_CELLS {c}", None, c) for c in (int(x) for x in args.sum_cells.split(",") if x)]
+    rows = []
+    for label, src, cells in runs:
+        env = dict(os.environ, NUMBA_NUM_THREADS="1")
+        if src:
+            env["PYTHONPATH"] = src
+        cmd = [sys.executable, __file__, "--growth-child", "--maps2k", args.maps2k, "--res2k", str(args.res2k),
+               "--sizes", args.sizes] + ([] if cells is None else ["--sum-cells", str(cells)])
+        out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            if line.startswith("{"):
+                r = json.loads(line)
+                r["code"] = label
+                rows.append(r)
+                print(r, flush=True)
+    lines = ["", f"**Growth in K, one thread** (`--growth`): the cut's CPU us per shading point on sky and sunset "
+             f"box-upsampled, {args.res2k}^2 sphere at every size, `{BRDFS[0]}`, default `--tol`, the tree built first "
+             f"(not timed; best of 2 at 512 and 2048 wide); each code in its own process, in turn. 'growth' is e in "
+             f"t ~ K^e from the same code's 512x256 (ceiling {GROWTH_CEILING}); 'cells' the cells summed exactly per "
+             f"point.", "",
+             "| code | map | size | us / pt | node visits / pt | cells / pt | growth | load |",
+             "|---|---|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        base = next(b for b in rows if b["code"] == r["code"] and b["map"] == r["map"] and b["w"] == 512)
+        g = "" if r is base else f"{math.log(r['us'] / base['us']) / math.log(r['k'] / base['k']):.2f}"
+        lines.append(f"| {r['code']} | {r['map']} | {r['w']}x{r['w'] // 2} | {r['us']:.1f} | {r['visits']:.0f} | "
+                     f"{r['cells']:.0f} | {g} | {r['load']:.1f} |")
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
+    ap.add_argument("--growth", action="store_true", help="only the growth block (one thread, --res2k sphere at "
+                    "every size of --sizes, maps --maps2k), written into its own section")
+    ap.add_argument("--growth-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--sizes", default=",".join(map(str, GROWTH_SIZES)), help="map widths of the growth block")
+    ap.add_argument("--baseline", default=None, help="growth block: a source folder of the code before (its src)")
+    ap.add_argument("--sum-cells", default="", help="growth block: SUM_CELLS values to run this code with too")
     ap.add_argument("--res", type=int, default=48, help="sphere of the 12-map block")
     ap.add_argument("--res2k", type=int, default=96, help="sphere of the 2048x1024 block")
     ap.add_argument("--res4k", type=int, default=48, help="sphere of the 4096x2048 block")
@@ -380,6 +455,19 @@ def main() -> None:
                     "visit ratio, speed-up and growth beside this run's")
     ap.add_argument("--note", default="", help="a line added under the tables (measured causes, the load)")
     args = ap.parse_args()
+    if args.growth_child:
+        return growth_child([m for m in args.maps2k.split(",") if m], [int(w) for w in args.sizes.split(",")],
+                            args.res2k, int(args.sum_cells) if args.sum_cells else None)
+    if args.growth:
+        mach = machine_details()
+        lines = block_growth(args)
+        lines += ([f"- {args.note}"] if args.note else []) + [
+            "", "Regenerate: `python bench/bench_cut.py --growth --maps2k sky,sunset --baseline BEFORE/src "
+            "--sum-cells 128,256 --note \"...\"` (about 10 min on 2 cores at load 9)."]
+        print("\n".join(lines))
+        if not args.no_write:
+            write_section("cutgrowth", "The cut's growth in K, one thread (`bench/bench_cut.py --growth`)", lines, mach)
+        return
     if args.from_log:
         return from_log(args)
     maps = sorted(HDRI.glob("*.exr"))
