@@ -212,16 +212,18 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                     nslot += 1
                 snode[slot, 0] = child
                 g = int(nodes[child, 15])
-                cells = end[child] - start[child]
-                if grid is not None and g >= 0 and grid[12] > TILE_CELLS and cells <= grid[12]:
-                    # a grid tree's inner node of at most grid[12] cells: summed exactly when refined (CONV-CUT,
-                    # "Exact subtrees"), ranked as a leaf by its bound per cost
-                    g = -1
-                    key = key * (grid[13] * TILE_CELLS / cells)
-                elif g < 0 and cells > 1:
-                    # a leaf of several cells is summed when refined: ranked by its bound per cost (a leaf of
-                    # one cell, as in the full tree under a budget, costs one visit and keeps its bound's rank)
-                    key = key * LEAF_PRIORITY
+                if g < 0:
+                    if end[child] - start[child] > 1:
+                        # a leaf of several cells is summed when refined: ranked by its bound per cost (a leaf of
+                        # one cell, as in the full tree under a budget, costs one visit and keeps its bound's rank)
+                        key = key * LEAF_PRIORITY
+                elif grid is not None and grid[12] > TILE_CELLS:  # (off by default: no load of an inner node's range)
+                    cells = end[child] - start[child]
+                    if cells <= grid[12]:
+                        # a grid tree's inner node of at most grid[12] cells: summed exactly when refined (CONV-CUT,
+                        # "Exact subtrees"), ranked as a leaf by its bound per cost
+                        g = -1
+                        key = key * (grid[13] * TILE_CELLS / cells)
                 snode[slot, 1] = g  # its first child (< 0: a leaf, or a grid tree's node summed), read at its pop
                 sval[slot, 0] = e0
                 sval[slot, 1] = e1
