@@ -221,7 +221,7 @@ def fresh_tree(quad):
     if isinstance(quad, MapQuadrature):
         reference_module._grids.clear()
         grid, tiles, axis, sin = _grid_parts(quad)
-        return grid_module.build(quad, (grid_module._readonly(grid[0]),) + grid[1:], tiles, axis, sin)
+        return grid_module.build(quad, (grid_module.readonly(grid[0]),) + grid[1:], tiles, axis, sin)
     return block_tree(quad.directions, quad.irradiance, BLOCK)
 
 
@@ -365,15 +365,11 @@ def table_scaling(rows: list) -> list[str]:
 GROWTH_SIZES = (512, 2048, 4096, 8192)
 
 
-def growth_child(maps: list[str], sizes: list[int], res: int, sum_cells: int | None) -> None:
+def growth_child(maps: list[str], sizes: list[int], res: int) -> None:
     """One process, one thread: the cut's CPU us per shading point on each map box-upsampled to each width, its
     tree built first (not timed), GGX alpha 0.1, default tol; prints a JSON row per (map, size)."""
     import json
 
-    from domega.estimator import cut as cut_module
-
-    if sum_cells is not None:
-        cut_module.SUM_CELLS = sum_cells
     brdf = parse_brdf(BRDFS[0])
     points, small = orthographic_sphere(res), orthographic_sphere(4)
     for name in maps:
@@ -392,23 +388,21 @@ def growth_child(maps: list[str], sizes: list[int], res: int, sum_cells: int | N
 
 
 def block_growth(args) -> list[str]:
-    """The cut's growth in K, one thread, the same sphere at every size: this code, the code of ``--baseline``
-    (a source folder) and this code with ``--sum-cells`` (exact subtrees, CONV-CUT), each in its own child
-    process, in turn."""
+    """The cut's growth in K, one thread, the same sphere at every size: this code and the code of
+    ``--baseline`` (a source folder), each in its own child process, in turn."""
     import json
     import subprocess
 
-    runs = [("this code", None, None)]
+    runs = [("this code", None)]
     if args.baseline:
-        runs.insert(0, ("before", args.baseline, None))
-    runs += [(f"SUM_CELLS {c}", None, c) for c in (int(x) for x in args.sum_cells.split(",") if x)]
+        runs.insert(0, ("before", args.baseline))
     rows = []
-    for label, src, cells in runs:
+    for label, src in runs:
         env = dict(os.environ, NUMBA_NUM_THREADS="1")
         if src:
             env["PYTHONPATH"] = src
         cmd = [sys.executable, __file__, "--growth-child", "--maps2k", args.maps2k, "--res2k", str(args.res2k),
-               "--sizes", args.sizes] + ([] if cells is None else ["--sum-cells", str(cells)])
+               "--sizes", args.sizes]
         out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
         for line in out.splitlines():
             if line.startswith("{"):
@@ -438,7 +432,6 @@ def main() -> None:
     ap.add_argument("--growth-child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--sizes", default=",".join(map(str, GROWTH_SIZES)), help="map widths of the growth block")
     ap.add_argument("--baseline", default=None, help="growth block: a source folder of the code before (its src)")
-    ap.add_argument("--sum-cells", default="", help="growth block: SUM_CELLS values to run this code with too")
     ap.add_argument("--res", type=int, default=48, help="sphere of the 12-map block")
     ap.add_argument("--res2k", type=int, default=96, help="sphere of the 2048x1024 block")
     ap.add_argument("--res4k", type=int, default=48, help="sphere of the 4096x2048 block")
@@ -457,13 +450,13 @@ def main() -> None:
     args = ap.parse_args()
     if args.growth_child:
         return growth_child([m for m in args.maps2k.split(",") if m], [int(w) for w in args.sizes.split(",")],
-                            args.res2k, int(args.sum_cells) if args.sum_cells else None)
+                            args.res2k)
     if args.growth:
         mach = machine_details()
         lines = block_growth(args)
         lines += ([f"- {args.note}"] if args.note else []) + [
             "", "Regenerate: `python bench/bench_cut.py --growth --maps2k sky,sunset --baseline BEFORE/src "
-            "--sum-cells 128,256 --note \"...\"` (about 10 min on 2 cores at load 9)."]
+            "--note \"...\"` (about 10 min on 2 cores at load 9)."]
         print("\n".join(lines))
         if not args.no_write:
             write_section("cutgrowth", "The cut's growth in K, one thread (`bench/bench_cut.py --growth`)", lines, mach)

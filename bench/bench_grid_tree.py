@@ -85,7 +85,7 @@ def build_rows(sizes: str = "2048,4096,8192", threads: str = "1,2") -> None:
         numba.set_num_threads(1)
         parts = [("tables, tiles and cones", lambda: (reference._grids.clear(), reference.streamed(quad, gm.TILE)))]
         g = reference.streamed(quad, gm.TILE)
-        grid, tiles, tile_axis, tile_sin = (gm._readonly(g[0]),) + g[1:9], g[9], g[10], g[11]
+        grid, tiles, tile_axis, tile_sin = (gm.readonly(g[0]),) + g[1:9], g[9], g[10], g[11]
         if hasattr(gm, "_records"):
             bits = gm._sign_bits(grid[0])
             stats = gm._tile_pass(*grid, tiles, LUMINANCE_WEIGHTS.copy(), gm.CHUNK, bits)

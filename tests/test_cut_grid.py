@@ -389,7 +389,7 @@ def _parts(quad):
     from domega.estimator.reference import streamed
 
     g = streamed(quad, gt.TILE)
-    grid = (gt._readonly(g[0]),) + g[1:9]
+    grid = (gt.readonly(g[0]),) + g[1:9]
     return grid, g[9], g[10], g[11]
 
 
@@ -476,61 +476,3 @@ def test_the_build_is_independent_of_the_thread_count(numba_threads):
     two = gt.build(quad, grid, tiles, tile_axis, tile_sin)
     assert np.array_equal(one.packed.view(np.uint32), two.packed.view(np.uint32))
     assert np.array_equal(one.start, two.start) and np.array_equal(one.tile_order, two.tile_order)
-
-
-def test_leaf_ranks_are_each_nodes_tiles():
-    # Brute force: a node's tiles in leaf order, tile_order[lo:hi], hold exactly its cells start:end.
-    from domega.estimator.cut import leaf_ranks
-
-    for w, h, yaw in MAPS.values():
-        tree = grid_tree(quadrature(signed_map(w, h, seed=w + h, yaw=yaw)))
-        ranks = leaf_ranks(tree)
-        cells = np.prod(tree.tiles[tree.tile_order][:, [1, 3]], axis=1)
-        pos = np.concatenate([[0], np.cumsum(cells)])
-        assert np.array_equal(pos[ranks[:, 0]], tree.start) and np.array_equal(pos[ranks[:, 1]], tree.end)
-        leaf = tree.is_leaf
-        assert np.all(ranks[leaf, 1] - ranks[leaf, 0] == 1)
-        assert np.array_equal(tree.tile_order[ranks[leaf, 0]], tree.leaf_tile[leaf])
-        assert leaf_ranks(tree) is ranks  # once per tree
-
-
-@pytest.mark.parametrize("spec", (BRDFS[1],))
-def test_exact_subtrees_keep_the_bound_and_tol_zero(case, spec, monkeypatch):
-    # SUM_CELLS above a tile: an inner node of at most that many cells is summed exactly over its tiles when
-    # refined (CONV-CUT, "Exact subtrees"). The bound still holds at every point, tol 0 is still the
-    # reference, the final cut still covers each cell once and sums to the cut, and the result does not
-    # depend on the thread count.
-    from domega.estimator import cut as cut_module
-
-    env, quad, tree = case
-    brdf = parse_brdf(spec)
-    ref = reference(quad, brdf, POINTS).radiance
-    plain = cut(tree, brdf, POINTS, tol=0.05)
-    monkeypatch.setattr(cut_module, "SUM_CELLS", 4 * gt.TILE)
-    for tol in (0.0, 0.05, 0.2):
-        est = cut(tree, brdf, POINTS, tol=tol)
-        err = np.abs(est.radiance - ref)
-        assert not (err > est.bound + SLACK * (np.abs(ref) + est.bound) + 1e-300).any()
-        if tol == 0.0:
-            np.testing.assert_allclose(est.radiance, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
-            assert np.all(est.bound == 0.0)
-        if tol == 0.05:
-            sub = est
-    assert (sub.evaluated - sub.leaves).sum() < (plain.evaluated - plain.leaves).sum()  # subtrees were summed
-    est, ptr, idx, val = final_cut(tree, brdf, POINTS, tol=0.05, capacity=8)
-    assert np.array_equal(est.radiance, sub.radiance)
-    sums = np.array([val[ptr[s]:ptr[s + 1]].sum(axis=0) for s in range(POINTS.size)])
-    scale = np.array([np.abs(val[ptr[s]:ptr[s + 1]]).sum(axis=0) for s in range(POINTS.size)])
-    assert np.all(np.abs(sums - sub.radiance) <= 1e-12 * scale + 1e-300)
-    for s in range(0, POINTS.size, 5):
-        e = idx[ptr[s]:ptr[s + 1]]
-        if len(e):
-            covered = np.concatenate([np.arange(tree.start[i], tree.end[i]) for i in e[e >= 0]] + [-e[e < 0] - 1])
-            assert np.array_equal(np.sort(covered), np.arange(tree.cells))
-    threads = numba.get_num_threads()
-    try:
-        numba.set_num_threads(1)
-        one = cut(tree, brdf, POINTS, tol=0.05)
-    finally:
-        numba.set_num_threads(threads)
-    assert np.array_equal(one.radiance, sub.radiance) and np.array_equal(one.evaluated, sub.evaluated)

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import threading
 import time
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,6 +51,7 @@ DEFAULT_TOL = CUT_TOL
 #: a popped node of at most this many points is summed exactly over them instead of split
 BUCKET = 64
 _NO_POINTS = np.zeros((1, 3))
+_NO_POINTS.setflags(write=False)
 #: staged grid tiles kept per thread of the cut (a power of two; 3 KB each, in float64)
 STAGED = 256
 #: a point's cut starts from its predecessor's shared cut when their normals and their views are each
@@ -59,14 +59,6 @@ STAGED = 256
 SEED_COS = math.cos(0.1)
 #: a queued leaf's priority is its bound times this (a leaf refined is summed, several visits' cost)
 LEAF_PRIORITY = 0.5
-#: the cells of a grid tree's tile (grid_tree.TILE), the unit of a summed node's cost in its priority
-TILE_CELLS = 64
-#: a grid tree's inner node of at most this many cells is summed exactly when refined, tile by tile (CONV-CUT,
-#: "Exact subtrees"); TILE_CELLS (the default): only its leaves, as measured the fastest (docs/BENCHMARKS.md,
-#: "Joint lighting-and-BRDF cut", growth block: 128 and 256 were slower at every size)
-SUM_CELLS = TILE_CELLS
-#: such a node of n cells waits in the queue at its bound times SUM_PRIORITY TILE_CELLS / n
-SUM_PRIORITY = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,7 +113,7 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     cut its predecessor in its slab of SLAB points left (CONV-CUT, "Coherence"); True with a budget is
     refused; False: every cut from the root.
     """
-    from .grid_tree import CONE_EPS, POWER_EPS, GridTree  # here, not at the top: the cut template imports
+    from .grid_tree import CONE_EPS, POWER_EPS, GridTree, readonly  # here, not at the top: the cut template imports
     # this module, and what it imports at the top is part of every cut kernel's identity (build.helper_modules)
 
     # The grid tree sums only its tiles when it refines (its inner nodes are never bucketed), so a
@@ -159,12 +151,16 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     if isinstance(tree, GridTree):  # leaves staged from the map; float32 records and their slack
         dirs = irr = _NO_POINTS  # typed stand-ins, never read (Numba types the branch it does not take)
         perm = None
-        cells = SUM_CELLS if budget is None else TILE_CELLS  # a budget counts evaluations: split, do not sum
-        grid = tree.grid + (tree.tiles, leaf_ranks(tree), tree.tile_order, int(cells), float(SUM_PRIORITY))
-        eps_c, eps_p = CONE_EPS, POWER_EPS
+        grid, eps_c, eps_p = tree.grid + (tree.tiles,), CONE_EPS, POWER_EPS
     else:
         dirs, irr, perm = tree.point_directions, tree.point_irradiance, tree.perm
         grid, eps_c, eps_p = None, 0.0, 0.0
+    # Every input array read-only (views: the callers' flags untouched), so that one kernel specialisation
+    # serves trees, readings and shading points made in memory or loaded (writable and read-only arrays are
+    # different Numba types: each pair would compile the cut again, 15-66 CPU-s).
+    normals, view = readonly(points.normals), readonly(points.view)
+    dirs, irr = readonly(dirs), readonly(irr)
+    perm = None if perm is None else readonly(perm)
 
     if coherence and budget is not None:
         raise DomegaError("cut: coherence=True cannot be honoured with a budget (a budgeted cut counts its "
@@ -177,7 +173,7 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
         mark = getattr(local, "mark", None)
         if mark is None:
             mark = local.mark = np.zeros(tree.size + 1, dtype=np.int32)  # last: the stamps used
-        k.cut_sum(p, pb, points.normals[sl], points.view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
+        k.cut_sum(p, pb, normals[sl], view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
                   tree.end, dirs, irr, perm, out[sl], bnd[sl], evaluated[sl], size[sl], leaves[sl],
                   None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl], grid, eps_c,
                   eps_p, mark, SEED_COS if coherent else 2.0)
@@ -188,26 +184,6 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     return CutEstimate(out, "cut", tree.model, brdf.spec, seconds, int(evaluated.sum()), bound=bnd,
                        evaluated=evaluated, cut_size=size, leaves=leaves, tol=float(tol), budget=cap, cells=tree.cells,
                        bucket=bucket)
-
-
-_ranks: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-
-
-def leaf_ranks(tree) -> np.ndarray:
-    """(N, 2) int64 per node of a grid tree: the ranks lo:hi of its leaves (tiles) in leaf order (a subtree's
-    tiles are a contiguous run of ``tile_order``), derived from its cell range once per tree (CONV-CUT,
-    "Exact subtrees")."""
-    got = _ranks.get(tree)
-    if got is None:
-        tiles = np.asarray(tree.tiles, dtype=np.int64)
-        order = np.asarray(tree.tile_order, dtype=np.int64)
-        leaf_pos = np.concatenate([[0], np.cumsum(tiles[order, 1] * tiles[order, 3])])
-        got = np.empty((tree.size, 2), dtype=np.int64)
-        got[:, 0] = np.searchsorted(leaf_pos, tree.start)
-        got[:, 1] = np.searchsorted(leaf_pos, tree.end)
-        got.setflags(write=False)
-        _ranks[tree] = got
-    return got
 
 
 def tree_block(budget: int | None, bucket: int = BUCKET, split: str = "median") -> int:

@@ -215,7 +215,7 @@ def grid_tree(quad: MapQuadrature) -> GridTree:
     from .reference import streamed
 
     g = streamed(quad, TILE)
-    grid, tiles, tile_axis, tile_sin = (_readonly(g[0]),) + g[1:9], g[9], g[10], g[11]
+    grid, tiles, tile_axis, tile_sin = (readonly(g[0]),) + g[1:9], g[9], g[10], g[11]
     if 2 * len(tiles) - 1 > MOST_NODES:
         raise DomegaError(f"a grid tree holds at most {MOST_NODES} nodes; this map has {len(tiles)} tiles")
     if setup_cache.uses_disk(quad) and (DISK or "radiance_hash" in quad.env.__dict__):
@@ -240,9 +240,10 @@ _trees: "weakref.WeakKeyDictionary[MapQuadrature, GridTree]" = weakref.WeakKeyDi
 _by_key: "weakref.WeakValueDictionary[str, GridTree]" = weakref.WeakValueDictionary()
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
+def readonly(a: np.ndarray) -> np.ndarray:
     """``a`` as a read-only view (the same memory): a map's pixels are read-only when loaded from a
-    file and may be writable when made in memory; one array type, so the kernels compile once."""
+    file and may be writable when made in memory; one array type, so the kernels compile once (the
+    cut passes every input array through it too)."""
     if not a.flags.writeable:
         return a
     v = a.view()

@@ -18,7 +18,7 @@ plain cut is the same machine code, its results bitwise unchanged.
 import numpy as np
 from numba import njit
 
-from domega.estimator.cut import LEAF_PRIORITY, QUEUE_CLASSES, QUEUE_SHIFT, STAGED, TILE_CELLS, cap_range_eps, half_range
+from domega.estimator.cut import LEAF_PRIORITY, QUEUE_CLASSES, QUEUE_SHIFT, STAGED, cap_range_eps, half_range
 from domega.estimator.staging import stage_tile
 from domega.intrinsics import float_bits, prefetch
 from domega.estimator.templates._placeholders import _NEEDS_NH, _NEEDS_RW, brdf, brdf_interval
@@ -212,25 +212,17 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                     nslot += 1
                 snode[slot, 0] = child
                 g = int(nodes[child, 15])
-                if g < 0:
-                    if end[child] - start[child] > 1:
-                        # a leaf of several cells is summed when refined: ranked by its bound per cost (a leaf of
-                        # one cell, as in the full tree under a budget, costs one visit and keeps its bound's rank)
-                        key = key * LEAF_PRIORITY
-                elif grid is not None and grid[12] > TILE_CELLS:  # (off by default: no load of an inner node's range)
-                    cells = end[child] - start[child]
-                    if cells <= grid[12]:
-                        # a grid tree's inner node of at most grid[12] cells: summed exactly when refined (CONV-CUT,
-                        # "Exact subtrees"), ranked as a leaf by its bound per cost
-                        g = -1
-                        key = key * (grid[13] * TILE_CELLS / cells)
-                snode[slot, 1] = g  # its first child (< 0: a leaf, or a grid tree's node summed), read at its pop
+                snode[slot, 1] = g  # its first child (< 0: a leaf), read at its pop
                 sval[slot, 0] = e0
                 sval[slot, 1] = e1
                 sval[slot, 2] = e2
                 sval[slot, 3] = b0
                 sval[slot, 4] = b1
                 sval[slot, 5] = b2
+                if g < 0 and end[child] - start[child] > 1:
+                    # a leaf of several cells is summed when refined: ranked by its bound per cost (a leaf of
+                    # one cell, as in the full tree under a budget, costs one visit and keeps its bound's rank)
+                    key = key * LEAF_PRIORITY
                 q = min(float_bits(key) >> QUEUE_SHIFT, head.shape[0] - 1)  # a positive float's bits grow with it
                 nxt[slot] = head[q]
                 head[q] = slot
@@ -302,7 +294,8 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             node = snode[s, 0]
             kid = snode[s, 1]
             lo, hi = start[node], end[node]
-            block = kid < 0  # a leaf of several points (a block tree's), or a grid tree's leaf or node to sum: summed
+            block = kid < 0  # a leaf of several points (a block tree's): summed, never split
+            # (a grid tree's inner node is never summed: its cells are staged tile by tile, at its leaves)
             summed = (block or (grid is None and hi - lo <= bucket)) and visited + (hi - lo) <= budget
             if block and not summed:
                 break  # the budget cannot sum the block of the largest bound: the cut stops here
@@ -327,8 +320,8 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                         j = i if perm is None else perm[i]
                         prefetch(dirs, j, 0)
                         prefetch(irr, j, 0)
-                else:  # a grid leaf or subtree: the first and last cell of each row of its first tile in the map
-                    tt = -g - 2 if g < -1 else grid[11][grid[10][snode[t, 0], 0]]
+                else:  # a grid leaf: the first and last cell of each of its rows in the map
+                    tt = -g - 2
                     rad = grid[0]
                     w = grid[1]
                     tl = grid[9]
@@ -345,33 +338,25 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             ub -= sval[s, 5]
             if summed:
                 if grid is not None:
-                    # A grid leaf, or an inner node of at most grid[12] cells: its tiles in leaf order, each
-                    # staged from the map (or found staged) and summed exactly (CONV-CUT, "Exact subtrees"),
-                    # so its cells come in tree order (positions lo .. hi - 1).
+                    # A grid leaf: its tile's cells staged from the map and summed exactly.
                     tags, staged = bufs
-                    tl = grid[9]
-                    pos = lo
-                    lr0, lr1 = (0, 1) if kid < -1 else (grid[10][node, 0], grid[10][node, 1])
-                    for r in range(lr0, lr1):
-                        tt = -kid - 2 if kid < -1 else grid[11][r]  # a leaf's link is -(t + 2)
-                        slot = _staged_slot(grid, tags, staged, tt)
-                        e0, e1, e2 = _tile_leaf(p, nx, ny, nz, ox, oy, oz, co, staged, slot)
-                        xr += e0
-                        xg += e1
-                        xb += e2
-                        if rec_idx is not None:
-                            for q in range(tl[tt, 1] * tl[tt, 3]):  # each cell's term, for its own shadow ray
-                                d0, d1, d2 = staged[slot, 0, q], staged[slot, 1, q], staged[slot, 2, q]
-                                fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
-                                if nrec < rec_idx.shape[0]:
-                                    rec_idx[nrec] = -(pos + q + 1)
-                                    rec_val[nrec, 0] = staged[slot, 3, q] * fr
-                                    rec_val[nrec, 1] = staged[slot, 4, q] * fg
-                                    rec_val[nrec, 2] = staged[slot, 5, q] * fb
-                                nrec += 1
-                        pos += tl[tt, 1] * tl[tt, 3]
+                    slot = _staged_slot(grid, tags, staged, -kid - 2)
+                    e0, e1, e2 = _tile_leaf(p, nx, ny, nz, ox, oy, oz, co, staged, slot)
+                    xr += e0
+                    xg += e1
+                    xb += e2
                     visited += hi - lo
                     n_leaves += hi - lo
+                    if rec_idx is not None:
+                        for q in range(hi - lo):  # each cell's term, for its own shadow ray
+                            d0, d1, d2 = staged[slot, 0, q], staged[slot, 1, q], staged[slot, 2, q]
+                            fr, fg, fb = brdf(p, nx * d0 + ny * d1 + nz * d2, co, ox * d0 + oy * d1 + oz * d2)
+                            if nrec < rec_idx.shape[0]:
+                                rec_idx[nrec] = -(lo + q + 1)
+                                rec_val[nrec, 0] = staged[slot, 3, q] * fr
+                                rec_val[nrec, 1] = staged[slot, 4, q] * fg
+                                rec_val[nrec, 2] = staged[slot, 5, q] * fb
+                            nrec += 1
                 else:
                     # A small node: its points exactly (cheaper than visiting its subtree).
                     e0, e1, e2 = _leaves(p, nx, ny, nz, ox, oy, oz, co, dirs, irr, perm, lo, hi)
