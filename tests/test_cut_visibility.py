@@ -144,3 +144,29 @@ def test_with_nothing_to_occlude_a_budget_gives_the_plain_cut_too(budget):
     plain = cut(env, brdf, pts, budget=budget)
     seen, _ = cut_visible(env, brdf, pts, tracer, budget=budget)
     np.testing.assert_allclose(seen.radiance, plain.radiance, rtol=1e-12, atol=1e-300)
+
+
+def test_a_slab_of_wide_cuts_traces_its_rays_in_batches_of_the_ray_bound(spot_points, monkeypatch):
+    """A chunk is whole slabs of the cut's coherence, so its elements may outnumber RAYS_PER_CHUNK (a
+    slab of 64 cuts of up to K elements each): its rays go to the tracer in batches of at most
+    RAYS_PER_CHUNK, and the result, with shadows, is the one-batch result to the bit."""
+    from domega.estimator import visibility
+
+    pts, tracer = spot_points
+    env, brdf = sky(64, 32), parse_brdf("ggx:alpha=0.2")
+    whole, whole_aov = cut_visible(env, brdf, pts, tracer, aov=True)
+    limit = 100  # far below a slab's rays (64 points x cuts of tens of elements)
+    batches = []
+    occluded = tracer.occluded
+
+    def recording(origins, directions):
+        batches.append(len(origins))
+        return occluded(origins, directions)
+
+    monkeypatch.setattr(visibility, "RAYS_PER_CHUNK", limit)
+    monkeypatch.setattr(tracer, "occluded", recording)
+    split, split_aov = cut_visible(env, brdf, pts, tracer, aov=True)
+    assert max(batches) <= limit and len(batches) > 2 * 2  # several batches per chunk (a chunk is one slab here)
+    assert sum(batches) == split.shadow_rays == whole.shadow_rays
+    assert np.array_equal(split.radiance, whole.radiance) and np.array_equal(split_aov, whole_aov)
+    assert (whole.radiance < cut(read(env).quadrature, brdf, pts).radiance).any()  # there are shadows

@@ -323,9 +323,10 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
     a node toward its energy centroid (where its F_r is evaluated: the representative's
     visibility stands for the node's), a point of a bucket toward its own direction (exact per
     point). Each term is multiplied by its V and the terms summed per point. Elements with a
-    zero term (below the horizon) cast no ray. Points in chunks of about :data:`RAYS_PER_CHUNK`
-    elements (the first chunk sized for cuts of all K cells, the next from the widest cut seen). With nothing in the way it is the plain cut to
-    rounding. Returns the :class:`VisibleEstimate` and, with ``aov``, the visibility AOV (the
+    zero term (below the horizon) cast no ray. Points in chunks of whole slabs of about
+    :data:`RAYS_PER_CHUNK` elements (the first chunk one slab, the next sized from the widest cut
+    seen), their rays traced in batches of at most :data:`RAYS_PER_CHUNK` (a slab of wide cuts holds
+    more). With nothing in the way it is the plain cut to rounding. Returns the :class:`VisibleEstimate` and, with ``aov``, the visibility AOV (the
     same cut for Lambert of albedo 1 seen along the normal: shadowed over unshadowed luminance).
     """
     from .cut import DEFAULT_TOL, SLAB, cut_tree, tree_block
@@ -377,7 +378,12 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
 
 def _cut_visible_chunk(tree, brdf, normals, view, origins, tracer, tol, budget, out, unshadowed=None):
     """One chunk of :func:`cut_visible`: its final cuts, their shadow rays, out = sum V x term
-    (and ``unshadowed`` = sum of the terms, if given). Returns (CutEstimate, rays, widest cut)."""
+    (and ``unshadowed`` = sum of the terms, if given). Returns (CutEstimate, rays, widest cut).
+
+    The chunk is whole slabs of the cut's coherence, so its elements may outnumber
+    :data:`RAYS_PER_CHUNK` (up to a slab of cuts of K elements); its rays are traced in batches of at
+    most that many, in element order (each ray's V is its own, so the batches do not change it).
+    """
     from types import SimpleNamespace
 
     from .cut import final_cut
@@ -385,11 +391,13 @@ def _cut_visible_chunk(tree, brdf, normals, view, origins, tracer, tol, budget, 
     pts = SimpleNamespace(normals=normals, view=view, size=len(normals))
     est, ptr, idx, val = final_cut(tree, brdf, pts, tol, budget)
     live = np.flatnonzero(np.any(val != 0.0, axis=1))  # a zero term needs no ray
-    e = idx[live]
-    dirs = np.where((e >= 0)[:, None], tree.centroid[np.maximum(e, 0)], tree.directions[np.maximum(-e - 1, 0)])
-    point = np.repeat(np.arange(len(normals)), np.diff(ptr))[live]
     v = np.zeros(len(idx))
-    v[live] = ~tracer.occluded(origins[point], dirs)
+    for a in range(0, len(live), RAYS_PER_CHUNK):
+        batch = live[a:a + RAYS_PER_CHUNK]
+        e = idx[batch]
+        dirs = np.where((e >= 0)[:, None], tree.centroid[np.maximum(e, 0)], tree.directions[np.maximum(-e - 1, 0)])
+        point = np.searchsorted(ptr, batch, side="right") - 1  # element ptr[s] .. ptr[s + 1] - 1 is point s's
+        v[batch] = ~tracer.occluded(origins[point], dirs)
     _segment_sums(ptr, val, v, out)
     if unshadowed is not None:
         _segment_sums(ptr, val, np.ones(len(idx)), unshadowed)
