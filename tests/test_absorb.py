@@ -133,3 +133,34 @@ def test_the_search_window_marks_the_union_of_every_cells_window():
         mask = np.zeros(w * h, dtype=np.bool_)
         _mark_window(cells, w, h, radius, mask)
         assert np.array_equal(mask, _window_twin(cells, w, h, radius)), (w, h, radius)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_the_statistics_pass_lists_the_negatives_in_a_buffer_it_grows(dtype):
+    """negative_statistics against NumPy (the listing is each channel's cells with R^Delta < 0, in
+    order), with a listing that starts at FIRST_LISTED entries and doubles, up to its cap: a map of
+    200,000 cells with 3 negatives reserves FIRST_LISTED entries a channel, not 200,000."""
+    from domega.environment.policies import FIRST_LISTED, _negative_statistics, negative_statistics
+
+    rng = np.random.default_rng(11)
+    k = 200_000
+    r = rng.uniform(0.1, 2.0, (k, 3)).astype(dtype)
+    many = rng.choice(k, 5 * FIRST_LISTED + 7, replace=False)  # channel 0 outgrows the first buffer twice
+    r[many, 0] = -r[many, 0]
+    r[[5, 70_000, 199_999], 1] = -0.5
+    sa = rng.uniform(1e-6, 1e-4, k)
+    stats = negative_statistics(r, sa)
+    e = r.astype(np.float64) * sa[:, None]
+    for c in range(3):
+        assert np.array_equal(stats.negatives[c], np.flatnonzero(e[:, c] < 0.0))
+    assert stats.cells == int((r < 0).any(axis=1).sum())
+    np.testing.assert_allclose(stats.signed, e.sum(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(stats.removed, -np.where(r < 0, e, 0.0).sum(axis=0), rtol=1e-12)
+
+    few = np.abs(r)
+    few[[5, 70_000, 199_999], 1] = -0.5
+    listed, n = _negative_statistics(few, sa, k)[4:]
+    assert listed.shape == (3, FIRST_LISTED) and list(n) == [0, 3, 0]
+    listed, n = _negative_statistics(r, sa, 3 * FIRST_LISTED)[4:]  # the cap: listed up to it, all counted
+    assert listed.shape[1] == 3 * FIRST_LISTED and n[0] == len(many)
+    assert np.array_equal(listed[0], np.flatnonzero(e[:, 0] < 0.0)[:3 * FIRST_LISTED])

@@ -144,6 +144,9 @@ class NegativeStatistics(NamedTuple):
 
 #: the negative cells a statistics pass lists per channel before it leaves the listing to ``absorb``
 LISTED_NEGATIVES = 1 << 20
+#: the listing's first capacity per channel; it doubles when full, up to the pass's cap, so a map
+#: with few negative cells reserves a few KB, not three buffers of LISTED_NEGATIVES entries
+FIRST_LISTED = 1 << 10
 
 
 def negative_statistics(radiance: np.ndarray, solid_angles: np.ndarray) -> NegativeStatistics:
@@ -158,8 +161,9 @@ def negative_statistics(radiance: np.ndarray, solid_angles: np.ndarray) -> Negat
         low = float(r.min()) if r.size else 0.0
         return NegativeStatistics(int(neg.any(axis=-1).sum()), irr.sum(axis=0), -np.where(neg, irr, 0.0).sum(axis=0),
                                   low)
-    cells, signed, removed, low, listed, n = _negative_statistics(r, sa, min(len(r), LISTED_NEGATIVES))
-    negatives = None if n.max() > listed.shape[1] else tuple(listed[c, :n[c]].copy() for c in range(3))
+    cap = min(len(r), LISTED_NEGATIVES)
+    cells, signed, removed, low, listed, n = _negative_statistics(r, sa, cap)
+    negatives = None if n.max() > cap else tuple(listed[c, :n[c]].copy() for c in range(3))
     return NegativeStatistics(int(cells), signed, removed, float(low), negatives)
 
 
@@ -167,14 +171,15 @@ def negative_statistics(radiance: np.ndarray, solid_angles: np.ndarray) -> Negat
 def _negative_statistics(r, sa, cap):
     # Per-row sums first (blocks of 4096 cells), then the blocks in order: deterministic, and the
     # rounding of a pairwise-like sum rather than one running total over K cells. The first ``cap``
-    # negative cells of each channel are listed (``n`` counts them all).
+    # negative cells of each channel are listed (``n`` counts them all), in a buffer that starts at
+    # FIRST_LISTED per channel and doubles when a channel fills it (:func:`_grown`), up to ``cap``.
     k = r.shape[0]
     signed = np.zeros(3)
     removed = np.zeros(3)
     cells = 0
     low = np.inf
     block = 4096
-    listed = np.empty((3, cap), dtype=np.int64)
+    listed = np.empty((3, min(cap, FIRST_LISTED)), dtype=np.int64)
     n = np.zeros(3, dtype=np.int64)
     for b0 in range(0, k, block):
         s = np.zeros(3)
@@ -190,6 +195,8 @@ def _negative_statistics(r, sa, cap):
                     any_neg = True
                 if e < 0.0:  # absorb's negative cells
                     if n[c] < cap:
+                        if n[c] == listed.shape[1]:
+                            listed = _grown(listed, min(cap, 2 * listed.shape[1]), n)
                         listed[c, n[c]] = j
                     n[c] += 1
                 low = min(low, v)
@@ -199,6 +206,16 @@ def _negative_statistics(r, sa, cap):
             signed[c] += s[c]
             removed[c] += m[c]
     return cells, signed, removed, low, listed, n
+
+
+@njit(cache=True)
+def _grown(listed, size, n):
+    """``listed`` (3, C) copied into a (3, ``size``) buffer: each channel's first n[c] entries."""
+    out = np.empty((3, size), dtype=np.int64)
+    for c in range(3):
+        for i in range(min(n[c], listed.shape[1])):
+            out[c, i] = listed[c, i]
+    return out
 
 
 def partition_geometry(partition) -> tuple:
