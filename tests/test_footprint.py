@@ -202,31 +202,40 @@ def counting_shader(f):
     return shade, calls
 
 
-def test_sparse_film_is_exact_for_a_tensor_cubic_and_shades_only_where_it_must():
-    rng = np.random.default_rng(8)
-    res = 24
+def tensor_cubic(res: int, seed: int):
+    """A random tensor cubic (degree 3 in x and in y), 2 channels, at the pixel centres of a ``res``
+    film (the interpolation is exact for it), with the film's coordinates."""
+    rng = np.random.default_rng(seed)
     x, y, _ = film(res)
     c = rng.normal(size=(4, 4, 2))
-    f = sum(c[a, b][None, :] * (x ** a * y ** b)[:, None] for a in range(4) for b in range(4))
+    return sum(c[a, b][None, :] * (x ** a * y ** b)[:, None] for a in range(4) for b in range(4)), x, y
+
+
+def incomplete(res, inside, r, q):
+    """Brute force: does the one-level stencil of pixel (r, q) (odd column of an even row: along the
+    row; odd row: along the column) leave the set ``inside``, or have no complete d4 window?"""
+    along = (lambda d: (r, q + d)) if r % 2 == 0 else (lambda d: (r + d, q))
+    taps = [along(d) for d in (-3, -1, 1, 3)]
+    wins = [[along(d) for d in range(lo, lo + 9, 2)] for lo in (-5, -3)]
+
+    def ok(cells):
+        return all(0 <= a < res and 0 <= b < res and (a, b) in inside for a, b in cells)
+    return not (ok(taps) and (ok(wins[0]) or ok(wins[1])))
+
+
+def test_sparse_film_is_exact_for_a_tensor_cubic_and_shades_only_where_it_must():
+    res = 24
+    f, x, y = tensor_cubic(res, seed=8)
     pixels = np.flatnonzero(x * x + y * y < 0.9)
     shade, calls = counting_shader(f[pixels])
     sf = sparse_film(shade, res, pixels, 1e-9)
     np.testing.assert_allclose(sf.values, f[pixels], rtol=0, atol=1e-10)
-    inside = set(pixels.tolist())
     row, col = np.divmod(pixels, res)
-    for k, p in enumerate(pixels):  # brute force: shaded iff even-even or a tap or window leaves the set
-        r, q = row[k], col[k]
-        if r % 2 == 0 and q % 2 == 0:
-            assert sf.shaded[k]
-            continue
-        along = (lambda d: (r, q + d)) if r % 2 == 0 else (lambda d: (r + d, q))
-        taps = [along(d) for d in (-3, -1, 1, 3)]
-        wins = [[along(d) for d in range(lo, lo + 9, 2)] for lo in (-5, -3)]
-
-        def ok(cells):
-            return all(0 <= a < res and 0 <= b < res and a * res + b in inside for a, b in cells)
-        complete = ok(taps) and (ok(wins[0]) or ok(wins[1]))
-        assert sf.shaded[k] == (not complete), (r, q)
+    inside = set(zip(row.tolist(), col.tolist()))
+    for k in range(len(pixels)):  # brute force: shaded iff even-even or a tap or window leaves the set
+        r, q = int(row[k]), int(col[k])
+        want = (r % 2 == 0 and q % 2 == 0) or incomplete(res, inside, r, q)
+        assert sf.shaded[k] == want, (r, q)
     got = np.concatenate(calls)
     assert len(got) == len(np.unique(got)) == sf.shaded.sum()  # each shaded once
     assert 0.25 < sf.fraction < 0.9
@@ -255,24 +264,9 @@ def test_sparse_film_shades_a_narrow_bump_and_stays_within_its_threshold():
         sparse_film(shade, res, pixels[::-1], thr)
 
 
-def incomplete(res, inside, r, q):
-    """Brute force: does the one-level stencil of pixel (r, q) (odd column of an even row: along the
-    row; odd row: along the column) leave the set ``inside``, or have no complete d4 window?"""
-    along = (lambda d: (r, q + d)) if r % 2 == 0 else (lambda d: (r + d, q))
-    taps = [along(d) for d in (-3, -1, 1, 3)]
-    wins = [[along(d) for d in range(lo, lo + 9, 2)] for lo in (-5, -3)]
-
-    def ok(cells):
-        return all(0 <= a < res and 0 <= b < res and (a, b) in inside for a, b in cells)
-    return not (ok(taps) and (ok(wins[0]) or ok(wins[1])))
-
-
 def test_two_level_film_is_exact_for_a_tensor_cubic_and_shades_only_where_it_must():
-    rng = np.random.default_rng(11)
     res = 48
-    x, y, _ = film(res)
-    c = rng.normal(size=(4, 4, 2))
-    f = sum(c[a, b][None, :] * (x ** a * y ** b)[:, None] for a in range(4) for b in range(4))
+    f, x, y = tensor_cubic(res, seed=11)
     pixels = np.flatnonzero(x * x + y * y < 0.95)
     shade, calls = counting_shader(f[pixels])
     sf = sparse_film(shade, res, pixels, 1e-9, levels=2)

@@ -119,7 +119,8 @@ def _interpolate(grid, known, err_in, axis, rule="max"):
     at -3, -1, +1, +3 (MIDPOINT), and its estimated error: ERROR_OF_D4 x the largest fourth
     difference over the complete five-node windows of even indices around it (-5..+3, -3..+5),
     combined with the largest estimated error of the four values used (``err_in``): added under the
-    ``"max"`` rule (a bound on the sum), in quadrature under ``"rms"`` (the two errors come from
+    ``"max"`` rule (the estimate if the two errors add up; not a bound: each is a remainder's leading
+    term, CONV-BOXRULE), in quadrature under ``"rms"`` (the two errors come from
     different levels' remainders); inf where the stencil or both windows are incomplete (``known``
     False)."""
     g = np.moveaxis(grid, axis, 0)
@@ -163,10 +164,11 @@ def sparse_film(shade, res: int, pixels: np.ndarray, threshold: float, levels: i
     shaded, and so is each pixel the ``rule`` flags, each pass's before the next pass uses them; the
     limit is ``threshold`` x the RMS of the first shaded samples (over every channel):
 
-    * ``"max"``: every interpolated value whose estimate exceeds the limit (a bound on each pixel);
+    * ``"max"``: every interpolated value whose estimate exceeds the limit (a limit on each pixel's
+      estimated error, not a bound on its error);
     * ``"rms"``: every one above ``cap`` x the limit, then the largest estimates of the pass until the
       RMS of those kept, over the pass's pixels, is at most the limit; so the RMS of the estimates over
-      the film is at most the limit (the target is a relative RMS error, and a per-pixel bound spends
+      the film is at most the limit (the target is a relative RMS error, and a per-pixel limit spends
       it on the few worst pixels: CONV-SPARSE).
 
     With ``levels = L > 1`` the even-even pixels are themselves a film of half the resolution,
