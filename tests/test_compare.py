@@ -153,8 +153,8 @@ def test_reference_cache_changes_only_the_time(sync_run, maps):
 
 #: the Dask runs of the default suite: one estimator of each family (all cells, a Dirac set, a box
 #: set, Monte Carlo, the light tree, the BRDF's regions: brdf-aggregate, whose seeded regions each
-#: worker process draws and caches again, 2 s more in the default suite); every estimator under Dask
-#: is the slow case (each Dask worker process builds every kernel again)
+#: worker process draws and caches again); every estimator under Dask is the slow case (each Dask
+#: worker process builds every kernel again)
 DASK_ESTIMATORS = ("eq7-weighted", "eq16-dirac", "eq18-box-point", "mis-balance", "cut", "brdf-aggregate")
 DASK_CASES = [pytest.param(DASK_ESTIMATORS, id="one-per-family"), pytest.param(None, id="all", marks=pytest.mark.slow)]
 
