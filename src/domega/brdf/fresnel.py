@@ -56,10 +56,22 @@ def fresnel_none(p, o, cd):
 
 
 @njit(inline="always", cache=True, error_model="numpy")
+def schlick_weight(cd):
+    """Schlick's weight (1 - cos)^5 in F = F0 + (1 - F0)(1 - cos)^5 (Schlick 1994, module docstring),
+    cos = h.w_i: the one home of Schlick's Fresnel, for the lobes, the cut's enclosure and the DFG LUT.
+
+    Multiplied as ((m m)^2) m: the order the float64 kernels' results were pinned with (the reference
+    kernel's per-pair form and the DFG quadrature's ``** 5``); a product m m m m m rounds otherwise.
+    """
+    m = 1.0 - cd
+    m2 = m * m
+    return m2 * m2 * m
+
+
+@njit(inline="always", cache=True, error_model="numpy")
 def fresnel_schlick(p, o, cd):
     """Schlick: F0 + (1 - F0)(1 - cos)^5; parameters F0_rgb."""
-    m = 1.0 - cd
-    m5 = m * m * m * m * m
+    m5 = schlick_weight(cd)
     return p[o] + (1.0 - p[o]) * m5, p[o + 1] + (1.0 - p[o + 1]) * m5, p[o + 2] + (1.0 - p[o + 2]) * m5
 
 
@@ -97,9 +109,7 @@ def fresnel_none_scaled(p, o, wr, wg, wb, cd):
 def fresnel_schlick_scaled(p, o, wr, wg, wb, cd):
     """(wr, wg, wb) times :func:`fresnel_schlick`, as w F0 + w (1 - F0) (1 - cos)^5: the products
     w F0 and w (1 - F0) are the same for all of a point's pairs (hoisted), one FMA per channel."""
-    m = 1.0 - cd
-    m2 = m * m
-    m5 = m2 * m2 * m
+    m5 = schlick_weight(cd)
     # written as a + (w - a) m5, a = w F0, not w (F0 + (1 - F0) m5): fast-math's reassociation would
     # factor w back out of w F0 + w (1 - F0) m5 and multiply by it per pair
     ar, ag, ab = wr * p[o], wg * p[o + 1], wb * p[o + 2]
@@ -124,10 +134,8 @@ def fresnel_none_interval(p, o, pb, ob, hw_lo, hw_hi):
 @njit(inline="always", cache=True, error_model="numpy")
 def _schlick1(f0, hw_lo, hw_hi):
     # F0 + (1 - F0) m^5 with m = 1 - h.w_i: monotone in h.w_i, so its ends bound it.
-    a = 1.0 - hw_lo
-    b = 1.0 - hw_hi
-    fa = f0 + (1.0 - f0) * a * a * a * a * a
-    fb = f0 + (1.0 - f0) * b * b * b * b * b
+    fa = f0 + (1.0 - f0) * schlick_weight(hw_lo)
+    fb = f0 + (1.0 - f0) * schlick_weight(hw_hi)
     return min(fa, fb), max(fa, fb)
 
 

@@ -34,6 +34,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from ..brdf.fresnel import schlick_weight
 from ..brdf.ggx import smith_g1_ggx, smith_lambda_ggx
 from ..errors import DomegaError
 
@@ -79,7 +80,7 @@ def _dfg(mu, alpha, smith, xu, wu, xp, wp):
             else:
                 g = g1v * smith_g1_ggx(alpha, nl)
             val = g * vh / (mu * ch)  # f_1 cos dw_l per D (n.h) dw_h
-            fc = (1.0 - vh) ** 5
+            fc = schlick_weight(vh)  # Schlick's F_c = (1 - v.h)^5 (module docstring)
             acc_a += wp[j] * val * (1.0 - fc)
             acc_b += wp[j] * val * fc
         # d(phi) / 2 pi over [0, 2 pi] = 2 * pmax / (2 pi) * mean over [0, pmax]
