@@ -89,22 +89,6 @@ def _span(see0, see1, tile_size):
     return tile_size, tile_size
 
 
-@njit(inline="always", cache=True, error_model="numpy")
-def _pair_cells(dx, dy, dz, er, eg, eb, base, see0, see1, tile_size):
-    """The cells of a pair of consecutive tiles, starting at ``base``, that a point sums
-    (:func:`_span`: both tiles, or the one it sees), as fixed-length slices of the directions and
-    R^Delta (which let LLVM vectorize the inner loop), and their number: the one home of a pair's
-    cells, for every kernel here.
-
-    (The callers load w_o after this and then call :func:`_tile_terms`, in that order: with
-    ``reassoc`` the order of the loads reaches the vectorized loop's rounding, and this one is the
-    order the kernels' results were pinned with.)
-    """
-    off, cells = _span(see0, see1, tile_size)
-    b = base + off
-    return dx[b:b + cells], dy[b:b + cells], dz[b:b + cells], er[b:b + cells], eg[b:b + cells], eb[b:b + cells], cells
-
-
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _point_sum(p, nx, ny, nz, ox, oy, oz, co, dx, dy, dz, er, eg, eb, tile_axis, tile_sin, tile_size, zero):
     """sum_k e[k] F_r(w_o, d[k], n) for one shading point (co = n.w_o), tile by tile (fixed order).
@@ -125,7 +109,11 @@ def _point_sum(p, nx, ny, nz, ox, oy, oz, co, dx, dy, dz, er, eg, eb, tile_axis,
                                   >= -tile_sin[t + 1])
         if not (see0 or see1):
             continue
-        x, y, z, r_, g_, b_, cells = _pair_cells(dx, dy, dz, er, eg, eb, t * tile_size, see0, see1, tile_size)
+        off, cells = _span(see0, see1, tile_size)
+        # Fixed-length slices let LLVM vectorize the inner loop.
+        b = t * tile_size + off
+        x, y, z = dx[b:b + cells], dy[b:b + cells], dz[b:b + cells]
+        r_, g_, b_ = er[b:b + cells], eg[b:b + cells], eb[b:b + cells]
         tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x, y, z, r_, g_, b_, cells, zero)
         ar += tr
         ag += tg
@@ -172,8 +160,9 @@ def _block_sum(p, n, wo, cos_o, s0, s1, dx, dy, dz, er, eg, eb, tile_axis, tile_
             see1 = two and nx * bx + ny * by + nz * bz >= blim
             if not (see0 or see1):
                 continue
-            # the pair's cells sliced here, not by _pair_cells: inlined, it changes how LLVM vectorizes this
-            # loop for some lobes (Phong's results moved by an ulp), and the results are pinned
+            # the pair's cells sliced here and in the two other pair sums, not by one inlined helper: one
+            # changed how LLVM vectorizes this loop for Phong (results moved by an ulp; measured,
+            # s8-clean); _span is the rule's one home
             off, cells = _span(see0, see1, tile_size)
             b = t * tile_size + off
             x, y, z = dx[b:b + cells], dy[b:b + cells], dz[b:b + cells]
@@ -251,24 +240,14 @@ def _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile
         co = cos_o[s]
         nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
         ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
-        cx, cy, cz, cr, cg, cb, cells = _pair_cells(x, y, z, r_, g_, b_, 0, sees0[i], sees1[i], tile_size)
-        tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, cx, cy, cz, cr, cg, cb, cells, zero)
+        # sliced here, not by a helper (_block_sum's comment)
+        off, cells = _span(sees0[i], sees1[i], tile_size)
+        tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x[off:off + cells], y[off:off + cells],
+                                 z[off:off + cells], r_[off:off + cells], g_[off:off + cells], b_[off:off + cells],
+                                 cells, zero)
         acc[i, 0] += tr
         acc[i, 1] += tg
         acc[i, 2] += tb
-
-
-@njit(inline="always", cache=True, fastmath=_FASTMATH, error_model="numpy")
-def _pair_sees(n, cos_o, s0, m, tile_axis, tile_sin, t, sees0, sees1):
-    """sees0, sees1 (:func:`_block_sees`) of the pair of tiles t, t + 1 (sees1 all False when t is the
-    last tile); returns whether any point sees each tile."""
-    any0 = _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees0)
-    if t + 1 < tile_axis.shape[0]:
-        u = t + 1
-        return any0, _block_sees(n, cos_o, s0, m, tile_axis[u, 0], tile_axis[u, 1], tile_axis[u, 2], -tile_sin[u],
-                                 sees1)
-    sees1[:] = False
-    return any0, False
 
 
 @njit(inline="always", cache=True, error_model="numpy")
@@ -289,18 +268,29 @@ def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_
     Per point: the tiles in index order, a tile skipped when wholly below its horizon (as in
     :func:`_block_sum`), consecutive pairs of tiles summed by the same loop over their staged cells
     (from ``zero``, :func:`_span`), the pairs' sums accumulated in float64. Its twin
-    :func:`_stream_block_bilinear` differs in the staging alone (the rest is in the helpers).
+    :func:`_stream_block_bilinear` differs in the staging alone: the buffers, the pair sums and the
+    write-out are shared helpers; the pair's visibility test stays written out in both, since as an
+    inlined helper (measured, s8-clean) it cost the pair loop 3 instructions a vector in float64 (63
+    to 66) and 4 in float32 (53 to 57).
     """
     m = s1 - s0
     acc, sees0, sees1, x, y, z, r_, g_, b_ = _pair_buffers(m, tile_size, p)
     for t in range(0, tile_axis.shape[0], 2):
         # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
-        any0, any1 = _pair_sees(n, cos_o, s0, m, tile_axis, tile_sin, t, sees0, sees1)
-        for u, seen in ((0, any0), (1, any1)):
-            if seen:
-                c0, c1, tl = u * tile_size, (u + 1) * tile_size, tiles[t + u]
-                _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tl[0], tl[1], tl[2], tl[3], x[c0:c1],
-                       y[c0:c1], z[c0:c1], r_[c0:c1], g_[c0:c1], b_[c0:c1])
+        any0 = _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees0)
+        any1 = False
+        if t + 1 < tile_axis.shape[0]:
+            any1 = _block_sees(n, cos_o, s0, m, tile_axis[t + 1, 0], tile_axis[t + 1, 1], tile_axis[t + 1, 2],
+                               -tile_sin[t + 1], sees1)
+        else:
+            sees1[:] = False
+        h = tile_size
+        if any0:
+            _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t, 0], tiles[t, 1], tiles[t, 2],
+                   tiles[t, 3], x[:h], y[:h], z[:h], r_[:h], g_[:h], b_[:h])
+        if any1:
+            _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t + 1, 0], tiles[t + 1, 1],
+                   tiles[t + 1, 2], tiles[t + 1, 3], x[h:], y[h:], z[h:], r_[h:], g_[h:], b_[h:])
         if any0 or any1:
             _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile_size, zero, acc)
     _store(acc, s0, out)
@@ -310,18 +300,28 @@ def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_
 def _stream_block_bilinear(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu,
                            fu, dphi, rot, turned, tiles, tile_axis, tile_sin, tile_size, zero, out):
     """:func:`_stream_block` over the sub-cells of the bilinear reading (:func:`_stage_bilinear`): the
-    same helpers (buffers, visibility, pair sums), another staging."""
-    acc, sees0, sees1, x, y, z, r_, g_, b_ = _pair_buffers(s1 - s0, tile_size, p)
+    same helpers (buffers, pair sums, write-out) and visibility test, another staging."""
+    m = s1 - s0
+    acc, sees0, sees1, x, y, z, r_, g_, b_ = _pair_buffers(m, tile_size, p)
     for t in range(0, tile_axis.shape[0], 2):
-        any0, any1 = _pair_sees(n, cos_o, s0, s1 - s0, tile_axis, tile_sin, t, sees0, sees1)
-        for u, seen in ((0, any0), (1, any1)):
-            if seen:
-                c0, c1, tl = u * tile_size, (u + 1) * tile_size, tiles[t + u]
-                _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
-                                tl[0], tl[1], tl[2], tl[3], x[c0:c1], y[c0:c1], z[c0:c1], r_[c0:c1], g_[c0:c1],
-                                b_[c0:c1])
+        any0 = _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees0)
+        any1 = False
+        if t + 1 < tile_axis.shape[0]:
+            any1 = _block_sees(n, cos_o, s0, m, tile_axis[t + 1, 0], tile_axis[t + 1, 1], tile_axis[t + 1, 2],
+                               -tile_sin[t + 1], sees1)
+        else:
+            sees1[:] = False
+        h = tile_size
+        if any0:
+            _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
+                            tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3], x[:h], y[:h], z[:h], r_[:h], g_[:h],
+                            b_[:h])
+        if any1:
+            _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
+                            tiles[t + 1, 0], tiles[t + 1, 1], tiles[t + 1, 2], tiles[t + 1, 3], x[h:], y[h:], z[h:],
+                            r_[h:], g_[h:], b_[h:])
         if any0 or any1:
-            _block_terms(p, n, wo, cos_o, s0, s1 - s0, sees0, sees1, x, y, z, r_, g_, b_, tile_size, zero, acc)
+            _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile_size, zero, acc)
     _store(acc, s0, out)
 
 
