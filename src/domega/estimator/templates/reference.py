@@ -121,6 +121,15 @@ def _point_sum(p, nx, ny, nz, ox, oy, oz, co, dx, dy, dz, er, eg, eb, tile_axis,
     return ar, ag, ab
 
 
+@njit(inline="always", cache=True, error_model="numpy")
+def _store(acc, s0, out):
+    """out[s0 + i] = acc[i]: a block's sums written out."""
+    for i in range(acc.shape[0]):
+        out[s0 + i, 0] = acc[i, 0]
+        out[s0 + i, 1] = acc[i, 1]
+        out[s0 + i, 2] = acc[i, 2]
+
+
 #: shading points per block of ``reference_sum`` (a tile is read once per block)
 BLOCK = 16
 
@@ -151,6 +160,9 @@ def _block_sum(p, n, wo, cos_o, s0, s1, dx, dy, dz, er, eg, eb, tile_axis, tile_
             see1 = two and nx * bx + ny * by + nz * bz >= blim
             if not (see0 or see1):
                 continue
+            # the pair's cells sliced here and in the two other pair sums, not by one inlined helper: one
+            # changed how LLVM vectorizes this loop for Phong (results moved by an ulp; measured,
+            # s8-clean); _span is the rule's one home
             off, cells = _span(see0, see1, tile_size)
             b = t * tile_size + off
             x, y, z = dx[b:b + cells], dy[b:b + cells], dz[b:b + cells]
@@ -160,10 +172,7 @@ def _block_sum(p, n, wo, cos_o, s0, s1, dx, dy, dz, er, eg, eb, tile_axis, tile_
             acc[i, 0] += tr
             acc[i, 1] += tg
             acc[i, 2] += tb
-    for i in range(m):
-        out[s0 + i, 0] = acc[i, 0]
-        out[s0 + i, 1] = acc[i, 1]
-        out[s0 + i, 2] = acc[i, 2]
+    _store(acc, s0, out)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -231,6 +240,7 @@ def _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile
         co = cos_o[s]
         nx, ny, nz = n[s, 0], n[s, 1], n[s, 2]
         ox, oy, oz = wo[s, 0], wo[s, 1], wo[s, 2]
+        # sliced here, not by a helper (_block_sum's comment)
         off, cells = _span(sees0[i], sees1[i], tile_size)
         tr, tg, tb = _tile_terms(p, nx, ny, nz, ox, oy, oz, co, x[off:off + cells], y[off:off + cells],
                                  z[off:off + cells], r_[off:off + cells], g_[off:off + cells], b_[off:off + cells],
@@ -240,6 +250,16 @@ def _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile
         acc[i, 2] += tb
 
 
+@njit(inline="always", cache=True, error_model="numpy")
+def _pair_buffers(m, tile_size, p):
+    """A streamed block's float64 sums (m, 3), its two visibility masks (m,) and the six buffers a pair
+    of tiles is staged in (2 ``tile_size`` cells each, the type of ``p``: the first tile, then the second)."""
+    c = 2 * tile_size
+    return (np.zeros((m, 3)), np.zeros(m, dtype=np.bool_), np.zeros(m, dtype=np.bool_),
+            np.empty(c, dtype=p.dtype), np.empty(c, dtype=p.dtype), np.empty(c, dtype=p.dtype),
+            np.empty(c, dtype=p.dtype), np.empty(c, dtype=p.dtype), np.empty(c, dtype=p.dtype))
+
+
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles,
                   tile_axis, tile_sin, tile_size, zero, out):
@@ -247,29 +267,24 @@ def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_
 
     Per point: the tiles in index order, a tile skipped when wholly below its horizon (as in
     :func:`_block_sum`), consecutive pairs of tiles summed by the same loop over their staged cells
-    (from ``zero``, :func:`_span`), the pairs' sums accumulated in float64.
+    (from ``zero``, :func:`_span`), the pairs' sums accumulated in float64. Its twin
+    :func:`_stream_block_bilinear` differs in the staging alone: the buffers, the pair sums and the
+    write-out are shared helpers; the pair's visibility test stays written out in both, since as an
+    inlined helper (measured, s8-clean) it cost the pair loop 3 instructions a vector in float64 (63
+    to 66) and 4 in float32 (53 to 57).
     """
     m = s1 - s0
-    acc = np.zeros((m, 3))
-    sees0 = np.zeros(m, dtype=np.bool_)
-    sees1 = np.zeros(m, dtype=np.bool_)
-    x = np.empty(2 * tile_size, dtype=p.dtype)
-    y = np.empty(2 * tile_size, dtype=p.dtype)
-    z = np.empty(2 * tile_size, dtype=p.dtype)
-    r_ = np.empty(2 * tile_size, dtype=p.dtype)
-    g_ = np.empty(2 * tile_size, dtype=p.dtype)
-    b_ = np.empty(2 * tile_size, dtype=p.dtype)
-    h = tile_size
-    count = tile_axis.shape[0]
-    for t in range(0, count, 2):
+    acc, sees0, sees1, x, y, z, r_, g_, b_ = _pair_buffers(m, tile_size, p)
+    for t in range(0, tile_axis.shape[0], 2):
         # w_o below the horizon (all lobes vanish) or the tile wholly below the horizon of n
         any0 = _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees0)
         any1 = False
-        if t + 1 < count:
+        if t + 1 < tile_axis.shape[0]:
             any1 = _block_sees(n, cos_o, s0, m, tile_axis[t + 1, 0], tile_axis[t + 1, 1], tile_axis[t + 1, 2],
                                -tile_sin[t + 1], sees1)
         else:
             sees1[:] = False
+        h = tile_size
         if any0:
             _stage(radiance, width, st, ct, sp, cp, row_sa, rot, turned, tiles[t, 0], tiles[t, 1], tiles[t, 2],
                    tiles[t, 3], x[:h], y[:h], z[:h], r_[:h], g_[:h], b_[:h])
@@ -278,37 +293,25 @@ def _stream_block(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, row_
                    tiles[t + 1, 2], tiles[t + 1, 3], x[h:], y[h:], z[h:], r_[h:], g_[h:], b_[h:])
         if any0 or any1:
             _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile_size, zero, acc)
-    for i in range(m):
-        out[s0 + i, 0] = acc[i, 0]
-        out[s0 + i, 1] = acc[i, 1]
-        out[s0 + i, 2] = acc[i, 2]
+    _store(acc, s0, out)
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _stream_block_bilinear(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu,
                            fu, dphi, rot, turned, tiles, tile_axis, tile_sin, tile_size, zero, out):
     """:func:`_stream_block` over the sub-cells of the bilinear reading (:func:`_stage_bilinear`): the
-    same tiles-by-points loop, the same visibility test, pairs of tiles and inner loop, another staging."""
+    same helpers (buffers, pair sums, write-out) and visibility test, another staging."""
     m = s1 - s0
-    acc = np.zeros((m, 3))
-    sees0 = np.zeros(m, dtype=np.bool_)
-    sees1 = np.zeros(m, dtype=np.bool_)
-    x = np.empty(2 * tile_size, dtype=p.dtype)
-    y = np.empty(2 * tile_size, dtype=p.dtype)
-    z = np.empty(2 * tile_size, dtype=p.dtype)
-    r_ = np.empty(2 * tile_size, dtype=p.dtype)
-    g_ = np.empty(2 * tile_size, dtype=p.dtype)
-    b_ = np.empty(2 * tile_size, dtype=p.dtype)
-    h = tile_size
-    count = tile_axis.shape[0]
-    for t in range(0, count, 2):
+    acc, sees0, sees1, x, y, z, r_, g_, b_ = _pair_buffers(m, tile_size, p)
+    for t in range(0, tile_axis.shape[0], 2):
         any0 = _block_sees(n, cos_o, s0, m, tile_axis[t, 0], tile_axis[t, 1], tile_axis[t, 2], -tile_sin[t], sees0)
         any1 = False
-        if t + 1 < count:
+        if t + 1 < tile_axis.shape[0]:
             any1 = _block_sees(n, cos_o, s0, m, tile_axis[t + 1, 0], tile_axis[t + 1, 1], tile_axis[t + 1, 2],
                                -tile_sin[t + 1], sees1)
         else:
             sees1[:] = False
+        h = tile_size
         if any0:
             _stage_bilinear(radiance, width, st, ct, sp, cp, node_j, w0, w1, i0, i1, gu, fu, dphi, rot, turned,
                             tiles[t, 0], tiles[t, 1], tiles[t, 2], tiles[t, 3], x[:h], y[:h], z[:h], r_[:h], g_[:h],
@@ -319,10 +322,7 @@ def _stream_block_bilinear(p, n, wo, cos_o, s0, s1, radiance, width, st, ct, sp,
                             r_[h:], g_[h:], b_[h:])
         if any0 or any1:
             _block_terms(p, n, wo, cos_o, s0, m, sees0, sees1, x, y, z, r_, g_, b_, tile_size, zero, acc)
-    for i in range(m):
-        out[s0 + i, 0] = acc[i, 0]
-        out[s0 + i, 1] = acc[i, 1]
-        out[s0 + i, 2] = acc[i, 2]
+    _store(acc, s0, out)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
