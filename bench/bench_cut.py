@@ -398,9 +398,8 @@ def block_growth(args) -> list[str]:
         runs.insert(0, ("before", args.baseline))
     rows = []
     for label, src in runs:
-        env = dict(os.environ, NUMBA_NUM_THREADS="1")
-        if src:
-            env["PYTHONPATH"] = src
+        # "this code" is this checkout's src, whatever the caller's PYTHONPATH or installed domega says
+        env = dict(os.environ, NUMBA_NUM_THREADS="1", PYTHONPATH=src or str(Path(__file__).resolve().parents[1] / "src"))
         cmd = [sys.executable, __file__, "--growth-child", "--maps2k", args.maps2k, "--res2k", str(args.res2k),
                "--sizes", args.sizes]
         out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout

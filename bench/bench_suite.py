@@ -92,21 +92,6 @@ def report_compiles(log: Path, top: int) -> dict:
             "per_file": per_file, "per_kernel": {k: v for k, v in per_kernel.items()}, "per_test": per_test}
 
 
-def write_costs(path: Path, per_test: list[tuple[float, str, str]]) -> None:
-    """tests/conftest.py's table: seconds (set-up, call and teardown) of each test of 0.5 s or more,
-    and per file the mean of the others that pytest listed (shorter ones it hides count 0.05 s)."""
-    tests: dict[str, float] = defaultdict(float)
-    for s, _, name in per_test:
-        tests[name] += s
-    big = {k: round(v, 1) for k, v in tests.items() if v >= 0.5}
-    small: dict[str, list] = defaultdict(list)
-    for k, v in tests.items():
-        if v < 0.5:
-            small[k.split("::")[0]].append(v)
-    files = {f: round(sum(v) / len(v), 3) for f, v in sorted(small.items())}
-    path.write_text(json.dumps({"tests": dict(sorted(big.items())), "files": files}, indent=0) + "\n")
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tree", type=Path, default=ROOT, help="the checkout whose tests and src run")
@@ -115,9 +100,6 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--top", type=int, default=15)
     ap.add_argument("--compiles", action="store_true", help="log every Numba compilation (module docstring)")
-    ap.add_argument("--costs", type=Path, default=None,
-                    help="write the run's seconds per test here (tests/group_seconds.json: the order "
-                         "tests/conftest.py deals the xdist groups in)")
     ap.add_argument("files", nargs="*", default=["tests"])
     a = ap.parse_args()
     tree = a.tree.resolve()
@@ -160,8 +142,6 @@ def main() -> None:
     for s, phase, name in sorted(per_test, reverse=True)[:a.top]:
         print(f"| {name[:110]} | {phase} | {s:.1f} |")
     compiles = report_compiles(log, a.top) if log else None
-    if a.costs:
-        write_costs(a.costs, per_test)
     if a.json:
         a.json.write_text(json.dumps({"tree": str(tree), "cold": cold, "cache": str(cache), "rc": p.returncode,
                                       "summary": summary, "wall_s": wall, "cpu_s": cpu, "load": [load0, load1],

@@ -8,17 +8,14 @@ Scheduling under ``-n 2`` (the README's ``python -m pytest -n 2 tests``). xdist'
 deals tests out in chunks, so one file's tests run on both workers: each worker then builds the
 file's module-scoped set-up and compiles the file's kernel specialisations (on a cold kernel cache
 both at once). Here ``load`` becomes ``loadgroup`` and every test is grouped by its file, so a file
-runs on one worker. The groups are dealt out costliest first (``_CostliestFirst``: the sum of its tests'
-seconds in a cold run, from ``group_seconds.json``, written by ``bench/bench_suite.py --costs``), so that no long group starts last and
-runs alone at the end. A file may split its tests into several groups with its own
-``xdist_group`` marks (named ``<file>:<part>``). The files in ``SPREAD`` (independent tests of many
-seconds each, nothing shared) stay ungrouped: they are dealt out test by test and fill the end of
-the run. ``--dist`` given on the command line (other than ``load``) is kept.
+runs on one worker; xdist starts the files with the most tests first. The files in ``SPREAD``
+(independent tests of many seconds each, nothing shared) stay ungrouped: they are dealt out test
+by test after the grouped files and fill the end of the run. ``--dist`` given on the command line
+(other than ``load``) is kept.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -41,49 +38,13 @@ def shared_maps() -> list[Path]:
 SPREAD = frozenset()
 
 
-#: a cold run's seconds per xdist group (``bench/bench_suite.py --costs``): the order groups are dealt in
-GROUP_SECONDS = Path(__file__).with_name("group_seconds.json")
-
-
-def test_costs() -> tuple[dict[str, float], dict[str, float]]:
-    """``GROUP_SECONDS``'s seconds per test (those of 0.5 s or more, by node id) and, per file, the
-    mean of its other tests; empty if the file is missing or unreadable."""
-    try:
-        data = json.loads(GROUP_SECONDS.read_text())
-        return ({str(k): float(v) for k, v in data["tests"].items()},
-                {str(k): float(v) for k, v in data["files"].items()})
-    except (OSError, ValueError, KeyError, AttributeError, TypeError):
-        return {}, {}
-
-
 class _TellWorkers:
-    """xdist's hooks (registered only where xdist is loaded): each worker parses only ``-n 2``, so
-    it is told that the controller groups the tests; the controller deals the groups out costliest
-    first."""
+    """xdist's hook (registered only where xdist is loaded): each worker parses only ``-n 2``, so
+    it is told that the controller groups the tests."""
 
     @staticmethod
     def pytest_configure_node(node):
         node.workerinput["domega_loadgroup"] = node.config.option.dist == "loadgroup"
-
-    @staticmethod
-    def pytest_xdist_make_scheduler(config, log):
-        from xdist.scheduler import LoadGroupScheduling
-
-        tests, files = test_costs()
-
-        def seconds(nodeid: str) -> float:
-            nodeid = nodeid.rsplit("@", 1)[0]  # loadgroup's "<node id>@<group>"
-            return tests.get(nodeid, files.get(nodeid.split("::")[0], 0.05))
-
-        class _CostliestFirst(LoadGroupScheduling):
-            """xdist's ``loadgroup``, but the next group a worker gets is the costliest one left."""
-
-            def _assign_work_unit(self, node):
-                queue = self.workqueue
-                queue.move_to_end(max(queue, key=lambda scope: sum(map(seconds, queue[scope]))), last=False)
-                super()._assign_work_unit(node)
-
-        return _CostliestFirst(config, log)
 
 
 def pytest_configure(config):

@@ -55,7 +55,7 @@ TOLS = (0.02, 0.2, 1.0)
 #: structure, Blinn + conductor GGX for 66): Lambert + GGX with Schlick (the Lambert, GGX and Schlick
 #: enclosures), GGX alone (alpha 0.1 and 0.3 share its kernel, the one most tests use) and Phong; Lambert
 #: alone and the hardest case, Blinn-Phong + height-correlated conductor GGX, on the full tree are slow
-#: (the default suite bounds that BRDF on the grid tree: test_cut_grid, and the coherent cut below)
+#: (the default suite bounds that BRDF on the grid tree, coherent by default: test_cut_grid)
 BOUND_CASES = [pytest.param(BRDFS[0], marks=pytest.mark.slow), *BRDFS[1:5], pytest.param(BRDFS[5], marks=pytest.mark.slow)]
 #: the lobe-independent properties (exactness at tol 0, a one-hot map): GGX by default, Lambert slow
 #: (Lambert is in the default suite's bound matrix through Lambert + GGX)

@@ -31,7 +31,7 @@ ORDER_RTOL = 1e-12
 SPECS = ("lambert:albedo=0.5", "ggx:alpha=0.2")
 #: the properties that hold whatever the lobe (nothing to occlude is the plain cut; the final cut sums
 #: to it): GGX by default, Lambert slow (each cut kernel compiles for tens of CPU-s; the default suite
-#: runs the Lambert cut with visibility against its reference below)
+#: runs the Lambert cut with visibility against its reference below, on the shared Spot mesh)
 PLAIN_SPECS = [pytest.param(SPECS[0], marks=pytest.mark.slow), SPECS[1]]
 
 

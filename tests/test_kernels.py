@@ -105,13 +105,7 @@ def test_tile_order_of_fewer_directions_than_a_tile():
     assert np.array_equal(np.sort(tile_order(d)), np.arange(8))
 
 
-#: float32 for every lobe and Fresnel of the twins in the default suite; the height-correlated GGX (a float32
-#: module of its own, compiled for seconds, the only one of this test) is slow: float32 GGX runs here with a
-#: conductor and with Schlick
-FLOAT32_SPECS = [pytest.param(s, marks=pytest.mark.slow) if "smith=correlated" in s else s for s in TWIN_SPECS]
-
-
-@pytest.mark.parametrize("spec", FLOAT32_SPECS)
+@pytest.mark.parametrize("spec", TWIN_SPECS)
 def test_float32_is_single_precision_and_within_its_error(spec):
     env = EnvironmentMap(LatLong(64, 32), np.random.default_rng(5).random((2048, 3)), to_world=random_rotation(6))
     quad = quadrature(env, "box")

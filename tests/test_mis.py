@@ -605,28 +605,35 @@ def test_stream_read_ahead_is_the_stream():
     np.testing.assert_array_equal(ahead, drawn)
 
 
-#: The MIS estimate's bits for a fixed seed (the cases of :func:`test_golden_bits`): blake2b-128 of
-#: ``radiance.tobytes() + stderr.tobytes()``, and point 0's radiance as a readable anchor. Computed
-#: on 2026-12-15 (x86-64 with AVX-512, glibc's libm); the same bits with NUMBA_NUM_THREADS=1, with
-#: DOMEGA_VECTOR_BITS=256, from a cold kernel cache and from main before the s8-clean branch. A
-#: change of these bits is a change of the estimator's numbers: if it is meant (a new sampler, a new
-#: stream), say so in the commit and regenerate them with
-#:   python -c "import sys; sys.path.insert(0, 'tests'); import test_mis; test_mis.print_golden_bits()"
+#: The MIS estimate for a fixed seed (the cases of :func:`test_golden_values`): point 0's radiance,
+#: the mean radiance and the mean standard error over the 32 points. Computed on 2026-12-15 (x86-64
+#: with AVX-512, glibc's libm); the same bits then with NUMBA_NUM_THREADS=1, with DOMEGA_VECTOR_BITS=256,
+#: from a cold kernel cache and from main before the s8-clean branch. A change beyond GOLDEN_RTOL is a
+#: change of the estimator's numbers: if it is meant (a new sampler, a new stream), say so in the commit
+#: and regenerate them with
+#:   python -c "import sys; sys.path.insert(0, 'tests'); import test_mis; test_mis.print_golden_values()"
 GOLDEN_MIS = {
-    ("latlong:16x8", "balance", False): ("b93f89e1ec1358cc33d5b0836a0553c2",
-                                         [0.9324085844731829, 1.227256574329109, 0.8151140123658185]),
-    ("latlong:16x8", "power", True): ("44edfe646f36c77931e606a979e4fd8f",
-                                      [0.8806028730588252, 1.2170918387327079, 0.6962293763885867]),
-    ("cubemap:2", "balance", False): ("65e98b4c1109d26b2d43baf3b01dd808",
-                                      [0.8182050231045824, 9.190729666963302, 5.580965458435484]),
+    ("latlong:16x8", "balance", False): ([0.9324085844731829, 1.227256574329109, 0.8151140123658185],
+                                         [1.215980090872391, 3.0073898360589246, 1.3635251548436345],
+                                         [0.18792818226515348, 0.3564114031326953, 0.26665426250106694]),
+    ("latlong:16x8", "power", True): ([0.8806028730588252, 1.2170918387327079, 0.6962293763885867],
+                                      [1.2587826709277619, 3.0704945096249165, 1.341559928757066],
+                                      [0.2060728282198358, 0.22501668648654174, 0.2427353297660096]),
+    ("cubemap:2", "balance", False): ([0.8182050231045824, 9.190729666963302, 5.580965458435484],
+                                      [4.194248412402815, 61.7746550435032, 29.829166819783232],
+                                      [1.030729991541016, 9.568990843298778, 4.199469369322619]),
 }
+#: How far the pinned values may move on another CPU or maths library: NumPy and libm pick other
+#: vector code paths there (the cube map's NumPy path gives other last bits without AVX-512), which
+#: moves each float64 operation by an ulp or so; 1e-9 relative leaves six orders of magnitude for that
+#: and still catches any change of the sampler, the stream or the weights (those move the values by
+#: 1e-3 or more at 32 samples a point).
+GOLDEN_RTOL = 1e-9
 
 
 def _golden_estimate(spec: str, heuristic: str, compensation: bool, threads: int | None = None):
     """The golden cases' estimate: test_map(seed 2) on ``spec``, GLOSSY, a 6x6 orthographic sphere
-    (32 points), 32 samples a point, seed 7; returns (digest, point 0's radiance, Numba path?)."""
-    import hashlib
-
+    (32 points), 32 samples a point, seed 7; returns (the estimate, Numba path?)."""
     part = {"latlong:16x8": LatLong(16, 8), "cubemap:2": Cubemap(2)}[spec]
     env, brdf = test_map(part, seed=2), parse_brdf(GLOSSY)
     before = numba.get_num_threads()
@@ -637,25 +644,30 @@ def _golden_estimate(spec: str, heuristic: str, compensation: bool, threads: int
                            compensation=compensation)
     finally:
         numba.set_num_threads(before)
-    digest = hashlib.blake2b(est.radiance.tobytes() + est.stderr.tobytes(), digest_size=16).hexdigest()
-    return digest, est.radiance[0].tolist(), numba_path(env, brdf) is not None
+    return est, numba_path(env, brdf) is not None
 
 
-def print_golden_bits() -> None:
+def _golden(est) -> tuple:
+    return (est.radiance[0].tolist(), est.radiance.mean(axis=0).tolist(), est.stderr.mean(axis=0).tolist())
+
+
+def print_golden_values() -> None:
     """Print GOLDEN_MIS anew from the current code (the regeneration the comment above names)."""
     for key in GOLDEN_MIS:
-        digest, first, _ = _golden_estimate(*key)
-        print(f"    {key!r}: ({digest!r},\n        {first!r}),")
+        print(f"    {key!r}: {_golden(_golden_estimate(*key)[0])!r},")
 
 
 @pytest.mark.parametrize("key", list(GOLDEN_MIS), ids=lambda k: "-".join(map(str, k)))
-def test_golden_bits(key):
-    """The estimate's bits for a fixed seed are pinned (Numba kernel on the lat-long map, NumPy path
-    on the cube map), and the parallel kernel gives them whatever its thread count (1 and 2)."""
-    want, first = GOLDEN_MIS[key]
-    digest, got_first, numba_kernel = _golden_estimate(*key)
+def test_golden_values(key):
+    """The estimate for a fixed seed is pinned to GOLDEN_RTOL (Numba kernel on the lat-long map, NumPy
+    path on the cube map), and the parallel kernel gives the same bits whatever its thread count (1
+    and 2, in this process)."""
+    est, numba_kernel = _golden_estimate(*key)
     assert numba_kernel == key[0].startswith("latlong")
-    assert got_first == first and digest == want, f"MIS bits moved: {digest} {got_first!r} (regenerate: GOLDEN_MIS)"
+    for got, want in zip(_golden(est), GOLDEN_MIS[key]):
+        np.testing.assert_allclose(got, want, rtol=GOLDEN_RTOL, err_msg="MIS values moved (regenerate: GOLDEN_MIS)")
     if numba_kernel:
-        assert _golden_estimate(*key, threads=1)[0] == want
-        assert _golden_estimate(*key, threads=min(2, numba.config.NUMBA_NUM_THREADS))[0] == want
+        one = _golden_estimate(*key, threads=1)[0]
+        two = _golden_estimate(*key, threads=min(2, numba.config.NUMBA_NUM_THREADS))[0]
+        for e in (one, two):
+            assert np.array_equal(e.radiance, est.radiance) and np.array_equal(e.stderr, est.stderr)

@@ -250,7 +250,7 @@ def grid_tiles(width: int, height: int, tile: int = TILE) -> np.ndarray:
     (tile / rows) sin(theta) 2 pi / W <= rows pi / H at the band's widest row: square tiles of
     sqrt(tile)^2 cells at the equator of a 2:1 map, and toward the poles fewer rows and longer
     runs, so the tiles stay compact, with narrow cones, across the map (at most ``tile`` cells each).
-    Compiled, O(H + T) (the same rectangles as the NumPy band loop it replaced, tests/test_reference_stream.py).
+    Compiled, O(H + T) (the same rectangles as the NumPy band loop it replaced, tests/test_grid_build_twins.py).
     """
     width, height, tile = int(width), int(height), int(tile)
     divisors = np.array([r for r in range(1, tile + 1) if tile % r == 0 and r * r <= tile], dtype=np.int64)
