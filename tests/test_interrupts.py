@@ -41,12 +41,20 @@ def _sky(h: int, w: int, seed: int) -> np.ndarray:
     return img
 
 
+def _sigint_default() -> None:
+    """In the child before it starts: SIGINT as a terminal's process has it. A harness started in the
+    background by a non-interactive shell (`nohup ... &`) ignores SIGINT, its children inherit that,
+    and Python then keeps it ignored: the command would rightly not stop, and the test would test the
+    harness, not domega."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def interrupt(argv: list, ready, env: dict | None = None, delay: float = 0.5):
     """Start ``python -m domega argv``, wait until ``ready()`` (or fail if it ends first), send
     SIGINT to its process group after ``delay`` s; (exit status, stdout, stderr)."""
     p = subprocess.Popen([sys.executable, "-m", "domega", *map(str, argv)], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, cwd=REPO_ROOT, start_new_session=True,
-                         env={**os.environ, **(env or {})})
+                         env={**os.environ, **(env or {})}, preexec_fn=_sigint_default)
     try:
         t0 = time.monotonic()
         while not ready():

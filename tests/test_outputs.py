@@ -559,10 +559,15 @@ def test_an_interrupt_that_was_swallowed_stops_every_later_commit(tmp_path):
     assert target.read_text() == "old" and temporaries(tmp_path) == []
 
 
-def test_the_cli_exits_130_after_a_swallowed_interrupt(small_map, tmp_path, monkeypatch, capsys):
+def test_the_cli_exits_130_after_a_swallowed_interrupt(small_map, tmp_path, monkeypatch, capsys, request):
     """The command's work goes on after a dropped KeyboardInterrupt, but it writes nothing, prints
     only ``domega: interrupted`` and exits 130."""
     import signal
+
+    # SIGINT as an interactive process has it (the CLI leaves an ignored SIGINT ignored, as under
+    # `nohup ... &`, which the test harness itself may have been started with)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    request.addfinalizer(lambda: signal.signal(signal.SIGINT, previous))
 
     import domega.api as api
     from domega.cli import main
