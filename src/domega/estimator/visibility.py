@@ -326,8 +326,9 @@ def cut_visible(env, brdf, points, tracer, *, model: str = "box", subdivisions: 
     zero term (below the horizon) cast no ray. Points in chunks of whole slabs of about
     :data:`RAYS_PER_CHUNK` elements (the first chunk one slab, the next sized from the widest cut
     seen), their rays traced in batches of at most :data:`RAYS_PER_CHUNK` (a slab of wide cuts holds
-    more). With nothing in the way it is the plain cut to rounding. Returns the :class:`VisibleEstimate` and, with ``aov``, the visibility AOV (the
-    same cut for Lambert of albedo 1 seen along the normal: shadowed over unshadowed luminance).
+    more). With nothing in the way it is the plain cut to rounding. Returns the
+    :class:`VisibleEstimate` and, with ``aov``, the visibility AOV (the same cut for Lambert of
+    albedo 1 seen along the normal: shadowed over unshadowed luminance).
     """
     from .cut import DEFAULT_TOL, SLAB, cut_tree, tree_block
 
