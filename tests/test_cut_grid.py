@@ -476,3 +476,29 @@ def test_the_build_is_independent_of_the_thread_count(numba_threads):
     two = gt.build(quad, grid, tiles, tile_axis, tile_sin)
     assert np.array_equal(one.packed.view(np.uint32), two.packed.view(np.uint32))
     assert np.array_equal(one.start, two.start) and np.array_equal(one.tile_order, two.tile_order)
+
+
+def test_the_coherent_cut_is_the_same_across_stamp_resets(case):
+    """The coherent cut's byte marks (cut.STAMP_DTYPE) are cleared and their stamps begun again every
+    STAMP_MOST // 2 attempts of a thread: one call over many points (several resets on one thread) gives
+    the bits of calls of one slab each (fresh marks, no reset; the same slabs, so the same seeds)."""
+    from types import SimpleNamespace
+
+    from domega.estimator.cut import SLAB, STAMP_MOST
+    from domega.shading import orthographic_sphere
+
+    env, quad, tree = case
+    brdf = parse_brdf(BRDFS[1])
+    pts = orthographic_sphere(24)
+    assert pts.size > 2 * (STAMP_MOST // 2)  # at least two resets on one thread
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        whole = cut(tree, brdf, pts, tol=0.05)
+    finally:
+        numba.set_num_threads(threads)
+    for i in range(0, pts.size, SLAB):
+        sl = slice(i, min(pts.size, i + SLAB))
+        part = cut(tree, brdf, SimpleNamespace(normals=pts.normals[sl], view=pts.view[sl], size=sl.stop - i), tol=0.05)
+        assert np.array_equal(part.radiance, whole.radiance[sl]) and np.array_equal(part.bound, whole.bound[sl])
+        assert np.array_equal(part.evaluated, whole.evaluated[sl])

@@ -59,6 +59,13 @@ STAGED = 256
 SEED_COS = math.cos(0.1)
 #: a queued leaf's priority is its bound times this (a leaf refined is summed, several visits' cost)
 LEAF_PRIORITY = 0.5
+#: the coherent cut's marks, a byte per node (CONV-CUT, "Coherence"): the replay's reads of them stay in
+#: cache (a 8192x4096 map's grid tree has 1 M nodes: 1 MB, where int32 marks took 4 MB), and the stamps,
+#: which would leave the range after STAMP_MOST // 2 attempts, start again on cleared marks (int32 marks
+#: wrapped after 2^30 points per thread)
+STAMP_DTYPE = np.uint8
+#: the largest mark (2 stamp + 1) a byte holds
+STAMP_MOST = 255
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,8 +144,10 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
         bucket = 0  # a budget counts evaluations: buckets would spend it on points, not on the largest bounds
     brdf.require("enclosure", "cut")
     k = _cut_kernels(brdf)
-    p = brdf.params()
-    pb = brdf.bound_params()
+    # tuples, not arrays: their values are registers in the kernel, so the BRDF's factors of the shading
+    # point alone are hoisted out of the node loop (an array load there could alias the loop's stores)
+    p = tuple(float(v) for v in brdf.params())
+    pb = tuple(float(v) for v in brdf.bound_params())
     m = points.size
     out = np.zeros((m, 3))
     bnd = np.zeros((m, 3))
@@ -172,7 +181,7 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
         # one kernel either way (a cos above 1 never seeds: every cut from the root, the traversal of before)
         mark = getattr(local, "mark", None)
         if mark is None:
-            mark = local.mark = np.zeros(tree.size + 1, dtype=np.int32)  # last: the stamps used
+            mark = local.mark = np.zeros(tree.size + 1, dtype=STAMP_DTYPE)  # last: the stamp last used
         k.cut_sum(p, pb, normals[sl], view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
                   tree.end, dirs, irr, perm, out[sl], bnd[sl], evaluated[sl], size[sl], leaves[sl],
                   None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl], grid, eps_c,

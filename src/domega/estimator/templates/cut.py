@@ -18,7 +18,8 @@ plain cut is the same machine code, its results bitwise unchanged.
 import numpy as np
 from numba import njit
 
-from domega.estimator.cut import LEAF_PRIORITY, QUEUE_CLASSES, QUEUE_SHIFT, STAGED, cap_range_eps, half_range
+from domega.estimator.cut import (LEAF_PRIORITY, QUEUE_CLASSES, QUEUE_SHIFT, STAGED, STAMP_MOST, cap_range_eps,
+                                  half_range)
 from domega.estimator.staging import stage_tile
 from domega.intrinsics import float_bits, prefetch
 from domega.estimator.templates._placeholders import _NEEDS_NH, _NEEDS_RW, brdf, brdf_interval
@@ -149,6 +150,11 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     """
     nrec = 0
     n2 = 0
+    tags, staged = bufs  # unpacked once: each unpacking is a reference count taken and dropped
+    # Loop invariants read once into registers: a load from an array inside the loop cannot be hoisted
+    # (the loop stores to arrays that could alias it). ``p`` and ``pb`` are tuples (cut.cut): the BRDF's
+    # factors of the shading point alone are then computed once per point, not per node.
+    w0, w1, w2 = wl[0], wl[1], wl[2]
     co = nx * ox + ny * oy + nz * oz
     if co <= 0.0:  # w_o below the horizon: every lobe is zero
         return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0, n2
@@ -175,6 +181,7 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
     pending = 1  # the root
     free = -1  # a free slot of the scratch arrays (that of the last popped node)
     overflow = False
+    deep = False  # the overflow was the replay's stack
     sp = 0  # the replay's stack of seed nodes to split
     nown = 0
     forced = 0
@@ -199,7 +206,7 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             child = first + c
             e0, e1, e2, b0, b1, b2 = r0 if c == 0 else r1
             visited += 1
-            key = wl[0] * b0 + wl[1] * b1 + wl[2] * b2
+            key = w0 * b0 + w1 * b1 + w2 * b2
             if key > 0.0:
                 if free >= 0:  # the popped parent's slot
                     slot = free
@@ -259,10 +266,9 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                 f0 = mark[k0] == forced
                 f1 = mark[k0 + 1] == forced
                 if f0 and f1:
-                    if sp + 2 > stack.shape[0]:  # a tree deeper than the scratch (any LightTree): grow it
-                        bigger = np.empty(2 * stack.shape[0] + 2, dtype=np.int64)
-                        bigger[:sp + 1] = stack[:sp + 1]
-                        stack = bigger
+                    if sp + 2 > stack.shape[0]:  # a tree deeper than the scratch (any LightTree): the caller
+                        overflow = deep = True  # grows it and redoes the point (``stack`` is never rebound here: a
+                        break  # rebound array is reference-counted on every pass of the loop, two atomic operations)
                     stack[sp] = k0 + 1
                     stack[sp + 1] = k0
                     sp += 2
@@ -279,14 +285,16 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                 else:
                     first = k0
                     pending = 2
+            if overflow:
+                break
             if pending > 0:
                 continue
         while pending == 0:
             # Stop when the bound is within tol of the estimate, or the budget is spent.
             if nq == 0 or visited + 2 > budget:
                 break
-            est = wl[0] * (xr + tr) + wl[1] * (xg + tg) + wl[2] * (xb + tb)
-            if wl[0] * ur + wl[1] * ug + wl[2] * ub <= tol * abs(est):
+            est = w0 * (xr + tr) + w1 * (xg + tg) + w2 * (xb + tb)
+            if w0 * ur + w1 * ug + w2 * ub <= tol * abs(est):
                 break
             while head[top] < 0:
                 top -= 1
@@ -339,7 +347,6 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             if summed:
                 if grid is not None:
                     # A grid leaf: its tile's cells staged from the map and summed exactly.
-                    tags, staged = bufs
                     slot = _staged_slot(grid, tags, staged, -kid - 2)
                     e0, e1, e2 = _tile_leaf(p, nx, ny, nz, ox, oy, oz, co, staged, slot)
                     xr += e0
@@ -433,7 +440,7 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             seed2[n2] = own[i]
             n2 += 1
     if overflow:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1, -1, -1, 0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -2 if deep else -1, -1, -1, 0
     return xr, xg, xb, br, bg, bb, visited, nq + n_exact + n_leaves, n_leaves, n2
 
 
@@ -446,7 +453,7 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
 
     ``grid``: None, or a grid tree's staging arguments and tiles (:func:`_cut_point`); ``eps_c``,
     ``eps_p`` the records' slack (:func:`_node`). ``mark``: None (every point's cut from the root), or
-    a per-thread int32 array of a stamp per node and, last, the stamps used: each point's cut starts
+    a per-thread uint8 array of a stamp per node and, last, the stamp last used: each point's cut starts
     from the shared cut its predecessor in the slab left (CONV-CUT, "Coherence"), unless its normal or
     its view is more than arccos(``seed_cos``) from the predecessor's. Runs without the GIL; the caller
     gives each thread its own slab of points (the first point of a slab starts from the root, so the
@@ -476,6 +483,11 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
                 nseed = 0  # too far from the predecessor: from the root
         while True:
             stamp += 1  # a new stamp per attempt: the marks of an earlier one never match
+            if mark is not None and 2 * stamp + 1 > STAMP_MOST:
+                # the stamps would leave a mark's range: every mark cleared, the stamps begun again (a point's
+                # seed is its node list, written into the marks afresh at each attempt: nothing is lost)
+                mark[:mark.shape[0] - 1] = 0
+                stamp = 1
             if rec_idx is None:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
                                wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, None, None, grid, bufs,
@@ -486,6 +498,9 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
                                rec_val[s], grid, bufs, eps_c, eps_p, mark, seed, nseed, seed2, own, stack, stamp)
             if r[6] >= 0:
                 break
+            if r[6] == -2:  # the replay's stack was too small (a tree deeper than it): doubled
+                stack = np.empty(2 * stack.shape[0], dtype=np.int64)
+                continue
             size = min(2 * size, budget + 2)  # the point is redone from its seed: same result, same order
             nxt = np.empty(size, dtype=np.int64)
             snode = np.empty((size, 2), dtype=np.int64)
