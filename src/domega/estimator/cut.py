@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -175,6 +176,7 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
         raise DomegaError("cut: coherence=True cannot be honoured with a budget (a budgeted cut counts its "
                           "evaluations from the root); leave coherence unset or pass budget=None")
     coherent = budget is None and coherence is not False  # None: coherent wherever it applies (no budget)
+    links = tree_links(tree)
     local = threading.local()  # per thread: the stamps of the shared cuts (CONV-CUT, "Coherence")
 
     def run(sl):
@@ -185,7 +187,7 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
         k.cut_sum(p, pb, normals[sl], view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
                   tree.end, dirs, irr, perm, out[sl], bnd[sl], evaluated[sl], size[sl], leaves[sl],
                   None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl], grid, eps_c,
-                  eps_p, mark, SEED_COS if coherent else 2.0)
+                  eps_p, mark, SEED_COS if coherent else 2.0, links)
 
     t0 = time.perf_counter()
     run_slabs(run, m, SLAB)  # each thread fills its own slab of points: independent of the thread count
@@ -193,6 +195,24 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
     return CutEstimate(out, "cut", tree.model, brdf.spec, seconds, int(evaluated.sum()), bound=bnd,
                        evaluated=evaluated, cut_size=size, leaves=leaves, tol=float(tol), budget=cap, cells=tree.cells,
                        bucket=bucket)
+
+
+#: per tree, its records' links as int32 (tree_links)
+_links: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def tree_links(tree) -> np.ndarray:
+    """The links of a tree's records (``packed[:, 15]``: a node's first child, < 0 for a leaf) as a read-only
+    int32 array, made once per tree: the coherent cut's replay reads a seed node's link there, 4 bytes (16 a
+    cache line, subtrees side by side) where the record's field would cost its whole cache line."""
+    out = _links.get(tree)
+    if out is None:
+        out = np.ascontiguousarray(tree.packed[:, 15], dtype=np.int32)
+        if not np.array_equal(out, tree.packed[:, 15]):
+            raise DomegaError("cut: a tree's links must fit an int32")
+        out.setflags(write=False)
+        _links[tree] = out
+    return out
 
 
 def tree_block(budget: int | None, bucket: int = BUCKET, split: str = "median") -> int:

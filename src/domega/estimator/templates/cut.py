@@ -122,7 +122,7 @@ def _staged_slot(grid, tags, staged, tt):
 @njit(cache=True, error_model="numpy")
 def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
                perm, head, nxt, snode, sval, rec_idx, rec_val, grid, bufs, eps_c, eps_p, mark, seed, nseed, seed2,
-               own, stack, stamp):
+               own, stack, stamp, links):
     """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size, points
     summed exactly in buckets); nodes evaluated -1 when the scratch arrays are too small.
 
@@ -143,7 +143,9 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
 
     ``mark`` None: the cut starts at the root. Else it starts from a shared cut (CONV-CUT, "Coherence"): the
     inner nodes ``seed[:nseed]`` (closed under parents) are split without being evaluated, their frontier
-    evaluated and queued, and the refinement goes on from there; ``mark`` (a stamp per node) holds the seed's
+    evaluated and queued, and the refinement goes on from there (the seed's links read from ``links``, the
+    records' field 15 as int32: a seed's inner node is split without its record's cache line being read);
+    ``mark`` (a stamp per node) holds the seed's
     membership under the stamp 2 ``stamp``, the nodes this point splits under 2 ``stamp`` + 1; ``seed2``
     receives the next point's seed (this point's splits, and the seed's nodes one of whose children it split)
     and its count is the tenth value returned; ``own`` and ``stack`` are scratch.
@@ -262,7 +264,7 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
             while pending == 0 and sp > 0:
                 sp -= 1
                 x = stack[sp]
-                k0 = int(nodes[x, 15])
+                k0 = links[x]  # the link from a compact array: a seed's inner nodes are never evaluated
                 f0 = mark[k0] == forced
                 f1 = mark[k0 + 1] == forced
                 if f0 and f1:
@@ -426,7 +428,7 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
         # from point to point).
         for i in range(nseed):
             x = seed[i]
-            k0 = int(nodes[x, 15])
+            k0 = links[x]
             if mark[k0] >= forced or mark[k0 + 1] >= forced:
                 if n2 == seed2.shape[0]:
                     overflow = True
@@ -446,7 +448,7 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, perm, out, bound, evaluated,
-            cut_size, leaves, rec_idx, rec_val, grid, eps_c, eps_p, mark, seed_cos):
+            cut_size, leaves, rec_idx, rec_val, grid, eps_c, eps_p, mark, seed_cos, links):
     """Per shading point s: the cut estimate out[s], its bound, nodes evaluated, cut size and
     points summed exactly in buckets; with ``rec_idx`` and ``rec_val`` not None, its final cut
     (module docstring).
@@ -454,7 +456,8 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
     ``grid``: None, or a grid tree's staging arguments and tiles (:func:`_cut_point`); ``eps_c``,
     ``eps_p`` the records' slack (:func:`_node`). ``mark``: None (every point's cut from the root), or
     a per-thread uint8 array of a stamp per node and, last, the stamp last used: each point's cut starts
-    from the shared cut its predecessor in the slab left (CONV-CUT, "Coherence"), unless its normal or
+    from the shared cut its predecessor in the slab left (CONV-CUT, "Coherence"; ``links`` (N,) int32 the
+    records' links, :func:`domega.estimator.cut.tree_links`), unless its normal or
     its view is more than arccos(``seed_cos``) from the predecessor's. Runs without the GIL; the caller
     gives each thread its own slab of points (the first point of a slab starts from the root, so the
     results do not depend on the thread count).
@@ -491,11 +494,11 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
             if rec_idx is None:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
                                wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, None, None, grid, bufs,
-                               eps_c, eps_p, mark, seed, nseed, seed2, own, stack, stamp)
+                               eps_c, eps_p, mark, seed, nseed, seed2, own, stack, stamp, links)
             else:
                 r = _cut_point(p, pb, n[s, 0], n[s, 1], n[s, 2], wo[s, 0], wo[s, 1], wo[s, 2], tol, budget, bucket,
                                wl, nodes, start, end, dirs, irr, perm, head, nxt, snode, sval, rec_idx[s],
-                               rec_val[s], grid, bufs, eps_c, eps_p, mark, seed, nseed, seed2, own, stack, stamp)
+                               rec_val[s], grid, bufs, eps_c, eps_p, mark, seed, nseed, seed2, own, stack, stamp, links)
             if r[6] >= 0:
                 break
             if r[6] == -2:  # the replay's stack was too small (a tree deeper than it): doubled
