@@ -124,7 +124,8 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
                perm, head, nxt, snode, sval, rec_idx, rec_val, grid, bufs, eps_c, eps_p, mark, seed, nseed, seed2,
                own, stack, stamp, links):
     """The cut of one shading point: (estimate rgb, bound rgb, nodes evaluated, cut size, points
-    summed exactly in buckets); nodes evaluated -1 when the scratch arrays are too small.
+    summed exactly in buckets); nodes evaluated -1 when the queue's scratch arrays are too small, -2 when
+    the replay's ``stack`` is (the caller grows it and redoes the point).
 
     The nodes of the cut wait in a queue of priority classes (:data:`QUEUE_SHIFT`, CONV-CUT):
     the node refined next is one of the class of the largest bound, within a factor 2^(1/4) of
