@@ -502,3 +502,16 @@ def test_the_coherent_cut_is_the_same_across_stamp_resets(case):
         part = cut(tree, brdf, SimpleNamespace(normals=pts.normals[sl], view=pts.view[sl], size=sl.stop - i), tol=0.05)
         assert np.array_equal(part.radiance, whole.radiance[sl]) and np.array_equal(part.bound, whole.bound[sl])
         assert np.array_equal(part.evaluated, whole.evaluated[sl])
+
+
+def test_a_replay_stack_too_small_is_grown(case, monkeypatch):
+    """The coherent cut's replay stack starts at cut.REPLAY_STACK entries and is doubled (the point
+    redone) where the tree is deeper: from 2 entries, the same bits as from the default."""
+    from domega.estimator import cut as cut_module
+
+    env, quad, tree = case
+    brdf = parse_brdf(BRDFS[1])
+    one = cut(tree, brdf, POINTS, tol=0.05)
+    monkeypatch.setattr(cut_module, "REPLAY_STACK", 2)
+    two = cut(tree, brdf, POINTS, tol=0.05)
+    assert np.array_equal(one.radiance, two.radiance) and np.array_equal(one.evaluated, two.evaluated)

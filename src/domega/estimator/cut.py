@@ -60,6 +60,9 @@ STAGED = 256
 SEED_COS = math.cos(0.1)
 #: a queued leaf's priority is its bound times this (a leaf refined is summed, several visits' cost)
 LEAF_PRIORITY = 0.5
+#: the coherent cut's replay stack per thread, to start with (a tree's depth and one; grown, the point redone,
+#: where a tree is deeper)
+REPLAY_STACK = 256
 #: the coherent cut's marks, a byte per node (CONV-CUT, "Coherence"): the replay's reads of them stay in
 #: cache (a 8192x4096 map's grid tree has 1 M nodes: 1 MB, where int32 marks took 4 MB), and the stamps,
 #: which would leave the range after STAMP_MOST // 2 attempts, start again on cleared marks (int32 marks
@@ -187,7 +190,7 @@ def cut(source, brdf: BRDF, points, tol: float = DEFAULT_TOL, budget: int | None
         k.cut_sum(p, pb, normals[sl], view[sl], float(tol), cap, bucket, wl, nodes, tree.start,
                   tree.end, dirs, irr, perm, out[sl], bnd[sl], evaluated[sl], size[sl], leaves[sl],
                   None if rec_idx is None else rec_idx[sl], None if rec_val is None else rec_val[sl], grid, eps_c,
-                  eps_p, mark, SEED_COS if coherent else 2.0, links)
+                  eps_p, mark, SEED_COS if coherent else 2.0, links, REPLAY_STACK)
 
     t0 = time.perf_counter()
     run_slabs(run, m, SLAB)  # each thread fills its own slab of points: independent of the thread count

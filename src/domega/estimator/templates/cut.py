@@ -449,7 +449,7 @@ def _cut_point(p, pb, nx, ny, nz, ox, oy, oz, tol, budget, bucket, wl, nodes, st
 
 @njit(nogil=True, cache=True, error_model="numpy")
 def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr, perm, out, bound, evaluated,
-            cut_size, leaves, rec_idx, rec_val, grid, eps_c, eps_p, mark, seed_cos, links):
+            cut_size, leaves, rec_idx, rec_val, grid, eps_c, eps_p, mark, seed_cos, links, stack0):
     """Per shading point s: the cut estimate out[s], its bound, nodes evaluated, cut size and
     points summed exactly in buckets; with ``rec_idx`` and ``rec_val`` not None, its final cut
     (module docstring).
@@ -474,7 +474,7 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
     seed = np.empty(ssize, dtype=np.int64)  # the shared cut this point starts from, and the next point's
     seed2 = np.empty(ssize, dtype=np.int64)
     own = np.empty(ssize, dtype=np.int64)
-    stack = np.empty(256 if mark is not None else 1, dtype=np.int64)
+    stack = np.empty(stack0 if mark is not None else 1, dtype=np.int64)  # the replay's, grown when too small
     nseed = 0
     stamp = 0
     if mark is not None:
@@ -503,7 +503,7 @@ def cut_sum(p, pb, n, wo, tol, budget, bucket, wl, nodes, start, end, dirs, irr,
             if r[6] >= 0:
                 break
             if r[6] == -2:  # the replay's stack was too small (a tree deeper than it): doubled
-                stack = np.empty(2 * stack.shape[0], dtype=np.int64)
+                stack = np.empty(2 * stack.shape[0] + 2, dtype=np.int64)
                 continue
             size = min(2 * size, budget + 2)  # the point is redone from its seed: same result, same order
             nxt = np.empty(size, dtype=np.int64)
