@@ -40,11 +40,15 @@ from ..environment import Quadrature
 from ..environment import cache as setup_cache
 from ..environment.readings import BilinearQuadrature, MapQuadrature
 from ..environment.kd import kd_nodes
+from ..environment import tiling as grid_tilings
+from ..environment.tiling import grid_rule, grid_tiling
+from ..environment.tiling import tile_cones_ordered as _tile_cones_ordered
 from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
 from .build import kernels
 
 TILE = 64
+face_tile_order = grid_tilings.face_tile_order  # a cube map's face rectangles (its home: environment.tiling)
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,8 +148,9 @@ def _tiling(quad: Quadrature, tile: int):
         per_quad[tile] = (np.arange(0), np.zeros((0, 3)), np.zeros(0))
     if tile not in per_quad:
         a = setup_cache.cached("tiling", quad, lambda: _build_tiling(quad, tile), ("order", "axis", "sin"),
-                               tile=int(tile), rule=_tiling_rule(quad),
-                               code=setup_cache.code_digest(__file__))
+                               tile=int(tile), rule=_tiling_rule(quad, tile),
+                               code=setup_cache.code_digest(__file__),
+                               grid=setup_cache.code_digest(grid_tilings.__file__))
         nt = -(-quad.size // tile)
         if a["order"].shape != (quad.size,) or a["axis"].shape != (nt, 3) or a["sin"].shape != (nt,):
             a = _build_tiling(quad, tile)  # a verified entry of the wrong shape cannot happen; never trust it
@@ -153,51 +158,25 @@ def _tiling(quad: Quadrature, tile: int):
     return per_quad[tile]
 
 
-def face_tile_order(n: int, tile: int = TILE) -> np.ndarray:
-    """The cells of a cube map of six n x n faces (cell = face n^2 + row n + column) in runs of
-    ``tile`` that are rectangles of a face where they can be: each face cut into bands of
-    sqrt(tile) rows (8 for 64), each band into runs of sqrt(tile) columns, row by row inside a run
-    (the last band and run of a face may be short, and a run of ``tile`` consecutive cells then
-    spans two rectangles). O(K) in NumPy, no k-d split: a face's texels are a grid already."""
-    n, tile = int(n), int(tile)
-    side = max(1, int(np.sqrt(tile)))
-    cells = np.arange(6 * n * n, dtype=np.int64).reshape(6, n, n)
-    parts = []
-    for r0 in range(0, n, side):  # per band of rows, every face at once
-        band = cells[:, r0:r0 + side, :]  # (6, rows, n)
-        rows = band.shape[1]
-        full = (n // side) * side
-        blocks = band[:, :, :full].reshape(6, rows, n // side, side).transpose(0, 2, 1, 3).reshape(6, -1)
-        parts.append(np.concatenate([blocks, band[:, :, full:].reshape(6, -1)], axis=1))
-    order = np.concatenate(parts, axis=1) if parts else np.zeros((6, 0), dtype=np.int64)  # (6, n^2): face by face
-    return order.reshape(-1)
-
-
-def _tiling_rule(quad: Quadrature) -> str:
-    """The name of the rule :func:`_build_tiling` orders ``quad`` by (part of its set-up cache key):
-    face rectangles for a cube map whose faces are a whole number of 8 x 8 rectangles (every tile one
-    rectangle: the cube sizes maps ship, powers of two from 8), else the k-d split or the storage
-    order (a ragged face's rectangles would leave runs of 64 spanning two of them)."""
-    layout = getattr(quad, "layout", None)
-    side = int(np.sqrt(TILE))
-    if layout is not None and layout[0] == "cubemap" and 6 * layout[1] ** 2 == quad.size and layout[1] % side == 0:
-        return "cube-face-rectangles"  # every run of TILE cells one side x side rectangle of a face
-    return "kd-widest-or-storage"
+def _tiling_rule(quad: Quadrature, tile: int = TILE) -> str:
+    """The name of the rule :func:`_build_tiling` orders ``quad`` by (part of its set-up cache key,
+    :func:`domega.environment.tiling.grid_rule`): a grid tiling where the points are the cells of a
+    grid (cube faces, HEALPix NESTED, a lat-long map's sub-cells), else the k-d split or the storage
+    order (``kd-widest-or-storage``)."""
+    return grid_rule(quad, tile)
 
 
 def _build_tiling(quad: Quadrature, tile: int) -> dict:
-    # The k-d order, unless the storage order is already more compact (HEALPix NESTED is). The
-    # cones are taken through the order (no permuted (K, 3) copy of the directions); the order is
-    # stored as int32 where the cells fit (half the bytes per cell of int64).
+    # A grid's own tiles where the points lie on one (environment.tiling, O(K) compiled passes; the
+    # cube faces' rectangles, tests/test_reference_cube_tiles.py), else the k-d order, unless the
+    # storage order is more compact. The cones are taken through the order (no permuted (K, 3)
+    # copy of the directions); the order is stored as int32 where the cells fit (half the bytes
+    # per cell of int64).
+    grid = grid_tiling(quad, tile)
+    if grid is not None:
+        return grid
     best = None
     index = np.int32 if quad.size < 2**31 else np.int64
-    if _tiling_rule(quad) == "cube-face-rectangles":
-        layout = quad.layout
-        # A cube map's faces are grids: their rectangles, with the exact cones of their directions
-        # (no k-d split, O(K)); the cones are as narrow as the k-d tiles' (tests/test_reference_cube_tiles.py).
-        order = face_tile_order(layout[1], tile).astype(index)
-        axis, sin = _tile_cones_ordered(quad.directions, order, int(tile))
-        return {"order": order, "axis": axis, "sin": sin}
     for order in (tile_order(quad.directions, tile), None):
         order = np.arange(quad.size, dtype=index) if order is None else order.astype(index, copy=False)
         axis, sin = _tile_cones_ordered(quad.directions, order, int(tile))
@@ -205,37 +184,6 @@ def _build_tiling(quad: Quadrature, tile: int) -> dict:
         if best is None or spread < best[0]:
             best = (spread, order, axis, sin)
     return {"order": best[1], "axis": best[2], "sin": best[3]}
-
-
-@njit(cache=True)
-def _tile_cones_ordered(d, order, tile):
-    # tile_cones(d[order]) without the copy: the same sums in the same order, in float64
-    m = order.shape[0]
-    nt = -(-m // tile)
-    axis = np.empty((nt, 3))
-    sin = np.empty(nt)
-    for t in range(nt):
-        lo, hi = t * tile, min(m, (t + 1) * tile)
-        sx = sy = sz = 0.0
-        for j in range(lo, hi):
-            k = order[j]
-            sx += np.float64(d[k, 0])
-            sy += np.float64(d[k, 1])
-            sz += np.float64(d[k, 2])
-        norm = np.sqrt(sx * sx + sy * sy + sz * sz)
-        if norm > 1e-12:
-            ax, ay, az = sx / norm, sy / norm, sz / norm
-        else:
-            ax, ay, az = 1.0, 0.0, 0.0
-        cmin = 1.0
-        for j in range(lo, hi):
-            k = order[j]
-            cmin = min(cmin, np.float64(d[k, 0]) * ax + np.float64(d[k, 1]) * ay + np.float64(d[k, 2]) * az)
-        # Half-angle beta of the cone; margin covers rounding in the kernel's dot products.
-        c = min(1.0, max(-1.0, cmin - 1e-9))
-        axis[t, 0], axis[t, 1], axis[t, 2] = ax, ay, az
-        sin[t] = np.sqrt(1.0 - c * c) if c > 0.0 else 2.0
-    return axis, sin
 
 
 # ---- the streamed reading of a lat-long map (CONV-STREAM) -----------------------------------------

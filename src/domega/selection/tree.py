@@ -60,7 +60,9 @@ from numba import njit
 
 from ..environment import LUMINANCE_WEIGHTS
 from ..environment import cache as setup_cache
+from ..environment import tiling as grid_tilings
 from ..environment.kd import kd_nodes
+from ..environment.tiling import grid_rule, grid_tiling, tile_tree
 from ..errors import DomegaError
 
 #: shrinks cos(beta) of every cone: covers the rounding of d.axis (a few ulp) with room to spare
@@ -190,7 +192,7 @@ def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "med
 
 
 def block_tree(directions: np.ndarray, irradiance: np.ndarray, block: int = BLOCK, model: str = "box",
-               source: str = "") -> LightTree:
+               source: str = "", tiling: dict | None = None) -> LightTree:
     """The block tree over points ``directions`` (K, 3, unit) carrying ``irradiance`` (K, 3).
 
     The explicit nodes stop at leaves of at most ``block`` points (module docstring, "Block
@@ -198,12 +200,21 @@ def block_tree(directions: np.ndarray, irradiance: np.ndarray, block: int = BLOC
     with ``tile = block``), 2 ceil(K / block) - 1 nodes. Leaves get their exact cone (one pass over
     their points); an inner node's cone is the cone about its mean direction that holds the
     cones of its leaves (O(depth) per leaf), so the statistics are one pass over the points in all.
+
+    ``tiling``: a grid tiling of the points in runs of ``block`` (``{"order", "axis"}``,
+    :func:`domega.environment.tiling.grid_tiling`, what :func:`quadrature_tree` passes where the
+    points lie on a grid): its tiles become the leaves, the inner nodes the k-d split of their
+    axes (:func:`domega.environment.tiling.tile_tree`, O(K) and O(K / block log K)), in place of
+    the k-d split of the points.
     """
     d, e = _checked(directions, irradiance)
     block = int(block)
     if block < 1:
         raise DomegaError(f"a block tree needs block >= 1 points, got {block}")
-    order, start, end, left, right, _ = kd_nodes(d, block, False)
+    if tiling is not None:
+        order, start, end, left, right = tile_tree(tiling["order"], tiling["axis"], block)
+    else:
+        order, start, end, left, right, _ = kd_nodes(d, block, False)
     _sort_leaves(order, start, end, left)
     return _assemble(d, e, order, start, end, left, right, block, model, source)
 
@@ -270,7 +281,8 @@ def quadrature_tree(quad, split: str = "median", block: int = 1) -> LightTree:
     memo = (setup_cache.quadrature_digest(quad), which)
     tree = _by_digest.get(memo)
     if tree is None or tree.model != quad.model or tree.source != quad.source:
-        extra = {} if block == 1 else {"block": block}
+        extra = {} if block == 1 else {"block": block, "rule": grid_rule(quad, block),
+                                       "grid": setup_cache.code_digest(grid_tilings.__file__)}
         a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split, block)), _STORED,
                                split=split, margin=CONE_MARGIN, code=setup_cache.code_digest(__file__), **extra)
         tree = _from_arrays(quad, split, a, block)
@@ -281,7 +293,8 @@ def quadrature_tree(quad, split: str = "median", block: int = 1) -> LightTree:
 
 def _build_tree(quad, split: str, block: int = 1) -> LightTree:
     if block > 1:
-        return block_tree(quad.directions, quad.irradiance, block, model=quad.model, source=quad.source)
+        return block_tree(quad.directions, quad.irradiance, block, model=quad.model, source=quad.source,
+                          tiling=grid_tiling(quad, block))
     return light_tree(quad.directions, quad.irradiance, split, model=quad.model, source=quad.source)
 
 
