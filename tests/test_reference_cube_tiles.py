@@ -2,7 +2,8 @@
 
 A cube map's box reading carries its layout (``Quadrature.layout``, ("cubemap", n)), and where
 its faces are a whole number of 8 x 8 rectangles the reference orders its cells face by face in runs
-of 8 x 8 texels (a ragged face keeps the k-d split), with the exact cones of their
+of 8 x 8 texels (a ragged face gets bands of rows walked column by column, environment.tiling;
+tests/test_grid_tiling.py), with the exact cones of their
 directions (``_tile_cones_ordered``, as for the k-d tiles). Against the k-d tiled path over the same
 values (the quadrature without its layout) only the order of the sum changes (STREAM_RTOL; float32
 as the blocked kernels); the brute-force twins of tests/test_reference.py run on cube maps through
@@ -54,9 +55,11 @@ def test_cube_tiles_hold_their_directions_and_are_no_wider_than_the_kd_tiles(n):
     assert np.arcsin(a["sin"]).mean() <= np.arcsin(np.minimum(kd["sin"], 1.0)).mean() + 1e-12
 
 
-def test_ragged_faces_keep_the_kd_split():
+def test_ragged_faces_get_the_face_bands():
+    # issue 13, item 1: a ragged face (13 x 13) is tiled by bands of its rows (environment.tiling), no
+    # longer by the k-d split (this test pinned "kd-widest-or-storage" before)
     q = quadrature(EnvironmentMap(Cubemap(13), np.ones((6 * 169, 3))), "box")
-    assert q.layout == ("cubemap", 13) and _tiling_rule(q) == "kd-widest-or-storage"
+    assert q.layout == ("cubemap", 13) and _tiling_rule(q) == "cube-face-bands"
 
 
 @pytest.mark.parametrize("n, yaw, sub", [(8, 0.0, 1), (16, 37.0, 1), (4, 200.0, 2), (13, 10.0, 1)], ids=["8", "16-yaw", "4-yaw-sub2", "13-kd"])
@@ -67,8 +70,8 @@ def test_cube_face_tiles_give_the_kd_sums(n, yaw, sub, precision):
     if yaw:
         env = env.rotated(rotation_yaw(yaw))
     q = quadrature(env, "box", subdivisions=sub)
-    assert q.layout == ("cubemap", n * sub) and _tiling_rule(q) == ("kd-widest-or-storage" if n == 13 else
-                                                                     "cube-face-rectangles")
+    assert q.layout == ("cubemap", n * sub) and _tiling_rule(q) == ("cube-face-bands" if n == 13 else
+                                                                     "cube-face-rectangles")  # 13: ragged faces
     brdf = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04")
     points = random_points(seed=9, count=203, above=False)
     got = reference(q, brdf, points, precision=precision).radiance

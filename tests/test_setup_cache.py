@@ -20,6 +20,7 @@ from domega.brdf import parse_brdf
 from domega.environment import EnvironmentMap, Quadrature, read
 from domega.environment import quadrature as _quadrature
 from domega.environment import cache as setup_cache
+from domega.environment import tiling as grid_tilings
 from domega.environment.io import load_environment, write_exr
 from domega.estimator import reference as ref
 from domega.estimator import grid_tree as gt
@@ -178,7 +179,8 @@ def test_a_bad_entry_is_rebuilt_and_overwritten(disk, how):
         mine = setup_cache.path_of(kind, setup_cache.key(kind, quad, **(
             {"split": "median", "margin": tr.CONE_MARGIN, "code": setup_cache.code_digest(tr.__file__)}
             if kind == "tree"
-            else {"tile": ref.TILE, "rule": "kd-widest-or-storage", "code": setup_cache.code_digest(ref.__file__)})))
+            else {"tile": ref.TILE, "rule": "kd-widest-or-storage", "code": setup_cache.code_digest(ref.__file__),
+                  "grid": setup_cache.code_digest(grid_tilings.__file__)})))  # the grid tilings' source too
         assert mine.exists()
         theirs = next(p for p in setup_cache.setup_dir().glob(f"{kind}-*") if p != mine)
         files[kind] = mine

@@ -29,6 +29,13 @@ def cmd_render(args) -> int:
     ground_brdf = parse_brdf(args.ground_brdf) if args.ground_brdf else None
     if ground_brdf is not None and not args.ground:
         raise DomegaError("--ground-brdf needs --ground (there is no ground to shade)")
+    from ..limits import prefer_small_pages
+
+    # As info and lights: first touches of the map and of the per-cell arrays (a cube map's or HEALPix
+    # map's float64 directions, the bilinear sub-cells for the cut) stall in huge-page compaction;
+    # measured 2.8 -> 0.69 CPU-s for a 600^2 cube map's arrays, the 4K load 1.87 -> 0.74, the sums
+    # unchanged (the cut within 8%); docs/BENCHMARKS.md, "Grid tilings".
+    prefer_small_pages()
     env = load_env(args)
     r = render(env, brdf, res=args.res, camera=camera, model=args.model, estimator=args.estimator,
                lights=args.lights or None, precision=args.precision, subdivisions=args.subdivisions,
