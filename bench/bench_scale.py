@@ -191,18 +191,52 @@ MAPQ_ROW = "quadrature, box (lat-long: the map itself, `MapQuadrature`)"
 STREAM_ROW = "tiles and cones, streamed (reference, lat-long box)"
 GRID_ROW = "grid tree (cut, lat-long box; its tables, tiles and cones included)"
 ARRAYS_ROW = "float64 directions and R^Delta (`as_arrays`: what the k-d tiling and the block tree read)"
-KD_ROW = "k-d tiling (reference: the path of HEALPix, ragged cube faces, sub-cell readings)"
-BLOCK_ROW = "block tree (cut: the path of cube maps, HEALPix, sub-cell readings)"
+KD_ROW = "k-d tiling (reference: a quadrature with no grid, here the map's cells as arrays)"
+BLOCK_ROW = "block tree, k-d (cut: a quadrature with no grid, here the map's cells as arrays)"
+#: the grid tilings (environment.tiling) and the block trees on them, per layout, at about the map's K:
+#: HEALPix at nside W / 4 (1.5 K cells), a cube map of odd n = sqrt(K / 6) (ragged faces), and the
+#: bilinear reading 2 x 2 of the map halved (W x (H - 2) sub-cells); each quadrature's arrays formed first,
+#: untimed (the arrays row above is their cost at K)
+LAYOUT_ROWS = (("healpix", "tiling (reference), HEALPix NESTED, nside W/4 (1.5 K cells)",
+                "block tree (cut), HEALPix NESTED, nside W/4 (1.5 K cells)"),
+               ("cube", "tiling (reference), cube map, odd n ~ sqrt(K/6) (ragged faces)",
+                "block tree (cut), cube map, odd n ~ sqrt(K/6) (ragged faces)"),
+               ("subcells", "tiling (reference), bilinear 2x2 sub-cells of the map halved (~K)",
+                "block tree (cut), bilinear 2x2 sub-cells of the map halved (~K)"))
 TREE_ROW = "light tree (cut, median, one point per leaf: a cut with a budget)"
 BILINEAR_ROW = "quadrature, bilinear 2x2"
 PROCESS_ROW = "(the steps' process)"
 STEP_ROWS = (READ_ROW, "read_image", "non-finite policy", "negative policy (absorb)",
              "load_environment (all of the above)", MAPQ_ROW, STREAM_ROW, GRID_ROW, ARRAYS_ROW, KD_ROW, BLOCK_ROW,
-             TREE_ROW, BILINEAR_ROW, PROCESS_ROW)
+             TREE_ROW, *(name for _, *names in LAYOUT_ROWS for name in names), BILINEAR_ROW, PROCESS_ROW)
 #: the step rows of older runs, whose paths the commands no longer take on a lat-long map (``--rows steps``
 #: replaces them with the rows above)
 OLD_STEP_ROWS = ("quadrature, box", "k-d tiling (reference)", "light tree (cut, block 64; the cut's)",
-                 "light tree (cut, median)", "light tree (cut, grid tiles; the cut's on a lat-long map)")
+                 "light tree (cut, median)", "light tree (cut, grid tiles; the cut's on a lat-long map)",
+                 "k-d tiling (reference: the path of HEALPix, ragged cube faces, sub-cell readings)",
+                 "block tree (cut: the path of cube maps, HEALPix, sub-cell readings)")
+
+
+def layout_quadrature(kind: str, env):
+    """The quadrature of a LAYOUT_ROWS layout at about ``env``'s K cells, its arrays formed."""
+    import numpy as np
+
+    from domega.environment import EnvironmentMap, quadrature
+    from domega.sphere import Cubemap, HEALPix, LatLong
+
+    w, h = env.partition.width, env.partition.height
+    rng = np.random.default_rng(0)
+    if kind == "healpix":
+        part = HEALPix(max(1, w // 4))
+        q = quadrature(EnvironmentMap(part, rng.random((part.size, 3), dtype=np.float32)), "box")
+    elif kind == "cube":
+        part = Cubemap(int(np.sqrt(w * h / 6)) | 1)
+        q = quadrature(EnvironmentMap(part, rng.random((part.size, 3), dtype=np.float32)), "box")
+    else:
+        r = np.asarray(env.radiance).reshape(h // 2, 2, w // 2, 2, 3).mean(axis=(1, 3))
+        q = quadrature(EnvironmentMap(LatLong(w // 2, h // 2), r.reshape(-1, 3)), "bilinear", 2)
+    q.directions, q.irradiance  # formed (float64), untimed
+    return q
 #: the cheap steps are timed this many times (the best by CPU time is kept), the read among them
 REPEAT = 3
 
@@ -213,9 +247,11 @@ def child_steps(path: str, bilinear: bool) -> None:
     What each command runs now on a lat-long map under the box reading (CONV-STREAM): the map is its
     own quadrature (``MapQuadrature``, no per-cell array), the reference's tiles and cones are the
     grid's (``reference.streamed``, O(K / 64)), the cut's tree is the grid tree (built from the float32
-    map). The float64 arrays, the k-d tiling and the block tree are the path of the other partitions and
-    readings (HEALPix, ragged cube faces, sub-cell box readings): they are timed on this map's cells as
-    arrays (formed first, in a row of their own), the same K."""
+    map). The float64 arrays are what the other partitions and readings hold (HEALPix, cube maps,
+    sub-cell readings), timed on this map's cells (the same K); the k-d tiling and the k-d block tree,
+    the path of a quadrature with no grid, on those arrays; and the grid tilings (environment.tiling)
+    and the block trees on them on each layout of ``LAYOUT_ROWS`` at about the same K (a baseline tree
+    without the grid tilings takes its k-d path there)."""
     import resource
 
     import OpenImageIO as oiio
@@ -249,6 +285,7 @@ def child_steps(path: str, bilinear: bool) -> None:
     from domega.estimator import grid_tree as grid_module
     from domega.estimator import reference
     from domega.estimator.reference import TILE, _build_tiling
+    from domega.selection import tree as tree_module
     from domega.selection.tree import BLOCK, block_tree, light_tree
     from domega.sphere import LatLong
 
@@ -272,7 +309,11 @@ def child_steps(path: str, bilinear: bool) -> None:
     _build_tiling(qa, TILE)
     light_tree(qa.directions, qa.irradiance)
     block_tree(qa.directions, qa.irradiance, BLOCK)
-    del env, q, qa
+    for kind, *_ in LAYOUT_ROWS:  # the grid tilings' kernels too
+        lq = layout_quadrature(kind, load_environment(str(SOURCE), warn=False))
+        _build_tiling(lq, TILE)
+        tree_module._build_tree(lq, "median", BLOCK)
+    del env, q, qa, lq
     px = oiio_read()
     del px
 
@@ -315,6 +356,17 @@ def child_steps(path: str, bilinear: bool) -> None:
             timed(BLOCK_ROW, lambda: block_tree(qa.directions, qa.irradiance, BLOCK))
         if TREE_ROW not in rows:
             timed(TREE_ROW, lambda: light_tree(qa.directions, qa.irradiance))
+        del qa
+    for kind, tiling_row, block_row in LAYOUT_ROWS:
+        cells = int(1.5 * k) if kind == "healpix" else k
+        if not fits("block", cells) or not fits("tiling", cells):
+            rows[tiling_row] = {"refused": too_big("tiling", cells)}
+            rows[block_row] = {"refused": too_big("block", cells)}
+            continue
+        lq = layout_quadrature(kind, env)
+        timed(tiling_row, lambda q=lq: _build_tiling(q, TILE))
+        timed(block_row, lambda q=lq: tree_module._build_tree(q, "median", BLOCK))
+        lq = None
     print(json.dumps({"rows": rows, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
 
 

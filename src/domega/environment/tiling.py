@@ -204,25 +204,45 @@ def _cube_walk(quad, side: int, like) -> np.ndarray:
     first = np.array([[ends[f, v][0] for v in range(8)] for f in range(6)])  # (6, 8, 3)
     last = np.array([[ends[f, v][1] for v in range(8)] for f in range(6)])
     gap = np.linalg.norm(last[:, :, None, None, :] - first[None, None, :, :, :], axis=-1)  # (6, 8, 6, 8)
-    best = None
-    for seq in itertools.permutations(range(6)):  # 720 sequences, a dynamic programme over the variants each
-        cost = np.zeros(8)
-        back = []
-        for a, b in zip(seq, seq[1:]):
-            total = cost[:, None] + gap[a, :, b, :]
-            back.append(total.argmin(axis=0))
-            cost = total.min(axis=0)
-        if best is None or cost.min() < best[0] - 1e-12:
-            best = (cost.min(), seq, back, int(cost.argmin()))
-    _, seq, back, v = best
-    chosen = [v]
-    for bk in reversed(back):
-        chosen.append(int(bk[chosen[-1]]))
-    chosen.reverse()
+    seqs = np.array(list(itertools.permutations(range(6))), dtype=np.int64)  # 720 face sequences
+    seq, chosen = _best_walk(gap, seqs)
     flips = np.zeros((6, 3), dtype=np.int64)
     for f, v in zip(seq, chosen):
-        flips[f] = variants[v]
+        flips[f] = variants[int(v)]
     return _cube_bands(np.int64(n), np.int64(side), np.asarray(seq, dtype=np.int64), flips, like)
+
+
+@njit(cache=True)
+def _best_walk(gap, seqs):
+    # the face sequence and per-face variants of least total gap: a dynamic programme over the 8
+    # variants of each face, for each of the sequences; the first of equal costs
+    best = np.inf
+    best_seq = seqs[0]
+    best_var = np.zeros(6, dtype=np.int64)
+    cost = np.empty(8)
+    nxt = np.empty(8)
+    back = np.empty((5, 8), dtype=np.int64)
+    for s in range(seqs.shape[0]):
+        cost[:] = 0.0
+        for i in range(5):
+            a, b = seqs[s, i], seqs[s, i + 1]
+            for w in range(8):
+                m, arg = np.inf, 0
+                for v in range(8):
+                    c = cost[v] + gap[a, v, b, w]
+                    if c < m:
+                        m, arg = c, v
+                nxt[w] = m
+                back[i, w] = arg
+            cost[:] = nxt
+        v = np.argmin(cost)
+        if cost[v] < best - 1e-12:
+            best = cost[v]
+            best_seq = seqs[s]
+            best_var[5] = v
+            for i in range(4, -1, -1):
+                best_var[i] = back[i, best_var[i + 1]]
+    return best_seq.copy(), best_var
 
 
 @njit(cache=True)

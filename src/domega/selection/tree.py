@@ -224,9 +224,19 @@ def _checked(directions, irradiance):
     e = np.ascontiguousarray(irradiance, dtype=np.float64)
     if d.ndim != 2 or d.shape[1] != 3 or e.shape != d.shape or len(d) == 0:
         raise DomegaError(f"a light tree needs (K, 3) directions and irradiance with K >= 1, got {d.shape} and {e.shape}")
-    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(e))):
+    if not _all_finite(d, e):
         raise DomegaError("a light tree needs finite directions and irradiance")
     return d, e
+
+
+@njit(cache=True)
+def _all_finite(d, e):
+    # np.all(np.isfinite(.)) of both, in one pass and no (K, 3) temporaries (a tenth of a block tree's build)
+    for j in range(d.shape[0]):
+        for c in range(3):
+            if not (np.isfinite(d[j, c]) and np.isfinite(e[j, c])):
+                return False
+    return True
 
 
 def _assemble(d, e, order, start, end, left, right, block, model, source, stats=None) -> LightTree:
