@@ -1,6 +1,7 @@
 """The set-up cache: NumPy arrays derived from a quadrature, kept on disk across processes.
 
-The k-d tiling of the reference (:func:`domega.estimator.reference.tile_order`) and the light tree
+The tiling of the reference (a grid's, :mod:`domega.environment.tiling`, or the k-d split,
+:func:`domega.estimator.reference.tile_order`) and the light tree
 of the cut (:func:`domega.selection.tree.quadrature_tree`) cost tens of seconds on a 2K map and
 depend on nothing but the quadrature's points. They are stored in ``$DOMEGA_CACHE/setup`` (default
 ``~/.cache/domega/setup``; the kernels live beside it in ``kernels``), one file per entry, written
@@ -10,8 +11,8 @@ NumPy's ``.npz`` reads a zip member at a third of the speed, 1.4 s of a 2K tree'
 
 The key (:func:`key`) is a blake2b digest of the quadrature's content, the directions and R^Delta
 arrays actually used (:func:`quadrature_digest`; they already depend on the map's pixels, its
-layout, yaw, negative/non-finite policy and reading), of the builder's parameters (tile size, split
-rule), of its source file (:func:`code_digest`) and of :data:`FORMAT`. Each file carries a header,
+layout, yaw, negative/non-finite policy and reading), of the builder's parameters (tile size, split,
+the tiling rule ``environment.tiling.grid_rule`` with that module's source digest), of its source file (:func:`code_digest`) and of :data:`FORMAT`. Each file carries a header,
 verified on load: format and domega version, kind, key, every array's name, dtype and shape, and a
 CRC-32 of the array bytes. A file that is missing, truncated, unreadable, from another
 version, for another key, or whose bytes do not match the checksum is ignored and rebuilt (and

@@ -8,8 +8,10 @@ runs in a multi-core Numba kernel (``templates/reference.py``, ``reference_sum``
 does not grow once the map outgrows the caches); each point's sum runs in a fixed order, its tile sums
 accumulated in float64, so results are deterministic and independent of the thread count.
 
-The cells are summed in tiles of ``TILE`` spatially compact cells (:func:`tile_order`, a k-d
-split of their directions), each with a bounding cone (kept on disk across processes,
+The cells are summed in tiles of ``TILE`` spatially compact cells, each with a bounding cone: the
+grid's own tiles where the cells lie on a grid (:mod:`domega.environment.tiling`, CONV-TILING: cube
+faces, HEALPix NESTED, a lat-long map's sub-cells; O(K)), else :func:`tile_order`, a k-d split of
+their directions (kept on disk across processes,
 :mod:`domega.environment.cache`); a tile wholly below a point's horizon is
 skipped, exactly, since every lobe is zero there.
 

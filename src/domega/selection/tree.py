@@ -31,9 +31,11 @@ every point once), in a Numba kernel; statistics are bottom-up in float64 and de
 
 **Block tree** (:func:`block_tree`, ``leaf = BLOCK``, what the cut uses without a budget): the
 cut sums a node of at most 64 points exactly instead of splitting it (estimator.cut.BUCKET), so
-the levels below 64 points are never visited. The block tree stops its explicit nodes there: the
-k-d split of the reference's tile order (:func:`domega.environment.kd.kd_nodes` with ``tile =
-64``: whole tiles to the first child, leaves of 64 points but the last), 2 ceil(K / 64) - 1 nodes,
+the levels below 64 points are never visited. The block tree stops its explicit nodes there: its
+leaves are the reference's tiles, either a grid's (:mod:`domega.environment.tiling`, CONV-TILING:
+cube faces, HEALPix, sub-cells; the inner nodes the k-d split of the tile axes) or else the k-d split
+of the points (:func:`domega.environment.kd.kd_nodes` with ``tile = 64``: whole tiles to the first
+child, leaves of 64 points but the last), 2 ceil(K / 64) - 1 nodes,
 so its nodes fit in the processor's cache (4095 at 512x256, 128 bytes each) and it takes about
 17 bytes per cell in all (``order`` and the nodes), against about 380 for the full tree. Its
 points stay in the quadrature's own arrays (``indexed``: position j holds point ``order[j]``; no
