@@ -58,7 +58,7 @@ def child(case: str, res: int) -> None:
     small = orthographic_sphere(4)
     # warm-up: every kernel compiled or loaded, and the quadrature's arrays formed (timed apart)
     t0 = time.process_time()
-    d, e = quad.directions, quad.irradiance
+    quad.directions, quad.irradiance  # noqa: B018 (formed, timed apart)
     arrays = time.process_time() - t0
     ref.reference(quad, brdf, small)
     cut(quad, brdf, small)
