@@ -31,9 +31,11 @@ every point once), in a Numba kernel; statistics are bottom-up in float64 and de
 
 **Block tree** (:func:`block_tree`, ``leaf = BLOCK``, what the cut uses without a budget): the
 cut sums a node of at most 64 points exactly instead of splitting it (estimator.cut.BUCKET), so
-the levels below 64 points are never visited. The block tree stops its explicit nodes there: the
-k-d split of the reference's tile order (:func:`domega.environment.kd.kd_nodes` with ``tile =
-64``: whole tiles to the first child, leaves of 64 points but the last), 2 ceil(K / 64) - 1 nodes,
+the levels below 64 points are never visited. The block tree stops its explicit nodes there: its
+leaves are the reference's tiles, either a grid's (:mod:`domega.environment.tiling`, CONV-TILING:
+cube faces, HEALPix, sub-cells; the inner nodes the k-d split of the tile axes) or else the k-d split
+of the points (:func:`domega.environment.kd.kd_nodes` with ``tile = 64``: whole tiles to the first
+child, leaves of 64 points but the last), 2 ceil(K / 64) - 1 nodes,
 so its nodes fit in the processor's cache (4095 at 512x256, 128 bytes each) and it takes about
 17 bytes per cell in all (``order`` and the nodes), against about 380 for the full tree. Its
 points stay in the quadrature's own arrays (``indexed``: position j holds point ``order[j]``; no
@@ -60,7 +62,9 @@ from numba import njit
 
 from ..environment import LUMINANCE_WEIGHTS
 from ..environment import cache as setup_cache
+from ..environment import tiling as grid_tilings
 from ..environment.kd import kd_nodes
+from ..environment.tiling import grid_rule, grid_tiling, tile_tree
 from ..errors import DomegaError
 
 #: shrinks cos(beta) of every cone: covers the rounding of d.axis (a few ulp) with room to spare
@@ -190,7 +194,7 @@ def light_tree(directions: np.ndarray, irradiance: np.ndarray, split: str = "med
 
 
 def block_tree(directions: np.ndarray, irradiance: np.ndarray, block: int = BLOCK, model: str = "box",
-               source: str = "") -> LightTree:
+               source: str = "", tiling: dict | None = None) -> LightTree:
     """The block tree over points ``directions`` (K, 3, unit) carrying ``irradiance`` (K, 3).
 
     The explicit nodes stop at leaves of at most ``block`` points (module docstring, "Block
@@ -198,12 +202,21 @@ def block_tree(directions: np.ndarray, irradiance: np.ndarray, block: int = BLOC
     with ``tile = block``), 2 ceil(K / block) - 1 nodes. Leaves get their exact cone (one pass over
     their points); an inner node's cone is the cone about its mean direction that holds the
     cones of its leaves (O(depth) per leaf), so the statistics are one pass over the points in all.
+
+    ``tiling``: a grid tiling of the points in runs of ``block`` (``{"order", "axis"}``,
+    :func:`domega.environment.tiling.grid_tiling`, what :func:`quadrature_tree` passes where the
+    points lie on a grid): its tiles become the leaves, the inner nodes the k-d split of their
+    axes (:func:`domega.environment.tiling.tile_tree`, O(K) and O(K / block log K)), in place of
+    the k-d split of the points.
     """
     d, e = _checked(directions, irradiance)
     block = int(block)
     if block < 1:
         raise DomegaError(f"a block tree needs block >= 1 points, got {block}")
-    order, start, end, left, right, _ = kd_nodes(d, block, False)
+    if tiling is not None:
+        order, start, end, left, right = tile_tree(tiling["order"], tiling["axis"], block)
+    else:
+        order, start, end, left, right, _ = kd_nodes(d, block, False)
     _sort_leaves(order, start, end, left)
     return _assemble(d, e, order, start, end, left, right, block, model, source)
 
@@ -213,9 +226,19 @@ def _checked(directions, irradiance):
     e = np.ascontiguousarray(irradiance, dtype=np.float64)
     if d.ndim != 2 or d.shape[1] != 3 or e.shape != d.shape or len(d) == 0:
         raise DomegaError(f"a light tree needs (K, 3) directions and irradiance with K >= 1, got {d.shape} and {e.shape}")
-    if not (np.all(np.isfinite(d)) and np.all(np.isfinite(e))):
+    if not _all_finite(d, e):
         raise DomegaError("a light tree needs finite directions and irradiance")
     return d, e
+
+
+@njit(cache=True)
+def _all_finite(d, e):
+    # np.all(np.isfinite(.)) of both, in one pass and no (K, 3) temporaries (a tenth of a block tree's build)
+    for j in range(d.shape[0]):
+        for c in range(3):
+            if not (np.isfinite(d[j, c]) and np.isfinite(e[j, c])):
+                return False
+    return True
 
 
 def _assemble(d, e, order, start, end, left, right, block, model, source, stats=None) -> LightTree:
@@ -270,7 +293,8 @@ def quadrature_tree(quad, split: str = "median", block: int = 1) -> LightTree:
     memo = (setup_cache.quadrature_digest(quad), which)
     tree = _by_digest.get(memo)
     if tree is None or tree.model != quad.model or tree.source != quad.source:
-        extra = {} if block == 1 else {"block": block}
+        extra = {} if block == 1 else {"block": block, "rule": grid_rule(quad, block),
+                                       "grid": setup_cache.code_digest(grid_tilings.__file__)}
         a = setup_cache.cached("tree", quad, lambda: _tree_arrays(_build_tree(quad, split, block)), _STORED,
                                split=split, margin=CONE_MARGIN, code=setup_cache.code_digest(__file__), **extra)
         tree = _from_arrays(quad, split, a, block)
@@ -281,7 +305,8 @@ def quadrature_tree(quad, split: str = "median", block: int = 1) -> LightTree:
 
 def _build_tree(quad, split: str, block: int = 1) -> LightTree:
     if block > 1:
-        return block_tree(quad.directions, quad.irradiance, block, model=quad.model, source=quad.source)
+        return block_tree(quad.directions, quad.irradiance, block, model=quad.model, source=quad.source,
+                          tiling=grid_tiling(quad, block))
     return light_tree(quad.directions, quad.irradiance, split, model=quad.model, source=quad.source)
 
 
