@@ -23,6 +23,7 @@ more than once (in two processes: two workers at once, or a subprocess before th
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import re
@@ -52,6 +53,52 @@ def _kernel(module: str) -> str:
     return "gen:" + module.split("_")[1] if module.startswith("domega_") else module
 
 
+_F32 = "(Array(float32, 2"  # a signature whose first argument is a float32 map
+
+
+def _workers(recs: list) -> set:
+    """The pids of pytest's workers: ``-c`` processes (execnet), or in a log without ``argv`` the
+    processes that ran tests of three files or more (a subprocess runs inside one test)."""
+    files: dict[int, set] = defaultdict(set)
+    argv: dict[int, str] = {}
+    for r in recs:
+        files[r["pid"]].add(r["test"].split("::")[0])
+        if "argv" in r:
+            argv[r["pid"]] = r["argv"]
+    return {p for p in files if (argv[p] == "-c" if p in argv else len(files[p]) >= 3)}
+
+
+def repeats(recs: list) -> dict:
+    """The outermost compilations of a specialisation (module, function, signature) after its first,
+    by cause: ``concurrent`` (it began before an earlier one in another process had ended: neither
+    could find the other's cache), ``later`` (it began after: the cache was missed or not written),
+    ``unknown`` (no time stamp); and per process kind (pytest's workers, the processes they start) the
+    CPU-s of such repeats against all compile CPU-s there. Each value (CPU-s, count)."""
+    workers = _workers(recs)
+    by: dict[tuple, list] = defaultdict(list)
+    for r in recs:
+        if r["kind"] == "compile" and r["depth"] == 0:
+            by[(r["module"], r["name"], r["sig"])].append(r)
+    out = {k: [0.0, 0] for k in ("concurrent", "later", "unknown")}
+    kind = {"workers": [0.0, 0.0], "children": [0.0, 0.0]}
+    for v in by.values():
+        v.sort(key=lambda r: r.get("t", 0.0) - r["wall"])
+        for i, r in enumerate(v):
+            k = kind["workers" if r["pid"] in workers else "children"]
+            k[1] += r["cpu"]
+            if i == 0 or all(q["pid"] == r["pid"] for q in v[:i]):
+                continue
+            if "t" not in r or any("t" not in q for q in v[:i]):
+                cause = "unknown"
+            else:
+                begin = r["t"] - r["wall"]
+                cause = "concurrent" if any(q["pid"] != r["pid"] and q["t"] > begin for q in v[:i]) else "later"
+            out[cause][0] += r["cpu"]
+            out[cause][1] += 1
+            k[0] += r["cpu"]
+    return {**{k: tuple(x) for k, x in out.items()}, **{k: tuple(x) for k, x in kind.items()}}
+
+
 def report_compiles(log: Path, top: int) -> dict:
     """Print and return the compile log's sums (``--compiles``): the outermost events only (a callee
     compiled inside its caller's typing is in the caller's time)."""
@@ -78,6 +125,19 @@ def report_compiles(log: Path, top: int) -> dict:
     print(f"\ncompiles: {len(comp)} outermost ({total:.0f} CPU-s) in {len({r['pid'] for r in recs})} processes; "
           f"{len(spec)} distinct specialisations (function, signature), {len(twice)} compiled in more than one "
           f"process ({dup:.0f} CPU-s of repeats); {len(loads)} cache loads ({sum(r['cpu'] for r in loads):.0f} CPU-s)")
+    rep = repeats(recs)
+    print(f"repeats by cause: {rep['concurrent'][1]} compiled while another process compiled the same "
+          f"({rep['concurrent'][0]:.0f} CPU-s), {rep['later'][1]} after another process had compiled it "
+          f"({rep['later'][0]:.0f} CPU-s), {rep['unknown'][1]} with no time stamp ({rep['unknown'][0]:.0f} CPU-s); "
+          f"in pytest's workers {rep['workers'][0]:.0f} CPU-s of {rep['workers'][1]:.0f} compiled there, "
+          f"in the processes they start {rep['children'][0]:.0f} CPU-s of {rep['children'][1]:.0f}")
+    print("\n| kernel specialisation (signature hash) | compiles | processes | CPU-s | first test |\n|---|---|---|---|---|")
+    ranked = sorted(spec.items(), key=lambda kv: -sum(r["cpu"] for r in kv[1] if r["depth"] == 0))
+    for (module, name, sig), v in ranked[:top]:
+        first = v[0]["test"] or "(no test)"
+        h = hashlib.blake2b((module + sig).encode(), digest_size=3).hexdigest()
+        print(f"| {_kernel(module)}.{name} ({h}{', float32 map' if sig.startswith(_F32) else ''}) | {len(v)} | "
+              f"{len({r['pid'] for r in v})} | {sum(r['cpu'] for r in v if r['depth'] == 0):.1f} | {first[:90]} |")
     print("\n| file | compile CPU-s |\n|---|---|")
     for f, s in sorted(per_file.items(), key=lambda kv: -kv[1])[:top]:
         print(f"| {f} | {s:.0f} |")
@@ -88,7 +148,7 @@ def report_compiles(log: Path, top: int) -> dict:
     for t, s in sorted(per_test.items(), key=lambda kv: -kv[1])[:top]:
         print(f"| {t[:110]} | {s:.1f} |")
     return {"log": str(log), "outer": len(comp), "cpu_s": total, "distinct": len(spec), "repeated": len(twice),
-            "repeated_cpu_s": dup, "loads": len(loads), "load_cpu_s": sum(r["cpu"] for r in loads),
+            "repeated_cpu_s": dup, "repeats": rep, "loads": len(loads), "load_cpu_s": sum(r["cpu"] for r in loads),
             "per_file": per_file, "per_kernel": {k: v for k, v in per_kernel.items()}, "per_test": per_test}
 
 

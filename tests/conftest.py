@@ -12,6 +12,13 @@ runs on one worker; xdist starts the files with the most tests first. The files 
 (independent tests of many seconds each, nothing shared) stay ungrouped: they are dealt out test
 by test after the grouped files and fill the end of the run. ``--dist`` given on the command line
 (other than ``load``) is kept.
+
+Two refinements, both through public options and hooks (``--no-loadscope-reorder``, this file's
+``pytest_collection_modifyitems``): the files in :data:`SHARED` that compile the same heavy kernel
+specialisations form one group, so two workers never compile one kernel at once on a cold cache
+(neither finds the other's cache entry until it is written); and the groups are dealt out costliest
+first (:data:`COSTLIEST`, a cold run's seconds per file, ``bench/bench_suite.py``), then the rest by
+their number of tests (xdist's own order), so no long group starts last and leaves one worker idle.
 """
 
 from __future__ import annotations
@@ -37,6 +44,21 @@ def shared_maps() -> list[Path]:
 #: files whose tests go to the workers one by one (see the module docstring)
 SPREAD = frozenset()
 
+#: files sharing heavy kernel specialisations -> their one group (module docstring). From a cold
+#: run's compile log (``bench/bench_suite.py --compiles``, 2026-12-15): test_cut and test_cut_grid
+#: share 123 CPU-s of specialisations (the cut's GGX kernels on the block and grid trees, the tile pass
+#: of a float64 map), test_cut and test_readings_estimators 49 (GGX's cut on a float64 grid tree),
+#: test_generator and test_lights_cli 51; as separate groups the biggest two files started together
+#: on the two workers and compiled the same kernels at once.
+SHARED: dict[str, str] = {"test_cut.py": "cut", "test_cut_grid.py": "cut", "test_readings_estimators.py": "cut",
+                          "test_generator.py": "generator", "test_lights_cli.py": "generator"}
+
+#: groups of a cold ``-n 2`` run, costliest first (module docstring): the shares of the tests'
+#: durations in the last cold runs (docs/BENCHMARKS.md, "Test suite time")
+COSTLIEST: tuple[str, ...] = ("cut", "test_interrupts.py", "test_compare.py", "test_estimators.py", "test_mis.py",
+                              "generator", "test_kernels.py", "test_cut_visibility.py", "test_brdf_aggregate.py",
+                              "test_api.py", "test_cut_block.py", "test_brdf.py", "test_io_cli.py", "test_outputs.py")
+
 
 class _TellWorkers:
     """xdist's hook (registered only where xdist is loaded): each worker parses only ``-n 2``, so
@@ -50,6 +72,7 @@ class _TellWorkers:
 def pytest_configure(config):
     if getattr(config.option, "dist", "no") == "load" and getattr(config.option, "numprocesses", None):
         config.option.dist = "loadgroup"  # the controller's scheduler
+        config.option.loadscopereorder = False  # deal the groups in the order the workers collect them
         config.pluginmanager.register(_TellWorkers())
     if getattr(config, "workerinput", {}).get("domega_loadgroup"):
         config.option.loadgroup = True  # a worker: send the tests' groups
@@ -60,7 +83,34 @@ def pytest_collection_modifyitems(config, items):
         return
     for item in items:
         if item.path.name not in SPREAD and item.get_closest_marker("xdist_group") is None:
-            item.add_marker(pytest.mark.xdist_group(item.path.name))
+            item.add_marker(pytest.mark.xdist_group(SHARED.get(item.path.name, item.path.name)))
+    items[:] = dealing_order(items)
+
+
+def _group(item) -> str | None:
+    m = item.get_closest_marker("xdist_group")
+    return (m.args[0] if m.args else m.kwargs.get("name")) if m is not None else None
+
+
+def dealing_order(items: list) -> list:
+    """``items`` with each group's tests together, the groups of :data:`COSTLIEST` first in its
+    order, then the others by their number of tests (most first; ungrouped tests last), each
+    group's tests in their collected order (a stable sort: module set-ups run once)."""
+    count: dict = {}
+    first: dict = {}
+    for i, item in enumerate(items):
+        g = _group(item)
+        count[g] = count.get(g, 0) + 1
+        first.setdefault(g, i)
+    rank = {g: i for i, g in enumerate(COSTLIEST)}
+
+    def key(item):
+        g = _group(item)
+        if g is None:
+            return (2, 0, 0)
+        return (0, rank[g], 0) if g in rank else (1, -count[g], first[g])
+
+    return sorted(items, key=key)
 
 
 def pytest_generate_tests(metafunc):

@@ -6,13 +6,17 @@ event to ``DOMEGA_COMPILE_LOG/<pid>.jsonl``: the test running (``PYTEST_CURRENT_
 pytest sets in the environment, so subprocesses inherit it), ``kind`` ("compile" or "load": a
 Numba on-disk cache hit), the dispatcher's module and name, the signature, the nesting depth (a
 callee compiled inside its caller's typing has depth >= 1) and the CPU and wall seconds, children
-inside. Nothing happens without ``DOMEGA_COMPILE_LOG``.
+inside, and ``t`` the wall clock (``time.time()``) at the event's end, so compilations of one
+specialisation in two processes at once can be told from a cache missed later. Nothing happens
+without ``DOMEGA_COMPILE_LOG``. (``worker`` and ``argv`` tell pytest's workers from the processes they
+start, which inherit ``PYTEST_XDIST_WORKER``.)
 """
 
 import os
 
 if os.environ.get("DOMEGA_COMPILE_LOG"):
     import json
+    import sys
     import threading
     import time
 
@@ -25,7 +29,8 @@ if os.environ.get("DOMEGA_COMPILE_LOG"):
     def _write(kind, module, name, sig, depth, cpu, wall):
         rec = {"test": os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" (", 1)[0], "pid": os.getpid(),
                "kind": kind, "module": module, "name": name, "sig": sig, "depth": depth, "cpu": cpu,
-               "wall": wall}
+               "wall": wall, "t": time.time(),
+               "worker": os.environ.get("PYTEST_XDIST_WORKER", ""), "argv": " ".join(getattr(sys, "argv", [])[:3])[:120]}
         with open(os.path.join(_dir, f"{os.getpid()}.jsonl"), "a") as f:
             f.write(json.dumps(rec) + "\n")
 
