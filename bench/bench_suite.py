@@ -72,14 +72,15 @@ def repeats(recs: list) -> dict:
     """The outermost compilations of a specialisation (module, function, signature) after its first,
     by cause: ``concurrent`` (it began before an earlier one in another process had ended: neither
     could find the other's cache), ``later`` (it began after: the cache was missed or not written),
-    ``unknown`` (no time stamp); and per process kind (pytest's workers, the processes they start) the
+    ``own cache`` (a process with another ``DOMEGA_CACHE``: a test's cold cache), ``unknown`` (no
+    time stamp); and per process kind (pytest's workers, the processes they start) the
     CPU-s of such repeats against all compile CPU-s there. Each value (CPU-s, count)."""
     workers = _workers(recs)
     by: dict[tuple, list] = defaultdict(list)
     for r in recs:
         if r["kind"] == "compile" and r["depth"] == 0:
             by[(r["module"], r["name"], r["sig"])].append(r)
-    out = {k: [0.0, 0] for k in ("concurrent", "later", "unknown")}
+    out = {k: [0.0, 0] for k in ("concurrent", "later", "own cache", "unknown")}
     kind = {"workers": [0.0, 0.0], "children": [0.0, 0.0]}
     for v in by.values():
         v.sort(key=lambda r: r.get("t", 0.0) - r["wall"])
@@ -88,7 +89,9 @@ def repeats(recs: list) -> dict:
             k[1] += r["cpu"]
             if i == 0 or all(q["pid"] == r["pid"] for q in v[:i]):
                 continue
-            if "t" not in r or any("t" not in q for q in v[:i]):
+            if "cache" in r and all(q.get("cache") != r["cache"] for q in v[:i]):
+                cause = "own cache"  # a test's private DOMEGA_CACHE (a cold cache on purpose)
+            elif "t" not in r or any("t" not in q for q in v[:i]):
                 cause = "unknown"
             else:
                 begin = r["t"] - r["wall"]
@@ -128,7 +131,8 @@ def report_compiles(log: Path, top: int) -> dict:
     rep = repeats(recs)
     print(f"repeats by cause: {rep['concurrent'][1]} compiled while another process compiled the same "
           f"({rep['concurrent'][0]:.0f} CPU-s), {rep['later'][1]} after another process had compiled it "
-          f"({rep['later'][0]:.0f} CPU-s), {rep['unknown'][1]} with no time stamp ({rep['unknown'][0]:.0f} CPU-s); "
+          f"({rep['later'][0]:.0f} CPU-s), {rep['own cache'][1]} in a test's own kernel cache ({rep['own cache'][0]:.0f} CPU-s), "
+          f"{rep['unknown'][1]} with no time stamp ({rep['unknown'][0]:.0f} CPU-s); "
           f"in pytest's workers {rep['workers'][0]:.0f} CPU-s of {rep['workers'][1]:.0f} compiled there, "
           f"in the processes they start {rep['children'][0]:.0f} CPU-s of {rep['children'][1]:.0f}")
     print("\n| kernel specialisation (signature hash) | compiles | processes | CPU-s | first test |\n|---|---|---|---|---|")

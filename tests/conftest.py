@@ -53,11 +53,15 @@ SPREAD = frozenset()
 SHARED: dict[str, str] = {"test_cut.py": "cut", "test_cut_grid.py": "cut", "test_readings_estimators.py": "cut",
                           "test_generator.py": "generator", "test_lights_cli.py": "generator"}
 
-#: groups of a cold ``-n 2`` run, costliest first (module docstring): the shares of the tests'
-#: durations in the last cold runs (docs/BENCHMARKS.md, "Test suite time")
-COSTLIEST: tuple[str, ...] = ("cut", "test_interrupts.py", "test_compare.py", "test_estimators.py", "test_mis.py",
-                              "generator", "test_kernels.py", "test_cut_visibility.py", "test_brdf_aggregate.py",
-                              "test_api.py", "test_cut_block.py", "test_brdf.py", "test_io_cli.py", "test_outputs.py")
+#: groups of a cold ``-n 2`` run, costliest first (module docstring): the sums of the tests'
+#: durations per file in the cold run of 2026-12-15 (docs/BENCHMARKS.md, "Test suite time",
+#: session 9), 1461 s for the cut group down to 132 s for test_api, of 8200 s in all; the rest follow
+#: by their number of tests. (test_interrupts comes late on purpose: its compare subprocess
+#: compiles the cut's GGX kernel that test_cut compiles, and at the start both ran at once.)
+COSTLIEST: tuple[str, ...] = ("cut", "test_setup_cache.py", "test_kernels.py", "generator", "test_cut_block.py",
+                              "test_reference.py", "test_registry.py", "test_user_lobe.py", "test_scene.py",
+                              "test_reference_bilinear_stream.py", "test_cut_visibility.py", "test_compare.py",
+                              "test_mis.py", "test_api.py")
 
 
 class _TellWorkers:

@@ -9,7 +9,8 @@ callee compiled inside its caller's typing has depth >= 1) and the CPU and wall 
 inside, and ``t`` the wall clock (``time.time()``) at the event's end, so compilations of one
 specialisation in two processes at once can be told from a cache missed later. Nothing happens
 without ``DOMEGA_COMPILE_LOG``. (``worker`` and ``argv`` tell pytest's workers from the processes they
-start, which inherit ``PYTEST_XDIST_WORKER``.)
+start, which inherit ``PYTEST_XDIST_WORKER``; ``cache`` is the process's ``DOMEGA_CACHE``: a test that
+gives its subprocess a cache of its own compiles there on purpose.)
 """
 
 import os
@@ -30,7 +31,7 @@ if os.environ.get("DOMEGA_COMPILE_LOG"):
         rec = {"test": os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" (", 1)[0], "pid": os.getpid(),
                "kind": kind, "module": module, "name": name, "sig": sig, "depth": depth, "cpu": cpu,
                "wall": wall, "t": time.time(),
-               "worker": os.environ.get("PYTEST_XDIST_WORKER", ""), "argv": " ".join(getattr(sys, "argv", [])[:3])[:120]}
+               "worker": os.environ.get("PYTEST_XDIST_WORKER", ""), "cache": os.environ.get("DOMEGA_CACHE", ""), "argv": " ".join(getattr(sys, "argv", [])[:3])[:120]}
         with open(os.path.join(_dir, f"{os.getpid()}.jsonl"), "a") as f:
             f.write(json.dumps(rec) + "\n")
 
