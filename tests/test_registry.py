@@ -191,7 +191,10 @@ def tiny_scene():
 
     env = sky(32, 16)
     box = build_lights(env, "median_cut", 8)  # a box set serves both kinds of light-set estimators
-    return env, parse_brdf("lambert:albedo=0.5+ggx:alpha=0.3"), orthographic_sphere(4), {BOX: box, LIGHTS: box}
+    # Lambert + GGX with Schlick: test_cut's and test_mis's BRDF, so every estimator's kernel here is one
+    # the suite compiles anyway (bitwise independence of unused inputs holds for any BRDF; a lobe
+    # structure of its own cost 54 CPU-s for the cut alone, cold)
+    return env, parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"), orthographic_sphere(4), {BOX: box, LIGHTS: box}
 
 
 @pytest.mark.parametrize("name", list(REGISTRY))

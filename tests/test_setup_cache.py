@@ -213,7 +213,9 @@ def _arrays(kind, quad):
 
 def test_results_are_the_same_with_and_without_the_cache(disk, monkeypatch):
     env = env_of(5)
-    brdf, points = parse_brdf("ggx:alpha=0.1+lambert"), orthographic_sphere(8)
+    # the BRDF of test_cut_block's bound (its cut kernel on the block tree is compiled there: any BRDF
+    # shows the cache changes nothing, and a lobe structure of its own cost 56 CPU-s cold)
+    brdf, points = parse_brdf("lambert:albedo=0.5+ggx:alpha=0.2,f0=0.04"), orthographic_sphere(8)
     monkeypatch.setattr(setup_cache, "SMALL", 10**9)
     plain = (ref.reference(quadrature(env), brdf, points).radiance, cut(quadrature(env), brdf, points).radiance)
     monkeypatch.setattr(setup_cache, "SMALL", 0)
