@@ -136,16 +136,18 @@ def test_the_search_window_marks_the_union_of_every_cells_window():
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_the_statistics_pass_lists_the_negatives_in_a_buffer_it_grows(dtype):
+def test_the_statistics_pass_lists_the_negatives_in_a_buffer_it_grows(dtype, monkeypatch):
     """negative_statistics against NumPy (the listing is each channel's cells with R^Delta < 0, in
-    order), with a listing that starts at FIRST_LISTED entries and doubles, up to its cap: a map of
-    200,000 cells with 3 negatives reserves FIRST_LISTED entries a channel, not 200,000."""
-    from domega.environment.policies import FIRST_LISTED, _negative_statistics, negative_statistics
+    order). The listing is sized from the pass's per-block counts, so a map of 200,000 cells with 3
+    negatives holds 3 entries (before session 9: a buffer that started at 1024 a channel and doubled);
+    above the cap (LISTED_NEGATIVES) nothing is listed and absorb finds them itself."""
+    from domega.environment import policies
+    from domega.environment.policies import negative_statistics
 
     rng = np.random.default_rng(11)
     k = 200_000
     r = rng.uniform(0.1, 2.0, (k, 3)).astype(dtype)
-    many = rng.choice(k, 5 * FIRST_LISTED + 7, replace=False)  # channel 0 outgrows the first buffer twice
+    many = rng.choice(k, 5 * 1024 + 7, replace=False)
     r[many, 0] = -r[many, 0]
     r[[5, 70_000, 199_999], 1] = -0.5
     sa = rng.uniform(1e-6, 1e-4, k)
@@ -159,8 +161,7 @@ def test_the_statistics_pass_lists_the_negatives_in_a_buffer_it_grows(dtype):
 
     few = np.abs(r)
     few[[5, 70_000, 199_999], 1] = -0.5
-    listed, n = _negative_statistics(few, sa, k)[4:]
-    assert listed.shape == (3, FIRST_LISTED) and list(n) == [0, 3, 0]
-    listed, n = _negative_statistics(r, sa, 3 * FIRST_LISTED)[4:]  # the cap: listed up to it, all counted
-    assert listed.shape[1] == 3 * FIRST_LISTED and n[0] == len(many)
-    assert np.array_equal(listed[0], np.flatnonzero(e[:, 0] < 0.0)[:3 * FIRST_LISTED])
+    assert [len(n) for n in negative_statistics(few, sa).negatives] == [0, 3, 0]
+    monkeypatch.setattr(policies, "LISTED_NEGATIVES", 3 * 1024)  # the cap: channel 0 has more
+    capped = negative_statistics(r, sa)
+    assert capped.negatives is None and capped.cells == stats.cells

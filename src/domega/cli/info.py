@@ -14,6 +14,32 @@ def _fraction(value):
     return None if value is None else float(value)  # None: the signed total is not positive
 
 
+#: cells per block of :func:`_brightest` (a 512 kB float64 luminance block, reused from cache)
+BRIGHTEST_BLOCK = 1 << 16
+
+
+def _brightest(env):
+    """``env.brightest()`` block by block: the same luminance kernel on each block of cells (the same
+    bits) and the first cell of the largest value (``np.argmax``'s), without the (K,) float64 array
+    of luminance (268 MB of new pages at 8192x4096)."""
+    from ..environment.envmap import luminance
+
+    r = env.radiance
+    best, k = -np.inf, 0
+    for b0 in range(0, len(r), BRIGHTEST_BLOCK):
+        lum = luminance(r[b0:b0 + BRIGHTEST_BLOCK])
+        i = int(np.argmax(lum))
+        if np.isnan(lum[i]):  # np.argmax's first NaN (no earlier block had one)
+            best, k = lum[i], b0 + i
+            break
+        if lum[i] > best:  # strictly: the first of equal maxima, as np.argmax
+            best, k = lum[i], b0 + i
+    if len(r) == 0:
+        return env.brightest()
+    d = env.partition.directions_of(np.array([k]))[0] @ env.to_world.T  # env.brightest's, one cell
+    return k, d, float(best)
+
+
 def info_dict(env) -> dict:
     """The ``domega info --json`` object for a loaded map."""
     from ..environment.envmap import LUMINANCE_WEIGHTS
@@ -21,7 +47,7 @@ def info_dict(env) -> dict:
     p = env.partition
     shape = p.image_shape
     height, width = (shape[0], shape[1]) if len(shape) == 2 else (shape[-2], shape[-1])
-    k, direction, lum = env.brightest()
+    k, direction, lum = _brightest(env)
     return {
         "file": env.report.get("file", env.name),
         "width": int(width),
@@ -77,43 +103,41 @@ def load_with_policies(path: str, layout: str = "auto", negative: str = "absorb"
     ``table``: compute it (None: when the map has negative pixels or the policy is keep, as
     ``domega info`` shows it). An absorb that fails inside the table gives ``{"error": message}``."""
     from ..environment.io import check_yaw, finish_environment, read_cells
-    from ..environment.policies import apply_negative, negative_statistics
+    from ..environment.policies import apply_negative, cell_power, negative_statistics, negative_values
 
     yaw = check_yaw(yaw)
     raw = read_cells(path, layout, nonfinite)
     r, part = raw.radiance, raw.partition
-    sa = part.solid_angles
-    stats = negative_statistics(r, sa)  # one pass, handed to the policy
+    # One pass: the negative values' statistics (handed to the policy), and keep's and clamp's
+    # powers and negative count (the bits of _power, _power_clamped and count_nonzero(r < 0)).
+    stats = negative_statistics(r, None, part)
     if table is None:
         table = negative == "keep" or stats[0] > 0
     if not table:
-        rad, rep = apply_negative(r, sa, negative, path, warn=True, partition=part, inplace=True, statistics=stats)
-        return finish_environment(raw, negative, True, yaw, applied=(rad, rep)), None
-    out = {"keep": {"power": [float(v) for v in _power(r, sa)], "negative_values_left": int(np.count_nonzero(r < 0))},
-           "clamp": {"power": [float(v) for v in _power_clamped(r, sa)], "negative_values_left": 0}}
+        rad, rep = apply_negative(r, None, negative, path, warn=True, partition=part, inplace=True, statistics=stats)
+        return finish_environment(raw, negative, True, yaw, applied=(rad, rep), statistics=stats), None
+    out = {"keep": {"power": [float(v) for v in stats.power], "negative_values_left": stats.negative_values},
+           "clamp": {"power": [float(v) for v in stats.power_clamped], "negative_values_left": 0}}
     if negative == "absorb":
-        rad, rep = apply_negative(r, sa, "absorb", path, warn=True, partition=part, inplace=True, statistics=stats)
+        rad, rep = apply_negative(r, None, "absorb", path, warn=True, partition=part, inplace=True, statistics=stats)
         applied = (rad, rep)
     else:
         if negative == "error":
-            apply_negative(r, sa, "error", path, statistics=stats)  # raises when there are negative pixels
+            apply_negative(r, None, "error", path, statistics=stats)  # raises when there are negative pixels
         try:
-            rad, rep = apply_negative(r, sa, "absorb", path, warn=False, partition=part, statistics=stats)  # a copy
+            rad, rep = apply_negative(r, None, "absorb", path, warn=False, partition=part, statistics=stats)  # a copy
         except DomegaError as e:
             out = {"error": str(e)}
         applied = None
+    env = finish_environment(raw, negative, True, yaw, applied=applied, statistics=stats)
     if "error" not in out:
-        entry = {"power": [float(v) for v in _power(rad, sa)], "negative_values_left": int(np.count_nonzero(rad < 0))}
+        # absorb's power: the map's own when it is the map (summed once, by finish_environment)
+        power = env.power if applied is not None else cell_power(rad, None, part)
+        entry = {"power": [float(v) for v in power], "negative_values_left": negative_values(rad)}
         entry.update({k: v for k, v in rep.items() if k.startswith("absorb_")})
         out["absorb"] = entry
         del rad
-    return finish_environment(raw, negative, True, yaw, applied=applied), out
-
-
-def _power_clamped(radiance, solid_angles):
-    from ..environment.envmap import _power_clamped as power
-
-    return power(np.ascontiguousarray(radiance), np.ascontiguousarray(solid_angles, dtype=np.float64))
+    return env, out
 
 
 def cmd_info(args) -> int:

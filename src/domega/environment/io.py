@@ -23,7 +23,8 @@ from ..sphere import Cubemap, LatLong
 from ..sphere.cubemap import FACE_FILE_TAGS
 from .envmap import EnvironmentMap, has_power, no_power_message
 from .layout import LAYOUTS, check_layout, detect_layout, faces_from_cross
-from .policies import apply_negative, apply_nonfinite
+from .policies import (NEGATIVE_POLICIES, apply_negative, apply_nonfinite, cell_power, known_power,
+                       negative_statistics)
 
 
 #: Peak bytes per map cell while a map loads: the float32 pixels (12), which are the map's radiance,
@@ -276,14 +277,22 @@ def read_cells(path: str, layout: str = "auto", nonfinite: str = "error") -> Raw
 
 
 def finish_environment(raw: RawCells, negative: str = "absorb", warn: bool = True, yaw: float = 0.0,
-                       applied: tuple[np.ndarray, dict] | None = None) -> EnvironmentMap:
+                       applied: tuple[np.ndarray, dict] | None = None, statistics=None) -> EnvironmentMap:
     """The map of ``raw`` under the ``negative`` policy (applied in place: ``raw.radiance`` becomes
     the map's read-only radiance, so ``raw`` is used up), turned by ``yaw`` degrees. ``applied``:
-    (radiance, report) of that policy when the caller has applied it already (``domega info``)."""
+    (radiance, report) of that policy when the caller has applied it already (``domega info``), and
+    ``statistics`` the ``policies.negative_statistics`` of ``raw.radiance`` it took. The map's power is
+    summed here, once (from that pass when the policy left the sums valid, ``policies.known_power``;
+    the bits of ``EnvironmentMap.power``)."""
     path, partition = raw.path, raw.partition
     try:
-        radiance, neg_report = applied if applied is not None else apply_negative(
-            raw.radiance, partition.solid_angles, negative, path, warn=warn, partition=partition, inplace=True)
+        if applied is None:
+            if statistics is None and negative in NEGATIVE_POLICIES:
+                statistics = negative_statistics(raw.radiance, None, partition)  # one pass: also the power
+            radiance, neg_report = apply_negative(raw.radiance, None, negative, path, warn=warn, partition=partition,
+                                                  inplace=True, statistics=statistics)
+        else:
+            radiance, neg_report = applied
     except MemoryError:
         raise DomegaError(f"{path}: out of memory loading a map of {partition.size} cells ({partition.spec}); "
                           f"it needs about {partition.size * LOAD_BYTES_PER_CELL / 2**30:.1f} GiB") from None
@@ -291,13 +300,31 @@ def finish_environment(raw: RawCells, negative: str = "absorb", warn: bool = Tru
     radiance.setflags(write=False)  # EnvironmentMap takes a read-only float32 or float64 array as it is
     report = {**raw.report, **neg_report, "layout": raw.layout, "file": path}
     env = EnvironmentMap(partition, radiance, name=Path(path).stem.replace("{face}", ""), report=report)
+    power = _map_power(env, statistics, negative)
     if warn:
         warn_no_power(env, path)
     if yaw:
         from ..sphere import rotation_yaw
 
         env = env.rotated(rotation_yaw(yaw))
+        _map_power(env, None, negative, power)
     return env
+
+
+def _map_power(env: EnvironmentMap, statistics, negative: str, power: np.ndarray | None = None) -> np.ndarray:
+    """``env.power`` set once for a freshly loaded map (the cached value ``EnvironmentMap.power`` would
+    compute: its radiance times the cells' solid angles, summed cell by cell in index order): ``power``
+    or the statistics pass's sums where they are valid, else one pass that reads a lat-long map's solid
+    angles from its rows (``policies.cell_power``) instead of the (K,) float64 array."""
+    if "power" not in env.__dict__:
+        if power is None:
+            power = known_power(statistics, negative)
+        if power is None:
+            power = cell_power(env.radiance, None, env.partition)
+        power = np.array(power, dtype=np.float64)
+        power.setflags(write=False)
+        env.__dict__["power"] = power  # as cached_property stores it (the class is frozen)
+    return env.__dict__["power"]
 
 
 def warn_no_power(env: EnvironmentMap, source: str) -> bool:

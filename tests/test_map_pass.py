@@ -1,0 +1,82 @@
+"""The load's one statistics pass (``policies.negative_statistics``) and the passes beside it, against
+their twins bit for bit: the per-block signed and removed sums against NumPy's sequential
+``cumsum`` over the same blocks, the power sums against ``envmap._power`` and ``_power_clamped``, a
+lat-long map's row solid angles against its (K,) array, the non-finite count against ``np.isfinite``
+and ``domega info``'s blocked brightest cell against ``EnvironmentMap.brightest`` (issue 13 item 1:
+the same results from cheaper passes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from domega.environment import EnvironmentMap
+from domega.environment.envmap import _power, _power_clamped
+from domega.environment.policies import (STAT_BLOCK, _nonfinite_pixels, cell_power, negative_statistics,
+                                         negative_values)
+from domega.sphere import LatLong
+
+
+def _signed_map(w, h, dtype, seed):
+    rng = np.random.default_rng(seed)
+    r = rng.lognormal(0.0, 2.0, (w * h, 3)).astype(dtype)
+    neg = rng.random((w * h, 3)) < 0.01
+    r[neg] = -r[neg]
+    r[3, 1] = -0.0  # a signed zero: not negative
+    return r
+
+
+def _blocked(e):
+    """The pass's blocked sum of (K, 3) values: each block of STAT_BLOCK cells summed in order, then
+    the blocks in order (sequential sums, NumPy's cumsum)."""
+    sums = [np.cumsum(e[b:b + STAT_BLOCK], axis=0)[-1] for b in range(0, len(e), STAT_BLOCK)]
+    return np.cumsum(np.array(sums), axis=0)[-1]
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("shape", [(96, 48), (257, 129)])
+def test_statistics_pass_has_the_bits_of_its_twins(dtype, shape):
+    w, h = shape
+    part = LatLong(w, h)
+    r = _signed_map(w, h, dtype, w)
+    sa = np.ascontiguousarray(part.solid_angles)
+    e = r.astype(np.float64) * sa[:, None]
+    for stats in (negative_statistics(r, None, part), negative_statistics(r, sa)):  # row tables, (K,) array
+        assert np.array_equal(stats.signed, _blocked(e))
+        assert np.array_equal(stats.removed, _blocked(-np.where(r < 0, e, 0.0)))
+        assert np.array_equal(stats.power, _power(r, sa))
+        assert np.array_equal(stats.power_clamped, _power_clamped(r, sa))
+        assert stats.negative_values == np.count_nonzero(r < 0) == negative_values(r)
+        assert stats.cells == int((r < 0).any(axis=1).sum())
+        assert stats.low == float(r.min())
+        for c in range(3):
+            assert np.array_equal(stats.negatives[c], np.flatnonzero(e[:, c] < 0.0))
+    assert np.array_equal(cell_power(r, None, part), _power(r, sa))
+    assert np.array_equal(cell_power(r, sa), _power(r, sa))
+
+
+def test_nonfinite_count_equals_isfinite():
+    rng = np.random.default_rng(3)
+    px = rng.normal(size=(5000, 3)).astype(np.float32)
+    bad = rng.choice(5000, 40, replace=False)
+    px[bad[:10], 0] = np.nan
+    px[bad[10:20], 1] = np.inf
+    px[bad[20:30], 2] = -np.inf
+    px[bad[30:], :] = [np.inf, -np.inf, np.nan]
+    px[7] = [3.4e38, 3.4e38, 3.4e38]  # large but finite: x * 0 is 0
+    assert _nonfinite_pixels(px) == int((~np.isfinite(px).all(axis=1)).sum()) == 40
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_blocked_brightest_equals_brightest(monkeypatch, dtype):
+    from domega.cli import info
+
+    w, h = 300, 150
+    r = np.abs(_signed_map(w, h, dtype, 5))
+    r[[1000, 40_000]] = r.max() * 2  # two equal maxima in different blocks: the first wins
+    env = EnvironmentMap(LatLong(w, h), r)
+    monkeypatch.setattr(info, "BRIGHTEST_BLOCK", 777)
+    k, d, lum = info._brightest(env)
+    k0, d0, lum0 = env.brightest()
+    assert (k, lum) == (k0, lum0) == (1000, lum0)
+    assert np.array_equal(d, d0)
