@@ -65,6 +65,9 @@ def test_nonfinite_count_equals_isfinite():
     px[bad[30:], :] = [np.inf, -np.inf, np.nan]
     px[7] = [3.4e38, 3.4e38, 3.4e38]  # large but finite: x * 0 is 0
     assert _nonfinite_pixels(px) == int((~np.isfinite(px).all(axis=1)).sum()) == 40
+    stats = negative_statistics(px, None, LatLong(100, 50))  # the read's fused pass counts them too
+    assert stats.nonfinite_pixels == 40 and stats.negatives is None
+    assert negative_statistics(np.nan_to_num(px, posinf=0.0, neginf=0.0), None, LatLong(100, 50)).nonfinite_pixels == 0
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])

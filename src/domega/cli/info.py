@@ -110,7 +110,7 @@ def load_with_policies(path: str, layout: str = "auto", negative: str = "absorb"
     r, part = raw.radiance, raw.partition
     # One pass: the negative values' statistics (handed to the policy), and keep's and clamp's
     # powers and negative count (the bits of _power, _power_clamped and count_nonzero(r < 0)).
-    stats = negative_statistics(r, None, part)
+    stats = raw.statistics if raw.statistics is not None else negative_statistics(r, None, part)
     if table is None:
         table = negative == "keep" or stats[0] > 0
     if not table:

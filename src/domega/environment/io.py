@@ -23,8 +23,8 @@ from ..sphere import Cubemap, LatLong
 from ..sphere.cubemap import FACE_FILE_TAGS
 from .envmap import EnvironmentMap, has_power, no_power_message
 from .layout import LAYOUTS, check_layout, detect_layout, faces_from_cross
-from .policies import (NEGATIVE_POLICIES, apply_negative, apply_nonfinite, cell_power, known_power,
-                       negative_statistics)
+from .policies import (NEGATIVE_POLICIES, NONFINITE_POLICIES, apply_negative, apply_nonfinite, cell_power,
+                       known_power, negative_statistics)
 
 
 #: Peak bytes per map cell while a map loads: the float32 pixels (12), which are the map's radiance,
@@ -229,6 +229,9 @@ class RawCells:
     radiance: np.ndarray
     layout: str
     report: dict
+    #: ``policies.negative_statistics`` of ``radiance`` when the read took them in its non-finite check's
+    #: pass (a lat-long map with no NaN or Inf), else None
+    statistics: object = None
 
 
 def read_cells(path: str, layout: str = "auto", nonfinite: str = "error") -> RawCells:
@@ -251,15 +254,28 @@ def read_cells(path: str, layout: str = "auto", nonfinite: str = "error") -> Raw
         cells = np.stack(faces)
         del faces, img
         partition, layout, report = Cubemap(cells.shape[1]), "faces", {**rep, "nonfinite_pixels": nonfinite_pixels}
+        statistics = None
     else:
         img = read_image(path)
         h, w = img.shape[:2]
         if layout == "auto":
             layout = detect_layout(w, h, path)
         check_layout(layout, w, h, path)
-        img, report = apply_nonfinite(img, nonfinite, path)
+        statistics = None
+        if layout == "latlong" and nonfinite in NONFINITE_POLICIES and img.dtype == np.float32 \
+                and img.flags.c_contiguous and img.shape[2] == 3:
+            # One pass over the pixels: the non-finite check and the negative policy's statistics
+            # (and the power), for a map without NaN or Inf; with some, the non-finite policy as below.
+            partition = LatLong(w, h)
+            statistics = negative_statistics(img.reshape(-1, 3), None, partition)
+            if statistics.nonfinite_pixels:
+                statistics = None
+            else:
+                report = {"nonfinite_pixels": 0, "nonfinite_policy": nonfinite}
+        if statistics is None:
+            img, report = apply_nonfinite(img, nonfinite, path)
         if layout == "latlong":
-            partition, cells = LatLong(w, h), img
+            partition, cells = (partition if statistics is not None else LatLong(w, h)), img
         else:
             cells = faces_from_cross(img, layout)
             partition = Cubemap(cells.shape[1])
@@ -273,7 +289,7 @@ def read_cells(path: str, layout: str = "auto", nonfinite: str = "error") -> Raw
             and radiance.base is not cells:
         radiance = radiance.copy()
     del cells
-    return RawCells(path, partition, radiance, layout, report)
+    return RawCells(path, partition, radiance, layout, report, statistics)
 
 
 def finish_environment(raw: RawCells, negative: str = "absorb", warn: bool = True, yaw: float = 0.0,
@@ -287,6 +303,8 @@ def finish_environment(raw: RawCells, negative: str = "absorb", warn: bool = Tru
     path, partition = raw.path, raw.partition
     try:
         if applied is None:
+            if statistics is None:
+                statistics = raw.statistics
             if statistics is None and negative in NEGATIVE_POLICIES:
                 statistics = negative_statistics(raw.radiance, None, partition)  # one pass: also the power
             radiance, neg_report = apply_negative(raw.radiance, None, negative, path, warn=warn, partition=partition,

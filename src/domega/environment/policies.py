@@ -164,6 +164,7 @@ class NegativeStatistics(NamedTuple):
     power: np.ndarray | None = None
     power_clamped: np.ndarray | None = None
     negative_values: int | None = None
+    nonfinite_pixels: int | None = None  # cells with a NaN or Inf channel (when any, the rest is not valid)
 
 
 #: the negative cells a statistics pass lists per channel before it leaves the listing to ``absorb``
@@ -210,14 +211,18 @@ def negative_statistics(radiance: np.ndarray, solid_angles: np.ndarray | None,
         sa, row_sa, width = np.zeros(0), rows[0], rows[1]
     else:
         sa, row_sa, width = np.ascontiguousarray(solid_angles, dtype=np.float64), np.zeros(0), 0
-    cells, signed, removed, low, per_block, power, clamped, values = _negative_statistics(r, sa, row_sa, width)
+    cells, signed, removed, low, per_block, power, clamped, values, nonfinite = _negative_statistics(r, sa, row_sa,
+                                                                                                      width)
+    if nonfinite:  # sums of NaN: only the count is valid (the non-finite policy runs first, then this again)
+        return NegativeStatistics(int(cells), signed, removed, float(low), None, power, clamped, int(values),
+                                  int(nonfinite))
     n = per_block.sum(axis=0)
     cap = min(len(r), LISTED_NEGATIVES)
     negatives = None
     if n.max() <= cap:
         negatives = _list_negatives(r, sa, row_sa, width, per_block, n) if n.max() > 0 else \
             tuple(np.zeros(0, dtype=np.int64) for _ in range(3))
-    return NegativeStatistics(int(cells), signed, removed, float(low), negatives, power, clamped, int(values))
+    return NegativeStatistics(int(cells), signed, removed, float(low), negatives, power, clamped, int(values), 0)
 
 
 @njit(cache=True, nogil=True)
@@ -238,6 +243,7 @@ def _negative_statistics(r, sa, row_sa, width):
     q0 = q1 = q2 = 0.0  # power of max(R, 0)
     cells = 0
     values = 0
+    nonfinite = 0
     low = np.inf
     w = width if width > 0 else 1
     row = 0
@@ -276,6 +282,8 @@ def _negative_statistics(r, sa, row_sa, width):
             low = min(low, v0)
             low = min(low, v1)
             low = min(low, v2)
+            z = v0 * 0.0 + v1 * 0.0 + v2 * 0.0  # NaN exactly when a channel is NaN or Inf (_nonfinite_pixels)
+            nonfinite += z != z
             col += 1
             if col == w:
                 col = 0
@@ -291,7 +299,8 @@ def _negative_statistics(r, sa, row_sa, width):
         per_block[b, 2] = n2
     signed = np.array([g0, g1, g2])
     removed = np.array([h0, h1, h2])
-    return (cells, signed, removed, low, per_block, np.array([p0, p1, p2]), np.array([q0, q1, q2]), values)
+    return (cells, signed, removed, low, per_block, np.array([p0, p1, p2]), np.array([q0, q1, q2]), values,
+            nonfinite)
 
 
 @njit(cache=True, nogil=True)
