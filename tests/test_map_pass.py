@@ -83,3 +83,23 @@ def test_blocked_brightest_equals_brightest(monkeypatch, dtype):
     k0, d0, lum0 = env.brightest()
     assert (k, lum) == (k0, lum0) == (1000, lum0)
     assert np.array_equal(d, d0)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_parallel_energy_has_the_bits_of_positive_luminance(monkeypatch, dtype, threads):
+    import numba
+
+    from domega.environment.envmap import positive_luminance
+    from domega.selection import regions
+
+    part = LatLong(200, 100)
+    r = _signed_map(200, 100, dtype, 9)
+    sa = part.solid_angles
+    monkeypatch.setattr(regions, "PARALLEL_ENERGY_CELLS", 1000)
+    monkeypatch.setattr(numba, "get_num_threads", lambda: threads)
+    for s in (sa, None):
+        e = regions._parallel_energy(r, s)
+        assert e.dtype == np.float64 and np.array_equal(e, positive_luminance(r, s))
+        assert np.array_equal(np.signbit(e), np.signbit(positive_luminance(r, s)))
+    assert regions._parallel_energy(r[:, :2], sa) is None
