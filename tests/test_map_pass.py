@@ -103,3 +103,16 @@ def test_parallel_energy_has_the_bits_of_positive_luminance(monkeypatch, dtype, 
         assert e.dtype == np.float64 and np.array_equal(e, positive_luminance(r, s))
         assert np.array_equal(np.signbit(e), np.signbit(positive_luminance(r, s)))
     assert regions._parallel_energy(r[:, :2], sa) is None
+
+
+@pytest.mark.parametrize("negative,yaw", [("absorb", 0.0), ("clamp", 0.0), ("keep", 0.0), ("absorb", 37.0)])
+def test_loaded_power_is_the_maps_own_sum(hdri_dir, negative, yaw):
+    """The power the load sets (from the statistics pass, or one pass after absorb) has the bits of
+    ``EnvironmentMap.power`` summed afresh from the loaded radiance."""
+    from domega.environment.io import load_environment
+
+    env = load_environment(hdri_dir / "sky.exr", negative=negative, warn=False, yaw=yaw)
+    assert "power" in env.__dict__
+    fresh = EnvironmentMap(env.partition, env.radiance, env.to_world)
+    assert np.array_equal(env.power, fresh.power)
+    assert np.array_equal(env.power, _power(env.radiance, env.partition.solid_angles))
