@@ -17,7 +17,7 @@ import pytest
 from domega.brdf import parse_brdf
 from domega.environment import EnvironmentMap, Quadrature, quadrature
 from domega.environment.readings import BilinearQuadrature
-from domega.environment.tiling import LOOSE, grid_rule, grid_tiling
+from domega.environment.tiling import KD_AFFORDABLE, LOOSE, grid_rule, grid_tiling
 from domega.estimator.cut import cut
 from domega.estimator.reference import TILE, _build_tiling, _tile_cones_ordered, reference, tile_order
 from domega.selection.tree import BLOCK, _build_tree, block_tree
@@ -63,9 +63,14 @@ def _spread(sin):
 def test_grid_tiling_is_a_permutation_of_compact_tiles_that_hold_their_cells(name):
     q = LAYOUTS[name]
     assert grid_rule(q, TILE) == RULES[name]
-    a = _build_tiling(q, TILE)
     g = grid_tiling(q, TILE)
-    assert g is not None and np.array_equal(a["order"], g["order"])  # the grid's tiling, not the k-d fallback
+    assert g is not None
+    used = _build_tiling(q, TILE)
+    if q.size > KD_AFFORDABLE * TILE:
+        assert np.array_equal(used["order"], g["order"])  # the grid's tiling, not the k-d fallback
+    else:  # a small map: the most compact of the grid's order, the k-d split and the storage order
+        assert _spread(used["sin"]) <= _spread(g["sin"])
+    a = g
     order = a["order"]
     np.testing.assert_array_equal(np.sort(order), np.arange(q.size))  # every cell once
     nt = -(-q.size // TILE)
@@ -87,7 +92,7 @@ def test_grid_tiling_is_a_permutation_of_compact_tiles_that_hold_their_cells(nam
 def test_ragged_cube_runs_cross_faces_only_at_a_corner():
     n = 13  # 169 cells a face: runs of 64 cross from face to face
     q = LAYOUTS["cube13"]
-    order = _build_tiling(q, TILE)["order"]
+    order = grid_tiling(q, TILE)["order"]
     face = order // (n * n)
     assert (np.diff(face) != 0).sum() == 5  # each face's cells are one stretch of the order
     d = np.asarray(q.directions)

@@ -45,6 +45,10 @@ from numba import njit
 #: a grid tiling whose mean cone half-angle exceeds LOOSE x 2 sqrt(tile / K) (a disc of ``tile``
 #: cells of the mean solid angle) is not trusted; the grids' own are 0.8-1.3x that
 LOOSE = 3.0
+#: up to this many tiles the k-d split costs next to nothing, and on small maps the grids' tiles can be
+#: wider than its (ragged cube faces of n < 13: 65 against 50 degrees mean at n = 9): there the reference's
+#: tiling is the most compact of the grid's, the k-d split's and the storage order (estimator.reference)
+KD_AFFORDABLE = 16
 
 
 def face_tile_order(n: int, tile: int = 64) -> np.ndarray:
@@ -148,7 +152,7 @@ def grid_tiling(quad, tile: int = 64):
         order = _latlong_bands(np.int64(w), np.int64(h), np.int64(tile), divisors, st, np.zeros(0, dtype=index))
     axis, sin = tile_cones_ordered(quad.directions, order, tile)
     ideal = 2.0 * math.sqrt(tile / quad.size)
-    if rule != "cube-face-rectangles" and quad.size > 16 * tile:
+    if rule != "cube-face-rectangles" and quad.size > KD_AFFORDABLE * tile:
         spread = float(np.arcsin(np.minimum(sin, 1.0)).mean())
         if spread > LOOSE * ideal:
             return None

@@ -43,7 +43,7 @@ from ..environment import cache as setup_cache
 from ..environment.readings import BilinearQuadrature, MapQuadrature
 from ..environment.kd import kd_nodes
 from ..environment import tiling as grid_tilings
-from ..environment.tiling import grid_rule, grid_tiling
+from ..environment.tiling import KD_AFFORDABLE, grid_rule, grid_tiling
 from ..environment.tiling import tile_cones_ordered as _tile_cones_ordered
 from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
@@ -174,10 +174,13 @@ def _build_tiling(quad: Quadrature, tile: int) -> dict:
     # storage order is more compact. The cones are taken through the order (no permuted (K, 3)
     # copy of the directions); the order is stored as int32 where the cells fit (half the bytes
     # per cell of int64).
+    # On a map of at most KD_AFFORDABLE tiles the grid's order is only a candidate beside the two others.
     grid = grid_tiling(quad, tile)
-    if grid is not None:
+    if grid is not None and quad.size > KD_AFFORDABLE * tile:
         return grid
     best = None
+    if grid is not None:
+        best = (float(np.arcsin(np.minimum(grid["sin"], 1.0)).mean()), grid["order"], grid["axis"], grid["sin"])
     index = np.int32 if quad.size < 2**31 else np.int64
     for order in (tile_order(quad.directions, tile), None):
         order = np.arange(quad.size, dtype=index) if order is None else order.astype(index, copy=False)
