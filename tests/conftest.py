@@ -15,8 +15,9 @@ by test after the grouped files and fill the end of the run. ``--dist`` given on
 
 Two refinements, both through public options and hooks (``--no-loadscope-reorder``, this file's
 ``pytest_collection_modifyitems``): the files in :data:`SHARED` that compile the same heavy kernel
-specialisations form one group, so two workers never compile one kernel at once on a cold cache
-(neither finds the other's cache entry until it is written); and the groups are dealt out costliest
+specialisations form one group, so two workers do not compile those kernels at once on a cold cache
+(neither finds the other's cache entry until it is written; other files can still share a
+specialisation, and ``bench/bench_suite.py --compiles`` lists which); and the groups are dealt out costliest
 first (:data:`COSTLIEST`, a cold run's seconds per file, ``bench/bench_suite.py``), then the rest by
 their number of tests (xdist's own order), so no long group starts last and leaves one worker idle.
 """

@@ -136,7 +136,7 @@ def test_the_search_window_marks_the_union_of_every_cells_window():
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_the_statistics_pass_lists_the_negatives_in_a_buffer_it_grows(dtype, monkeypatch):
+def test_the_statistics_pass_lists_the_negatives_exactly_sized(dtype, monkeypatch):
     """negative_statistics against NumPy (the listing is each channel's cells with R^Delta < 0, in
     order). The listing is sized from the pass's per-block counts, so a map of 200,000 cells with 3
     negatives holds 3 entries (before session 9: a buffer that started at 1024 a channel and doubled);

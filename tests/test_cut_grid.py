@@ -506,12 +506,17 @@ def test_the_coherent_cut_is_the_same_across_stamp_resets(case):
 
 def test_a_replay_stack_too_small_is_grown(case, monkeypatch):
     """The coherent cut's replay stack starts at cut.REPLAY_STACK entries and is doubled (the point
-    redone) where the tree is deeper: from 2 entries, the same bits as from the default."""
+    redone) where the tree is deeper: from 2 entries, the same bits as from the default. The points are
+    a sphere, whose neighbours seed each other (POINTS' do not: no replay, nothing grown), and the test
+    checks that they did: the coherent cut evaluates fewer nodes than cuts from the root."""
     from domega.estimator import cut as cut_module
+    from domega.shading import orthographic_sphere
 
     env, quad, tree = case
     brdf = parse_brdf(BRDFS[1])
-    one = cut(tree, brdf, POINTS, tol=0.05)
+    pts = orthographic_sphere(24)
+    one = cut(tree, brdf, pts, tol=0.05)
+    assert one.evaluated.sum() < cut(tree, brdf, pts, tol=0.05, coherence=False).evaluated.sum()  # seeded
     monkeypatch.setattr(cut_module, "REPLAY_STACK", 2)
-    two = cut(tree, brdf, POINTS, tol=0.05)
+    two = cut(tree, brdf, pts, tol=0.05)
     assert np.array_equal(one.radiance, two.radiance) and np.array_equal(one.evaluated, two.evaluated)

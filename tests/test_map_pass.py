@@ -116,3 +116,19 @@ def test_loaded_power_is_the_maps_own_sum(hdri_dir, negative, yaw):
     fresh = EnvironmentMap(env.partition, env.radiance, env.to_world)
     assert np.array_equal(env.power, fresh.power)
     assert np.array_equal(env.power, _power(env.radiance, env.partition.solid_angles))
+
+
+@pytest.mark.parametrize("negative,yaw", [("absorb", 0.0), ("clamp", 0.0), ("keep", 0.0), ("absorb", 37.0)])
+def test_loaded_power_of_a_written_signed_map(tmp_path, negative, yaw):
+    """The same as above on a map written here (1% negative values, a signed zero), so the fused read
+    path (the statistics taken in the read, environment.io) is covered without the shared maps."""
+    from domega.environment.io import load_environment, write_exr
+
+    path = write_exr(tmp_path / "signed.exr", _signed_map(96, 48, np.float32, 4).reshape(48, 96, 3))
+    env = load_environment(path, negative=negative, warn=False, yaw=yaw)
+    assert "power" in env.__dict__
+    fresh = EnvironmentMap(env.partition, env.radiance, env.to_world)
+    assert np.array_equal(env.power, fresh.power)
+    assert np.array_equal(env.power, _power(env.radiance, env.partition.solid_angles))
+    if negative == "keep":
+        assert (env.radiance < 0).any()  # the negatives were there to be handled

@@ -217,8 +217,10 @@ def prefer_small_pages() -> None:
     Where THP's ``defrag`` is ``madvise`` (this project's machines), each first touch of a large
     NumPy array can stall in direct compaction: measured on a 4096x2048 map, ``domega info`` spent
     0.7 to 1.4 s of system time with huge pages and 0.38 s without (a 200 MB float64 array: 0.45 s
-    against 0.07 s). The commands that read a map once and leave (``info``, ``lights``) call this;
-    the kernels that stream over arrays many times keep NumPy's default."""
+    against 0.07 s). ``info``, ``lights`` and ``render`` call this. For ``render`` it is a trade, measured
+    (docs/BENCHMARKS.md, "Grid tilings"): a cube map's, a HEALPix map's or the sub-cells' per-cell arrays
+    form 3-4x faster and the 4K load 2.5x, while the cut on a lat-long map, which streams over its tree many
+    times, took 5-9% more CPU (0.82 -> 0.86-0.89 CPU-s, under load)."""
     try:
         from numpy._core.multiarray import _set_madvise_hugepage
     except ImportError:  # NumPy < 2

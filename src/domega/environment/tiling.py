@@ -11,7 +11,7 @@ grid gives compact runs directly (:func:`grid_rule` names which):
 * ``cube-face-rectangles``: a cube map whose faces are a whole number of sqrt(tile)-square
   rectangles (:func:`face_tile_order`): every run one rectangle of one face.
 * ``cube-face-bands``: any other cube map (a ragged face, n not a multiple of 8): each face cut
-  into round(n / 8) bands of 8 or 9 rows (as equal as the rows allow), each band walked column by
+  into round(n / 8) bands of about 8 rows (as equal as the rows allow: 6 or 7 at n = 13 and 20, one band of n rows for n <= 11), each band walked column by
   column, top to bottom in a column, the bands of a face in alternate directions (a snake), so a run
   of 64 cells is about 8 columns of a band, or the last columns of one band and the first of the
   next, side by side at the face's edge. Where 64 does not divide n^2 a run crosses from one face's

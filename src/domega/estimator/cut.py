@@ -69,7 +69,7 @@ REPLAY_STACK = 256
 #: wrapped after 2^30 points per thread)
 STAMP_DTYPE = np.uint8
 #: the largest mark (2 stamp + 1) a byte holds
-STAMP_MOST = 255
+STAMP_MOST = int(np.iinfo(STAMP_DTYPE).max)
 
 
 @dataclass(frozen=True, eq=False)

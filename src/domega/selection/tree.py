@@ -214,6 +214,11 @@ def block_tree(directions: np.ndarray, irradiance: np.ndarray, block: int = BLOC
     if block < 1:
         raise DomegaError(f"a block tree needs block >= 1 points, got {block}")
     if tiling is not None:
+        tiles = -(-len(d) // block)
+        if np.shape(tiling["order"]) != (len(d),) or np.shape(tiling["axis"]) != (tiles, 3):
+            raise DomegaError(f"block_tree: a tiling of {len(d)} points in runs of {block} needs an order of "
+                              f"{len(d)} and {tiles} tile axes, got {np.shape(tiling['order'])} and "
+                              f"{np.shape(tiling['axis'])}; pass environment.tiling.grid_tiling(quad, {block})")
         order, start, end, left, right = tile_tree(tiling["order"], tiling["axis"], block)
     else:
         order, start, end, left, right, _ = kd_nodes(d, block, False)
@@ -290,7 +295,8 @@ def quadrature_tree(quad, split: str = "median", block: int = 1) -> LightTree:
     if not setup_cache.uses_disk(quad):
         tree = per_quad[which] = _build_tree(quad, split, block)
         return tree
-    memo = (setup_cache.quadrature_digest(quad), which)
+    # the rule too: the same points with and without their layout are tiled differently
+    memo = (setup_cache.quadrature_digest(quad), which, grid_rule(quad, block) if block > 1 else None)
     tree = _by_digest.get(memo)
     if tree is None or tree.model != quad.model or tree.source != quad.source:
         extra = {} if block == 1 else {"block": block, "rule": grid_rule(quad, block),
