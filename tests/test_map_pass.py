@@ -72,37 +72,42 @@ def test_nonfinite_count_equals_isfinite():
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_blocked_brightest_equals_brightest(monkeypatch, dtype):
-    from domega.cli import info
+    from domega.environment import envmap
 
     w, h = 300, 150
     r = np.abs(_signed_map(w, h, dtype, 5))
     r[[1000, 40_000]] = r.max() * 2  # two equal maxima in different blocks: the first wins
     env = EnvironmentMap(LatLong(w, h), r)
-    monkeypatch.setattr(info, "BRIGHTEST_BLOCK", 777)
-    k, d, lum = info._brightest(env)
-    k0, d0, lum0 = env.brightest()
-    assert (k, lum) == (k0, lum0) == (1000, lum0)
-    assert np.array_equal(d, d0)
+    monkeypatch.setattr(envmap, "BRIGHTEST_BLOCK", 777)
+    k, d, lum = env.brightest()
+    lum0 = envmap.luminance(r)  # the whole (K,) luminance, np.argmax's first maximum
+    k0 = int(np.argmax(lum0))
+    assert (k, lum) == (k0, float(lum0[k0])) == (1000, float(lum0[k0]))
+    assert np.array_equal(d, env.partition.directions_of(np.array([k0]))[0] @ env.to_world.T)
+    r = r.copy()
+    r[5000] = np.nan  # a NaN wins, as np.argmax's
+    assert EnvironmentMap(LatLong(w, h), r).brightest()[0] == 5000
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("threads", [1, 2, 3])
 def test_parallel_energy_has_the_bits_of_positive_luminance(monkeypatch, dtype, threads):
+    """The luminance on several threads (runs of cells, environment.envmap.PARALLEL_CELLS) has the bits
+    of one thread's, signed zeros included (one thread's against NumPy's: tests/test_memory_layout.py)."""
     import numba
 
-    from domega.environment.envmap import positive_luminance
-    from domega.selection import regions
+    from domega.environment import envmap
 
     part = LatLong(200, 100)
     r = _signed_map(200, 100, dtype, 9)
     sa = part.solid_angles
-    monkeypatch.setattr(regions, "PARALLEL_ENERGY_CELLS", 1000)
+    one = {s is None: envmap.positive_luminance(r, s) for s in (sa, None)}  # 20000 cells: one thread
+    monkeypatch.setattr(envmap, "PARALLEL_CELLS", 1000)
     monkeypatch.setattr(numba, "get_num_threads", lambda: threads)
     for s in (sa, None):
-        e = regions._parallel_energy(r, s)
-        assert e.dtype == np.float64 and np.array_equal(e, positive_luminance(r, s))
-        assert np.array_equal(np.signbit(e), np.signbit(positive_luminance(r, s)))
-    assert regions._parallel_energy(r[:, :2], sa) is None
+        e = envmap.positive_luminance(r, s)
+        assert e.dtype == np.float64 and np.array_equal(e, one[s is None])
+        assert np.array_equal(np.signbit(e), np.signbit(one[s is None]))
 
 
 @pytest.mark.parametrize("negative,yaw", [("absorb", 0.0), ("clamp", 0.0), ("keep", 0.0), ("absorb", 37.0)])

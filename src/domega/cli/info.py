@@ -14,32 +14,6 @@ def _fraction(value):
     return None if value is None else float(value)  # None: the signed total is not positive
 
 
-#: cells per block of :func:`_brightest` (a 512 kB float64 luminance block, reused from cache)
-BRIGHTEST_BLOCK = 1 << 16
-
-
-def _brightest(env):
-    """``env.brightest()`` block by block: the same luminance kernel on each block of cells (the same
-    bits) and the first cell of the largest value (``np.argmax``'s), without the (K,) float64 array
-    of luminance (268 MB of new pages at 8192x4096)."""
-    from ..environment.envmap import luminance
-
-    r = env.radiance
-    best, k = -np.inf, 0
-    for b0 in range(0, len(r), BRIGHTEST_BLOCK):
-        lum = luminance(r[b0:b0 + BRIGHTEST_BLOCK])
-        i = int(np.argmax(lum))
-        if np.isnan(lum[i]):  # np.argmax's first NaN (no earlier block had one)
-            best, k = lum[i], b0 + i
-            break
-        if lum[i] > best:  # strictly: the first of equal maxima, as np.argmax
-            best, k = lum[i], b0 + i
-    if len(r) == 0:
-        return env.brightest()
-    d = env.partition.directions_of(np.array([k]))[0] @ env.to_world.T  # env.brightest's, one cell
-    return k, d, float(best)
-
-
 def info_dict(env) -> dict:
     """The ``domega info --json`` object for a loaded map."""
     from ..environment.envmap import LUMINANCE_WEIGHTS
@@ -47,7 +21,7 @@ def info_dict(env) -> dict:
     p = env.partition
     shape = p.image_shape
     height, width = (shape[0], shape[1]) if len(shape) == 2 else (shape[-2], shape[-1])
-    k, direction, lum = _brightest(env)
+    k, direction, lum = env.brightest()
     return {
         "file": env.report.get("file", env.name),
         "width": int(width),

@@ -151,13 +151,28 @@ class EnvironmentMap:
         return self.partition.to_image(self.radiance)
 
     def brightest(self) -> tuple[int, np.ndarray, float]:
-        """(cell, world direction, luminance radiance) of the brightest cell."""
-        lum = self.luminance
-        k = int(np.argmax(lum))
+        """(cell, world direction, luminance radiance) of the brightest cell: the first of the largest
+        luminance (``np.argmax`` of :attr:`luminance`'s, a NaN first), taken block by block
+        (BRIGHTEST_BLOCK cells: the same kernel, the same bits) without the (K,) float64 array of
+        luminance (268 MB of new pages at 8192x4096)."""
+        r = self.radiance
+        if len(r) == 0:
+            raise ValueError("an empty map has no brightest cell")
+        best, k = -np.inf, 0
+        for b0 in range(0, len(r), BRIGHTEST_BLOCK):
+            lum = luminance(r[b0:b0 + BRIGHTEST_BLOCK])
+            i = int(np.argmax(lum))
+            if np.isnan(lum[i]):  # np.argmax's first NaN (no earlier block had one)
+                best, k = lum[i], b0 + i
+                break
+            if lum[i] > best:  # strictly: the first of equal maxima, as np.argmax
+                best, k = lum[i], b0 + i
         d = self.partition.directions_of(np.array([k]))[0] @ self.to_world.T  # one cell, not all K
-        return k, d, float(lum[k])
+        return k, d, float(best)
 
 
+#: cells per block of :meth:`EnvironmentMap.brightest` (a 512 kB float64 luminance block, reused from cache)
+BRIGHTEST_BLOCK = 1 << 16
 #: rows per block of the blocked per-cell reductions (a float64 (BLOCK, 3) temporary is 24 MB)
 BLOCK = 1 << 20
 #: rows per block of ``radiance_blake2b``'s float64 copy (768 kB: one buffer, reused from cache)
@@ -195,8 +210,7 @@ def luminance(values: np.ndarray, solid_angles: np.ndarray | None = None, positi
         return np.maximum(out, 0.0) if positive else out
     if v.ndim == 2 and v.shape[1] == 3 and v.dtype in (np.float32, np.float64):
         sa = np.zeros(0) if solid_angles is None else np.ascontiguousarray(solid_angles, dtype=np.float64)
-        return _luminance(np.ascontiguousarray(v), sa, solid_angles is not None, positive,
-                          np.ascontiguousarray(LUMINANCE_WEIGHTS))
+        return _luminance_runs(np.ascontiguousarray(v), sa, solid_angles is not None, positive)
     out = np.empty(len(v))
     for b0 in range(0, len(v), BLOCK):
         blk = np.asarray(v[b0:b0 + BLOCK], dtype=np.float64)
@@ -207,12 +221,40 @@ def luminance(values: np.ndarray, solid_angles: np.ndarray | None = None, positi
     return out
 
 
+#: cells per thread below which :func:`luminance` runs on one thread (a thread's start costs about what
+#: 2^18 cells do)
+PARALLEL_CELLS = 1 << 18
+
+
+def _luminance_runs(v, sa, scaled, positive):
+    """:func:`_luminance` over (K, 3) float ``v``, its cells cut into one run per Numba thread, each filled
+    by its own thread (the kernel releases the GIL); each cell's value is its own, so the same bits
+    whatever the thread count (tests/test_map_pass.py)."""
+    import numba
+
+    k = v.shape[0]
+    w = np.ascontiguousarray(LUMINANCE_WEIGHTS)
+    out = np.empty(k)
+    threads = max(1, min(int(numba.get_num_threads()), k // PARALLEL_CELLS))
+    if threads == 1:
+        _luminance(v, sa, scaled, positive, w, out, 0, k)
+        return out
+    from concurrent.futures import ThreadPoolExecutor
+
+    bounds = [k * t // threads for t in range(threads + 1)]
+    with ThreadPoolExecutor(threads, thread_name_prefix="domega-luminance") as pool:
+        for f in [pool.submit(_luminance, v, sa, scaled, positive, w, out, bounds[t], bounds[t + 1])
+                  for t in range(threads)]:
+            f.result()
+    return out
+
+
 @njit(cache=True, nogil=True, fastmath={"contract"})
-def _luminance(v, sa, scaled, positive, w):
-    # NumPy's (K, 3) @ (3,) is w0 x0 + w1 x1 + w2 x2 with the two additions fused into FMAs (the
-    # 'contract' flag lets LLVM do the same): tests/test_memory_layout.py pins the bits against it.
-    out = np.empty(v.shape[0])
-    for k in range(v.shape[0]):
+def _luminance(v, sa, scaled, positive, w, out, lo, hi):
+    # Cells lo..hi-1 into ``out``. NumPy's (K, 3) @ (3,) is w0 x0 + w1 x1 + w2 x2 with the two additions
+    # fused into FMAs (the 'contract' flag lets LLVM do the same): tests/test_memory_layout.py pins the
+    # bits against it.
+    for k in range(lo, hi):
         x0, x1, x2 = np.float64(v[k, 0]), np.float64(v[k, 1]), np.float64(v[k, 2])
         if scaled:
             x0 = _no_fma(x0 * sa[k])  # seed Eq. 12, rounded like NumPy's product
@@ -222,7 +264,6 @@ def _luminance(v, sa, scaled, positive, w):
         if positive and y < 0.0:  # np.maximum(y, 0): -0.0 and NaN stay as they are
             y = 0.0
         out[k] = y
-    return out
 
 
 @njit(inline="never")

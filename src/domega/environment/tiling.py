@@ -147,8 +147,7 @@ def grid_tiling(quad, tile: int = 64):
         order = np.arange(quad.size, dtype=index)
     else:
         w, h = _subcell_grid(quad)
-        divisors = np.array([r for r in range(1, tile + 1) if tile % r == 0 and r * r <= tile], dtype=np.int64)
-        st = np.sin((np.arange(h) + 0.5) * (np.pi / h))
+        divisors, st = band_inputs(h, tile)
         order = _latlong_bands(np.int64(w), np.int64(h), np.int64(tile), divisors, st, np.zeros(0, dtype=index))
     axis, sin = tile_cones_ordered(quad.directions, order, tile)
     ideal = 2.0 * math.sqrt(tile / quad.size)
@@ -256,13 +255,7 @@ def _latlong_bands(width, height, tile, divisors, st, like):
     j = 0
     r0 = 0
     while r0 < height:
-        rows = divisors[-1]
-        for q in range(divisors.shape[0]):  # the fewest rows whose run is no wider than high, at its widest row
-            r = divisors[q]
-            s = max(st[r0], st[min(height, r0 + r) - 1])
-            if (tile // r) * s * 2.0 * height <= r * width * (1.0 + 1e-12):
-                rows = r
-                break
+        rows = band_rows(r0, width, height, tile, divisors, st)
         r1 = min(height, r0 + rows)
         for c in range(width):
             for r in range(r0, r1):
@@ -270,6 +263,30 @@ def _latlong_bands(width, height, tile, divisors, st, like):
                 j += 1
         r0 = r1
     return order
+
+
+def band_inputs(height: int, tile: int) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`band_rows` reads: the divisors r of ``tile`` with r^2 <= tile (int64, ascending) and
+    the sine of each of ``height`` rows' centre polar angle."""
+    tile = int(tile)
+    divisors = np.array([r for r in range(1, tile + 1) if tile % r == 0 and r * r <= tile], dtype=np.int64)
+    return divisors, np.sin((np.arange(height) + 0.5) * (np.pi / height))
+
+
+@njit(cache=True, inline="always")
+def band_rows(j, width, height, tile, divisors, st):
+    """The rows of the lat-long band that starts at row ``j`` (CONV-STREAM; the reference's
+    ``grid_tiles`` and the sub-cells' ``latlong-bands``): the fewest, among ``divisors`` of ``tile``,
+    whose run of tile / rows columns is no wider than it is high on the sphere at the band's widest
+    row, (tile / rows) sin(theta) 2 pi / W <= rows pi / H; the most divisor where none is."""
+    rows = divisors[-1]
+    for q in range(divisors.shape[0]):
+        r = divisors[q]
+        s = max(st[j], st[min(height, j + r) - 1])
+        if (tile // r) * s * 2.0 * height <= r * width * (1.0 + 1e-12):
+            rows = r
+            break
+    return rows
 
 
 @njit(cache=True)

@@ -44,6 +44,7 @@ from ..environment.readings import BilinearQuadrature, MapQuadrature
 from ..environment.kd import kd_nodes
 from ..environment import tiling as grid_tilings
 from ..environment.tiling import KD_AFFORDABLE, grid_rule, grid_tiling
+from ..environment.tiling import band_rows as _band_rows
 from ..environment.tiling import tile_cones_ordered as _tile_cones_ordered
 from ..progress import bar as progress_bar
 from ..shading import ShadingPoints
@@ -206,8 +207,7 @@ def grid_tiles(width: int, height: int, tile: int = TILE) -> np.ndarray:
     Compiled, O(H + T) (the same rectangles as the NumPy band loop it replaced, tests/test_grid_build_twins.py).
     """
     width, height, tile = int(width), int(height), int(tile)
-    divisors = np.array([r for r in range(1, tile + 1) if tile % r == 0 and r * r <= tile], dtype=np.int64)
-    st = np.sin((np.arange(height) + 0.5) * (np.pi / height))
+    divisors, st = grid_tilings.band_inputs(height, tile)
     return _grid_tiles(width, height, tile, divisors, st)
 
 
@@ -219,13 +219,7 @@ def _grid_tiles(width, height, tile, divisors, st):
     count = 0
     j = 0
     while j < height:
-        rows = divisors[-1]
-        for q in range(divisors.shape[0]):  # the fewest rows whose tile is no wider than high, at its widest row
-            r = divisors[q]
-            s = max(st[j], st[min(height, j + r) - 1])
-            if (tile // r) * s * 2.0 * height <= r * width * (1.0 + 1e-12):
-                rows = r
-                break
+        rows = _band_rows(j, width, height, tile, divisors, st)
         nr, run = min(rows, height - j), min(tile // rows, width)
         bands[nb, 0], bands[nb, 1], bands[nb, 2] = j, nr, run
         nb += 1

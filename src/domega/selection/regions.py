@@ -22,9 +22,6 @@ import heapq
 
 import numpy as np
 
-from numba import njit
-
-from ..environment.envmap import _no_fma
 from ..errors import DomegaError
 
 
@@ -178,9 +175,7 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     # max(0, luminance of weights Delta omega) (seed Eq. 12), block by block: no (K, 3) float64 copy;
     # on every core for a map's (K, 3) float radiance (each cell's value on its own: the same bits)
     sa_or_none = solid_angles if weighting == "solid_angle" else None
-    energy = _parallel_energy(weights, sa_or_none)
-    if energy is None:
-        energy = positive_luminance(weights, sa_or_none)
+    energy = positive_luminance(weights, sa_or_none)
     moments = method != "median_cut"
     if grid is None:
         from ..sphere import uv_from_direction
@@ -228,43 +223,6 @@ def split_regions(directions: np.ndarray, solid_angles: np.ndarray, weights: np.
     return bin_label if g.bins is None else bin_label[g.bins]
 
 
-#: cells per thread below which :func:`_parallel_energy` runs on one thread (a thread's start costs
-#: about what 10^5 cells do)
-PARALLEL_ENERGY_CELLS = 1 << 18
-
-
-def _parallel_energy(values, solid_angles):
-    """``envmap.positive_luminance(values, solid_angles)`` (K,) of (K, 3) float32 or float64 values,
-    its cells cut into one run per Numba thread, each filled by its own thread (``_positive_energy``
-    releases the GIL) with ``envmap._luminance``'s operations, so the same bits whatever the thread
-    count (tests/test_map_pass.py); None for any other input (the caller uses positive_luminance)."""
-    import numba
-
-    from ..environment.envmap import LUMINANCE_WEIGHTS
-
-    v = values
-    if not (isinstance(v, np.ndarray) and v.ndim == 2 and v.shape[1] == 3 and v.dtype in (np.float32, np.float64)
-            and v.flags.c_contiguous):
-        return None
-    k = v.shape[0]
-    scaled = solid_angles is not None
-    sa = np.ascontiguousarray(solid_angles, dtype=np.float64) if scaled else np.zeros(0)
-    w = np.ascontiguousarray(LUMINANCE_WEIGHTS)
-    out = np.empty(k)
-    threads = max(1, min(int(numba.get_num_threads()), k // PARALLEL_ENERGY_CELLS))
-    bounds = [k * t // threads for t in range(threads + 1)]
-    if threads == 1:
-        _positive_energy(v, sa, scaled, w, out, 0, k)
-        return out
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(threads, thread_name_prefix="domega-energy") as pool:
-        for f in [pool.submit(_positive_energy, v, sa, scaled, w, out, bounds[t], bounds[t + 1])
-                  for t in range(threads)]:
-            f.result()
-    return out
-
-
 def split_map(env, count: int, method: str = "median_cut", weighting: str = "solid_angle",
               extras: dict | None = None) -> np.ndarray:
     """``split_regions`` of an environment map's cells by their radiance (the box light sets).
@@ -277,20 +235,3 @@ def split_map(env, count: int, method: str = "median_cut", weighting: str = "sol
     grid = (shape[0], shape[1], None) if shape is not None else part.uv_grid(env.to_world)
     return split_regions(lambda: env.directions, part.solid_angles, env.radiance, count, method, weighting,
                          grid=grid, spec=part.spec, extras=extras)
-
-
-@njit(cache=True, nogil=True, fastmath={"contract"})
-def _positive_energy(v, sa, scaled, w, out, lo, hi):
-    # envmap._luminance with positive=True over cells lo..hi-1, into ``out``: the same operations and
-    # flags (the products before the FMA-contracted weighted sum rounded at a call boundary), so the
-    # same bits (tests/test_map_pass.py pins them against positive_luminance).
-    for k in range(lo, hi):
-        x0, x1, x2 = np.float64(v[k, 0]), np.float64(v[k, 1]), np.float64(v[k, 2])
-        if scaled:
-            x0 = _no_fma(x0 * sa[k])  # seed Eq. 12, rounded like NumPy's product
-            x1 = _no_fma(x1 * sa[k])
-            x2 = _no_fma(x2 * sa[k])
-        y = x0 * w[0] + x1 * w[1] + x2 * w[2]
-        if y < 0.0:  # np.maximum(y, 0): -0.0 and NaN stay as they are
-            y = 0.0
-        out[k] = y
